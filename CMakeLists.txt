@@ -1,0 +1,57 @@
+cmake_minimum_required(VERSION 3.22)
+project(tagvio VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(TAGVIO_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(TAGVIO_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
+
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+include(TagvioWarnings)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
+find_package(apriltag REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(Threads REQUIRED)
+find_package(mujoco REQUIRED)
+# Debian 12's mujoco::mujoco names /usr/include/libqhull_r/, which no package installs: keep only existing dirs
+get_target_property(_mj_inc mujoco::mujoco INTERFACE_INCLUDE_DIRECTORIES)
+set(_mj_inc_ok "")
+foreach(_d ${_mj_inc})
+  if(EXISTS "${_d}")
+    list(APPEND _mj_inc_ok "${_d}")
+  endif()
+endforeach()
+set_target_properties(mujoco::mujoco PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_mj_inc_ok}")
+find_package(CLI11 REQUIRED)
+find_library(OSMESA_LIBRARY NAMES OSMesa REQUIRED)
+find_path(OSMESA_INCLUDE_DIR GL/osmesa.h REQUIRED)
+
+add_subdirectory(estimator)
+add_subdirectory(sim)
+add_subdirectory(tools/cli)
+
+if(TAGVIO_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(TAGVIO_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()
+
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+install(TARGETS tagvio_estimator tagvio_sim EXPORT tagvioTargets
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY estimator/include/ sim/include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(EXPORT tagvioTargets NAMESPACE tagvio:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tagvio)
+configure_package_config_file(cmake/tagvioConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/tagvioConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tagvio)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/tagvioConfig.cmake DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tagvio)

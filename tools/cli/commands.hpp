@@ -1,0 +1,16 @@
+#pragma once
+/// @file commands.hpp
+/// Each subcommand of `tagvio` lives in its own cmd_<name>.cpp and registers itself here.
+/// A subcommand sets `action`, which main() runs after parsing; it returns the process exit code.
+#include <functional>
+
+#include <CLI/CLI.hpp>
+
+namespace tagvio::cli {
+
+using Action = std::function<int()>;
+
+void addSimulateCommand(CLI::App& app, Action& action);
+void addTagsCommand(CLI::App& app, Action& action);
+
+}  // namespace tagvio::cli
