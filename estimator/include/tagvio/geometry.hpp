@@ -78,4 +78,9 @@ Vec6 logSE3(const Pose& T);
 /// Rotation that takes unit vector a onto unit vector b (minimal rotation).
 Quat rotationBetween(const Vec3& a, const Vec3& b);
 
+/// d(T * x)/d(T perturbation), 3x6 in the Pose tangent [dp; dtheta]: [ I, -R hat(x) ]. (d/dx is R.)
+Eigen::Matrix<double, 3, 6> jacobianTransformPoint(const Pose& T, const Vec3& x);
+/// d(T^-1)/d(T perturbation), 6x6, Pose tangent on both sides: [[-R^T, -hat(R^T p)], [0, -R]].
+Mat6 jacobianInverse(const Pose& T);
+
 }  // namespace tagvio
