@@ -1,0 +1,323 @@
+#include "tagvio/sim/euroc_writer.hpp"
+
+#include <cerrno>
+#include <cinttypes>
+#include <cstring>
+#include <filesystem>
+#include <vector>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "tagvio/calibration_io.hpp"
+#include "tagvio/errors.hpp"
+
+#ifndef TAGVIO_VERSION_STRING
+#define TAGVIO_VERSION_STRING "0.1.0"
+#endif
+
+namespace fs = std::filesystem;
+
+namespace tagvio::sim {
+namespace {
+
+// RAII FILE* with checked writes
+struct File {
+  std::FILE* f = nullptr;
+  std::string path;
+  File() = default;
+  explicit File(const std::string& p) : path(p) {
+    f = std::fopen(p.c_str(), "wb");
+    if (!f) throw RuntimeFailure("cannot create " + p + ": " + std::strerror(errno));
+  }
+  File(File&& o) noexcept : f(o.f), path(std::move(o.path)) { o.f = nullptr; }
+  File& operator=(File&& o) noexcept {
+    std::swap(f, o.f);
+    std::swap(path, o.path);
+    return *this;
+  }
+  ~File() {
+    if (f) std::fclose(f);
+  }
+  void close() {
+    if (!f) return;
+    const bool bad = std::ferror(f) != 0;
+    const int rc = std::fclose(f);
+    f = nullptr;
+    if (bad || rc != 0) throw RuntimeFailure("write error on " + path);
+  }
+  void puts(const std::string& s) {
+    if (std::fwrite(s.data(), 1, s.size(), f) != s.size()) throw RuntimeFailure("write error on " + path);
+  }
+};
+
+// %.17g: shortest fixed-width-free exact double round trip
+std::string num(double x) {
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.17g", x);
+  return buf;
+}
+std::string i64(int64_t x) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%" PRId64, x);
+  return buf;
+}
+void appendVec(std::string& s, const Vec3& v) {
+  for (int i = 0; i < 3; ++i) s += "," + num(v[i]);
+}
+void appendQuatWxyz(std::string& s, const Quat& q) {
+  s += "," + num(q.w()) + "," + num(q.x()) + "," + num(q.y()) + "," + num(q.z());
+}
+std::string yamlList(const std::vector<double>& v) {
+  std::string s = "[";
+  for (size_t i = 0; i < v.size(); ++i) s += (i ? ", " : "") + num(v[i]);
+  return s + "]";
+}
+std::string yamlStr(const std::string& s) {
+  // double-quoted YAML scalar with the two characters that need escaping
+  std::string o = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\') o += '\\';
+    o += c;
+  }
+  return o + "\"";
+}
+std::string hex64(uint64_t x) {
+  char buf[24];
+  std::snprintf(buf, sizeof buf, "0x%016" PRIx64, x);
+  return buf;
+}
+
+std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, const EurocWriterOptions& opts) {
+  const SimConfig& c = sim.config();
+  const CameraModel& cam = c.camera;
+  std::string y;
+  y += "# tagvio simulation metadata: every parameter of the run (units in brackets)\n";
+  y += "tagvio_version: " + yamlStr(tagvioVersion()) + "\n";
+  y += "scene: " + yamlStr(c.scene_path) + "\n";
+  y += "motion: " + yamlStr(c.tum_path.empty() ? c.motion : std::string("tum")) + "\n";
+  y += "tum_path: " + yamlStr(c.tum_path) + "\n";
+  y += "trajectory_name: " + yamlStr(sim.trajectory().name()) + "\n";
+  y += "duration_s: " + num(c.duration_s) + "  # [s]\n";
+  y += "seed: " + std::to_string(c.seed) + "\n";
+  y += "start_time_ns: " + i64(c.start_time_ns) + "  # [ns], IMU clock of the first IMU sample\n";
+  y += "seeds:  # splitmix64: seed(stream) = mix64(master + id * 0x9E3779B97F4A7C15)\n";
+  const std::pair<const char*, SeedStream> streams[] = {
+      {"imu_gyro", SeedStream::ImuGyro},   {"imu_accel", SeedStream::ImuAccel}, {"pixel", SeedStream::Pixel},
+      {"occluder", SeedStream::Occluder},  {"drop", SeedStream::Drop},          {"initial_bias", SeedStream::InitialBias},
+      {"detection", SeedStream::Detection}, {"exposure", SeedStream::Exposure}};
+  for (const auto& [name, s] : streams)
+    y += std::string("  ") + name + ": {id: " + std::to_string(static_cast<uint64_t>(s)) +
+         ", seed: " + hex64(streamSeed(c.seed, s)) + "}\n";
+  y += "camera:\n";
+  y += "  resolution: [" + std::to_string(cam.width) + ", " + std::to_string(cam.height) + "]  # [px]\n";
+  y += "  intrinsics: " + yamlList({cam.fx, cam.fy, cam.cx, cam.cy}) + "  # fu fv cu cv [px], pixel centres at integers\n";
+  y += "  distortion_model: " + yamlStr(toString(cam.model)) + "\n";
+  y += "  distortion_coefficients: " + yamlList(cam.coeffs) + "\n";
+  y += "  rate_hz: " + num(c.camera_rate_hz) + "  # [Hz]\n";
+  y += "  timeshift_cam_imu: " + num(c.timeshift_cam_imu_s) + "  # [s], t_imu = t_cam + shift\n";
+  y += "  frame_stamp: mid_exposure\n";
+  const Eigen::Matrix4d T = c.T_imu_cam.matrix();
+  std::vector<double> Td;
+  for (int r = 0; r < 4; ++r)
+    for (int k = 0; k < 4; ++k) Td.push_back(T(r, k));
+  y += "  T_imu_cam: " + yamlList(Td) + "  # row-major 4x4, p_imu = T * p_cam\n";
+  y += "imu:\n";
+  y += "  rate_hz: " + num(c.imu.rate_hz) + "  # [Hz]\n";
+  y += "  noise_enabled: " + std::string(c.imu_noise ? "true" : "false") + "\n";
+  y += "  gyroscope_noise_density: " + num(c.imu.gyro_noise) + "  # [rad/s/sqrt(Hz)]\n";
+  y += "  gyroscope_random_walk: " + num(c.imu.gyro_walk) + "  # [rad/s^2/sqrt(Hz)]\n";
+  y += "  accelerometer_noise_density: " + num(c.imu.accel_noise) + "  # [m/s^2/sqrt(Hz)]\n";
+  y += "  accelerometer_random_walk: " + num(c.imu.accel_walk) + "  # [m/s^3/sqrt(Hz)]\n";
+  y += "  initial_gyro_bias_sigma: " + num(c.initial_gyro_bias_sigma) + "  # [rad/s]\n";
+  y += "  initial_accel_bias_sigma: " + num(c.initial_accel_bias_sigma) + "  # [m/s^2]\n";
+  y += "  gravity: " + num(c.gravity) + "  # [m/s^2], world z up\n";
+  const StressConfig& s = c.stress;
+  y += "stress:\n";
+  y += "  exposure_s: " + num(s.exposure_s) + "  # [s]\n";
+  y += "  blur_subframes: " + std::to_string(s.blur_subframes) + "\n";
+  y += "  read_noise_dn: " + num(s.read_noise_dn) + "  # [DN]\n";
+  y += "  shot_noise_gain: " + num(s.shot_noise_gain) + "  # [DN^2 per DN]\n";
+  y += "  exposure_scale: " + num(s.exposure_scale) + "  # [1]\n";
+  y += "  exposure_jitter: " + num(s.exposure_jitter) + "  # [log units]\n";
+  y += "  occluded_fraction: " + num(s.occluded_fraction) + "\n";
+  y += "  dropped_fraction: " + num(s.dropped_fraction) + "\n";
+  y += "render:\n";
+  y += "  supersample: " + std::to_string(c.render.supersample) + "\n";
+  y += "  msaa_samples: " + std::to_string(c.render.msaa_samples) + "\n";
+  y += "  fov_margin: " + num(c.render.fov_margin) + "\n";
+  y += "  headlight_diffuse: " + num(c.render.headlight_diffuse) + "\n";
+  y += "  headlight_ambient: " + num(c.render.headlight_ambient) + "\n";
+  y += "  render_images: " + std::string(c.render_images ? "true" : "false") + "\n";
+  y += "  png_compression: " + std::to_string(opts.png_compression) + "\n";
+  y += "counts:\n";
+  y += "  imu_samples: " + i64(sum.imu_rows) + "\n";
+  y += "  groundtruth_rows: " + i64(sum.gt_rows) + "\n";
+  y += "  frames_total: " + i64(sim.numFrames()) + "\n";
+  y += "  frames_written: " + i64(sum.frames_written) + "\n";
+  y += "  frames_dropped: " + i64(sum.frames_dropped) + "\n";
+  y += "  frames_occluded: " + i64(sum.frames_occluded) + "\n";
+  y += "  tags: " + std::to_string(sim.tags().size()) + "\n";
+  y += "conventions:\n";
+  y += "  world: \"MuJoCo world, z up, gravity (0, 0, -g)\"\n";
+  y += "  imu_frame: \"body frame S of the EuRoC files; the IMU pose in world is p_RS_R, q_RS (Hamilton, wxyz)\"\n";
+  y += "  camera_frame: \"x right, y down, z forward; T_world_cam = T_world_imu * T_imu_cam\"\n";
+  y += "  pixels: \"OpenCV: centre of the top-left pixel at (0, 0)\"\n";
+  y += "  tag_frame: \"x right, y up, z out of the face; corner i = (-s,-s),(+s,-s),(+s,+s),(-s,+s), s = size/2\"\n";
+  return y;
+}
+
+}  // namespace
+
+const char* tagvioVersion() { return TAGVIO_VERSION_STRING; }
+
+struct EurocWriter::Files {
+  File cam_csv, imu_csv, gt_csv, rates_csv, cam_gt_csv;
+  std::string cam_data_dir;
+};
+
+EurocWriter::EurocWriter(const std::string& out_dir, const Simulator& sim, const EurocWriterOptions& opts)
+    : sim_(sim), opts_(opts), mav0_((fs::path(out_dir) / "mav0").string()) {
+  if (opts.png_compression < 0 || opts.png_compression > 9)
+    throw ConfigError("png compression must be in [0, 9], got " + std::to_string(opts.png_compression));
+  // folder layout; refuse to mix with an earlier run's files
+  std::error_code ec;
+  if (fs::exists(mav0_)) {
+    if (!opts.overwrite) throw ConfigError(mav0_ + " already exists (use --force to replace it)");
+    fs::remove_all(mav0_, ec);
+    if (ec) throw RuntimeFailure("cannot remove " + mav0_ + ": " + ec.message());
+  }
+  const fs::path m(mav0_);
+  for (const char* d : {"cam0/data", "imu0", "state_groundtruth_estimate0", "tags_groundtruth"}) {
+    fs::create_directories(m / d, ec);
+    if (ec) throw RuntimeFailure("cannot create " + (m / d).string() + ": " + ec.message());
+  }
+  files_ = std::make_unique<Files>();
+  files_->cam_data_dir = (m / "cam0" / "data").string();
+
+  // calibration files through the shared EuRoC yaml writer (the reader is its inverse)
+  writeEurocCameraYaml((m / "cam0" / "sensor.yaml").string(), sim.calibration());
+  writeEurocImuYaml((m / "imu0" / "sensor.yaml").string(), sim.calibration());
+
+  // tags ground truth, written once
+  {
+    File t((m / "tags_groundtruth" / "data.csv").string());
+    t.puts("#id,family,size [m],p_WT_x [m],p_WT_y [m],p_WT_z [m],q_WT_w [],q_WT_x [],q_WT_y [],q_WT_z []\n");
+    for (const TagInfo& tag : sim.tags()) {
+      std::string row = std::to_string(tag.id) + "," + tag.family + "," + num(tag.size);
+      appendVec(row, tag.T_world_tag.p);
+      appendQuatWxyz(row, tag.T_world_tag.q);
+      t.puts(row + "\n");
+    }
+    t.close();
+  }
+
+  // streamed CSVs with their headers
+  files_->cam_csv = File((m / "cam0" / "data.csv").string());
+  files_->cam_csv.puts("#timestamp [ns],filename\n");
+  files_->cam_gt_csv = File((m / "cam0" / "groundtruth.csv").string());
+  files_->cam_gt_csv.puts(
+      "#timestamp [ns],t_imu [ns],p_WC_x [m],p_WC_y [m],p_WC_z [m],q_WC_w [],q_WC_x [],q_WC_y [],q_WC_z [],"
+      "occluded,exposure_scale\n");
+  files_->imu_csv = File((m / "imu0" / "data.csv").string());
+  files_->imu_csv.puts(
+      "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
+      "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n");
+  files_->gt_csv = File((m / "state_groundtruth_estimate0" / "data.csv").string());
+  files_->gt_csv.puts(
+      "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], "
+      "v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], "
+      "b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]\n");
+  files_->rates_csv = File((m / "state_groundtruth_estimate0" / "body_rates.csv").string());
+  files_->rates_csv.puts(
+      "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
+      "alpha_RS_S_x [rad s^-2],alpha_RS_S_y [rad s^-2],alpha_RS_S_z [rad s^-2],"
+      "a_RS_R_x [m s^-2],a_RS_R_y [m s^-2],a_RS_R_z [m s^-2],"
+      "w_exact_x [rad s^-1],w_exact_y [rad s^-1],w_exact_z [rad s^-1],"
+      "f_exact_x [m s^-2],f_exact_y [m s^-2],f_exact_z [m s^-2]\n");
+}
+
+EurocWriter::~EurocWriter() {
+  try {
+    finish();
+  } catch (...) {
+    // a destructor must not throw; call finish() explicitly to see I/O errors
+  }
+}
+
+void EurocWriter::write(const SimEvent& e) {
+  if (finished_) throw RuntimeFailure("EurocWriter::write after finish()");
+  if (const auto* imu = std::get_if<SimImu>(&e)) {
+    // measured IMU row
+    std::string row = i64(imu->measured.t_ns);
+    appendVec(row, imu->measured.gyro);
+    appendVec(row, imu->measured.accel);
+    files_->imu_csv.puts(row + "\n");
+    ++summary_.imu_rows;
+    // ground truth row: pose, velocity, true biases
+    const GroundTruthSample& g = imu->truth;
+    row = i64(g.t_ns);
+    appendVec(row, g.state.T_world_imu.p);
+    appendQuatWxyz(row, g.state.T_world_imu.q);
+    appendVec(row, g.state.v_world);
+    appendVec(row, g.gyro_bias);
+    appendVec(row, g.accel_bias);
+    files_->gt_csv.puts(row + "\n");
+    ++summary_.gt_rows;
+    // body rates and the noise-free IMU
+    row = i64(g.t_ns);
+    appendVec(row, g.state.omega_imu);
+    appendVec(row, g.state.alpha_imu);
+    appendVec(row, g.state.a_world);
+    appendVec(row, imu->exact.gyro);
+    appendVec(row, imu->exact.accel);
+    files_->rates_csv.puts(row + "\n");
+    return;
+  }
+  const auto& f = std::get<SimFrame>(e);
+  if (f.dropped) {
+    ++summary_.frames_dropped;
+    return;
+  }
+  if (f.image.empty())
+    throw RuntimeFailure("EurocWriter: frame " + std::to_string(f.index) +
+                         " has no image (measurement-level simulations cannot be written as EuRoC folders)");
+  const std::string name = i64(f.t_cam_ns) + ".png";
+  const std::string path = (fs::path(files_->cam_data_dir) / name).string();
+  if (!cv::imwrite(path, f.image, {cv::IMWRITE_PNG_COMPRESSION, opts_.png_compression}))
+    throw RuntimeFailure("cannot write " + path);
+  files_->cam_csv.puts(i64(f.t_cam_ns) + "," + name + "\n");
+  std::string row = i64(f.t_cam_ns) + "," + i64(f.t_imu_ns);
+  appendVec(row, f.T_world_cam.p);
+  appendQuatWxyz(row, f.T_world_cam.q);
+  row += std::string(",") + (f.occluded ? "1" : "0") + "," + num(f.exposure_scale);
+  files_->cam_gt_csv.puts(row + "\n");
+  ++summary_.frames_written;
+  if (f.occluded) ++summary_.frames_occluded;
+}
+
+void EurocWriter::finish() {
+  if (finished_) return;
+  finished_ = true;
+  files_->cam_csv.close();
+  files_->cam_gt_csv.close();
+  files_->imu_csv.close();
+  files_->gt_csv.close();
+  files_->rates_csv.close();
+  File meta((fs::path(mav0_) / "sim_metadata.yaml").string());
+  meta.puts(metadataYaml(sim_, summary_, opts_));
+  meta.close();
+}
+
+EurocWriteSummary writeEurocDataset(Simulator& sim, const std::string& out_dir, const EurocWriterOptions& opts,
+                                    const std::function<void(int64_t, int64_t)>& progress) {
+  EurocWriter w(out_dir, sim, opts);
+  const int64_t total = sim.numEvents();
+  while (auto e = sim.next()) {
+    w.write(*e);
+    if (progress) progress(sim.eventsDone(), total);
+  }
+  w.finish();
+  return w.summary();
+}
+
+}  // namespace tagvio::sim

@@ -1,0 +1,46 @@
+#include "tagvio/sim/sim_source.hpp"
+
+#include <utility>
+
+#include "tagvio/errors.hpp"
+
+namespace tagvio::sim {
+
+std::optional<SensorEvent> toSensorEvent(const SimEvent& e) {
+  if (const auto* imu = std::get_if<SimImu>(&e)) return SensorEvent(imu->measured);
+  const auto& f = std::get<SimFrame>(e);
+  if (f.dropped) return std::nullopt;
+  // only what a camera delivers: stamp, image or detections; no pose
+  CameraFrame c;
+  c.t_ns = f.t_cam_ns;
+  c.image = f.image;
+  c.detections = f.detections;
+  c.source_name = "sim frame " + std::to_string(f.index);
+  return SensorEvent(std::move(c));
+}
+
+SimSource::SimSource(SimConfig cfg, TruthSink truth)
+    : sim_(std::make_unique<Simulator>(std::move(cfg))), truth_(std::move(truth)) {}
+
+SimSource::SimSource(std::unique_ptr<Simulator> sim, TruthSink truth) : sim_(std::move(sim)), truth_(std::move(truth)) {
+  if (!sim_) throw ConfigError("SimSource: null simulator");
+}
+
+SimSource::~SimSource() = default;
+
+const Calibration& SimSource::calibration() const { return sim_->calibration(); }
+
+std::optional<SensorEvent> SimSource::next() {
+  // skip dropped frames: a real camera never delivers them
+  while (auto e = sim_->next()) {
+    if (truth_) truth_(*e);
+    if (auto s = toSensorEvent(*e)) return s;
+  }
+  return std::nullopt;
+}
+
+std::string SimSource::describe() const { return "simulation " + sim_->describe(); }
+
+long SimSource::sizeHint() const { return static_cast<long>(sim_->numImuSamples() + sim_->numDeliveredFrames()); }
+
+}  // namespace tagvio::sim

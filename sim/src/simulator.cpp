@@ -1,0 +1,414 @@
+#include "tagvio/sim/simulator.hpp"
+
+#include <cmath>
+#include <limits>
+#include <optional>
+#include <sstream>
+#include <utility>
+
+#include <opencv2/imgproc.hpp>
+
+#include "tagvio/errors.hpp"
+#include "tagvio/sim/imu_model.hpp"
+
+namespace tagvio::sim {
+
+// ---------------------------------------------------------------------------------------------------------------
+// seeds
+
+namespace {
+constexpr uint64_t kGolden = 0x9E3779B97F4A7C15ULL;
+
+// portable seeded generator (splitmix64 stream) for the decisions made here: drops, occluder flags, detection
+// noise and exposure changes; identical on every platform and standard library
+class SplitMix {
+ public:
+  explicit SplitMix(uint64_t seed) : state_(seed) {}
+  uint64_t next() {
+    state_ += kGolden;
+    return mix64(state_);
+  }
+  /// uniform in [0, 1) with 53 random bits
+  double uniform() { return double(next() >> 11) * 0x1.0p-53; }
+  /// standard normal (Box-Muller, both values used)
+  double normal() {
+    if (has_spare_) {
+      has_spare_ = false;
+      return spare_;
+    }
+    double u1 = uniform();
+    while (u1 <= 0.0) u1 = uniform();
+    const double u2 = uniform();
+    const double r = std::sqrt(-2.0 * std::log(u1));
+    spare_ = r * std::sin(2.0 * M_PI * u2);
+    has_spare_ = true;
+    return r * std::cos(2.0 * M_PI * u2);
+  }
+
+ private:
+  uint64_t state_;
+  double spare_ = 0.0;
+  bool has_spare_ = false;
+};
+// temporary photometric stress until image_stress.hpp lands (render's part)
+cv::Mat applyExposure(const cv::Mat& img, double scale) {
+  cv::Mat out;
+  img.convertTo(out, CV_8UC1, scale);
+  return out;
+}
+cv::Mat applyOccluder(const cv::Mat& img, uint64_t seed, const std::optional<std::array<Vec2, 4>>& target) {
+  SplitMix r(seed);
+  cv::Mat out = img.clone();
+  Vec2 c(r.uniform() * img.cols, r.uniform() * img.rows);
+  if (target) c = 0.25 * ((*target)[0] + (*target)[1] + (*target)[2] + (*target)[3]);
+  const double w = 40 + 80 * r.uniform(), h = 40 + 80 * r.uniform();
+  cv::rectangle(out, cv::Point(int(c.x() - w / 2), int(c.y() - h / 2)), cv::Point(int(c.x() + w / 2), int(c.y() + h / 2)),
+                cv::Scalar(double(r.next() % 256)), cv::FILLED);
+  return out;
+}
+cv::Mat applyPixelNoise(const cv::Mat& img, double read_dn, double shot_gain, uint64_t seed);
+}  // namespace
+
+uint64_t mix64(uint64_t z) {
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+  return z ^ (z >> 31);
+}
+
+uint64_t streamSeed(uint64_t master_seed, SeedStream stream) {
+  return mix64(master_seed + static_cast<uint64_t>(stream) * kGolden);
+}
+
+uint64_t frameSeed(uint64_t stream_seed, int64_t frame_index) {
+  return mix64(stream_seed + static_cast<uint64_t>(frame_index + 1) * kGolden);
+}
+
+namespace {
+cv::Mat applyPixelNoise(const cv::Mat& img, double read_dn, double shot_gain, uint64_t seed) {
+  SplitMix r(seed);
+  cv::Mat out(img.size(), CV_8UC1);
+  for (int y = 0; y < img.rows; ++y)
+    for (int x = 0; x < img.cols; ++x) {
+      const double v = img.at<uint8_t>(y, x);
+      const double sd = std::sqrt(read_dn * read_dn + shot_gain * v);
+      out.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(v + sd * r.normal());
+    }
+  return out;
+}
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------------------------
+// config
+
+CameraModel SimConfig::eurocCam0Camera(bool radtan) {
+  CameraModel c;
+  c.width = 752;
+  c.height = 480;
+  c.fx = 458.654;
+  c.fy = 457.296;
+  c.cx = 367.215;
+  c.cy = 248.375;
+  if (radtan) {
+    c.model = DistortionModel::RadTan;
+    c.coeffs = {-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
+  }
+  return c;
+}
+
+Pose SimConfig::eurocCam0Extrinsics() {
+  Eigen::Matrix4d T;
+  T << 0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401454975,  //
+      0.999557249008, 0.0149672133247, 0.025715529948, -0.064676986768,       //
+      -0.0257744366974, 0.00375618835797, 0.999660727178, 0.00981073058949,   //
+      0.0, 0.0, 0.0, 1.0;
+  return Pose::fromMatrix(T);
+}
+
+CameraModel SimConfig::pinholeFromFovy(int width, int height, double fovy_deg) {
+  if (width <= 0 || height <= 0) throw ConfigError("camera size must be positive");
+  if (!(fovy_deg > 0.0 && fovy_deg < 180.0)) throw ConfigError("fovy must be in (0, 180) deg");
+  CameraModel c;
+  c.width = width;
+  c.height = height;
+  c.fx = c.fy = (height / 2.0) / std::tan(fovy_deg * M_PI / 360.0);
+  c.cx = (width - 1) / 2.0;
+  c.cy = (height - 1) / 2.0;
+  c.model = DistortionModel::None;
+  c.coeffs.clear();
+  return c;
+}
+
+void SimConfig::validate() const {
+  auto fail = [](const std::string& m) { throw ConfigError(m); };
+  auto finite = [](double x) { return std::isfinite(x); };
+  if (scene_path.empty()) fail("scene path is empty");
+  if (tum_path.empty() && motion.empty()) fail("no motion: give a preset name or a TUM file");
+  if (!finite(duration_s) || (tum_path.empty() && duration_s <= 0.0))
+    fail("duration must be > 0 s, got " + std::to_string(duration_s));
+  if (camera.width <= 0 || camera.height <= 0) fail("camera resolution must be positive");
+  if (!(camera.fx > 0 && camera.fy > 0 && finite(camera.cx) && finite(camera.cy)))
+    fail("camera focal lengths must be > 0 and the principal point finite");
+  if (camera.model != DistortionModel::None && camera.coeffs.size() < 4)
+    fail("distortion model " + toString(camera.model) + " needs 4 coefficients");
+  if (!(camera_rate_hz > 0 && finite(camera_rate_hz))) fail("camera rate must be > 0 Hz");
+  if (!(imu.rate_hz > 0 && finite(imu.rate_hz))) fail("IMU rate must be > 0 Hz");
+  if (!finite(timeshift_cam_imu_s) || std::abs(timeshift_cam_imu_s) > 1.0)
+    fail("timeshift_cam_imu must be within +-1 s");
+  for (double x : {imu.gyro_noise, imu.gyro_walk, imu.accel_noise, imu.accel_walk, initial_gyro_bias_sigma,
+                   initial_accel_bias_sigma})
+    if (!(x >= 0 && finite(x))) fail("IMU noise densities and bias sigmas must be >= 0");
+  if (!(gravity > 0 && finite(gravity))) fail("gravity must be > 0 m/s^2");
+  const StressConfig& s = stress;
+  if (!(s.exposure_s >= 0 && s.exposure_s <= 1.0 / camera_rate_hz + 1e-12))
+    fail("exposure must be in [0, 1/camera rate] s, got " + std::to_string(s.exposure_s));
+  if (s.blur_subframes < 1 || s.blur_subframes > 256) fail("blur sub-frames must be in [1, 256]");
+  if (!(s.read_noise_dn >= 0 && finite(s.read_noise_dn))) fail("read noise must be >= 0 DN");
+  if (!(s.shot_noise_gain >= 0 && finite(s.shot_noise_gain))) fail("shot noise gain must be >= 0");
+  if (!(s.exposure_scale > 0 && finite(s.exposure_scale))) fail("exposure scale must be > 0");
+  if (!(s.exposure_jitter >= 0 && finite(s.exposure_jitter))) fail("exposure jitter must be >= 0");
+  if (!(s.occluded_fraction >= 0 && s.occluded_fraction <= 1)) fail("occluded fraction must be in [0, 1]");
+  if (!(s.dropped_fraction >= 0 && s.dropped_fraction <= 1)) fail("dropped fraction must be in [0, 1]");
+  if (!(detection_noise_px >= 0 && finite(detection_noise_px))) fail("detection noise must be >= 0 px");
+  if (render.supersample < 1) fail("supersample must be >= 1");
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// simulator
+
+struct Simulator::Impl {
+  SimConfig cfg;
+  std::optional<Scene> scene;
+  std::unique_ptr<Trajectory> traj;
+  std::unique_ptr<Renderer> renderer;
+  std::optional<ImuNoiseGenerator> noise;
+  Calibration calib;
+  double duration = 0;           // [s]
+  int64_t n_imu = 0, n_cam = 0;  // counts
+  int64_t k_imu = 0, k_cam = 0;  // next indices
+  std::vector<char> dropped;     // per frame
+  int64_t n_delivered = 0;
+  uint64_t seed_pixel = 0, seed_occ = 0, seed_det = 0, seed_exp = 0;
+
+  int64_t imuTimeNs(int64_t k) const { return cfg.start_time_ns + std::llround(double(k) * 1e9 / cfg.imu.rate_hz); }
+  int64_t frameTimeNs(int64_t k) const {
+    return cfg.start_time_ns + std::llround((double(k) + 0.5) * 1e9 / cfg.camera_rate_hz);
+  }
+  double trajTime(int64_t t_ns) const {
+    // clamp the last ulp so round-off never leaves the trajectory's domain
+    return std::min(std::max(double(t_ns - cfg.start_time_ns) * 1e-9, 0.0), duration);
+  }
+
+  SimImu makeImu(int64_t k);
+  SimFrame makeFrame(int64_t k);
+  cv::Mat renderExposure(double t_mid);
+  std::vector<TagDetection> project(const Pose& T_world_imu) const;
+};
+
+SimImu Simulator::Impl::makeImu(int64_t k) {
+  SimImu out;
+  const int64_t t_ns = imuTimeNs(k);
+  const TrajectorySample s = traj->sample(trajTime(t_ns));
+  // exact reading from the derivatives, then bias + white noise
+  const ImuMeasurement exact = exactImu(s, cfg.gravity);
+  out.exact.t_ns = t_ns;
+  out.exact.gyro = exact.gyro;
+  out.exact.accel = exact.accel;
+  out.measured = out.exact;
+  out.truth.t_ns = t_ns;
+  out.truth.state = s;
+  if (noise) {
+    const ImuMeasurement n = noise->next(exact);
+    out.measured.gyro = n.gyro;
+    out.measured.accel = n.accel;
+    out.truth.gyro_bias = noise->gyroBias();
+    out.truth.accel_bias = noise->accelBias();
+  }
+  return out;
+}
+
+cv::Mat Simulator::Impl::renderExposure(double t_mid) {
+  const StressConfig& s = cfg.stress;
+  const int n = s.exposure_s > 0.0 ? s.blur_subframes : 1;
+  if (n == 1) return renderer->render(traj->sample(std::min(std::max(t_mid, 0.0), duration)).T_world_imu);
+  // box-filter the motion over the exposure: n renders at the centres of n equal sub-intervals
+  cv::Mat acc(cfg.camera.height, cfg.camera.width, CV_32FC1, cv::Scalar(0));
+  for (int j = 0; j < n; ++j) {
+    const double t = t_mid + ((j + 0.5) / n - 0.5) * s.exposure_s;
+    const cv::Mat img = renderer->render(traj->sample(std::min(std::max(t, 0.0), duration)).T_world_imu);
+    cv::accumulate(img, acc);
+  }
+  cv::Mat out;
+  acc.convertTo(out, CV_8UC1, 1.0 / n);
+  return out;
+}
+
+std::vector<TagDetection> Simulator::Impl::project(const Pose& T_world_imu) const {
+  std::vector<TagDetection> dets;
+  const Pose T_world_cam = T_world_imu * cfg.T_imu_cam;
+  const Pose T_cam_world = T_world_cam.inverse();
+  for (const TagInfo& tag : scene->tags()) {
+    // facing: the camera centre lies on the +z side of the tag face
+    const Vec3 n_world = tag.T_world_tag.q * Vec3::UnitZ();
+    if (n_world.dot(T_world_cam.p - tag.T_world_tag.p) <= 0.0) continue;
+    TagDetection d;
+    d.id = tag.id;
+    bool ok = true;
+    for (int i = 0; i < 4 && ok; ++i) {
+      const Vec3 pc = T_cam_world * tag.corner(i);
+      if (pc.z() <= 1e-3) {
+        ok = false;
+        break;
+      }
+      const Vec2 xn(pc.x() / pc.z(), pc.y() / pc.z());
+      const Vec2 px = cfg.camera.project(pc);
+      // inside the image, and not a fold-back of the distortion polynomial (it must invert to the same ray)
+      ok = cfg.camera.inImage(px, cfg.detection_margin_px) &&
+           (cfg.camera.unprojectNormalized(px) - xn).norm() < 1e-6 * (1.0 + xn.norm());
+      d.corners_px[i] = px;
+    }
+    if (ok) dets.push_back(d);
+  }
+  return dets;
+}
+
+SimFrame Simulator::Impl::makeFrame(int64_t k) {
+  SimFrame f;
+  f.index = k;
+  f.t_imu_ns = frameTimeNs(k);
+  f.t_cam_ns = f.t_imu_ns - std::llround(cfg.timeshift_cam_imu_s * 1e9);
+  const double t_mid = trajTime(f.t_imu_ns);
+  f.T_world_imu = traj->sample(t_mid).T_world_imu;
+  f.T_world_cam = f.T_world_imu * cfg.T_imu_cam;
+  f.dropped = dropped[size_t(k)] != 0;
+  if (f.dropped) return f;
+
+  // per-frame decisions from their own streams
+  const StressConfig& s = cfg.stress;
+  SplitMix occ_rng(frameSeed(seed_occ, k));
+  f.occluded = s.occluded_fraction > 0.0 && occ_rng.uniform() < s.occluded_fraction;
+  SplitMix exp_rng(frameSeed(seed_exp, k));
+  f.exposure_scale = s.exposure_scale * (s.exposure_jitter > 0.0 ? std::exp(s.exposure_jitter * exp_rng.normal()) : 1.0);
+
+  if (!cfg.render_images) {
+    // measurement level: projected ground-truth corners + Gaussian pixel noise
+    SplitMix det_rng(frameSeed(seed_det, k));
+    std::vector<TagDetection> dets = project(f.T_world_imu);
+    for (TagDetection& d : dets)
+      for (Vec2& c : d.corners_px) {
+        const double nx = det_rng.normal(), ny = det_rng.normal();
+        c += cfg.detection_noise_px * Vec2(nx, ny);
+      }
+    f.detections = std::move(dets);
+    return f;
+  }
+
+  // render (with blur), then photometric stress, occluder and pixel noise
+  cv::Mat img = renderExposure(t_mid);
+  if (f.exposure_scale != 1.0) img = applyExposure(img, f.exposure_scale);
+  if (f.occluded) {
+    // aim the occluder at a tag in view when there is one
+    std::vector<TagDetection> in_view = project(f.T_world_imu);
+    std::optional<std::array<Vec2, 4>> target;
+    if (!in_view.empty()) target = in_view[size_t(occ_rng.next() % in_view.size())].corners_px;
+    img = applyOccluder(img, occ_rng.next(), target);
+  }
+  if (s.read_noise_dn > 0.0 || s.shot_noise_gain > 0.0)
+    img = applyPixelNoise(img, s.read_noise_dn, s.shot_noise_gain, frameSeed(seed_pixel, k));
+  f.image = img;
+  return f;
+}
+
+Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
+  Impl& m = *impl_;
+  cfg.validate();
+  m.cfg = std::move(cfg);
+  const SimConfig& c = m.cfg;
+
+  // scene and rig
+  m.scene.emplace(Scene::fromFile(c.scene_path));
+  m.scene->setCameraExtrinsics(c.T_imu_cam);
+
+  // motion: a preset around the scene's anchor, or a TUM file
+  if (!c.tum_path.empty()) {
+    m.traj = loadTumTrajectory(c.tum_path);
+    m.duration = c.duration_s > 0.0 ? c.duration_s : m.traj->duration();
+    if (m.duration > m.traj->duration() + 1e-9)
+      throw ConfigError("duration " + std::to_string(m.duration) + " s is longer than the TUM trajectory (" +
+                        std::to_string(m.traj->duration()) + " s)");
+  } else {
+    m.traj = makePresetTrajectory(c.motion, m.scene->anchor(c.T_imu_cam), c.duration_s);
+    m.duration = c.duration_s;
+  }
+  m.n_imu = std::llround(m.duration * c.imu.rate_hz);
+  m.n_cam = std::llround(m.duration * c.camera_rate_hz);
+  // keep every sample (and every exposure window) inside the trajectory
+  while (m.n_imu > 0 && double(m.imuTimeNs(m.n_imu - 1) - c.start_time_ns) * 1e-9 > m.duration + 1e-12) --m.n_imu;
+  while (m.n_cam > 0 &&
+         double(m.frameTimeNs(m.n_cam - 1) - c.start_time_ns) * 1e-9 + c.stress.exposure_s / 2 > m.duration + 1e-9)
+    --m.n_cam;
+
+  // calibration the estimator may know
+  m.calib.camera = c.camera;
+  m.calib.T_imu_cam = c.T_imu_cam;
+  m.calib.timeshift_cam_imu = c.timeshift_cam_imu_s;
+  m.calib.camera_rate_hz = c.camera_rate_hz;
+  m.calib.imu = c.imu;
+  m.calib.gravity = c.gravity;
+
+  // noise streams
+  m.seed_pixel = streamSeed(c.seed, SeedStream::Pixel);
+  m.seed_occ = streamSeed(c.seed, SeedStream::Occluder);
+  m.seed_det = streamSeed(c.seed, SeedStream::Detection);
+  m.seed_exp = streamSeed(c.seed, SeedStream::Exposure);
+  if (c.imu_noise) {
+    ImuBiasInit init;
+    init.gyro_sigma = c.initial_gyro_bias_sigma;
+    init.accel_sigma = c.initial_accel_bias_sigma;
+    init.seed = streamSeed(c.seed, SeedStream::InitialBias);
+    m.noise.emplace(c.imu, streamSeed(c.seed, SeedStream::ImuGyro), streamSeed(c.seed, SeedStream::ImuAccel), init);
+  }
+  const uint64_t seed_drop = streamSeed(c.seed, SeedStream::Drop);
+  m.dropped.assign(size_t(m.n_cam), 0);
+  for (int64_t k = 0; k < m.n_cam; ++k) {
+    SplitMix r(frameSeed(seed_drop, k));
+    m.dropped[size_t(k)] = c.stress.dropped_fraction > 0.0 && r.uniform() < c.stress.dropped_fraction;
+    m.n_delivered += m.dropped[size_t(k)] ? 0 : 1;
+  }
+
+  // renderer last (the expensive part), only when images are wanted
+  if (c.render_images) m.renderer = std::make_unique<Renderer>(*m.scene, c.camera, c.render);
+}
+
+Simulator::~Simulator() = default;
+Simulator::Simulator(Simulator&&) noexcept = default;
+Simulator& Simulator::operator=(Simulator&&) noexcept = default;
+
+std::optional<SimEvent> Simulator::next() {
+  Impl& m = *impl_;
+  const bool imu_left = m.k_imu < m.n_imu, cam_left = m.k_cam < m.n_cam;
+  if (!imu_left && !cam_left) return std::nullopt;
+  // merge by IMU-clock time; the IMU sample first at equal times
+  if (imu_left && (!cam_left || m.imuTimeNs(m.k_imu) <= m.frameTimeNs(m.k_cam))) return SimEvent(m.makeImu(m.k_imu++));
+  return SimEvent(m.makeFrame(m.k_cam++));
+}
+
+const SimConfig& Simulator::config() const { return impl_->cfg; }
+const Calibration& Simulator::calibration() const { return impl_->calib; }
+const Scene& Simulator::scene() const { return *impl_->scene; }
+const Trajectory& Simulator::trajectory() const { return *impl_->traj; }
+const std::vector<TagInfo>& Simulator::tags() const { return impl_->scene->tags(); }
+int64_t Simulator::numImuSamples() const { return impl_->n_imu; }
+int64_t Simulator::numFrames() const { return impl_->n_cam; }
+int64_t Simulator::numDeliveredFrames() const { return impl_->n_delivered; }
+int64_t Simulator::eventsDone() const { return impl_->k_imu + impl_->k_cam; }
+std::vector<TagDetection> Simulator::projectTags(const Pose& T_world_imu) const { return impl_->project(T_world_imu); }
+
+std::string Simulator::describe() const {
+  const SimConfig& c = impl_->cfg;
+  std::ostringstream o;
+  o << c.scene_path << " / " << (c.tum_path.empty() ? c.motion : c.tum_path) << " / seed " << c.seed << " / "
+    << impl_->duration << " s" << (c.render_images ? "" : " / measurement-level");
+  return o.str();
+}
+
+}  // namespace tagvio::sim
