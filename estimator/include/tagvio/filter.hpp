@@ -1,0 +1,273 @@
+#pragma once
+/// @file filter.hpp
+/// TagEkf: error-state EKF on the manifold over IMU samples and AprilTag corners, with online 6-DoF tag poses.
+///
+/// FRAMES. The workspace frame "ref" is the frame of the reference tag (FilterConfig::reference_tag_id, default the
+/// first tag seen), or the frame of a loaded map. The reference tag is not in the state: it is the identity by
+/// definition, which removes the gauge freedom (global position and yaw), so every state is observable.
+/// Gravity in ref is estimated: g_ref = R_g * (0, 0, -g), R_g in SO(3) perturbed as R_g Exp([d1, d2, 0]) (yaw about g
+/// is meaningless, so its error state has 2 dimensions).
+///
+/// STATE (mean) and ERROR STATE, right perturbation as in geometry.hpp (T [+] [dp; dtheta] = (p + dp, R Exp(dtheta))):
+///
+///   index  0..2  dp     position of imu in ref [m]          p  [+] dp
+///          3..5  dth    attitude R_ref_imu [rad]              R  Exp(dth)
+///          6..8  dv     velocity of imu in ref [m/s]          v  + dv
+///          9..11 dba    accelerometer bias [m/s^2]            ba + dba
+///         12..14 dbg    gyroscope bias [rad/s]                bg + dbg
+///         15..16 dg     gravity direction [rad]               R_g Exp([dg; 0])
+///         17 + 6k ..    tag k: T_ref_tag [dp; dth]  (slot k of tagIds(); slots are compacted on removal)
+///         last 6        T_imu_cam [dp; dth]  (only with FilterConfig::estimate_extrinsics)
+///
+/// The number of tags is unbounded (dynamic Eigen), ids are any int.
+///
+/// PROPAGATION, per pair of IMU samples, with the measured rate and specific force taken constant over the interval
+/// (midpoint of the two samples, biases removed: w = (w0 + w1)/2 - bg, a = (a0 + a1)/2 - ba). The mean is integrated
+/// in closed form (exact for constant body-frame w and a; Forster et al., "On-Manifold Preintegration", TRO 2017,
+/// and the SO(3) Gamma functions of Barrau & Bonnabel, "A Mathematical Framework for IMU Error Propagation with
+/// Applications to Preintegration", ICRA 2020):
+///
+///   R+ = R Exp(w dt)
+///   v+ = v + g dt + R Gamma1(w dt) a dt
+///   p+ = p + v dt + 1/2 g dt^2 + R Gamma2(w dt) a dt^2
+///   Gamma1(phi) = sum_n phi^n / (n+1)! = Jl(phi),  Gamma2(phi) = sum_n phi^n / (n+2)!   (phi^n: powers of hat(phi))
+///
+/// Error-state dynamics (continuous): d(dp) = dv, d(dth) = -[w]x dth - dbg - n_g,
+/// d(dv) = -R [a]x dth - R dba + Jg dg - R n_a, d(dba) = n_ba, d(dbg) = n_bg, with Jg = d g_ref / d dg.
+/// Discretised as Phi = I + A dt + 1/2 (A dt)^2 with A evaluated at the interval midpoint (R_mid = R Exp(w dt/2)),
+/// which makes Phi second-order exact for the time-varying system. Qd = G Qc G^T dt from the Kalibr densities
+/// (sigma_g^2, sigma_a^2 white noise on dth / dv; sigma_bg^2, sigma_ba^2 random walks).
+/// Only the IMU block and its cross terms change (tags and extrinsics are static); Phi and Qd are accumulated over the
+/// samples between two frames and applied to the covariance once per frame (same result, cheaper).
+///
+/// UPDATE, one 8-row update per detected tag: corner i predicted by
+///   p_cam = T_imu_cam^-1 * T_ref_imu^-1 * T_ref_tag * tagCornerInTag(i, size),  u = CameraModel::project(p_cam)
+/// (distortion included: the measurement is the raw distorted corner pixel), R = sigma_px^2 I8, analytic Jacobians.
+/// Kalman update (kalmanUpdate): S = H P H^T + R, LLT solve (no explicit inverse), Joseph form computed as two rank-8
+/// corrections, re-symmetrised. Chi-square gate on NIS = r^T S^-1 r (default 26.12 = chi2_8(0.999)); after
+/// max_consecutive_rejections gated updates in a row a tag is re-initialised from PnP (slot marginalised, re-added).
+/// The covariance is checked by LLT after each frame's updates; failure throws RuntimeFailure.
+///
+/// NEW TAG: both IPPE solutions (solveTagPnp); the lower reprojection RMS wins, unless both are within
+/// pnp_ambiguity_px, then the one whose face normal points more towards the camera (larger -z_tag . p_tag/|p_tag|
+/// in the camera frame) wins: views of a printed tag from behind its face are impossible and grazing views are rare.
+/// T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag, covariance by EKF augmentation:
+///   P_tt = Jx P_xx Jx^T + Jpnp Sigma_pnp Jpnp^T,  P_tx = Jx P_xx   (x = IMU pose and, if estimated, extrinsics).
+///
+/// START-UP at the first frame that sees the reference tag (or a tag of a loaded map): T_ref_imu from its PnP composed
+/// with T_imu_cam^-1 (covariance by the same augmentation), gravity direction from the mean accelerometer of the last
+/// gravity_window_s (specific force = -g at rest). Its sigma per tilt axis is
+///   sqrt(spread^2 + sigma_ba0^2) / g,  floored at init_sigma_gravity_min,
+/// with `spread` the RMS deviation of the window's accelerometer samples from their mean (it captures motion during
+/// the window; a bias of sigma_ba0 tilts the estimate by sigma_ba0 / g). Velocity and biases from the configured
+/// initial sigmas. Tags seen in the same frame are initialised right after. Before start-up, IMU samples are buffered
+/// (a window of 2 gravity_window_s).
+///
+/// OUTPUTS: the mean is propagated at every IMU sample, so state() is the low-latency IMU-rate estimate;
+/// stateAtLastFrame() is the estimate right after the last frame's updates. The stream must be time-ordered.
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "tagvio/filter_config.hpp"
+#include "tagvio/sensor.hpp"
+#include "tagvio/tag_map.hpp"
+
+namespace tagvio {
+
+/// Estimate at one time.
+struct FilterState {
+  int64_t t_ns = 0;       ///< IMU clock [ns]
+  Pose T_ref_imu;         ///< IMU pose in ref [m]
+  Vec3 v_ref = Vec3::Zero();      ///< IMU velocity in ref [m/s]
+  Vec3 body_rate = Vec3::Zero();  ///< gyro - b_g, in imu [rad/s]
+  Vec3 accel_bias = Vec3::Zero(); ///< [m/s^2]
+  Vec3 gyro_bias = Vec3::Zero();  ///< [rad/s]
+  Vec3 g_ref = Vec3::Zero();      ///< gravity in ref [m/s^2]
+  Pose T_imu_cam;                 ///< camera in imu (estimated or calibrated) [m]
+};
+
+/// One tag update attempt.
+struct UpdateRecord {
+  int64_t t_ns = 0;
+  int tag_id = -1;
+  double nis = 0.0;       ///< r^T S^-1 r [-]
+  bool accepted = false;  ///< passed the chi-square gate
+  bool reinitialised = false;  ///< this detection re-initialised the tag
+  Eigen::Matrix<double, 8, 1> innovation = Eigen::Matrix<double, 8, 1>::Zero();  ///< measured - predicted [px]
+};
+
+struct FilterCounters {
+  long imu_samples = 0;
+  long frames = 0;
+  long frames_with_detections = 0;
+  long detections = 0;          ///< tag detections received
+  long updates_accepted = 0;
+  long outliers_gated = 0;
+  long reinitialisations = 0;
+  long tags_initialised = 0;    ///< new tags added (re-inits not counted)
+  long frames_skipped = 0;      ///< frames before start-up or out of time order
+};
+
+/// Free functions of the filter maths, exposed for tests.
+namespace ekf {
+
+constexpr int kImuDim = 17;
+using Mat17 = Eigen::Matrix<double, kImuDim, kImuDim>;
+using Vec8 = Eigen::Matrix<double, 8, 1>;
+using Mat8x6 = Eigen::Matrix<double, 8, 6>;
+
+/// IMU part of the mean.
+struct ImuNominal {
+  Pose T_ref_imu;
+  Vec3 v = Vec3::Zero();
+  Vec3 ba = Vec3::Zero();
+  Vec3 bg = Vec3::Zero();
+  Quat R_g = Quat::Identity();
+};
+
+/// Gamma1(phi) = Jl(phi), Gamma2(phi) = sum phi^n/(n+2)! (see file doc).
+Mat3 gamma1(const Vec3& phi);
+Mat3 gamma2(const Vec3& phi);
+/// g_ref = R_g (0, 0, -g) and its 3x2 Jacobian w.r.t. dg.
+Vec3 gravityRef(const Quat& R_g, double g);
+Eigen::Matrix<double, 3, 2> gravityJacobian(const Quat& R_g, double g);
+/// Apply a 17-dim error state to an ImuNominal.
+ImuNominal boxplus(const ImuNominal& x, const Eigen::Matrix<double, kImuDim, 1>& d);
+/// x2 [-] x1 (17-dim).
+Eigen::Matrix<double, kImuDim, 1> boxminus(const ImuNominal& x2, const ImuNominal& x1);
+
+/// Closed-form mean propagation over dt [s] with measured gyro [rad/s] and accel [m/s^2] (biases not yet removed).
+ImuNominal propagateMean(const ImuNominal& x, const Vec3& gyro, const Vec3& accel, double dt, double g);
+/// Error-state transition Phi (17x17) of that step, and the discrete noise Qd (may be null).
+Mat17 propagationJacobian(const ImuNominal& x, const Vec3& gyro, const Vec3& accel, double dt, double g,
+                          const ImuNoise& noise, Mat17* Qd = nullptr);
+
+/// Predicted corners (u0 v0 u1 v1 ...) [px] and Jacobians w.r.t. the IMU pose, tag pose and extrinsics (tangent
+/// [dp; dth] each). Returns false if a corner is not in front of the camera (z < 1 cm).
+bool predictCorners(const CameraModel& cam, const Pose& T_ref_imu, const Pose& T_imu_cam, const Pose& T_ref_tag,
+                    double size, Vec8* z, Mat8x6* H_imu = nullptr, Mat8x6* H_tag = nullptr,
+                    Mat8x6* H_extr = nullptr);
+
+/// C = A * B and d C / d A, d C / d B (6x6, Pose tangents).
+Pose compose(const Pose& A, const Pose& B, Mat6* JA = nullptr, Mat6* JB = nullptr);
+
+struct KalmanResult {
+  double nis = 0.0;
+  bool accepted = false;
+  Eigen::VectorXd dx;  ///< correction (empty if rejected)
+};
+/// Gated Kalman update of P (n x n) with H (m x n), innovation r (m), noise Rm (m x m). If NIS > gate, P is not
+/// touched and accepted = false. Else P <- (I - KH) P (I - KH)^T + K Rm K^T (Joseph), symmetrised, and dx = K r.
+/// Throws RuntimeFailure if S is not positive definite.
+KalmanResult kalmanUpdate(Eigen::MatrixXd& P, const Eigen::MatrixXd& H, const Eigen::VectorXd& r,
+                          const Eigen::MatrixXd& Rm, double gate);
+
+}  // namespace ekf
+
+class TagEkf {
+ public:
+  /// Throws ConfigError if the config is invalid.
+  TagEkf(const Calibration& calib, const FilterConfig& config);
+
+  /// Use a known map (before the first frame; throws ConfigError otherwise). Its frame becomes ref.
+  void loadMap(const TagMap& map, MapPriorMode mode);
+  /// Put a tag into the state with a given pose and covariance, no cross-correlation (replaces an existing one).
+  /// Requires an initialised filter, throws ConfigError otherwise. Used for priors and tests.
+  void setTagPrior(int id, const Pose& T_ref_tag, const Mat6& covariance);
+  /// Remove a tag from the state (marginalise its slot). Returns false if it is not in the state.
+  bool removeTag(int id);
+
+  /// Feed one IMU sample (non-decreasing time).
+  void addImu(const ImuSample& s);
+  /// Feed the detections of one frame at IMU-clock time t_imu_ns (raw distorted pixels).
+  /// Throws RuntimeFailure if the covariance stops being positive definite.
+  void addFrame(int64_t t_imu_ns, const std::vector<TagDetection>& dets);
+
+  bool initialised() const { return initialised_; }
+  /// Newest estimate (IMU rate, low latency).
+  FilterState state() const;
+  /// Estimate right after the last frame's updates.
+  const FilterState& stateAtLastFrame() const { return last_frame_state_; }
+
+  /// 6x6 covariance of T_ref_imu [dp; dth], at the newest IMU sample.
+  Mat6 poseCovariance() const;
+  /// 3x3 velocity covariance, at the newest IMU sample.
+  Mat3 velocityCovariance() const;
+  /// 17x17 IMU block at the newest IMU sample.
+  ekf::Mat17 imuCovariance() const;
+  /// Covariance of a tag in the state, std::nullopt if it is not estimated.
+  std::optional<Mat6> tagCovariance(int id) const;
+  /// Pose of a tag (estimated, fixed map or the reference tag).
+  std::optional<Pose> tagPose(int id) const;
+  /// Ids of the estimated tags, in slot order.
+  const std::vector<int>& tagIds() const { return slots_; }
+  /// Full covariance at the last frame (IMU block not yet propagated to the newest sample).
+  const Eigen::MatrixXd& covarianceAtLastFrame() const { return P_; }
+  int stateDim() const { return static_cast<int>(P_.rows()); }
+
+  /// Reference tag id (-1 before it is chosen or with a map that has none).
+  int referenceTagId() const { return ref_id_; }
+  const std::vector<UpdateRecord>& lastUpdates() const { return last_updates_; }
+  const FilterCounters& counters() const { return counters_; }
+  const FilterConfig& config() const { return cfg_; }
+
+  /// The map: reference tag (identity, zero covariance), fixed tags and estimated tags with covariances.
+  TagMap map() const;
+
+ private:
+  struct TagInfo {
+    int consecutive_rejections = 0;
+    int times_seen = 0;
+  };
+
+  void propagateTo(int64_t t_ns, const Vec3& gyro, const Vec3& accel);
+  void flushCovariance();
+  bool startUp(int64_t t_ns, const std::vector<TagDetection>& dets);
+  bool initTag(const TagDetection& det, bool count_new);
+  bool pnpPose(const TagDetection& det, Pose* T_cam_tag, Mat6* cov) const;
+  void relocalise(const TagDetection& det);
+  double sizeOf(int id) const;
+  bool cornersUsable(const TagDetection& det) const;
+  void updateTag(const TagDetection& det);
+  int tagOffset(int id) const;
+  int extrOffset() const { return ekf::kImuDim + 6 * static_cast<int>(slots_.size()); }
+  void applyCorrection(const Eigen::VectorXd& dx);
+  void insertTagBlock(int id, const Pose& T, const Eigen::MatrixXd& P_row_prefix, const Mat6& P_tt);
+  FilterState makeState() const;
+  ImuSample lerp(const ImuSample& a, const ImuSample& b, int64_t t) const;
+
+  Calibration calib_;
+  FilterConfig cfg_;
+  ImuNoise noise_;
+
+  bool initialised_ = false;
+  int ref_id_ = -1;
+  bool have_map_ = false;
+  std::map<int, Pose> fixed_tags_;  // fixed-map tags (not in the state), ref tag included as identity
+  std::map<int, double> fixed_sizes_;
+  std::vector<TagMapEntry> pending_priors_;  // map tags with covariance, inserted at start-up
+
+  int64_t t_ns_ = 0;  // time of the mean
+  ekf::ImuNominal x_;
+  Pose T_imu_cam_;
+  std::map<int, Pose> tags_;   // estimated tags
+  std::vector<int> slots_;     // slot order of tags_
+  std::map<int, TagInfo> info_;
+  Eigen::MatrixXd P_;          // full covariance at the last flush
+  ekf::Mat17 Phi_acc_ = ekf::Mat17::Identity();  // accumulated since the last flush
+  ekf::Mat17 Q_acc_ = ekf::Mat17::Zero();
+
+  std::vector<ImuSample> imu_buffer_;  // before start-up
+  std::optional<ImuSample> last_imu_;
+  Vec3 last_rate_ = Vec3::Zero();
+
+  FilterState last_frame_state_;
+  std::vector<UpdateRecord> last_updates_;
+  FilterCounters counters_;
+};
+
+}  // namespace tagvio

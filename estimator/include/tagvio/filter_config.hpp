@@ -1,0 +1,73 @@
+#pragma once
+/// @file filter_config.hpp
+/// Parameters of the tag EKF (filter.hpp), read from the `filter:` section of a YAML file such as
+/// config/vi_sensor.yaml. Every field carries its unit; the YAML keys are the field names.
+#include <map>
+#include <string>
+
+namespace tagvio {
+
+struct FilterConfig {
+  // --- tags ---
+  /// Id of the tag that defines the workspace frame "ref"; -1 = the first tag seen.
+  int reference_tag_id = -1;
+  /// Default tag size: outer edge of the black border [m].
+  double default_tag_size = 0.088;
+  /// Per-id tag sizes [m], overriding default_tag_size.
+  std::map<int, double> tag_sizes;
+
+  // --- measurement ---
+  /// Standard deviation of one corner coordinate in the raw image [px].
+  double sigma_px = 1.0;
+  /// Chi-square gate on the NIS of one 8-row tag update (chi2_8(0.999) = 26.12).
+  double chi2_threshold = 26.12;
+  /// Consecutive gated updates of one tag after which it is re-initialised from PnP.
+  int max_consecutive_rejections = 3;
+  /// IPPE ambiguity: if the two solutions' reprojection RMS differ by less than this [px], the one whose face
+  /// normal points more towards the camera is taken instead of the lower-error one.
+  double pnp_ambiguity_px = 0.3;
+  /// Corners must lie at least this far inside the image to be used [px].
+  double image_margin_px = 2.0;
+
+  // --- IMU ---
+  /// Multiplies the Kalibr noise densities of the calibration (1 = as calibrated) [-].
+  double imu_noise_scale = 1.0;
+  /// Window of accelerometer samples averaged for the initial gravity direction [s].
+  double gravity_window_s = 0.2;
+
+  // --- initial uncertainty ---
+  /// Initial velocity standard deviation per axis [m/s].
+  double init_sigma_velocity = 1.0;
+  /// Initial accelerometer bias standard deviation per axis [m/s^2].
+  double init_sigma_accel_bias = 0.1;
+  /// Initial gyroscope bias standard deviation per axis [rad/s].
+  double init_sigma_gyro_bias = 0.01;
+  /// Lower bound of the initial gravity-direction standard deviation per tilt axis [rad].
+  double init_sigma_gravity_min = 0.005;
+
+  // --- camera-IMU extrinsics ---
+  /// Estimate T_imu_cam online (adds 6 error-state dimensions).
+  bool estimate_extrinsics = false;
+  /// Initial extrinsic translation standard deviation per axis [m].
+  double init_sigma_extrinsic_pos = 0.005;
+  /// Initial extrinsic rotation standard deviation per axis [rad].
+  double init_sigma_extrinsic_rot = 0.005;
+
+  /// Tag size of `id` [m].
+  double tagSize(int id) const {
+    auto it = tag_sizes.find(id);
+    return it == tag_sizes.end() ? default_tag_size : it->second;
+  }
+  /// Throws ConfigError if a value is out of range.
+  void validate() const;
+};
+
+/// Parse a FilterConfig from YAML text. If the document has a top-level `filter:` map it is read from there
+/// (other top-level keys belong to other components and are ignored), else the whole document is the filter map.
+/// Missing keys keep their defaults. Throws InputError naming `source_name` (and the line) for malformed YAML,
+/// an unknown key or a value of the wrong type; ConfigError for out-of-range values.
+FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& source_name = "<string>");
+/// Read and parse a file (see parseFilterConfig). Throws InputError if it cannot be read.
+FilterConfig loadFilterConfig(const std::string& path);
+
+}  // namespace tagvio

@@ -1,0 +1,518 @@
+// TagEkf: state bookkeeping, start-up, propagation, tag initialisation and updates. Maths in filter_math.cpp.
+#include "tagvio/filter.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <set>
+
+#include <Eigen/Cholesky>
+
+#include "tagvio/errors.hpp"
+#include "tagvio/pnp.hpp"
+
+namespace tagvio {
+
+using ekf::kImuDim;
+
+namespace {
+
+// remove rows and columns [o, o + k) of a square matrix
+Eigen::MatrixXd removeBlock(const Eigen::MatrixXd& P, int o, int k) {
+  const int n = static_cast<int>(P.rows());
+  const int e = n - o - k;
+  Eigen::MatrixXd Q(n - k, n - k);
+  Q.topLeftCorner(o, o) = P.topLeftCorner(o, o);
+  Q.topRightCorner(o, e) = P.topRightCorner(o, e);
+  Q.bottomLeftCorner(e, o) = P.bottomLeftCorner(e, o);
+  Q.bottomRightCorner(e, e) = P.bottomRightCorner(e, e);
+  return Q;
+}
+
+}  // namespace
+
+TagEkf::TagEkf(const Calibration& calib, const FilterConfig& config) : calib_(calib), cfg_(config) {
+  cfg_.validate();
+  noise_ = calib.imu;
+  noise_.gyro_noise *= cfg_.imu_noise_scale;
+  noise_.gyro_walk *= cfg_.imu_noise_scale;
+  noise_.accel_noise *= cfg_.imu_noise_scale;
+  noise_.accel_walk *= cfg_.imu_noise_scale;
+  T_imu_cam_ = calib.T_imu_cam;
+  if (cfg_.reference_tag_id >= 0) ref_id_ = cfg_.reference_tag_id;
+}
+
+void TagEkf::loadMap(const TagMap& map, MapPriorMode mode) {
+  if (initialised_) throw ConfigError("TagEkf::loadMap must be called before the first frame");
+  have_map_ = true;
+  ref_id_ = map.reference_tag;
+  for (const auto& t : map.tags) {
+    fixed_sizes_[t.id] = t.size;
+    if (mode == MapPriorMode::Fixed || t.id == map.reference_tag) {
+      fixed_tags_[t.id] = t.T_ref_tag;
+    } else {
+      pending_priors_.push_back(t);
+    }
+  }
+}
+
+double TagEkf::sizeOf(int id) const {
+  auto it = fixed_sizes_.find(id);
+  return it != fixed_sizes_.end() ? it->second : cfg_.tagSize(id);
+}
+
+bool TagEkf::cornersUsable(const TagDetection& det) const {
+  for (const auto& c : det.corners_px) {
+    if (!std::isfinite(c.x()) || !std::isfinite(c.y()) || !calib_.camera.inImage(c, cfg_.image_margin_px)) return false;
+  }
+  return true;
+}
+
+int TagEkf::tagOffset(int id) const {
+  auto it = std::find(slots_.begin(), slots_.end(), id);
+  return it == slots_.end() ? -1 : kImuDim + 6 * static_cast<int>(it - slots_.begin());
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// propagation
+
+ImuSample TagEkf::lerp(const ImuSample& a, const ImuSample& b, int64_t t) const {
+  ImuSample s;
+  s.t_ns = t;
+  const double span = static_cast<double>(b.t_ns - a.t_ns);
+  const double f = span > 0 ? static_cast<double>(t - a.t_ns) / span : 1.0;
+  s.gyro = a.gyro + f * (b.gyro - a.gyro);
+  s.accel = a.accel + f * (b.accel - a.accel);
+  return s;
+}
+
+void TagEkf::propagateTo(int64_t t_end, const Vec3& gyro, const Vec3& accel) {
+  // constant rate and specific force over [t_ns_, t_end], in steps of at most one nominal IMU period
+  const double max_dt = 1.0 / std::max(noise_.rate_hz, 1.0);
+  double total = static_cast<double>(t_end - t_ns_) * 1e-9;
+  if (!(total > 0.0)) return;
+  const int steps = std::max(1, static_cast<int>(std::ceil(total / max_dt - 1e-9)));
+  const double dt = total / steps;
+  for (int k = 0; k < steps; ++k) {
+    ekf::Mat17 Qd;
+    const ekf::Mat17 Phi = ekf::propagationJacobian(x_, gyro, accel, dt, calib_.gravity, noise_, &Qd);
+    x_ = ekf::propagateMean(x_, gyro, accel, dt, calib_.gravity);
+    Phi_acc_ = Phi * Phi_acc_;
+    Q_acc_ = Phi * Q_acc_ * Phi.transpose() + Qd;
+  }
+  t_ns_ = t_end;
+}
+
+void TagEkf::flushCovariance() {
+  if (P_.rows() == 0) return;
+  const int n = stateDim();
+  const int r = n - kImuDim;
+  P_.topLeftCorner<kImuDim, kImuDim>() = Phi_acc_ * P_.topLeftCorner<kImuDim, kImuDim>() * Phi_acc_.transpose() + Q_acc_;
+  if (r > 0) {
+    P_.topRightCorner(kImuDim, r) = Phi_acc_ * P_.topRightCorner(kImuDim, r);
+    P_.bottomLeftCorner(r, kImuDim) = P_.topRightCorner(kImuDim, r).transpose();
+  }
+  P_ = 0.5 * (P_ + P_.transpose()).eval();
+  Phi_acc_.setIdentity();
+  Q_acc_.setZero();
+}
+
+void TagEkf::addImu(const ImuSample& s) {
+  ++counters_.imu_samples;
+  if (!initialised_) {
+    // short window for the start-up gravity estimate
+    imu_buffer_.push_back(s);
+    const int64_t keep = static_cast<int64_t>(2.0 * cfg_.gravity_window_s * 1e9);
+    auto first = std::find_if(imu_buffer_.begin(), imu_buffer_.end(),
+                              [&](const ImuSample& b) { return b.t_ns >= s.t_ns - keep; });
+    imu_buffer_.erase(imu_buffer_.begin(), first);
+    last_imu_ = s;
+    return;
+  }
+  if (last_imu_ && s.t_ns > t_ns_) {
+    // midpoint of the part of [last, s] after the mean's time
+    const int64_t t0 = std::max(t_ns_, last_imu_->t_ns);
+    const ImuSample mid = lerp(*last_imu_, s, t0 + (s.t_ns - t0) / 2);
+    propagateTo(s.t_ns, mid.gyro, mid.accel);
+  }
+  last_imu_ = s;
+  last_rate_ = s.gyro - x_.bg;
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// covariance outputs
+
+ekf::Mat17 TagEkf::imuCovariance() const {
+  if (P_.rows() == 0) return ekf::Mat17::Zero();
+  return Phi_acc_ * P_.topLeftCorner<kImuDim, kImuDim>() * Phi_acc_.transpose() + Q_acc_;
+}
+Mat6 TagEkf::poseCovariance() const { return imuCovariance().topLeftCorner<6, 6>(); }
+Mat3 TagEkf::velocityCovariance() const { return imuCovariance().block<3, 3>(6, 6); }
+
+std::optional<Mat6> TagEkf::tagCovariance(int id) const {
+  const int o = tagOffset(id);
+  if (o < 0) return std::nullopt;
+  return Mat6(P_.block<6, 6>(o, o));
+}
+
+std::optional<Pose> TagEkf::tagPose(int id) const {
+  if (auto it = tags_.find(id); it != tags_.end()) return it->second;
+  if (auto it = fixed_tags_.find(id); it != fixed_tags_.end()) return it->second;
+  return std::nullopt;
+}
+
+FilterState TagEkf::makeState() const {
+  FilterState s;
+  s.t_ns = t_ns_;
+  s.T_ref_imu = x_.T_ref_imu;
+  s.v_ref = x_.v;
+  s.body_rate = last_rate_;
+  s.accel_bias = x_.ba;
+  s.gyro_bias = x_.bg;
+  s.g_ref = ekf::gravityRef(x_.R_g, calib_.gravity);
+  s.T_imu_cam = T_imu_cam_;
+  return s;
+}
+FilterState TagEkf::state() const { return makeState(); }
+
+TagMap TagEkf::map() const {
+  TagMap m;
+  m.reference_tag = ref_id_;
+  for (const auto& [id, T] : fixed_tags_) {
+    TagMapEntry e;
+    e.id = id;
+    e.size = sizeOf(id);
+    e.T_ref_tag = T;
+    if (auto it = info_.find(id); it != info_.end()) e.times_seen = it->second.times_seen;
+    m.tags.push_back(e);
+  }
+  for (int id : slots_) {
+    TagMapEntry e;
+    e.id = id;
+    e.size = sizeOf(id);
+    e.T_ref_tag = tags_.at(id);
+    e.covariance = *tagCovariance(id);
+    e.times_seen = info_.count(id) ? info_.at(id).times_seen : 0;
+    m.tags.push_back(e);
+  }
+  std::sort(m.tags.begin(), m.tags.end(), [](const TagMapEntry& a, const TagMapEntry& b) { return a.id < b.id; });
+  return m;
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// state slots
+
+void TagEkf::insertTagBlock(int id, const Pose& T, const Eigen::MatrixXd& C, const Mat6& P_tt) {
+  // C: 6 x n cross-covariance of the new tag with the current state; the slot goes before the extrinsics
+  const int n = stateDim();
+  const int o = extrOffset();
+  const int e = n - o;
+  Eigen::MatrixXd Q = Eigen::MatrixXd::Zero(n + 6, n + 6);
+  Q.topLeftCorner(o, o) = P_.topLeftCorner(o, o);
+  Q.topRightCorner(o, e) = P_.topRightCorner(o, e);
+  Q.bottomLeftCorner(e, o) = P_.bottomLeftCorner(e, o);
+  Q.bottomRightCorner(e, e) = P_.bottomRightCorner(e, e);
+  Q.block(o, 0, 6, o) = C.leftCols(o);
+  Q.block(0, o, o, 6) = C.leftCols(o).transpose();
+  Q.block(o, o + 6, 6, e) = C.rightCols(e);
+  Q.block(o + 6, o, e, 6) = C.rightCols(e).transpose();
+  Q.block<6, 6>(o, o) = 0.5 * (P_tt + P_tt.transpose());
+  P_ = std::move(Q);
+  slots_.push_back(id);
+  tags_[id] = T;
+  info_[id].consecutive_rejections = 0;
+}
+
+bool TagEkf::removeTag(int id) {
+  const int o = tagOffset(id);
+  if (o < 0) return false;
+  P_ = removeBlock(P_, o, 6);
+  slots_.erase(std::find(slots_.begin(), slots_.end(), id));
+  tags_.erase(id);
+  return true;
+}
+
+void TagEkf::setTagPrior(int id, const Pose& T_ref_tag, const Mat6& covariance) {
+  if (!initialised_) throw ConfigError("TagEkf::setTagPrior needs an initialised filter");
+  if (fixed_tags_.count(id)) throw ConfigError("TagEkf::setTagPrior: tag " + std::to_string(id) + " is fixed");
+  flushCovariance();
+  removeTag(id);
+  insertTagBlock(id, T_ref_tag, Eigen::MatrixXd::Zero(6, stateDim()), covariance);
+}
+
+void TagEkf::applyCorrection(const Eigen::VectorXd& dx) {
+  x_ = ekf::boxplus(x_, dx.head<kImuDim>());
+  for (size_t k = 0; k < slots_.size(); ++k) {
+    Pose& T = tags_[slots_[k]];
+    T = boxplus(T, Vec6(dx.segment<6>(kImuDim + 6 * static_cast<int>(k))));
+  }
+  if (cfg_.estimate_extrinsics) T_imu_cam_ = boxplus(T_imu_cam_, Vec6(dx.segment<6>(extrOffset())));
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// tags from PnP
+
+bool TagEkf::pnpPose(const TagDetection& det, Pose* T_cam_tag, Mat6* cov) const {
+  if (!cornersUsable(det)) return false;
+  const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, cfg_.sigma_px);
+  if (sols.empty()) return false;
+  size_t best = 0;
+  if (sols.size() > 1 && std::abs(sols[1].reprojection_rms_px - sols[0].reprojection_rms_px) < cfg_.pnp_ambiguity_px) {
+    // ambiguous: take the solution whose face normal points more towards the camera
+    auto facing = [](const PnpSolution& s) {
+      return -s.T_cam_tag.R().col(2).dot(s.T_cam_tag.p.normalized());
+    };
+    if (facing(sols[1]) > facing(sols[0])) best = 1;
+  }
+  *T_cam_tag = sols[best].T_cam_tag;
+  *cov = sols[best].covariance;
+  return true;
+}
+
+bool TagEkf::initTag(const TagDetection& det, bool count_new) {
+  Pose C;
+  Mat6 Sigma;
+  if (!pnpPose(det, &C, &Sigma)) return false;
+  // T_ref_tag = (T_ref_imu * T_imu_cam) * T_cam_tag and its Jacobians
+  Mat6 J_X1, J_E1, J_XE, J_C;
+  const Pose XE = ekf::compose(x_.T_ref_imu, T_imu_cam_, &J_X1, &J_E1);
+  const Pose T = ekf::compose(XE, C, &J_XE, &J_C);
+  const Mat6 J_X = J_XE * J_X1;
+  const Mat6 J_E = J_XE * J_E1;
+  // augmentation: P_tx = Jx P, P_tt = Jx P Jx^T + J_C Sigma J_C^T
+  Eigen::MatrixXd Cx = J_X * P_.topRows<6>();
+  if (cfg_.estimate_extrinsics) Cx += J_E * P_.middleRows(extrOffset(), 6);
+  Mat6 P_tt = J_C * Sigma * J_C.transpose();
+  P_tt += Cx.leftCols<6>() * J_X.transpose();
+  if (cfg_.estimate_extrinsics) P_tt += Cx.middleCols(extrOffset(), 6) * J_E.transpose();
+  insertTagBlock(det.id, T, Cx, P_tt);
+  if (count_new) ++counters_.tags_initialised;
+  return true;
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// start-up
+
+bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets) {
+  // the anchor: a tag of the loaded map, else the configured reference tag, else the first tag seen
+  const TagDetection* anchor = nullptr;
+  Pose C;
+  Mat6 Sigma;
+  for (const auto& d : dets) {
+    bool eligible;
+    if (have_map_) {
+      eligible = fixed_tags_.count(d.id) ||
+                 std::any_of(pending_priors_.begin(), pending_priors_.end(), [&](const TagMapEntry& e) { return e.id == d.id; });
+    } else {
+      eligible = ref_id_ < 0 || d.id == ref_id_;
+    }
+    if (eligible && pnpPose(d, &C, &Sigma)) {
+      anchor = &d;
+      break;
+    }
+  }
+  if (!anchor) return false;
+
+  // gravity from the accelerometer window
+  std::vector<Vec3> acc;
+  for (const auto& s : imu_buffer_)
+    if (s.t_ns >= t_ns - static_cast<int64_t>(cfg_.gravity_window_s * 1e9) && s.t_ns <= t_ns) acc.push_back(s.accel);
+  if (acc.size() < 3) return false;
+  Vec3 a_mean = Vec3::Zero();
+  for (const auto& a : acc) a_mean += a;
+  a_mean /= static_cast<double>(acc.size());
+  double spread2 = 0.0;
+  for (const auto& a : acc) spread2 += (a - a_mean).squaredNorm();
+  spread2 /= static_cast<double>(acc.size());
+  if (!(a_mean.norm() > 1e-3)) return false;
+
+  if (!have_map_ && ref_id_ < 0) ref_id_ = anchor->id;
+  if (!have_map_) {
+    fixed_tags_[ref_id_] = Pose::Identity();
+  }
+
+  // state layout: IMU | priors | extrinsics; IMU pose rows filled by augmentation below
+  int n = kImuDim;
+  P_ = Eigen::MatrixXd::Zero(n, n);
+  for (const auto& e : pending_priors_) insertTagBlock(e.id, e.T_ref_tag, Eigen::MatrixXd::Zero(6, stateDim()), e.covariance);
+  pending_priors_.clear();
+  if (cfg_.estimate_extrinsics) {
+    n = stateDim();
+    Eigen::MatrixXd Q = Eigen::MatrixXd::Zero(n + 6, n + 6);
+    Q.topLeftCorner(n, n) = P_;
+    Q.block<3, 3>(n, n).diagonal().setConstant(cfg_.init_sigma_extrinsic_pos * cfg_.init_sigma_extrinsic_pos);
+    Q.block<3, 3>(n + 3, n + 3).diagonal().setConstant(cfg_.init_sigma_extrinsic_rot * cfg_.init_sigma_extrinsic_rot);
+    P_ = Q;
+  }
+  n = stateDim();
+
+  // T_ref_imu = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1
+  const Pose A = tagPose(anchor->id).value();
+  Mat6 J_A, J_Ci, J_AC, J_Ei;
+  const Pose Ci = C.inverse();
+  const Pose ACi = ekf::compose(A, Ci, &J_A, &J_Ci);
+  const Pose X = ekf::compose(ACi, T_imu_cam_.inverse(), &J_AC, &J_Ei);
+  const Mat6 J_C = J_AC * J_Ci * jacobianInverse(C);
+  const Mat6 J_tag = J_AC * J_A;
+  const Mat6 J_E = J_Ei * jacobianInverse(T_imu_cam_);
+  Eigen::MatrixXd Jx = Eigen::MatrixXd::Zero(6, n);
+  if (const int o = tagOffset(anchor->id); o >= 0) Jx.middleCols<6>(o) = J_tag;
+  if (cfg_.estimate_extrinsics) Jx.middleCols<6>(extrOffset()) = J_E;
+  const Eigen::MatrixXd Cx = Jx * P_;
+  P_.topRows<6>() = Cx;
+  P_.leftCols<6>() = Cx.transpose();
+  P_.topLeftCorner<6, 6>() = Cx * Jx.transpose() + J_C * Sigma * J_C.transpose();
+
+  // velocity and biases
+  const double sv = cfg_.init_sigma_velocity, sa = cfg_.init_sigma_accel_bias, sg = cfg_.init_sigma_gyro_bias;
+  P_.block<3, 3>(6, 6).diagonal().setConstant(sv * sv);
+  P_.block<3, 3>(9, 9).diagonal().setConstant(sa * sa);
+  P_.block<3, 3>(12, 12).diagonal().setConstant(sg * sg);
+
+  // gravity direction: g_ref = R_ref_imu g_imu, g_imu = -a_mean |g|/|a_mean|
+  x_ = ekf::ImuNominal();
+  x_.T_ref_imu = X;
+  const Vec3 g_imu_dir = -a_mean.normalized();
+  x_.R_g = rotationBetween(Vec3(0, 0, -1), X.q * g_imu_dir);
+  const double g = calib_.gravity;
+  const Eigen::Matrix<double, 3, 2> Jg = ekf::gravityJacobian(x_.R_g, g);
+  // dg = Jg^+ d(g_ref), d(g_ref)/d(dth) = -R hat(g_imu); Jg has orthogonal columns of norm g: Jg^+ = Jg^T / g^2
+  const Eigen::Matrix<double, 2, 3> J_gth = -(Jg.transpose() * X.R() * hat(g_imu_dir * g)) / (g * g);
+  const Eigen::MatrixXd Cg = J_gth * P_.middleRows<3>(3);
+  P_.middleRows<2>(15) = Cg;
+  P_.middleCols<2>(15) = Cg.transpose();
+  const double s_dir = std::max(std::sqrt(spread2 + sa * sa) / g, cfg_.init_sigma_gravity_min);
+  P_.block<2, 2>(15, 15) = Cg.middleCols<3>(3) * J_gth.transpose() + s_dir * s_dir * Eigen::Matrix2d::Identity();
+  P_ = 0.5 * (P_ + P_.transpose()).eval();
+
+  t_ns_ = t_ns;
+  initialised_ = true;
+  Phi_acc_.setIdentity();
+  Q_acc_.setZero();
+  if (!imu_buffer_.empty()) last_rate_ = imu_buffer_.back().gyro;
+  imu_buffer_.clear();
+
+  // the other tags of this frame
+  for (const auto& d : dets) {
+    if (&d == anchor) continue;
+    if (tags_.count(d.id) || fixed_tags_.count(d.id)) {
+      updateTag(d);
+    } else if (initTag(d, true)) {
+      info_[d.id].times_seen = 1;
+    }
+  }
+  return true;
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// updates
+
+void TagEkf::relocalise(const TagDetection& det) {
+  // a fixed tag keeps being gated: the IMU pose is lost; re-seed it (and velocity) from this tag's PnP
+  Pose C;
+  Mat6 Sigma;
+  if (!pnpPose(det, &C, &Sigma)) return;
+  const Pose A = fixed_tags_.at(det.id);
+  Mat6 J_A, J_Ci, J_AC, J_Ei;
+  const Pose ACi = ekf::compose(A, C.inverse(), &J_A, &J_Ci);
+  const Pose X = ekf::compose(ACi, T_imu_cam_.inverse(), &J_AC, &J_Ei);
+  const Mat6 J_C = J_AC * J_Ci * jacobianInverse(C);
+  x_.T_ref_imu = X;
+  x_.v.setZero();
+  // zeroing the rows of pose and velocity and setting their diagonal blocks keeps P positive definite
+  P_.topRows<9>().setZero();
+  P_.leftCols<9>().setZero();
+  P_.topLeftCorner<6, 6>() = J_C * Sigma * J_C.transpose();
+  P_.block<3, 3>(6, 6).diagonal().setConstant(cfg_.init_sigma_velocity * cfg_.init_sigma_velocity);
+  P_ = 0.5 * (P_ + P_.transpose()).eval();
+}
+
+void TagEkf::updateTag(const TagDetection& det) {
+  if (!cornersUsable(det)) return;
+  const bool estimated = tags_.count(det.id) > 0;
+  const Pose T_tag = estimated ? tags_.at(det.id) : fixed_tags_.at(det.id);
+  ekf::Vec8 z;
+  ekf::Mat8x6 H_imu, H_tag, H_extr;
+  if (!ekf::predictCorners(calib_.camera, x_.T_ref_imu, T_imu_cam_, T_tag, sizeOf(det.id), &z, &H_imu, &H_tag,
+                           &H_extr)) {
+    return;
+  }
+  const int n = stateDim();
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(8, n);
+  H.leftCols<6>() = H_imu;
+  if (estimated) H.middleCols<6>(tagOffset(det.id)) = H_tag;
+  if (cfg_.estimate_extrinsics) H.middleCols<6>(extrOffset()) = H_extr;
+  Eigen::VectorXd r(8);
+  for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = det.corners_px[i] - z.segment<2>(2 * i);
+  const Eigen::MatrixXd Rm = Eigen::MatrixXd::Identity(8, 8) * (cfg_.sigma_px * cfg_.sigma_px);
+
+  const ekf::KalmanResult res = ekf::kalmanUpdate(P_, H, r, Rm, cfg_.chi2_threshold);
+  UpdateRecord rec;
+  rec.t_ns = t_ns_;
+  rec.tag_id = det.id;
+  rec.nis = res.nis;
+  rec.accepted = res.accepted;
+  rec.innovation = r;
+  TagInfo& info = info_[det.id];
+  if (res.accepted) {
+    applyCorrection(res.dx);
+    info.consecutive_rejections = 0;
+    ++info.times_seen;
+    ++counters_.updates_accepted;
+  } else {
+    ++counters_.outliers_gated;
+    if (++info.consecutive_rejections >= cfg_.max_consecutive_rejections) {
+      // re-initialise: marginalise the tag and re-add it from this detection's PnP (or re-seed the pose)
+      if (estimated) {
+        removeTag(det.id);
+        initTag(det, false);
+      } else {
+        relocalise(det);
+      }
+      info_[det.id].consecutive_rejections = 0;
+      ++counters_.reinitialisations;
+      rec.reinitialised = true;
+    }
+  }
+  last_updates_.push_back(rec);
+}
+
+void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& dets) {
+  ++counters_.frames;
+  last_updates_.clear();
+  if (!dets.empty()) ++counters_.frames_with_detections;
+  counters_.detections += static_cast<long>(dets.size());
+  if (!initialised_) {
+    if (!startUp(t_ns, dets)) {
+      ++counters_.frames_skipped;
+      return;
+    }
+  } else {
+    if (t_ns < t_ns_) {
+      ++counters_.frames_skipped;
+      return;
+    }
+    // extrapolate from the newest sample to the frame time (zero when frames sit on IMU samples)
+    if (last_imu_ && t_ns > t_ns_) propagateTo(t_ns, last_imu_->gyro, last_imu_->accel);
+    flushCovariance();
+
+    // one detection per id: duplicates in one frame are ambiguous and dropped
+    std::map<int, int> count;
+    for (const auto& d : dets) ++count[d.id];
+    // updates of known tags first, then new tags from the updated pose
+    for (const auto& d : dets)
+      if (count[d.id] == 1 && (tags_.count(d.id) || fixed_tags_.count(d.id))) updateTag(d);
+    for (const auto& d : dets) {
+      if (count[d.id] == 1 && !tags_.count(d.id) && !fixed_tags_.count(d.id) && initTag(d, true)) {
+        info_[d.id].times_seen = 1;
+      }
+    }
+  }
+  // the covariance must stay positive definite: the caller decides what to do if not
+  const Eigen::LLT<Eigen::MatrixXd> llt(P_);
+  if (llt.info() != Eigen::Success || !P_.allFinite()) {
+    throw RuntimeFailure("TagEkf: covariance is no longer positive definite at t = " + std::to_string(t_ns) + " ns");
+  }
+  last_frame_state_ = makeState();
+}
+
+}  // namespace tagvio

@@ -1,0 +1,108 @@
+#include "tagvio/filter_config.hpp"
+
+#include <fstream>
+#include <functional>
+#include <sstream>
+
+#include <yaml-cpp/yaml.h>
+
+#include "tagvio/errors.hpp"
+
+namespace tagvio {
+namespace {
+
+long lineOf(const YAML::Node& n) { return n.Mark().line >= 0 ? n.Mark().line + 1 : 0; }
+
+template <typename T>
+T scalarAs(const YAML::Node& n, const std::string& src, const std::string& key) {
+  try {
+    return n.as<T>();
+  } catch (const YAML::Exception&) {
+    throw InputError(src, lineOf(n), "filter key '" + key + "' has a value of the wrong type");
+  }
+}
+
+}  // namespace
+
+void FilterConfig::validate() const {
+  auto require = [](bool ok, const std::string& what) {
+    if (!ok) throw ConfigError("filter config: " + what);
+  };
+  require(default_tag_size > 0.0, "default_tag_size must be > 0");
+  for (const auto& [id, s] : tag_sizes) require(s > 0.0, "tag_sizes[" + std::to_string(id) + "] must be > 0");
+  require(sigma_px > 0.0, "sigma_px must be > 0");
+  require(chi2_threshold > 0.0, "chi2_threshold must be > 0");
+  require(max_consecutive_rejections >= 1, "max_consecutive_rejections must be >= 1");
+  require(pnp_ambiguity_px >= 0.0, "pnp_ambiguity_px must be >= 0");
+  require(image_margin_px >= 0.0, "image_margin_px must be >= 0");
+  require(imu_noise_scale > 0.0, "imu_noise_scale must be > 0");
+  require(gravity_window_s > 0.0, "gravity_window_s must be > 0");
+  require(init_sigma_velocity > 0.0 && init_sigma_accel_bias > 0.0 && init_sigma_gyro_bias > 0.0 &&
+              init_sigma_gravity_min > 0.0 && init_sigma_extrinsic_pos > 0.0 && init_sigma_extrinsic_rot > 0.0,
+          "initial sigmas must be > 0");
+}
+
+FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& src) {
+  YAML::Node root;
+  try {
+    root = YAML::Load(yaml_text);
+  } catch (const YAML::ParserException& e) {
+    throw InputError(src, e.mark.line + 1, std::string("malformed YAML: ") + e.msg);
+  }
+  FilterConfig c;
+  if (!root || root.IsNull()) return c;
+  YAML::Node node = root;
+  if (root.IsMap() && root["filter"]) node = root["filter"];
+  if (node.IsNull()) return c;
+  if (!node.IsMap()) throw InputError(src, lineOf(node), "filter section must be a map");
+
+  // one setter per key; unknown keys are rejected
+  using Setter = std::function<void(const YAML::Node&, const std::string&)>;
+  auto dbl = [&](double* f) { return Setter([&src, f](const YAML::Node& n, const std::string& k) { *f = scalarAs<double>(n, src, k); }); };
+  auto integer = [&](int* f) { return Setter([&src, f](const YAML::Node& n, const std::string& k) { *f = scalarAs<int>(n, src, k); }); };
+  auto boolean = [&](bool* f) { return Setter([&src, f](const YAML::Node& n, const std::string& k) { *f = scalarAs<bool>(n, src, k); }); };
+  const std::map<std::string, Setter> setters = {
+      {"reference_tag_id", integer(&c.reference_tag_id)},
+      {"default_tag_size", dbl(&c.default_tag_size)},
+      {"tag_sizes",
+       [&src, &c](const YAML::Node& n, const std::string& k) {
+         if (n.IsNull()) return;
+         if (!n.IsMap()) throw InputError(src, lineOf(n), "filter key '" + k + "' must be a map id: size");
+         for (const auto& kv : n) {
+           c.tag_sizes[scalarAs<int>(kv.first, src, k)] = scalarAs<double>(kv.second, src, k);
+         }
+       }},
+      {"sigma_px", dbl(&c.sigma_px)},
+      {"chi2_threshold", dbl(&c.chi2_threshold)},
+      {"max_consecutive_rejections", integer(&c.max_consecutive_rejections)},
+      {"pnp_ambiguity_px", dbl(&c.pnp_ambiguity_px)},
+      {"image_margin_px", dbl(&c.image_margin_px)},
+      {"imu_noise_scale", dbl(&c.imu_noise_scale)},
+      {"gravity_window_s", dbl(&c.gravity_window_s)},
+      {"init_sigma_velocity", dbl(&c.init_sigma_velocity)},
+      {"init_sigma_accel_bias", dbl(&c.init_sigma_accel_bias)},
+      {"init_sigma_gyro_bias", dbl(&c.init_sigma_gyro_bias)},
+      {"init_sigma_gravity_min", dbl(&c.init_sigma_gravity_min)},
+      {"estimate_extrinsics", boolean(&c.estimate_extrinsics)},
+      {"init_sigma_extrinsic_pos", dbl(&c.init_sigma_extrinsic_pos)},
+      {"init_sigma_extrinsic_rot", dbl(&c.init_sigma_extrinsic_rot)},
+  };
+  for (const auto& kv : node) {
+    const std::string key = scalarAs<std::string>(kv.first, src, "<key>");
+    auto it = setters.find(key);
+    if (it == setters.end()) throw InputError(src, lineOf(kv.first), "unknown filter key '" + key + "'");
+    it->second(kv.second, key);
+  }
+  c.validate();
+  return c;
+}
+
+FilterConfig loadFilterConfig(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw InputError(path, 0, "cannot open filter config");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return parseFilterConfig(ss.str(), path);
+}
+
+}  // namespace tagvio
