@@ -152,7 +152,7 @@ std::vector<PnpSolution> solveTagPnp(const std::array<Vec2, 4>& corners_px, doub
   // refine each candidate on the distorted pixels, drop those behind the camera, merge duplicates
   std::vector<PnpSolution> out;
   for (size_t k = 0; k < rvecs.size(); ++k) {
-    PnpSolution s = refinePnp(poseFromCv(rvecs[k], tvecs[k]), X, u, cam, sigma_px, 10);
+    PnpSolution s = refinePnp(poseFromCv(rvecs[k], tvecs[k]), X, u, cam, sigma_px, 50);
     if (!std::isfinite(s.reprojection_rms_px)) continue;
     bool dup = false;
     for (auto& o : out) {
