@@ -27,6 +27,9 @@ struct MotionAnchor {
   double distance = 1.0;            ///< nominal camera-to-target distance [m]
   double spread = 0.3;              ///< half extent of the tag layout [m]
   Pose T_imu_cam;                   ///< camera in the IMU frame (so presets aim the camera, not the IMU)
+  /// Unit direction from the target towards the nominal camera position (the face normal of the tag layout),
+  /// world frame. Default +z: tags on a table, camera above. Need not be normalised; must be non-zero.
+  Vec3 normal = Vec3::UnitZ();
 };
 
 class Trajectory {
