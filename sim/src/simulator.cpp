@@ -3,12 +3,14 @@
 #include <cmath>
 #include <limits>
 #include <optional>
+#include <random>
 #include <sstream>
 #include <utility>
 
 #include <opencv2/imgproc.hpp>
 
 #include "tagvio/errors.hpp"
+#include "tagvio/sim/image_stress.hpp"
 #include "tagvio/sim/imu_model.hpp"
 
 namespace tagvio::sim {
@@ -50,23 +52,6 @@ class SplitMix {
   double spare_ = 0.0;
   bool has_spare_ = false;
 };
-// temporary photometric stress until image_stress.hpp lands (render's part)
-cv::Mat applyExposure(const cv::Mat& img, double scale) {
-  cv::Mat out;
-  img.convertTo(out, CV_8UC1, scale);
-  return out;
-}
-cv::Mat applyOccluder(const cv::Mat& img, uint64_t seed, const std::optional<std::array<Vec2, 4>>& target) {
-  SplitMix r(seed);
-  cv::Mat out = img.clone();
-  Vec2 c(r.uniform() * img.cols, r.uniform() * img.rows);
-  if (target) c = 0.25 * ((*target)[0] + (*target)[1] + (*target)[2] + (*target)[3]);
-  const double w = 40 + 80 * r.uniform(), h = 40 + 80 * r.uniform();
-  cv::rectangle(out, cv::Point(int(c.x() - w / 2), int(c.y() - h / 2)), cv::Point(int(c.x() + w / 2), int(c.y() + h / 2)),
-                cv::Scalar(double(r.next() % 256)), cv::FILLED);
-  return out;
-}
-cv::Mat applyPixelNoise(const cv::Mat& img, double read_dn, double shot_gain, uint64_t seed);
 }  // namespace
 
 uint64_t mix64(uint64_t z) {
@@ -82,20 +67,6 @@ uint64_t streamSeed(uint64_t master_seed, SeedStream stream) {
 uint64_t frameSeed(uint64_t stream_seed, int64_t frame_index) {
   return mix64(stream_seed + static_cast<uint64_t>(frame_index + 1) * kGolden);
 }
-
-namespace {
-cv::Mat applyPixelNoise(const cv::Mat& img, double read_dn, double shot_gain, uint64_t seed) {
-  SplitMix r(seed);
-  cv::Mat out(img.size(), CV_8UC1);
-  for (int y = 0; y < img.rows; ++y)
-    for (int x = 0; x < img.cols; ++x) {
-      const double v = img.at<uint8_t>(y, x);
-      const double sd = std::sqrt(read_dn * read_dn + shot_gain * v);
-      out.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(v + sd * r.normal());
-    }
-  return out;
-}
-}  // namespace
 
 // ---------------------------------------------------------------------------------------------------------------
 // config
@@ -228,18 +199,11 @@ SimImu Simulator::Impl::makeImu(int64_t k) {
 
 cv::Mat Simulator::Impl::renderExposure(double t_mid) {
   const StressConfig& s = cfg.stress;
-  const int n = s.exposure_s > 0.0 ? s.blur_subframes : 1;
-  if (n == 1) return renderer->render(traj->sample(std::min(std::max(t_mid, 0.0), duration)).T_world_imu);
-  // box-filter the motion over the exposure: n renders at the centres of n equal sub-intervals
-  cv::Mat acc(cfg.camera.height, cfg.camera.width, CV_32FC1, cv::Scalar(0));
-  for (int j = 0; j < n; ++j) {
-    const double t = t_mid + ((j + 0.5) / n - 0.5) * s.exposure_s;
-    const cv::Mat img = renderer->render(traj->sample(std::min(std::max(t, 0.0), duration)).T_world_imu);
-    cv::accumulate(img, acc);
-  }
-  cv::Mat out;
-  acc.convertTo(out, CV_8UC1, 1.0 / n);
-  return out;
+  // box-filter the motion over the exposure: renders at the centres of n equal sub-intervals (image_stress.hpp)
+  const auto render_at = [this](double t) {
+    return renderer->render(traj->sample(std::min(std::max(t, 0.0), duration)).T_world_imu);
+  };
+  return motionBlur(render_at, t_mid, s.exposure_s, s.exposure_s > 0.0 ? s.blur_subframes : 1);
 }
 
 std::vector<TagDetection> Simulator::Impl::project(const Pose& T_world_imu) const {
@@ -304,16 +268,24 @@ SimFrame Simulator::Impl::makeFrame(int64_t k) {
 
   // render (with blur), then photometric stress, occluder and pixel noise
   cv::Mat img = renderExposure(t_mid);
-  if (f.exposure_scale != 1.0) img = applyExposure(img, f.exposure_scale);
+  if (f.exposure_scale != 1.0) img = scaleExposure(img, f.exposure_scale);
   if (f.occluded) {
-    // aim the occluder at a tag in view when there is one
+    // cover one tag in view (chosen by the occluder stream) over 30..100 % of its extent
     std::vector<TagDetection> in_view = project(f.T_world_imu);
-    std::optional<std::array<Vec2, 4>> target;
-    if (!in_view.empty()) target = in_view[size_t(occ_rng.next() % in_view.size())].corners_px;
-    img = applyOccluder(img, occ_rng.next(), target);
+    f.occluded = !in_view.empty();
+    if (f.occluded) {
+      std::mt19937_64 rng(occ_rng.next());
+      const auto& corners = in_view[size_t(occ_rng.next() % in_view.size())].corners_px;
+      drawOccluder(img, makeTagOccluder(corners, 0.3 + 0.7 * occ_rng.uniform(), rng));
+    }
   }
-  if (s.read_noise_dn > 0.0 || s.shot_noise_gain > 0.0)
-    img = applyPixelNoise(img, s.read_noise_dn, s.shot_noise_gain, frameSeed(seed_pixel, k));
+  if (s.read_noise_dn > 0.0 || s.shot_noise_gain > 0.0) {
+    std::mt19937_64 rng(frameSeed(seed_pixel, k));
+    PixelNoise pn;
+    pn.gain_dn_per_e = s.shot_noise_gain;
+    pn.read_noise_dn = s.read_noise_dn;
+    img = addPixelNoise(img, pn, rng);
+  }
   f.image = img;
   return f;
 }
@@ -370,8 +342,8 @@ Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
   const uint64_t seed_drop = streamSeed(c.seed, SeedStream::Drop);
   m.dropped.assign(size_t(m.n_cam), 0);
   for (int64_t k = 0; k < m.n_cam; ++k) {
-    SplitMix r(frameSeed(seed_drop, k));
-    m.dropped[size_t(k)] = c.stress.dropped_fraction > 0.0 && r.uniform() < c.stress.dropped_fraction;
+    std::mt19937_64 r(frameSeed(seed_drop, k));
+    m.dropped[size_t(k)] = c.stress.dropped_fraction > 0.0 && dropFrame(c.stress.dropped_fraction, r);
     m.n_delivered += m.dropped[size_t(k)] ? 0 : 1;
   }
 

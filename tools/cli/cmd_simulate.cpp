@@ -1,9 +1,180 @@
-#include "commands.hpp"
-// placeholder until the simulator lands: the subcommand exists but refuses to run.
+// tagvio simulate: render a scene along a motion and write an EuRoC/ASL folder (see sim/euroc_writer.hpp).
 #include <iostream>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "commands.hpp"
+#include "tagvio/errors.hpp"
+#include "tagvio/progress.hpp"
+#include "tagvio/sim/euroc_writer.hpp"
+#include "tagvio/sim/simulator.hpp"
+
 namespace tagvio::cli {
-void addSimulateCommand(CLI::App& app, Action& action) {
-  auto* sub = app.add_subcommand("simulate", "Simulate a scene and write an EuRoC/ASL dataset (not yet implemented)");
-  sub->callback([&action] { action = [] { std::cerr << "tagvio simulate: not implemented yet\n"; return 3; }; });
+namespace {
+
+struct SimulateArgs {
+  sim::SimConfig cfg;
+  std::string out;
+  bool force = false;
+  bool quiet = false;
+  int png_compression = 3;
+  // camera overrides
+  double fovy_deg = 0;                // 0: keep EuRoC intrinsics
+  std::vector<double> intrinsics;     // fx fy cx cy
+  std::string distortion = "none";
+  std::vector<double> dist_coeffs;
+  int width = 752, height = 480;
+  std::vector<double> T_imu_cam;      // 16 values row-major
+  bool no_imu_noise = false;
+};
+
+int runSimulate(SimulateArgs& a) {
+  sim::SimConfig& c = a.cfg;
+  // camera: EuRoC cam0 by default; fovy or explicit intrinsics replace the pinhole numbers
+  const DistortionModel dm = parseDistortionModel(a.distortion);
+  if (a.fovy_deg > 0 && !a.intrinsics.empty()) throw ConfigError("--fovy and --intrinsics are exclusive");
+  if (a.fovy_deg > 0) {
+    c.camera = sim::SimConfig::pinholeFromFovy(a.width, a.height, a.fovy_deg);
+  } else {
+    c.camera = sim::SimConfig::eurocCam0Camera(false);
+    c.camera.width = a.width;
+    c.camera.height = a.height;
+    if (!a.intrinsics.empty()) {
+      if (a.intrinsics.size() != 4) throw ConfigError("--intrinsics needs 4 values: fx fy cx cy [px]");
+      c.camera.fx = a.intrinsics[0];
+      c.camera.fy = a.intrinsics[1];
+      c.camera.cx = a.intrinsics[2];
+      c.camera.cy = a.intrinsics[3];
+    }
+  }
+  c.camera.model = dm;
+  if (dm == DistortionModel::None) {
+    if (!a.dist_coeffs.empty()) throw ConfigError("--dist-coeffs given with --distortion none");
+    c.camera.coeffs.clear();
+  } else if (!a.dist_coeffs.empty()) {
+    if (a.dist_coeffs.size() != 4) throw ConfigError("--dist-coeffs needs 4 values");
+    c.camera.coeffs = a.dist_coeffs;
+  } else if (dm == DistortionModel::RadTan) {
+    c.camera.coeffs = sim::SimConfig::eurocCam0Camera(true).coeffs;
+  } else {
+    throw ConfigError("--distortion " + a.distortion + " needs --dist-coeffs");
+  }
+  if (!a.T_imu_cam.empty()) {
+    if (a.T_imu_cam.size() != 16) throw ConfigError("--T-imu-cam needs 16 values (row-major 4x4)");
+    Eigen::Matrix4d T;
+    for (int i = 0; i < 16; ++i) T(i / 4, i % 4) = a.T_imu_cam[size_t(i)];
+    const Mat3 R = T.topLeftCorner<3, 3>();
+    if ((R.transpose() * R - Mat3::Identity()).norm() > 1e-6 || std::abs(R.determinant() - 1.0) > 1e-6)
+      throw ConfigError("--T-imu-cam: the rotation block is not a rotation");
+    c.T_imu_cam = Pose::fromMatrix(T);
+  }
+  c.imu_noise = !a.no_imu_noise;
+
+  // build, then stream events into the writer with a progress bar on a terminal
+  sim::Simulator simulator(c);
+  sim::EurocWriterOptions wopts;
+  wopts.overwrite = a.force;
+  wopts.png_compression = a.png_compression;
+  ProgressBar bar(simulator.numEvents(), "simulate", a.quiet ? 0 : -1);
+  const auto sum = sim::writeEurocDataset(simulator, a.out, wopts,
+                                          [&bar](int64_t done, int64_t) { bar.update(done); });
+  bar.finish();
+  if (!a.quiet)
+    std::cerr << "tagvio simulate: " << simulator.describe() << ": " << sum.frames_written << " images ("
+              << sum.frames_dropped << " dropped, " << sum.frames_occluded << " occluded), " << sum.imu_rows
+              << " IMU rows -> " << a.out << "/mav0\n";
+  return 0;
 }
+
+}  // namespace
+
+void addSimulateCommand(CLI::App& app, Action& action) {
+  auto args = std::make_shared<SimulateArgs>();
+  sim::SimConfig& c = args->cfg;
+  auto* sub = app.add_subcommand(
+      "simulate",
+      "Simulate a MuJoCo AprilTag scene seen by a VI-Sensor-like rig (cam0 752x480 @ 20 Hz, ADIS16448 IMU @ 200 Hz) "
+      "and write an EuRoC/ASL folder DIR/mav0 with images, IMU, calibration, ground truth and metadata.");
+  sub->footer(
+      "Output: mav0/cam0/{data.csv,data/<ns>.png,sensor.yaml,groundtruth.csv}, mav0/imu0/{data.csv,sensor.yaml},\n"
+      "mav0/state_groundtruth_estimate0/{data.csv,body_rates.csv}, mav0/tags_groundtruth/data.csv, "
+      "mav0/sim_metadata.yaml.\nSame arguments -> byte-identical files.");
+
+  // scene and motion
+  sub->add_option("--scene", c.scene_path, "MJCF scene file")->check(CLI::ExistingFile)->capture_default_str();
+  sub->add_option("--motion", c.motion, "motion preset: handheld | fast | orbit")->capture_default_str();
+  sub->add_option("--tum", c.tum_path, "TUM waypoint file (t x y z qx qy qz qw; s, m) instead of --motion")
+      ->check(CLI::ExistingFile);
+  sub->add_option("--duration", c.duration_s, "simulated time [s] (with --tum, <= 0 = the whole file)")
+      ->capture_default_str();
+  sub->add_option("--seed", c.seed, "master seed of every noise stream")->capture_default_str();
+  sub->add_option("--out", args->out, "output folder DIR (DIR/mav0 is created)")->required();
+  sub->add_flag("--force", args->force, "replace an existing DIR/mav0");
+  sub->add_flag("--quiet", args->quiet, "no progress bar and no summary");
+  sub->add_option("--start-ns", c.start_time_ns, "IMU-clock time of the first sample [ns]")->capture_default_str();
+  sub->add_option("--png-compression", args->png_compression, "PNG zlib level [0..9]")
+      ->check(CLI::Range(0, 9))->capture_default_str();
+
+  // camera
+  auto* g_cam = sub->add_option_group("camera", "camera (default: EuRoC cam0 intrinsics, no distortion)");
+  g_cam->add_option("--width", args->width, "image width [px]")->check(CLI::PositiveNumber)->capture_default_str();
+  g_cam->add_option("--height", args->height, "image height [px]")->check(CLI::PositiveNumber)->capture_default_str();
+  g_cam->add_option("--fovy", args->fovy_deg, "vertical field of view [deg]: pinhole fx = fy = (H/2)/tan(fovy/2), "
+                                              "centred principal point (replaces the EuRoC intrinsics)")
+      ->check(CLI::Range(1.0, 179.0));
+  g_cam->add_option("--intrinsics", args->intrinsics, "fx fy cx cy [px] (OpenCV pixel centres)")->expected(4);
+  g_cam->add_option("--distortion", args->distortion, "none | radtan | equidistant (radtan default: EuRoC cam0 coefficients)")
+      ->capture_default_str();
+  g_cam->add_option("--dist-coeffs", args->dist_coeffs, "4 distortion coefficients (radtan: k1 k2 p1 p2)")->expected(4);
+  g_cam->add_option("--camera-rate", c.camera_rate_hz, "frame rate [Hz]")->check(CLI::PositiveNumber)->capture_default_str();
+  g_cam->add_option("--T-imu-cam", args->T_imu_cam, "camera pose in the IMU frame, 16 values row-major [m] "
+                                                    "(default: EuRoC cam0 T_BS)")->expected(16);
+  g_cam->add_option("--timeshift", c.timeshift_cam_imu_s, "timeshift_cam_imu [s]: t_imu = t_cam + shift")
+      ->capture_default_str();
+  g_cam->add_option("--supersample", c.render.supersample, "render supersampling factor [1]")
+      ->check(CLI::Range(1, 8))->capture_default_str();
+  g_cam->add_option("--msaa", c.render.msaa_samples, "MSAA samples of the offscreen buffer")
+      ->check(CLI::Range(0, 16))->capture_default_str();
+
+  // imu
+  auto* g_imu = sub->add_option_group("imu", "IMU (defaults: ADIS16448, Kalibr continuous-time densities)");
+  g_imu->add_option("--imu-rate", c.imu.rate_hz, "IMU rate [Hz]")->check(CLI::PositiveNumber)->capture_default_str();
+  g_imu->add_option("--gyro-noise", c.imu.gyro_noise, "gyro white noise density [rad/s/sqrt(Hz)]")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  g_imu->add_option("--gyro-walk", c.imu.gyro_walk, "gyro bias random walk [rad/s^2/sqrt(Hz)]")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  g_imu->add_option("--accel-noise", c.imu.accel_noise, "accel white noise density [m/s^2/sqrt(Hz)]")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  g_imu->add_option("--accel-walk", c.imu.accel_walk, "accel bias random walk [m/s^3/sqrt(Hz)]")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  g_imu->add_option("--gyro-bias-sigma", c.initial_gyro_bias_sigma, "initial gyro bias std dev per axis [rad/s]")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  g_imu->add_option("--accel-bias-sigma", c.initial_accel_bias_sigma, "initial accel bias std dev per axis [m/s^2]")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  g_imu->add_option("--gravity", c.gravity, "gravity magnitude [m/s^2]")->check(CLI::PositiveNumber)->capture_default_str();
+  g_imu->add_flag("--no-imu-noise", args->no_imu_noise, "exact IMU readings (no white noise, no bias)");
+
+  // image stress
+  auto* g_st = sub->add_option_group("stress", "image stress (all off by default)");
+  g_st->add_option("--exposure", c.stress.exposure_s, "exposure time [s] (<= 1/camera rate); blur needs --blur-subframes > 1")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  g_st->add_option("--blur-subframes", c.stress.blur_subframes, "renders averaged over the exposure [1]")
+      ->check(CLI::Range(1, 256))->capture_default_str();
+  g_st->add_option("--read-noise", c.stress.read_noise_dn, "Gaussian read noise std dev [DN]")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  g_st->add_option("--shot-gain", c.stress.shot_noise_gain, "shot noise gain: variance = gain * signal [DN]")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  g_st->add_option("--exposure-scale", c.stress.exposure_scale, "exposure x gain multiplier [1]")
+      ->check(CLI::PositiveNumber)->capture_default_str();
+  g_st->add_option("--exposure-jitter", c.stress.exposure_jitter, "per-frame log-normal exposure change std dev [log units]")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  g_st->add_option("--occluded-fraction", c.stress.occluded_fraction, "fraction of frames with an occluder [0..1]")
+      ->check(CLI::Range(0.0, 1.0))->capture_default_str();
+  g_st->add_option("--dropped-fraction", c.stress.dropped_fraction, "fraction of frames dropped [0..1]")
+      ->check(CLI::Range(0.0, 1.0))->capture_default_str();
+
+  sub->callback([&action, args] { action = [args] { return runSimulate(*args); }; });
+}
+
 }  // namespace tagvio::cli
