@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <random>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -15,6 +16,13 @@
 
 namespace tagvio {
 namespace {
+
+std::string sci(double v) {
+  std::ostringstream os;
+  os.precision(3);
+  os << std::scientific << v;
+  return os.str();
+}
 
 // EuRoC cam0 as recorded in the shared data (never copied into the repo)
 CameraModel eurocCam0() {
@@ -137,6 +145,7 @@ TEST(CameraModel, ProjectJacobianMatchesFiniteDifferences) {
 
 TEST(CameraModel, RoundTripOverWholeImage) {
   // every pixel of the image: pixel -> undistorted ray -> pixel
+  int idx = 0;
   for (const CameraModel& cam : allCams()) {
     double worst = 0.0;
     for (int v = 0; v < cam.height; ++v) {
@@ -147,7 +156,7 @@ TEST(CameraModel, RoundTripOverWholeImage) {
       }
     }
     EXPECT_LT(worst, 1e-9) << toString(cam.model);
-    RecordProperty("roundtrip_worst_px_" + toString(cam.model), std::to_string(worst));
+    RecordProperty("roundtrip_worst_px_" + std::to_string(idx++) + "_" + toString(cam.model), sci(worst));
   }
 }
 
@@ -176,6 +185,7 @@ TEST(CameraModel, RadTanMatchesOpenCvProjectPoints) {
     double worst = 0.0;
     for (size_t i = 0; i < pts.size(); ++i) worst = std::max(worst, (cam.project(pts[i]) - Vec2(img[i].x, img[i].y)).norm());
     EXPECT_LT(worst, 1e-9);
+    RecordProperty("opencv_radtan_worst_px_" + std::to_string(cam.coeffs.size()), sci(worst));
   }
 }
 
@@ -194,6 +204,7 @@ TEST(CameraModel, EquidistantMatchesOpenCvFisheyeProjectPoints) {
   double worst = 0.0;
   for (size_t i = 0; i < pts.size(); ++i) worst = std::max(worst, (cam.project(pts[i]) - Vec2(img[i].x, img[i].y)).norm());
   EXPECT_LT(worst, 1e-9);
+  RecordProperty("opencv_fisheye_worst_px", sci(worst));
 }
 
 TEST(CameraModel, PinholeNoneIsPlainPerspective) {

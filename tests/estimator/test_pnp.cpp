@@ -309,10 +309,11 @@ TEST(Pnp, RealAprilGridFrameFitsAndAgreesWithPerTagPnp) {
   EXPECT_LT(worst_rms, 1.0);                   // whole-board fit on real corners [px] (measured 0.29..0.47)
   EXPECT_LT(sum_dp / tags_checked, 0.02);      // single-tag position vs board, relative to range (measured ~1 %)
   EXPECT_LT(worst_dp, 0.07);                   // (measured 5 %)
-  EXPECT_LT(flips, tags_checked / 20);         // best-rms solution has the wrong attitude (measured 4 of ~340)
+  EXPECT_LT(flips, tags_checked / 20);         // best-rms solution has the wrong attitude (measured 8 of 334)
   RecordProperty("real_board_worst_rms_px", std::to_string(worst_rms));
   RecordProperty("real_tag_mean_rel_pos", std::to_string(sum_dp / tags_checked));
-  RecordProperty("real_tag_flips", std::to_string(flips));
+  RecordProperty("real_tag_flips", std::to_string(flips) + " of " + std::to_string(tags_checked));
+  RecordProperty("real_tag_worst_rel_pos", std::to_string(worst_dp));
 }
 
 }  // namespace
