@@ -52,7 +52,7 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
   FilterConfig c;
   if (!root || root.IsNull()) return c;
   YAML::Node node = root;
-  if (root.IsMap() && root["filter"]) node = root["filter"];
+  if (root.IsMap() && root["filter"]) node.reset(root["filter"]);
   if (node.IsNull()) return c;
   if (!node.IsMap()) throw InputError(src, lineOf(node), "filter section must be a map");
 

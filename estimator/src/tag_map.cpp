@@ -14,7 +14,7 @@ namespace {
 long lineOf(const YAML::Node& n) { return n.Mark().line >= 0 ? n.Mark().line + 1 : 0; }
 
 const YAML::Node& requireKey(const YAML::Node& n, const char* key, const std::string& src, YAML::Node* out) {
-  *out = n[key];
+  out->reset(n[key]);
   if (!*out) throw InputError(src, lineOf(n), std::string("tag map: missing key '") + key + "'");
   return *out;
 }

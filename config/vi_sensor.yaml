@@ -1,0 +1,27 @@
+# tagvio default configuration for the Skybotix VI-Sensor (the sensor of the RCARS paper and of EuRoC).
+# Each component reads its own top-level section; unknown keys inside a section are rejected.
+
+# Tag EKF (estimator/include/tagvio/filter_config.hpp)
+filter:
+  # --- tags ---
+  reference_tag_id: -1          # id of the tag defining the workspace frame "ref"; -1 = first tag seen [-]
+  default_tag_size: 0.088       # outer edge of the black border [m]
+  tag_sizes: {}                 # per-id sizes overriding the default, e.g. {3: 0.16, 7: 0.05} [m]
+  # --- measurement ---
+  sigma_px: 1.0                 # standard deviation of one corner coordinate in the raw image [px]
+  chi2_threshold: 26.12         # gate on the NIS of one 8-row tag update; chi2_8(0.999) = 26.12 [-]
+  max_consecutive_rejections: 3 # gated updates in a row after which a tag is re-initialised from PnP [-]
+  pnp_ambiguity_px: 0.3         # IPPE solutions closer than this in RMS reprojection: take the one facing the camera [px]
+  image_margin_px: 2.0          # corners closer than this to the image border are not used [px]
+  # --- IMU ---
+  imu_noise_scale: 1.0          # factor on the calibrated Kalibr noise densities [-]
+  gravity_window_s: 0.2         # accelerometer window averaged for the initial gravity direction [s]
+  # --- initial uncertainty ---
+  init_sigma_velocity: 1.0      # initial velocity sigma per axis [m/s]
+  init_sigma_accel_bias: 0.1    # initial accelerometer bias sigma per axis [m/s^2]
+  init_sigma_gyro_bias: 0.01    # initial gyroscope bias sigma per axis [rad/s]
+  init_sigma_gravity_min: 0.005 # floor of the initial gravity-direction sigma per tilt axis [rad]
+  # --- camera-IMU extrinsics ---
+  estimate_extrinsics: false    # estimate T_imu_cam online (6 more error-state dimensions) [-]
+  init_sigma_extrinsic_pos: 0.005  # initial extrinsic translation sigma per axis [m]
+  init_sigma_extrinsic_rot: 0.005  # initial extrinsic rotation sigma per axis [rad]

@@ -1,0 +1,50 @@
+// filter configuration: the shipped VI-Sensor file parses, unknown keys and bad values are rejected.
+#include <string>
+
+#include <gtest/gtest.h>
+
+#include "tagvio/errors.hpp"
+#include "tagvio/filter_config.hpp"
+
+namespace tagvio {
+namespace {
+
+TEST(FilterConfig, ShippedViSensorConfigParses) {
+  const FilterConfig c = loadFilterConfig(std::string(TAGVIO_SOURCE_DIR) + "/config/vi_sensor.yaml");
+  EXPECT_EQ(c.reference_tag_id, -1);
+  EXPECT_DOUBLE_EQ(c.default_tag_size, 0.088);
+  EXPECT_DOUBLE_EQ(c.chi2_threshold, 26.12);
+  EXPECT_EQ(c.max_consecutive_rejections, 3);
+  EXPECT_FALSE(c.estimate_extrinsics);
+}
+
+TEST(FilterConfig, PerIdSizesAndOtherSections) {
+  const FilterConfig c = parseFilterConfig(
+      "detector:\n  family: tag36h11\nfilter:\n  default_tag_size: 0.1\n  tag_sizes: {3: 0.16, 7: 0.05}\n"
+      "  estimate_extrinsics: true\n");
+  EXPECT_DOUBLE_EQ(c.tagSize(3), 0.16);
+  EXPECT_DOUBLE_EQ(c.tagSize(7), 0.05);
+  EXPECT_DOUBLE_EQ(c.tagSize(8), 0.1);
+  EXPECT_TRUE(c.estimate_extrinsics);
+}
+
+TEST(FilterConfig, UnknownKeyIsNamed) {
+  try {
+    parseFilterConfig("filter:\n  sigma_px: 0.5\n  chi2_treshold: 10\n", "cfg.yaml");
+    FAIL() << "no exception";
+  } catch (const InputError& e) {
+    const std::string w = e.what();
+    EXPECT_NE(w.find("chi2_treshold"), std::string::npos) << w;
+    EXPECT_NE(w.find("cfg.yaml:3"), std::string::npos) << w;
+  }
+}
+
+TEST(FilterConfig, BadValuesRejected) {
+  EXPECT_THROW(parseFilterConfig("filter:\n  sigma_px: abc\n", "c"), InputError);
+  EXPECT_THROW(parseFilterConfig("filter:\n  sigma_px: -1\n", "c"), ConfigError);
+  EXPECT_THROW(parseFilterConfig("filter: [1, 2\n", "c"), InputError);
+  EXPECT_THROW(loadFilterConfig("/nonexistent/cfg.yaml"), InputError);
+}
+
+}  // namespace
+}  // namespace tagvio
