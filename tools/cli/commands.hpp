@@ -12,5 +12,6 @@ using Action = std::function<int()>;
 
 void addSimulateCommand(CLI::App& app, Action& action);
 void addTagsCommand(CLI::App& app, Action& action);
+void addRunCommand(CLI::App& app, Action& action);
 
 }  // namespace tagvio::cli

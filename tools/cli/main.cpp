@@ -10,6 +10,7 @@ int main(int argc, char** argv) {
   tagvio::cli::Action action;
   tagvio::cli::addSimulateCommand(app, action);
   tagvio::cli::addTagsCommand(app, action);
+  tagvio::cli::addRunCommand(app, action);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

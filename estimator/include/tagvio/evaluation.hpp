@@ -1,0 +1,125 @@
+#pragma once
+/// @file evaluation.hpp
+/// Accuracy and consistency metrics of an estimate against ground truth, in the workspace frame `ref` (the
+/// reference tag's frame) with no alignment by default.
+///
+/// Ground truth comes in the simulator's `world` frame; it is moved into `ref` with the reference tag's true pose:
+///   T_ref_imu_gt = T_world_ref^-1 * T_world_imu,   v_ref_gt = R_world_ref^T v_world.
+/// Errors follow the right-perturbation convention of geometry.hpp: the error e of an estimate T_est is the
+/// tangent vector with T_gt = T_est [+] e, e = T_gt [-] T_est = [p_gt - p_est; Log(R_est^T R_gt)], so that the
+/// filter's covariance of T_est is the covariance of e and NEES = e^T P^-1 e.
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "tagvio/geometry.hpp"
+
+namespace tagvio::eval {
+
+/// One ground-truth sample of the IMU frame, simulator world frame.
+struct GtState {
+  int64_t t_ns = 0;
+  Pose T_world_imu;
+  Vec3 v_world = Vec3::Zero();   ///< [m/s]
+  Vec3 omega_imu = Vec3::Zero(); ///< body rate in imu [rad/s] (NaN if the ground truth has none)
+  Vec3 bg = Vec3::Zero();        ///< true gyro bias [rad/s]
+  Vec3 ba = Vec3::Zero();        ///< true accel bias [m/s^2]
+};
+
+/// One estimate of the IMU state in `ref`, with its covariance blocks.
+struct EstState {
+  int64_t t_ns = 0;
+  Pose T_ref_imu;
+  Vec3 v_ref = Vec3::Zero();
+  Vec3 omega_imu = Vec3::Zero();
+  Vec3 bg = Vec3::Zero(), ba = Vec3::Zero();
+  Mat6 P_pose = Mat6::Zero();    ///< tangent [dp; dtheta]
+  Mat3 P_vel = Mat3::Zero();
+};
+
+/// A tag pose with covariance.
+struct TagPose {
+  int id = -1;
+  double size = 0;
+  Pose T;                         ///< T_world_tag (ground truth) or T_ref_tag (estimate)
+  Mat6 P = Mat6::Zero();          ///< tangent [dp; dtheta]; zero for ground truth
+};
+
+enum class Alignment { None, SE3, PositionYaw };
+Alignment parseAlignment(const std::string& s);  ///< "none" | "se3" | "posyaw"; throws ConfigError
+
+/// Per-time-step errors (one row per estimate with ground truth inside its time span).
+struct ErrorRow {
+  int64_t t_ns = 0;
+  Vec3 e_p = Vec3::Zero();       ///< position error p_gt - p_est in ref [m]
+  Vec3 e_theta = Vec3::Zero();   ///< rotation error Log(R_est^T R_gt) [rad]
+  Vec3 e_v = Vec3::Zero();       ///< velocity error in ref [m/s]
+  Vec3 e_w = Vec3::Zero();       ///< body-rate error [rad/s]
+  double nees_pose = 0, nees_pos = 0, nees_rot = 0, nees_vel = 0;
+  Vec3 sigma_p = Vec3::Zero(), sigma_theta = Vec3::Zero(), sigma_v = Vec3::Zero();  ///< 1-sigma from P
+};
+
+struct TagPairError {
+  int a = -1, b = -1;
+  double distance_gt = 0;        ///< |p_a - p_b| true [m]
+  double distance_error = 0;     ///< |p_a - p_b| est - true [m]
+  double rotation_error_deg = 0; ///< angle of (R_a^T R_b)_est^T (R_a^T R_b)_gt [deg]
+};
+
+struct TagError {
+  int id = -1;
+  Vec6 e = Vec6::Zero();         ///< T_ref_tag_gt [-] T_ref_tag_est
+  double nees = 0;               ///< e^T P^-1 e (d = 6)
+};
+
+struct Metrics {
+  int n = 0;                     ///< rows compared
+  double ate_pos_rmse = 0;       ///< [m]
+  double ate_rot_rmse_deg = 0;   ///< [deg]
+  double vel_rmse = 0;           ///< [m/s]
+  double rate_rmse = 0;          ///< [rad/s]
+  double pos_max = 0;            ///< [m]
+  std::map<double, double> rpe_pos_rmse;      ///< by travelled distance [m] -> RMSE [m]
+  std::map<double, double> rpe_rot_rmse_deg;  ///< by travelled distance [m] -> RMSE [deg]
+  double mean_nees_pose = 0, mean_nees_pos = 0, mean_nees_rot = 0, mean_nees_vel = 0;
+  std::vector<ErrorRow> rows;
+  std::vector<TagPairError> tag_pairs;
+  std::vector<TagError> tags;
+  double tag_distance_rmse = 0, tag_distance_max = 0;          ///< [m]
+  double tag_rotation_rmse_deg = 0, tag_rotation_max_deg = 0;  ///< [deg]
+};
+
+/// Move ground truth into `ref` using the reference tag's true pose.
+std::vector<GtState> toReferenceFrame(const std::vector<GtState>& gt, const Pose& T_world_ref);
+
+/// Ground truth at time t by linear / slerp interpolation; std::nullopt outside its span.
+std::optional<GtState> interpolate(const std::vector<GtState>& gt_sorted, int64_t t_ns);
+
+/// Compare estimates with ground truth already in `ref` (see toReferenceFrame).
+/// `alignment` other than None first aligns the estimated positions to the true ones (reported errors and NEES
+/// then use the aligned trajectory). `rpe_distances` [m] for the relative pose error.
+Metrics evaluate(const std::vector<EstState>& est, const std::vector<GtState>& gt_ref, Alignment alignment = Alignment::None,
+                 const std::vector<double>& rpe_distances = {0.5, 1.0, 2.0});
+
+/// Tag-map errors: estimated T_ref_tag against true T_world_tag with the reference tag `ref_id`
+/// (T_ref_tag_gt = T_world_ref^-1 T_world_tag); pairs over every two tags both estimated (reference included,
+/// at identity). Fills m.tag_pairs, m.tags and the tag summary fields.
+void evaluateTags(const std::vector<TagPose>& est_ref, const std::vector<TagPose>& gt_world, int ref_id, Metrics& m);
+
+/// Rigid alignment (rotation + translation, no scale) of point sets: returns T with b ~ T * a (Horn / Umeyama).
+Pose alignSE3(const std::vector<Vec3>& a, const std::vector<Vec3>& b);
+/// Position + yaw (about ref z) alignment: b ~ T * a with T a rotation about z and a translation.
+Pose alignPositionYaw(const std::vector<Vec3>& a, const std::vector<Vec3>& b);
+
+/// Read simulated ground truth from an EuRoC folder: mav0/state_groundtruth_estimate0/data.csv (pose, velocity,
+/// biases) and, when present, body_rates.csv (true body rate). Throws InputError naming file and line.
+std::vector<GtState> readEurocGroundTruth(const std::string& dataset_dir);
+/// Read mav0/tags_groundtruth/data.csv (`#id,family,size,p xyz,q wxyz`, T_world_tag).
+std::vector<TagPose> readTagsGroundTruth(const std::string& dataset_dir);
+
+/// A short human-readable accuracy table (for `tagvio run` and `tagvio eval`).
+std::string formatMetrics(const Metrics& m);
+
+}  // namespace tagvio::eval

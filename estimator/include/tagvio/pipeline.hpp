@@ -1,0 +1,72 @@
+#pragma once
+/// @file pipeline.hpp
+/// The estimator pipeline behind `tagvio run`: SensorSource -> TagDetector (images only) -> TagEkf -> outputs.
+/// It never knows what feeds it: simulation, EuRoC folders and replayed corner CSVs all come in through
+/// SensorSource.
+///
+/// Output files (in RunOptions::out_dir):
+///   trajectory.tum  `t[s] tx ty tz qx qy qz qw` — IMU pose in ref at every frame after its update (TUM: evo,
+///                   rpg_trajectory_evaluation).
+///   states.csv      `#t_ns,p_x,p_y,p_z,q_w,q_x,q_y,q_z,v_x,v_y,v_z,w_x,w_y,w_z,bg_x,bg_y,bg_z,ba_x,ba_y,ba_z,
+///                   g_x,g_y,g_z,Ppose_00..Ppose_55 (36, row-major, tangent [dp; dtheta]),Pvel_00..Pvel_22 (9)`
+///                   one row per frame after its update; p [m], q Hamilton wxyz (R_ref_imu), v [m/s] in ref,
+///                   w body rate [rad/s] in imu, biases [rad/s], [m/s^2], g gravity in ref [m/s^2].
+///   imu_rate.csv    (optional, low latency) `#t_ns,p_x,p_y,p_z,q_w,q_x,q_y,q_z,v_x,v_y,v_z,w_x,w_y,w_z` every IMU
+///                   sample, the mean propagated from the last update.
+///   updates.csv     `#t_ns,tag_id,nis,accepted,reinitialised` one row per tag update attempt.
+///   frames.csv      `#t_ns,detections,updates_accepted` one row per frame (detection-failure timeline).
+///   tags.yaml       the estimated map (tag_map.hpp format).
+///   summary.json    counts (frames, detections, tags, gated outliers, re-initialisations), mean NIS, time per
+///                   stage [s], the source description.
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "tagvio/detector.hpp"
+#include "tagvio/evaluation.hpp"
+#include "tagvio/filter.hpp"
+#include "tagvio/filter_config.hpp"
+#include "tagvio/sensor.hpp"
+#include "tagvio/tag_map.hpp"
+
+namespace tagvio {
+
+struct RunOptions {
+  FilterConfig filter;            ///< EKF parameters (config file `filter:` section)
+  DetectorConfig detector;        ///< AprilTag parameters (config file `detector:` section)
+  std::string out_dir;            ///< where outputs go; empty = write nothing (in-process use)
+  bool imu_rate_output = false;   ///< also write imu_rate.csv
+  std::optional<TagMap> map_prior;           ///< known map to localise against
+  MapPriorMode map_mode = MapPriorMode::WithCovariance;
+  bool progress = true;           ///< progress bar on a terminal
+};
+
+/// What a run produced, in memory.
+struct RunResult {
+  std::vector<eval::EstState> states;  ///< one per frame after its update (once initialised)
+  std::vector<UpdateRecord> updates;   ///< every tag update attempt
+  std::vector<std::pair<int64_t, int>> frames;  ///< (t_ns, detections) for every frame
+  TagMap map;
+  FilterCounters counters;
+  int reference_tag = -1;
+  double time_detect_s = 0, time_filter_s = 0, time_total_s = 0;  ///< wall time per stage [s]
+  std::string source;
+  std::string failure;                 ///< non-empty if the filter failed (covariance lost) mid-run
+  double meanNis() const;              ///< mean NIS of accepted updates
+};
+
+/// Parse the `detector:` section of a YAML config (unknown keys are InputErrors); other sections ignored.
+DetectorConfig parseDetectorConfig(const std::string& yaml_text, const std::string& source_name);
+/// Read a config file into RunOptions' filter and detector parts. Throws InputError naming the file.
+void loadRunConfig(const std::string& path, RunOptions& opts);
+
+/// Run the estimator over a source. Writes outputs if opts.out_dir is set. Throws InputError from the source;
+/// a filter failure (RuntimeFailure) ends the run, is recorded in RunResult::failure and rethrown after the
+/// outputs so far are written.
+RunResult runEstimator(SensorSource& source, const RunOptions& opts);
+
+/// Read states.csv back (evaluation). Throws InputError naming file and line.
+std::vector<eval::EstState> readStatesCsv(const std::string& path);
+
+}  // namespace tagvio

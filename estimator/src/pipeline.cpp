@@ -1,0 +1,276 @@
+#include "tagvio/pipeline.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <sstream>
+
+#include <yaml-cpp/yaml.h>
+
+#include "tagvio/csv.hpp"
+#include "tagvio/errors.hpp"
+#include "tagvio/progress.hpp"
+
+namespace tagvio {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
+
+// an output file that throws on failure to open
+struct OutFile {
+  std::FILE* f = nullptr;
+  std::string path;
+  OutFile() = default;
+  explicit OutFile(const std::string& p) : path(p) {
+    f = std::fopen(p.c_str(), "w");
+    if (!f) throw InputError(p, 0, "cannot open for writing");
+  }
+  ~OutFile() {
+    if (f) std::fclose(f);
+  }
+  OutFile(const OutFile&) = delete;
+  OutFile& operator=(const OutFile&) = delete;
+};
+
+void writeStateRow(std::FILE* f, const FilterState& s, const Mat6& Pp, const Mat3& Pv) {
+  const Pose& T = s.T_ref_imu;
+  std::fprintf(f, "%lld,%.9f,%.9f,%.9f,%.12f,%.12f,%.12f,%.12f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,"
+               "%.9f,%.9f,%.9f",
+               static_cast<long long>(s.t_ns), T.p.x(), T.p.y(), T.p.z(), T.q.w(), T.q.x(), T.q.y(), T.q.z(), s.v_ref.x(),
+               s.v_ref.y(), s.v_ref.z(), s.body_rate.x(), s.body_rate.y(), s.body_rate.z(), s.gyro_bias.x(),
+               s.gyro_bias.y(), s.gyro_bias.z(), s.accel_bias.x(), s.accel_bias.y(), s.accel_bias.z(), s.g_ref.x(),
+               s.g_ref.y(), s.g_ref.z());
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) std::fprintf(f, ",%.9g", Pp(i, j));
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) std::fprintf(f, ",%.9g", Pv(i, j));
+  std::fputc('\n', f);
+}
+
+std::string statesHeader() {
+  std::string h = "#t_ns,p_x,p_y,p_z,q_w,q_x,q_y,q_z,v_x,v_y,v_z,w_x,w_y,w_z,bg_x,bg_y,bg_z,ba_x,ba_y,ba_z,g_x,g_y,g_z";
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j) h += ",Ppose_" + std::to_string(i) + std::to_string(j);
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) h += ",Pvel_" + std::to_string(i) + std::to_string(j);
+  return h;
+}
+
+std::string jsonEscape(const std::string& s) {
+  std::string o;
+  for (char c : s) {
+    if (c == '"' || c == '\\') o += '\\';
+    if (static_cast<unsigned char>(c) < 0x20) {
+      o += ' ';
+      continue;
+    }
+    o += c;
+  }
+  return o;
+}
+
+void writeSummary(const std::string& path, const RunResult& r) {
+  OutFile f(path);
+  const auto& c = r.counters;
+  std::fprintf(f.f,
+               "{\n  \"source\": \"%s\",\n  \"reference_tag\": %d,\n  \"frames\": %ld,\n  \"frames_with_detections\": %ld,\n"
+               "  \"detections\": %ld,\n  \"imu_samples\": %ld,\n  \"tags\": %zu,\n  \"updates_accepted\": %ld,\n"
+               "  \"outliers_gated\": %ld,\n  \"reinitialisations\": %ld,\n  \"frames_skipped\": %ld,\n"
+               "  \"mean_nis\": %.6g,\n  \"states\": %zu,\n"
+               "  \"time_s\": {\"detection\": %.6f, \"filter\": %.6f, \"total\": %.6f},\n  \"failure\": \"%s\"\n}\n",
+               jsonEscape(r.source).c_str(), r.reference_tag, c.frames, c.frames_with_detections, c.detections,
+               c.imu_samples, r.map.tags.size(), c.updates_accepted, c.outliers_gated, c.reinitialisations,
+               c.frames_skipped, r.meanNis(), r.states.size(), r.time_detect_s, r.time_filter_s, r.time_total_s,
+               jsonEscape(r.failure).c_str());
+}
+
+}  // namespace
+
+double RunResult::meanNis() const {
+  double s = 0;
+  long n = 0;
+  for (const auto& u : updates)
+    if (u.accepted) {
+      s += u.nis;
+      ++n;
+    }
+  return n ? s / n : std::nan("");
+}
+
+DetectorConfig parseDetectorConfig(const std::string& yaml_text, const std::string& source_name) {
+  DetectorConfig d;
+  YAML::Node root;
+  try {
+    root = YAML::Load(yaml_text);
+  } catch (const YAML::Exception& e) {
+    throw InputError(source_name, e.mark.line + 1, std::string("malformed YAML: ") + e.msg);
+  }
+  if (!root.IsMap() || !root["detector"]) return d;
+  const YAML::Node n = root["detector"];
+  if (!n.IsMap()) throw InputError(source_name, n.Mark().line + 1, "`detector` must be a map");
+  for (const auto& kv : n) {
+    const std::string key = kv.first.as<std::string>();
+    const long line = kv.second.Mark().line + 1;
+    try {
+      if (key == "family") d.family = kv.second.as<std::string>();
+      else if (key == "quad_decimate") d.quad_decimate = kv.second.as<double>();
+      else if (key == "quad_sigma") d.quad_sigma = kv.second.as<double>();
+      else if (key == "refine_edges") d.refine_edges = kv.second.as<bool>();
+      else if (key == "threads") d.threads = kv.second.as<int>();
+      else if (key == "max_hamming") d.max_hamming = kv.second.as<int>();
+      else if (key == "min_decision_margin") d.min_decision_margin = kv.second.as<double>();
+      else throw InputError(source_name, line, "unknown detector key `" + key + "`");
+    } catch (const YAML::Exception& e) {
+      throw InputError(source_name, line, "bad value for detector key `" + key + "`: " + e.msg);
+    }
+  }
+  return d;
+}
+
+void loadRunConfig(const std::string& path, RunOptions& opts) {
+  std::ifstream in(path);
+  if (!in) throw InputError(path, 0, "cannot read config file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  opts.filter = parseFilterConfig(ss.str(), path);
+  opts.detector = parseDetectorConfig(ss.str(), path);
+}
+
+RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
+  const auto t_start = Clock::now();
+  RunResult res;
+  res.source = source.describe();
+  const Calibration& calib = source.calibration();
+  TagEkf ekf(calib, opts.filter);
+  if (opts.map_prior) ekf.loadMap(*opts.map_prior, opts.map_mode);
+  std::unique_ptr<TagDetector> detector;  // made on the first image (replayed corners need none)
+
+  // outputs
+  std::unique_ptr<OutFile> tum, states, imu_rate, updates, frames;
+  if (!opts.out_dir.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(opts.out_dir, ec);
+    if (ec) throw InputError(opts.out_dir, 0, "cannot create output directory: " + ec.message());
+    tum = std::make_unique<OutFile>(opts.out_dir + "/trajectory.tum");
+    std::fprintf(tum->f, "# timestamp tx ty tz qx qy qz qw  (IMU pose in the reference-tag frame)\n");
+    states = std::make_unique<OutFile>(opts.out_dir + "/states.csv");
+    std::fprintf(states->f, "%s\n", statesHeader().c_str());
+    updates = std::make_unique<OutFile>(opts.out_dir + "/updates.csv");
+    std::fprintf(updates->f, "#t_ns,tag_id,nis,accepted,reinitialised\n");
+    frames = std::make_unique<OutFile>(opts.out_dir + "/frames.csv");
+    std::fprintf(frames->f, "#t_ns,detections,updates_accepted\n");
+    if (opts.imu_rate_output) {
+      imu_rate = std::make_unique<OutFile>(opts.out_dir + "/imu_rate.csv");
+      std::fprintf(imu_rate->f, "#t_ns,p_x,p_y,p_z,q_w,q_x,q_y,q_z,v_x,v_y,v_z,w_x,w_y,w_z\n");
+    }
+  }
+
+  ProgressBar bar(source.sizeHint(), "run", opts.progress ? -1 : 0);
+  long events = 0;
+  try {
+    while (auto ev = source.next()) {
+      ++events;
+      if ((events & 255) == 0) bar.update(events);
+      if (const auto* imu = std::get_if<ImuSample>(&*ev)) {
+        const auto t0 = Clock::now();
+        ekf.addImu(*imu);
+        res.time_filter_s += seconds(Clock::now() - t0);
+        if (imu_rate && ekf.initialised()) {
+          const FilterState s = ekf.state();
+          const Pose& T = s.T_ref_imu;
+          std::fprintf(imu_rate->f, "%lld,%.9f,%.9f,%.9f,%.12f,%.12f,%.12f,%.12f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f\n",
+                       static_cast<long long>(s.t_ns), T.p.x(), T.p.y(), T.p.z(), T.q.w(), T.q.x(), T.q.y(), T.q.z(),
+                       s.v_ref.x(), s.v_ref.y(), s.v_ref.z(), s.body_rate.x(), s.body_rate.y(), s.body_rate.z());
+        }
+        continue;
+      }
+      const auto& frame = std::get<CameraFrame>(*ev);
+      const int64_t t_imu = eventTimeNs(*ev, calib);
+      std::vector<TagDetection> dets;
+      if (frame.detections) {
+        dets = *frame.detections;
+      } else if (!frame.image.empty()) {
+        const auto t0 = Clock::now();
+        if (!detector) detector = std::make_unique<TagDetector>(opts.detector);
+        dets = detector->detect(frame.image);
+        res.time_detect_s += seconds(Clock::now() - t0);
+      }
+      const auto t1 = Clock::now();
+      ekf.addFrame(t_imu, dets);
+      res.time_filter_s += seconds(Clock::now() - t1);
+      int accepted = 0;
+      for (const auto& u : ekf.lastUpdates()) {
+        res.updates.push_back(u);
+        accepted += u.accepted ? 1 : 0;
+        if (updates)
+          std::fprintf(updates->f, "%lld,%d,%.6g,%d,%d\n", static_cast<long long>(u.t_ns), u.tag_id, u.nis,
+                       u.accepted ? 1 : 0, u.reinitialised ? 1 : 0);
+      }
+      res.frames.emplace_back(t_imu, static_cast<int>(dets.size()));
+      if (frames) std::fprintf(frames->f, "%lld,%zu,%d\n", static_cast<long long>(t_imu), dets.size(), accepted);
+      if (!ekf.initialised()) continue;
+      const FilterState& s = ekf.stateAtLastFrame();
+      const Mat6 Pp = ekf.poseCovariance();
+      const Mat3 Pv = ekf.velocityCovariance();
+      eval::EstState e;
+      e.t_ns = s.t_ns;
+      e.T_ref_imu = s.T_ref_imu;
+      e.v_ref = s.v_ref;
+      e.omega_imu = s.body_rate;
+      e.bg = s.gyro_bias;
+      e.ba = s.accel_bias;
+      e.P_pose = Pp;
+      e.P_vel = Pv;
+      res.states.push_back(e);
+      if (tum) {
+        const Pose& T = s.T_ref_imu;
+        std::fprintf(tum->f, "%.9f %.9f %.9f %.9f %.12f %.12f %.12f %.12f\n", s.t_ns * 1e-9, T.p.x(), T.p.y(), T.p.z(),
+                     T.q.x(), T.q.y(), T.q.z(), T.q.w());
+        writeStateRow(states->f, s, Pp, Pv);
+      }
+    }
+  } catch (const RuntimeFailure& e) {
+    res.failure = e.what();
+  }
+  bar.update(events);
+  bar.finish();
+  res.counters = ekf.counters();
+  res.reference_tag = ekf.referenceTagId();
+  res.map = ekf.map();
+  res.time_total_s = seconds(Clock::now() - t_start);
+  if (!opts.out_dir.empty()) {
+    saveTagMap(res.map, opts.out_dir + "/tags.yaml");
+    writeSummary(opts.out_dir + "/summary.json", res);
+  }
+  if (!res.failure.empty()) throw RuntimeFailure("estimator failed: " + res.failure);
+  return res;
+}
+
+std::vector<eval::EstState> readStatesCsv(const std::string& path) {
+  CsvReader rd(path, 23 + 36 + 9);
+  std::vector<eval::EstState> out;
+  CsvRow row;
+  while (rd.next(row)) {
+    eval::EstState e;
+    e.t_ns = rd.integer(row, 0, "t_ns");
+    auto num = [&](int c) { return rd.number(row, c); };
+    e.T_ref_imu = Pose(Quat(num(4), num(5), num(6), num(7)), Vec3(num(1), num(2), num(3)));
+    e.v_ref = Vec3(num(8), num(9), num(10));
+    e.omega_imu = Vec3(num(11), num(12), num(13));
+    e.bg = Vec3(num(14), num(15), num(16));
+    e.ba = Vec3(num(17), num(18), num(19));
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) e.P_pose(i, j) = num(23 + 6 * i + j);
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) e.P_vel(i, j) = num(59 + 3 * i + j);
+    if (!out.empty() && e.t_ns <= out.back().t_ns) rd.fail(row, "timestamps not increasing");
+    out.push_back(e);
+  }
+  return out;
+}
+
+}  // namespace tagvio

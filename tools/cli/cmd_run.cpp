@@ -1,0 +1,73 @@
+// tagvio run: the estimator over any source (in-process simulation, EuRoC folder, corner CSVs).
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <sstream>
+
+#include "commands.hpp"
+#include "run_common.hpp"
+#include "tagvio/errors.hpp"
+#include "tagvio/evaluation.hpp"
+#include "tagvio/pipeline.hpp"
+#include "tagvio/sources.hpp"
+#include "tagvio/sim/sim_source.hpp"
+
+namespace tagvio::cli {
+namespace {
+
+struct RunArgs {
+  std::string source;
+  std::string config;
+  std::string out;
+  std::string map;
+  bool map_fixed = false;
+  bool imu_rate = false;
+  int reference = -2;
+  bool no_eval = false;
+};
+
+int runMain(const RunArgs& a) {
+  RunOptions opts;
+  if (!a.config.empty()) loadRunConfig(a.config, opts);
+  if (a.reference != -2) opts.filter.reference_tag_id = a.reference;
+  opts.out_dir = a.out;
+  opts.imu_rate_output = a.imu_rate;
+  if (!a.map.empty()) {
+    opts.map_prior = loadTagMap(a.map);
+    opts.map_mode = a.map_fixed ? MapPriorMode::Fixed : MapPriorMode::WithCovariance;
+  }
+  OpenedSource src = openSource(a.source);
+  std::cerr << "tagvio run: " << src.source->describe() << "\n";
+  RunResult r = runEstimator(*src.source, opts);
+  const auto& c = r.counters;
+  std::cout << "frames " << c.frames << ", with detections " << c.frames_with_detections << ", detections "
+            << c.detections << ", tags " << r.map.tags.size() << ", gated outliers " << c.outliers_gated
+            << ", re-initialisations " << c.reinitialisations << ", mean NIS " << r.meanNis() << " (8 rows)\n";
+  std::cout << "time: detection " << r.time_detect_s << " s, filter " << r.time_filter_s << " s, total "
+            << r.time_total_s << " s\n";
+  if (!a.no_eval) printAccuracy(src, r, std::cout);
+  if (!a.out.empty()) std::cout << "outputs in " << a.out << "\n";
+  return 0;
+}
+
+}  // namespace
+
+void addRunCommand(CLI::App& app, Action& action) {
+  auto args = std::make_shared<RunArgs>();
+  auto* sub = app.add_subcommand("run", "Run the estimator on a source and write its outputs");
+  sub->add_option("source", args->source,
+                  "EuRoC/ASL folder (with mav0/), corner-CSV folder (imu0.csv + cam0/<ts>.csv), or an in-process "
+                  "simulation 'sim:scene=scenes/table.xml,motion=handheld,duration=60,seed=1[,measurement=1,"
+                  "noise_px=0.5,exposure=0.01,subframes=8,occluded=0.2,dropped=0.05,read_noise=2]'")
+      ->required();
+  sub->add_option("--config", args->config, "YAML config with `filter:` and `detector:` sections (config/vi_sensor.yaml)");
+  sub->add_option("--out", args->out, "output folder (trajectory.tum, states.csv, tags.yaml, summary.json, ...)");
+  sub->add_option("--map", args->map, "known tag map (tags.yaml) to localise against");
+  sub->add_flag("--map-fixed", args->map_fixed, "treat the --map poses as exact (default: use their covariance)");
+  sub->add_flag("--imu-rate", args->imu_rate, "also write imu_rate.csv, the low-latency IMU-rate estimate");
+  sub->add_option("--reference-tag", args->reference, "id of the tag defining the workspace frame (-1: first seen)");
+  sub->add_flag("--no-eval", args->no_eval, "do not print accuracy even when ground truth is available");
+  sub->callback([&action, args] { action = [args] { return runMain(*args); }; });
+}
+
+}  // namespace tagvio::cli

@@ -1,0 +1,116 @@
+#include "run_common.hpp"
+
+#include <filesystem>
+#include <sstream>
+
+#include "tagvio/errors.hpp"
+#include "tagvio/sim/sim_source.hpp"
+#include "tagvio/sources.hpp"
+
+namespace tagvio::cli {
+namespace fs = std::filesystem;
+
+sim::SimConfig parseSimSpec(const std::string& spec) {
+  sim::SimConfig c;
+  std::string body = spec.substr(spec.find(':') + 1);
+  std::stringstream ss(body);
+  std::string kv;
+  while (std::getline(ss, kv, ',')) {
+    if (kv.empty()) continue;
+    const auto eq = kv.find('=');
+    if (eq == std::string::npos) throw ConfigError("simulation spec: expected key=value, got '" + kv + "'");
+    const std::string k = kv.substr(0, eq), v = kv.substr(eq + 1);
+    try {
+      if (k == "scene") c.scene_path = v;
+      else if (k == "motion") c.motion = v;
+      else if (k == "tum") c.tum_path = v;
+      else if (k == "duration") c.duration_s = std::stod(v);
+      else if (k == "seed") c.seed = std::stoull(v);
+      else if (k == "measurement") c.render_images = !(v == "1" || v == "true");
+      else if (k == "noise_px") c.detection_noise_px = std::stod(v);
+      else if (k == "exposure") c.stress.exposure_s = std::stod(v);
+      else if (k == "subframes") c.stress.blur_subframes = std::stoi(v);
+      else if (k == "occluded") c.stress.occluded_fraction = std::stod(v);
+      else if (k == "dropped") c.stress.dropped_fraction = std::stod(v);
+      else if (k == "read_noise") c.stress.read_noise_dn = std::stod(v);
+      else if (k == "shot_gain") c.stress.shot_noise_gain = std::stod(v);
+      else if (k == "distortion") c.camera = sim::SimConfig::eurocCam0Camera(v == "radtan");
+      else throw ConfigError("simulation spec: unknown key '" + k + "'");
+    } catch (const std::logic_error&) {
+      throw ConfigError("simulation spec: bad value '" + v + "' for '" + k + "'");
+    }
+  }
+  if (c.stress.exposure_s > 0 && c.stress.blur_subframes == 1) c.stress.blur_subframes = 8;
+  c.validate();
+  return c;
+}
+
+OpenedSource openSource(const std::string& spec) {
+  OpenedSource o;
+  if (spec.rfind("sim:", 0) == 0) {
+    o.kind = "sim";
+    auto gt = o.gt;
+    auto src = std::make_unique<sim::SimSource>(parseSimSpec(spec), [gt](const sim::SimEvent& e) {
+      if (const auto* imu = std::get_if<sim::SimImu>(&e)) {
+        eval::GtState g;
+        g.t_ns = imu->truth.t_ns;
+        g.T_world_imu = imu->truth.state.T_world_imu;
+        g.v_world = imu->truth.state.v_world;
+        g.omega_imu = imu->truth.state.omega_imu;
+        g.bg = imu->truth.gyro_bias;
+        g.ba = imu->truth.accel_bias;
+        gt->push_back(g);
+      }
+    });
+    for (const auto& t : src->simulator().tags()) {
+      eval::TagPose tp;
+      tp.id = t.id;
+      tp.size = t.size;
+      tp.T = t.T_world_tag;
+      o.gt_tags.push_back(tp);
+    }
+    o.source = std::move(src);
+    return o;
+  }
+  if (!fs::is_directory(spec)) throw InputError(spec, 0, "source is neither 'sim:...' nor a folder");
+  o.path = spec;
+  if (fs::is_directory(spec + "/mav0")) {
+    o.kind = "euroc";
+    o.source = std::make_unique<EurocSource>(spec);
+    if (fs::exists(spec + "/mav0/state_groundtruth_estimate0/data.csv")) *o.gt = eval::readEurocGroundTruth(spec);
+    if (fs::exists(spec + "/mav0/tags_groundtruth/data.csv")) o.gt_tags = eval::readTagsGroundTruth(spec);
+    return o;
+  }
+  if (fs::exists(spec + "/imu0.csv") && fs::is_directory(spec + "/cam0")) {
+    o.kind = "corners";
+    o.source = std::make_unique<CornerCsvSource>(spec);
+    return o;
+  }
+  throw InputError(spec, 0, "folder is not an EuRoC dataset (no mav0/) nor a corner-CSV recording (imu0.csv + cam0/)");
+}
+
+bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os, eval::Metrics* out) {
+  if (src.gt->empty() || src.gt_tags.empty() || r.reference_tag < 0) return false;
+  const eval::TagPose* ref = nullptr;
+  for (const auto& t : src.gt_tags)
+    if (t.id == r.reference_tag) ref = &t;
+  if (!ref) return false;
+  const auto gt_ref = eval::toReferenceFrame(*src.gt, ref->T);
+  eval::Metrics m = eval::evaluate(r.states, gt_ref);
+  std::vector<eval::TagPose> est_tags;
+  for (const auto& e : r.map.tags) {
+    eval::TagPose tp;
+    tp.id = e.id;
+    tp.size = e.size;
+    tp.T = e.T_ref_tag;
+    tp.P = e.covariance;
+    est_tags.push_back(tp);
+  }
+  eval::evaluateTags(est_tags, src.gt_tags, r.reference_tag, m);
+  os << "accuracy against ground truth (reference tag " << r.reference_tag << ", no alignment):\n"
+     << eval::formatMetrics(m);
+  if (out) *out = m;
+  return true;
+}
+
+}  // namespace tagvio::cli
