@@ -154,6 +154,8 @@ std::vector<PnpSolution> solveTagPnp(const std::array<Vec2, 4>& corners_px, doub
   for (size_t k = 0; k < rvecs.size(); ++k) {
     PnpSolution s = refinePnp(poseFromCv(rvecs[k], tvecs[k]), X, u, cam, sigma_px, 50);
     if (!std::isfinite(s.reprojection_rms_px)) continue;
+    // a printed tag is only detectable from the front: its +z must point back towards the camera
+    if (!(s.T_cam_tag.R().col(2).dot(s.T_cam_tag.p) < 0.0)) continue;
     bool dup = false;
     for (auto& o : out) {
       if (boxminus(s.T_cam_tag, o.T_cam_tag).norm() < 1e-7) {

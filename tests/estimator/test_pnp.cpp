@@ -166,6 +166,20 @@ TEST(Pnp, CovarianceIsConsistentWithPixelNoise) {
   RecordProperty("tag_nees_mean", std::to_string(nees));
 }
 
+TEST(Pnp, BackFacingOrDegenerateCornersGiveNoTrustedSolution) {
+  const CameraModel cam = cam0();
+  const double size = 0.1;
+  const Pose T = tagPose(Vec3(0.05, 0.02, 0.8), Vec3(0.3, -0.2, 0.5));
+  auto c = projectTag(T, size, cam);
+  // reversed corner order = the tag seen from behind: every candidate shows the back face
+  EXPECT_TRUE(solveTagPnp({c[3], c[2], c[1], c[0]}, size, cam, 1.0).empty());
+  // all corners on one pixel: nothing
+  EXPECT_TRUE(solveTagPnp({c[0], c[0], c[0], c[0]}, size, cam, 1.0).empty());
+  // collinear corners: any answer must at least show a large residual
+  for (const auto& s : solveTagPnp({Vec2(100, 100), Vec2(200, 100), Vec2(300, 100), Vec2(400, 100)}, size, cam, 1.0))
+    EXPECT_GT(s.reprojection_rms_px, 5.0);
+}
+
 TEST(Pnp, InvalidArgumentsThrow) {
   const CameraModel cam = cam0();
   const auto c = projectTag(tagPose(Vec3(0, 0, 1), Vec3(0.1, 0, 0)), 0.1, cam);

@@ -31,7 +31,9 @@ Vec3 tagCornerInTag(int i, double size);
 
 /// Both IPPE solutions for one square tag, each refined by Gauss-Newton on the distorted-pixel reprojection error,
 /// sorted by increasing reprojection RMS. Two solutions that refine to the same pose are merged, so the result
-/// holds 1 or 2 entries, or none if OpenCV finds no solution or a solution puts a corner behind the camera.
+/// holds 1 or 2 entries, or none. A candidate is dropped if it puts a corner behind the camera or shows the tag's
+/// back face (tag +z not pointing towards the camera), so a mirrored corner order yields no solution.
+/// Degenerate corners (collinear) may still return solutions: gate on reprojection_rms_px.
 /// `corners_px`: raw image pixels, corner i as in tagCornerInTag, OpenCV pixel convention.
 /// `tag_size`: outer edge of the black border [m]; `sigma_px`: corner noise standard deviation [px].
 /// Throws ConfigError if tag_size <= 0 or sigma_px <= 0.
