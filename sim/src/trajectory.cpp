@@ -106,7 +106,8 @@ struct SweepShape {
 /// Two knobs are fitted at construction, whatever the anchor: one factor on every frequency so that the peak IMU
 /// acceleration over the first 60 s is `peak_accel` [m/s^2], and one on the roll wobble (rotation about the
 /// optical axis, which leaves the view of the target alone) so that the peak angular rate is `peak_rate` [rad/s]
-/// where the look-at motion alone stays below it. A shorter run is a prefix of a longer one.
+/// where the look-at motion alone stays below it (the roll wobble is kept within 0.5..4 times nominal). A shorter
+/// run is a prefix of a longer one.
 class SweepTrajectory : public CameraDrivenTrajectory {
  public:
   SweepTrajectory(std::string name, const MotionAnchor& anchor, double duration, SweepShape shape,
@@ -124,7 +125,7 @@ class SweepTrajectory : public CameraDrivenTrajectory {
       }
       // accel scales ~k^2 and rate ~k under time scaling; the roll share of the rate grows sub-linearly with r
       k *= std::sqrt(peak_accel / a_peak);
-      r = std::clamp(r * std::pow(peak_rate / w_peak, 2.0) / (peak_accel / a_peak), 0.0, 4.0);
+      r = std::clamp(r * std::pow(peak_rate / w_peak, 2.0) / (peak_accel / a_peak), 0.5, 4.0);
       shape_ = nominal;
       for (auto* terms : {&shape_.lateral_e, &shape_.lateral_u, &shape_.distance_rel, &shape_.roll, &shape_.tilt_x,
                           &shape_.tilt_y})

@@ -208,6 +208,12 @@ TEST(Trajectory, RejectsUnknownPresetAndOutOfRangeTimes) {
   EXPECT_NO_THROW(traj->sample(10.0));
   EXPECT_THROW(traj->sample(-0.001), ConfigError);
   EXPECT_THROW(traj->sample(10.001), ConfigError);
+  MotionAnchor bad = tableAnchor();
+  bad.normal = Vec3::Zero();
+  EXPECT_THROW(makePresetTrajectory("orbit", bad, 10.0), ConfigError);
+  bad = tableAnchor();
+  bad.distance = -1.0;
+  EXPECT_THROW(makePresetTrajectory("handheld", bad, 10.0), ConfigError);
 }
 
 // ---- TUM files
