@@ -24,6 +24,7 @@ struct RunArgs {
   bool imu_rate = false;
   int reference = -2;
   bool no_eval = false;
+  bool no_scene_sizes = false;
 };
 
 int runMain(const RunArgs& a) {
@@ -38,6 +39,12 @@ int runMain(const RunArgs& a) {
   }
   OpenedSource src = openSource(a.source);
   std::cerr << "tagvio run: " << src.source->describe() << "\n";
+  // printed tag sizes are known to the user, like a calibration: a simulated scene states them, so use them
+  // unless the config gives per-id sizes
+  if (opts.filter.tag_sizes.empty() && !src.gt_tags.empty() && !a.no_scene_sizes) {
+    for (const auto& t : src.gt_tags) opts.filter.tag_sizes[t.id] = t.size;
+    std::cerr << "tagvio run: tag sizes of " << src.gt_tags.size() << " tags taken from the scene description\n";
+  }
   RunResult r = runEstimator(*src.source, opts);
   const auto& c = r.counters;
   std::cout << "frames " << c.frames << ", with detections " << c.frames_with_detections << ", detections "
@@ -66,6 +73,8 @@ void addRunCommand(CLI::App& app, Action& action) {
   sub->add_flag("--map-fixed", args->map_fixed, "treat the --map poses as exact (default: use their covariance)");
   sub->add_flag("--imu-rate", args->imu_rate, "also write imu_rate.csv, the low-latency IMU-rate estimate");
   sub->add_option("--reference-tag", args->reference, "id of the tag defining the workspace frame (-1: first seen)");
+  sub->add_flag("--no-scene-sizes", args->no_scene_sizes,
+                "do not take tag sizes from a simulated scene's description (use the config's sizes only)");
   sub->add_flag("--no-eval", args->no_eval, "do not print accuracy even when ground truth is available");
   sub->callback([&action, args] { action = [args] { return runMain(*args); }; });
 }
