@@ -51,8 +51,7 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
   }
   FilterConfig c;
   if (!root || root.IsNull()) return c;
-  YAML::Node node = root;
-  if (root.IsMap() && root["filter"]) node.reset(root["filter"]);
+  const YAML::Node node = (root.IsMap() && root["filter"]) ? YAML::Node(root["filter"]) : root;
   if (node.IsNull()) return c;
   if (!node.IsMap()) throw InputError(src, lineOf(node), "filter section must be a map");
 

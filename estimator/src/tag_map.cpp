@@ -13,10 +13,10 @@ namespace {
 
 long lineOf(const YAML::Node& n) { return n.Mark().line >= 0 ? n.Mark().line + 1 : 0; }
 
-const YAML::Node& requireKey(const YAML::Node& n, const char* key, const std::string& src, YAML::Node* out) {
-  out->reset(n[key]);
-  if (!*out) throw InputError(src, lineOf(n), std::string("tag map: missing key '") + key + "'");
-  return *out;
+YAML::Node requireKey(const YAML::Node& n, const char* key, const std::string& src) {
+  YAML::Node v = n[key];
+  if (!v) throw InputError(src, lineOf(n), std::string("tag map: missing key '") + key + "'");
+  return v;
 }
 
 template <typename T>
@@ -74,21 +74,21 @@ TagMap parseTagMap(const std::string& text, const std::string& src) {
   TagMap map;
   if (root["frame"]) map.frame = as<std::string>(root["frame"], src, "frame");
   if (root["reference_tag"]) map.reference_tag = as<int>(root["reference_tag"], src, "reference_tag");
-  YAML::Node tags;
-  requireKey(root, "tags", src, &tags);
+  const YAML::Node tags = requireKey(root, "tags", src);
   if (tags.IsNull()) return map;
   if (!tags.IsSequence()) throw InputError(src, lineOf(tags), "tag map: 'tags' must be a list");
   for (const auto& t : tags) {
     if (!t.IsMap()) throw InputError(src, lineOf(t), "tag map: each tag must be a map");
     TagMapEntry e;
-    YAML::Node n;
-    e.id = as<int>(requireKey(t, "id", src, &n), src, "id");
-    e.size = as<double>(requireKey(t, "size", src, &n), src, "size");
-    if (!(e.size > 0.0)) throw InputError(src, lineOf(n), "tag map: size must be > 0");
-    const auto p = doubles(requireKey(t, "p", src, &n), 3, src, "p");
-    const auto q = doubles(requireKey(t, "q_wxyz", src, &n), 4, src, "q_wxyz");
+    e.id = as<int>(requireKey(t, "id", src), src, "id");
+    const YAML::Node size_node = requireKey(t, "size", src);
+    e.size = as<double>(size_node, src, "size");
+    if (!(e.size > 0.0)) throw InputError(src, lineOf(size_node), "tag map: size must be > 0");
+    const auto p = doubles(requireKey(t, "p", src), 3, src, "p");
+    const YAML::Node q_node = requireKey(t, "q_wxyz", src);
+    const auto q = doubles(q_node, 4, src, "q_wxyz");
     const Quat quat(q[0], q[1], q[2], q[3]);
-    if (std::abs(quat.norm() - 1.0) > 1e-6) throw InputError(src, lineOf(n), "tag map: q_wxyz is not a unit quaternion");
+    if (std::abs(quat.norm() - 1.0) > 1e-6) throw InputError(src, lineOf(q_node), "tag map: q_wxyz is not a unit quaternion");
     e.T_ref_tag = Pose(quat, Vec3(p[0], p[1], p[2]));
     if (t["cov"]) {
       const auto c = doubles(t["cov"], 36, src, "cov");

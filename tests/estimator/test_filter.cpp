@@ -98,10 +98,12 @@ struct RunStats {
 
 using Hook = std::function<void(int frame, double t, TagEkf& ekf, std::vector<TagDetection>& dets)>;
 
-RunStats run(double duration, unsigned seed, const Hook& hook, double eval_after = 5.0) {
+RunStats run(double duration, unsigned seed, const Hook& hook, double eval_after = 5.0,
+             const std::function<void(TagEkf&, const World&)>& setup = {}) {
   const Calibration calib = viSensor();
   const World w = makeWorld(calib);
   TagEkf ekf(calib, testConfig());
+  if (setup) setup(ekf, w);
   std::mt19937 rng(seed);
   std::normal_distribution<double> n01;
   auto gauss3 = [&]() { return Vec3(n01(rng), n01(rng), n01(rng)); };
@@ -146,6 +148,7 @@ RunStats run(double duration, unsigned seed, const Hook& hook, double eval_after
     se_v += (x.v_ref - T_ref_w.R() * w.vel(t)).squaredNorm();
     ++n_eval;
     for (const auto& u : ekf.lastUpdates()) {
+      if (!u.accepted) continue;  // gated outliers are not part of the consistency figure
       nis_sum += u.nis;
       ++st.nis_count;
     }
@@ -232,9 +235,9 @@ TEST(TagEkf, FlippedPnpInitialisationRecoversByReinitialisation) {
     injected = true;
   };
   const RunStats st = run(20.0, 2, hook, 10.0);
-  std::printf("flipped init (%.1f deg off): reinit %ld, gated %ld, pos RMSE %.2f mm, tags max %.3f mm\n", flip_deg,
+  std::printf("flipped init (%.1f deg off): reinit %ld, gated %ld, pos RMSE %.2f mm, tags max %.3f mm, NIS %.2f\n", flip_deg,
               st.counters.reinitialisations, st.counters.outliers_gated, st.pos_rmse * 1e3,
-              st.max_tag_pos_err * 1e3);
+              st.max_tag_pos_err * 1e3, st.nis_mean);
   ASSERT_TRUE(injected);
   EXPECT_GT(flip_deg, 3.0);  // the scenario really is a flip
   EXPECT_GE(st.counters.reinitialisations, 1);
@@ -242,6 +245,36 @@ TEST(TagEkf, FlippedPnpInitialisationRecoversByReinitialisation) {
   EXPECT_TRUE(st.spd_throughout);
   EXPECT_LT(st.pos_rmse, 5e-3);
   EXPECT_LT(st.max_tag_pos_err, 1e-3);
+}
+
+// a known map, fixed or with its covariance: localisation in ref from the first frame
+TEST(TagEkf, LocalisesAgainstKnownMapFixedAndWithCovariance) {
+  for (const MapPriorMode mode : {MapPriorMode::Fixed, MapPriorMode::WithCovariance}) {
+    const auto setup = [mode](TagEkf& ekf, const World& w) {
+      TagMap m;
+      m.reference_tag = 0;
+      const Pose T_ref_w = w.T_w_tag.at(0).inverse();
+      for (const auto& [id, T] : w.T_w_tag) {
+        TagMapEntry e;
+        e.id = id;
+        e.size = w.size.at(id);
+        e.T_ref_tag = T_ref_w * T;
+        e.covariance = (id == 0 ? 0.0 : 1e-8) * Mat6::Identity();  // 0.1 mm, 0.006 deg
+        m.tags.push_back(e);
+      }
+      ekf.loadMap(m, mode);
+    };
+    const RunStats st = run(10.0, 3, {}, 3.0, setup);
+    std::printf("map %s: pos RMSE %.2f mm, rot RMSE %.3f deg, tags max %.3f mm\n",
+                mode == MapPriorMode::Fixed ? "fixed" : "with covariance", st.pos_rmse * 1e3, st.rot_rmse_deg,
+                st.max_tag_pos_err * 1e3);
+    EXPECT_TRUE(st.spd_throughout);
+    EXPECT_LT(st.pos_rmse, 3e-3);
+    EXPECT_LT(st.rot_rmse_deg, 0.2);
+    EXPECT_LT(st.max_tag_pos_err, 5e-4);
+    EXPECT_EQ(st.counters.tags_initialised, 0);  // nothing new: every tag came from the map
+    EXPECT_EQ(st.counters.reinitialisations, 0);
+  }
 }
 
 // before start-up: frames are skipped, priors need an initialised filter

@@ -58,7 +58,7 @@ TEST(TagMap, MalformedYamlNamesFileAndLine) {
     FAIL() << "no exception";
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("q_wxyz"), std::string::npos) << e.what();
-    EXPECT_NE(std::string(e.what()).find("m.yaml:3"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("m.yaml:2"), std::string::npos) << e.what();
   }
   EXPECT_THROW(parseTagMap("tags:\n  - id: 1\n    size: 0.1\n    p: [0, 0]\n    q_wxyz: [1, 0, 0, 0]\n", "x"), InputError);
   EXPECT_THROW(loadTagMap("/nonexistent/dir/map.yaml"), InputError);
