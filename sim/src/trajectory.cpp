@@ -103,19 +103,20 @@ struct SweepShape {
 };
 
 /// handheld-like motion: camera in front of the tags at ~distance, aimed at the target with wobble.
-/// Two knobs are fitted at construction, whatever the anchor: one factor on every frequency so that the peak IMU
-/// acceleration over the first 60 s is `peak_accel` [m/s^2], and one on the roll wobble (rotation about the
-/// optical axis, which leaves the view of the target alone) so that the peak angular rate is `peak_rate` [rad/s]
-/// where the look-at motion alone stays below it (the roll wobble is kept within 0.5..4 times nominal). A shorter
-/// run is a prefix of a longer one.
+/// Three knobs are fitted at construction so the envelope holds whatever the anchor: one factor on every frequency
+/// so that the peak IMU acceleration over the first 60 s is `peak_accel` [m/s^2]; one on the roll wobble (rotation
+/// about the optical axis, which leaves the view of the target alone, kept within 0.5..4 x nominal) aiming the peak
+/// angular rate at `peak_rate` [rad/s]; and one on the lateral sweeps (0.5..1 x nominal) that only shrinks them when
+/// the look-at motion alone would exceed `rate_cap` [rad/s] (close-up layouts). A shorter run is a prefix of a
+/// longer one.
 class SweepTrajectory : public CameraDrivenTrajectory {
  public:
   SweepTrajectory(std::string name, const MotionAnchor& anchor, double duration, SweepShape shape,
-                  double peak_accel, double peak_rate)
+                  double peak_accel, double peak_rate, double rate_cap)
       : CameraDrivenTrajectory(std::move(name), anchor, duration), shape_(std::move(shape)) {
     const SweepShape nominal = shape_;
-    double k = 1.0, r = 1.0;
-    for (int iter = 0; iter < 6; ++iter) {
+    double k = 1.0, r = 1.0, m = 1.0;
+    for (int iter = 0; iter < 8; ++iter) {
       // peaks at 25 Hz over 60 s
       double a_peak = 0.0, w_peak = 0.0;
       for (int i = 0; i <= 1500; ++i) {
@@ -123,14 +124,20 @@ class SweepTrajectory : public CameraDrivenTrajectory {
         a_peak = std::max(a_peak, smp.a_world.norm());
         w_peak = std::max(w_peak, smp.omega_imu.norm());
       }
-      // accel scales ~k^2 and rate ~k under time scaling; the roll share of the rate grows sub-linearly with r
-      k *= std::sqrt(peak_accel / a_peak);
-      r = std::clamp(r * std::pow(peak_rate / w_peak, 2.0) / (peak_accel / a_peak), 0.5, 4.0);
+      // accel scales ~k^2 and rate ~k under time scaling; the roll share of the rate grows sub-linearly with r;
+      // at fixed accel the look-at rate scales ~sqrt(m)
+      const double ks = std::sqrt(peak_accel / a_peak);
+      const double w_pred = w_peak * ks;
+      k *= ks;
+      r = std::clamp(r * std::pow(peak_rate / w_pred, 2.0), 0.5, 4.0);
+      m = std::clamp(m * std::pow(rate_cap / w_pred, 2.0), 0.5, 1.0);
       shape_ = nominal;
       for (auto* terms : {&shape_.lateral_e, &shape_.lateral_u, &shape_.distance_rel, &shape_.roll, &shape_.tilt_x,
                           &shape_.tilt_y})
         for (Sine& sn : *terms) sn.omega *= k;
       for (Sine& sn : shape_.roll) sn.amp *= r;
+      for (auto* terms : {&shape_.lateral_e, &shape_.lateral_u})
+        for (Sine& sn : *terms) sn.amp *= m;
     }
   }
 
@@ -199,8 +206,11 @@ std::vector<std::string> presetTrajectoryNames() { return {"handheld", "fast", "
 
 std::unique_ptr<Trajectory> makePresetTrajectory(const std::string& name, const MotionAnchor& anchor,
                                                  double duration_s) {
-  if (name == "handheld") return std::make_unique<SweepTrajectory>(name, anchor, duration_s, handheldShape(), 1.4, 0.75);
-  if (name == "fast") return std::make_unique<SweepTrajectory>(name, anchor, duration_s, fastShape(), 10.0, 2.5);
+  // envelopes: handheld 1.4 m/s^2, ~0.75 rad/s (cap 0.9); fast (RCARS dataset 1) 10 m/s^2, ~2.5 rad/s (cap 2.8)
+  if (name == "handheld")
+    return std::make_unique<SweepTrajectory>(name, anchor, duration_s, handheldShape(), 1.4, 0.75, 0.9);
+  if (name == "fast")
+    return std::make_unique<SweepTrajectory>(name, anchor, duration_s, fastShape(), 10.0, 2.5, 2.8);
   if (name == "orbit") return std::make_unique<OrbitTrajectory>(anchor, duration_s);
   throw ConfigError("unknown trajectory preset '" + name + "' (known: handheld, fast, orbit)");
 }

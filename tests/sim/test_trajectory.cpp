@@ -49,6 +49,14 @@ MotionAnchor wallAnchor() {
   return a;
 }
 
+// a tight layout seen close up, like Scene::anchor() gives for a small table (spread / distance ~ 0.44)
+MotionAnchor closeAnchor() {
+  MotionAnchor a = tableAnchor();
+  a.distance = 0.8;
+  a.spread = 0.35;
+  return a;
+}
+
 // largest deviation of the exact derivatives from central differences over a trajectory
 struct DerivativeErrors {
   double v = 0, a = 0, a2 = 0, w = 0, alpha = 0, ortho = 0;
@@ -80,7 +88,7 @@ DerivativeErrors derivativeErrors(const Trajectory& traj, int n_times) {
 class PresetTest : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(PresetTest, DerivativesMatchCentralDifferences) {
-  for (const MotionAnchor& anchor : {tableAnchor(), wallAnchor()}) {
+  for (const MotionAnchor& anchor : {tableAnchor(), wallAnchor(), closeAnchor()}) {
     const auto traj = makePresetTrajectory(GetParam(), anchor, 60.0);
     ASSERT_EQ(traj->name(), GetParam());
     ASSERT_DOUBLE_EQ(traj->duration(), 60.0);
@@ -114,7 +122,7 @@ Peaks peaks(const Trajectory& traj) {
 }
 
 TEST(Trajectory, FastPeaksAreLikeRcarsDataset1) {
-  for (const MotionAnchor& anchor : {tableAnchor(), wallAnchor()}) {
+  for (const MotionAnchor& anchor : {tableAnchor(), wallAnchor(), closeAnchor()}) {
     const Peaks p = peaks(*makePresetTrajectory("fast", anchor, 60.0));
     std::printf("[fast] peaks: |w| %.2f rad/s, |a| %.2f m/s^2, |v| %.2f m/s, |alpha| %.1f rad/s^2\n", p.w, p.a,
                 p.v, p.alpha);
@@ -126,7 +134,7 @@ TEST(Trajectory, FastPeaksAreLikeRcarsDataset1) {
 }
 
 TEST(Trajectory, HandheldPeaksAreGentle) {
-  for (const MotionAnchor& anchor : {tableAnchor(), wallAnchor()}) {
+  for (const MotionAnchor& anchor : {tableAnchor(), wallAnchor(), closeAnchor()}) {
     const Peaks p = peaks(*makePresetTrajectory("handheld", anchor, 60.0));
     std::printf("[handheld] peaks: |w| %.2f rad/s, |a| %.2f m/s^2, |v| %.2f m/s, |alpha| %.1f rad/s^2\n", p.w,
                 p.a, p.v, p.alpha);
@@ -164,7 +172,7 @@ ViewStats viewStats(const Trajectory& traj, const MotionAnchor& anchor) {
 }
 
 TEST_P(PresetTest, CameraKeepsTheTargetInView) {
-  for (const MotionAnchor& anchor : {tableAnchor(), wallAnchor()}) {
+  for (const MotionAnchor& anchor : {tableAnchor(), wallAnchor(), closeAnchor()}) {
     const auto traj = makePresetTrajectory(GetParam(), anchor, 60.0);
     const ViewStats v = viewStats(*traj, anchor);
     std::printf("[%s] optical axis to target <= %.2f deg, distance [%.3f, %.3f] m (nominal %.2f)\n",
