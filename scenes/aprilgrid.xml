@@ -11,7 +11,7 @@
   <asset>
     <texture name="wood" type="2d" builtin="checker" width="512" height="512" rgb1="0.55 0.40 0.25" rgb2="0.50 0.35 0.21" mark="random" random="0.25" markrgb="0.35 0.24 0.14"/>
     <texture name="floor" type="2d" builtin="checker" width="512" height="512" rgb1="0.45 0.45 0.47" rgb2="0.32 0.32 0.34" mark="random" random="0.05" markrgb="0.6 0.6 0.6"/>
-    <texture name="wall" type="2d" builtin="checker" width="512" height="512" rgb1="0.70 0.68 0.62" rgb2="0.64 0.62 0.57" mark="random" random="0.15" markrgb="0.45 0.44 0.40"/>
+    <texture name="wall" type="2d" builtin="checker" width="512" height="512" rgb1="0.80 0.76 0.68" rgb2="0.62 0.58 0.52" mark="random" random="0.2" markrgb="0.35 0.33 0.30"/>
     <material name="wood" texture="wood" texrepeat="4 3" specular="0" shininess="0" reflectance="0"/>
     <material name="floor" texture="floor" texrepeat="8 8" specular="0" shininess="0" reflectance="0"/>
     <material name="wall" texture="wall" texrepeat="6 6" specular="0" shininess="0" reflectance="0"/>
@@ -92,8 +92,8 @@
     <material name="tag:aprilgrid:35:0.088" texture="tag:aprilgrid:35:0.088" texrepeat="1 1" specular="0" shininess="0" reflectance="0"/>
   </asset>
   <worldbody>
-    <light name="sun" directional="true" pos="0 0 5" dir="0.3 0.2 -1" diffuse="0.3 0.3 0.3" specular="0 0 0" castshadow="false"/>
-    <light name="fill" directional="true" pos="0 0 5" dir="-0.4 -0.5 -0.6" diffuse="0.15 0.15 0.15" specular="0 0 0" castshadow="false"/>
+    <light name="sun" directional="true" pos="0 0 5" dir="0.5 0.6 -0.7" diffuse="0.3 0.3 0.3" ambient="0.08 0.08 0.08" specular="0 0 0" castshadow="false"/>
+    <light name="fill" directional="true" pos="0 0 5" dir="-0.6 -0.4 -0.5" diffuse="0.2 0.2 0.2" specular="0 0 0" castshadow="false"/>
     <geom name="floor" type="plane" size="2 2 0.1" pos="0 0 -0.75" material="floor"/>
     <geom name="wall_px" type="plane" size="2 1.5 0.1" pos="2 0 0.75" xyaxes="0 -1 0 0 0 1" material="wall"/>
     <geom name="wall_nx" type="plane" size="2 1.5 0.1" pos="-2 0 0.75" xyaxes="0 1 0 0 0 1" material="wall"/>

@@ -92,9 +92,9 @@ class Scene:
         out.extend(self.assets)
         out.append("  </asset>")
         out.append("  <worldbody>")
-        out.append('    <light name="sun" directional="true" pos="0 0 5" dir="0.3 0.2 -1" diffuse="0.3 0.3 0.3" '
-                   'specular="0 0 0" castshadow="false"/>')
-        out.append('    <light name="fill" directional="true" pos="0 0 5" dir="-0.4 -0.5 -0.6" diffuse="0.15 0.15 0.15" '
+        out.append('    <light name="sun" directional="true" pos="0 0 5" dir="0.5 0.6 -0.7" diffuse="0.3 0.3 0.3" '
+                   'ambient="0.08 0.08 0.08" specular="0 0 0" castshadow="false"/>')
+        out.append('    <light name="fill" directional="true" pos="0 0 5" dir="-0.6 -0.4 -0.5" diffuse="0.2 0.2 0.2" '
                    'specular="0 0 0" castshadow="false"/>')
         out.extend(self.body)
         out.append("    <!-- the rig: mocap body = IMU frame; the loader sets cam0's pose and fovy -->")
@@ -114,8 +114,8 @@ class Scene:
             'rgb2="0.50 0.35 0.21" mark="random" random="0.25" markrgb="0.35 0.24 0.14"/>',
             '    <texture name="floor" type="2d" builtin="checker" width="512" height="512" rgb1="0.45 0.45 0.47" '
             'rgb2="0.32 0.32 0.34" mark="random" random="0.05" markrgb="0.6 0.6 0.6"/>',
-            '    <texture name="wall" type="2d" builtin="checker" width="512" height="512" rgb1="0.70 0.68 0.62" '
-            'rgb2="0.64 0.62 0.57" mark="random" random="0.15" markrgb="0.45 0.44 0.40"/>',
+            '    <texture name="wall" type="2d" builtin="checker" width="512" height="512" rgb1="0.80 0.76 0.68" '
+            'rgb2="0.62 0.58 0.52" mark="random" random="0.2" markrgb="0.35 0.33 0.30"/>',
             '    <material name="wood" texture="wood" texrepeat="4 3" specular="0" shininess="0" reflectance="0"/>',
             '    <material name="floor" texture="floor" texrepeat="8 8" specular="0" shininess="0" reflectance="0"/>',
             '    <material name="wall" texture="wall" texrepeat="6 6" specular="0" shininess="0" reflectance="0"/>',

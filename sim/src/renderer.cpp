@@ -22,6 +22,7 @@ struct Renderer::Impl {
   // intermediate (MuJoCo) pinhole camera before supersampling: Wi x Hi, focal fi, centred
   int wi = 0, hi = 0;
   double fi = 0;
+  double fovy = 0;  // of the intermediate camera [deg]; set on every render (renderers may share a scene)
   // undistorted normalised bounds of the target image
   double xmin = 0, xmax = 0, ymin = 0, ymax = 0;
   // per target pixel: sample position in the intermediate image
@@ -133,8 +134,8 @@ Renderer::Renderer(Scene& scene, const CameraModel& camera, const RenderOptions&
     // focal length exactly from the chosen height (fovy is what MuJoCo takes)
     // keep fi: hi/2 >= fi*ty + 1 holds by construction
   }
-  const double fovy = 2.0 * std::atan((I.hi * 0.5) / I.fi) * 180.0 / M_PI;
-  scene.setCameraFovy(fovy);
+  I.fovy = 2.0 * std::atan((I.hi * 0.5) / I.fi) * 180.0 / M_PI;
+  scene.setCameraFovy(I.fovy);
 
   // per target pixel: where to sample the intermediate image (undistortion by the camera model itself)
   if (I.remap) {
@@ -198,6 +199,7 @@ Renderer& Renderer::operator=(Renderer&&) noexcept = default;
 cv::Mat Renderer::renderRawRgb() {
   Impl& I = *impl_;
   I.makeCurrent();
+  I.scene->setCameraFovy(I.fovy);
   mjModel* m = I.scene->model();
   mjv_updateScene(m, I.scene->data(), &I.opt, nullptr, &I.vcam, mjCAT_ALL, &I.scn);
   const mjrRect vp{0, 0, I.rawW(), I.rawH()};
