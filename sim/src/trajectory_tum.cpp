@@ -177,7 +177,8 @@ std::unique_ptr<Trajectory> loadTumTrajectory(const std::string& path) {
       throw InputError(path, lineno, "expected 8 fields 't x y z qx qy qz qw', got " + std::to_string(tok.size()));
     std::array<double, 8> v{};
     for (size_t i = 0; i < 8; ++i) {
-      if (!parseDouble(tok[i], v[i])) throw InputError(path, lineno, "field " + std::to_string(i + 1) + " '" + tok[i] + "' is not a number");
+      if (!parseDouble(tok[i], v[i]))
+        throw InputError(path, lineno, "field " + std::to_string(i + 1) + " '" + tok[i] + "' is not a number");
       if (!std::isfinite(v[i])) throw InputError(path, lineno, "field " + std::to_string(i + 1) + " is not finite");
     }
     if (!times.empty() && !(v[0] > times.back()))
