@@ -2,8 +2,12 @@
 
 #include <cerrno>
 #include <cinttypes>
+#include <condition_variable>
 #include <cstring>
+#include <deque>
 #include <filesystem>
+#include <mutex>
+#include <thread>
 #include <vector>
 
 #include <opencv2/imgcodecs.hpp>
@@ -149,6 +153,7 @@ std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, con
   y += "  headlight_ambient: " + num(c.render.headlight_ambient) + "\n";
   y += "  render_images: " + std::string(c.render_images ? "true" : "false") + "\n";
   y += "  png_compression: " + std::to_string(opts.png_compression) + "\n";
+  y += "  png_huffman_only: " + std::string(opts.png_huffman_only ? "true" : "false") + "\n";
   y += "counts:\n";
   y += "  imu_samples: " + i64(sum.imu_rows) + "\n";
   y += "  groundtruth_rows: " + i64(sum.gt_rows) + "\n";
@@ -169,6 +174,66 @@ std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, con
 }  // namespace
 
 const char* tagvioVersion() { return TAGVIO_VERSION_STRING; }
+
+// bounded queue of (path, image) encoded and written by worker threads; the first error is kept and rethrown
+struct EurocWriter::PngQueue {
+  std::vector<int> params;
+  std::mutex mu;
+  std::condition_variable cv_push, cv_pop;
+  std::deque<std::pair<std::string, cv::Mat>> q;
+  std::vector<std::thread> workers;
+  bool stop = false;
+  std::string error;
+  static constexpr size_t kMaxQueued = 8;
+
+  PngQueue(std::vector<int> p, int threads) : params(std::move(p)) {
+    for (int i = 0; i < threads; ++i) workers.emplace_back([this] { work(); });
+  }
+  ~PngQueue() { close(); }
+  void push(std::string path, cv::Mat img) {
+    std::unique_lock<std::mutex> lk(mu);
+    cv_push.wait(lk, [this] { return q.size() < kMaxQueued || !error.empty(); });
+    if (!error.empty()) throw RuntimeFailure(error);
+    q.emplace_back(std::move(path), std::move(img));
+    cv_pop.notify_one();
+  }
+  void work() {
+    for (;;) {
+      std::pair<std::string, cv::Mat> job;
+      {
+        std::unique_lock<std::mutex> lk(mu);
+        cv_pop.wait(lk, [this] { return stop || !q.empty(); });
+        if (q.empty()) return;
+        job = std::move(q.front());
+        q.pop_front();
+        cv_push.notify_one();
+      }
+      bool ok = false;
+      try {
+        ok = cv::imwrite(job.first, job.second, params);
+      } catch (const std::exception&) {
+        ok = false;
+      }
+      if (!ok) {
+        std::lock_guard<std::mutex> lk(mu);
+        if (error.empty()) error = "cannot write " + job.first;
+        cv_push.notify_all();
+      }
+    }
+  }
+  /// Drain, join, and report the first error (empty when none).
+  std::string close() {
+    {
+      std::lock_guard<std::mutex> lk(mu);
+      stop = true;
+      cv_pop.notify_all();
+    }
+    for (auto& t : workers)
+      if (t.joinable()) t.join();
+    workers.clear();
+    return error;
+  }
+};
 
 struct EurocWriter::Files {
   File cam_csv, imu_csv, gt_csv, rates_csv, cam_gt_csv;
@@ -192,6 +257,10 @@ EurocWriter::EurocWriter(const std::string& out_dir, const Simulator& sim, const
     if (ec) throw RuntimeFailure("cannot create " + (m / d).string() + ": " + ec.message());
   }
   files_ = std::make_unique<Files>();
+  if (opts.png_threads < 0 || opts.png_threads > 16) throw ConfigError("png threads must be in [0, 16]");
+  std::vector<int> params{cv::IMWRITE_PNG_COMPRESSION, opts.png_compression};
+  if (opts.png_huffman_only) params.insert(params.end(), {cv::IMWRITE_PNG_STRATEGY, cv::IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY});
+  png_ = std::make_unique<PngQueue>(std::move(params), opts.png_threads);
   files_->cam_data_dir = (m / "cam0" / "data").string();
 
   // calibration files through the shared EuRoC yaml writer (the reader is its inverse)
@@ -283,8 +352,11 @@ void EurocWriter::write(const SimEvent& e) {
                          " has no image (measurement-level simulations cannot be written as EuRoC folders)");
   const std::string name = i64(f.t_cam_ns) + ".png";
   const std::string path = (fs::path(files_->cam_data_dir) / name).string();
-  if (!cv::imwrite(path, f.image, {cv::IMWRITE_PNG_COMPRESSION, opts_.png_compression}))
+  if (opts_.png_threads > 0) {
+    png_->push(path, f.image.clone());  // own copy: the caller may reuse its buffer
+  } else if (!cv::imwrite(path, f.image, png_->params)) {
     throw RuntimeFailure("cannot write " + path);
+  }
   files_->cam_csv.puts(i64(f.t_cam_ns) + "," + name + "\n");
   std::string row = i64(f.t_cam_ns) + "," + i64(f.t_imu_ns);
   appendVec(row, f.T_world_cam.p);
@@ -298,6 +370,8 @@ void EurocWriter::write(const SimEvent& e) {
 void EurocWriter::finish() {
   if (finished_) return;
   finished_ = true;
+  const std::string png_error = png_->close();
+  if (!png_error.empty()) throw RuntimeFailure(png_error);
   files_->cam_csv.close();
   files_->cam_gt_csv.close();
   files_->imu_csv.close();

@@ -19,6 +19,7 @@ struct SimulateArgs {
   bool force = false;
   bool quiet = false;
   int png_compression = 3;
+  int png_threads = 1;
   // camera overrides
   double fovy_deg = 0;                // 0: keep EuRoC intrinsics
   std::vector<double> intrinsics;     // fx fy cx cy
@@ -76,6 +77,7 @@ int runSimulate(SimulateArgs& a) {
   sim::EurocWriterOptions wopts;
   wopts.overwrite = a.force;
   wopts.png_compression = a.png_compression;
+  wopts.png_threads = a.png_threads;
   ProgressBar bar(simulator.numEvents(), "simulate", a.quiet ? 0 : -1);
   const auto sum = sim::writeEurocDataset(simulator, a.out, wopts,
                                           [&bar](int64_t done, int64_t) { bar.update(done); });
@@ -115,6 +117,8 @@ void addSimulateCommand(CLI::App& app, Action& action) {
   sub->add_option("--start-ns", c.start_time_ns, "IMU-clock time of the first sample [ns]")->capture_default_str();
   sub->add_option("--png-compression", args->png_compression, "PNG zlib level [0..9]")
       ->check(CLI::Range(0, 9))->capture_default_str();
+  sub->add_option("--png-threads", args->png_threads, "background PNG encoding threads (0: inline)")
+      ->check(CLI::Range(0, 16))->capture_default_str();
 
   // camera
   auto* g_cam = sub->add_option_group("camera", "camera (default: EuRoC cam0 intrinsics, no distortion)");

@@ -35,6 +35,8 @@
 ///   DIR/mav0/sim_metadata.yaml    scene, motion, seed and every parameter, derived seeds, counts, tagvio version
 ///
 /// Numbers: timestamps are integer ns; every real is printed with `%.17g` (exact double round trip).
+/// PNGs are encoded on background threads (EurocWriterOptions::png_threads); each file's bytes depend only on
+/// its image, so the output stays deterministic.
 /// Output is a pure function of the SimConfig (and the scene file): two runs give byte-identical files.
 #include <cstdint>
 #include <cstdio>
@@ -50,8 +52,10 @@ namespace tagvio::sim {
 const char* tagvioVersion();
 
 struct EurocWriterOptions {
-  int png_compression = 3;  ///< zlib level of the PNGs [0..9]
-  bool overwrite = false;   ///< remove an existing DIR/mav0 first (otherwise its presence is a ConfigError)
+  int png_compression = 3;   ///< zlib level of the PNGs [0..9]
+  bool png_huffman_only = true;  ///< zlib Huffman-only strategy: about 2x faster and smaller on rendered frames
+  int png_threads = 1;       ///< background threads encoding PNGs (0: encode on the caller's thread)
+  bool overwrite = false;    ///< remove an existing DIR/mav0 first (otherwise its presence is a ConfigError)
 };
 
 /// What a run wrote.
@@ -83,10 +87,12 @@ class EurocWriter {
 
  private:
   struct Files;
+  struct PngQueue;
   const Simulator& sim_;
   EurocWriterOptions opts_;
   std::string mav0_;
   std::unique_ptr<Files> files_;
+  std::unique_ptr<PngQueue> png_;
   EurocWriteSummary summary_;
   bool finished_ = false;
 };
