@@ -13,5 +13,8 @@ using Action = std::function<int()>;
 void addSimulateCommand(CLI::App& app, Action& action);
 void addTagsCommand(CLI::App& app, Action& action);
 void addRunCommand(CLI::App& app, Action& action);
+void addEvalCommand(CLI::App& app, Action& action);
+void addMonteCarloCommand(CLI::App& app, Action& action);
+void addValidateCommand(CLI::App& app, Action& action);
 
 }  // namespace tagvio::cli

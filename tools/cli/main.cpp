@@ -11,6 +11,9 @@ int main(int argc, char** argv) {
   tagvio::cli::addSimulateCommand(app, action);
   tagvio::cli::addTagsCommand(app, action);
   tagvio::cli::addRunCommand(app, action);
+  tagvio::cli::addEvalCommand(app, action);
+  tagvio::cli::addMonteCarloCommand(app, action);
+  tagvio::cli::addValidateCommand(app, action);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

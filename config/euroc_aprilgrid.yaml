@@ -1,0 +1,30 @@
+# tagvio configuration for the real EuRoC `imu_april` recording (../shared/data/euroc_imu_april): Skybotix VI-Sensor
+# waved in front of a Kalibr 6x6 AprilGrid (tag36h11 ids 0..35 with a two-cell border, 0.088 m, spacing 0.3).
+# Used by `tagvio validate` and tests/estimator/test_real_euroc.cpp. Everything not set here keeps the defaults of
+# estimator/include/tagvio/filter_config.hpp (documented in config/vi_sensor.yaml). The tag map is NOT given: the
+# filter estimates all 36 tag poses from scratch; the board is only used afterwards to check the result.
+#
+# Where the values come from (measured on this data, not tuned on the targets; see estimator/include/tagvio/real_eval.hpp):
+#  - sigma_px: a per-frame PnP of the whole known board over every frame with >= 4 tags (1416 frames, 179524 corners,
+#    EuRoC cam0 intrinsics + radtan) leaves residuals of sqrt(sum r^2 / sum(2N - 6)) = 0.377 px per coordinate
+#    (mean per-point 2-D RMS 0.503 px). This is the corner noise as a filter that trusts the calibration sees it
+#    (detector noise plus the calibration's own model error). Printed by `tagvio validate` as "board-PnP corner noise".
+#    It is not uniform: slow frames fit to 0.3-0.4 px, frames during the fast, blurred part (36-58 s) to 1-1.5 px RMS.
+#  - init_sigma_gyro_bias: the gyro bias of this ADIS16448 is large. Regressing the gyro (averaged over each frame
+#    interval) on the rotation rate of consecutive board-PnP poses gives b_g = [-0.0018, 0.0255, 0.0776] rad/s, a
+#    rate scale/misalignment matrix within 1 % of identity and the best time offset at 0 ms (+-2 ms). The default
+#    prior (0.01 rad/s) would put the z bias at 7.8 sigma; 0.1 rad/s covers it.
+#  - time offset: 0 (EuRoC's hardware-synchronised VI-Sensor; confirmed by the gyro/PnP regression above).
+#  - pixel convention: the corner CSVs are in the OpenCV convention already (sources.hpp, CornerCsvSource).
+
+filter:
+  reference_tag_id: -1          # the first tag seen defines ref (tag 0 here) [-]
+  default_tag_size: 0.088       # AprilGrid tag edge (outer black border) [m]
+  sigma_px: 0.38                # corner noise per coordinate, from the board-PnP residuals above [px]
+  chi2_threshold: 26.12         # gate on the 8-row NIS, chi2_8(0.999) [-]
+  init_sigma_gyro_bias: 0.1     # initial gyro bias sigma per axis; measured bias reaches 0.078 rad/s [rad/s]
+  init_sigma_accel_bias: 0.1    # initial accelerometer bias sigma per axis [m/s^2]
+
+# detector (used only when frames carry images; the corner CSVs carry detections already)
+detector:
+  family: aprilgrid             # Kalibr AprilGrid: tag36h11 codes with a two-cell black border

@@ -1,0 +1,119 @@
+// tagvio validate: run the estimator with the map unknown and check it against what is known about the data.
+//  - corner-CSV recording of a Kalibr AprilGrid (real data): map vs board, NIS, camera vs per-frame board PnP
+//    (real_eval.hpp), exit 3 if the run diverges, 1 with --strict if a target of issue 3 item 7 is missed;
+//  - measurement-level simulation ("sim:...,measurement=1"): the filter against a per-frame PnP over the true tag map
+//    (pnp_baseline.hpp), position RMSE and finite-difference velocity RMSE.
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <sstream>
+
+#include "commands.hpp"
+#include "run_common.hpp"
+#include "tagvio/errors.hpp"
+#include "tagvio/pipeline.hpp"
+#include "tagvio/pnp_baseline.hpp"
+#include "tagvio/real_eval.hpp"
+#include "tagvio/sources.hpp"
+
+namespace tagvio::cli {
+namespace {
+
+struct ValidateArgs {
+  std::string source;
+  std::string config;
+  std::string out;
+  bool strict = false;
+  double skip_s = 0.0;
+};
+
+int validateCorners(const ValidateArgs& a, RunOptions& opts) {
+  CornerCsvSource src(a.source);
+  if (a.config.empty()) {
+    // no config: the board's tag size is known from the files, the rest stays at the defaults
+    opts.filter.default_tag_size = src.grid().tag_size;
+    std::cerr << "tagvio validate: no --config, using default_tag_size " << src.grid().tag_size
+              << " m from the recording and default filter parameters (see config/euroc_aprilgrid.yaml)\n";
+  }
+  std::cerr << "tagvio validate: " << src.describe() << "\n";
+  const RealValidation v = runRealValidation(src, opts);
+  std::cout << formatRealValidation(v);
+  if (!a.out.empty()) std::cout << "outputs in " << a.out << "\n";
+  if (v.diverged()) return 3;
+  return (a.strict && !v.misses().empty()) ? 1 : 0;
+}
+
+int validateSim(const ValidateArgs& a, RunOptions& opts) {
+  OpenedSource src = openSource(a.source);
+  if (opts.filter.tag_sizes.empty())
+    for (const auto& t : src.gt_tags) opts.filter.tag_sizes[t.id] = t.size;
+  std::cerr << "tagvio validate: " << src.source->describe() << "\n";
+  RecordingSource rec(*src.source);
+  const RunResult r = runEstimator(rec, opts);
+  std::cout << "frames " << r.counters.frames << ", tags " << r.map.tags.size() << ", mean NIS " << r.meanNis()
+            << " (8 rows)\n";
+  printAccuracy(src, r, std::cout);
+  // the PnP baseline needs the detections of each frame: measurement-level simulation only
+  bool have_dets = false;
+  for (const auto& f : rec.frames()) have_dets = have_dets || !f.detections.empty();
+  if (!have_dets || r.reference_tag < 0) {
+    std::cout << "no PnP baseline: frames carry images (use measurement=1) or the filter never started\n";
+    return 0;
+  }
+  const eval::TagPose* ref = nullptr;
+  for (const auto& t : src.gt_tags)
+    if (t.id == r.reference_tag) ref = &t;
+  if (!ref) throw InputError("validate: the reference tag is not in the scene's ground truth");
+  std::map<int, Pose> T_ref_tag;
+  PnpBaselineOptions po;
+  po.default_tag_size = opts.filter.default_tag_size;
+  po.tag_sizes = opts.filter.tag_sizes;
+  for (const auto& t : src.gt_tags) T_ref_tag[t.id] = ref->T.inverse() * t.T;
+  const auto gt_ref = eval::toReferenceFrame(*src.gt, ref->T);
+  const int64_t t_from = r.states.empty() ? 0 : r.states.front().t_ns + static_cast<int64_t>(a.skip_s * 1e9);
+  for (auto mode : {PnpBaselineMode::AllCorners, PnpBaselineMode::PerTagMean}) {
+    po.mode = mode;
+    const auto pnp = pnpBaselineTrajectory(rec.frames(), T_ref_tag, src.source->calibration(), po);
+    const PnpComparison c = comparePnpWithFilter(pnp, r.states, gt_ref, t_from);
+    std::printf("PnP baseline (%s, true map), %d frames from %.1f s after start-up:\n"
+                "  position RMSE   PnP %.2f mm, filter %.2f mm  (filter/PnP %.3f, target <= 0.5)\n"
+                "  rotation RMSE   PnP %.3f deg, filter %.3f deg\n"
+                "  velocity RMSE   PnP central differences %.2f cm/s (%d), filter %.2f cm/s  (ratio %.1f, "
+                "target >= 5)\n",
+                mode == PnpBaselineMode::AllCorners ? "all corners" : "per-tag mean", c.n_pnp, a.skip_s,
+                c.pnp_pos_rmse * 1e3, c.filter_pos_rmse * 1e3, c.posRatio(), c.pnp_rot_rmse_deg,
+                c.filter_rot_rmse_deg, c.pnp_fd_vel_rmse * 1e2, c.n_fd, c.filter_vel_rmse * 1e2, c.velRatio());
+  }
+  return 0;
+}
+
+int validateMain(const ValidateArgs& a) {
+  RunOptions opts;
+  if (!a.config.empty()) loadRunConfig(a.config, opts);
+  opts.out_dir = a.out;
+  if (a.source.rfind("sim:", 0) == 0) return validateSim(a, opts);
+  namespace fs = std::filesystem;
+  if (fs::exists(a.source + "/imu0.csv") && fs::is_directory(a.source + "/cam0")) return validateCorners(a, opts);
+  throw InputError(a.source, 0, "validate needs a corner-CSV recording (imu0.csv + cam0/) or a 'sim:...' source");
+}
+
+}  // namespace
+
+void addValidateCommand(CLI::App& app, Action& action) {
+  auto args = std::make_shared<ValidateArgs>();
+  auto* sub = app.add_subcommand(
+      "validate",
+      "Run the estimator with the map unknown and validate it: on a corner-CSV AprilGrid recording against the "
+      "board (map, NIS, camera vs board PnP); on a measurement-level simulation against per-frame PnP");
+  sub->add_option("source", args->source,
+                  "corner-CSV folder (imu0.csv + cam0/<ts>.csv, e.g. shared/data/euroc_imu_april) or "
+                  "'sim:scene=scenes/table.xml,motion=handheld,duration=30,seed=1,measurement=1'")
+      ->required();
+  sub->add_option("--config", args->config, "YAML config (config/euroc_aprilgrid.yaml for the EuRoC AprilGrid)");
+  sub->add_option("--out", args->out, "also write the run's outputs (trajectory.tum, states.csv, tags.yaml, ...)");
+  sub->add_flag("--strict", args->strict, "exit 1 if a target of issue 3 item 7 is missed (real data)");
+  sub->add_option("--skip", args->skip_s, "simulation: ignore the first SKIP seconds after start-up [s]");
+  sub->callback([&action, args] { action = [args] { return validateMain(*args); }; });
+}
+
+}  // namespace tagvio::cli
