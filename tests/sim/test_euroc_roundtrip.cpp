@@ -143,12 +143,14 @@ TEST(EurocRoundTrip, ReaderGivesBackWhatTheSimulatorMade) {
   fs::remove_all(dir);
 }
 
-// the acceptance command, shortened: counts, the layout, and byte-identical output for one seed
+// the acceptance command, shortened (with pixel noise, occluders, exposure changes and blur on): counts, the
+// layout, and byte-identical output for one seed
 TEST(EurocRoundTrip, CliRunsTwiceByteIdentical) {
   ASSERT_TRUE(fs::exists(TAGVIO_BINARY)) << "build the tagvio target first: " << TAGVIO_BINARY;
   const std::string a = scratch("cli_a"), b = scratch("cli_b");
   const std::string base = std::string(TAGVIO_BINARY) + " simulate --scene " + scenePath("table") +
-                           " --motion handheld --duration 1 --seed 3 --quiet --read-noise 1 --out ";
+                           " --motion handheld --duration 1 --seed 3 --quiet --read-noise 1 --shot-gain 0.05 "
+                           "--occluded-fraction 0.5 --exposure-jitter 0.2 --exposure 0.01 --blur-subframes 2 --out ";
   ASSERT_EQ(std::system((base + a).c_str()), 0);
   ASSERT_EQ(std::system((base + b).c_str()), 0);
   const auto fa = allFiles(a), fb = allFiles(b);

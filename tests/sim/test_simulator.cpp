@@ -12,6 +12,7 @@
 #include <opencv2/core.hpp>
 
 #include "tagvio/errors.hpp"
+#include "tagvio/progress.hpp"
 #include "tagvio/sim/sim_source.hpp"
 #include "tagvio/sim/simulator.hpp"
 
@@ -310,4 +311,45 @@ TEST(SimConfig, PinholeFromFovy) {
   EXPECT_NEAR(m.fy, 240.0, 1e-12);
   EXPECT_DOUBLE_EQ(m.cx, 375.5);
   EXPECT_DOUBLE_EQ(m.cy, 239.5);
+}
+
+// a TUM waypoint file drives the rig; duration <= 0 takes the whole file (here 2.5 s)
+TEST(Simulator, TumWaypointFile) {
+  const std::string path = ::testing::TempDir() + "/tagvio_sim_waypoints.txt";
+  {
+    std::FILE* f = std::fopen(path.c_str(), "w");
+    ASSERT_NE(f, nullptr);
+    std::fprintf(f, "# t x y z qx qy qz qw\n");
+    for (int i = 0; i <= 10; ++i)
+      std::fprintf(f, "%.3f %.4f 0.0 0.8 0 0 %.6f %.6f\n", 100.0 + 0.25 * i, 0.02 * i, std::sin(0.01 * i),
+                   std::cos(0.01 * i));
+    std::fclose(f);
+  }
+  SimConfig c = baseConfig(0.0, 1, false);
+  c.tum_path = path;
+  Simulator s(c);
+  EXPECT_EQ(s.numImuSamples(), 500);
+  EXPECT_EQ(s.numFrames(), 50);
+  // the waypoints are hit: at t = 1 s (the 5th waypoint) the IMU is at x = 0.08 m
+  const TrajectorySample ts = s.trajectory().sample(1.0);
+  EXPECT_NEAR(ts.T_world_imu.p.x(), 0.08, 1e-9);
+  EXPECT_NEAR(ts.T_world_imu.p.z(), 0.8, 1e-9);
+  c.duration_s = 3.0;  // longer than the file
+  EXPECT_THROW(Simulator{c}, ConfigError);
+}
+
+// the progress line (the bar itself draws only on a terminal)
+TEST(ProgressBar, FormatShowsFractionCountsRateAndEta) {
+  EXPECT_EQ(ProgressBar::format("sim", 50, 200, 10.0, 10), "sim [##        ]  25.0% 50/200 5.0/s ETA 0:30");
+  EXPECT_EQ(ProgressBar::format("sim", 200, 200, 40.0, 4), "sim [####] 100.0% 200/200 5.0/s ETA 0:00");
+  EXPECT_EQ(ProgressBar::format("sim", 7, -1, 3700.0), "sim 7 0.0/s 1:01:40");
+  // not a terminal (forced off): nothing is written
+  std::FILE* f = std::tmpfile();
+  ASSERT_NE(f, nullptr);
+  {
+    ProgressBar bar(10, "x", 0, 0.0, f);
+    for (int i = 0; i <= 10; ++i) bar.update(i);
+  }
+  EXPECT_EQ(std::ftell(f), 0L);
+  std::fclose(f);
 }

@@ -78,9 +78,16 @@ int runSimulate(SimulateArgs& a) {
   wopts.overwrite = a.force;
   wopts.png_compression = a.png_compression;
   wopts.png_threads = a.png_threads;
-  ProgressBar bar(simulator.numEvents(), "simulate", a.quiet ? 0 : -1);
-  const auto sum = sim::writeEurocDataset(simulator, a.out, wopts,
-                                          [&bar](int64_t done, int64_t) { bar.update(done); });
+  // the bar counts frames (the expensive events), dropped ones included
+  ProgressBar bar(simulator.numFrames(), "simulate frames", a.quiet ? 0 : -1);
+  sim::EurocWriter writer(a.out, simulator, wopts);
+  int64_t frames = 0;
+  while (auto e = simulator.next()) {
+    writer.write(*e);
+    if (std::holds_alternative<sim::SimFrame>(*e)) bar.update(++frames);
+  }
+  writer.finish();
+  const sim::EurocWriteSummary& sum = writer.summary();
   bar.finish();
   if (!a.quiet)
     std::cerr << "tagvio simulate: " << simulator.describe() << ": " << sum.frames_written << " images ("
