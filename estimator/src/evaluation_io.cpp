@@ -85,3 +85,123 @@ std::string formatMetrics(const Metrics& m) {
 }
 
 }  // namespace tagvio::eval
+
+namespace tagvio::eval {
+namespace {
+
+// an output file that closes itself and reports write errors
+struct OutFile {
+  std::FILE* f = nullptr;
+  std::string path;
+  explicit OutFile(const std::string& p) : f(std::fopen(p.c_str(), "w")), path(p) {
+    if (!f) throw InputError(p, 0, "cannot open for writing");
+  }
+  ~OutFile() {
+    if (f) std::fclose(f);
+  }
+  OutFile(const OutFile&) = delete;
+  OutFile& operator=(const OutFile&) = delete;
+};
+
+std::string num(double v) {
+  if (!std::isfinite(v)) return "null";
+  char b[40];
+  std::snprintf(b, sizeof b, "%.9g", v);
+  return b;
+}
+
+// ZYX Euler angles (roll, pitch, yaw) of a rotation [rad]
+Vec3 rpy(const Mat3& R) {
+  return Vec3(std::atan2(R(2, 1), R(2, 2)), std::asin(std::max(-1.0, std::min(1.0, -R(2, 0)))),
+              std::atan2(R(1, 0), R(0, 0)));
+}
+
+}  // namespace
+
+void writeMetricsJson(const Metrics& m, const std::string& path, const std::string& extra) {
+  OutFile f(path);
+  std::fprintf(f.f, "{\n");
+  if (!extra.empty()) std::fprintf(f.f, "  %s,\n", extra.c_str());
+  std::fprintf(f.f,
+               "  \"states_compared\": %d,\n  \"ate_position_rmse_m\": %s,\n  \"ate_rotation_rmse_deg\": %s,\n"
+               "  \"position_max_m\": %s,\n  \"velocity_rmse_mps\": %s,\n  \"body_rate_rmse_radps\": %s,\n"
+               "  \"mean_nees\": {\"pose\": %s, \"position\": %s, \"orientation\": %s, \"velocity\": %s},\n",
+               m.n, num(m.ate_pos_rmse).c_str(), num(m.ate_rot_rmse_deg).c_str(), num(m.pos_max).c_str(),
+               num(m.vel_rmse).c_str(), num(m.rate_rmse).c_str(), num(m.mean_nees_pose).c_str(),
+               num(m.mean_nees_pos).c_str(), num(m.mean_nees_rot).c_str(), num(m.mean_nees_vel).c_str());
+  std::fprintf(f.f, "  \"rpe\": [");
+  bool first = true;
+  for (const auto& [d, e] : m.rpe_pos_rmse) {
+    const auto r = m.rpe_rot_rmse_deg.find(d);
+    std::fprintf(f.f, "%s\n    {\"distance_m\": %s, \"position_rmse_m\": %s, \"rotation_rmse_deg\": %s}",
+                 first ? "" : ",", num(d).c_str(), num(e).c_str(),
+                 num(r == m.rpe_rot_rmse_deg.end() ? NAN : r->second).c_str());
+    first = false;
+  }
+  std::fprintf(f.f, "\n  ],\n  \"tags\": {\"distance_rmse_m\": %s, \"distance_max_m\": %s, \"rotation_rmse_deg\": %s, "
+               "\"rotation_max_deg\": %s,\n    \"per_tag\": [",
+               num(m.tag_distance_rmse).c_str(), num(m.tag_distance_max).c_str(), num(m.tag_rotation_rmse_deg).c_str(),
+               num(m.tag_rotation_max_deg).c_str());
+  first = true;
+  for (const auto& t : m.tags) {
+    std::fprintf(f.f, "%s\n      {\"id\": %d, \"position_error_m\": %s, \"rotation_error_deg\": %s, \"nees\": %s}",
+                 first ? "" : ",", t.id, num(t.e.head<3>().norm()).c_str(),
+                 num(t.e.tail<3>().norm() * 180.0 / M_PI).c_str(), num(t.nees).c_str());
+    first = false;
+  }
+  std::fprintf(f.f, "\n    ],\n    \"pairs\": [");
+  first = true;
+  for (const auto& p : m.tag_pairs) {
+    std::fprintf(f.f, "%s\n      {\"a\": %d, \"b\": %d, \"distance_gt_m\": %s, \"distance_error_m\": %s, "
+                 "\"rotation_error_deg\": %s}",
+                 first ? "" : ",", p.a, p.b, num(p.distance_gt).c_str(), num(p.distance_error).c_str(),
+                 num(p.rotation_error_deg).c_str());
+    first = false;
+  }
+  std::fprintf(f.f, "\n    ]\n  }\n}\n");
+}
+
+void writeErrorTable(const Metrics& m, const std::vector<GtState>& gt_ref, const std::string& path) {
+  OutFile f(path);
+  std::fprintf(f.f, "#t_s,gt_px,gt_py,gt_pz,e_px,e_py,e_pz,s_px,s_py,s_pz,gt_roll,gt_pitch,gt_yaw,est_roll,est_pitch,"
+               "est_yaw,e_rx,e_ry,e_rz,s_rx,s_ry,s_rz,gt_vx,gt_vy,gt_vz,e_vx,e_vy,e_vz,s_vx,s_vy,s_vz,gt_wx,gt_wy,"
+               "gt_wz,e_wx,e_wy,e_wz,nees_pose,nees_pos,nees_rot,nees_vel\n");
+  for (const ErrorRow& r : m.rows) {
+    const auto g = interpolate(gt_ref, r.t_ns);
+    if (!g) continue;
+    const Mat3 R_gt = g->T_world_imu.R();
+    const Mat3 R_est = R_gt * expSO3(r.e_theta).transpose();  // R_gt = R_est Exp(e)
+    const Vec3 a = rpy(R_gt), b = rpy(R_est);
+    std::fprintf(f.f, "%.9f", r.t_ns * 1e-9);
+    auto put3 = [&](const Vec3& v) { std::fprintf(f.f, ",%.9g,%.9g,%.9g", v.x(), v.y(), v.z()); };
+    put3(g->T_world_imu.p);
+    put3(r.e_p);
+    put3(r.sigma_p);
+    put3(a);
+    put3(b);
+    put3(r.e_theta);
+    put3(r.sigma_theta);
+    put3(g->v_world);
+    put3(r.e_v);
+    put3(r.sigma_v);
+    put3(g->omega_imu);
+    put3(r.e_w);
+    std::fprintf(f.f, ",%.9g,%.9g,%.9g,%.9g\n", r.nees_pose, r.nees_pos, r.nees_rot, r.nees_vel);
+  }
+}
+
+void writeTagTables(const Metrics& m, const std::string& tags_path, const std::string& pairs_path) {
+  {
+    OutFile f(tags_path);
+    std::fprintf(f.f, "#id,e_px,e_py,e_pz,e_rx,e_ry,e_rz,nees\n");
+    for (const auto& t : m.tags)
+      std::fprintf(f.f, "%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g\n", t.id, t.e[0], t.e[1], t.e[2], t.e[3], t.e[4], t.e[5],
+                   t.nees);
+  }
+  OutFile f(pairs_path);
+  std::fprintf(f.f, "#a,b,distance_gt,distance_error,rotation_error_deg\n");
+  for (const auto& p : m.tag_pairs)
+    std::fprintf(f.f, "%d,%d,%.9g,%.9g,%.9g\n", p.a, p.b, p.distance_gt, p.distance_error, p.rotation_error_deg);
+}
+
+}  // namespace tagvio::eval

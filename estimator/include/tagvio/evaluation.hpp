@@ -122,4 +122,19 @@ std::vector<TagPose> readTagsGroundTruth(const std::string& dataset_dir);
 /// A short human-readable accuracy table (for `tagvio run` and `tagvio eval`).
 std::string formatMetrics(const Metrics& m);
 
+/// Write metrics as JSON: summary numbers, RPE per distance, per-tag errors and NEES, tag-pair errors.
+/// `extra` is inserted verbatim as further top-level members (e.g. `"alignment": "none"`), may be empty.
+/// Throws InputError if the file cannot be written.
+void writeMetricsJson(const Metrics& m, const std::string& path, const std::string& extra = "");
+
+/// Write the per-step error table for plots, one row per ErrorRow of m, with the ground truth (in ref) at that
+/// time: `#t_s, gt p xyz [m], e_p xyz [m], sigma_p xyz [m], gt rpy xyz [rad], est rpy xyz [rad] (ZYX Euler of
+/// R_ref_imu), e_theta xyz [rad], sigma_theta xyz [rad], gt v xyz [m/s], e_v xyz, sigma_v xyz [m/s],
+/// gt w xyz [rad/s], e_w xyz [rad/s], nees_pose, nees_pos, nees_rot, nees_vel`. The estimate is gt - e for p, v, w.
+void writeErrorTable(const Metrics& m, const std::vector<GtState>& gt_ref, const std::string& path);
+
+/// Write tag errors: `#id,e_px,e_py,e_pz [m],e_rx,e_ry,e_rz [rad],nees` and the pair table
+/// `#a,b,distance_gt [m],distance_error [m],rotation_error_deg`.
+void writeTagTables(const Metrics& m, const std::string& tags_path, const std::string& pairs_path);
+
 }  // namespace tagvio::eval
