@@ -69,6 +69,20 @@ MapAlignment alignMapToBoard(const TagMap& est, const std::map<int, Pose>& board
     er.push_back(t.rot_error_deg);
     m.tags.push_back(t);
   }
+  // scale diagnostic: centred aligned estimate against centred board
+  Vec3 ce = Vec3::Zero(), cb = Vec3::Zero();
+  for (size_t i = 0; i < used.size(); ++i) {
+    ce += m.T_board_ref * a[i];
+    cb += b[i];
+  }
+  ce /= static_cast<double>(used.size());
+  cb /= static_cast<double>(used.size());
+  double num = 0, den = 0;
+  for (size_t i = 0; i < used.size(); ++i) {
+    num += (m.T_board_ref * a[i] - ce).dot(b[i] - cb);
+    den += (b[i] - cb).squaredNorm();
+  }
+  if (den > 0) m.scale = num / den;
   m.pos_rms_m = rmsOf(ep);
   m.pos_max_m = maxOf(ep);
   m.rot_rms_deg = rmsOf(er);
@@ -260,6 +274,7 @@ std::string formatRealValidation(const RealValidation& v, const RealTargets& t) 
        v.map.pos_max_m * 1e3, t.tag_pos_rms_m * 1e3);
   line("    tag rotation RMS   %8.3f deg (max %.3f deg)  target <= %.3f deg", v.map.rot_rms_deg, v.map.rot_max_deg,
        t.tag_rot_rms_deg);
+  line("    map scale / board  %8.5f  (diagnostic)", v.map.scale);
   line("  NIS (8 rows):        mean %.2f over %ld accepted (median %.2f, %.1f %% in [2.18, 17.53]); "
        "%ld gated of %ld, mean of all %.2f   target [%.0f, %.0f]",
        v.nis.mean_accepted, v.nis.accepted, v.nis.median_accepted, 100.0 * v.nis.frac_in_band, v.nis.gated,

@@ -44,6 +44,9 @@ struct MapAlignment {
   Pose T_board_ref;             ///< the one rigid alignment (ref -> board)
   double pos_rms_m = 0, pos_max_m = 0;        ///< tag-centre errors [m]
   double rot_rms_deg = 0, rot_max_deg = 0;    ///< tag-rotation errors [deg]
+  /// Diagnostic only (the errors above use no scale): least-squares scale of the aligned estimated centres about
+  /// their mean against the board's, sum (e_i . b_i) / sum |b_i|^2 with both centred [-]. 1 = same size.
+  double scale = 1.0;
   std::vector<TagAlignmentError> tags;
 };
 
