@@ -262,6 +262,11 @@ SimFrame Simulator::Impl::makeFrame(int64_t k) {
         const double nx = det_rng.normal(), ny = det_rng.normal();
         c += cfg.detection_noise_px * Vec2(nx, ny);
       }
+    // an occluder hides one tag in view (chosen by the occluder stream)
+    if (f.occluded) {
+      f.occluded = !dets.empty();
+      if (f.occluded) dets.erase(dets.begin() + long(occ_rng.next() % dets.size()));
+    }
     f.detections = std::move(dets);
     return f;
   }

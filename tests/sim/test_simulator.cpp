@@ -353,3 +353,27 @@ TEST(ProgressBar, FormatShowsFractionCountsRateAndEta) {
   EXPECT_EQ(std::ftell(f), 0L);
   std::fclose(f);
 }
+
+// measurement level with occluders: an occluded frame lost exactly one of the tags in view
+TEST(Simulator, MeasurementLevelOccluderRemovesOneTag) {
+  SimConfig c = baseConfig(20.0, 8, false);
+  c.stress.occluded_fraction = 0.4;
+  Simulator s(c);
+  int occluded = 0, with_tags = 0;
+  while (auto e = s.next()) {
+    const auto* f = std::get_if<SimFrame>(&*e);
+    if (!f) continue;
+    const auto clean = s.projectTags(f->T_world_imu);
+    if (clean.empty()) {
+      EXPECT_FALSE(f->occluded);
+      continue;
+    }
+    ++with_tags;
+    occluded += f->occluded;
+    EXPECT_EQ(f->detections->size() + (f->occluded ? 1 : 0), clean.size());
+  }
+  ASSERT_GT(with_tags, 300);
+  // binomial(with_tags, 0.4): 4 sd band
+  const double mean = 0.4 * with_tags, sd = std::sqrt(with_tags * 0.4 * 0.6);
+  EXPECT_NEAR(double(occluded), mean, 4 * sd);
+}

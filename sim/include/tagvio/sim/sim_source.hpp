@@ -8,7 +8,8 @@
 /// Measurement-level mode (SimConfig::render_images = false) skips rendering: each CameraFrame carries no
 /// image and `detections` made of the ground-truth corners of every tag fully in view (all 4 corners in front of
 /// the camera and inside the image, tag face towards the camera), projected with the camera model, plus seeded
-/// Gaussian pixel noise of SimConfig::detection_noise_px — for fast Monte Carlo runs.
+/// Gaussian pixel noise of SimConfig::detection_noise_px — for fast Monte Carlo runs. Dropped frames are absent as
+/// in image mode; in an occluded frame (StressConfig::occluded_fraction) one tag in view loses its detection.
 #include <functional>
 #include <memory>
 #include <optional>

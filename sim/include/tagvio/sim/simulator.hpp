@@ -132,7 +132,7 @@ struct SimFrame {
   int64_t t_cam_ns = 0;       ///< stamp on the camera clock, mid-exposure [ns]
   int64_t t_imu_ns = 0;       ///< the same instant on the IMU clock [ns]
   bool dropped = false;       ///< dropped: no image, not delivered
-  bool occluded = false;      ///< an occluder was drawn over the image
+  bool occluded = false;      ///< an occluder covers one tag in view (drawn; measurement level: detection removed)
   double exposure_scale = 1;  ///< exposure x gain applied [1]
   cv::Mat image;              ///< CV_8UC1; empty when dropped or in measurement-level mode
   std::optional<std::vector<TagDetection>> detections;  ///< measurement-level mode only
