@@ -262,7 +262,7 @@ def main():
         T_wc = T_wi @ T_ic
         R_cw, t_cw = T_wc[:3, :3].T, -T_wc[:3, :3].T @ T_wc[:3, 3]
         img = read_png_gray(png)
-        frame_err = []
+        frame_err, canvas = [], None
         for tid, fam, size, p_wt, R_wt in tags:
             s = size / 2
             c_t = np.array([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]])
@@ -283,12 +283,15 @@ def main():
                 print("t_cam %d tag %d: corner errors %s px" % (t_cam, tid, " ".join("%.3f" % v for v in e)))
             if args.draw and not drawn:
                 from PIL import Image, ImageDraw
-                im = Image.open(png).convert("RGB")
-                d = ImageDraw.Draw(im)
-                for u, v in px:
+                if canvas is None:
+                    canvas = Image.open(png).convert("RGB")
+                d = ImageDraw.Draw(canvas)
+                for u, v in px:  # projected ground truth (red), measured corners (green)
                     d.ellipse([u - 3, v - 3, u + 3, v + 3], outline=(255, 0, 0))
-                im.save(args.draw)
-        if args.draw and frame_err:
+                for u, v in meas:
+                    d.point([(u, v)], fill=(0, 255, 0))
+        if args.draw and frame_err and not drawn:
+            canvas.save(args.draw)
             drawn = True
         errors += frame_err
     if not errors:
