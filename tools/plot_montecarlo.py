@@ -41,8 +41,13 @@ def main():
         ax.axhline(d, color="k", lw=0.6, ls="--")
         ax.set_ylabel("ANEES (d=%d)" % d if name != "NIS of tag updates" else "ANIS (d=8)")
         ax.set_title(name, fontsize=9)
-        top = max(3.0 * d, min(max(x[1] for q in qs for x in rows[q]) * 1.05, 20 * d))
-        ax.set_ylim(0, top)
+        peak = max(x[1] for q in qs for x in rows[q])
+        if peak > 20 * d:
+            # far off the band: log scale so the whole curve stays visible
+            ax.set_yscale("log")
+            ax.set_ylim(0.3 * d, peak * 2)
+        else:
+            ax.set_ylim(0, max(3.0 * d, peak * 1.05))
         ax.legend(fontsize=7, loc="upper right", ncol=4)
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time [s]")
