@@ -104,7 +104,8 @@ std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, con
   y += "duration_s: " + num(c.duration_s) + "  # [s]\n";
   y += "seed: " + std::to_string(c.seed) + "\n";
   y += "start_time_ns: " + i64(c.start_time_ns) + "  # [ns], IMU clock of the first IMU sample\n";
-  y += "seeds:  # splitmix64: seed(stream) = mix64(master + id * 0x9E3779B97F4A7C15)\n";
+  y += "seeds:  # splitmix64: seed(stream) = mix64(master + id * 0x9E3779B97F4A7C15); per frame k:\n";
+  y += "        #   mix64(seed(stream) + (k + 1) * 0x9E3779B97F4A7C15) (pixel, occluder, drop, detection, exposure)\n";
   const std::pair<const char*, SeedStream> streams[] = {
       {"imu_gyro", SeedStream::ImuGyro},   {"imu_accel", SeedStream::ImuAccel}, {"pixel", SeedStream::Pixel},
       {"occluder", SeedStream::Occluder},  {"drop", SeedStream::Drop},          {"initial_bias", SeedStream::InitialBias},
@@ -152,6 +153,8 @@ std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, con
   y += "  headlight_diffuse: " + num(c.render.headlight_diffuse) + "\n";
   y += "  headlight_ambient: " + num(c.render.headlight_ambient) + "\n";
   y += "  render_images: " + std::string(c.render_images ? "true" : "false") + "\n";
+  y += "  detection_noise_px: " + num(c.detection_noise_px) + "  # [px], measurement-level mode only\n";
+  y += "  detection_margin_px: " + num(c.detection_margin_px) + "  # [px], measurement-level mode only\n";
   y += "  png_compression: " + std::to_string(opts.png_compression) + "\n";
   y += "  png_huffman_only: " + std::string(opts.png_huffman_only ? "true" : "false") + "\n";
   y += "counts:\n";
