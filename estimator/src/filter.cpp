@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <set>
 
 #include <Eigen/Cholesky>
@@ -406,35 +407,82 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets) {
 // ---------------------------------------------------------------------------------------------------------------
 // updates
 
-void TagEkf::relocalise(const TagDetection& det) {
-  // a fixed tag keeps being gated: the IMU pose is lost; re-seed it (and velocity) from this tag's PnP
+bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDetection*>& frame) {
+  // the IMU pose is lost: re-seed it (and the velocity) from this tag's PnP composed with the tag's pose, with the
+  // covariance of that chain (as at start-up): X = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1
   Pose C;
   Mat6 Sigma;
-  if (!pnpPose(det, &C, &Sigma)) return;
-  const Pose A = fixed_tags_.at(det.id);
+  if (!pnpPose(det, &C, &Sigma)) return false;
+  const bool estimated = tags_.count(det.id) > 0;
+  const Pose A = estimated ? tags_.at(det.id) : fixed_tags_.at(det.id);
+  // one small tag is often ambiguous (IPPE): if other known tags are in view, take the solution under which
+  // they reproject best (mean squared corner error, own fit included)
+  if (frame.size() > 1) {
+    const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, cfg_.sigma_px);
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& sol : sols) {
+      const Pose X = A * sol.T_cam_tag.inverse() * T_imu_cam_.inverse();
+      double se = 4.0 * sol.reprojection_rms_px * sol.reprojection_rms_px;
+      int n = 4;
+      for (const TagDetection* o : frame) {
+        if (o->id == det.id) continue;
+        const Pose T_o = tags_.count(o->id) ? tags_.at(o->id) : fixed_tags_.at(o->id);
+        ekf::Vec8 z;
+        if (!ekf::predictCorners(calib_.camera, X, T_imu_cam_, T_o, sizeOf(o->id), &z)) {
+          se += 1e12;
+          continue;
+        }
+        for (int i = 0; i < 4; ++i) se += (o->corners_px[i] - z.segment<2>(2 * i)).squaredNorm();
+        n += 4;
+      }
+      if (se / n < best) {
+        best = se / n;
+        C = sol.T_cam_tag;
+        Sigma = sol.covariance;
+      }
+    }
+  }
   Mat6 J_A, J_Ci, J_AC, J_Ei;
   const Pose ACi = ekf::compose(A, C.inverse(), &J_A, &J_Ci);
   const Pose X = ekf::compose(ACi, T_imu_cam_.inverse(), &J_AC, &J_Ei);
   const Mat6 J_C = J_AC * J_Ci * jacobianInverse(C);
+  const int n = stateDim();
+  Eigen::MatrixXd Jx = Eigen::MatrixXd::Zero(6, n);
+  if (estimated) Jx.middleCols<6>(tagOffset(det.id)) = J_AC * J_A;
+  if (cfg_.estimate_extrinsics) Jx.middleCols<6>(extrOffset()) = J_Ei * jacobianInverse(T_imu_cam_);
   x_.T_ref_imu = X;
   x_.v.setZero();
-  // zeroing the rows of pose and velocity and setting their diagonal blocks keeps P positive definite
+  // forget the old pose and velocity (rows and columns), then augment with the new pose: P_x. = Jx P,
+  // P_xx = Jx P Jx^T + J_C Sigma J_C^T; Jx has no pose or velocity columns, so P stays positive definite
   P_.topRows<9>().setZero();
   P_.leftCols<9>().setZero();
-  P_.topLeftCorner<6, 6>() = J_C * Sigma * J_C.transpose();
+  const Eigen::MatrixXd Cx = Jx * P_;
+  P_.topRows<6>() = Cx;
+  P_.leftCols<6>() = Cx.transpose();
+  P_.topLeftCorner<6, 6>() = Cx * Jx.transpose() + J_C * Sigma * J_C.transpose();
   P_.block<3, 3>(6, 6).diagonal().setConstant(cfg_.init_sigma_velocity * cfg_.init_sigma_velocity);
   P_ = 0.5 * (P_ + P_.transpose()).eval();
+  return true;
 }
 
-void TagEkf::updateTag(const TagDetection& det) {
-  if (!cornersUsable(det)) return;
+bool TagEkf::updateTag(const TagDetection& det) {
+  if (!cornersUsable(det)) return false;
   const bool estimated = tags_.count(det.id) > 0;
   const Pose T_tag = estimated ? tags_.at(det.id) : fixed_tags_.at(det.id);
   ekf::Vec8 z;
   ekf::Mat8x6 H_imu, H_tag, H_extr;
+  UpdateRecord rec;
+  rec.t_ns = t_ns_;
+  rec.tag_id = det.id;
+  TagInfo& info = info_[det.id];
   if (!ekf::predictCorners(calib_.camera, x_.T_ref_imu, T_imu_cam_, T_tag, sizeOf(det.id), &z, &H_imu, &H_tag,
                            &H_extr)) {
-    return;
+    // the tag is seen but predicted behind the camera: the estimate is far off, count it as a gated update
+    rec.nis = std::numeric_limits<double>::infinity();
+    ++counters_.outliers_gated;
+    ++info.consecutive_rejections;
+    last_updates_.push_back(rec);
+    return false;
   }
   const int n = stateDim();
   Eigen::MatrixXd H = Eigen::MatrixXd::Zero(8, n);
@@ -446,13 +494,9 @@ void TagEkf::updateTag(const TagDetection& det) {
   const Eigen::MatrixXd Rm = Eigen::MatrixXd::Identity(8, 8) * (cfg_.sigma_px * cfg_.sigma_px);
 
   const ekf::KalmanResult res = ekf::kalmanUpdate(P_, H, r, Rm, cfg_.chi2_threshold);
-  UpdateRecord rec;
-  rec.t_ns = t_ns_;
-  rec.tag_id = det.id;
   rec.nis = res.nis;
   rec.accepted = res.accepted;
   rec.innovation = r;
-  TagInfo& info = info_[det.id];
   if (res.accepted) {
     applyCorrection(res.dx);
     info.consecutive_rejections = 0;
@@ -460,20 +504,52 @@ void TagEkf::updateTag(const TagDetection& det) {
     ++counters_.updates_accepted;
   } else {
     ++counters_.outliers_gated;
-    if (++info.consecutive_rejections >= cfg_.max_consecutive_rejections) {
-      // re-initialise: marginalise the tag and re-add it from this detection's PnP (or re-seed the pose)
-      if (estimated) {
-        removeTag(det.id);
-        initTag(det, false);
-      } else {
-        relocalise(det);
-      }
-      info_[det.id].consecutive_rejections = 0;
-      ++counters_.reinitialisations;
-      rec.reinitialised = true;
-    }
+    ++info.consecutive_rejections;
   }
   last_updates_.push_back(rec);
+  return res.accepted;
+}
+
+void TagEkf::handleRejections(const std::vector<const TagDetection*>& seen, bool any_accepted) {
+  // tags gated max_consecutive_rejections times in a row
+  std::vector<const TagDetection*> lost;
+  for (const TagDetection* d : seen)
+    if (info_[d->id].consecutive_rejections >= cfg_.max_consecutive_rejections) lost.push_back(d);
+  if (lost.empty()) return;
+  auto markReinit = [&](int id) {
+    for (auto& u : last_updates_)
+      if (u.tag_id == id) u.reinitialised = true;
+    info_[id].consecutive_rejections = 0;
+    ++counters_.reinitialisations;
+  };
+  if (!any_accepted) {
+    // no tag of this frame agrees with the IMU pose: the pose is lost (e.g. after a long outage), not the tags.
+    // Re-seed it from the best-known rejected tag (a fixed one, else the smallest position covariance); the
+    // others are kept and updated against the new pose from the next frame on.
+    const TagDetection* best = nullptr;
+    double best_var = std::numeric_limits<double>::infinity();
+    for (const TagDetection* d : lost) {
+      const double var = fixed_tags_.count(d->id) ? 0.0 : P_.block<3, 3>(tagOffset(d->id), tagOffset(d->id)).trace();
+      if (var < best_var) {
+        best_var = var;
+        best = d;
+      }
+    }
+    if (relocalise(*best, seen)) markReinit(best->id);
+    for (const TagDetection* d : lost) info_[d->id].consecutive_rejections = 0;
+    return;
+  }
+  // other tags vouch for the pose: an estimated tag that keeps failing is wrong (e.g. the other IPPE solution):
+  // marginalise it and re-add it from this detection's PnP; a fixed tag cannot be wrong: re-seed the pose
+  for (const TagDetection* d : lost) {
+    if (tags_.count(d->id)) {
+      removeTag(d->id);
+      initTag(*d, false);
+      markReinit(d->id);
+    } else if (relocalise(*d, seen)) {
+      markReinit(d->id);
+    }
+  }
 }
 
 void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& dets) {
@@ -499,8 +575,15 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& dets) {
     std::map<int, int> count;
     for (const auto& d : dets) ++count[d.id];
     // updates of known tags first, then new tags from the updated pose
-    for (const auto& d : dets)
-      if (count[d.id] == 1 && (tags_.count(d.id) || fixed_tags_.count(d.id))) updateTag(d);
+    std::vector<const TagDetection*> seen;
+    bool any_accepted = false;
+    for (const auto& d : dets) {
+      if (count[d.id] == 1 && (tags_.count(d.id) || fixed_tags_.count(d.id))) {
+        seen.push_back(&d);
+        any_accepted = updateTag(d) || any_accepted;
+      }
+    }
+    handleRejections(seen, any_accepted);
     for (const auto& d : dets) {
       if (count[d.id] == 1 && !tags_.count(d.id) && !fixed_tags_.count(d.id) && initTag(d, true)) {
         info_[d.id].times_seen = 1;

@@ -184,12 +184,19 @@ MotionAnchor Scene::anchor(const Pose& T_imu_cam) const {
   a.T_imu_cam = T_imu_cam;
   if (tags_.empty()) return a;
   Vec3 c = Vec3::Zero();
-  for (const auto& t : tags_) c += t.T_world_tag.p;
+  Vec3 n = Vec3::Zero();
+  for (const auto& t : tags_) {
+    c += t.T_world_tag.p;
+    n += t.T_world_tag.R().col(2);  // face normal (tag z out of the face)
+  }
   c /= double(tags_.size());
   double spread = 0;
   for (const auto& t : tags_) spread = std::max(spread, (t.T_world_tag.p - c).norm() + t.size / 2);
   a.target = c;
   a.spread = spread;
+  // view from the side the tags face: the mean face normal (tags on a table: +z; on a floor and two walls: into
+  // the room's corner). Faces that cancel out (tags back to back) leave no preferred side: keep +z.
+  if (n.norm() > 0.2 * double(tags_.size())) a.normal = n.normalized();
   // the layout fills ~80 % of a 55 deg vertical view
   const double d = spread / (0.8 * std::tan(27.5 * M_PI / 180.0));
   a.distance = std::clamp(d, 0.4, 2.0);

@@ -4,6 +4,7 @@
 #include <functional>
 #include <random>
 
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <gtest/gtest.h>
 
@@ -30,6 +31,7 @@ Calibration viSensor() {
 }
 
 struct World {
+  double wobble = 1.0;  // scale of the rotation wobble [-]
   std::map<int, Pose> T_w_tag;
   std::map<int, double> size;
   Pose T_imu_cam;
@@ -45,7 +47,7 @@ struct World {
   }
   Mat3 rot(double t) const {
     const Mat3 R0 = expSO3(Vec3(M_PI, 0, 0)) * T_imu_cam.R().transpose();
-    return R0 * expSO3(Vec3(0.15 * std::sin(0.9 * t), 0.12 * std::sin(1.4 * t + 1.0), 0.3 * std::sin(0.6 * t)));
+    return R0 * expSO3(wobble * Vec3(0.15 * std::sin(0.9 * t), 0.12 * std::sin(1.4 * t + 1.0), 0.3 * std::sin(0.6 * t)));
   }
   Vec3 rate(double t) const {
     const double h = 1e-5;
@@ -98,11 +100,26 @@ struct RunStats {
 
 using Hook = std::function<void(int frame, double t, TagEkf& ekf, std::vector<TagDetection>& dets)>;
 
+// what a test may change beyond the defaults: the filter's config and calibration (the world keeps the true
+// one), and the IMU samples fed to the filter (after the noise, before addImu)
+struct Variation {
+  std::function<void(FilterConfig&)> config;
+  std::function<void(Calibration&)> filter_calibration;
+  std::function<void(double t, ImuSample&)> imu;
+  std::function<void(double t, const TagEkf&, const World&)> after_frame;
+  double wobble = 1.0;  // World::wobble
+};
+
 RunStats run(double duration, unsigned seed, const Hook& hook, double eval_after = 5.0,
-             const std::function<void(TagEkf&, const World&)>& setup = {}) {
+             const std::function<void(TagEkf&, const World&)>& setup = {}, const Variation& var = {}) {
   const Calibration calib = viSensor();
-  const World w = makeWorld(calib);
-  TagEkf ekf(calib, testConfig());
+  World w = makeWorld(calib);
+  w.wobble = var.wobble;
+  FilterConfig cfg = testConfig();
+  if (var.config) var.config(cfg);
+  Calibration filter_calib = calib;
+  if (var.filter_calibration) var.filter_calibration(filter_calib);
+  TagEkf ekf(filter_calib, cfg);
   if (setup) setup(ekf, w);
   std::mt19937 rng(seed);
   std::normal_distribution<double> n01;
@@ -124,6 +141,7 @@ RunStats run(double duration, unsigned seed, const Hook& hook, double eval_after
     s.accel = w.rot(t).transpose() * (w.acc(t) - Vec3(0, 0, -kG)) + ba + gauss3() * (nz.accel_noise / std::sqrt(dt));
     ba += gauss3() * (nz.accel_walk * std::sqrt(dt));
     bg += gauss3() * (nz.gyro_walk * std::sqrt(dt));
+    if (var.imu) var.imu(t, s);
     ekf.addImu(s);
     if (k % 10 != 0) continue;
     const int frame = k / 10;
@@ -137,6 +155,7 @@ RunStats run(double duration, unsigned seed, const Hook& hook, double eval_after
     if (hook) hook(frame, t, ekf, dets);
     ekf.addFrame(s.t_ns, dets);
     if (!ekf.initialised()) continue;
+    if (var.after_frame) var.after_frame(t, ekf, w);
     Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(ekf.covarianceAtLastFrame(), Eigen::EigenvaluesOnly);
     if (!(es.eigenvalues().minCoeff() > 0.0)) st.spd_throughout = false;
     if (t < eval_after) continue;
@@ -287,6 +306,247 @@ TEST(TagEkf, NoFramesBeforeImuAndStateAccessors) {
   EXPECT_EQ(ekf.counters().frames_skipped, 1);
   EXPECT_THROW(ekf.setTagPrior(3, Pose(), Mat6::Identity()), ConfigError);
   EXPECT_FALSE(ekf.tagPose(0).has_value());
+}
+
+
+// ---------------------------------------------------------------------------------------------------------------
+// tag initialisation and start-up: the filter's covariance after augmentation equals the one from numerical
+// Jacobians of the whole chain (IMU pose, extrinsics, corner pixels -> PnP -> composed pose)
+
+// best PnP solution for corners, nearest to `near` if given
+Pose pnpNear(const TagDetection& d, double size, const CameraModel& cam, const Pose* near) {
+  const auto sols = solveTagPnp(d.corners_px, size, cam, 1.0);
+  EXPECT_FALSE(sols.empty());
+  if (!near) return sols.front().T_cam_tag;
+  size_t best = 0;
+  for (size_t i = 1; i < sols.size(); ++i)
+    if (boxminus(sols[i].T_cam_tag, *near).norm() < boxminus(sols[best].T_cam_tag, *near).norm()) best = i;
+  return sols[best].T_cam_tag;
+}
+
+// numerical Jacobian of g(corners) (8 pixel coordinates) in the tangent of the result
+template <class F>
+Eigen::Matrix<double, 6, 8> cornerJacobian(const TagDetection& d, const F& g) {
+  const double h = 1e-4;
+  const Pose g0 = g(d);
+  Eigen::Matrix<double, 6, 8> J;
+  for (int k = 0; k < 8; ++k) {
+    TagDetection a = d, b = d;
+    a.corners_px[k / 2][k % 2] += h;
+    b.corners_px[k / 2][k % 2] -= h;
+    J.col(k) = (boxminus(g(a), g0) - boxminus(g(b), g0)) / (2 * h);
+  }
+  return J;
+}
+
+// numerical Jacobian of g(T) in the tangents of T and of the result
+template <class F>
+Mat6 poseJacobian(const Pose& T, const F& g) {
+  const double h = 1e-6;
+  const Pose g0 = g(T);
+  Mat6 J;
+  for (int k = 0; k < 6; ++k) {
+    const Vec6 e = Vec6::Unit(k) * h;
+    J.col(k) = (boxminus(g(boxplus(T, e)), g0) - boxminus(g(boxplus(T, Vec6(-e))), g0)) / (2 * h);
+  }
+  return J;
+}
+
+double relErr(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b) { return (a - b).norm() / b.norm(); }
+
+// feed noise-free IMU of the analytic world for [t0, t1] at 200 Hz, and frames of the listed tags every 10 samples
+void feedWorld(TagEkf& ekf, const World& w, const CameraModel& cam, double t0, double t1, const std::vector<int>& ids) {
+  const double dt = 0.005;
+  for (int k = 0; t0 + k * dt <= t1 + 1e-12; ++k) {
+    const double t = t0 + k * dt;
+    ImuSample s;
+    s.t_ns = static_cast<int64_t>(std::llround(t * 1e9));
+    s.gyro = w.rate(t);
+    s.accel = w.rot(t).transpose() * (w.acc(t) - Vec3(0, 0, -kG));
+    ekf.addImu(s);
+    if (k % 10 != 0) continue;
+    std::vector<TagDetection> dets;
+    for (int id : ids) {
+      TagDetection d;
+      if (project(w, cam, t, id, &d)) dets.push_back(d);
+    }
+    ekf.addFrame(s.t_ns, dets);
+  }
+}
+
+TEST(TagEkf, StartUpCovarianceMatchesNumericalChain) {
+  const Calibration calib = viSensor();
+  const World w = makeWorld(calib);
+  FilterConfig cfg = testConfig();
+  cfg.estimate_extrinsics = true;
+  cfg.init_sigma_extrinsic_pos = 0.004;
+  cfg.init_sigma_extrinsic_rot = 0.006;
+  TagEkf ekf(calib, cfg);
+  // IMU only for the gravity window, then the first frame sees the reference tag: start-up
+  feedWorld(ekf, w, calib.camera, 0.0, 0.3, {});
+  ASSERT_FALSE(ekf.initialised());
+  const double t = 0.3;
+  TagDetection d0;
+  ASSERT_TRUE(project(w, calib.camera, t, 0, &d0));
+  ekf.addFrame(static_cast<int64_t>(std::llround(t * 1e9)), {d0});
+  ASSERT_TRUE(ekf.initialised());
+  ASSERT_EQ(ekf.stateDim(), ekf::kImuDim + 6);
+  const Eigen::MatrixXd& P = ekf.covarianceAtLastFrame();
+  const int e = ekf::kImuDim;
+
+  // T_ref_imu = T_ref_tag0 (identity) * PnP(corners)^-1 * T_imu_cam^-1
+  const Pose E = calib.T_imu_cam;
+  const Pose C0 = pnpNear(d0, 0.1, calib.camera, nullptr);
+  const auto J_z = cornerJacobian(d0, [&](const TagDetection& d) {
+    return Pose(pnpNear(d, 0.1, calib.camera, &C0).inverse() * E.inverse());
+  });
+  const Mat6 J_E = poseJacobian(E, [&](const Pose& Ex) { return Pose(C0.inverse() * Ex.inverse()); });
+  Mat6 P_E = Mat6::Zero();
+  P_E.diagonal() << 1.6e-5, 1.6e-5, 1.6e-5, 3.6e-5, 3.6e-5, 3.6e-5;
+  const double s2 = cfg.sigma_px * cfg.sigma_px;
+  const Mat6 P_xx = s2 * J_z * J_z.transpose() + J_E * P_E * J_E.transpose();
+  const Mat6 P_xe = J_E * P_E;
+  const double e_xx = relErr(P.topLeftCorner<6, 6>(), P_xx), e_xe = relErr(P.block<6, 6>(0, e), P_xe);
+  std::printf("start-up chain: relative error pose block %.2e, pose-extrinsics block %.2e\n", e_xx, e_xe);
+  EXPECT_LT(e_xx, 1e-4);
+  EXPECT_LT(e_xe, 1e-4);
+  EXPECT_LT(relErr(P.block<6, 6>(e, e), P_E), 1e-12);
+  // the pose really came from this chain
+  EXPECT_LT(boxminus(ekf.state().T_ref_imu, Pose(C0.inverse() * E.inverse())).norm(), 1e-9);
+}
+
+TEST(TagEkf, NewTagAugmentationMatchesNumericalChain) {
+  const Calibration calib = viSensor();
+  const World w = makeWorld(calib);
+  FilterConfig cfg = testConfig();
+  cfg.estimate_extrinsics = true;
+  TagEkf ekf(calib, cfg);
+  // the first frame after 3 s that sees tag 17
+  double t = 3.0;
+  TagDetection d;
+  while (t < 20.0 && !project(w, calib.camera, t, 17, &d)) t += 0.05;
+  ASSERT_LT(t, 20.0);
+  // converge on tags 0 and 5 until then, then (no IMU in between) a frame that sees only the new tag 17
+  feedWorld(ekf, w, calib.camera, 0.0, t, {0, 5});
+  ASSERT_TRUE(ekf.initialised());
+  ASSERT_EQ(ekf.tagIds().size(), 1u);
+  const Eigen::MatrixXd P0 = ekf.covarianceAtLastFrame();
+  const FilterState x = ekf.state();
+  ekf.addFrame(static_cast<int64_t>(std::llround(t * 1e9)), {d});
+  ASSERT_EQ(ekf.tagIds().size(), 2u);
+  ASSERT_EQ(ekf.tagIds()[1], 17);
+  const Eigen::MatrixXd& P1 = ekf.covarianceAtLastFrame();
+  const int n0 = static_cast<int>(P0.rows());
+  const int o = ekf::kImuDim + 6;  // slot of the new tag, before the extrinsics
+  const int e0 = n0 - 6;           // extrinsics before / after
+  const int e1 = n0;
+
+  // T_ref_tag = T_ref_imu * T_imu_cam * PnP(corners)
+  const Pose X = x.T_ref_imu, E = x.T_imu_cam;
+  const Pose C0 = pnpNear(d, 0.14, calib.camera, nullptr);
+  const Mat6 J_X = poseJacobian(X, [&](const Pose& Xx) { return Pose(Xx * E * C0); });
+  const Mat6 J_E = poseJacobian(E, [&](const Pose& Ex) { return Pose(X * Ex * C0); });
+  const auto J_z = cornerJacobian(d, [&](const TagDetection& dd) {
+    return Pose(X * E * pnpNear(dd, 0.14, calib.camera, &C0));
+  });
+  // J over the whole old state: IMU pose and extrinsics columns
+  Eigen::MatrixXd J = Eigen::MatrixXd::Zero(6, n0);
+  J.leftCols<6>() = J_X;
+  J.middleCols<6>(e0) = J_E;
+  const Eigen::MatrixXd P_tt = J * P0 * J.transpose() + cfg.sigma_px * cfg.sigma_px * J_z * J_z.transpose();
+  const Eigen::MatrixXd P_tx = J * P0;
+  // new layout: [old IMU + tags (o cols) | new tag | extrinsics]
+  Eigen::MatrixXd P_tx_filter(6, n0);
+  P_tx_filter << P1.block(o, 0, 6, o), P1.block(o, e1, 6, 6);
+  const double e_tt = relErr(P1.block<6, 6>(o, o), P_tt), e_tx = relErr(P_tx_filter, P_tx);
+  std::printf("new-tag chain: relative error tag block %.2e, cross block %.2e\n", e_tt, e_tx);
+  EXPECT_LT(e_tt, 1e-4);
+  EXPECT_LT(e_tx, 1e-4);
+  // the old blocks are untouched
+  EXPECT_LT(relErr(P1.topLeftCorner(o, o), P0.topLeftCorner(o, o)), 1e-14);
+  EXPECT_LT(boxminus(*ekf.tagPose(17), Pose(X * E * C0)).norm(), 1e-9);
+}
+
+// start with a camera-IMU calibration off by 5 mm and 0.5 deg; online extrinsics converge to the true one
+TEST(TagEkf, OnlineExtrinsicsConvergeFromPerturbedCalibration) {
+  const Vec6 offset = (Vec6() << 0.004, -0.003, 0.002, 0.006, -0.004, 0.005).finished();
+  Variation var;
+  var.config = [](FilterConfig& c) {
+    c.estimate_extrinsics = true;
+    c.init_sigma_extrinsic_pos = 0.01;
+    c.init_sigma_extrinsic_rot = 0.01;
+  };
+  var.filter_calibration = [&](Calibration& c) { c.T_imu_cam = boxplus(c.T_imu_cam, offset); };
+  Vec6 err = Vec6::Zero();
+  Mat6 cov = Mat6::Zero();
+  var.after_frame = [&](double, const TagEkf& ekf, const World& w) {
+    err = boxminus(w.T_imu_cam, ekf.state().T_imu_cam);
+    const Eigen::MatrixXd& P = ekf.covarianceAtLastFrame();
+    cov = P.bottomRightCorner<6, 6>();
+  };
+  // rotation excites the lever arm: twice the default wobble (up to 0.6 rad about the optical axis)
+  var.wobble = 2.0;
+  const RunStats st = run(30.0, 5, {}, 5.0, {}, var);
+  const double ep = err.head<3>().norm(), er = err.tail<3>().norm() * 180 / M_PI;
+  const double nees = err.dot(cov.llt().solve(err));
+  std::printf("online extrinsics: start %.1f mm / %.2f deg off, end %.2f mm / %.4f deg (sigma %.2f mm / %.4f deg), "
+              "NEES %.2f (d=6), pos RMSE %.2f mm\n",
+              offset.head<3>().norm() * 1e3, offset.tail<3>().norm() * 180 / M_PI, ep * 1e3, er,
+              std::sqrt(cov.topLeftCorner<3, 3>().trace()) * 1e3,
+              std::sqrt(cov.bottomRightCorner<3, 3>().trace()) * 180 / M_PI, nees, st.pos_rmse * 1e3);
+  // the rotation is well observed and converges; the lever arm only shows through omega^2 r and alpha x r
+  // (~0.5 mm/s^2 here, at the accelerometer noise floor), so its translation is weakly observable: require
+  // consistency and a shrinking covariance, not millimetres
+  const double sig_t = std::sqrt(cov.topLeftCorner<3, 3>().trace());
+  EXPECT_TRUE(st.spd_throughout);
+  EXPECT_LT(er, 0.15);                          // from 0.50 deg (3 sigma of the final covariance ~0.16 deg)
+  EXPECT_LT(nees, 22.5);                        // chi2_6(0.999): the reported covariance covers the error
+  EXPECT_LT(sig_t, 0.5 * std::sqrt(3) * 0.01);  // translation sigma at most half its initial 17 mm
+  EXPECT_LT(ep, 3.0 * sig_t);
+  EXPECT_LT(st.pos_rmse, 1e-2);  // the IMU position absorbs the remaining lever-arm error
+}
+
+// an IMU glitch (0.1 s of 15 m/s^2 extra specific force) throws the pose off by decimetres: the reference tag is
+// gated three times, the IMU pose is re-seeded from its PnP, and the filter converges again
+TEST(TagEkf, ReferenceTagRejectedThriceReseedsImuPose) {
+  Variation var;
+  var.imu = [](double t, ImuSample& s) {
+    if (t >= 8.0 && t < 8.1) s.accel += Vec3(15.0, 0.0, 0.0);
+  };
+  int ref_reinit = 0;
+  double reseed_t = -1, err_before = 0, err_after = 0, sigma_after = 0;
+  var.after_frame = [&](double t, const TagEkf& ekf, const World& w) {
+    const Pose truth = w.T_w_tag.at(0).inverse() * w.T_w_imu(t);
+    const double e = (ekf.state().T_ref_imu.p - truth.p).norm();
+    for (const auto& u : ekf.lastUpdates()) {
+      if (u.tag_id == 0 && u.reinitialised) {
+        ++ref_reinit;
+        reseed_t = t;
+        err_after = e;
+        sigma_after = std::sqrt(ekf.poseCovariance().topLeftCorner<3, 3>().trace());
+      }
+      if (u.tag_id == 0 && !u.accepted && ref_reinit == 0) err_before = std::max(err_before, e);
+    }
+  };
+  const RunStats st = run(20.0, 6, {}, 12.0, {}, var);
+  std::printf("re-seed: ref tag re-seeded %d x at t = %.2f s, error %.1f cm before, %.2f mm right after (sigma "
+              "%.2f mm); RMSE from 12 s %.2f mm, tags max %.3f mm, reinit total %ld\n",
+              ref_reinit, reseed_t, err_before * 1e2, err_after * 1e3, sigma_after * 1e3, st.pos_rmse * 1e3,
+              st.max_tag_pos_err * 1e3, st.counters.reinitialisations); RMSE from "
+              "12 s %.2f mm, tags max %.3f mm, reinit total %ld\n",
+              ref_reinit, reseed_t, err_before * 1e2, err_after * 1e3, st.pos_rmse * 1e3,
+              st.max_tag_pos_err * 1e3, st.counters.reinitialisations);
+  EXPECT_EQ(ref_reinit, 1);
+  EXPECT_GT(reseed_t, 8.0);
+  EXPECT_LT(reseed_t, 8.5);  // three frames after the glitch reaches the gate
+  EXPECT_GT(err_before, 0.02);  // the glitch really lost the pose
+  // PnP of one 10 cm tag at 0.6 m: its tilt error times the distance moves the camera by centimetres; the
+  // re-seeded covariance must cover that
+  EXPECT_LT(err_after, 3.0 * sigma_after);
+  EXPECT_LT(sigma_after, 0.05);
+  EXPECT_TRUE(st.spd_throughout);
+  EXPECT_LT(st.pos_rmse, 5e-3);
+  EXPECT_LT(st.max_tag_pos_err, 1e-3);  // the estimated tags survived the glitch
 }
 
 }  // namespace

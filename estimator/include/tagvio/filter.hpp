@@ -44,8 +44,14 @@
 ///   p_cam = T_imu_cam^-1 * T_ref_imu^-1 * T_ref_tag * tagCornerInTag(i, size),  u = CameraModel::project(p_cam)
 /// (distortion included: the measurement is the raw distorted corner pixel), R = sigma_px^2 I8, analytic Jacobians.
 /// Kalman update (kalmanUpdate): S = H P H^T + R, LLT solve (no explicit inverse), Joseph form computed as two rank-8
-/// corrections, re-symmetrised. Chi-square gate on NIS = r^T S^-1 r (default 26.12 = chi2_8(0.999)); after
-/// max_consecutive_rejections gated updates in a row a tag is re-initialised from PnP (slot marginalised, re-added).
+/// corrections, re-symmetrised. Chi-square gate on NIS = r^T S^-1 r (default 26.12 = chi2_8(0.999)); a tag seen
+/// but predicted behind the camera counts as gated. After max_consecutive_rejections gated updates in a row:
+///  - if another tag of the same frame was accepted, the pose is fine and the tag is wrong: an estimated tag is
+///    re-initialised from PnP (slot marginalised, re-added); a fixed one re-seeds the IMU pose (below);
+///  - if no tag of the frame was accepted, the IMU pose is lost (long outage, IMU glitch): it is re-seeded from the
+///    best-known rejected tag (fixed, else smallest position covariance) as T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1,
+///    covariance by augmentation (tag and extrinsics cross terms kept), velocity reset to 0 +- init_sigma_velocity;
+///    of the two IPPE solutions, the one under which the frame's other known tags reproject best.
 /// The covariance is checked by LLT after each frame's updates; failure throws RuntimeFailure.
 ///
 /// NEW TAG: both IPPE solutions (solveTagPnp); the lower reprojection RMS wins, unless both are within
@@ -229,10 +235,11 @@ class TagEkf {
   bool startUp(int64_t t_ns, const std::vector<TagDetection>& dets);
   bool initTag(const TagDetection& det, bool count_new);
   bool pnpPose(const TagDetection& det, Pose* T_cam_tag, Mat6* cov) const;
-  void relocalise(const TagDetection& det);
+  bool relocalise(const TagDetection& det, const std::vector<const TagDetection*>& frame);
+  void handleRejections(const std::vector<const TagDetection*>& seen, bool any_accepted);
   double sizeOf(int id) const;
   bool cornersUsable(const TagDetection& det) const;
-  void updateTag(const TagDetection& det);
+  bool updateTag(const TagDetection& det);
   int tagOffset(int id) const;
   int extrOffset() const { return ekf::kImuDim + 6 * static_cast<int>(slots_.size()); }
   void applyCorrection(const Eigen::VectorXd& dx);
