@@ -532,9 +532,6 @@ TEST(TagEkf, ReferenceTagRejectedThriceReseedsImuPose) {
   std::printf("re-seed: ref tag re-seeded %d x at t = %.2f s, error %.1f cm before, %.2f mm right after (sigma "
               "%.2f mm); RMSE from 12 s %.2f mm, tags max %.3f mm, reinit total %ld\n",
               ref_reinit, reseed_t, err_before * 1e2, err_after * 1e3, sigma_after * 1e3, st.pos_rmse * 1e3,
-              st.max_tag_pos_err * 1e3, st.counters.reinitialisations); RMSE from "
-              "12 s %.2f mm, tags max %.3f mm, reinit total %ld\n",
-              ref_reinit, reseed_t, err_before * 1e2, err_after * 1e3, st.pos_rmse * 1e3,
               st.max_tag_pos_err * 1e3, st.counters.reinitialisations);
   EXPECT_EQ(ref_reinit, 1);
   EXPECT_GT(reseed_t, 8.0);
