@@ -10,8 +10,11 @@
 ///  - frame k (k = 0 .. N_cam-1, N_cam = round(duration * camera_rate)) has its mid-exposure instant at
 ///    t_imu = start + (k + 1/2) / camera_rate on the IMU clock, and is stamped on the camera clock
 ///    t_cam = t_imu - timeshift_cam_imu (Kalibr: t_imu = t_cam + timeshift_cam_imu). The exposure window
-///    [t_imu - exposure/2, t_imu + exposure/2] must lie inside the trajectory: exposure <= 1 / camera_rate and
-///    |timeshift| is not involved (motion is evaluated on the IMU clock).
+///    [t_imu - exposure/2, t_imu + exposure/2] lies inside the trajectory because exposure <= 1 / camera_rate;
+///    the timeshift only changes the written stamps (motion is evaluated on the IMU clock).
+///  - frames are dropped, occluded and exposure-scaled per frame from their own seed streams; a dropped frame is
+///    still emitted by next() (SimFrame::dropped, no image) so truth consumers see it, but never delivered by
+///    SimSource nor written by EurocWriter.
 ///  - events come out in non-decreasing IMU-clock time; at equal times the IMU sample comes first.
 ///
 /// Seeds: one seed per noise stream, derived from the master seed with splitmix64 (Steele, Lea, Flood 2014;
