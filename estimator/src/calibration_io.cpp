@@ -129,7 +129,10 @@ struct Doc {
     if (!ok)
       throw InputError(path, lineOf(node), coeff_key + ": " + std::to_string(nc) + " coefficients do not fit model " +
                                                toString(cam.model));
-    // a pinhole with all-zero coefficients is plain pinhole
+    // a pinhole with all-zero coefficients is plain pinhole (EuRoC writes radial-tangential with zeros for it)
+    bool all_zero = true;
+    for (double c : cam.coeffs) all_zero = all_zero && c == 0.0;
+    if (cam.model == DistortionModel::RadTan && all_zero) cam.model = DistortionModel::None;
     if (cam.model == DistortionModel::None) cam.coeffs.clear();
     return cam;
   }
@@ -263,8 +266,11 @@ void writeEurocCameraYaml(const std::string& path, const Calibration& c) {
       << "resolution: " << list(std::vector<int>{c.camera.width, c.camera.height}) << "\n"
       << "camera_model: pinhole\n"
       << "intrinsics: " << list(cameraIntrinsics(c.camera)) << " #fu, fv, cu, cv\n"
-      << "distortion_model: " << kalibrName(c.camera.model) << "\n"
-      << "distortion_coefficients: " << list(c.camera.coeffs) << "\n"
+      // EuRoC readers know radial-tangential and equidistant: a plain pinhole is radial-tangential with zeros
+      << "distortion_model: "
+      << (c.camera.model == DistortionModel::None ? "radial-tangential" : kalibrName(c.camera.model)) << "\n"
+      << "distortion_coefficients: "
+      << list(c.camera.model == DistortionModel::None ? std::vector<double>(4, 0.0) : c.camera.coeffs) << "\n"
       << "# tagvio extension: t_imu = t_cam + timeshift_cam_imu [s]\n"
       << "timeshift_cam_imu: " << c.timeshift_cam_imu << "\n";
   finish(out, path);
