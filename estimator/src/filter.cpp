@@ -252,10 +252,15 @@ void TagEkf::applyCorrection(const Eigen::VectorXd& dx) {
 // ---------------------------------------------------------------------------------------------------------------
 // tags from PnP
 
-bool TagEkf::pnpPose(const TagDetection& det, Pose* T_cam_tag, Mat6* cov) const {
+bool TagEkf::pnpPose(const TagDetection& det, Pose* T_cam_tag, Mat6* cov, bool unambiguous_only) const {
   if (!cornersUsable(det)) return false;
   const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, cfg_.sigma_px);
   if (sols.empty()) return false;
+  if (unambiguous_only && sols.size() > 1) {
+    // the other IPPE solution must be rejected by its residual: 8 residuals, 6 parameters, chi2_2(0.999) = 13.82
+    const double worse = std::max(sols[0].reprojection_rms_px, sols[1].reprojection_rms_px);
+    if (8.0 * worse * worse / (cfg_.sigma_px * cfg_.sigma_px) < 13.82) return false;
+  }
   size_t best = 0;
   if (sols.size() > 1 && std::abs(sols[1].reprojection_rms_px - sols[0].reprojection_rms_px) < cfg_.pnp_ambiguity_px) {
     // ambiguous: take the solution whose face normal points more towards the camera
@@ -306,7 +311,9 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets) {
     } else {
       eligible = ref_id_ < 0 || d.id == ref_id_;
     }
-    if (eligible && pnpPose(d, &C, &Sigma)) {
+    // the anchor defines ref: a small or distant tag whose two IPPE solutions both fit would flip the whole
+    // frame, so wait for a view that tells them apart
+    if (eligible && pnpPose(d, &C, &Sigma, true)) {
       anchor = &d;
       break;
     }

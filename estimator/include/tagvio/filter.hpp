@@ -60,7 +60,8 @@
 /// T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag, covariance by EKF augmentation:
 ///   P_tt = Jx P_xx Jx^T + Jpnp Sigma_pnp Jpnp^T,  P_tx = Jx P_xx   (x = IMU pose and, if estimated, extrinsics).
 ///
-/// START-UP at the first frame that sees the reference tag (or a tag of a loaded map): T_ref_imu from its PnP composed
+/// START-UP at the first frame that sees the reference tag (or a tag of a loaded map) with an unambiguous PnP (the
+/// other IPPE solution's residual exceeds chi2_2(0.999) = 13.82 at sigma_px): T_ref_imu from its PnP composed
 /// with T_imu_cam^-1 (covariance by the same augmentation), gravity direction from the mean accelerometer of the last
 /// gravity_window_s (specific force = -g at rest). Its sigma per tilt axis is
 ///   sqrt(spread^2 + sigma_ba0^2) / g,  floored at init_sigma_gravity_min,
@@ -234,7 +235,7 @@ class TagEkf {
   void flushCovariance();
   bool startUp(int64_t t_ns, const std::vector<TagDetection>& dets);
   bool initTag(const TagDetection& det, bool count_new);
-  bool pnpPose(const TagDetection& det, Pose* T_cam_tag, Mat6* cov) const;
+  bool pnpPose(const TagDetection& det, Pose* T_cam_tag, Mat6* cov, bool unambiguous_only = false) const;
   bool relocalise(const TagDetection& det, const std::vector<const TagDetection*>& frame);
   void handleRejections(const std::vector<const TagDetection*>& seen, bool any_accepted);
   double sizeOf(int id) const;
