@@ -92,6 +92,8 @@ bool project(const World& w, const CameraModel& cam, double t, int id, TagDetect
 struct RunStats {
   double pos_rmse = 0, rot_rmse_deg = 0, vel_rmse = 0;
   double max_tag_pos_err = 0, max_tag_rot_err_deg = 0;
+  double max_tag_rot_nees = 0;     // per tag e_rot^T P_rot^-1 e_rot (d = 3)
+  double max_tag_rot_sigma_deg = 0;  // per tag sqrt(trace P_rot)
   double nis_mean = 0;
   long nis_count = 0;
   bool spd_throughout = true;
@@ -184,8 +186,13 @@ RunStats run(double duration, unsigned seed, const Hook& hook, double eval_after
     }
     const Pose truth = T_ref_w * T;
     st.max_tag_pos_err = std::max(st.max_tag_pos_err, (est->p - truth.p).norm());
-    st.max_tag_rot_err_deg =
-        std::max(st.max_tag_rot_err_deg, logSO3(truth.R().transpose() * est->R()).norm() * 180.0 / M_PI);
+    const Vec3 e_rot = logSO3(est->R().transpose() * truth.R());
+    st.max_tag_rot_err_deg = std::max(st.max_tag_rot_err_deg, e_rot.norm() * 180.0 / M_PI);
+    if (const auto P = ekf.tagCovariance(id)) {
+      const Mat3 Pr = P->bottomRightCorner<3, 3>();
+      st.max_tag_rot_nees = std::max(st.max_tag_rot_nees, e_rot.dot(Pr.llt().solve(e_rot)));
+      st.max_tag_rot_sigma_deg = std::max(st.max_tag_rot_sigma_deg, std::sqrt(Pr.trace()) * 180.0 / M_PI);
+    }
   }
   st.counters = ekf.counters();
   return st;
@@ -214,11 +221,18 @@ TEST(TagEkf, ClosedLoopAccuracyConsistencyAndOutlierGating) {
               st.pos_rmse * 1e3, st.rot_rmse_deg, st.vel_rmse * 1e3, st.max_tag_pos_err * 1e3,
               st.max_tag_rot_err_deg, st.nis_mean, st.nis_count, st.counters.outliers_gated,
               st.counters.reinitialisations);
+  std::printf("closed loop tags: max rotation sigma %.3f deg, max rotation NEES %.2f (d=3)\n", st.max_tag_rot_sigma_deg,
+              st.max_tag_rot_nees);
   EXPECT_TRUE(st.spd_throughout);
   EXPECT_LT(st.pos_rmse, 5e-3);
   EXPECT_LT(st.rot_rmse_deg, 0.3);
   EXPECT_LT(st.vel_rmse, 0.02);
   EXPECT_LT(st.max_tag_pos_err, 1e-3);
+  // 10 and 14 cm tags at ~0.6 m with 0.5 px noise: the tilt about the tag's in-plane axes is weakly observed, the
+  // filter's own sigma after 20 s is ~0.15 deg (sqrt trace), so 0.1 deg is out of reach here; the error must be
+  // covered by the covariance (chi2_3(0.999) = 16.27) and stay near that sigma
+  EXPECT_LT(st.max_tag_rot_nees, 16.27);
+  EXPECT_LT(st.max_tag_rot_sigma_deg, 0.2);
   EXPECT_LT(st.max_tag_rot_err_deg, 0.2);
   // 8-row NIS: mean 8 when consistent; over ~1000 updates its standard error is ~0.13
   EXPECT_GT(st.nis_mean, 6.5);
