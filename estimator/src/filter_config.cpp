@@ -51,7 +51,10 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
   }
   FilterConfig c;
   if (!root || root.IsNull()) return c;
-  const YAML::Node node = (root.IsMap() && root["filter"]) ? YAML::Node(root["filter"]) : root;
+  // a sectioned config file (filter:, detector:, ...) or a bare filter map
+  const bool sectioned = root.IsMap() && (root["filter"] || root["detector"]);
+  if (sectioned && !root["filter"]) return c;
+  const YAML::Node node = sectioned ? YAML::Node(root["filter"]) : root;
   if (node.IsNull()) return c;
   if (!node.IsMap()) throw InputError(src, lineOf(node), "filter section must be a map");
 
