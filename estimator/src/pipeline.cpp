@@ -13,6 +13,7 @@
 #include "tagvio/csv.hpp"
 #include "tagvio/errors.hpp"
 #include "tagvio/progress.hpp"
+#include "tagvio/tag_family.hpp"
 
 namespace tagvio {
 namespace {
@@ -116,7 +117,14 @@ DetectorConfig parseDetectorConfig(const std::string& yaml_text, const std::stri
     const std::string key = kv.first.as<std::string>();
     const long line = kv.second.Mark().line + 1;
     try {
-      if (key == "family") d.family = kv.second.as<std::string>();
+      if (key == "family") {
+        d.family = kv.second.as<std::string>();
+        try {
+          TagFamily check(d.family);
+        } catch (const ConfigError& e) {
+          throw InputError(source_name, line, e.what());
+        }
+      }
       else if (key == "quad_decimate") d.quad_decimate = kv.second.as<double>();
       else if (key == "quad_sigma") d.quad_sigma = kv.second.as<double>();
       else if (key == "refine_edges") d.refine_edges = kv.second.as<bool>();
