@@ -20,8 +20,11 @@
 #include "commands.hpp"
 #include "run_common.hpp"
 #include "tagvio/consistency.hpp"
+#include "tagvio/detector.hpp"
 #include "tagvio/errors.hpp"
 #include "tagvio/progress.hpp"
+#include "tagvio/sim/corner_noise.hpp"
+#include "tagvio/sim/simulator.hpp"
 
 namespace tagvio::cli {
 namespace {
@@ -46,6 +49,11 @@ struct McArgs {
   double min_fraction = 0.9, max_mean_dev = 0.15;
   std::string out;
   bool no_plot = false;
+  // corner-noise calibration (image mode): sequences x frames rendered before the runs, seeds calib_seed + j
+  long calib_frames = 200;
+  int calib_sequences = 0;  // 0: --jobs
+  uint64_t calib_seed = 1000001;
+  std::string calib_out;    // calibrate-noise: optional CSV of every corner error
   // merge
   std::vector<std::string> merge_dirs;
 };
@@ -76,6 +84,7 @@ struct RunSummary {
   int index = 0;
   uint64_t seed = 0;
   long steps = 0, frames = 0, gated = 0, reinit = 0;
+  long frames_delivered = 0, frames_detected = 0;  // delivered frames, and those with >= 1 detection
   int reference_tag = -1;
   double ate_pos = 0, ate_rot_deg = 0;
   std::string failure;
@@ -115,9 +124,119 @@ std::string jsonNum(double v) {
   return b;
 }
 
+// a source that runs the detector itself (what recordRun would do) so the frames with detections can be counted
+class DetectingSource : public SensorSource {
+ public:
+  DetectingSource(SensorSource& inner, const DetectorConfig& cfg) : inner_(inner), cfg_(cfg) {}
+  const Calibration& calibration() const override { return inner_.calibration(); }
+  std::string describe() const override { return inner_.describe(); }
+  long sizeHint() const override { return inner_.sizeHint(); }
+  std::optional<SensorEvent> next() override {
+    auto ev = inner_.next();
+    if (!ev) return ev;
+    if (auto* f = std::get_if<CameraFrame>(&*ev)) {
+      if (!f->detections && !f->image.empty()) {
+        if (!detector_) detector_ = std::make_unique<TagDetector>(cfg_);
+        f->detections = detector_->detect(f->image);
+        f->image = cv::Mat();
+      }
+      ++frames;
+      if (f->detections && !f->detections->empty()) ++detected;
+    }
+    return ev;
+  }
+  long frames = 0, detected = 0;  ///< delivered frames, frames with >= 1 detection
+
+ private:
+  SensorSource& inner_;
+  DetectorConfig cfg_;
+  std::unique_ptr<TagDetector> detector_;
+};
+
+// the simulator config of the study's settings (image mode) for a calibration sequence
+sim::SimConfig calibrationConfig(const McArgs& a, uint64_t seed) {
+  McArgs c = a;
+  c.mode = "image";
+  sim::SimConfig cfg = parseSimSpec(simSpec(c, seed));
+  if (a.calib_frames > 0) cfg.duration_s = std::max(cfg.duration_s, (double(a.calib_frames) + 1) / cfg.camera_rate_hz);
+  return cfg;
+}
+
+// render + detect calib_sequences sequences in parallel, corner errors against the analytic projection
+std::pair<sim::CornerNoiseStats, std::vector<sim::CornerNoiseRun>> calibrateNoise(const McArgs& a,
+                                                                                   const DetectorConfig& det) {
+  const int nseq = a.calib_sequences > 0 ? a.calib_sequences : a.jobs;
+  std::vector<sim::CornerNoiseRun> runs(static_cast<size_t>(nseq));
+  std::vector<long> done(static_cast<size_t>(nseq), 0);
+  sim::CornerNoiseOptions opts;
+  opts.max_frames = a.calib_frames;
+  opts.detector = det;
+  const long per_seq = a.calib_frames > 0 ? a.calib_frames
+                                          : std::lround(a.duration_s * calibrationConfig(a, a.calib_seed).camera_rate_hz);
+  ProgressBar bar(per_seq * nseq, "calibrate-noise");
+  std::mutex mu;
+  std::atomic<int> next{0};
+  std::exception_ptr error;
+  auto worker = [&] {
+    for (int j = next++; j < nseq; j = next++) {
+      try {
+        sim::Simulator simulator(calibrationConfig(a, a.calib_seed + static_cast<uint64_t>(j)));
+        runs[size_t(j)] = sim::collectCornerErrors(simulator, j, opts, [&](long k) {
+          std::lock_guard<std::mutex> lk(mu);
+          done[size_t(j)] = k;
+          long tot = 0;
+          for (long d : done) tot += d;
+          bar.update(tot);
+        });
+      } catch (...) {
+        std::lock_guard<std::mutex> lk(mu);
+        if (!error) error = std::current_exception();
+        next = nseq;
+        return;
+      }
+    }
+  };
+  std::vector<std::thread> threads;
+  for (int j = 0; j < std::min(a.jobs, nseq); ++j) threads.emplace_back(worker);
+  for (auto& t : threads) t.join();
+  bar.finish();
+  if (error) std::rethrow_exception(error);
+  return {sim::combineCornerRuns(runs), std::move(runs)};
+}
+
+std::string cornerNoiseJson(const sim::CornerNoiseStats& s) {
+  auto v2 = [](const Vec2& v) { return "[" + jsonNum(v.x()) + ", " + jsonNum(v.y()) + "]"; };
+  std::ostringstream js;
+  js << "{\"frames\": " << s.frames << ", \"frames_with_detection\": " << s.frames_with_detection
+     << ", \"detection_rate\": " << jsonNum(s.detectionRate()) << ", \"projected_tags\": " << s.projected_tags
+     << ", \"matched_tags\": " << s.matched_tags << ", \"unmatched_detections\": " << s.unmatched_detections
+     << ", \"corners\": " << s.corners << ", \"bias_px\": " << v2(s.bias_px) << ", \"sigma_px\": " << v2(s.sigma_px)
+     << ", \"rms_px\": " << v2(s.rms_px) << ", \"median_px\": " << v2(s.median_px)
+     << ", \"robust_sigma_px\": " << v2(s.robust_sigma_px) << ", \"max_abs_px\": " << jsonNum(s.max_abs_px)
+     << ", \"lag1_corr\": " << v2(s.lag1_corr) << ", \"lag1_pairs\": " << s.lag1_pairs
+     << ", \"filter_sigma_px\": " << jsonNum(s.filter_sigma_px) << "}";
+  return js.str();
+}
+
+void printCornerNoise(const sim::CornerNoiseStats& s, std::ostream& os) {
+  char b[1024];
+  std::snprintf(b, sizeof b,
+                "corner noise (detected - projected ground truth), %ld frames, %ld with a detection (%.1f %%), "
+                "%ld of %ld projected tags detected, %ld other detections, %ld corners\n"
+                "  axis    bias     sigma    rms      median   robust(MAD) lag-1 corr\n"
+                "  u     %+8.4f %8.4f %8.4f %+8.4f %8.4f    %+6.3f\n"
+                "  v     %+8.4f %8.4f %8.4f %+8.4f %8.4f    %+6.3f   (%ld pairs)\n"
+                "  max |error| %.3f px; filter sigma_px = sqrt((rms_u^2 + rms_v^2)/2) = %.4f px\n",
+                s.frames, s.frames_with_detection, 100 * s.detectionRate(), s.matched_tags, s.projected_tags,
+                s.unmatched_detections, s.corners, s.bias_px.x(), s.sigma_px.x(), s.rms_px.x(), s.median_px.x(),
+                s.robust_sigma_px.x(), s.lag1_corr.x(), s.bias_px.y(), s.sigma_px.y(), s.rms_px.y(), s.median_px.y(),
+                s.robust_sigma_px.y(), s.lag1_corr.y(), s.lag1_pairs, s.max_abs_px, s.filter_sigma_px);
+  os << b;
+}
+
 // reports, ANEES table, summary and plot of an accumulator
 int writeReport(const eval::ConsistencyAccumulator& acc, const std::string& out, double skip_s, double min_fraction,
-                double max_mean_dev, bool plot, const std::string& description) {
+                double max_mean_dev, bool plot, const std::string& description, const std::string& extra_json = {}) {
   std::vector<eval::QuantityReport> reps;
   const int64_t t_min = static_cast<int64_t>(std::llround(skip_s * 1e9));
   // fixed order: imu quantities, tags, nis
@@ -149,7 +268,7 @@ int writeReport(const eval::ConsistencyAccumulator& acc, const std::string& out,
   bool all_ok = true;
   std::ostringstream js;
   js << "{\n  \"description\": \"" << description << "\",\n  \"runs\": " << acc.runs << ",\n  \"failed_runs\": "
-     << acc.failed_runs << ",\n  \"skip_s\": " << skip_s << ",\n  \"target\": {\"min_fraction_inside\": " << min_fraction
+     << acc.failed_runs << ",\n" << extra_json << "  \"skip_s\": " << skip_s << ",\n  \"target\": {\"min_fraction_inside\": " << min_fraction
      << ", \"max_time_mean_deviation\": " << max_mean_dev << "},\n  \"quantities\": [\n";
   for (size_t i = 0; i < reps.size(); ++i) {
     const auto& r = reps[i];
@@ -205,9 +324,26 @@ int runMonteCarlo(const McArgs& a) {
   RunOptions base;
   if (!a.config.empty()) loadRunConfig(a.config, base);
   base.progress = false;
-  if (a.sigma_px > 0) base.filter.sigma_px = a.sigma_px;
-  else if (a.mode == "measurement") base.filter.sigma_px = a.noise_px;
   (void)parseSimSpec(simSpec(a, a.seed));  // validate before starting threads
+  // the filter's corner sigma: given, the noise added (measurement), calibrated from rendered frames, or the config's
+  std::string sigma_source = "config";
+  std::string calib_json;
+  if (a.sigma_px > 0) {
+    base.filter.sigma_px = a.sigma_px;
+    sigma_source = "--sigma-px";
+  } else if (a.mode == "measurement") {
+    base.filter.sigma_px = a.noise_px;
+    sigma_source = "--noise-px";
+  } else if (a.calib_frames != 0) {
+    const auto [st, runs] = calibrateNoise(a, base.detector);
+    (void)runs;
+    printCornerNoise(st, std::cout);
+    base.filter.sigma_px = st.filter_sigma_px;
+    sigma_source = "calibrated";
+    calib_json = "  \"corner_noise\": " + cornerNoiseJson(st) + ",\n";
+    std::ofstream(a.out + "/corner_noise.json") << cornerNoiseJson(st) << "\n";
+  }
+  std::cout << "filter sigma_px " << base.filter.sigma_px << " px (" << sigma_source << ")" << std::endl;
 
   const int n = r1 - r0;
   std::vector<eval::ConsistencyAccumulator> per_run(n);
@@ -229,7 +365,8 @@ int runMonteCarlo(const McArgs& a) {
         RunOptions opts = base;
         if (opts.filter.tag_sizes.empty())
           for (const auto& t : src.gt_tags) opts.filter.tag_sizes[t.id] = t.size;
-        const eval::RunRecord rec = eval::recordRun(*src.source, opts);
+        DetectingSource det_src(*src.source, opts.detector);
+        const eval::RunRecord rec = eval::recordRun(det_src, opts);
         eval::accumulateRun(rec, *src.gt, src.gt_tags, per_run[k]);
         RunSummary& s = sums[k];
         s.index = i;
@@ -240,6 +377,8 @@ int runMonteCarlo(const McArgs& a) {
         s.reinit = rec.reinitialisations;
         s.reference_tag = rec.reference_tag;
         s.failure = rec.failure;
+        s.frames_delivered = det_src.frames;
+        s.frames_detected = det_src.detected;
         if (!rec.steps.empty() && rec.reference_tag >= 0) {
           std::vector<eval::EstState> est;
           for (const auto& st : rec.steps) est.push_back(st.est);
@@ -278,23 +417,46 @@ int runMonteCarlo(const McArgs& a) {
   acc.write(a.out + "/consistency.csv");
   {
     std::ofstream f(a.out + "/runs.csv");
-    f << "#run,seed,steps,frames,gated,reinitialisations,reference_tag,ate_pos_m,ate_rot_deg,failure\n";
+    f << "#run,seed,steps,frames,gated,reinitialisations,reference_tag,ate_pos_m,ate_rot_deg,frames_detected,"
+         "detection_rate,failure\n";
     for (const auto& s : sums)
       f << s.index << "," << s.seed << "," << s.steps << "," << s.frames << "," << s.gated << "," << s.reinit << ","
-        << s.reference_tag << "," << s.ate_pos << "," << s.ate_rot_deg << ",\"" << s.failure << "\"\n";
+        << s.reference_tag << "," << s.ate_pos << "," << s.ate_rot_deg << "," << s.frames_detected << ","
+        << (s.frames_delivered > 0 ? double(s.frames_detected) / double(s.frames_delivered) : 0.0) << ",\""
+        << s.failure << "\"\n";
   }
   {
     std::ofstream f(a.out + "/command.txt");
     f << "runs " << r0 << ":" << r1 << " of " << a.runs << ", seeds " << a.seed + r0 << ".." << a.seed + r1 - 1
-      << ", spec " << simSpec(a, a.seed) << ", filter sigma_px " << base.filter.sigma_px << "\n";
+      << ", spec " << simSpec(a, a.seed) << ", filter sigma_px " << base.filter.sigma_px << " (" << sigma_source
+      << ")\n";
   }
   double ate = 0;
-  for (const auto& s : sums) ate += s.ate_pos;
+  long fr = 0, fd = 0;
+  double rate_min = 1;
+  for (const auto& s : sums) {
+    ate += s.ate_pos;
+    fr += s.frames_delivered;
+    fd += s.frames_detected;
+    if (s.frames_delivered > 0) rate_min = std::min(rate_min, double(s.frames_detected) / double(s.frames_delivered));
+  }
+  const double rate = fr > 0 ? double(fd) / double(fr) : 0.0;
   std::cout << "mean position ATE over runs " << ate / std::max(1, n) << " m\n";
+  std::cout << "detection rate (delivered frames with >= 1 detection) " << 100 * rate << " % (lowest run "
+            << 100 * rate_min << " %)\n";
+  const std::string extra = "  \"filter_sigma_px\": " + jsonNum(base.filter.sigma_px) + ",\n  \"sigma_px_source\": \"" +
+                            sigma_source + "\",\n  \"detection_rate\": " + jsonNum(rate) +
+                            ",\n  \"detection_rate_min_run\": " + jsonNum(rate_min) + ",\n  \"mean_ate_pos_m\": " +
+                            jsonNum(ate / std::max(1, n)) + ",\n" + calib_json;
   std::ostringstream d;
   d << a.mode << "-level, " << fs::path(resolveScene(a.scene)).stem().string() << " / " << a.motion << ", runs " << r0
-    << ":" << r1 << " x " << a.duration_s << " s, noise " << a.noise_px << " px";
-  return writeReport(acc, a.out, a.skip_s, a.min_fraction, a.max_mean_dev, !a.no_plot, d.str());
+    << ":" << r1 << " x " << a.duration_s << " s, ";
+  if (a.mode == "measurement") d << "noise " << a.noise_px << " px";
+  else d << "filter sigma " << jsonNum(base.filter.sigma_px) << " px (" << sigma_source << ")";
+  if (a.exposure_s > 0) d << ", exposure " << a.exposure_s * 1e3 << " ms";
+  if (a.occluded > 0) d << ", occluded " << a.occluded;
+  if (a.read_noise > 0) d << ", read noise " << a.read_noise << " DN";
+  return writeReport(acc, a.out, a.skip_s, a.min_fraction, a.max_mean_dev, !a.no_plot, d.str(), extra);
 }
 
 int runMerge(const McArgs& a) {
@@ -306,6 +468,7 @@ int runMerge(const McArgs& a) {
   // concatenate the per-run tables
   std::ofstream runs(a.out + "/runs.csv");
   bool header = false;
+  long fr = 0, fd = 0;
   for (const auto& d : a.merge_dirs) {
     std::ifstream in(d + "/runs.csv");
     std::string line;
@@ -313,12 +476,53 @@ int runMerge(const McArgs& a) {
       if (!line.empty() && line[0] == '#') {
         if (header) continue;
         header = true;
+      } else {
+        // frames (column 3) and frames_detected (column 9) for the detection rate
+        std::vector<std::string> f;
+        std::stringstream ss(line);
+        for (std::string x; std::getline(ss, x, ',') && f.size() < 10;) f.push_back(x);
+        if (f.size() >= 10) {
+          try {
+            fr += std::stol(f[3]);
+            fd += std::stol(f[9]);
+          } catch (const std::logic_error&) {
+          }
+        }
       }
       runs << line << "\n";
     }
   }
+  const std::string extra = fr > 0 ? "  \"detection_rate\": " + jsonNum(double(fd) / double(fr)) + ",\n" : "";
   return writeReport(acc, a.out, a.skip_s, a.min_fraction, a.max_mean_dev, !a.no_plot,
-                     "merged " + std::to_string(a.merge_dirs.size()) + " shards");
+                     "merged " + std::to_string(a.merge_dirs.size()) + " shards", extra);
+}
+
+// tagvio montecarlo calibrate-noise: the corner-noise statistics alone
+int runCalibrate(const McArgs& a) {
+  if (a.calib_frames < 0) throw ConfigError("--frames must be >= 0");
+  RunOptions base;
+  if (!a.config.empty()) loadRunConfig(a.config, base);
+  const auto [st, runs] = calibrateNoise(a, base.detector);
+  McArgs img = a;
+  img.mode = "image";
+  std::cout << "scene " << resolveScene(a.scene) << ", motion " << a.motion << ", " << runs.size()
+            << " sequences, seeds " << a.calib_seed << ".." << a.calib_seed + runs.size() - 1 << ", spec "
+            << simSpec(img, a.calib_seed) << "\n";
+  printCornerNoise(st, std::cout);
+  if (!a.calib_out.empty()) {
+    fs::create_directories(a.calib_out);
+    std::ofstream(a.calib_out + "/corner_noise.json") << cornerNoiseJson(st) << "\n";
+    std::ofstream f(a.calib_out + "/corner_errors.csv");
+    f << "#sequence,frame,tag_id,corner,error_u_px,error_v_px\n";
+    char b[160];
+    for (const auto& r : runs)
+      for (const auto& c : r.samples) {
+        std::snprintf(b, sizeof b, "%d,%ld,%d,%d,%.6f,%.6f\n", c.sequence, static_cast<long>(c.frame), c.tag_id,
+                      c.corner, c.error_px.x(), c.error_px.y());
+        f << b;
+      }
+  }
+  return 0;
 }
 
 }  // namespace
@@ -362,6 +566,36 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
       ->capture_default_str();
   sub->add_option("--out", a->out, "output folder");
   sub->add_flag("--no-plot", a->no_plot, "do not call tools/plot_montecarlo.py");
+  sub->add_option("--calibrate-frames", a->calib_frames,
+                  "image mode without --sigma-px: render and detect this many frames per calibration sequence first "
+                  "and use the calibrated corner sigma as the filter's sigma_px (0: the config's sigma_px instead)")
+      ->capture_default_str();
+  sub->add_option("--calibrate-sequences", a->calib_sequences, "calibration sequences (0: --jobs), run in parallel")
+      ->capture_default_str();
+  sub->add_option("--calibrate-seed", a->calib_seed,
+                  "seed of calibration sequence 0 (sequence j: + j); apart from the runs' seeds")
+      ->capture_default_str();
+  auto* cal = sub->add_subcommand(
+      "calibrate-noise",
+      "Corner noise of the detector on rendered frames: every detected corner against the analytic projection of "
+      "its ground-truth corner; prints per-axis bias, sigma, RMS, median, MAD sigma, lag-1 (frame-to-frame) "
+      "correlation and the filter sigma_px (pooled RMS). Same scene, motion and stress flags as the runs.");
+  cal->add_option("--scene", a->scene, "scene file or name under scenes/")->capture_default_str();
+  cal->add_option("--motion", a->motion, "motion preset")->capture_default_str();
+  cal->add_option("--frames", a->calib_frames, "frames per sequence (0: the whole --duration)")->capture_default_str();
+  cal->add_option("--sequences", a->calib_sequences, "sequences (seeds --seed + j; 0: --jobs)")->capture_default_str();
+  cal->add_option("--seed", a->calib_seed, "seed of sequence 0")->capture_default_str();
+  cal->add_option("--jobs,-j", a->jobs, "parallel sequences")->capture_default_str();
+  cal->add_option("--duration", a->duration_s, "simulated time [s] (extended to cover --frames)")->capture_default_str();
+  cal->add_option("--exposure", a->exposure_s, "exposure time, motion blur [s]");
+  cal->add_option("--subframes", a->subframes, "renders averaged over the exposure (>= 8 when --exposure > 0)");
+  cal->add_option("--occluded", a->occluded, "fraction of frames with an occluder [0..1]");
+  cal->add_option("--dropped", a->dropped, "fraction of frames dropped [0..1]");
+  cal->add_option("--read-noise", a->read_noise, "image read noise sigma [DN]");
+  cal->add_option("--shot-gain", a->shot_gain, "image shot-noise gain [DN^2/DN]");
+  cal->add_option("--distortion", a->distortion, "none or radtan")->capture_default_str();
+  cal->add_option("--config", a->config, "YAML config (its `detector:` section is used)");
+  cal->add_option("--out", a->calib_out, "folder for corner_noise.json and corner_errors.csv (optional)");
   auto* merge = sub->add_subcommand("merge", "Combine shard folders (--run-range outputs) into one report");
   merge->add_option("dirs", a->merge_dirs, "shard output folders (each with consistency.csv, runs.csv)")->required();
   merge->add_option("--out", a->out, "output folder of the merged report")->required();
@@ -372,8 +606,9 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
       ->capture_default_str();
   merge->add_flag("--no-plot", a->no_plot, "do not call tools/plot_montecarlo.py");
   sub->require_subcommand(0, 1);
-  sub->callback([&action, a, merge] {
+  sub->callback([&action, a, merge, cal] {
     if (merge->parsed()) action = [a] { return runMerge(*a); };
+    else if (cal->parsed()) action = [a] { return runCalibrate(*a); };
     else action = [a] { return runMonteCarlo(*a); };
   });
 }

@@ -1,0 +1,92 @@
+#pragma once
+/// @file corner_noise.hpp
+/// Calibration of the detector's corner noise from rendered data (issue 4 item 3).
+///
+/// Method: render frames along a simulated motion (with the same image stress the study uses), run the AprilTag
+/// detector on every delivered frame, and compare every detected corner with the analytic projection of the
+/// ground-truth corner (Simulator::projectTags at the frame's mid-exposure pose: camera model and distortion
+/// included, tags fully in view and facing the camera). Detections are matched by tag id; a detected id with no
+/// projection (tag partly outside the image, or a false decode) is counted, not used.
+///
+/// Error of corner c of tag i in frame k: e = detected - projected [px], per image axis (u right, v down).
+/// Statistics, per axis:
+///  - plain:  mean (bias), standard deviation about the mean, RMS about zero (bias included);
+///  - robust: median, 1.4826 * median absolute deviation from the median (the normal-consistent MAD);
+///  - temporal: lag-1 correlation of the error of the same (tag, corner, axis) in frames k and k + 1 of one
+///    sequence (Pearson, over all such pairs; 0 = white, as the EKF assumes).
+/// The filter's sigma_px is the pooled RMS sqrt((rms_u^2 + rms_v^2) / 2): the EKF models corner errors as
+/// zero-mean white noise, so the bias must be in the variance it is told (a smaller, robust value would make it
+/// overconfident wherever the tails or the bias show up).
+#include <cstdint>
+#include <functional>
+#include <vector>
+
+#include "tagvio/detector.hpp"
+#include "tagvio/geometry.hpp"
+#include "tagvio/sim/simulator.hpp"
+
+namespace tagvio::sim {
+
+/// One detected corner against its analytic projection.
+struct CornerErrorSample {
+  int sequence = 0;         ///< which simulated sequence (lag-1 pairs never cross sequences)
+  int64_t frame = 0;        ///< frame index within the sequence (Simulator frame numbering, drops included)
+  int tag_id = -1;          ///< tag id
+  int corner = 0;           ///< corner index 0..3 (AprilTag order)
+  Vec2 error_px = Vec2::Zero();  ///< detected - projected [px]
+};
+
+/// Statistics of a set of corner errors (see the file comment for the definitions).
+struct CornerNoiseStats {
+  long frames = 0;                 ///< delivered frames examined
+  long frames_with_detection = 0;  ///< of those, frames with >= 1 detection (any id)
+  long projected_tags = 0;         ///< tags fully in view by projection, summed over frames
+  long matched_tags = 0;           ///< of those, detected (matched by id)
+  long unmatched_detections = 0;   ///< detections whose id has no full projection in that frame
+  long corners = 0;                ///< corner samples (4 per matched tag)
+  Vec2 bias_px = Vec2::Zero();     ///< mean error per axis [px]
+  Vec2 sigma_px = Vec2::Zero();    ///< standard deviation about the mean per axis [px]
+  Vec2 rms_px = Vec2::Zero();      ///< RMS about zero per axis [px]
+  Vec2 median_px = Vec2::Zero();   ///< median error per axis [px]
+  Vec2 robust_sigma_px = Vec2::Zero();  ///< 1.4826 * MAD per axis [px]
+  double max_abs_px = 0;           ///< largest |error| component [px]
+  Vec2 lag1_corr = Vec2::Zero();   ///< frame-to-frame correlation per axis [1] (NaN without pairs)
+  long lag1_pairs = 0;             ///< consecutive-frame pairs per axis
+  double filter_sigma_px = 0;      ///< sqrt((rms_u^2 + rms_v^2) / 2) [px]: the value for FilterConfig::sigma_px
+
+  /// Detection rate: frames_with_detection / frames (NaN without frames).
+  double detectionRate() const;
+};
+
+/// Statistics of samples (counts of frames and tags are left at zero; calibrateCornerNoise fills them).
+/// Throws ConfigError if `samples` is empty.
+CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& samples);
+
+/// Match one frame's detections with its projected tags by id and append the corner errors to `out`.
+/// Returns the number of matched tags; `unmatched` (if given) is increased by the detections without projection.
+int matchCorners(int sequence, int64_t frame, const std::vector<TagDetection>& detected,
+                 const std::vector<TagDetection>& projected, std::vector<CornerErrorSample>& out,
+                 long* unmatched = nullptr);
+
+/// Options of a calibration over rendered frames.
+struct CornerNoiseOptions {
+  long max_frames = 200;          ///< delivered frames to examine per sequence (<= 0: all of the duration)
+  DetectorConfig detector;        ///< the detector the filter will run
+};
+
+/// Per-sequence counts and samples of one rendered sequence.
+struct CornerNoiseRun {
+  CornerNoiseStats counts;                  ///< frame and tag counts only (statistics not filled)
+  std::vector<CornerErrorSample> samples;   ///< every matched corner
+};
+
+/// Render and detect along one sequence (the simulator must render images: SimConfig::render_images), stop
+/// after opts.max_frames delivered frames. `progress` (optional) gets the delivered frames done.
+/// Throws ConfigError for a measurement-level simulator; what Simulator/TagDetector throw otherwise.
+CornerNoiseRun collectCornerErrors(Simulator& sim, int sequence, const CornerNoiseOptions& opts,
+                                   const std::function<void(long)>& progress = {});
+
+/// Counts of several runs summed, statistics of all their samples together.
+CornerNoiseStats combineCornerRuns(const std::vector<CornerNoiseRun>& runs);
+
+}  // namespace tagvio::sim
