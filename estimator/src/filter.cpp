@@ -17,6 +17,10 @@ using ekf::kImuDim;
 
 namespace {
 
+// the two IPPE solutions of a tag are told apart when their -2 log likelihoods differ by more than this
+// (likelihood ratio 1000, = chi2_2(0.999))
+constexpr double kPnpDecisionChi2 = 13.82;
+
 // remove rows and columns [o, o + k) of a square matrix
 Eigen::MatrixXd removeBlock(const Eigen::MatrixXd& P, int o, int k) {
   const int n = static_cast<int>(P.rows());
@@ -257,9 +261,11 @@ bool TagEkf::pnpPose(const TagDetection& det, Pose* T_cam_tag, Mat6* cov, bool u
   const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, cfg_.sigma_px);
   if (sols.empty()) return false;
   if (unambiguous_only && sols.size() > 1) {
-    // the other IPPE solution must be rejected by its residual: 8 residuals, 6 parameters, chi2_2(0.999) = 13.82
-    const double worse = std::max(sols[0].reprojection_rms_px, sols[1].reprojection_rms_px);
-    if (8.0 * worse * worse / (cfg_.sigma_px * cfg_.sigma_px) < 13.82) return false;
+    // the other IPPE solution must be less likely by a factor 1000: its chi-square (sum of squared residuals
+    // = 4 rms^2, rms over the 4 corners of |r_i|) exceeds the better one's by chi2_2(0.999) = 13.82
+    const double d2 = sols[1].reprojection_rms_px * sols[1].reprojection_rms_px -
+                      sols[0].reprojection_rms_px * sols[0].reprojection_rms_px;
+    if (4.0 * std::abs(d2) / (cfg_.sigma_px * cfg_.sigma_px) < kPnpDecisionChi2) return false;
   }
   size_t best = 0;
   if (sols.size() > 1 && std::abs(sols[1].reprojection_rms_px - sols[0].reprojection_rms_px) < cfg_.pnp_ambiguity_px) {
@@ -278,6 +284,10 @@ bool TagEkf::initTag(const TagDetection& det, bool count_new) {
   Pose C;
   Mat6 Sigma;
   if (!pnpPose(det, &C, &Sigma)) return false;
+  return initTagFrom(det, C, Sigma, count_new);
+}
+
+bool TagEkf::initTagFrom(const TagDetection& det, const Pose& C, const Mat6& Sigma, bool count_new) {
   // T_ref_tag = (T_ref_imu * T_imu_cam) * T_cam_tag and its Jacobians
   Mat6 J_X1, J_E1, J_XE, J_C;
   const Pose XE = ekf::compose(x_.T_ref_imu, T_imu_cam_, &J_X1, &J_E1);
@@ -291,8 +301,85 @@ bool TagEkf::initTag(const TagDetection& det, bool count_new) {
   P_tt += Cx.leftCols<6>() * J_X.transpose();
   if (cfg_.estimate_extrinsics) P_tt += Cx.middleCols(extrOffset(), 6) * J_E.transpose();
   insertTagBlock(det.id, T, Cx, P_tt);
+  pending_tags_.erase(det.id);
   if (count_new) ++counters_.tags_initialised;
   return true;
+}
+
+bool TagEkf::observeNewTag(const TagDetection& det) {
+  if (!cornersUsable(det)) return false;
+  const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, cfg_.sigma_px);
+  if (sols.empty()) return false;
+  const double s2 = cfg_.sigma_px * cfg_.sigma_px;
+  // chi-square of a solution's own fit: 4 corners, sum of squared residuals = 4 rms^2
+  auto fitCost = [&](const PnpSolution& s) { return 4.0 * s.reprojection_rms_px * s.reprojection_rms_px / s2; };
+  // this view alone tells the two IPPE solutions apart (likelihood ratio > 1000): initialise now
+  if (sols.size() == 1 || fitCost(sols[1]) - fitCost(sols[0]) > kPnpDecisionChi2) {
+    return initTagFrom(det, sols[0].T_cam_tag, sols[0].covariance, true);
+  }
+  // tag pose hypotheses of this view, T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag, with the covariance of that
+  // chain (IMU pose and, if estimated, extrinsics; cross terms with the state are not needed for the test)
+  Mat6 J_X1, J_E1;
+  const Pose XE = ekf::compose(x_.T_ref_imu, T_imu_cam_, &J_X1, &J_E1);
+  const Mat6 P_xx = P_.topLeftCorner<6, 6>();
+  Mat6 P_ee = Mat6::Zero();
+  if (cfg_.estimate_extrinsics) P_ee = P_.block<6, 6>(extrOffset(), extrOffset());
+  auto hypothesis = [&](const PnpSolution& s) {
+    Mat6 J_XE, J_C;
+    TagHypothesis h;
+    h.T_ref_tag = ekf::compose(XE, s.T_cam_tag, &J_XE, &J_C);
+    const Mat6 J_X = J_XE * J_X1, J_E = J_XE * J_E1;
+    h.cov = J_X * P_xx * J_X.transpose() + J_E * P_ee * J_E.transpose() + J_C * s.covariance * J_C.transpose();
+    h.cost = fitCost(s);
+    return h;
+  };
+  auto it = pending_tags_.find(det.id);
+  if (it == pending_tags_.end()) {
+    pending_tags_[det.id] = {hypothesis(sols[0]), hypothesis(sols[1])};
+    return false;
+  }
+  // score each stored hypothesis on this view: -2 log likelihood of the corners, S = H_x P_xx H_x^T +
+  // H_t P_h H_t^T (+ extrinsics) + sigma_px^2 I (the hypothesis' correlation with the current pose is ignored,
+  // which over-states S alike for both)
+  std::vector<TagHypothesis>& hyps = it->second;
+  bool any_plausible = false;
+  for (TagHypothesis& h : hyps) {
+    ekf::Vec8 z;
+    ekf::Mat8x6 H_x, H_t, H_e;
+    if (!ekf::predictCorners(calib_.camera, x_.T_ref_imu, T_imu_cam_, h.T_ref_tag, sizeOf(det.id), &z, &H_x, &H_t,
+                             &H_e)) {
+      h.cost += 1e6;
+      continue;
+    }
+    ekf::Vec8 r;
+    for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = det.corners_px[i] - z.segment<2>(2 * i);
+    const Eigen::Matrix<double, 8, 8> S = H_x * P_xx * H_x.transpose() + H_t * h.cov * H_t.transpose() +
+                                          H_e * P_ee * H_e.transpose() +
+                                          s2 * Eigen::Matrix<double, 8, 8>::Identity();
+    const Eigen::LLT<Eigen::Matrix<double, 8, 8>> llt(S);
+    const double nis = r.dot(llt.solve(r));
+    const double logdet = 2.0 * Eigen::Matrix<double, 8, 8>(llt.matrixL()).diagonal().array().log().sum();
+    h.cost += nis + logdet;
+    if (nis < cfg_.chi2_threshold) any_plausible = true;
+  }
+  // neither hypothesis explains this view (the pose moved on, e.g. after a relocalisation): start again here
+  if (!any_plausible) {
+    hyps = {hypothesis(sols[0]), hypothesis(sols[1])};
+    return false;
+  }
+  if (std::abs(hyps[1].cost - hyps[0].cost) <= kPnpDecisionChi2) return false;
+  // decided: initialise from this view's IPPE solution closest in rotation to the winning hypothesis
+  const Pose& W = hyps[hyps[0].cost <= hyps[1].cost ? 0 : 1].T_ref_tag;
+  size_t pick = 0;
+  double best_angle = std::numeric_limits<double>::infinity();
+  for (size_t j = 0; j < sols.size(); ++j) {
+    const double angle = logQuat(W.q.inverse() * (XE * sols[j].T_cam_tag).q).norm();
+    if (angle < best_angle) {
+      best_angle = angle;
+      pick = j;
+    }
+  }
+  return initTagFrom(det, sols[pick].T_cam_tag, sols[pick].covariance, true);
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -388,7 +475,11 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets) {
   const Eigen::MatrixXd Cg = J_gth * P_.middleRows<3>(3);
   P_.middleRows<2>(15) = Cg;
   P_.middleCols<2>(15) = Cg.transpose();
-  const double s_dir = std::max(std::sqrt(spread2 + sa * sa) / g, cfg_.init_sigma_gravity_min);
+  // tilt sigma: spread in the window, accelerometer bias, and the mean motion acceleration (its vertical part is
+  // seen as |a_mean| - g; the horizontal part, the one that tilts, is taken as large or as configured)
+  const double a_motion = std::max(cfg_.init_sigma_motion_accel, std::abs(a_mean.norm() - g));
+  const double s_dir =
+      std::max(std::sqrt(spread2 + sa * sa + a_motion * a_motion) / g, cfg_.init_sigma_gravity_min);
   P_.block<2, 2>(15, 15) = Cg.middleCols<3>(3) * J_gth.transpose() + s_dir * s_dir * Eigen::Matrix2d::Identity();
   P_ = 0.5 * (P_ + P_.transpose()).eval();
 
@@ -404,7 +495,7 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets) {
     if (&d == anchor) continue;
     if (tags_.count(d.id) || fixed_tags_.count(d.id)) {
       updateTag(d);
-    } else if (initTag(d, true)) {
+    } else if (observeNewTag(d)) {
       info_[d.id].times_seen = 1;
     }
   }
@@ -559,7 +650,18 @@ void TagEkf::handleRejections(const std::vector<const TagDetection*>& seen, bool
   }
 }
 
-void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& dets) {
+void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
+  // undo the detector's systematic inward corner bias (corner_bias_px, outward from the corner centroid)
+  std::vector<TagDetection> dets = raw_dets;
+  if (cfg_.corner_bias_px != 0.0) {
+    for (auto& d : dets) {
+      const Vec2 c = 0.25 * (d.corners_px[0] + d.corners_px[1] + d.corners_px[2] + d.corners_px[3]);
+      for (auto& p : d.corners_px) {
+        const double r = (p - c).norm();
+        if (r > 0.0) p += (cfg_.corner_bias_px / r) * (p - c);
+      }
+    }
+  }
   ++counters_.frames;
   last_updates_.clear();
   if (!dets.empty()) ++counters_.frames_with_detections;
@@ -592,7 +694,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& dets) {
     }
     handleRejections(seen, any_accepted);
     for (const auto& d : dets) {
-      if (count[d.id] == 1 && !tags_.count(d.id) && !fixed_tags_.count(d.id) && initTag(d, true)) {
+      if (count[d.id] == 1 && !tags_.count(d.id) && !fixed_tags_.count(d.id) && observeNewTag(d)) {
         info_[d.id].times_seen = 1;
       }
     }

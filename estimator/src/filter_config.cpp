@@ -35,8 +35,10 @@ void FilterConfig::validate() const {
   require(max_consecutive_rejections >= 1, "max_consecutive_rejections must be >= 1");
   require(pnp_ambiguity_px >= 0.0, "pnp_ambiguity_px must be >= 0");
   require(image_margin_px >= 0.0, "image_margin_px must be >= 0");
+  require(corner_bias_px >= -5.0 && corner_bias_px <= 5.0, "corner_bias_px must be within [-5, 5] px");
   require(imu_noise_scale > 0.0, "imu_noise_scale must be > 0");
   require(gravity_window_s > 0.0, "gravity_window_s must be > 0");
+  require(init_sigma_motion_accel >= 0.0, "init_sigma_motion_accel must be >= 0");
   require(init_sigma_velocity > 0.0 && init_sigma_accel_bias > 0.0 && init_sigma_gyro_bias > 0.0 &&
               init_sigma_gravity_min > 0.0 && init_sigma_extrinsic_pos > 0.0 && init_sigma_extrinsic_rot > 0.0,
           "initial sigmas must be > 0");
@@ -79,12 +81,14 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
       {"max_consecutive_rejections", integer(&c.max_consecutive_rejections)},
       {"pnp_ambiguity_px", dbl(&c.pnp_ambiguity_px)},
       {"image_margin_px", dbl(&c.image_margin_px)},
+      {"corner_bias_px", dbl(&c.corner_bias_px)},
       {"imu_noise_scale", dbl(&c.imu_noise_scale)},
       {"gravity_window_s", dbl(&c.gravity_window_s)},
       {"init_sigma_velocity", dbl(&c.init_sigma_velocity)},
       {"init_sigma_accel_bias", dbl(&c.init_sigma_accel_bias)},
       {"init_sigma_gyro_bias", dbl(&c.init_sigma_gyro_bias)},
       {"init_sigma_gravity_min", dbl(&c.init_sigma_gravity_min)},
+      {"init_sigma_motion_accel", dbl(&c.init_sigma_motion_accel)},
       {"estimate_extrinsics", boolean(&c.estimate_extrinsics)},
       {"init_sigma_extrinsic_pos", dbl(&c.init_sigma_extrinsic_pos)},
       {"init_sigma_extrinsic_rot", dbl(&c.init_sigma_extrinsic_rot)},

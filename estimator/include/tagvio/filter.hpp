@@ -235,6 +235,8 @@ class TagEkf {
   void flushCovariance();
   bool startUp(int64_t t_ns, const std::vector<TagDetection>& dets);
   bool initTag(const TagDetection& det, bool count_new);
+  bool initTagFrom(const TagDetection& det, const Pose& T_cam_tag, const Mat6& Sigma, bool count_new);
+  bool observeNewTag(const TagDetection& det);
   bool pnpPose(const TagDetection& det, Pose* T_cam_tag, Mat6* cov, bool unambiguous_only = false) const;
   bool relocalise(const TagDetection& det, const std::vector<const TagDetection*>& frame);
   void handleRejections(const std::vector<const TagDetection*>& seen, bool any_accepted);
@@ -265,6 +267,14 @@ class TagEkf {
   std::map<int, Pose> tags_;   // estimated tags
   std::vector<int> slots_;     // slot order of tags_
   std::map<int, TagInfo> info_;
+  // a new tag whose two IPPE solutions no view has told apart yet: both candidate T_ref_tag [m], their 6x6
+  // covariance and accumulated -2 log likelihood over the views since (see NEW TAG)
+  struct TagHypothesis {
+    Pose T_ref_tag;
+    Mat6 cov = Mat6::Identity();
+    double cost = 0.0;
+  };
+  std::map<int, std::vector<TagHypothesis>> pending_tags_;
   Eigen::MatrixXd P_;          // full covariance at the last flush
   ekf::Mat17 Phi_acc_ = ekf::Mat17::Identity();  // accumulated since the last flush
   ekf::Mat17 Q_acc_ = ekf::Mat17::Zero();

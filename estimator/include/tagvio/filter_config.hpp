@@ -28,6 +28,11 @@ struct FilterConfig {
   double pnp_ambiguity_px = 0.3;
   /// Corners must lie at least this far inside the image to be used [px].
   double image_margin_px = 2.0;
+  /// Systematic inward bias of the detector's corners [px]: every corner is moved this far outward, along the
+  /// direction from the detection's corner centroid to it, before any use (update, PnP). 0 = trust the detector.
+  /// Measure it by a board PnP with the tag corners scaled by alpha about the tag centres: a pixel-constant bias b
+  /// gives alpha = 1 - b Z / (f s) (Z depth, f focal length, s half the tag size), see docs/accuracy.md.
+  double corner_bias_px = 0.0;
 
   // --- IMU ---
   /// Multiplies the Kalibr noise densities of the calibration (1 = as calibrated) [-].
@@ -44,6 +49,11 @@ struct FilterConfig {
   double init_sigma_gyro_bias = 0.01;
   /// Lower bound of the initial gravity-direction standard deviation per tilt axis [rad].
   double init_sigma_gravity_min = 0.005;
+  /// Standard deviation per horizontal axis of the mean motion acceleration over the gravity window [m/s^2]: the
+  /// accelerometer mean is -g plus that acceleration, which tilts the gravity estimate by about it / g. The
+  /// window is short (start-up is at the first usable frame), so a moving start (handheld) needs ~0.5; 0 for a
+  /// start at rest. The measured deviation of |mean| from g is used when larger.
+  double init_sigma_motion_accel = 0.5;
 
   // --- camera-IMU extrinsics ---
   /// Estimate T_imu_cam online (adds 6 error-state dimensions).
