@@ -10,6 +10,11 @@
 #    (mean per-point 2-D RMS 0.503 px). This is the corner noise as a filter that trusts the calibration sees it
 #    (detector noise plus the calibration's own model error). Printed by `tagvio validate` as "board-PnP corner noise".
 #    It is not uniform: slow frames fit to 0.3-0.4 px, frames during the fast, blurred part (36-58 s) to 1-1.5 px RMS.
+#  - corner_bias_px: the detector's corners lie ~0.2 px inside the true ones. A board PnP with each tag's corners
+#    scaled by alpha about its centre (pitch nominal), alpha fitted per frame (1392 frames with >= 12 tags), gives
+#    alpha = 1.0009 - 0.0108 Z [m]: scale 1 at zero depth (the print's tag/pitch ratio is right) and a shrink growing
+#    with depth, i.e. a bias constant in pixels, b = 0.0108 f s = 0.0108 * 458 * 0.044 = 0.22 px. It fits better:
+#    per-frame board residual e.g. 0.311 -> 0.189 px at Z 1.45 m. Without it the map comes out 0.9 % too large.
 #  - init_sigma_gyro_bias: the gyro bias of this ADIS16448 is large. Regressing the gyro (averaged over each frame
 #    interval) on the rotation rate of consecutive board-PnP poses gives b_g = [-0.0018, 0.0255, 0.0776] rad/s, a
 #    rate scale/misalignment matrix within 1 % of identity and the best time offset at 0 ms (+-2 ms). The default
@@ -21,6 +26,7 @@ filter:
   reference_tag_id: -1          # the first tag seen defines ref (tag 0 here) [-]
   default_tag_size: 0.088       # AprilGrid tag edge (outer black border) [m]
   sigma_px: 0.38                # corner noise per coordinate, from the board-PnP residuals above [px]
+  corner_bias_px: 0.22          # detector corners lie this far inside the true ones; from the board-PnP tag-scale vs depth regression above [px]
   chi2_threshold: 26.12         # gate on the 8-row NIS, chi2_8(0.999) [-]
   init_sigma_gyro_bias: 0.1     # initial gyro bias sigma per axis; measured bias reaches 0.078 rad/s [rad/s]
   init_sigma_accel_bias: 0.1    # initial accelerometer bias sigma per axis [m/s^2]

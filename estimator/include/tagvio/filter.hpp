@@ -43,6 +43,10 @@
 /// UPDATE, one 8-row update per detected tag: corner i predicted by
 ///   p_cam = T_imu_cam^-1 * T_ref_imu^-1 * T_ref_tag * tagCornerInTag(i, size),  u = CameraModel::project(p_cam)
 /// (distortion included: the measurement is the raw distorted corner pixel), R = sigma_px^2 I8, analytic Jacobians.
+/// Before any use (update, PnP, start-up), each corner is moved corner_bias_px outward along the direction from
+/// the detection's corner centroid: AprilTag's quad corners sit a roughly constant ~0.2 px inside the true ones on
+/// the real EuRoC AprilGrid (measured in docs/accuracy.md), which otherwise shrinks every tag by ~1 % at 1 m and
+/// inflates the map by that much against the IMU's metric scale. Default 0.
 /// Kalman update (kalmanUpdate): S = H P H^T + R, LLT solve (no explicit inverse), Joseph form computed as two rank-8
 /// corrections, re-symmetrised. Chi-square gate on NIS = r^T S^-1 r (default 26.12 = chi2_8(0.999)); a tag seen
 /// but predicted behind the camera counts as gated. After max_consecutive_rejections gated updates in a row:
