@@ -88,6 +88,51 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
     }
     s.lag1_corr[ax] = saa > 0 && sbb > 0 ? sab / std::sqrt(saa * sbb) : std::numeric_limits<double>::quiet_NaN();
   }
+
+  // radial component and corner-to-corner correlation within (sequence, frame, tag)
+  double rs = 0, rs2 = 0;
+  for (const auto& c : samples) {
+    const double r = c.error_px.dot(c.radial);
+    rs += r;
+    rs2 += r * r;
+  }
+  s.radial_bias_px = rs / n;
+  s.radial_sigma_px = samples.size() > 1 ? std::sqrt(std::max(0.0, (rs2 - n * s.radial_bias_px * s.radial_bias_px) / (n - 1))) : 0.0;
+  // seed-dependent part: the same (frame, tag, corner) in different sequences (first two sequences it appears in)
+  std::map<std::tuple<int64_t, int, int>, std::vector<Vec2>> by_corner;
+  for (const auto& [k, e] : by_key) by_corner[{std::get<1>(k), std::get<2>(k), std::get<3>(k)}].push_back(e);
+  Vec2 d1 = Vec2::Zero(), d2 = Vec2::Zero();
+  for (const auto& [k, es] : by_corner)
+    if (es.size() >= 2) {
+      const Vec2 d = es[0] - es[1];
+      d1 += d;
+      d2 += d.cwiseProduct(d);
+      ++s.seed_pairs;
+    }
+  if (s.seed_pairs >= 2) {
+    const double m = double(s.seed_pairs);
+    for (int ax = 0; ax < 2; ++ax) {
+      const double var = (d2[ax] - d1[ax] * d1[ax] / m) / (m - 1);
+      s.random_sigma_px[ax] = std::sqrt(std::max(0.0, var / 2));
+      s.shared_rms_px[ax] = std::sqrt(std::max(0.0, s.rms_px[ax] * s.rms_px[ax] - var / 2));
+    }
+  }
+  std::map<std::tuple<int, int64_t, int>, std::vector<Vec2>> by_tag;
+  for (const auto& c : samples) by_tag[{c.sequence, c.frame, c.tag_id}].push_back(c.error_px);
+  for (int ax = 0; ax < 2; ++ax) {
+    double sab = 0, saa = 0;
+    long np = 0;
+    for (const auto& [k, es] : by_tag)
+      for (size_t i = 0; i < es.size(); ++i) {
+        for (size_t j = i + 1; j < es.size(); ++j) {
+          sab += (es[i][ax] - s.bias_px[ax]) * (es[j][ax] - s.bias_px[ax]);
+          ++np;
+        }
+      }
+    for (const auto& c : samples) saa += (c.error_px[ax] - s.bias_px[ax]) * (c.error_px[ax] - s.bias_px[ax]);
+    // covariance of corner pairs over the variance of single corners (both about the overall mean)
+    s.within_tag_corr[ax] = np > 0 && saa > 0 ? (sab / double(np)) / (saa / n) : std::numeric_limits<double>::quiet_NaN();
+  }
   return s;
 }
 
@@ -101,6 +146,8 @@ int matchCorners(int sequence, int64_t frame, const std::vector<TagDetection>& d
       continue;
     }
     ++matched;
+    Vec2 centre = Vec2::Zero();
+    for (const Vec2& c : it->corners_px) centre += 0.25 * c;
     for (int c = 0; c < 4; ++c) {
       CornerErrorSample e;
       e.sequence = sequence;
@@ -108,6 +155,8 @@ int matchCorners(int sequence, int64_t frame, const std::vector<TagDetection>& d
       e.tag_id = d.id;
       e.corner = c;
       e.error_px = d.corners_px[size_t(c)] - it->corners_px[size_t(c)];
+      const Vec2 r = it->corners_px[size_t(c)] - centre;
+      if (r.norm() > 0) e.radial = r.normalized();
       out.push_back(e);
     }
   }

@@ -1,5 +1,6 @@
 // Corner-noise calibration (corner_noise.hpp): statistics against the parameters of a synthetic process, corner
 // matching by id, and a short rendered sequence.
+#include <algorithm>
 #include <cmath>
 #include <random>
 #include <string>
@@ -144,4 +145,37 @@ TEST(CornerNoise, MeasurementLevelSimulatorIsRejected) {
   c.render_images = false;
   Simulator sim(c);
   EXPECT_THROW(collectCornerErrors(sim, 0, {}), ConfigError);
+}
+
+TEST(CornerNoise, SeedDependentAndSharedPartsSeparate) {
+  // two sequences: a shared per-(frame, corner) error of sigma 0.3 plus independent noise of sigma 0.4 each
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  std::vector<CornerErrorSample> samples;
+  for (int k = 0; k < 2000; ++k)
+    for (int c = 0; c < 4; ++c) {
+      const Vec2 shared(0.3 * n01(rng), 0.3 * n01(rng));
+      for (int seq = 0; seq < 2; ++seq) {
+        CornerErrorSample s;
+        s.sequence = seq;
+        s.frame = k;
+        s.tag_id = 3;
+        s.corner = c;
+        s.error_px = shared + Vec2(0.4 * n01(rng), 0.4 * n01(rng));
+        samples.push_back(s);
+      }
+    }
+  const CornerNoiseStats s = summariseCornerErrors(samples);
+  EXPECT_EQ(s.seed_pairs, 8000);
+  for (int ax = 0; ax < 2; ++ax) {
+    EXPECT_NEAR(s.random_sigma_px[ax], 0.4, 0.02) << ax;
+    EXPECT_NEAR(s.shared_rms_px[ax], 0.3, 0.03) << ax;
+    EXPECT_NEAR(s.rms_px[ax], 0.5, 0.02) << ax;
+  }
+  // a single sequence has no seed pairs
+  samples.erase(std::remove_if(samples.begin(), samples.end(), [](const CornerErrorSample& c) { return c.sequence == 1; }),
+                samples.end());
+  const CornerNoiseStats one = summariseCornerErrors(samples);
+  EXPECT_EQ(one.seed_pairs, 0);
+  EXPECT_TRUE(std::isnan(one.random_sigma_px.x()));
 }

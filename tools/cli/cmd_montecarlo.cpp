@@ -165,7 +165,9 @@ sim::SimConfig calibrationConfig(const McArgs& a, uint64_t seed) {
 // render + detect calib_sequences sequences in parallel, corner errors against the analytic projection
 std::pair<sim::CornerNoiseStats, std::vector<sim::CornerNoiseRun>> calibrateNoise(const McArgs& a,
                                                                                    const DetectorConfig& det) {
-  const int nseq = a.calib_sequences > 0 ? a.calib_sequences : a.jobs;
+  // without random image stress every seed renders the same images (the motion is deterministic): one sequence
+  const bool random_images = a.read_noise > 0 || a.shot_gain > 0 || a.occluded > 0 || a.dropped > 0;
+  const int nseq = a.calib_sequences > 0 ? a.calib_sequences : (random_images ? a.jobs : 1);
   std::vector<sim::CornerNoiseRun> runs(static_cast<size_t>(nseq));
   std::vector<long> done(static_cast<size_t>(nseq), 0);
   sim::CornerNoiseOptions opts;
@@ -214,6 +216,9 @@ std::string cornerNoiseJson(const sim::CornerNoiseStats& s) {
      << ", \"rms_px\": " << v2(s.rms_px) << ", \"median_px\": " << v2(s.median_px)
      << ", \"robust_sigma_px\": " << v2(s.robust_sigma_px) << ", \"max_abs_px\": " << jsonNum(s.max_abs_px)
      << ", \"lag1_corr\": " << v2(s.lag1_corr) << ", \"lag1_pairs\": " << s.lag1_pairs
+     << ", \"within_tag_corr\": " << v2(s.within_tag_corr) << ", \"radial_bias_px\": " << jsonNum(s.radial_bias_px)
+     << ", \"radial_sigma_px\": " << jsonNum(s.radial_sigma_px) << ", \"random_sigma_px\": " << v2(s.random_sigma_px)
+     << ", \"shared_rms_px\": " << v2(s.shared_rms_px) << ", \"seed_pairs\": " << s.seed_pairs
      << ", \"filter_sigma_px\": " << jsonNum(s.filter_sigma_px) << "}";
   return js.str();
 }
@@ -226,12 +231,25 @@ void printCornerNoise(const sim::CornerNoiseStats& s, std::ostream& os) {
                 "  axis    bias     sigma    rms      median   robust(MAD) lag-1 corr\n"
                 "  u     %+8.4f %8.4f %8.4f %+8.4f %8.4f    %+6.3f\n"
                 "  v     %+8.4f %8.4f %8.4f %+8.4f %8.4f    %+6.3f   (%ld pairs)\n"
+                "  corner-to-corner correlation within a tag: u %+.3f, v %+.3f; radial error (outward +) mean %+.4f, "
+                "sigma %.4f px\n"
                 "  max |error| %.3f px; filter sigma_px = sqrt((rms_u^2 + rms_v^2)/2) = %.4f px\n",
                 s.frames, s.frames_with_detection, 100 * s.detectionRate(), s.matched_tags, s.projected_tags,
                 s.unmatched_detections, s.corners, s.bias_px.x(), s.sigma_px.x(), s.rms_px.x(), s.median_px.x(),
                 s.robust_sigma_px.x(), s.lag1_corr.x(), s.bias_px.y(), s.sigma_px.y(), s.rms_px.y(), s.median_px.y(),
-                s.robust_sigma_px.y(), s.lag1_corr.y(), s.lag1_pairs, s.max_abs_px, s.filter_sigma_px);
+                s.robust_sigma_px.y(), s.lag1_corr.y(), s.lag1_pairs, s.within_tag_corr.x(), s.within_tag_corr.y(),
+                s.radial_bias_px, s.radial_sigma_px, s.max_abs_px, s.filter_sigma_px);
   os << b;
+  if (s.seed_pairs >= 2) {
+    std::snprintf(b, sizeof b,
+                  "  across seeds (%ld corner pairs): seed-dependent sigma u %.4f v %.4f px, shared by every seed "
+                  "(rms) u %.4f v %.4f px\n",
+                  s.seed_pairs, s.random_sigma_px.x(), s.random_sigma_px.y(), s.shared_rms_px.x(), s.shared_rms_px.y());
+    os << b;
+  } else {
+    os << "  one image realisation only (noise-free images are identical for every seed): every Monte Carlo run "
+          "sees these same corner errors\n";
+  }
 }
 
 // reports, ANEES table, summary and plot of an accumulator
@@ -513,12 +531,12 @@ int runCalibrate(const McArgs& a) {
     fs::create_directories(a.calib_out);
     std::ofstream(a.calib_out + "/corner_noise.json") << cornerNoiseJson(st) << "\n";
     std::ofstream f(a.calib_out + "/corner_errors.csv");
-    f << "#sequence,frame,tag_id,corner,error_u_px,error_v_px\n";
+    f << "#sequence,frame,tag_id,corner,error_u_px,error_v_px,radial_u,radial_v\n";
     char b[160];
     for (const auto& r : runs)
       for (const auto& c : r.samples) {
-        std::snprintf(b, sizeof b, "%d,%ld,%d,%d,%.6f,%.6f\n", c.sequence, static_cast<long>(c.frame), c.tag_id,
-                      c.corner, c.error_px.x(), c.error_px.y());
+        std::snprintf(b, sizeof b, "%d,%ld,%d,%d,%.6f,%.6f,%.5f,%.5f\n", c.sequence, static_cast<long>(c.frame),
+                      c.tag_id, c.corner, c.error_px.x(), c.error_px.y(), c.radial.x(), c.radial.y());
         f << b;
       }
   }
@@ -570,7 +588,9 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
                   "image mode without --sigma-px: render and detect this many frames per calibration sequence first "
                   "and use the calibrated corner sigma as the filter's sigma_px (0: the config's sigma_px instead)")
       ->capture_default_str();
-  sub->add_option("--calibrate-sequences", a->calib_sequences, "calibration sequences (0: --jobs), run in parallel")
+  sub->add_option("--calibrate-sequences", a->calib_sequences,
+                  "calibration sequences, run in parallel (0: --jobs with read/shot noise, occluders or drops, else 1: "
+                  "noise-free images of a deterministic motion are the same for every seed)")
       ->capture_default_str();
   sub->add_option("--calibrate-seed", a->calib_seed,
                   "seed of calibration sequence 0 (sequence j: + j); apart from the runs' seeds")
@@ -583,7 +603,8 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   cal->add_option("--scene", a->scene, "scene file or name under scenes/")->capture_default_str();
   cal->add_option("--motion", a->motion, "motion preset")->capture_default_str();
   cal->add_option("--frames", a->calib_frames, "frames per sequence (0: the whole --duration)")->capture_default_str();
-  cal->add_option("--sequences", a->calib_sequences, "sequences (seeds --seed + j; 0: --jobs)")->capture_default_str();
+  cal->add_option("--sequences", a->calib_sequences,
+                  "sequences (seeds --seed + j; 0: --jobs with random image stress, else 1)")->capture_default_str();
   cal->add_option("--seed", a->calib_seed, "seed of sequence 0")->capture_default_str();
   cal->add_option("--jobs,-j", a->jobs, "parallel sequences")->capture_default_str();
   cal->add_option("--duration", a->duration_s, "simulated time [s] (extended to cover --frames)")->capture_default_str();

@@ -13,12 +13,21 @@
 ///  - plain:  mean (bias), standard deviation about the mean, RMS about zero (bias included);
 ///  - robust: median, 1.4826 * median absolute deviation from the median (the normal-consistent MAD);
 ///  - temporal: lag-1 correlation of the error of the same (tag, corner, axis) in frames k and k + 1 of one
-///    sequence (Pearson, over all such pairs; 0 = white, as the EKF assumes).
+///    sequence (Pearson, over all such pairs; 0 = white, as the EKF assumes);
+///  - within a tag: correlation of the errors of two different corners of the same tag in the same frame (Pearson
+///    over all 6 corner pairs of every matched tag; 0 = independent corners, as the EKF assumes), and the radial
+///    bias, the mean of e . r (r: unit vector from the projected tag centre to the corner; > 0: the detected quad is
+///    larger than the true one, which the filter reads as the tag being closer);
+///  - across seeds: for the same (frame, tag, corner) detected in two sequences of different seeds (same motion,
+///    different image noise), the seed-dependent part sqrt(var(e_a - e_b) / 2) and the part shared by every seed
+///    sqrt(max(0, rms^2 - random^2)). A Monte Carlo over seeds samples only the first: the shared part is one
+///    realisation common to all runs (noise-free images of a deterministic motion are identical for every seed).
 /// The filter's sigma_px is the pooled RMS sqrt((rms_u^2 + rms_v^2) / 2): the EKF models corner errors as
 /// zero-mean white noise, so the bias must be in the variance it is told (a smaller, robust value would make it
 /// overconfident wherever the tails or the bias show up).
 #include <cstdint>
 #include <functional>
+#include <limits>
 #include <vector>
 
 #include "tagvio/detector.hpp"
@@ -34,6 +43,7 @@ struct CornerErrorSample {
   int tag_id = -1;          ///< tag id
   int corner = 0;           ///< corner index 0..3 (AprilTag order)
   Vec2 error_px = Vec2::Zero();  ///< detected - projected [px]
+  Vec2 radial = Vec2::Zero();    ///< unit vector from the projected tag centre (mean of its 4 corners) to the corner
 };
 
 /// Statistics of a set of corner errors (see the file comment for the definitions).
@@ -52,6 +62,12 @@ struct CornerNoiseStats {
   double max_abs_px = 0;           ///< largest |error| component [px]
   Vec2 lag1_corr = Vec2::Zero();   ///< frame-to-frame correlation per axis [1] (NaN without pairs)
   long lag1_pairs = 0;             ///< consecutive-frame pairs per axis
+  Vec2 within_tag_corr = Vec2::Zero();  ///< corner-to-corner correlation within one tag and frame, per axis [1]
+  double radial_bias_px = 0;       ///< mean radial error e . r [px]
+  double radial_sigma_px = 0;      ///< standard deviation of e . r [px]
+  Vec2 random_sigma_px = Vec2::Constant(std::numeric_limits<double>::quiet_NaN());  ///< seed-dependent part [px]
+  Vec2 shared_rms_px = Vec2::Constant(std::numeric_limits<double>::quiet_NaN());    ///< part common to seeds [px]
+  long seed_pairs = 0;             ///< (frame, tag, corner) pairs seen in two sequences
   double filter_sigma_px = 0;      ///< sqrt((rms_u^2 + rms_v^2) / 2) [px]: the value for FilterConfig::sigma_px
 
   /// Detection rate: frames_with_detection / frames (NaN without frames).
