@@ -1,5 +1,6 @@
 // tagvio montecarlo: seeded simulation runs in parallel, NEES/NIS per time step, ANEES with exact chi-square bands.
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <cstdio>
@@ -54,6 +55,7 @@ struct McArgs {
   int calib_sequences = 0;  // 0: --jobs
   uint64_t calib_seed = 1000001;
   std::string calib_out;    // calibrate-noise: optional CSV of every corner error
+  std::string bias_correction = "none";  // none | corner: subtract the calibrated mean error of each corner index
   // merge
   std::vector<std::string> merge_dirs;
 };
@@ -127,7 +129,8 @@ std::string jsonNum(double v) {
 // a source that runs the detector itself (what recordRun would do) so the frames with detections can be counted
 class DetectingSource : public SensorSource {
  public:
-  DetectingSource(SensorSource& inner, const DetectorConfig& cfg) : inner_(inner), cfg_(cfg) {}
+  DetectingSource(SensorSource& inner, const DetectorConfig& cfg, const std::array<Vec2, 4>& bias)
+      : inner_(inner), cfg_(cfg), bias_(bias) {}
   const Calibration& calibration() const override { return inner_.calibration(); }
   std::string describe() const override { return inner_.describe(); }
   long sizeHint() const override { return inner_.sizeHint(); }
@@ -139,6 +142,8 @@ class DetectingSource : public SensorSource {
         if (!detector_) detector_ = std::make_unique<TagDetector>(cfg_);
         f->detections = detector_->detect(f->image);
         f->image = cv::Mat();
+        for (auto& d : *f->detections)
+          for (size_t c = 0; c < 4; ++c) d.corners_px[c] -= bias_[c];
       }
       ++frames;
       if (f->detections && !f->detections->empty()) ++detected;
@@ -150,6 +155,7 @@ class DetectingSource : public SensorSource {
  private:
   SensorSource& inner_;
   DetectorConfig cfg_;
+  std::array<Vec2, 4> bias_;  // subtracted from corner i of every image detection [px]
   std::unique_ptr<TagDetector> detector_;
 };
 
@@ -346,6 +352,11 @@ int runMonteCarlo(const McArgs& a) {
   // the filter's corner sigma: given, the noise added (measurement), calibrated from rendered frames, or the config's
   std::string sigma_source = "config";
   std::string calib_json;
+  std::array<Vec2, 4> bias{Vec2::Zero(), Vec2::Zero(), Vec2::Zero(), Vec2::Zero()};
+  if (a.bias_correction != "none" && a.bias_correction != "corner")
+    throw ConfigError("--bias-correction must be none or corner");
+  if (a.bias_correction == "corner" && (a.mode != "image" || a.calib_frames == 0))
+    throw ConfigError("--bias-correction corner needs --mode image and a calibration (--calibrate-frames > 0)");
   if (a.sigma_px > 0) {
     base.filter.sigma_px = a.sigma_px;
     sigma_source = "--sigma-px";
@@ -353,11 +364,30 @@ int runMonteCarlo(const McArgs& a) {
     base.filter.sigma_px = a.noise_px;
     sigma_source = "--noise-px";
   } else if (a.calib_frames != 0) {
-    const auto [st, runs] = calibrateNoise(a, base.detector);
-    (void)runs;
+    auto [st, runs] = calibrateNoise(a, base.detector);
     printCornerNoise(st, std::cout);
+    if (a.bias_correction == "corner") {
+      // mean error per corner index, removed from every detection; the sigma is then the rms of what remains
+      std::array<Vec2, 4> sum{Vec2::Zero(), Vec2::Zero(), Vec2::Zero(), Vec2::Zero()};
+      std::array<long, 4> cnt{0, 0, 0, 0};
+      for (const auto& r : runs)
+        for (const auto& c : r.samples) {
+          sum[size_t(c.corner)] += c.error_px;
+          ++cnt[size_t(c.corner)];
+        }
+      for (size_t c = 0; c < 4; ++c) bias[c] = cnt[c] > 0 ? Vec2(sum[c] / double(cnt[c])) : Vec2::Zero();
+      for (auto& r : runs)
+        for (auto& c : r.samples) c.error_px -= bias[size_t(c.corner)];
+      st = sim::combineCornerRuns(runs);
+      std::cout << "corner bias removed (per corner index, u v [px]):";
+      for (const auto& b : bias) std::cout << " (" << b.x() << ", " << b.y() << ")";
+      std::cout << "\nafter the correction:\n";
+      printCornerNoise(st, std::cout);
+      sigma_source = "calibrated, corner bias removed";
+    } else {
+      sigma_source = "calibrated";
+    }
     base.filter.sigma_px = st.filter_sigma_px;
-    sigma_source = "calibrated";
     calib_json = "  \"corner_noise\": " + cornerNoiseJson(st) + ",\n";
     std::ofstream(a.out + "/corner_noise.json") << cornerNoiseJson(st) << "\n";
   }
@@ -383,7 +413,7 @@ int runMonteCarlo(const McArgs& a) {
         RunOptions opts = base;
         if (opts.filter.tag_sizes.empty())
           for (const auto& t : src.gt_tags) opts.filter.tag_sizes[t.id] = t.size;
-        DetectingSource det_src(*src.source, opts.detector);
+        DetectingSource det_src(*src.source, opts.detector, bias);
         const eval::RunRecord rec = eval::recordRun(det_src, opts);
         eval::accumulateRun(rec, *src.gt, src.gt_tags, per_run[k]);
         RunSummary& s = sums[k];
@@ -594,6 +624,10 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
       ->capture_default_str();
   sub->add_option("--calibrate-seed", a->calib_seed,
                   "seed of calibration sequence 0 (sequence j: + j); apart from the runs' seeds")
+      ->capture_default_str();
+  sub->add_option("--bias-correction", a->bias_correction,
+                  "none, or corner: subtract the calibrated mean error of each corner index (0..3) from every "
+                  "detection (a diagnostic: the bias is a property of this renderer and view geometry)")
       ->capture_default_str();
   auto* cal = sub->add_subcommand(
       "calibrate-noise",
