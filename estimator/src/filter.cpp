@@ -399,10 +399,18 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets) {
       eligible = ref_id_ < 0 || d.id == ref_id_;
     }
     // the anchor defines ref: a small or distant tag whose two IPPE solutions both fit would flip the whole
-    // frame, so wait for a view that tells them apart
-    if (eligible && pnpPose(d, &C, &Sigma, true)) {
-      anchor = &d;
-      break;
+    // frame, so wait for a view that tells them apart; of those, the best-determined attitude, and only below
+    // init_anchor_max_rot_sigma (a poor first attitude is linearised badly into every tag initialised from it)
+    Pose Cd;
+    Mat6 Sd;
+    if (eligible && pnpPose(d, &Cd, &Sd, true)) {
+      const double rot_sigma = std::sqrt(Sd.bottomRightCorner<3, 3>().trace() / 3.0);
+      if (rot_sigma < cfg_.init_anchor_max_rot_sigma &&
+          (!anchor || Sd.bottomRightCorner<3, 3>().trace() < Sigma.bottomRightCorner<3, 3>().trace())) {
+        anchor = &d;
+        C = Cd;
+        Sigma = Sd;
+      }
     }
   }
   if (!anchor) return false;

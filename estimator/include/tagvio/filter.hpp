@@ -58,19 +58,29 @@
 ///    of the two IPPE solutions, the one under which the frame's other known tags reproject best.
 /// The covariance is checked by LLT after each frame's updates; failure throws RuntimeFailure.
 ///
-/// NEW TAG: both IPPE solutions (solveTagPnp); the lower reprojection RMS wins, unless both are within
-/// pnp_ambiguity_px, then the one whose face normal points more towards the camera (larger -z_tag . p_tag/|p_tag|
-/// in the camera frame) wins: views of a printed tag from behind its face are impossible and grazing views are rare.
+/// NEW TAG (observeNewTag): both IPPE solutions (solveTagPnp). If the view alone tells them apart (fit chi-square
+/// 4 rms^2 / sigma_px^2 of the worse exceeds the better's by 13.82, a likelihood ratio of 1000) the better one is
+/// used at once. Otherwise both T_ref_tag hypotheses (composed with the current pose, covariance of that chain) are
+/// kept and each later view adds -2 log likelihood (NIS + log det S, S from the pose, hypothesis and pixel
+/// covariances) to each; when the two totals differ by more than 13.82 the tag is initialised from that view's
+/// IPPE solution closest in rotation to the winner. If neither hypothesis passes the gate in a view, they are
+/// replaced by that view's. (Re-initialisation after rejections uses pnpPose: the lower RMS, or within
+/// pnp_ambiguity_px the solution whose face normal points more towards the camera.)
 /// T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag, covariance by EKF augmentation:
 ///   P_tt = Jx P_xx Jx^T + Jpnp Sigma_pnp Jpnp^T,  P_tx = Jx P_xx   (x = IMU pose and, if estimated, extrinsics).
 ///
 /// START-UP at the first frame that sees the reference tag (or a tag of a loaded map) with an unambiguous PnP (the
-/// other IPPE solution's residual exceeds chi2_2(0.999) = 13.82 at sigma_px): T_ref_imu from its PnP composed
+/// other IPPE solution's fit chi-square exceeds the better one's by chi2_2(0.999) = 13.82 at sigma_px) and a PnP
+/// attitude sigma below init_anchor_max_rot_sigma (of several such tags, the best-determined one): T_ref_imu from
+/// its PnP composed
 /// with T_imu_cam^-1 (covariance by the same augmentation), gravity direction from the mean accelerometer of the last
 /// gravity_window_s (specific force = -g at rest). Its sigma per tilt axis is
-///   sqrt(spread^2 + sigma_ba0^2) / g,  floored at init_sigma_gravity_min,
+///   sqrt(spread^2 + sigma_ba0^2 + a_m^2) / g,  floored at init_sigma_gravity_min,
 /// with `spread` the RMS deviation of the window's accelerometer samples from their mean (it captures motion during
-/// the window; a bias of sigma_ba0 tilts the estimate by sigma_ba0 / g). Velocity and biases from the configured
+/// the window; a bias of sigma_ba0 tilts the estimate by sigma_ba0 / g) and a_m = max(init_sigma_motion_accel,
+/// | |a_mean| - g |) the mean motion acceleration over the window, which the accelerometer mean contains: the
+/// window is short and the start moving (handheld), and without that term the 50-run table Monte Carlo had
+/// velocity ANEES ~20 (d = 3) at t ~ 2 s. Velocity and biases from the configured
 /// initial sigmas. Tags seen in the same frame are initialised right after. Before start-up, IMU samples are buffered
 /// (a window of 2 gravity_window_s).
 ///

@@ -54,6 +54,10 @@ struct FilterConfig {
   /// window is short (start-up is at the first usable frame), so a moving start (handheld) needs ~0.5; 0 for a
   /// start at rest. The measured deviation of |mean| from g is used when larger.
   double init_sigma_motion_accel = 0.5;
+  /// Start-up waits for an anchor tag view whose PnP attitude sigma (RMS over the 3 axes) is below this [rad];
+  /// the default 1 rad sets no requirement. 0.02 makes the dense scene's Monte Carlo pose ANEES 3x instead of 8x
+  /// too large (docs/results/README.md) but needs a near, large anchor tag.
+  double init_anchor_max_rot_sigma = 1.0;
 
   // --- camera-IMU extrinsics ---
   /// Estimate T_imu_cam online (adds 6 error-state dimensions).
