@@ -17,8 +17,8 @@ DUR=${3:-12}
 JOBS=${4:-2}
 CALIB=${5:-200}
 TAGVIO="$BUILD/tools/cli/tagvio"
-OUT=docs/results/stress
-TABLE=docs/results/stress_table.md
+OUT=${STRESS_OUT:-docs/results/stress}          # override (both) for a trial run elsewhere
+TABLE=${STRESS_TABLE:-docs/results/stress_table.md}
 mkdir -p "$OUT"
 
 run() {  # name, extra flags
@@ -64,6 +64,7 @@ for name in sorted(os.listdir(out)):
         sigma=j.get("filter_sigma_px", float("nan")),
         robust=(sum(v * v for v in cn.get("robust_sigma_px", [float("nan")] * 2)) / 2) ** 0.5,
         lag1=max(cn.get("lag1_corr", [float("nan")] * 2)),
+        tagdet=cn.get("matched_tags", 0) / max(1, cn.get("projected_tags", 0)),
         det=j.get("detection_rate", float("nan")), det_min=j.get("detection_rate_min_run", float("nan")),
         ate=1e3 * j.get("mean_ate_pos_m", float("nan")), failed=j.get("failed_runs", 0),
         **{k + "_m": q.get(k, {}).get("time_mean", float("nan")) for k in ("pose", "position", "orientation", "velocity", "nis")},
@@ -82,25 +83,28 @@ with open(table, "w") as f:
     f.write("# Stress study (image level, table scene, handheld motion)\n\n")
     f.write("%s runs x %s s per setting, seeds 1..%s (the same for every setting), ANEES over t >= 2 s; filter "
             "sigma_px calibrated per setting on %s rendered frames (calibration seed 1000001).\n\n" % (runs, dur, runs, calib))
+    f.write("Detection rate: delivered frames with >= 1 detection / delivered frames, over the runs. Tags detected: "
+            "of the tags fully in view (projected), the fraction the detector found, on the calibration frames.\n\n")
     f.write("Command (from the repository root): `tools/stress_study.sh %s %s %s 2 %s`\n\n" % (build, runs, dur, calib))
     bands = {x["dim"]: x["band_all_runs"] for x in json.load(open(os.path.join(out, "baseline", "summary.json")))["quantities"]
              if x["name"] in ("position", "pose")}
     f.write("95 %% band of the ANEES with all %s runs: d=3 [%.2f, %.2f], d=6 [%.2f, %.2f]; with so few runs the band is "
             "wide, so read the time means as well as the fraction inside.\n\n" % (runs, bands[3][0], bands[3][1], bands[6][0], bands[6][1]))
     f.write("| setting | sigma_px (calibrated) | MAD sigma [px] | detection rate (min run) | failed runs | position ATE [mm] "
-            "| ANEES pose (d=6) | position (3) | orientation (3) | velocity (3) | worst tag (6) | ANIS (8) | pose steps in band |\n")
-    f.write("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "| tags detected (calibration) | ANEES pose (d=6) | position (3) | orientation (3) | velocity (3) | worst tag (6) | ANIS (8) | pose steps in band |\n")
+    f.write("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     for n in order:
         r = rows[n]
-        f.write("| %s | %.3f | %.3f | %.1f %% (%.1f %%) | %d | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.0f %% |\n" % (
-            label(n), r["sigma"], r["robust"], 100 * r["det"], 100 * r["det_min"], r["failed"], r["ate"], r["pose_m"],
+        f.write("| %s | %.3f | %.3f | %.1f %% (%.1f %%) | %d | %.2f | %.1f %% | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.0f %% |\n" % (
+            label(n), r["sigma"], r["robust"], 100 * r["det"], 100 * r["det_min"], r["failed"], r["ate"],
+            100 * r["tagdet"], r["pose_m"],
             r["position_m"], r["orientation_m"], r["velocity_m"], r["tag_m"], r["nis_m"], 100 * r["pose_in"]))
 
 # one column per sweep (baseline at 0), one row per metric
 sweeps = [("exposure", "exposure [ms]", 1e3), ("occluded", "occluded frames [%]", 100), ("read_noise", "read noise [DN]", 1)]
-metrics = [("det", "detection rate [%]", 100), ("ate", "position ATE [mm]", 1), ("pose_m", "pose ANEES (d=6)", 1),
+metrics = [("det", "detection rate [%]", 100), ("tagdet", "tags detected [%]", 100), ("ate", "position ATE [mm]", 1), ("pose_m", "pose ANEES (d=6)", 1),
            ("sigma", "calibrated sigma_px [px]", 1)]
-fig, axes = plt.subplots(len(metrics), len(sweeps), figsize=(9, 8), sharex="col", squeeze=False)
+fig, axes = plt.subplots(len(metrics), len(sweeps), figsize=(9, 9.5), sharex="col", squeeze=False)
 for c, (sw, xl, xs) in enumerate(sweeps):
     names = ["baseline"] + sorted([n for n in rows if n != "baseline" and setting(n)[0] == sw], key=lambda n: setting(n)[1])
     xv = [0.0 if n == "baseline" else xs * setting(n)[1] for n in names]
@@ -111,7 +115,7 @@ for c, (sw, xl, xs) in enumerate(sweeps):
             ax.axhline(6, color="k", ls="--", lw=0.8, label="d = 6")
             ax.set_yscale("log")
             ax.legend(fontsize=7)
-        if m == "det":
+        if m in ("det", "tagdet"):
             ax.set_ylim(0, 105)
         ax.grid(alpha=0.3)
         if c == 0:
@@ -122,4 +126,4 @@ fig.suptitle("stress study: table / handheld, image level, %s runs x %s s per se
 fig.tight_layout()
 fig.savefig(os.path.join(os.path.dirname(table), "stress.png"), dpi=70)
 PY
-echo "wrote $TABLE and docs/results/stress.png"
+echo "wrote $TABLE and $(dirname "$TABLE")/stress.png"
