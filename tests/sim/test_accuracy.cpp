@@ -119,20 +119,26 @@ TEST(Accuracy, TableHandheldImageLevel) {
   EXPECT_LE(m.tag_rotation_max_deg, 0.1);
 }
 
-// room + fast with motion blur: sparse tags at non-ideal angles, many frames without any detection.
-// DISABLED: the filter does not meet this yet. Measured (measurement level, no blur, seed 2, 60 s; see
-// docs/accuracy.md): no NaN and the covariance stays positive definite, the map converges (tag-to-tag 1.0 mm at
-// the end), but single distant 16 cm tags under 2-3 rad/s give position errors of metres for seconds (max 7.3 m,
-// RMSE 0.68 m). Run with --gtest_also_run_disabled_tests to see the current figures.
+// room + fast with detection gaps: sparse 16 cm tags at non-ideal angles in a 4 m room, 2-3 rad/s, many frames
+// without any detection. Measurement level (exact projection + corner noise) so the spec's full 60 s fits CI; the
+// gaps come from occluders (10 % of frames lose one tag in view) and 5 % dropped frames, which gives ~19 % frames
+// without detection (motion blur on images gives gaps of the same kind: the image-level command and its figures
+// are in docs/accuracy.md).
+// DISABLED: the filter does not meet this yet. Diagnosis (docs/accuracy.md, ekf5): IMU coasting is not the
+// problem (closed-form propagation with exact IMU drifts 0.03 mm mean / 0.14 mm worst over 1 s on this motion),
+// nothing is gated; the start-up PnP of the first (distant) reference tag has an attitude sigma of ~19 deg, and
+// the EKF locks in a rotation of the whole estimate about the reference tag (tags 7 deg off with NEES 500-700,
+// gravity in ref 7 deg off at 60 s) that only that one small tag could correct. Run with
+// --gtest_also_run_disabled_tests to see the current figures.
 TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
   SimConfig c;
   c.scene_path = scenePath("room");
   c.motion = "fast";
-  c.duration_s = durationOr(20.0);
+  c.duration_s = durationOr(60.0);
   c.seed = 2;
-  c.stress.exposure_s = 0.012;
-  c.stress.blur_subframes = 4;
-  c.stress.read_noise_dn = 2.0;
+  c.render_images = false;
+  c.stress.occluded_fraction = 0.1;
+  c.stress.dropped_fraction = 0.05;
   const Outcome o = runScenario(c, RunOptions{});
   const RunResult& r = o.run;
   ASSERT_FALSE(r.states.empty());
@@ -159,12 +165,18 @@ TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
   int gaps = 0, recovered = 0;
   double worst_recovery_s = 0, worst_gap_err = 0;
   int64_t last_seen = -1;
+  std::vector<int> accepted_prev;  // accepted updates of the previous frame, counted once it is past
   for (const auto& [t, n] : r.frames) {
     // accepted updates up to (excluding) this frame
+    for (int id : accepted_prev) ++accepted_so_far[id];
+    accepted_prev.clear();
     std::vector<int> seen_now;
     while (u < r.updates.size() && r.updates[u].t_ns <= t) {
       if (r.updates[u].t_ns == t) seen_now.push_back(r.updates[u].tag_id);
-      if (r.updates[u].accepted && r.updates[u].t_ns < t) ++accepted_so_far[r.updates[u].tag_id];
+      if (r.updates[u].accepted) {
+        if (r.updates[u].t_ns < t) ++accepted_so_far[r.updates[u].tag_id];
+        else accepted_prev.push_back(r.updates[u].tag_id);
+      }
       ++u;
     }
     if (n == 0) continue;
@@ -186,7 +198,7 @@ TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
     }
   }
   const auto& m = o.m;
-  std::printf("room/fast blur %.0f s: %.1f %% frames without detection, %d re-observations after gaps >= 0.5 s, "
+  std::printf("room/fast gaps %.0f s: %.1f %% frames without detection, %d re-observations after gaps >= 0.5 s, "
               "%d back under 2 cm within 2 s (worst %.2f s; worst error at re-observation %.1f cm); pos RMSE "
               "%.1f mm, rot RMSE %.2f deg, vel RMSE %.1f cm/s, gated %ld, reinit %ld\n",
               c.duration_s, 100 * empty_frac, gaps, recovered, worst_recovery_s, worst_gap_err * 1e2,
