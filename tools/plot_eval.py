@@ -121,6 +121,31 @@ def main():
         fig.tight_layout()
         fig.savefig(os.path.join(d, "tags.png"), dpi=80)
         plt.close(fig)
+    # tag convergence over time: distance and relative rotation error of every pair (paper figs 4-6)
+    tp = os.path.join(d, "tag_pairs_over_time.csv")
+    if os.path.exists(tp):
+        q = load(tp)
+        if q["a"].size:
+            t0 = q["t_ns"][0]
+            fig, ax = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+            pairs_ab = sorted(set(zip(q["a"].astype(int), q["b"].astype(int))))
+            for (pa, pb) in pairs_ab[:12]:
+                sel = (q["a"] == pa) & (q["b"] == pb)
+                tt = (q["t_ns"][sel] - t0) * 1e-9
+                ax[0].plot(tt, q["distance_error"][sel] * 1e3, lw=0.8, label="tag %d - tag %d" % (pa, pb))
+                ax[1].plot(tt, q["rotation_error_deg"][sel], lw=0.8)
+            ax[0].axhline(0, color="k", lw=0.5)
+            ax[0].set_ylabel("distance error [mm]")
+            ax[0].set_title("tag-to-tag displacement error over time" +
+                            (" (first 12 of %d pairs)" % len(pairs_ab) if len(pairs_ab) > 12 else ""), fontsize=9)
+            ax[0].legend(fontsize=7, ncol=3, loc="upper right")
+            ax[1].set_ylabel("relative rotation error [deg]")
+            ax[1].set_xlabel("time since the first estimate [s]")
+            for a_ in ax:
+                a_.grid(alpha=0.3)
+            fig.tight_layout()
+            fig.savefig(os.path.join(d, "tags_over_time.png"), dpi=80)
+            plt.close(fig)
     # detection-failure timeline (paper fig 11)
     if frames and os.path.exists(frames):
         f = load(frames)

@@ -1,6 +1,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <map>
 
 #include "tagvio/csv.hpp"
 #include "tagvio/errors.hpp"
@@ -202,6 +203,56 @@ void writeTagTables(const Metrics& m, const std::string& tags_path, const std::s
   std::fprintf(f.f, "#a,b,distance_gt,distance_error,rotation_error_deg\n");
   for (const auto& p : m.tag_pairs)
     std::fprintf(f.f, "%d,%d,%.9g,%.9g,%.9g\n", p.a, p.b, p.distance_gt, p.distance_error, p.rotation_error_deg);
+}
+
+}  // namespace tagvio::eval
+
+namespace tagvio::eval {
+
+long writeTagPairsOverTime(const std::string& path, const std::vector<TagPose>& gt_world, int ref_id,
+                           const std::string& out_csv) {
+  std::map<int, Pose> gt;
+  for (const auto& t : gt_world) gt[t.id] = t.T;
+  if (!gt.count(ref_id)) throw InputError("reference tag " + std::to_string(ref_id) + " is not in the ground truth");
+  const Pose T_ref_world = gt[ref_id].inverse();
+  CsvReader rd(path, 11);
+  std::FILE* f = std::fopen(out_csv.c_str(), "w");
+  if (!f) throw InputError(out_csv, 0, "cannot open for writing");
+  std::fprintf(f, "#t_ns,a,b,distance_gt,distance_error,rotation_error_deg\n");
+  long rows = 0;
+  // one frame's tags at a time; the reference tag is the identity in every frame
+  auto flush = [&](int64_t t, std::map<int, Pose>& est) {
+    est[ref_id] = Pose();
+    for (auto a = est.begin(); a != est.end(); ++a) {
+      if (!gt.count(a->first)) continue;
+      for (auto b = std::next(a); b != est.end(); ++b) {
+        if (!gt.count(b->first)) continue;
+        const Pose ga = T_ref_world * gt[a->first], gb = T_ref_world * gt[b->first];
+        const double d_gt = (ga.p - gb.p).norm();
+        const double d_err = (a->second.p - b->second.p).norm() - d_gt;
+        const Quat rel_est = a->second.q.conjugate() * b->second.q;
+        const Quat rel_gt = ga.q.conjugate() * gb.q;
+        const double r_err = logQuat(rel_est.conjugate() * rel_gt).norm() * 180.0 / M_PI;
+        std::fprintf(f, "%lld,%d,%d,%.9f,%.9g,%.9g\n", static_cast<long long>(t), a->first, b->first, d_gt, d_err, r_err);
+        ++rows;
+      }
+    }
+    est.clear();
+  };
+  std::map<int, Pose> frame;
+  int64_t t_frame = INT64_MIN;
+  CsvRow row;
+  while (rd.next(row)) {
+    const int64_t t = rd.integer(row, 0, "t_ns");
+    if (t < t_frame) rd.fail(row, "timestamps not increasing");
+    if (t != t_frame && !frame.empty()) flush(t_frame, frame);
+    t_frame = t;
+    auto n = [&](int c) { return rd.number(row, c); };
+    frame[static_cast<int>(rd.integer(row, 1, "id"))] = Pose(Quat(n(5), n(6), n(7), n(8)), Vec3(n(2), n(3), n(4)));
+  }
+  if (!frame.empty()) flush(t_frame, frame);
+  std::fclose(f);
+  return rows;
 }
 
 }  // namespace tagvio::eval

@@ -158,7 +158,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   std::unique_ptr<TagDetector> detector;  // made on the first image (replayed corners need none)
 
   // outputs
-  std::unique_ptr<OutFile> tum, states, imu_rate, updates, frames;
+  std::unique_ptr<OutFile> tum, states, imu_rate, updates, frames, tags_time;
   if (!opts.out_dir.empty()) {
     std::error_code ec;
     std::filesystem::create_directories(opts.out_dir, ec);
@@ -171,6 +171,8 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     std::fprintf(updates->f, "#t_ns,tag_id,nis,accepted,reinitialised\n");
     frames = std::make_unique<OutFile>(opts.out_dir + "/frames.csv");
     std::fprintf(frames->f, "#t_ns,detections,updates_accepted\n");
+    tags_time = std::make_unique<OutFile>(opts.out_dir + "/tags_over_time.csv");
+    std::fprintf(tags_time->f, "#t_ns,id,p_x,p_y,p_z,q_w,q_x,q_y,q_z,sigma_p,sigma_theta\n");
     if (opts.imu_rate_output) {
       imu_rate = std::make_unique<OutFile>(opts.out_dir + "/imu_rate.csv");
       std::fprintf(imu_rate->f, "#t_ns,p_x,p_y,p_z,q_w,q_x,q_y,q_z,v_x,v_y,v_z,w_x,w_y,w_z\n");
@@ -239,6 +241,15 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
         std::fprintf(tum->f, "%.9f %.9f %.9f %.9f %.12f %.12f %.12f %.12f\n", s.t_ns * 1e-9, T.p.x(), T.p.y(), T.p.z(),
                      T.q.x(), T.q.y(), T.q.z(), T.q.w());
         writeStateRow(states->f, s, Pp, Pv);
+        // every estimated tag after this frame (the paper's tag-convergence figures)
+        for (int id : ekf.tagIds()) {
+          const auto T = ekf.tagPose(id);
+          const auto P = ekf.tagCovariance(id);
+          if (!T || !P) continue;
+          std::fprintf(tags_time->f, "%lld,%d,%.9f,%.9f,%.9f,%.12f,%.12f,%.12f,%.12f,%.6g,%.6g\n",
+                       static_cast<long long>(s.t_ns), id, T->p.x(), T->p.y(), T->p.z(), T->q.w(), T->q.x(), T->q.y(),
+                       T->q.z(), std::sqrt(P->topLeftCorner<3, 3>().trace()), std::sqrt(P->bottomRightCorner<3, 3>().trace()));
+        }
       }
     }
   } catch (const RuntimeFailure& e) {

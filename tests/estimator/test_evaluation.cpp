@@ -1,7 +1,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 #include <random>
+#include <unistd.h>
 
 #include "tagvio/evaluation.hpp"
 
@@ -130,4 +133,39 @@ TEST(Evaluation, TagPairErrorsInTheReferenceFrame) {
   EXPECT_NEAR(m.tag_pairs[0].distance_error, 0.001, 1e-12);
   EXPECT_NEAR(m.tag_pairs[1].rotation_error_deg, 0.001 * 180 / M_PI, 1e-9);
   EXPECT_NEAR(m.tag_distance_max, 0.001, 1e-9);
+}
+
+TEST(Evaluation, TagPairsOverTimeFromARunFile) {
+  namespace fs = std::filesystem;
+  const fs::path d = fs::temp_directory_path() / ("tagvio_eval_pairs_" + std::to_string(::getpid()));
+  fs::create_directories(d);
+  // ground truth: ref tag 0 at (1,1,0) turned 0.5 rad about x, tag 1 0.5 m along its x, tag 2 0.4 m along its y
+  std::vector<TagPose> gt(3);
+  gt[0].id = 0;
+  gt[0].T = Pose(expQuat(Vec3(0.5, 0, 0)), Vec3(1, 1, 0));
+  gt[1].id = 1;
+  gt[1].T = gt[0].T * Pose(Quat::Identity(), Vec3(0.5, 0, 0));
+  gt[2].id = 2;
+  gt[2].T = gt[0].T * Pose(Quat::Identity(), Vec3(0, 0.4, 0));
+  // two frames: first tag 1 is 2 mm long, then 1 mm long and tag 2 appears 0.01 rad off
+  {
+    std::ofstream f(d / "tags_over_time.csv");
+    f << "#t_ns,id,p_x,p_y,p_z,q_w,q_x,q_y,q_z,sigma_p,sigma_theta\n"
+      << "100,1,0.502,0,0,1,0,0,0,0.01,0.01\n"
+      << "200,1,0.501,0,0,1,0,0,0,0.01,0.01\n";
+    const Quat q = expQuat(Vec3(0, 0, 0.01));
+    f << "200,2,0,0.4,0," << q.w() << "," << q.x() << "," << q.y() << "," << q.z() << ",0.01,0.01\n";
+  }
+  const long rows = writeTagPairsOverTime((d / "tags_over_time.csv").string(), gt, 0, (d / "out.csv").string());
+  // frame 100: pair (0,1); frame 200: (0,1), (0,2), (1,2)
+  EXPECT_EQ(rows, 4);
+  std::ifstream in(d / "out.csv");
+  std::string header, r1, r2;
+  std::getline(in, header);
+  std::getline(in, r1);
+  std::getline(in, r2);
+  EXPECT_NE(r1.find("100,0,1,0.5"), std::string::npos) << r1;
+  EXPECT_NEAR(std::stod(r1.substr(r1.rfind(',', r1.rfind(',') - 1) + 1)), 0.002, 1e-9) << r1;
+  EXPECT_NE(r2.find("200,0,1"), std::string::npos) << r2;
+  fs::remove_all(d);
 }

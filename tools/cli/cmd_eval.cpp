@@ -71,6 +71,9 @@ int runEval(const EvalArgs& a) {
                          "\"alignment\": \"" + a.align + "\", \"reference_tag\": " + std::to_string(map.reference_tag));
   eval::writeErrorTable(m, gt_ref, out + "/errors.csv");
   eval::writeTagTables(m, out + "/tag_errors.csv", out + "/tag_pairs.csv");
+  if (fs::exists(a.est + "/tags_over_time.csv") && !gt_tags.empty())
+    eval::writeTagPairsOverTime(a.est + "/tags_over_time.csv", gt_tags, map.reference_tag,
+                                out + "/tag_pairs_over_time.csv");
   std::cout << "accuracy of " << a.est << " against " << a.gt << " (reference tag " << map.reference_tag
             << ", alignment " << a.align << "):\n"
             << eval::formatMetrics(m);

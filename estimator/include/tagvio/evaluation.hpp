@@ -119,6 +119,13 @@ std::vector<GtState> readEurocGroundTruth(const std::string& dataset_dir);
 /// Read mav0/tags_groundtruth/data.csv (`#id,family,size,p xyz,q wxyz`, T_world_tag).
 std::vector<TagPose> readTagsGroundTruth(const std::string& dataset_dir);
 
+/// Tag-pair errors over time (the paper's figures 4-6): from `tags_over_time.csv` of a run, for every frame and every
+/// estimated tag, its distance and relative-rotation error to the reference tag and to every other tag at that
+/// frame. Writes `#t_ns,a,b,distance_gt,distance_error,rotation_error_deg` rows to `out_csv`; returns the row count.
+/// Throws InputError naming file and line.
+long writeTagPairsOverTime(const std::string& tags_over_time_csv, const std::vector<TagPose>& gt_world, int ref_id,
+                           const std::string& out_csv);
+
 /// A short human-readable accuracy table (for `tagvio run` and `tagvio eval`).
 std::string formatMetrics(const Metrics& m);
 

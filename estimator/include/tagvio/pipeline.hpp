@@ -15,6 +15,9 @@
 ///                   sample, the mean propagated from the last update.
 ///   updates.csv     `#t_ns,tag_id,nis,accepted,reinitialised` one row per tag update attempt.
 ///   frames.csv      `#t_ns,detections,updates_accepted` one row per frame (detection-failure timeline).
+///   tags_over_time.csv `#t_ns,id,p_x,p_y,p_z,q_w,q_x,q_y,q_z,sigma_p,sigma_theta` every estimated tag (T_ref_tag)
+///                   after every frame; sigma_p [m], sigma_theta [rad] = sqrt of the trace of its position / rotation
+///                   covariance block.
 ///   tags.yaml       the estimated map (tag_map.hpp format).
 ///   summary.json    counts (frames, detections, tags, gated outliers, re-initialisations), mean NIS, time per
 ///                   stage [s], the source description.
