@@ -2,6 +2,7 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <sstream>
 
 #include "commands.hpp"
@@ -9,6 +10,7 @@
 #include "tagvio/errors.hpp"
 #include "tagvio/evaluation.hpp"
 #include "tagvio/pipeline.hpp"
+#include "tagvio/real_eval.hpp"
 #include "tagvio/sources.hpp"
 #include "tagvio/sim/sim_source.hpp"
 
@@ -45,14 +47,23 @@ int runMain(const RunArgs& a) {
     for (const auto& t : src.gt_tags) opts.filter.tag_sizes[t.id] = t.size;
     std::cerr << "tagvio run: tag sizes of " << src.gt_tags.size() << " tags taken from the scene description\n";
   }
-  RunResult r = runEstimator(*src.source, opts);
+  RunResult r;
+  std::optional<RealValidation> real;
+  if (auto* corners = dynamic_cast<CornerCsvSource*>(src.source.get()); corners && !a.no_eval) {
+    // a recording of a known AprilGrid: run with the map unknown, then compare with the board
+    real = runRealValidation(*corners, opts, {}, &r);
+    if (real->diverged()) throw RuntimeFailure("estimator failed: " + real->failure);
+  } else {
+    r = runEstimator(*src.source, opts);
+  }
   const auto& c = r.counters;
   std::cout << "frames " << c.frames << ", with detections " << c.frames_with_detections << ", detections "
             << c.detections << ", tags " << r.map.tags.size() << ", gated outliers " << c.outliers_gated
             << ", re-initialisations " << c.reinitialisations << ", mean NIS " << r.meanNis() << " (8 rows)\n";
   std::cout << "time: detection " << r.time_detect_s << " s, filter " << r.time_filter_s << " s, total "
             << r.time_total_s << " s\n";
-  if (!a.no_eval) printAccuracy(src, r, std::cout);
+  if (real) std::cout << formatRealValidation(*real);
+  else if (!a.no_eval) printAccuracy(src, r, std::cout);
   if (!a.out.empty()) std::cout << "outputs in " << a.out << "\n";
   return 0;
 }
