@@ -11,6 +11,8 @@ filter:
   sigma_px: 1.0                 # standard deviation of one corner coordinate in the raw image [px]
   chi2_threshold: 26.12         # gate on the NIS of one 8-row tag update; chi2_8(0.999) = 26.12 [-]
   max_consecutive_rejections: 3 # gated updates in a row after which a tag is re-initialised from PnP [-]
+  update_iterations: 3          # Gauss-Newton iterations of each tag update (iterated EKF; 1 = plain EKF) [-]
+  init_tag_max_rot_sigma: 0.02  # a new tag enters the state only from a view with PnP attitude sigma below this [rad]
   pnp_ambiguity_px: 0.3         # IPPE solutions closer than this in RMS reprojection: take the one facing the camera [px]
   image_margin_px: 2.0          # corners closer than this to the image border are not used [px]
   corner_bias_px: 0.0           # detector's inward corner bias, undone by moving corners outward (0.22 on real EuRoC, docs/accuracy.md) [px]
@@ -23,7 +25,7 @@ filter:
   init_sigma_gyro_bias: 0.01    # initial gyroscope bias sigma per axis [rad/s]
   init_sigma_gravity_min: 0.005 # floor of the initial gravity-direction sigma per tilt axis [rad]
   init_sigma_motion_accel: 0.5  # mean motion acceleration over the gravity window, sigma per axis (0: start at rest) [m/s^2]
-  init_anchor_max_rot_sigma: 1.0   # start-up waits for an anchor PnP with attitude sigma (RMS of 3 axes) below this [rad]
+  init_anchor_max_rot_sigma: 0.02  # start-up waits for an anchor PnP with attitude sigma (RMS of 3 axes) below this [rad]
   # --- camera-IMU extrinsics ---
   estimate_extrinsics: false    # estimate T_imu_cam online (6 more error-state dimensions) [-]
   init_sigma_extrinsic_pos: 0.005  # initial extrinsic translation sigma per axis [m]

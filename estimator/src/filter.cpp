@@ -310,6 +310,9 @@ bool TagEkf::observeNewTag(const TagDetection& det) {
   if (!cornersUsable(det)) return false;
   const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, cfg_.sigma_px);
   if (sols.empty()) return false;
+  // a tag whose single-view attitude is poorly determined (far, small, face-on) waits for a better view
+  // (its PnP is far from Gaussian there, and a linearised prior that wrong made the whole state overconfident)
+  if (std::sqrt(sols[0].covariance.bottomRightCorner<3, 3>().trace() / 3.0) > cfg_.init_tag_max_rot_sigma) return false;
   const double s2 = cfg_.sigma_px * cfg_.sigma_px;
   // chi-square of a solution's own fit: 4 corners, sum of squared residuals = 4 rms^2
   auto fitCost = [&](const PnpSolution& s) { return 4.0 * s.reprojection_rms_px * s.reprojection_rms_px / s2; };
@@ -599,7 +602,56 @@ bool TagEkf::updateTag(const TagDetection& det) {
   for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = det.corners_px[i] - z.segment<2>(2 * i);
   const Eigen::MatrixXd Rm = Eigen::MatrixXd::Identity(8, 8) * (cfg_.sigma_px * cfg_.sigma_px);
 
-  const ekf::KalmanResult res = ekf::kalmanUpdate(P_, H, r, Rm, cfg_.chi2_threshold);
+  ekf::KalmanResult res;
+  if (cfg_.update_iterations <= 1) {
+    res = ekf::kalmanUpdate(P_, H, r, Rm, cfg_.chi2_threshold);
+  } else {
+    // iterated EKF (Gauss-Newton on prior + corner cost): gate on the NIS at the prior mean, then re-linearise the
+    // corners at x_i = x0 [+] dx_i: dx_{i+1} = K_i (r_i + H_i dx_i), K_i from P and H_i; P from the last H_i
+    const Eigen::LLT<Eigen::MatrixXd> llt0((H * P_ * H.transpose() + Rm).eval());
+    if (llt0.info() != Eigen::Success) throw RuntimeFailure("EKF update: innovation covariance not positive definite");
+    const double nis0 = r.dot(llt0.solve(r));
+    if (nis0 > cfg_.chi2_threshold) {
+      res.nis = nis0;
+      res.accepted = false;
+    } else {
+      const ekf::ImuNominal x0 = x_;
+      const std::map<int, Pose> tags0 = tags_;
+      const Pose E0 = T_imu_cam_;
+      Eigen::VectorXd dx = Eigen::VectorXd::Zero(n);
+      Eigen::MatrixXd Hi = H;
+      Eigen::VectorXd ri = r;
+      for (int it = 1; it < cfg_.update_iterations; ++it) {
+        const Eigen::MatrixXd PHt = P_ * Hi.transpose();
+        const Eigen::LLT<Eigen::MatrixXd> llt((Hi * PHt + Rm).eval());
+        if (llt.info() != Eigen::Success) break;
+        const Eigen::VectorXd dx_new = PHt * llt.solve(ri + Hi * dx);
+        const bool converged = (dx_new - dx).norm() < 1e-9;
+        x_ = x0;
+        tags_ = tags0;
+        T_imu_cam_ = E0;
+        applyCorrection(dx_new);
+        ekf::Vec8 zi;
+        ekf::Mat8x6 Hi_imu, Hi_tag, Hi_extr;
+        const Pose T_i = estimated ? tags_.at(det.id) : T_tag;
+        const bool ok = ekf::predictCorners(calib_.camera, x_.T_ref_imu, T_imu_cam_, T_i, sizeOf(det.id), &zi, &Hi_imu,
+                                            &Hi_tag, &Hi_extr);
+        x_ = x0;
+        tags_ = tags0;
+        T_imu_cam_ = E0;
+        if (!ok) break;
+        dx = dx_new;
+        Hi.leftCols<6>() = Hi_imu;
+        if (estimated) Hi.middleCols<6>(tagOffset(det.id)) = Hi_tag;
+        if (cfg_.estimate_extrinsics) Hi.middleCols<6>(extrOffset()) = Hi_extr;
+        for (int i = 0; i < 4; ++i) ri.segment<2>(2 * i) = det.corners_px[i] - zi.segment<2>(2 * i);
+        if (converged) break;
+      }
+      // last step and the covariance (Joseph) with the last linearisation; no second gate
+      res = ekf::kalmanUpdate(P_, Hi, (ri + Hi * dx).eval(), Rm, std::numeric_limits<double>::infinity());
+      res.nis = nis0;
+    }
+  }
   rec.nis = res.nis;
   rec.accepted = res.accepted;
   rec.innovation = r;

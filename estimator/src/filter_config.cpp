@@ -33,6 +33,8 @@ void FilterConfig::validate() const {
   require(sigma_px > 0.0, "sigma_px must be > 0");
   require(chi2_threshold > 0.0, "chi2_threshold must be > 0");
   require(max_consecutive_rejections >= 1, "max_consecutive_rejections must be >= 1");
+  require(update_iterations >= 1 && update_iterations <= 20, "update_iterations must be in [1, 20]");
+  require(init_tag_max_rot_sigma > 0.0, "init_tag_max_rot_sigma must be > 0");
   require(pnp_ambiguity_px >= 0.0, "pnp_ambiguity_px must be >= 0");
   require(image_margin_px >= 0.0, "image_margin_px must be >= 0");
   require(corner_bias_px >= -5.0 && corner_bias_px <= 5.0, "corner_bias_px must be within [-5, 5] px");
@@ -80,6 +82,8 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
       {"sigma_px", dbl(&c.sigma_px)},
       {"chi2_threshold", dbl(&c.chi2_threshold)},
       {"max_consecutive_rejections", integer(&c.max_consecutive_rejections)},
+      {"update_iterations", integer(&c.update_iterations)},
+      {"init_tag_max_rot_sigma", dbl(&c.init_tag_max_rot_sigma)},
       {"pnp_ambiguity_px", dbl(&c.pnp_ambiguity_px)},
       {"image_margin_px", dbl(&c.image_margin_px)},
       {"corner_bias_px", dbl(&c.corner_bias_px)},

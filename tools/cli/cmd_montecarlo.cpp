@@ -289,7 +289,8 @@ int writeReport(const eval::ConsistencyAccumulator& acc, const std::string& out,
     }
   }
   // verdicts against the issue-4 target
-  bool all_ok = true;
+  // no quantity at all (no run ever started up) is not a met target
+  bool all_ok = !reps.empty();
   std::ostringstream js;
   js << "{\n  \"description\": \"" << description << "\",\n  \"runs\": " << acc.runs << ",\n  \"failed_runs\": "
      << acc.failed_runs << ",\n" << extra_json << "  \"skip_s\": " << skip_s << ",\n  \"target\": {\"min_fraction_inside\": " << min_fraction

@@ -23,6 +23,13 @@ struct FilterConfig {
   double chi2_threshold = 26.12;
   /// Consecutive gated updates of one tag after which it is re-initialised from PnP.
   int max_consecutive_rejections = 3;
+  /// Gauss-Newton iterations of each tag update (iterated EKF: re-linearise the corners at the corrected pose and
+  /// tag, covariance from the last linearisation; 1 = plain EKF) [-]
+  int update_iterations = 3;
+  /// A new tag enters the state only from a view whose PnP attitude sigma (RMS of 3 axes) is below this: the
+  /// single-view PnP of a far or small tag is far from Gaussian. Default 1 rad = off; config/vi_sensor.yaml sets
+  /// 0.02 (needed for the dense measurement-level Monte Carlo consistency, docs/results/README.md) [rad]
+  double init_tag_max_rot_sigma = 1.0;
   /// IPPE ambiguity: if the two solutions' reprojection RMS differ by less than this [px], the one whose face
   /// normal points more towards the camera is taken instead of the lower-error one.
   double pnp_ambiguity_px = 0.3;
