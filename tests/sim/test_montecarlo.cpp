@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 
 #include "tagvio/consistency.hpp"
+#include "tagvio/filter_config.hpp"
 #include "tagvio/sim/sim_source.hpp"
 
 using namespace tagvio;
@@ -19,7 +20,9 @@ using namespace tagvio;
 namespace {
 
 // N seeded runs on 2 threads, summed in run order (each run owns its simulator)
-eval::ConsistencyAccumulator monteCarlo(const std::string& scene, int runs, double duration_s, double noise_px) {
+// filter settings from `config` (a YAML file under config/, empty: library defaults), sigma_px = noise_px
+eval::ConsistencyAccumulator monteCarlo(const std::string& scene, int runs, double duration_s, double noise_px,
+                                        const std::string& config = "") {
   std::vector<eval::ConsistencyAccumulator> per_run(runs);
   std::vector<std::string> failures(runs);
   std::atomic<int> next{0};
@@ -46,6 +49,7 @@ eval::ConsistencyAccumulator monteCarlo(const std::string& scene, int runs, doub
       std::vector<eval::TagPose> gt_tags;
       RunOptions opts;
       opts.progress = false;
+      if (!config.empty()) opts.filter = loadFilterConfig(std::string(TAGVIO_SOURCE_DIR) + "/config/" + config);
       opts.filter.sigma_px = noise_px;
       for (const auto& t : src.simulator().tags()) {
         eval::TagPose tp;
@@ -102,8 +106,9 @@ TEST(MonteCarlo, MeasurementLevelTableIsConsistent) {
   expectTarget(monteCarlo("table", kRuns, 30.0, 0.5), kRuns);
 }
 
-// the dense scene is ~7x slower per run (24 tags): 12 runs x 30 s, band of 12 runs
+// the dense scene is ~7x slower per run (24 tags): 12 runs x 30 s, band of 12 runs; with config/vi_sensor.yaml
+// (iterated update, tag and anchor PnP attitude gates 0.02 rad: docs/results/README.md)
 TEST(MonteCarlo, MeasurementLevelDenseIsConsistent) {
   constexpr int kRuns = 12;
-  expectTarget(monteCarlo("dense", kRuns, 30.0, 0.5), kRuns);
+  expectTarget(monteCarlo("dense", kRuns, 30.0, 0.5, "vi_sensor.yaml"), kRuns);
 }
