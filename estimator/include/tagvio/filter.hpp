@@ -48,7 +48,9 @@
 /// the real EuRoC AprilGrid (measured in docs/accuracy.md), which otherwise shrinks every tag by ~1 % at 1 m and
 /// inflates the map by that much against the IMU's metric scale. Default 0.
 /// Kalman update (kalmanUpdate): S = H P H^T + R, LLT solve (no explicit inverse), Joseph form computed as two rank-8
-/// corrections, re-symmetrised. Chi-square gate on NIS = r^T S^-1 r (default 26.12 = chi2_8(0.999)); a tag seen
+/// corrections, re-symmetrised. With update_iterations > 1 (default 3) the update is iterated (Gauss-Newton): gated on
+/// the NIS at the prior, then the corners are re-linearised at x0 [+] dx_i, dx_{i+1} = K_i (r_i + H_i dx_i), and the
+/// covariance comes from the last linearisation (dense scene: pose ANEES mean/d 8.2 -> 3.4). Chi-square gate on NIS = r^T S^-1 r (default 26.12 = chi2_8(0.999)); a tag seen
 /// but predicted behind the camera counts as gated. After max_consecutive_rejections gated updates in a row:
 ///  - if another tag of the same frame was accepted, the pose is fine and the tag is wrong: an estimated tag is
 ///    re-initialised from PnP (slot marginalised, re-added); a fixed one re-seeds the IMU pose (below);
@@ -58,7 +60,9 @@
 ///    of the two IPPE solutions, the one under which the frame's other known tags reproject best.
 /// The covariance is checked by LLT after each frame's updates; failure throws RuntimeFailure.
 ///
-/// NEW TAG (observeNewTag): both IPPE solutions (solveTagPnp). If the view alone tells them apart (fit chi-square
+/// NEW TAG (observeNewTag): only from a view whose best PnP attitude sigma (RMS of 3 axes) is below
+/// init_tag_max_rot_sigma (default off; 0.02 rad in config/vi_sensor.yaml: a far or small tag's single-view PnP is far
+/// from Gaussian, and its linearised prior made the dense Monte Carlo 3x overconfident). Both IPPE solutions (solveTagPnp). If the view alone tells them apart (fit chi-square
 /// 4 rms^2 / sigma_px^2 of the worse exceeds the better's by 13.82, a likelihood ratio of 1000) the better one is
 /// used at once. Otherwise both T_ref_tag hypotheses (composed with the current pose, covariance of that chain) are
 /// kept and each later view adds -2 log likelihood (NIS + log det S, S from the pose, hypothesis and pixel
