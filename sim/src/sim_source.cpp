@@ -43,4 +43,31 @@ std::string SimSource::describe() const { return "simulation " + sim_->describe(
 
 long SimSource::sizeHint() const { return static_cast<long>(sim_->numImuSamples() + sim_->numDeliveredFrames()); }
 
+SimSource::TruthSink groundTruthRecorder(std::shared_ptr<std::vector<eval::GtState>> out) {
+  return [out](const SimEvent& e) {
+    if (const auto* imu = std::get_if<SimImu>(&e)) {
+      eval::GtState g;
+      g.t_ns = imu->truth.t_ns;
+      g.T_world_imu = imu->truth.state.T_world_imu;
+      g.v_world = imu->truth.state.v_world;
+      g.omega_imu = imu->truth.state.omega_imu;
+      g.bg = imu->truth.gyro_bias;
+      g.ba = imu->truth.accel_bias;
+      out->push_back(g);
+    }
+  };
+}
+
+std::vector<eval::TagPose> groundTruthTags(const Simulator& sim) {
+  std::vector<eval::TagPose> tags;
+  for (const auto& t : sim.tags()) {
+    eval::TagPose tp;
+    tp.id = t.id;
+    tp.size = t.size;
+    tp.T = t.T_world_tag;
+    tags.push_back(tp);
+  }
+  return tags;
+}
+
 }  // namespace tagvio::sim

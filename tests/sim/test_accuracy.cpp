@@ -41,18 +41,7 @@ struct Outcome {
 // one image-level run through the pipeline, evaluated like `tagvio run` does (tools/cli/run_common.cpp)
 Outcome runScenario(const SimConfig& c, RunOptions opts) {
   auto gt = std::make_shared<std::vector<eval::GtState>>();
-  SimSource src(c, [gt](const SimEvent& e) {
-    if (const auto* imu = std::get_if<SimImu>(&e)) {
-      eval::GtState g;
-      g.t_ns = imu->truth.t_ns;
-      g.T_world_imu = imu->truth.state.T_world_imu;
-      g.v_world = imu->truth.state.v_world;
-      g.omega_imu = imu->truth.state.omega_imu;
-      g.bg = imu->truth.gyro_bias;
-      g.ba = imu->truth.accel_bias;
-      gt->push_back(g);
-    }
-  });
+  SimSource src(c, groundTruthRecorder(gt));
   std::vector<eval::TagPose> gt_tags;
   for (const auto& t : src.simulator().tags()) {
     eval::TagPose tp;

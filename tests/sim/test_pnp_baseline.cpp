@@ -36,18 +36,7 @@ BaselineRun runTableHandheld() {
   cfg.render_images = false;
   cfg.detection_noise_px = 0.5;
   auto gt = std::make_shared<std::vector<eval::GtState>>();
-  sim::SimSource src(cfg, [gt](const sim::SimEvent& e) {
-    if (const auto* imu = std::get_if<sim::SimImu>(&e)) {
-      eval::GtState g;
-      g.t_ns = imu->truth.t_ns;
-      g.T_world_imu = imu->truth.state.T_world_imu;
-      g.v_world = imu->truth.state.v_world;
-      g.omega_imu = imu->truth.state.omega_imu;
-      g.bg = imu->truth.gyro_bias;
-      g.ba = imu->truth.accel_bias;
-      gt->push_back(g);
-    }
-  });
+  sim::SimSource src(cfg, sim::groundTruthRecorder(gt));
   BaselineRun b;
   b.calib = src.calibration();
   RunOptions opts;

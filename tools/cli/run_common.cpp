@@ -50,25 +50,8 @@ OpenedSource openSource(const std::string& spec) {
   if (spec.rfind("sim:", 0) == 0) {
     o.kind = "sim";
     auto gt = o.gt;
-    auto src = std::make_unique<sim::SimSource>(parseSimSpec(spec), [gt](const sim::SimEvent& e) {
-      if (const auto* imu = std::get_if<sim::SimImu>(&e)) {
-        eval::GtState g;
-        g.t_ns = imu->truth.t_ns;
-        g.T_world_imu = imu->truth.state.T_world_imu;
-        g.v_world = imu->truth.state.v_world;
-        g.omega_imu = imu->truth.state.omega_imu;
-        g.bg = imu->truth.gyro_bias;
-        g.ba = imu->truth.accel_bias;
-        gt->push_back(g);
-      }
-    });
-    for (const auto& t : src->simulator().tags()) {
-      eval::TagPose tp;
-      tp.id = t.id;
-      tp.size = t.size;
-      tp.T = t.T_world_tag;
-      o.gt_tags.push_back(tp);
-    }
+    auto src = std::make_unique<sim::SimSource>(parseSimSpec(spec), sim::groundTruthRecorder(gt));
+    o.gt_tags = sim::groundTruthTags(src->simulator());
     o.source = std::move(src);
     return o;
   }

@@ -15,6 +15,7 @@
 #include <optional>
 #include <string>
 
+#include "tagvio/evaluation.hpp"
 #include "tagvio/sensor.hpp"
 #include "tagvio/sim/simulator.hpp"
 
@@ -44,6 +45,12 @@ class SimSource : public SensorSource {
   std::unique_ptr<Simulator> sim_;
   TruthSink truth_;
 };
+
+/// A truth sink that appends every IMU sample's ground truth (world frame) to `out`, for evaluation.
+SimSource::TruthSink groundTruthRecorder(std::shared_ptr<std::vector<eval::GtState>> out);
+
+/// The scene's tags as ground-truth tag poses (T_world_tag) for evaluation.
+std::vector<eval::TagPose> groundTruthTags(const Simulator& sim);
 
 /// The stripped sensor event of a simulator event; nullopt for a dropped frame.
 std::optional<SensorEvent> toSensorEvent(const SimEvent& e);
