@@ -301,62 +301,49 @@ std::string formatReports(const std::vector<QuantityReport>& reports) {
 
 RunRecord recordRun(SensorSource& source, const RunOptions& opts) {
   RunRecord rec;
-  const Calibration& calib = source.calibration();
-  TagEkf ekf(calib, opts.filter);
-  if (opts.map_prior) ekf.loadMap(*opts.map_prior, opts.map_mode);
-  std::unique_ptr<TagDetector> detector;  // made on the first image
-  try {
-    while (auto ev = source.next()) {
-      if (const auto* imu = std::get_if<ImuSample>(&*ev)) {
-        ekf.addImu(*imu);
+  // the pipeline's own loop, in memory only: record every frame's estimate, covariances, tags and NIS
+  RunOptions o = opts;
+  o.out_dir.clear();
+  o.progress = false;
+  o.on_frame = [&rec](const TagEkf& ekf) {
+    ++rec.frames;
+    if (!ekf.initialised()) return;
+    RecordedStep step;
+    for (const auto& u : ekf.lastUpdates()) {
+      if (!u.accepted && !u.reinitialised) ++rec.gated;
+      if (u.reinitialised) {
+        ++rec.reinitialisations;
         continue;
       }
-      const auto& frame = std::get<CameraFrame>(*ev);
-      const int64_t t_imu = eventTimeNs(*ev, calib);
-      std::vector<TagDetection> dets;
-      if (frame.detections) {
-        dets = *frame.detections;
-      } else if (!frame.image.empty()) {
-        if (!detector) detector = std::make_unique<TagDetector>(opts.detector);
-        dets = detector->detect(frame.image);
-      }
-      ekf.addFrame(t_imu, dets);
-      ++rec.frames;
-      if (!ekf.initialised()) continue;
-      RecordedStep step;
-      for (const auto& u : ekf.lastUpdates()) {
-        if (!u.accepted && !u.reinitialised) ++rec.gated;
-        if (u.reinitialised) {
-          ++rec.reinitialisations;
-          continue;
-        }
-        step.nis.push_back(u.nis);
-      }
-      const FilterState& s = ekf.stateAtLastFrame();
-      step.est.t_ns = s.t_ns;
-      step.est.T_ref_imu = s.T_ref_imu;
-      step.est.v_ref = s.v_ref;
-      step.est.omega_imu = s.body_rate;
-      step.est.bg = s.gyro_bias;
-      step.est.ba = s.accel_bias;
-      step.est.P_pose = ekf.poseCovariance();
-      step.est.P_vel = ekf.velocityCovariance();
-      for (int id : ekf.tagIds()) {
-        const auto P = ekf.tagCovariance(id);
-        const auto T = ekf.tagPose(id);
-        if (!P || !T) continue;
-        TagPose tp;
-        tp.id = id;
-        tp.T = *T;
-        tp.P = *P;
-        step.tags.push_back(tp);
-      }
-      rec.steps.push_back(std::move(step));
+      step.nis.push_back(u.nis);
     }
+    const FilterState& s = ekf.stateAtLastFrame();
+    step.est.t_ns = s.t_ns;
+    step.est.T_ref_imu = s.T_ref_imu;
+    step.est.v_ref = s.v_ref;
+    step.est.omega_imu = s.body_rate;
+    step.est.bg = s.gyro_bias;
+    step.est.ba = s.accel_bias;
+    step.est.P_pose = ekf.poseCovariance();
+    step.est.P_vel = ekf.velocityCovariance();
+    for (int id : ekf.tagIds()) {
+      const auto P = ekf.tagCovariance(id);
+      const auto T = ekf.tagPose(id);
+      if (!P || !T) continue;
+      TagPose tp;
+      tp.id = id;
+      tp.T = *T;
+      tp.P = *P;
+      step.tags.push_back(tp);
+    }
+    rec.steps.push_back(std::move(step));
+    rec.reference_tag = ekf.referenceTagId();
+  };
+  try {
+    rec.reference_tag = runEstimator(source, o).reference_tag;
   } catch (const RuntimeFailure& e) {
     rec.failure = e.what();
   }
-  rec.reference_tag = ekf.referenceTagId();
   return rec;
 }
 

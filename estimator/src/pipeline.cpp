@@ -212,6 +212,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
       const auto t1 = Clock::now();
       ekf.addFrame(t_imu, dets);
       res.time_filter_s += seconds(Clock::now() - t1);
+      if (opts.on_frame) opts.on_frame(ekf);
       int accepted = 0;
       for (const auto& u : ekf.lastUpdates()) {
         res.updates.push_back(u);

@@ -22,6 +22,7 @@
 ///   summary.json    counts (frames, detections, tags, gated outliers, re-initialisations), mean NIS, time per
 ///                   stage [s], the source description.
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -43,6 +44,9 @@ struct RunOptions {
   std::optional<TagMap> map_prior;           ///< known map to localise against
   MapPriorMode map_mode = MapPriorMode::WithCovariance;
   bool progress = true;           ///< progress bar on a terminal
+  /// Called after every frame's update with the filter (its lastUpdates(), state and covariances are that frame's),
+  /// for in-process consumers such as Monte Carlo recording.
+  std::function<void(const TagEkf&)> on_frame;
 };
 
 /// What a run produced, in memory.
