@@ -126,7 +126,7 @@ void TagEkf::addImu(const ImuSample& s) {
   if (!initialised_) {
     // short window for the start-up gravity estimate
     imu_buffer_.push_back(s);
-    const int64_t keep = static_cast<int64_t>(2.0 * cfg_.gravity_window_s * 1e9);
+    const int64_t keep = static_cast<int64_t>((2.0 * cfg_.gravity_window_s + 3.0 * cfg_.startup_window_s) * 1e9);
     auto first = std::find_if(imu_buffer_.begin(), imu_buffer_.end(),
                               [&](const ImuSample& b) { return b.t_ns >= s.t_ns - keep; });
     imu_buffer_.erase(imu_buffer_.begin(), first);
@@ -388,11 +388,9 @@ bool TagEkf::observeNewTag(const TagDetection& det) {
 // ---------------------------------------------------------------------------------------------------------------
 // start-up
 
-bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets) {
+const TagDetection* TagEkf::chooseAnchor(const std::vector<TagDetection>& dets, Pose* C, Mat6* Sigma) const {
   // the anchor: a tag of the loaded map, else the configured reference tag, else the first tag seen
   const TagDetection* anchor = nullptr;
-  Pose C;
-  Mat6 Sigma;
   for (const auto& d : dets) {
     bool eligible;
     if (have_map_) {
@@ -409,27 +407,57 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets) {
     if (eligible && pnpPose(d, &Cd, &Sd, true)) {
       const double rot_sigma = std::sqrt(Sd.bottomRightCorner<3, 3>().trace() / 3.0);
       if (rot_sigma < cfg_.init_anchor_max_rot_sigma &&
-          (!anchor || Sd.bottomRightCorner<3, 3>().trace() < Sigma.bottomRightCorner<3, 3>().trace())) {
+          (!anchor || Sd.bottomRightCorner<3, 3>().trace() < Sigma->bottomRightCorner<3, 3>().trace())) {
         anchor = &d;
-        C = Cd;
-        Sigma = Sd;
+        *C = Cd;
+        *Sigma = Sd;
       }
     }
   }
-  if (!anchor) return false;
+  return anchor;
+}
 
-  // gravity from the accelerometer window
+bool TagEkf::accelWindow(int64_t t_ns, Vec3* a_mean, double* spread2) const {
+  // mean and spread of the accelerometer over the gravity window ending at t_ns
   std::vector<Vec3> acc;
   for (const auto& s : imu_buffer_)
     if (s.t_ns >= t_ns - static_cast<int64_t>(cfg_.gravity_window_s * 1e9) && s.t_ns <= t_ns) acc.push_back(s.accel);
   if (acc.size() < 3) return false;
-  Vec3 a_mean = Vec3::Zero();
-  for (const auto& a : acc) a_mean += a;
-  a_mean /= static_cast<double>(acc.size());
+  *a_mean = Vec3::Zero();
+  for (const auto& a : acc) *a_mean += a;
+  *a_mean /= static_cast<double>(acc.size());
+  *spread2 = 0.0;
+  for (const auto& a : acc) *spread2 += (a - *a_mean).squaredNorm();
+  *spread2 /= static_cast<double>(acc.size());
+  return a_mean->norm() > 1e-3;
+}
+
+double TagEkf::gravitySigma(const Vec3& a_mean, double spread2) const {
+  // tilt sigma: spread in the window, accelerometer bias, and the mean motion acceleration (its vertical part is
+  // seen as |a_mean| - g; the horizontal part, the one that tilts, is taken as large or as configured)
+  const double g = calib_.gravity, sa = cfg_.init_sigma_accel_bias;
+  const double a_motion = std::max(cfg_.init_sigma_motion_accel, std::abs(a_mean.norm() - g));
+  return std::max(std::sqrt(spread2 + sa * sa + a_motion * a_motion) / g, cfg_.init_sigma_gravity_min);
+}
+
+ekf::ImuNominal TagEkf::startGuess(const Pose& A, const Pose& C, const Vec3& a_mean) const {
+  // T_ref_imu = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1; g_ref = R_ref_imu g_imu, g_imu = -a_mean |g| / |a_mean|
+  ekf::ImuNominal x;
+  x.T_ref_imu = A * C.inverse() * T_imu_cam_.inverse();
+  x.R_g = rotationBetween(Vec3(0, 0, -1), x.T_ref_imu.q * (-a_mean.normalized()));
+  return x;
+}
+
+bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets, bool with_other_tags) {
+  Pose C;
+  Mat6 Sigma;
+  const TagDetection* anchor = chooseAnchor(dets, &C, &Sigma);
+  if (!anchor) return false;
+
+  // gravity from the accelerometer window
+  Vec3 a_mean;
   double spread2 = 0.0;
-  for (const auto& a : acc) spread2 += (a - a_mean).squaredNorm();
-  spread2 /= static_cast<double>(acc.size());
-  if (!(a_mean.norm() > 1e-3)) return false;
+  if (!accelWindow(t_ns, &a_mean, &spread2)) return false;
 
   if (!have_map_ && ref_id_ < 0) ref_id_ = anchor->id;
   if (!have_map_) {
@@ -475,10 +503,8 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets) {
   P_.block<3, 3>(12, 12).diagonal().setConstant(sg * sg);
 
   // gravity direction: g_ref = R_ref_imu g_imu, g_imu = -a_mean |g|/|a_mean|
-  x_ = ekf::ImuNominal();
-  x_.T_ref_imu = X;
+  x_ = startGuess(A, C, a_mean);
   const Vec3 g_imu_dir = -a_mean.normalized();
-  x_.R_g = rotationBetween(Vec3(0, 0, -1), X.q * g_imu_dir);
   const double g = calib_.gravity;
   const Eigen::Matrix<double, 3, 2> Jg = ekf::gravityJacobian(x_.R_g, g);
   // dg = Jg^+ d(g_ref), d(g_ref)/d(dth) = -R hat(g_imu); Jg has orthogonal columns of norm g: Jg^+ = Jg^T / g^2
@@ -486,11 +512,7 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets) {
   const Eigen::MatrixXd Cg = J_gth * P_.middleRows<3>(3);
   P_.middleRows<2>(15) = Cg;
   P_.middleCols<2>(15) = Cg.transpose();
-  // tilt sigma: spread in the window, accelerometer bias, and the mean motion acceleration (its vertical part is
-  // seen as |a_mean| - g; the horizontal part, the one that tilts, is taken as large or as configured)
-  const double a_motion = std::max(cfg_.init_sigma_motion_accel, std::abs(a_mean.norm() - g));
-  const double s_dir =
-      std::max(std::sqrt(spread2 + sa * sa + a_motion * a_motion) / g, cfg_.init_sigma_gravity_min);
+  const double s_dir = gravitySigma(a_mean, spread2);
   P_.block<2, 2>(15, 15) = Cg.middleCols<3>(3) * J_gth.transpose() + s_dir * s_dir * Eigen::Matrix2d::Identity();
   P_ = 0.5 * (P_ + P_.transpose()).eval();
 
@@ -499,6 +521,7 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets) {
   Phi_acc_.setIdentity();
   Q_acc_.setZero();
   if (!imu_buffer_.empty()) last_rate_ = imu_buffer_.back().gyro;
+  if (!with_other_tags) return true;
   imu_buffer_.clear();
 
   // the other tags of this frame
@@ -727,7 +750,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
   if (!dets.empty()) ++counters_.frames_with_detections;
   counters_.detections += static_cast<long>(dets.size());
   if (!initialised_) {
-    if (!startUp(t_ns, dets)) {
+    if (!(cfg_.startup_window_s > 0.0 ? windowStartUp(t_ns, dets) : startUp(t_ns, dets))) {
       ++counters_.frames_skipped;
       return;
     }

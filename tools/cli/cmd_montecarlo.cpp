@@ -475,6 +475,31 @@ int runMonteCarlo(const McArgs& a) {
         << s.failure << "\"\n";
   }
   {
+    // per run and quantity: which runs drive an ANEES out of its band
+    std::ofstream f(a.out + "/run_nees.csv");
+    f << "#run,seed,quantity,dim,steps,mean_nees,max_nees,max_at_s\n";
+    for (int k = 0; k < n; ++k) {
+      for (const auto& [name, series] : per_run[k].series()) {
+        double sum = 0, mx = -1;
+        long cnt = 0;
+        int64_t t_max = 0;
+        for (const auto& [t, st] : series.steps) {
+          if (st.count == 0) continue;
+          const double v = st.sum / static_cast<double>(st.count);
+          sum += v;
+          ++cnt;
+          if (v > mx) {
+            mx = v;
+            t_max = t;
+          }
+        }
+        if (cnt == 0) continue;
+        f << sums[k].index << "," << sums[k].seed << "," << name << "," << series.dim << "," << cnt << ","
+          << sum / static_cast<double>(cnt) << "," << mx << "," << static_cast<double>(t_max) * 1e-9 << "\n";
+      }
+    }
+  }
+  {
     std::ofstream f(a.out + "/command.txt");
     f << "runs " << r0 << ":" << r1 << " of " << a.runs << ", seeds " << a.seed + r0 << ".." << a.seed + r1 - 1
       << ", spec " << simSpec(a, a.seed) << ", filter sigma_px " << base.filter.sigma_px << " (" << sigma_source

@@ -251,7 +251,14 @@ class TagEkf {
 
   void propagateTo(int64_t t_ns, const Vec3& gyro, const Vec3& accel);
   void flushCovariance();
-  bool startUp(int64_t t_ns, const std::vector<TagDetection>& dets);
+  bool startUp(int64_t t_ns, const std::vector<TagDetection>& dets, bool with_other_tags = true);
+  const TagDetection* chooseAnchor(const std::vector<TagDetection>& dets, Pose* T_cam_tag, Mat6* Sigma) const;
+  bool accelWindow(int64_t t_ns, Vec3* a_mean, double* spread2) const;
+  double gravitySigma(const Vec3& a_mean, double spread2) const;
+  ekf::ImuNominal startGuess(const Pose& T_ref_anchor, const Pose& T_cam_anchor, const Vec3& a_mean) const;
+  bool windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets);
+  bool solveStartWindow(const std::map<int, Pose>& known, const ekf::ImuNominal& guess, double gravity_sigma,
+                        ekf::ImuNominal* x_end, ekf::Mat17* P_end) const;
   bool initTag(const TagDetection& det, bool count_new);
   bool initTagFrom(const TagDetection& det, const Pose& T_cam_tag, const Mat6& Sigma, bool count_new);
   bool observeNewTag(const TagDetection& det);
@@ -298,6 +305,12 @@ class TagEkf {
   ekf::Mat17 Q_acc_ = ekf::Mat17::Zero();
 
   std::vector<ImuSample> imu_buffer_;  // before start-up
+  // frames of the batch start-up window (FilterConfig::startup_window_s), oldest first
+  struct WindowFrame {
+    int64_t t_ns = 0;
+    std::vector<TagDetection> dets;
+  };
+  std::vector<WindowFrame> window_;
   std::optional<ImuSample> last_imu_;
   Vec3 last_rate_ = Vec3::Zero();
 

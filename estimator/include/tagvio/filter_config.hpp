@@ -65,6 +65,12 @@ struct FilterConfig {
   /// the default 1 rad sets no requirement. 0.02 makes the dense scene's Monte Carlo pose ANEES 3x instead of 8x
   /// too large (docs/results/README.md) but needs a near, large anchor tag.
   double init_anchor_max_rot_sigma = 1.0;
+  /// Batch start-up window [s]: the anchor's first usable view opens a window; when it has lasted this long, the
+  /// IMU state at its start (pose, velocity, biases, gravity direction) is solved by Gauss-Newton over all corners of
+  /// known tags in the window's frames, integrated with the window's IMU samples (filter.hpp, START-UP), and the
+  /// EKF starts at the window's last frame with that solution's covariance. A single far or grazing tag's PnP
+  /// attitude (tens of degrees off) is thereby never linearised into the state. 0 = start from the first view.
+  double startup_window_s = 0.0;
 
   // --- camera-IMU extrinsics ---
   /// Estimate T_imu_cam online (adds 6 error-state dimensions).
