@@ -26,6 +26,7 @@ filter:
   init_sigma_gravity_min: 0.005 # floor of the initial gravity-direction sigma per tilt axis [rad]
   init_sigma_motion_accel: 0.5  # mean motion acceleration over the gravity window, sigma per axis (0: start at rest) [m/s^2]
   init_anchor_max_rot_sigma: 0.02  # start-up waits for an anchor PnP with attitude sigma (RMS of 3 axes) below this [rad]
+  startup_window_s: 1.0         # batch start-up: solve the start state over this first window of known-tag views (0 = single view) [s]
   # --- camera-IMU extrinsics ---
   estimate_extrinsics: false    # estimate T_imu_cam online (6 more error-state dimensions) [-]
   init_sigma_extrinsic_pos: 0.005  # initial extrinsic translation sigma per axis [m]

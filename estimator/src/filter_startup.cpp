@@ -28,28 +28,20 @@ ImuSample lerpSample(const ImuSample& a, const ImuSample& b, int64_t t) {
 
 /// Integrates an IMU state through buffered samples exactly as TagEkf::addImu does (midpoint of each interval
 /// between samples, steps of at most one IMU period); before the first and after the last sample the nearest
-/// sample is held. With Q, also accumulates the discrete process noise, Q <- Phi Q Phi^T + Qd.
+/// sample is held.
 struct WindowIntegrator {
   const std::vector<ImuSample>& samples;
   double gravity;
   double max_dt;
-  const ImuNoise& noise;
 
-  void step(ekf::ImuNominal& x, const Vec3& w, const Vec3& a, double total, ekf::Mat17* Q) const {
+  void step(ekf::ImuNominal& x, const Vec3& w, const Vec3& a, double total) const {
     if (!(total > 0.0)) return;
     const int steps = std::max(1, static_cast<int>(std::ceil(total / max_dt - 1e-9)));
     const double dt = total / steps;
-    for (int k = 0; k < steps; ++k) {
-      if (Q) {
-        ekf::Mat17 Qd;
-        const ekf::Mat17 Phi = ekf::propagationJacobian(x, w, a, dt, gravity, noise, &Qd);
-        *Q = Phi * *Q * Phi.transpose() + Qd;
-      }
-      x = ekf::propagateMean(x, w, a, dt, gravity);
-    }
+    for (int k = 0; k < steps; ++k) x = ekf::propagateMean(x, w, a, dt, gravity);
   }
 
-  ekf::ImuNominal run(ekf::ImuNominal x, int64_t t, int64_t t_to, ekf::Mat17* Q = nullptr) const {
+  ekf::ImuNominal run(ekf::ImuNominal x, int64_t t, int64_t t_to) const {
     if (samples.empty()) return x;
     for (size_t i = 0; i + 1 < samples.size() && t < t_to; ++i) {
       const ImuSample& a = samples[i];
@@ -57,16 +49,16 @@ struct WindowIntegrator {
       if (b.t_ns <= t) continue;
       const int64_t lo = std::max(t, a.t_ns), hi = std::min(t_to, b.t_ns);
       if (lo > t) {
-        step(x, a.gyro, a.accel, static_cast<double>(lo - t) * 1e-9, Q);
+        step(x, a.gyro, a.accel, static_cast<double>(lo - t) * 1e-9);
         t = lo;
       }
       if (hi > lo) {
         const ImuSample mid = lerpSample(a, b, lo + (hi - lo) / 2);
-        step(x, mid.gyro, mid.accel, static_cast<double>(hi - lo) * 1e-9, Q);
+        step(x, mid.gyro, mid.accel, static_cast<double>(hi - lo) * 1e-9);
         t = hi;
       }
     }
-    if (t < t_to) step(x, samples.back().gyro, samples.back().accel, static_cast<double>(t_to - t) * 1e-9, Q);
+    if (t < t_to) step(x, samples.back().gyro, samples.back().accel, static_cast<double>(t_to - t) * 1e-9);
     return x;
   }
 };
@@ -158,7 +150,7 @@ bool TagEkf::windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets) 
 
 bool TagEkf::solveStartWindow(const std::map<int, Pose>& known, const ekf::ImuNominal& guess, double gravity_sigma,
                               ekf::ImuNominal* x_end, ekf::Mat17* P_end) const {
-  const WindowIntegrator integ{imu_buffer_, calib_.gravity, 1.0 / std::max(noise_.rate_hz, 1.0), noise_};
+  const WindowIntegrator integ{imu_buffer_, calib_.gravity, 1.0 / std::max(noise_.rate_hz, 1.0)};
   // the observations: every usable, unique detection of a known tag in the window
   struct Obs {
     size_t frame;
@@ -259,11 +251,12 @@ bool TagEkf::solveStartWindow(const std::map<int, Pose>& known, const ekf::ImuNo
   if (llt.info() != Eigen::Success) return false;
   const ekf::Mat17 P0 = llt.solve(ekf::Mat17::Identity());
 
-  // carry the solution and its covariance to the last frame: P_end = F P0 F^T + Q (F numerical, Q the process
-  // noise the batch ignored)
+  // carry the solution and its covariance to the last frame: P_end = F P0 F^T, F numerical. The batch takes the
+  // window's IMU as exact: adding its process noise on top (F P0 F^T + Q) made the start underconfident (pose
+  // ANEES 3.5 for d = 6 over 20 seeds, StartupWindow test), since the last frames of the window pin the end state
+  // directly; without it 5.0 (pose) and 3.1 (velocity, d = 3)
   const int64_t t0 = window_.front().t_ns, t1 = window_.back().t_ns;
-  ekf::Mat17 Q = ekf::Mat17::Zero();
-  *x_end = integ.run(x0, t0, t1, &Q);
+  *x_end = integ.run(x0, t0, t1);
   ekf::Mat17 F;
   for (int j = 0; j < kImuDim; ++j) {
     const double eps = 1e-6;
@@ -273,7 +266,7 @@ bool TagEkf::solveStartWindow(const std::map<int, Pose>& known, const ekf::ImuNo
                 ekf::boxminus(integ.run(ekf::boxplus(x0, -d), t0, t1), *x_end)) /
                (2 * eps);
   }
-  *P_end = F * P0 * F.transpose() + Q;
+  *P_end = F * P0 * F.transpose();
   return P_end->allFinite();
 }
 

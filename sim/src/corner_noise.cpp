@@ -89,6 +89,28 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
     s.lag1_corr[ax] = saa > 0 && sbb > 0 ? sab / std::sqrt(saa * sbb) : std::numeric_limits<double>::quiet_NaN();
   }
 
+  // integrated autocorrelation time: correlation at frame lag k of the same (sequence, tag, corner), about the mean
+  for (int ax = 0; ax < 2; ++ax) {
+    const double var = s.sigma_px[ax] * s.sigma_px[ax];
+    double tau = 1.0;
+    for (int64_t lag = 1; lag <= 60 && var > 0; ++lag) {
+      double sab = 0;
+      long np = 0;
+      for (const auto& [k, e] : by_key) {
+        auto it = by_key.find({std::get<0>(k), std::get<1>(k) + lag, std::get<2>(k), std::get<3>(k)});
+        if (it == by_key.end()) continue;
+        sab += (e[ax] - s.bias_px[ax]) * (it->second[ax] - s.bias_px[ax]);
+        ++np;
+      }
+      if (np < 30) break;
+      const double rho = sab / double(np) / var;
+      if (!(rho > 0)) break;
+      tau += 2.0 * rho;
+    }
+    s.autocorr_time[ax] = tau;
+  }
+  s.correlated_sigma_px = std::sqrt(0.5 * (s.bias_px.squaredNorm() + s.sigma_px.cwiseProduct(s.sigma_px).dot(s.autocorr_time)));
+
   // radial component and corner-to-corner correlation within (sequence, frame, tag)
   double rs = 0, rs2 = 0;
   for (const auto& c : samples) {

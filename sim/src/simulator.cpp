@@ -114,6 +114,9 @@ void SimConfig::validate() const {
   auto finite = [](double x) { return std::isfinite(x); };
   if (scene_path.empty()) fail("scene path is empty");
   if (tum_path.empty() && motion.empty()) fail("no motion: give a preset name or a TUM file");
+  if (!finite(motion_offset_s) || motion_offset_s < 0.0 || motion_offset_s > 3600.0)
+    fail("motion offset must be in [0, 3600] s, got " + std::to_string(motion_offset_s));
+  if (motion_offset_s > 0.0 && !tum_path.empty()) fail("a motion offset applies to presets, not to TUM files");
   if (!finite(duration_s) || (tum_path.empty() && duration_s <= 0.0))
     fail("duration must be > 0 s, got " + std::to_string(duration_s));
   if (camera.width <= 0 || camera.height <= 0) fail("camera resolution must be positive");
@@ -313,7 +316,8 @@ Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
       throw ConfigError("duration " + std::to_string(m.duration) + " s is longer than the TUM trajectory (" +
                         std::to_string(m.traj->duration()) + " s)");
   } else {
-    m.traj = makePresetTrajectory(c.motion, m.scene->anchor(c.T_imu_cam), c.duration_s);
+    m.traj = makePresetTrajectory(c.motion, m.scene->anchor(c.T_imu_cam), c.duration_s + c.motion_offset_s);
+    if (c.motion_offset_s > 0.0) m.traj = std::make_unique<OffsetTrajectory>(std::move(m.traj), c.motion_offset_s);
     m.duration = c.duration_s;
   }
   m.n_imu = std::llround(m.duration * c.imu.rate_hz);

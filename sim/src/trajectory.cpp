@@ -202,6 +202,18 @@ SweepShape fastShape() {
 
 }  // namespace
 
+OffsetTrajectory::OffsetTrajectory(std::unique_ptr<Trajectory> inner, double offset_s)
+    : inner_(std::move(inner)), offset_(offset_s) {
+  if (!inner_ || !(offset_ >= 0.0) || offset_ >= inner_->duration())
+    throw ConfigError("motion offset " + std::to_string(offset_s) + " s must be in [0, duration of the motion)");
+}
+TrajectorySample OffsetTrajectory::sample(double t) const {
+  if (t < 0.0 || t > duration() + 1e-9) throw ConfigError("trajectory sampled outside [0, duration]");
+  return inner_->sample(std::min(t + offset_, inner_->duration()));
+}
+double OffsetTrajectory::duration() const { return inner_->duration() - offset_; }
+std::string OffsetTrajectory::name() const { return inner_->name() + "+" + std::to_string(offset_) + "s"; }
+
 std::vector<std::string> presetTrajectoryNames() { return {"handheld", "fast", "orbit"}; }
 
 std::unique_ptr<Trajectory> makePresetTrajectory(const std::string& name, const MotionAnchor& anchor,

@@ -64,6 +64,17 @@ TEST(CornerNoise, StatisticsRecoverSyntheticBiasSigmaAndCorrelation) {
   EXPECT_NEAR(s.filter_sigma_px, expected_filter, 0.03 * expected_filter);
 }
 
+// AR(1) with correlation rho has the integrated autocorrelation time (1 + rho) / (1 - rho): 4 for 0.6, 1 for white
+TEST(CornerNoise, AutocorrelationTimeAndWhiteEquivalentSigmaOfAr1) {
+  const Vec2 bias(0.05, 0.0), sigma(0.3, 0.2), rho(0.6, 0.0);
+  const CornerNoiseStats s = summariseCornerErrors(syntheticAr1(bias, sigma, rho, 1000, 7));
+  EXPECT_NEAR(s.autocorr_time.x(), 4.0, 0.4);
+  EXPECT_NEAR(s.autocorr_time.y(), 1.0, 0.1);
+  const double expected = std::sqrt(0.5 * (bias.squaredNorm() + sigma.x() * sigma.x() * 4.0 + sigma.y() * sigma.y()));
+  EXPECT_NEAR(s.correlated_sigma_px, expected, 0.05 * expected);
+  EXPECT_GT(s.correlated_sigma_px, 1.3 * s.filter_sigma_px);
+}
+
 TEST(CornerNoise, RobustSigmaIgnoresGrossOutliersPlainDoesNot) {
   auto samples = syntheticAr1(Vec2::Zero(), Vec2(0.5, 0.5), Vec2::Zero(), 250, 7);  // 10000 corners
   // 2 % of the corners 40 px off (a mis-ordered or half-occluded detection)

@@ -84,9 +84,11 @@ TEST_F(PnpBaseline, FilterBeatsAllCornersPnp) {
   PnpBaselineOptions o = b.pnp_opts;
   o.mode = PnpBaselineMode::AllCorners;
   const auto pnp = pnpBaselineTrajectory(b.frames, b.T_ref_tag, b.calib, o);
-  const PnpComparison c = comparePnpWithFilter(pnp, b.run.states, b.gt_ref);
+  // the same frames: from the filter's first estimate (config/vi_sensor.yaml starts after a 1 s batch window)
+  ASSERT_FALSE(b.run.states.empty());
+  const PnpComparison c = comparePnpWithFilter(pnp, b.run.states, b.gt_ref, b.run.states.front().t_ns);
   print("all corners", c);
-  EXPECT_GT(c.n_pnp, 400);  // 25 s at 20 Hz = 500 frames
+  EXPECT_GT(c.n_pnp, 400);  // 25 s at 20 Hz = 500 frames, less the start-up window
   EXPECT_GT(c.n_fd, 350);
   EXPECT_EQ(c.n_filter, c.n_pnp);
   EXPECT_LE(c.filter_pos_rmse, 0.5 * c.pnp_pos_rmse);
@@ -98,9 +100,12 @@ TEST_F(PnpBaseline, PerTagMeanIsTheWeakerBaseline) {
   const BaselineRun& b = *run_;
   PnpBaselineOptions o = b.pnp_opts;
   o.mode = PnpBaselineMode::AllCorners;
-  const auto c_all = comparePnpWithFilter(pnpBaselineTrajectory(b.frames, b.T_ref_tag, b.calib, o), b.run.states, b.gt_ref);
+  const int64_t t0 = b.run.states.front().t_ns;
+  const auto c_all =
+      comparePnpWithFilter(pnpBaselineTrajectory(b.frames, b.T_ref_tag, b.calib, o), b.run.states, b.gt_ref, t0);
   o.mode = PnpBaselineMode::PerTagMean;
-  const auto c_tag = comparePnpWithFilter(pnpBaselineTrajectory(b.frames, b.T_ref_tag, b.calib, o), b.run.states, b.gt_ref);
+  const auto c_tag =
+      comparePnpWithFilter(pnpBaselineTrajectory(b.frames, b.T_ref_tag, b.calib, o), b.run.states, b.gt_ref, t0);
   print("per-tag mean", c_tag);
   EXPECT_GT(c_tag.pnp_pos_rmse, c_all.pnp_pos_rmse);
   EXPECT_LE(c_tag.filter_pos_rmse, 0.5 * c_tag.pnp_pos_rmse);

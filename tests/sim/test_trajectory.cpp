@@ -368,3 +368,27 @@ TEST(TumTrajectory, MalformedFilesNameFileAndLine) {
 
 }  // namespace
 }  // namespace tagvio::sim
+
+namespace tagvio::sim {
+namespace {
+
+// a Monte Carlo run started S seconds into the motion sees exactly that part of it
+TEST(Trajectory, OffsetTrajectoryIsTheShiftedPartOfTheMotion) {
+  auto full = makePresetTrajectory("handheld", tableAnchor(), 30.0);
+  OffsetTrajectory shifted(makePresetTrajectory("handheld", tableAnchor(), 30.0), 12.5);
+  EXPECT_NEAR(shifted.duration(), 17.5, 1e-12);
+  for (double t : {0.0, 0.37, 5.0, 17.5}) {
+    const TrajectorySample a = shifted.sample(t), b = full->sample(t + 12.5);
+    EXPECT_LT((a.T_world_imu.p - b.T_world_imu.p).norm(), 1e-12) << t;
+    EXPECT_LT((a.omega_imu - b.omega_imu).norm(), 1e-12) << t;
+    EXPECT_LT((a.a_world - b.a_world).norm(), 1e-12) << t;
+  }
+  // and it is a different geometry from the unshifted start
+  EXPECT_GT((shifted.sample(0.0).T_world_imu.p - full->sample(0.0).T_world_imu.p).norm(), 0.05);
+  EXPECT_THROW(shifted.sample(17.6), ConfigError);
+  EXPECT_THROW(OffsetTrajectory(makePresetTrajectory("handheld", tableAnchor(), 10.0), 10.0), ConfigError);
+  EXPECT_THROW(OffsetTrajectory(makePresetTrajectory("handheld", tableAnchor(), 10.0), -1.0), ConfigError);
+}
+
+}  // namespace
+}  // namespace tagvio::sim

@@ -11,6 +11,7 @@
 #include <iostream>
 #include <memory>
 #include <mutex>
+#include <random>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -43,6 +44,8 @@ struct McArgs {
   double sigma_px = -1;  // filter corner sigma; < 0: noise_px (measurement) or the config's
   double exposure_s = 0, occluded = 0, dropped = 0, read_noise = 0, shot_gain = 0;
   int subframes = 1;
+  double vary_offset_s = 0;  // run i starts U[0, vary_offset_s) into the motion (seeded by its seed)
+  std::string noise_model = "correlated";  // calibrated filter sigma: rms (white) or white-equivalent of correlated
   std::string distortion = "none";
   std::string config;
   std::string run_range;
@@ -68,11 +71,19 @@ std::string resolveScene(const std::string& s) {
   throw InputError(s, 0, "scene not found (neither a file nor scenes/<name>.xml from the current folder)");
 }
 
+// start of run `seed` into the motion [s]: U[0, vary_offset_s) from its own stream of the seed (0 when not varied)
+double motionOffset(const McArgs& a, uint64_t seed) {
+  if (!(a.vary_offset_s > 0)) return 0.0;
+  std::mt19937_64 rng(sim::streamSeed(seed, sim::SeedStream::MotionOffset));
+  return std::uniform_real_distribution<double>(0.0, a.vary_offset_s)(rng);
+}
+
 std::string simSpec(const McArgs& a, uint64_t seed) {
   std::ostringstream s;
   s.precision(17);
   s << "sim:scene=" << resolveScene(a.scene) << ",motion=" << a.motion << ",duration=" << a.duration_s
     << ",seed=" << seed << ",measurement=" << (a.mode == "measurement" ? 1 : 0) << ",noise_px=" << a.noise_px;
+  if (const double off = motionOffset(a, seed); off > 0) s << ",offset=" << off;
   if (a.exposure_s > 0) s << ",exposure=" << a.exposure_s << ",subframes=" << std::max(a.subframes, 8);
   if (a.occluded > 0) s << ",occluded=" << a.occluded;
   if (a.dropped > 0) s << ",dropped=" << a.dropped;
@@ -225,7 +236,8 @@ std::string cornerNoiseJson(const sim::CornerNoiseStats& s) {
      << ", \"within_tag_corr\": " << v2(s.within_tag_corr) << ", \"radial_bias_px\": " << jsonNum(s.radial_bias_px)
      << ", \"radial_sigma_px\": " << jsonNum(s.radial_sigma_px) << ", \"random_sigma_px\": " << v2(s.random_sigma_px)
      << ", \"shared_rms_px\": " << v2(s.shared_rms_px) << ", \"seed_pairs\": " << s.seed_pairs
-     << ", \"filter_sigma_px\": " << jsonNum(s.filter_sigma_px) << "}";
+     << ", \"filter_sigma_px\": " << jsonNum(s.filter_sigma_px) << ", \"autocorr_time\": " << v2(s.autocorr_time)
+     << ", \"correlated_sigma_px\": " << jsonNum(s.correlated_sigma_px) << "}";
   return js.str();
 }
 
@@ -246,6 +258,11 @@ void printCornerNoise(const sim::CornerNoiseStats& s, std::ostream& os) {
                 s.robust_sigma_px.y(), s.lag1_corr.y(), s.lag1_pairs, s.within_tag_corr.x(), s.within_tag_corr.y(),
                 s.radial_bias_px, s.radial_sigma_px, s.max_abs_px, s.filter_sigma_px);
   os << b;
+  std::snprintf(b, sizeof b,
+                "  autocorrelation time (frames) u %.2f v %.2f; white-equivalent sigma for a filter using every frame "
+                "sqrt(bias^2 + sigma^2 tau) = %.4f px\n",
+                s.autocorr_time.x(), s.autocorr_time.y(), s.correlated_sigma_px);
+  os << b;
   if (s.seed_pairs >= 2) {
     std::snprintf(b, sizeof b,
                   "  across seeds (%ld corner pairs): seed-dependent sigma u %.4f v %.4f px, shared by every seed "
@@ -253,8 +270,8 @@ void printCornerNoise(const sim::CornerNoiseStats& s, std::ostream& os) {
                   s.seed_pairs, s.random_sigma_px.x(), s.random_sigma_px.y(), s.shared_rms_px.x(), s.shared_rms_px.y());
     os << b;
   } else {
-    os << "  one image realisation only (noise-free images are identical for every seed): every Monte Carlo run "
-          "sees these same corner errors\n";
+    os << "  one image realisation only (noise-free images of one motion segment are identical for every seed): "
+          "without --vary-offset every Monte Carlo run sees these same corner errors\n";
   }
 }
 
@@ -388,7 +405,13 @@ int runMonteCarlo(const McArgs& a) {
     } else {
       sigma_source = "calibrated";
     }
-    base.filter.sigma_px = st.filter_sigma_px;
+    if (a.noise_model == "correlated") {
+      base.filter.sigma_px = st.correlated_sigma_px;
+      sigma_source += ", white-equivalent of the correlated errors";
+    } else {
+      base.filter.sigma_px = st.filter_sigma_px;
+      sigma_source += ", rms";
+    }
     calib_json = "  \"corner_noise\": " + cornerNoiseJson(st) + ",\n";
     std::ofstream(a.out + "/corner_noise.json") << cornerNoiseJson(st) << "\n";
   }
@@ -631,6 +654,15 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   sub->add_option("--read-noise", a->read_noise, "image read noise sigma [DN] (image mode)");
   sub->add_option("--shot-gain", a->shot_gain, "image shot-noise gain [DN^2/DN] (image mode)");
   sub->add_option("--distortion", a->distortion, "none or radtan (EuRoC cam0 coefficients)")->capture_default_str();
+  sub->add_option("--noise-model", a->noise_model,
+                  "image mode, calibrated filter sigma: correlated = sqrt(bias^2 + sigma^2 tau) with tau the corners' "
+                  "integrated frame-to-frame autocorrelation time (what a filter using every frame must assume), "
+                  "white = the rms")
+      ->check(CLI::IsMember({"correlated", "white"}))
+      ->capture_default_str();
+  sub->add_option("--vary-offset", a->vary_offset_s,
+                  "run i starts U[0, S) seconds into the motion, drawn from its seed: runs see different geometry "
+                  "(without it every image-level run renders the same clean images) [s]");
   sub->add_option("--config", a->config, "YAML config with `filter:` and `detector:` sections");
   sub->add_option("--run-range", a->run_range,
                   "only runs a..b-1 of --runs (a shard; combine the output folders with `montecarlo merge`)");

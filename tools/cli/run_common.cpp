@@ -25,6 +25,7 @@ sim::SimConfig parseSimSpec(const std::string& spec) {
       else if (k == "motion") c.motion = v;
       else if (k == "tum") c.tum_path = v;
       else if (k == "duration") c.duration_s = std::stod(v);
+      else if (k == "offset") c.motion_offset_s = std::stod(v);
       else if (k == "seed") c.seed = std::stoull(v);
       else if (k == "measurement") c.render_images = !(v == "1" || v == "true");
       else if (k == "noise_px") c.detection_noise_px = std::stod(v);

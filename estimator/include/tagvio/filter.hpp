@@ -88,6 +88,20 @@
 /// initial sigmas. Tags seen in the same frame are initialised right after. Before start-up, IMU samples are buffered
 /// (a window of 2 gravity_window_s).
 ///
+/// BATCH START-UP (startup_window_s > 0, 1 s in config/vi_sensor.yaml; filter_startup.cpp): the first frame from
+/// which the above would start opens a window instead; frames are buffered until it has lasted startup_window_s
+/// and its last frame sees a known tag (else, after 3 windows, it starts over). The 17-dim IMU state x0 at the
+/// window's first frame is then solved by Levenberg-Marquardt on
+///   sum over the window's views of known tags |corners - project(x_k)|^2 / sigma_px^2
+///   + |v0 / sigma_v0|^2 + |ba / sigma_ba0|^2 + |bg / sigma_bg0|^2 + |dg / s_dir|^2,
+/// x_k = x0 carried to frame k by the filter's own closed-form integration of the buffered IMU samples (known
+/// tags: the anchor, i.e. the future reference, or the fixed map), numerical Jacobians, from the single-view
+/// start above as the first guess. The EKF starts at the window's last frame with x_end = x0 carried there and
+/// P = F (J^T J)^-1 F^T (F = d x_end / d x0, numerical); a fit with RMS whitened corner residual above 3 (a wrong
+/// basin) is discarded and the window starts over. The window's IMU noise is not added (that made the start
+/// underconfident). Measured over 20 seeds of table/handheld (StartupWindow test): start position error 7.8 mm
+/// (single-view start 31.8 mm), ANEES pose 5.0 (d = 6), velocity 3.1 (d = 3; single view 0.12, a 1 m/s prior).
+///
 /// OUTPUTS: the mean is propagated at every IMU sample, so state() is the low-latency IMU-rate estimate;
 /// stateAtLastFrame() is the estimate right after the last frame's updates. The stream must be time-ordered.
 #include <cstdint>

@@ -69,6 +69,13 @@ struct CornerNoiseStats {
   Vec2 shared_rms_px = Vec2::Constant(std::numeric_limits<double>::quiet_NaN());    ///< part common to seeds [px]
   long seed_pairs = 0;             ///< (frame, tag, corner) pairs seen in two sequences
   double filter_sigma_px = 0;      ///< sqrt((rms_u^2 + rms_v^2) / 2) [px]: the value for FilterConfig::sigma_px
+  /// Integrated autocorrelation time per axis [frames]: tau = 1 + 2 sum_k rho_k over the frame lags k = 1, 2, ...
+  /// up to the first rho_k <= 0 (at most 60), rho_k the correlation of one corner's error (about the mean) in
+  /// frames j and j + k. The mean of n >> tau consecutive errors has variance sigma^2 tau / n, not sigma^2 / n.
+  Vec2 autocorr_time = Vec2::Ones();
+  /// The white-noise sigma a filter that uses every frame must assume to average these errors correctly:
+  /// sqrt(mean over axes of (bias^2 + sigma^2 tau)) [px] (the bias, fully correlated, is not inflated: remove it)
+  double correlated_sigma_px = 0;
 
   /// Detection rate: frames_with_detection / frames (NaN without frames).
   double detectionRate() const;

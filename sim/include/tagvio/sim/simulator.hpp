@@ -53,6 +53,7 @@ enum class SeedStream : uint64_t {
   InitialBias = 6,  ///< initial gyro and accel biases
   Detection = 7,    ///< measurement-level mode: Gaussian corner noise
   Exposure = 8,     ///< per-frame exposure/gain changes
+  MotionOffset = 9, ///< Monte Carlo: where in the motion a run starts (tagvio montecarlo --vary-offset)
 };
 /// splitmix64 finaliser (mix64 above).
 uint64_t mix64(uint64_t z);
@@ -79,6 +80,9 @@ struct SimConfig {
   std::string motion = "handheld";              ///< motion preset (presetTrajectoryNames()), used when tum_path is empty
   std::string tum_path;                         ///< TUM waypoint file; when set it replaces the preset
   double duration_s = 60.0;                     ///< simulated time [s]; <= 0 with a TUM file: the whole file
+  /// Start this far into the preset motion [s]: the run sees the motion of [offset, offset + duration]
+  /// (Monte Carlo runs with different offsets see different geometry; presets only, not TUM files).
+  double motion_offset_s = 0.0;
   uint64_t seed = 1;                            ///< master seed of every noise stream
   int64_t start_time_ns = 0;                    ///< IMU-clock time of the first IMU sample [ns]
 

@@ -41,6 +41,19 @@ class Trajectory {
   virtual std::string name() const = 0;
 };
 
+/// The part of another trajectory that starts `offset` seconds into it: sample(t) = inner.sample(t + offset).
+class OffsetTrajectory : public Trajectory {
+ public:
+  OffsetTrajectory(std::unique_ptr<Trajectory> inner, double offset_s);
+  TrajectorySample sample(double t) const override;
+  double duration() const override;
+  std::string name() const override;
+
+ private:
+  std::unique_ptr<Trajectory> inner_;
+  double offset_;
+};
+
 /// Presets: "handheld" (slow sweep over the tags), "fast" (peaks of 2-3 rad/s and ~10 m/s^2), "orbit".
 /// Throws ConfigError for an unknown name.
 std::unique_ptr<Trajectory> makePresetTrajectory(const std::string& name, const MotionAnchor& anchor,
