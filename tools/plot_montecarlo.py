@@ -7,6 +7,7 @@ anees.csv is written by `tagvio montecarlo` (#quantity,dim,t_s,anees,count,band_
 `tagvio montecarlo calibrate-noise --out DIR` (#sequence,frame,tag_id,corner,error_u_px,error_v_px,radial_u,radial_v):
 histograms of the corner errors per axis with the fitted normal, and the error of every corner over time.
 """
+import textwrap
 import sys
 from collections import defaultdict
 
@@ -41,7 +42,7 @@ def corners(path, out, title):
     ax[2].legend(fontsize=7, ncol=2)
     for a in ax:
         a.grid(alpha=0.3)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(textwrap.fill(title, 110), fontsize=9)
     fig.tight_layout()
     fig.savefig(out, dpi=70)
 
@@ -87,7 +88,7 @@ def main():
         ax.legend(fontsize=7, loc="upper right", ncol=4)
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(textwrap.fill(title, 110), fontsize=9)
     fig.tight_layout()
     fig.savefig(sys.argv[2], dpi=80)
 

@@ -45,7 +45,7 @@ struct McArgs {
   double exposure_s = 0, occluded = 0, dropped = 0, read_noise = 0, shot_gain = 0;
   int subframes = 1;
   double vary_offset_s = 0;  // run i starts U[0, vary_offset_s) into the motion (seeded by its seed)
-  std::string noise_model = "correlated";  // calibrated filter sigma: rms (white) or white-equivalent of correlated
+  std::string noise_model = "white";  // calibrated filter sigma: rms (white) or white-equivalent of correlated
   std::string distortion = "none";
   std::string config;
   std::string run_range;
@@ -553,6 +553,7 @@ int runMonteCarlo(const McArgs& a) {
   if (a.exposure_s > 0) d << ", exposure " << a.exposure_s * 1e3 << " ms";
   if (a.occluded > 0) d << ", occluded " << a.occluded;
   if (a.read_noise > 0) d << ", read noise " << a.read_noise << " DN";
+  if (a.vary_offset_s > 0) d << ", start offsets U[0, " << a.vary_offset_s << ") s";
   return writeReport(acc, a.out, a.skip_s, a.min_fraction, a.max_mean_dev, !a.no_plot, d.str(), extra);
 }
 
@@ -655,9 +656,9 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   sub->add_option("--shot-gain", a->shot_gain, "image shot-noise gain [DN^2/DN] (image mode)");
   sub->add_option("--distortion", a->distortion, "none or radtan (EuRoC cam0 coefficients)")->capture_default_str();
   sub->add_option("--noise-model", a->noise_model,
-                  "image mode, calibrated filter sigma: correlated = sqrt(bias^2 + sigma^2 tau) with tau the corners' "
-                  "integrated frame-to-frame autocorrelation time (what a filter using every frame must assume), "
-                  "white = the rms")
+                  "image mode, calibrated filter sigma: white = the pooled rms; correlated = sqrt(bias^2 + sigma^2 "
+                  "tau) with tau the corners' integrated frame-to-frame autocorrelation time (what a filter using "
+                  "every frame must assume to average them right)")
       ->check(CLI::IsMember({"correlated", "white"}))
       ->capture_default_str();
   sub->add_option("--vary-offset", a->vary_offset_s,
