@@ -16,6 +16,9 @@ TEST(FilterConfig, ShippedViSensorConfigParses) {
   EXPECT_DOUBLE_EQ(c.chi2_threshold, 26.12);
   EXPECT_EQ(c.max_consecutive_rejections, 3);
   EXPECT_FALSE(c.estimate_extrinsics);
+  EXPECT_DOUBLE_EQ(c.startup_window_s, 1.0);
+  EXPECT_THROW(parseFilterConfig("filter:\n  startup_window_s: 11\n"), ConfigError);
+  EXPECT_DOUBLE_EQ(FilterConfig().startup_window_s, 0.0);  // library default: single-view start
 }
 
 TEST(FilterConfig, PerIdSizesAndOtherSections) {

@@ -87,6 +87,33 @@ TEST(Cli, BadInputExitsTwoAndNamesTheFileAndLine) {
   // an unknown family for a tag sheet
   r = runCli("tags --family tag99h9 --ids 1 --out " + (d / "x.png").string());
   EXPECT_EQ(r.code, 2) << r.output;
+  // a negative motion offset, and a filter key out of range
+  r = runCli("run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml,duration=1,measurement=1,offset=-2");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("offset"), std::string::npos) << r.output;
+  std::ofstream(cfg) << "filter:\n  startup_window_s: -1\n";
+  r = runCli("run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml,duration=1,measurement=1 --config " + cfg);
+  EXPECT_NE(r.code, 0) << r.output;
+  EXPECT_NE(r.output.find("startup_window_s"), std::string::npos) << r.output;
+}
+
+// a run started 5 s into the motion sees the motion of [5, 7] s: another geometry than from 0, same IMU clock
+TEST(Cli, SimulationOffsetStartsLaterInTheMotion) {
+  const auto d = tempDir("offset");
+  const std::string base = "run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml,duration=2,measurement=1";
+  Result a = runCli(base + " --out " + (d / "a").string());
+  Result b = runCli(base + ",offset=5 --out " + (d / "b").string());
+  ASSERT_EQ(a.code, 0) << a.output;
+  ASSERT_EQ(b.code, 0) << b.output;
+  std::ifstream fa(d / "a" / "trajectory.tum"), fb(d / "b" / "trajectory.tum");
+  std::string la = "#", lb = "#";
+  while (!la.empty() && la[0] == '#' && std::getline(fa, la)) {}
+  while (!lb.empty() && lb[0] == '#' && std::getline(fb, lb)) {}
+  // the same first time stamp, another pose
+  EXPECT_EQ(la.substr(0, la.find(' ')), lb.substr(0, lb.find(' ')));
+  ASSERT_FALSE(la.empty());
+  ASSERT_FALSE(lb.empty());
+  EXPECT_NE(la, lb);
 }
 
 TEST(Cli, RunOnMeasurementLevelSimulationWritesEveryOutput) {
