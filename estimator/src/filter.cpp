@@ -80,16 +80,6 @@ int TagEkf::tagOffset(int id) const {
 // ---------------------------------------------------------------------------------------------------------------
 // propagation
 
-ImuSample TagEkf::lerp(const ImuSample& a, const ImuSample& b, int64_t t) const {
-  ImuSample s;
-  s.t_ns = t;
-  const double span = static_cast<double>(b.t_ns - a.t_ns);
-  const double f = span > 0 ? static_cast<double>(t - a.t_ns) / span : 1.0;
-  s.gyro = a.gyro + f * (b.gyro - a.gyro);
-  s.accel = a.accel + f * (b.accel - a.accel);
-  return s;
-}
-
 void TagEkf::propagateTo(int64_t t_end, const Vec3& gyro, const Vec3& accel) {
   // constant rate and specific force over [t_ns_, t_end], in steps of at most one nominal IMU period
   const double max_dt = 1.0 / std::max(noise_.rate_hz, 1.0);
@@ -136,7 +126,7 @@ void TagEkf::addImu(const ImuSample& s) {
   if (last_imu_ && s.t_ns > t_ns_) {
     // midpoint of the part of [last, s] after the mean's time
     const int64_t t0 = std::max(t_ns_, last_imu_->t_ns);
-    const ImuSample mid = lerp(*last_imu_, s, t0 + (s.t_ns - t0) / 2);
+    const ImuSample mid = ekf::interpolateImu(*last_imu_, s, t0 + (s.t_ns - t0) / 2);
     propagateTo(s.t_ns, mid.gyro, mid.accel);
   }
   last_imu_ = s;

@@ -58,6 +58,16 @@ Eigen::Matrix<double, kImuDim, 1> boxminus(const ImuNominal& x2, const ImuNomina
   return d;
 }
 
+ImuSample interpolateImu(const ImuSample& a, const ImuSample& b, int64_t t) {
+  ImuSample s;
+  s.t_ns = t;
+  const double span = static_cast<double>(b.t_ns - a.t_ns);
+  const double f = span > 0 ? static_cast<double>(t - a.t_ns) / span : 1.0;
+  s.gyro = a.gyro + f * (b.gyro - a.gyro);
+  s.accel = a.accel + f * (b.accel - a.accel);
+  return s;
+}
+
 ImuNominal propagateMean(const ImuNominal& x, const Vec3& gyro, const Vec3& accel, double dt, double g) {
   const Vec3 w = gyro - x.bg;
   const Vec3 a = accel - x.ba;

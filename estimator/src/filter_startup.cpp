@@ -16,16 +16,6 @@ using Vec17 = Eigen::Matrix<double, kImuDim, 1>;
 
 namespace {
 
-ImuSample lerpSample(const ImuSample& a, const ImuSample& b, int64_t t) {
-  ImuSample s;
-  s.t_ns = t;
-  const double span = static_cast<double>(b.t_ns - a.t_ns);
-  const double f = span > 0 ? static_cast<double>(t - a.t_ns) / span : 1.0;
-  s.gyro = a.gyro + f * (b.gyro - a.gyro);
-  s.accel = a.accel + f * (b.accel - a.accel);
-  return s;
-}
-
 /// Integrates an IMU state through buffered samples exactly as TagEkf::addImu does (midpoint of each interval
 /// between samples, steps of at most one IMU period); before the first and after the last sample the nearest
 /// sample is held.
@@ -53,7 +43,7 @@ struct WindowIntegrator {
         t = lo;
       }
       if (hi > lo) {
-        const ImuSample mid = lerpSample(a, b, lo + (hi - lo) / 2);
+        const ImuSample mid = ekf::interpolateImu(a, b, lo + (hi - lo) / 2);
         step(x, mid.gyro, mid.accel, static_cast<double>(hi - lo) * 1e-9);
         t = hi;
       }

@@ -179,6 +179,8 @@ ImuNominal boxplus(const ImuNominal& x, const Eigen::Matrix<double, kImuDim, 1>&
 /// x2 [-] x1 (17-dim).
 Eigen::Matrix<double, kImuDim, 1> boxminus(const ImuNominal& x2, const ImuNominal& x1);
 
+/// IMU sample at time t by linear interpolation between a and b (b's values if they share a time stamp).
+ImuSample interpolateImu(const ImuSample& a, const ImuSample& b, int64_t t);
 /// Closed-form mean propagation over dt [s] with measured gyro [rad/s] and accel [m/s^2] (biases not yet removed).
 ImuNominal propagateMean(const ImuNominal& x, const Vec3& gyro, const Vec3& accel, double dt, double g);
 /// Error-state transition Phi (17x17) of that step, and the discrete noise Qd (may be null).
@@ -287,7 +289,6 @@ class TagEkf {
   void applyCorrection(const Eigen::VectorXd& dx);
   void insertTagBlock(int id, const Pose& T, const Eigen::MatrixXd& P_row_prefix, const Mat6& P_tt);
   FilterState makeState() const;
-  ImuSample lerp(const ImuSample& a, const ImuSample& b, int64_t t) const;
 
   Calibration calib_;
   FilterConfig cfg_;
