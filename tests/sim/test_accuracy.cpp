@@ -128,7 +128,10 @@ TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
   c.render_images = false;
   c.stress.occluded_fraction = 0.1;
   c.stress.dropped_fraction = 0.05;
-  const Outcome o = runScenario(c, RunOptions{});
+  // library defaults; TAGVIO_ROOM_CONFIG=file.yaml runs the same scenario and checks with that config (diagnosis)
+  RunOptions opts;
+  if (const char* cfg = std::getenv("TAGVIO_ROOM_CONFIG")) loadRunConfig(cfg, opts);
+  const Outcome o = runScenario(c, opts);
   const RunResult& r = o.run;
   ASSERT_FALSE(r.states.empty());
 
