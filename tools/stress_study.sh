@@ -9,6 +9,7 @@
 #
 # usage: tools/stress_study.sh [BUILD_DIR] [RUNS] [DURATION_S] [JOBS] [CALIB_FRAMES]
 #   defaults: build-study, 4 runs, 12 s, 2 jobs, 200 calibration frames; run from the repository root.
+#   STRESS_EXTRA="--vary-offset 30 ..." adds montecarlo flags to every setting.
 # Cost: ~20 frames/s per core without blur; blur renders 8 sub-frames per frame (~4x slower per frame here).
 set -eu
 BUILD=${1:-build-study}
@@ -27,7 +28,7 @@ run() {  # name, extra flags
   mkdir -p "$OUT/$name"
   echo "== $name: $* ($(date +%T))"
   "$TAGVIO" montecarlo --scene table --motion handheld --mode image --runs "$RUNS" --jobs "$JOBS" \
-    --duration "$DUR" --seed 1 --skip 2 --calibrate-frames "$CALIB" --out "$OUT/$name" "$@" \
+    --duration "$DUR" --seed 1 --skip 2 --calibrate-frames "$CALIB" --out "$OUT/$name" ${STRESS_EXTRA:-} "$@" \
     > "$OUT/$name/log.txt" 2>&1 || true
   grep -E "filter sigma_px|detection rate|^pose |^nis " "$OUT/$name/log.txt" || true
 }
@@ -85,7 +86,9 @@ with open(table, "w") as f:
             "sigma_px calibrated per setting on %s rendered frames (calibration seed 1000001).\n\n" % (runs, dur, runs, calib))
     f.write("Detection rate: delivered frames with >= 1 detection / delivered frames, over the runs. Tags detected: "
             "of the tags fully in view (projected), the fraction the detector found, on the calibration frames.\n\n")
-    f.write("Command (from the repository root): `tools/stress_study.sh %s %s %s 2 %s`\n\n" % (build, runs, dur, calib))
+    extra = os.environ.get("STRESS_EXTRA", "").strip()
+    f.write("Command (from the repository root): `%stools/stress_study.sh %s %s %s 2 %s`\n\n"
+            % ('STRESS_EXTRA="%s" ' % extra if extra else "", build, runs, dur, calib))
     bands = {x["dim"]: x["band_all_runs"] for x in json.load(open(os.path.join(out, "baseline", "summary.json")))["quantities"]
              if x["name"] in ("position", "pose")}
     f.write("95 %% band of the ANEES with all %s runs: d=3 [%.2f, %.2f], d=6 [%.2f, %.2f]; with so few runs the band is "
