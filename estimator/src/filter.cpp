@@ -234,6 +234,51 @@ void TagEkf::setTagPrior(int id, const Pose& T_ref_tag, const Mat6& covariance) 
   insertTagBlock(id, T_ref_tag, Eigen::MatrixXd::Zero(6, stateDim()), covariance);
 }
 
+int TagEkf::cornerOffsetIndex(int id) const {
+  auto it = std::find(offset_slots_.begin(), offset_slots_.end(), id);
+  if (it == offset_slots_.end()) return -1;
+  return extrOffset() + (cfg_.estimate_extrinsics ? 6 : 0) + 8 * static_cast<int>(it - offset_slots_.begin());
+}
+
+void TagEkf::addCornerOffsets(int id) {
+  // a new Gauss-Markov block at the end of the state: zero mean, stationary covariance, uncorrelated
+  const int n = stateDim();
+  Eigen::MatrixXd Q = Eigen::MatrixXd::Zero(n + 8, n + 8);
+  Q.topLeftCorner(n, n) = P_;
+  Q.block<8, 8>(n, n).diagonal().setConstant(cfg_.corner_offset_sigma_px * cfg_.corner_offset_sigma_px);
+  P_ = std::move(Q);
+  offset_slots_.push_back(id);
+  offsets_[id].setZero();
+}
+
+void TagEkf::removeCornerOffsets(int id) {
+  const int o = cornerOffsetIndex(id);
+  if (o < 0) return;
+  P_ = removeBlock(P_, o, 8);
+  offset_slots_.erase(std::find(offset_slots_.begin(), offset_slots_.end(), id));
+  offsets_.erase(id);
+}
+
+void TagEkf::decayCornerOffsets(int64_t t_ns) {
+  // c <- phi c, phi = exp(-dt / T); covariance: rows and columns of c scaled by phi, plus (1 - phi^2) sigma_c^2 I
+  if (t_offsets_ns_ < 0 || offset_slots_.empty()) {
+    t_offsets_ns_ = t_ns;
+    return;
+  }
+  const double dt = static_cast<double>(t_ns - t_offsets_ns_) * 1e-9;
+  t_offsets_ns_ = t_ns;
+  if (!(dt > 0.0)) return;
+  const double phi = std::exp(-dt / cfg_.corner_offset_time_s);
+  const double q = (1.0 - phi * phi) * cfg_.corner_offset_sigma_px * cfg_.corner_offset_sigma_px;
+  for (int id : offset_slots_) {
+    const int o = cornerOffsetIndex(id);
+    offsets_[id] *= phi;
+    P_.middleRows<8>(o) *= phi;
+    P_.middleCols<8>(o) *= phi;
+    P_.block<8, 8>(o, o).diagonal().array() += q;
+  }
+}
+
 void TagEkf::applyCorrection(const Eigen::VectorXd& dx) {
   x_ = ekf::boxplus(x_, dx.head<kImuDim>());
   for (size_t k = 0; k < slots_.size(); ++k) {
@@ -241,6 +286,7 @@ void TagEkf::applyCorrection(const Eigen::VectorXd& dx) {
     T = boxplus(T, Vec6(dx.segment<6>(kImuDim + 6 * static_cast<int>(k))));
   }
   if (cfg_.estimate_extrinsics) T_imu_cam_ = boxplus(T_imu_cam_, Vec6(dx.segment<6>(extrOffset())));
+  for (int id : offset_slots_) offsets_[id] += dx.segment<8>(cornerOffsetIndex(id));
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -248,14 +294,14 @@ void TagEkf::applyCorrection(const Eigen::VectorXd& dx) {
 
 bool TagEkf::pnpPose(const TagDetection& det, Pose* T_cam_tag, Mat6* cov, bool unambiguous_only) const {
   if (!cornersUsable(det)) return false;
-  const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, cfg_.sigma_px);
+  const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, singleViewSigma());
   if (sols.empty()) return false;
   if (unambiguous_only && sols.size() > 1) {
     // the other IPPE solution must be less likely by a factor 1000: its chi-square (sum of squared residuals
     // = 4 rms^2, rms over the 4 corners of |r_i|) exceeds the better one's by chi2_2(0.999) = 13.82
     const double d2 = sols[1].reprojection_rms_px * sols[1].reprojection_rms_px -
                       sols[0].reprojection_rms_px * sols[0].reprojection_rms_px;
-    if (4.0 * std::abs(d2) / (cfg_.sigma_px * cfg_.sigma_px) < kPnpDecisionChi2) return false;
+    if (4.0 * std::abs(d2) / (singleViewSigma() * singleViewSigma()) < kPnpDecisionChi2) return false;
   }
   size_t best = 0;
   if (sols.size() > 1 && std::abs(sols[1].reprojection_rms_px - sols[0].reprojection_rms_px) < cfg_.pnp_ambiguity_px) {
@@ -298,12 +344,12 @@ bool TagEkf::initTagFrom(const TagDetection& det, const Pose& C, const Mat6& Sig
 
 bool TagEkf::observeNewTag(const TagDetection& det) {
   if (!cornersUsable(det)) return false;
-  const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, cfg_.sigma_px);
+  const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, singleViewSigma());
   if (sols.empty()) return false;
   // a tag whose single-view attitude is poorly determined (far, small, face-on) waits for a better view
   // (its PnP is far from Gaussian there, and a linearised prior that wrong made the whole state overconfident)
   if (std::sqrt(sols[0].covariance.bottomRightCorner<3, 3>().trace() / 3.0) > cfg_.init_tag_max_rot_sigma) return false;
-  const double s2 = cfg_.sigma_px * cfg_.sigma_px;
+  const double s2 = singleViewSigma() * singleViewSigma();
   // chi-square of a solution's own fit: 4 corners, sum of squared residuals = 4 rms^2
   auto fitCost = [&](const PnpSolution& s) { return 4.0 * s.reprojection_rms_px * s.reprojection_rms_px / s2; };
   // this view alone tells the two IPPE solutions apart (likelihood ratio > 1000): initialise now
@@ -540,7 +586,7 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   // one small tag is often ambiguous (IPPE): if other known tags are in view, take the solution under which
   // they reproject best (mean squared corner error, own fit included)
   if (frame.size() > 1) {
-    const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, cfg_.sigma_px);
+    const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, singleViewSigma());
     double best = std::numeric_limits<double>::infinity();
     for (const auto& sol : sols) {
       const Pose X = A * sol.T_cam_tag.inverse() * T_imu_cam_.inverse();
@@ -589,6 +635,7 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
 
 bool TagEkf::updateTag(const TagDetection& det) {
   if (!cornersUsable(det)) return false;
+  if (cfg_.corner_offset_sigma_px > 0.0 && cornerOffsetIndex(det.id) < 0) addCornerOffsets(det.id);
   const bool estimated = tags_.count(det.id) > 0;
   const Pose T_tag = estimated ? tags_.at(det.id) : fixed_tags_.at(det.id);
   ekf::Vec8 z;
@@ -611,6 +658,12 @@ bool TagEkf::updateTag(const TagDetection& det) {
   H.leftCols<6>() = H_imu;
   if (estimated) H.middleCols<6>(tagOffset(det.id)) = H_tag;
   if (cfg_.estimate_extrinsics) H.middleCols<6>(extrOffset()) = H_extr;
+  // corner offsets: predicted corners are project(...) + c
+  const int oc = cornerOffsetIndex(det.id);
+  if (oc >= 0) {
+    H.middleCols<8>(oc).setIdentity();
+    z += offsets_.at(det.id);
+  }
   Eigen::VectorXd r(8);
   for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = det.corners_px[i] - z.segment<2>(2 * i);
   const Eigen::MatrixXd Rm = Eigen::MatrixXd::Identity(8, 8) * (cfg_.sigma_px * cfg_.sigma_px);
@@ -631,6 +684,7 @@ bool TagEkf::updateTag(const TagDetection& det) {
       const ekf::ImuNominal x0 = x_;
       const std::map<int, Pose> tags0 = tags_;
       const Pose E0 = T_imu_cam_;
+      const auto offsets0 = offsets_;
       Eigen::VectorXd dx = Eigen::VectorXd::Zero(n);
       Eigen::MatrixXd Hi = H;
       Eigen::VectorXd ri = r;
@@ -643,15 +697,18 @@ bool TagEkf::updateTag(const TagDetection& det) {
         x_ = x0;
         tags_ = tags0;
         T_imu_cam_ = E0;
+        offsets_ = offsets0;
         applyCorrection(dx_new);
         ekf::Vec8 zi;
         ekf::Mat8x6 Hi_imu, Hi_tag, Hi_extr;
         const Pose T_i = estimated ? tags_.at(det.id) : T_tag;
         const bool ok = ekf::predictCorners(calib_.camera, x_.T_ref_imu, T_imu_cam_, T_i, sizeOf(det.id), &zi, &Hi_imu,
                                             &Hi_tag, &Hi_extr);
+        if (oc >= 0) zi += offsets_.at(det.id);
         x_ = x0;
         tags_ = tags0;
         T_imu_cam_ = E0;
+        offsets_ = offsets0;
         if (!ok) break;
         dx = dx_new;
         Hi.leftCols<6>() = Hi_imu;
@@ -752,6 +809,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     // extrapolate from the newest sample to the frame time (zero when frames sit on IMU samples)
     if (last_imu_ && t_ns > t_ns_) propagateTo(t_ns, last_imu_->gyro, last_imu_->accel);
     flushCovariance();
+    if (cfg_.corner_offset_sigma_px > 0.0) decayCornerOffsets(t_ns);
 
     // one detection per id: duplicates in one frame are ambiguous and dropped
     std::map<int, int> count;

@@ -38,6 +38,8 @@ void FilterConfig::validate() const {
   require(pnp_ambiguity_px >= 0.0, "pnp_ambiguity_px must be >= 0");
   require(image_margin_px >= 0.0, "image_margin_px must be >= 0");
   require(corner_bias_px >= -5.0 && corner_bias_px <= 5.0, "corner_bias_px must be within [-5, 5] px");
+  require(corner_offset_sigma_px >= 0.0, "corner_offset_sigma_px must be >= 0");
+  require(corner_offset_time_s > 0.0, "corner_offset_time_s must be > 0");
   require(imu_noise_scale > 0.0, "imu_noise_scale must be > 0");
   require(gravity_window_s > 0.0, "gravity_window_s must be > 0");
   require(init_sigma_motion_accel >= 0.0, "init_sigma_motion_accel must be >= 0");
@@ -88,6 +90,8 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
       {"pnp_ambiguity_px", dbl(&c.pnp_ambiguity_px)},
       {"image_margin_px", dbl(&c.image_margin_px)},
       {"corner_bias_px", dbl(&c.corner_bias_px)},
+      {"corner_offset_sigma_px", dbl(&c.corner_offset_sigma_px)},
+      {"corner_offset_time_s", dbl(&c.corner_offset_time_s)},
       {"imu_noise_scale", dbl(&c.imu_noise_scale)},
       {"gravity_window_s", dbl(&c.gravity_window_s)},
       {"init_sigma_velocity", dbl(&c.init_sigma_velocity)},

@@ -180,7 +180,7 @@ bool TagEkf::solveStartWindow(const std::map<int, Pose>& known, const ekf::ImuNo
       }
       ekf::Vec8 z;
       if (ekf::predictCorners(calib_.camera, x.T_ref_imu, T_imu_cam_, known.at(o.det->id), sizeOf(o.det->id), &z)) {
-        for (int i = 0; i < 4; ++i) r.segment<2>(row + 2 * i) = (o.det->corners_px[i] - z.segment<2>(2 * i)) / cfg_.sigma_px;
+        for (int i = 0; i < 4; ++i) r.segment<2>(row + 2 * i) = (o.det->corners_px[i] - z.segment<2>(2 * i)) / singleViewSigma();
       } else {
         r.segment<8>(row).setConstant(1e3);  // behind the camera
       }

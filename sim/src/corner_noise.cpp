@@ -90,9 +90,11 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
   }
 
   // integrated autocorrelation time: correlation at frame lag k of the same (sequence, tag, corner), about the mean
+  std::vector<std::vector<double>> rho_axis(2);
   for (int ax = 0; ax < 2; ++ax) {
     const double var = s.sigma_px[ax] * s.sigma_px[ax];
     double tau = 1.0;
+    bool summing = true;
     for (int64_t lag = 1; lag <= 60 && var > 0; ++lag) {
       double sab = 0;
       long np = 0;
@@ -104,10 +106,39 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
       }
       if (np < 30) break;
       const double rho = sab / double(np) / var;
-      if (!(rho > 0)) break;
-      tau += 2.0 * rho;
+      if (lag <= 20) rho_axis[ax].push_back(rho);
+      if (!(rho > 0)) summing = false;
+      if (summing) tau += 2.0 * rho;
+      if (!summing && lag >= 20) break;
     }
     s.autocorr_time[ax] = tau;
+  }
+  // Gauss-Markov fit rho_k = f phi^k over the lags of both axes
+  {
+    double best = std::numeric_limits<double>::infinity();
+    for (int i = 1; i < 100; ++i) {
+      const double phi = 0.01 * i;
+      double num = 0, den = 0;
+      for (const auto& r : rho_axis)
+        for (size_t k = 0; k < r.size(); ++k) {
+          const double pk = std::pow(phi, double(k + 1));
+          num += r[k] * pk;
+          den += pk * pk;
+        }
+      if (den <= 0) continue;
+      const double f = std::clamp(num / den, 0.0, 1.0);
+      double res = 0;
+      for (const auto& r : rho_axis)
+        for (size_t k = 0; k < r.size(); ++k) res += std::pow(r[k] - f * std::pow(phi, double(k + 1)), 2);
+      if (res < best) {
+        best = res;
+        s.gm_fraction = f;
+        s.gm_corr_frames = -1.0 / std::log(phi);
+      }
+    }
+    const double var = 0.5 * s.sigma_px.squaredNorm(), b2 = 0.5 * s.bias_px.squaredNorm();
+    s.gm_offset_sigma_px = std::sqrt(s.gm_fraction * var);
+    s.gm_white_sigma_px = std::sqrt(b2 + (1.0 - s.gm_fraction) * var);
   }
   s.correlated_sigma_px = std::sqrt(0.5 * (s.bias_px.squaredNorm() + s.sigma_px.cwiseProduct(s.sigma_px).dot(s.autocorr_time)));
 

@@ -2,6 +2,7 @@
 // ground truth with seeded 0.5 px noise, IMU with seeded noise and bias walks from the Kalibr densities.
 #include <cmath>
 #include <functional>
+#include <map>
 #include <random>
 
 #include <Eigen/Cholesky>
@@ -561,4 +562,56 @@ TEST(TagEkf, ReferenceTagRejectedThriceReseedsImuPose) {
 }
 
 }  // namespace
+}  // namespace tagvio
+
+namespace tagvio {
+
+// corner errors with a time-correlated part (first-order Gauss-Markov, 0.5 px, 0.5 s, on top of the 0.5 px white
+// noise of the harness): modelled as corner-offset states, the NIS is that of a consistent filter and the tag
+// rotations stay covered by their covariance; the state grows by 8 per detected tag (reference tag included)
+TEST(TagEkf, CornerOffsetStatesModelTimeCorrelatedCornerErrors) {
+  const double sigma_c = 0.5, T = 0.5, phi = std::exp(-0.05 / T);
+  auto runWith = [&](bool model, int* dim) {
+    std::mt19937 rng(11);
+    std::normal_distribution<double> n01;
+    std::map<int, Eigen::Matrix<double, 8, 1>> c;
+    const Hook hook = [&](int, double, TagEkf& ekf, std::vector<TagDetection>& dets) {
+      for (auto& d : dets) {
+        auto it = c.find(d.id);
+        if (it == c.end()) {
+          it = c.emplace(d.id, Eigen::Matrix<double, 8, 1>::Zero()).first;
+          for (int i = 0; i < 8; ++i) it->second(i) = sigma_c * n01(rng);
+        }
+        for (int i = 0; i < 8; ++i) it->second(i) = phi * it->second(i) + sigma_c * std::sqrt(1 - phi * phi) * n01(rng);
+        for (int i = 0; i < 4; ++i) d.corners_px[i] += it->second.segment<2>(2 * i);
+      }
+      if (ekf.initialised()) *dim = ekf.stateDim();
+    };
+    Variation v;
+    v.config = [&](FilterConfig& f) {
+      f.sigma_px = 0.5;
+      if (model) {
+        f.corner_offset_sigma_px = sigma_c;
+        f.corner_offset_time_s = T;
+      } else {
+        f.sigma_px = std::hypot(0.5, sigma_c);  // the same per-frame variance, taken as white
+      }
+    };
+    return run(20.0, 3, hook, 5.0, {}, v);
+  };
+  int dim_model = 0, dim_white = 0;
+  const RunStats m = runWith(true, &dim_model);
+  const RunStats w = runWith(false, &dim_white);
+  std::printf("correlated corners: modelled NIS %.2f, max tag rot NEES %.2f, pos RMSE %.2f mm; as white noise NIS "
+              "%.2f, max tag rot NEES %.2f, pos RMSE %.2f mm; state %d vs %d\n",
+              m.nis_mean, m.max_tag_rot_nees, m.pos_rmse * 1e3, w.nis_mean, w.max_tag_rot_nees, w.pos_rmse * 1e3,
+              dim_model, dim_white);
+  EXPECT_TRUE(m.spd_throughout);
+  EXPECT_EQ(dim_model, dim_white + 8 * 3);  // 3 tags seen (reference included)
+  EXPECT_GT(m.nis_mean, 6.5);
+  EXPECT_LT(m.nis_mean, 9.5);
+  EXPECT_LT(m.max_tag_rot_nees, 16.27);
+  EXPECT_LT(m.pos_rmse, 5e-3);
+}
+
 }  // namespace tagvio

@@ -237,7 +237,9 @@ std::string cornerNoiseJson(const sim::CornerNoiseStats& s) {
      << ", \"radial_sigma_px\": " << jsonNum(s.radial_sigma_px) << ", \"random_sigma_px\": " << v2(s.random_sigma_px)
      << ", \"shared_rms_px\": " << v2(s.shared_rms_px) << ", \"seed_pairs\": " << s.seed_pairs
      << ", \"filter_sigma_px\": " << jsonNum(s.filter_sigma_px) << ", \"autocorr_time\": " << v2(s.autocorr_time)
-     << ", \"correlated_sigma_px\": " << jsonNum(s.correlated_sigma_px) << "}";
+     << ", \"correlated_sigma_px\": " << jsonNum(s.correlated_sigma_px) << ", \"gm_fraction\": " << jsonNum(s.gm_fraction)
+     << ", \"gm_corr_frames\": " << jsonNum(s.gm_corr_frames) << ", \"gm_white_sigma_px\": " << jsonNum(s.gm_white_sigma_px)
+     << ", \"gm_offset_sigma_px\": " << jsonNum(s.gm_offset_sigma_px) << "}";
   return js.str();
 }
 
@@ -260,8 +262,11 @@ void printCornerNoise(const sim::CornerNoiseStats& s, std::ostream& os) {
   os << b;
   std::snprintf(b, sizeof b,
                 "  autocorrelation time (frames) u %.2f v %.2f; white-equivalent sigma for a filter using every frame "
-                "sqrt(bias^2 + sigma^2 tau) = %.4f px\n",
-                s.autocorr_time.x(), s.autocorr_time.y(), s.correlated_sigma_px);
+                "sqrt(bias^2 + sigma^2 tau) = %.4f px\n"
+                "  Gauss-Markov fit rho_k = f phi^k: f %.3f, correlation time %.2f frames -> white %.4f px + "
+                "correlated %.4f px\n",
+                s.autocorr_time.x(), s.autocorr_time.y(), s.correlated_sigma_px, s.gm_fraction, s.gm_corr_frames,
+                s.gm_white_sigma_px, s.gm_offset_sigma_px);
   os << b;
   if (s.seed_pairs >= 2) {
     std::snprintf(b, sizeof b,
@@ -408,6 +413,15 @@ int runMonteCarlo(const McArgs& a) {
     if (a.noise_model == "correlated") {
       base.filter.sigma_px = st.correlated_sigma_px;
       sigma_source += ", white-equivalent of the correlated errors";
+    } else if (a.noise_model == "gauss-markov") {
+      const double rate = calibrationConfig(a, a.calib_seed).camera_rate_hz;
+      base.filter.sigma_px = st.gm_white_sigma_px;
+      base.filter.corner_offset_sigma_px = st.gm_offset_sigma_px;
+      base.filter.corner_offset_time_s = st.gm_corr_frames / rate;
+      std::ostringstream os;
+      os << ", white part; correlated part " << st.gm_offset_sigma_px << " px over " << st.gm_corr_frames
+         << " frames as Gauss-Markov corner offsets";
+      sigma_source += os.str();
     } else {
       base.filter.sigma_px = st.filter_sigma_px;
       sigma_source += ", rms";
@@ -658,8 +672,9 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   sub->add_option("--noise-model", a->noise_model,
                   "image mode, calibrated filter sigma: white = the pooled rms; correlated = sqrt(bias^2 + sigma^2 "
                   "tau) with tau the corners' integrated frame-to-frame autocorrelation time (what a filter using "
-                  "every frame must assume to average them right)")
-      ->check(CLI::IsMember({"correlated", "white"}))
+                  "every frame must assume to average them right); gauss-markov = white part as sigma_px plus the "
+                  "fitted correlated part as Gauss-Markov corner-offset states (corner_offset_sigma_px, _time_s)")
+      ->check(CLI::IsMember({"correlated", "white", "gauss-markov"}))
       ->capture_default_str();
   sub->add_option("--vary-offset", a->vary_offset_s,
                   "run i starts U[0, S) seconds into the motion, drawn from its seed: runs see different geometry "

@@ -104,6 +104,7 @@
 ///
 /// OUTPUTS: the mean is propagated at every IMU sample, so state() is the low-latency IMU-rate estimate;
 /// stateAtLastFrame() is the estimate right after the last frame's updates. The stream must be time-ordered.
+#include <cmath>
 #include <cstdint>
 #include <map>
 #include <optional>
@@ -286,6 +287,15 @@ class TagEkf {
   bool updateTag(const TagDetection& det);
   int tagOffset(int id) const;
   int extrOffset() const { return ekf::kImuDim + 6 * static_cast<int>(slots_.size()); }
+  /// start of the corner-offset states of tag id (after the extrinsics), -1 if it has none
+  int cornerOffsetIndex(int id) const;
+  /// corner sigma of one view alone (PnP, new-tag tests): white and correlated parts together [px]
+  double singleViewSigma() const {
+    return std::sqrt(cfg_.sigma_px * cfg_.sigma_px + cfg_.corner_offset_sigma_px * cfg_.corner_offset_sigma_px);
+  }
+  void addCornerOffsets(int id);
+  void removeCornerOffsets(int id);
+  void decayCornerOffsets(int64_t t_ns);
   void applyCorrection(const Eigen::VectorXd& dx);
   void insertTagBlock(int id, const Pose& T, const Eigen::MatrixXd& P_row_prefix, const Mat6& P_tt);
   FilterState makeState() const;
@@ -306,6 +316,10 @@ class TagEkf {
   Pose T_imu_cam_;
   std::map<int, Pose> tags_;   // estimated tags
   std::vector<int> slots_;     // slot order of tags_
+  // corner-offset states (FilterConfig::corner_offset_sigma_px): 8 per detected tag, after the extrinsics
+  std::vector<int> offset_slots_;
+  std::map<int, Eigen::Matrix<double, 8, 1>> offsets_;
+  int64_t t_offsets_ns_ = -1;  // time the offsets were last decayed to
   std::map<int, TagInfo> info_;
   // a new tag whose two IPPE solutions no view has told apart yet: both candidate T_ref_tag [m], their 6x6
   // covariance and accumulated -2 log likelihood over the views since (see NEW TAG)

@@ -40,6 +40,14 @@ struct FilterConfig {
   /// Measure it by a board PnP with the tag corners scaled by alpha about the tag centres: a pixel-constant bias b
   /// gives alpha = 1 - b Z / (f s) (Z depth, f focal length, s half the tag size), see docs/accuracy.md.
   double corner_bias_px = 0.0;
+  /// Time-correlated part of the corner error [px]: with > 0, each corner coordinate of every detected tag gets a
+  /// first-order Gauss-Markov offset state c (8 per tag, stationary sigma this value, correlation time
+  /// corner_offset_time_s), the corners are predicted as project(...) + c, and sigma_px is the white part only.
+  /// Rendered and real detector errors are correlated from frame to frame (the same geometry is seen again); a
+  /// white model then averages them as if independent and the tag poses become overconfident. 0 = off.
+  double corner_offset_sigma_px = 0.0;
+  /// Correlation time of those offsets [s]: c <- exp(-dt / T) c between frames.
+  double corner_offset_time_s = 0.4;
 
   // --- IMU ---
   /// Multiplies the Kalibr noise densities of the calibration (1 = as calibrated) [-].

@@ -76,6 +76,15 @@ struct CornerNoiseStats {
   /// The white-noise sigma a filter that uses every frame must assume to average these errors correctly:
   /// sqrt(mean over axes of (bias^2 + sigma^2 tau)) [px] (the bias, fully correlated, is not inflated: remove it)
   double correlated_sigma_px = 0;
+  /// First-order Gauss-Markov fit of the autocorrelation over lags 1..20: rho_k ~ f phi^k, i.e. the error about
+  /// the mean is white noise of variance (1 - f) sigma^2 plus a correlated part of variance f sigma^2 and correlation
+  /// time -1 / ln(phi) frames (least squares over phi in (0, 1); both axes pooled). For
+  /// FilterConfig::corner_offset_sigma_px = sqrt(f) sigma, corner_offset_time_s = frames / rate, and
+  /// sigma_px = sqrt(bias^2 + (1 - f) sigma^2) (gm_white_sigma_px).
+  double gm_fraction = 0;
+  double gm_corr_frames = 0;
+  double gm_offset_sigma_px = 0;
+  double gm_white_sigma_px = 0;
 
   /// Detection rate: frames_with_detection / frames (NaN without frames).
   double detectionRate() const;
