@@ -17,7 +17,8 @@
 ///         12..14 dbg    gyroscope bias [rad/s]                bg + dbg
 ///         15..16 dg     gravity direction [rad]               R_g Exp([dg; 0])
 ///         17 + 6k ..    tag k: T_ref_tag [dp; dth]  (slot k of tagIds(); slots are compacted on removal)
-///         last 6        T_imu_cam [dp; dth]  (only with FilterConfig::estimate_extrinsics)
+///         then 6        T_imu_cam [dp; dth]  (only with FilterConfig::estimate_extrinsics)
+///         then 8 per tag corner offsets c [px] (u0 v0 .. u3 v3; only with corner_offset_sigma_px > 0), c + dc
 ///
 /// The number of tags is unbounded (dynamic Eigen), ids are any int.
 ///
@@ -47,6 +48,10 @@
 /// the detection's corner centroid: AprilTag's quad corners sit a roughly constant ~0.2 px inside the true ones on
 /// the real EuRoC AprilGrid (measured in docs/accuracy.md), which otherwise shrinks every tag by ~1 % at 1 m and
 /// inflates the map by that much against the IMU's metric scale. Default 0.
+/// CORNER OFFSETS (corner_offset_sigma_px > 0): the detector's errors are correlated from frame to frame; each tag
+/// seen gets 8 offset states, first-order Gauss-Markov: between frames c <- phi c with phi = exp(-dt / T), covariance
+/// rows/columns scaled by phi plus (1 - phi^2) sigma_c^2 I; corners predicted as project(...) + c (H has I8 on the
+/// tag's offsets), R = sigma_px^2 I8 the white part; PnP and new-tag tests use sqrt(sigma_px^2 + sigma_c^2).
 /// Kalman update (kalmanUpdate): S = H P H^T + R, LLT solve (no explicit inverse), Joseph form computed as two rank-8
 /// corrections, re-symmetrised. With update_iterations > 1 (default 3) the update is iterated (Gauss-Newton): gated on
 /// the NIS at the prior, then the corners are re-linearised at x0 [+] dx_i, dx_{i+1} = K_i (r_i + H_i dx_i), and the
