@@ -16,6 +16,8 @@ filter:
   pnp_ambiguity_px: 0.3         # IPPE solutions closer than this in RMS reprojection: take the one facing the camera [px]
   image_margin_px: 2.0          # corners closer than this to the image border are not used [px]
   corner_bias_px: 0.0           # detector's inward corner bias, undone by moving corners outward (0.22 on real EuRoC, docs/accuracy.md) [px]
+  corner_offset_sigma_px: 0.0   # time-correlated part of the corner error as Gauss-Markov offset states, 8 per tag; sigma_px is then the white part (0 = off) [px]
+  corner_offset_time_s: 0.4     # correlation time of those offsets [s]
   # --- IMU ---
   imu_noise_scale: 1.0          # factor on the calibrated Kalibr noise densities [-]
   gravity_window_s: 0.2         # accelerometer window averaged for the initial gravity direction [s]
