@@ -116,7 +116,12 @@ for c, (sw, xl, xs) in enumerate(sweeps):
         ax.plot(xv, [ys * rows[n][m] for n in names], "o-")
         if m == "pose_m":
             ax.axhline(6, color="k", ls="--", lw=0.8, label="d = 6")
-            ax.set_yscale("log")
+            # a log axis only when the values span a decade (they did before the corner-noise model)
+            vals = [ys * rows[n][m] for n in names]
+            if max(vals) > 10 * 6:
+                ax.set_yscale("log")
+            else:
+                ax.set_ylim(0, max(12.0, 1.1 * max(vals)))
             ax.legend(fontsize=7)
         if m in ("det", "tagdet"):
             ax.set_ylim(0, 105)
