@@ -183,7 +183,9 @@ sim::SimConfig calibrationConfig(const McArgs& a, uint64_t seed) {
 std::pair<sim::CornerNoiseStats, std::vector<sim::CornerNoiseRun>> calibrateNoise(const McArgs& a,
                                                                                    const DetectorConfig& det) {
   // without random image stress every seed renders the same images (the motion is deterministic): one sequence
-  const bool random_images = a.read_noise > 0 || a.shot_gain > 0 || a.occluded > 0 || a.dropped > 0;
+  // sequences differ with random image stress, or when every seed starts elsewhere in the motion
+  const bool random_images =
+      a.read_noise > 0 || a.shot_gain > 0 || a.occluded > 0 || a.dropped > 0 || a.vary_offset_s > 0;
   const int nseq = a.calib_sequences > 0 ? a.calib_sequences : (random_images ? a.jobs : 1);
   std::vector<sim::CornerNoiseRun> runs(static_cast<size_t>(nseq));
   std::vector<long> done(static_cast<size_t>(nseq), 0);
@@ -693,8 +695,8 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
                   "and use the calibrated corner sigma as the filter's sigma_px (0: the config's sigma_px instead)")
       ->capture_default_str();
   sub->add_option("--calibrate-sequences", a->calib_sequences,
-                  "calibration sequences, run in parallel (0: --jobs with read/shot noise, occluders or drops, else 1: "
-                  "noise-free images of a deterministic motion are the same for every seed)")
+                  "calibration sequences, run in parallel (0: --jobs with read/shot noise, occluders, drops or "
+                  "--vary-offset, else 1: noise-free images of one motion segment are the same for every seed)")
       ->capture_default_str();
   sub->add_option("--calibrate-seed", a->calib_seed,
                   "seed of calibration sequence 0 (sequence j: + j); apart from the runs' seeds")
