@@ -251,14 +251,6 @@ void TagEkf::addCornerOffsets(int id) {
   offsets_[id].setZero();
 }
 
-void TagEkf::removeCornerOffsets(int id) {
-  const int o = cornerOffsetIndex(id);
-  if (o < 0) return;
-  P_ = removeBlock(P_, o, 8);
-  offset_slots_.erase(std::find(offset_slots_.begin(), offset_slots_.end(), id));
-  offsets_.erase(id);
-}
-
 void TagEkf::decayCornerOffsets(int64_t t_ns) {
   // c <- phi c, phi = exp(-dt / T); covariance: rows and columns of c scaled by phi, plus (1 - phi^2) sigma_c^2 I
   if (t_offsets_ns_ < 0 || offset_slots_.empty()) {

@@ -299,7 +299,6 @@ class TagEkf {
     return std::sqrt(cfg_.sigma_px * cfg_.sigma_px + cfg_.corner_offset_sigma_px * cfg_.corner_offset_sigma_px);
   }
   void addCornerOffsets(int id);
-  void removeCornerOffsets(int id);
   void decayCornerOffsets(int64_t t_ns);
   void applyCorrection(const Eigen::VectorXd& dx);
   void insertTagBlock(int id, const Pose& T, const Eigen::MatrixXd& P_row_prefix, const Mat6& P_tt);
