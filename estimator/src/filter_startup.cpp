@@ -79,6 +79,12 @@ bool TagEkf::windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets) 
   // the tags known before start-up: the anchor (it becomes ref, the identity) or the fixed map
   const WindowFrame& first = window_.front();
   const TagDetection* anchor = chooseAnchor(first.dets, &C, &Sigma);
+  auto restart = [&]() {
+    // start a new window, from this frame if it can open one
+    window_.clear();
+    return windowStartUp(t_ns, dets);
+  };
+  if (!anchor) return restart();  // (cannot happen: the window opened on this frame's anchor)
   std::map<int, Pose> known;
   if (have_map_) {
     known = fixed_tags_;
@@ -87,11 +93,6 @@ bool TagEkf::windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets) 
   }
   auto seesKnown = [&](const std::vector<TagDetection>& ds) {
     return std::any_of(ds.begin(), ds.end(), [&](const TagDetection& d) { return known.count(d.id) > 0; });
-  };
-  auto restart = [&]() {
-    // start a new window, from this frame if it can open one
-    window_.clear();
-    return windowStartUp(t_ns, dets);
   };
   if (!seesKnown(dets)) {
     // the state at the end of the window must be observed; wait a little, else start over
