@@ -14,6 +14,7 @@
 
 #include <Eigen/Eigenvalues>
 
+#include "test_paths.hpp"
 #include "tagvio/errors.hpp"
 #include "tagvio/evaluation.hpp"
 #include "tagvio/pipeline.hpp"
@@ -25,7 +26,7 @@ using namespace tagvio::sim;
 
 namespace {
 
-std::string scenePath(const std::string& name) { return std::string(TAGVIO_SOURCE_DIR) + "/scenes/" + name + ".xml"; }
+using tagvio::test::scenePath;
 
 double durationOr(double ci_default) {
   const char* e = std::getenv("TAGVIO_ACCURACY_DURATION");
@@ -42,15 +43,9 @@ struct Outcome {
 Outcome runScenario(const SimConfig& c, RunOptions opts) {
   auto gt = std::make_shared<std::vector<eval::GtState>>();
   SimSource src(c, groundTruthRecorder(gt));
-  std::vector<eval::TagPose> gt_tags;
-  for (const auto& t : src.simulator().tags()) {
-    eval::TagPose tp;
-    tp.id = t.id;
-    tp.size = t.size;
-    tp.T = t.T_world_tag;
-    gt_tags.push_back(tp);
-    opts.filter.tag_sizes[t.id] = t.size;  // printed sizes are known, as `tagvio run` takes them from the scene
-  }
+  const std::vector<eval::TagPose> gt_tags = groundTruthTags(src.simulator());
+  // printed sizes are known, as `tagvio run` takes them from the scene
+  for (const auto& t : gt_tags) opts.filter.tag_sizes[t.id] = t.size;
   opts.progress = false;
   Outcome o;
   try {

@@ -21,6 +21,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "test_paths.hpp"
 #include "tagvio/calibration_io.hpp"
 #include "tagvio/csv.hpp"
 #include "tagvio/detector.hpp"
@@ -34,15 +35,8 @@ using namespace tagvio::sim;
 
 namespace {
 
-std::string scenePath(const std::string& name) { return std::string(TAGVIO_SOURCE_DIR) + "/scenes/" + name + ".xml"; }
-
-// a fresh scratch folder per test under the build's temp dir
-std::string scratch(const std::string& name) {
-  const fs::path p = fs::temp_directory_path() / ("tagvio_test_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p.string();
-}
+using tagvio::test::scenePath;
+using tagvio::test::scratch;
 
 std::string slurp(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);

@@ -46,19 +46,12 @@ eval::ConsistencyAccumulator monteCarlo(const std::string& scene, int runs, doub
           gt.push_back(g);
         }
       });
-      std::vector<eval::TagPose> gt_tags;
+      const std::vector<eval::TagPose> gt_tags = sim::groundTruthTags(src.simulator());
       RunOptions opts;
       opts.progress = false;
       if (!config.empty()) opts.filter = loadFilterConfig(std::string(TAGVIO_SOURCE_DIR) + "/config/" + config);
       opts.filter.sigma_px = noise_px;
-      for (const auto& t : src.simulator().tags()) {
-        eval::TagPose tp;
-        tp.id = t.id;
-        tp.size = t.size;
-        tp.T = t.T_world_tag;
-        gt_tags.push_back(tp);
-        opts.filter.tag_sizes[t.id] = t.size;
-      }
+      for (const auto& t : gt_tags) opts.filter.tag_sizes[t.id] = t.size;
       const eval::RunRecord rec = eval::recordRun(src, opts);
       failures[k] = rec.failure;
       eval::accumulateRun(rec, gt, gt_tags, per_run[k]);

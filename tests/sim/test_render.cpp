@@ -17,6 +17,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "test_paths.hpp"
 #include "tagvio/detector.hpp"
 #include "tagvio/errors.hpp"
 #include "tagvio/sim/image_stress.hpp"
@@ -28,7 +29,7 @@ using namespace tagvio::sim;
 
 namespace {
 
-std::string scenePath(const std::string& name) { return std::string(TAGVIO_SOURCE_DIR) + "/scenes/" + name + ".xml"; }
+using tagvio::test::scenePath;
 
 // EuRoC cam0 intrinsics (off-centre principal point, fx != fy) and radtan coefficients
 CameraModel eurocCamera(bool distorted) {

@@ -7,6 +7,7 @@
 #include <set>
 #include <string>
 
+#include "test_paths.hpp"
 #include "tagvio/errors.hpp"
 #include "tagvio/sim/scene.hpp"
 #include "tagvio/tag_family.hpp"
@@ -16,7 +17,7 @@ using namespace tagvio::sim;
 
 namespace {
 
-std::string scenePath(const std::string& name) { return std::string(TAGVIO_SOURCE_DIR) + "/scenes/" + name + ".xml"; }
+using tagvio::test::scenePath;
 
 // a minimal scene with one tag plane of the given half size and family
 std::string oneTagXml(const std::string& tag_name, double half, int texels = 240) {

@@ -8,6 +8,7 @@
 
 #include <unistd.h>
 
+#include "test_paths.hpp"
 #include "tagvio/errors.hpp"
 #include "tagvio/pipeline.hpp"
 #include "tagvio/sim/euroc_writer.hpp"
@@ -21,14 +22,8 @@ using namespace tagvio::sim;
 
 namespace {
 
-std::string scenePath(const std::string& name) { return std::string(TAGVIO_SOURCE_DIR) + "/scenes/" + name + ".xml"; }
-
-std::string scratch(const std::string& name) {
-  const fs::path p = fs::temp_directory_path() / ("tagvio_test_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p.string();
-}
+using tagvio::test::scenePath;
+using tagvio::test::scratch;
 
 }  // namespace
 

@@ -11,6 +11,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "test_paths.hpp"
 #include "tagvio/errors.hpp"
 #include "tagvio/progress.hpp"
 #include "tagvio/sim/sim_source.hpp"
@@ -21,7 +22,7 @@ using namespace tagvio::sim;
 
 namespace {
 
-std::string scenePath(const std::string& name) { return std::string(TAGVIO_SOURCE_DIR) + "/scenes/" + name + ".xml"; }
+using tagvio::test::scenePath;
 
 SimConfig baseConfig(double duration_s, uint64_t seed, bool render) {
   SimConfig c;
