@@ -13,6 +13,7 @@ filter:
   max_consecutive_rejections: 3 # gated updates in a row after which a tag is re-initialised from PnP [-]
   update_iterations: 3          # Gauss-Newton iterations of each tag update (iterated EKF; 1 = plain EKF) [-]
   init_tag_max_rot_sigma: 0.02  # a new tag enters the state only from a view with PnP attitude sigma below this [rad]
+  init_tag_window_s: 0.0         # multi-view new-tag init over this many seconds of views when no single view meets the limit above (0 = off; maps far tags, ~1.2x NEES, docs/results/README.md) [s]
   pnp_ambiguity_px: 0.3         # IPPE solutions closer than this in RMS reprojection: take the one facing the camera [px]
   image_margin_px: 2.0          # corners closer than this to the image border are not used [px]
   corner_bias_px: 0.0           # detector's inward corner bias, undone by moving corners outward (0.22 on real EuRoC, docs/accuracy.md) [px]
@@ -28,6 +29,7 @@ filter:
   init_sigma_gravity_min: 0.005 # floor of the initial gravity-direction sigma per tilt axis [rad]
   init_sigma_motion_accel: 0.5  # mean motion acceleration over the gravity window, sigma per axis (0: start at rest) [m/s^2]
   init_anchor_max_rot_sigma: 0.02  # start-up waits for an anchor PnP with attitude sigma (RMS of 3 axes) below this [rad]
+  init_anchor_max_wait_s: 0.0   # after this long without such a view, start from the best unambiguous one of a frame (0 = wait for ever; a far anchor can give metres of error, docs/accuracy.md) [s]
   startup_window_s: 1.0         # batch start-up: solve the start state over this first window of known-tag views (0 = single view) [s]
   # --- camera-IMU extrinsics ---
   estimate_extrinsics: false    # estimate T_imu_cam online (6 more error-state dimensions) [-]

@@ -265,4 +265,17 @@ void evaluateTags(const std::vector<TagPose>& est_ref, const std::vector<TagPose
   m.tag_rotation_rmse_deg = rms(rr);
 }
 
+std::vector<TagPose> tagPoses(const TagMap& map) {
+  std::vector<TagPose> out;
+  for (const auto& e : map.tags) {
+    TagPose tp;
+    tp.id = e.id;
+    tp.size = e.size;
+    tp.T = e.T_ref_tag;
+    tp.P = e.covariance;
+    out.push_back(tp);
+  }
+  return out;
+}
+
 }  // namespace tagvio::eval

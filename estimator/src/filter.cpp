@@ -330,6 +330,8 @@ bool TagEkf::initTagFrom(const TagDetection& det, const Pose& C, const Mat6& Sig
   if (cfg_.estimate_extrinsics) P_tt += Cx.middleCols(extrOffset(), 6) * J_E.transpose();
   insertTagBlock(det.id, T, Cx, P_tt);
   pending_tags_.erase(det.id);
+  tag_views_.erase(det.id);
+  tag_view_seeds_.erase(det.id);
   if (count_new) ++counters_.tags_initialised;
   return true;
 }
@@ -340,7 +342,9 @@ bool TagEkf::observeNewTag(const TagDetection& det) {
   if (sols.empty()) return false;
   // a tag whose single-view attitude is poorly determined (far, small, face-on) waits for a better view
   // (its PnP is far from Gaussian there, and a linearised prior that wrong made the whole state overconfident)
-  if (std::sqrt(sols[0].covariance.bottomRightCorner<3, 3>().trace() / 3.0) > cfg_.init_tag_max_rot_sigma) return false;
+  if (std::sqrt(sols[0].covariance.bottomRightCorner<3, 3>().trace() / 3.0) > cfg_.init_tag_max_rot_sigma) {
+    return cfg_.init_tag_window_s > 0.0 && initTagMultiView(det, sols);
+  }
   const double s2 = singleViewSigma() * singleViewSigma();
   // chi-square of a solution's own fit: 4 corners, sum of squared residuals = 4 rms^2
   auto fitCost = [&](const PnpSolution& s) { return 4.0 * s.reprojection_rms_px * s.reprojection_rms_px / s2; };
@@ -413,12 +417,113 @@ bool TagEkf::observeNewTag(const TagDetection& det) {
   return initTagFrom(det, sols[pick].T_cam_tag, sols[pick].covariance, true);
 }
 
+bool TagEkf::initTagMultiView(const TagDetection& det, const std::vector<PnpSolution>& sols) {
+  // keep this view, drop those older than the window
+  std::vector<TagView>& views = tag_views_[det.id];
+  const int64_t window_ns = static_cast<int64_t>(cfg_.init_tag_window_s * 1e9);
+  views.erase(std::remove_if(views.begin(), views.end(), [&](const TagView& v) { return t_ns_ - v.t_ns > window_ns; }),
+              views.end());
+  views.push_back({t_ns_, x_.T_ref_imu, P_.topLeftCorner<6, 6>(), det.corners_px});
+  if (views.size() < 3) return false;
+  const double size = sizeOf(det.id);
+  const double s2 = singleViewSigma() * singleViewSigma();
+  const Pose XE = x_.T_ref_imu * T_imu_cam_;
+  // Gauss-Newton of T_ref_tag over the views, each view's IMU pose taken as exact; chi-square cost
+  struct Fit {
+    Pose T;
+    double cost = std::numeric_limits<double>::infinity();
+    Mat6 H = Mat6::Zero();
+  };
+  auto fit = [&](Pose T) {
+    Fit f;
+    for (int it = 0; it < 10; ++it) {
+      Mat6 H = Mat6::Zero();
+      Vec6 g = Vec6::Zero();
+      double cost = 0.0;
+      for (const TagView& v : views) {
+        ekf::Vec8 z;
+        ekf::Mat8x6 H_x, H_t;
+        if (!ekf::predictCorners(calib_.camera, v.T_ref_imu, T_imu_cam_, T, size, &z, &H_x, &H_t)) return Fit{};
+        ekf::Vec8 r;
+        for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = v.corners_px[i] - z.segment<2>(2 * i);
+        // each view's pose error as independent noise on its corners (conservative: the part common to all views
+        // is counted again when composing with the current pose)
+        const Eigen::Matrix<double, 8, 8> R =
+            H_x * v.P_pose * H_x.transpose() + s2 * Eigen::Matrix<double, 8, 8>::Identity();
+        const Eigen::LLT<Eigen::Matrix<double, 8, 8>> lr(R);
+        const ekf::Mat8x6 W = lr.solve(H_t);
+        H += H_t.transpose() * W;
+        g += W.transpose() * r;
+        cost += r.dot(lr.solve(r));
+      }
+      f.T = T;
+      f.cost = cost;
+      f.H = H;
+      const Vec6 step = H.ldlt().solve(g);
+      if (!step.allFinite()) return Fit{};
+      T = boxplus(T, step);
+      if (step.norm() < 1e-9) break;
+    }
+    return f;
+  };
+  // seeds: this view's IPPE solutions and the basins of the previous fit (a view may return only one solution)
+  std::vector<Pose> seeds;
+  for (const PnpSolution& s : sols) seeds.push_back(XE * s.T_cam_tag);
+  for (const Pose& T : tag_view_seeds_[det.id]) seeds.push_back(T);
+  std::vector<Fit> fits;
+  for (const Pose& T0 : seeds) {
+    Fit f = fit(T0);
+    if (!std::isfinite(f.cost)) continue;
+    // one entry per basin (attitudes within 2 deg are the same basin)
+    bool same = false;
+    for (Fit& g : fits) {
+      if (logQuat(g.T.q.inverse() * f.T.q).norm() < 0.035) {
+        if (f.cost < g.cost) g = f;
+        same = true;
+      }
+    }
+    if (!same) fits.push_back(f);
+  }
+  if (fits.empty()) return false;
+  std::sort(fits.begin(), fits.end(), [](const Fit& a, const Fit& b) { return a.cost < b.cost; });
+  tag_view_seeds_[det.id].clear();
+  for (const Fit& f : fits) tag_view_seeds_[det.id].push_back(f.T);
+  const Fit& best = fits.front();
+  const int n_res = 8 * static_cast<int>(views.size());
+  // plausible (RMS whitened residual below 3) and unambiguous (likelihood ratio of the two basins > 1000)
+  if (!std::isfinite(best.cost) || best.cost > 9.0 * n_res) return false;
+  if (fits.size() > 1 && fits[1].cost - best.cost <= kPnpDecisionChi2) return false;
+  const Eigen::LLT<Mat6> llt(best.H);
+  if (llt.info() != Eigen::Success) return false;
+  const Mat6 cov_ref = llt.solve(Mat6::Identity());
+  if (std::sqrt(cov_ref.bottomRightCorner<3, 3>().trace() / 3.0) > cfg_.init_tag_max_rot_sigma) return false;
+  // as a pose in the current camera frame: C = XE^-1 T_ref_tag. The views' pose errors entered the fit as
+  // independent corner noise, and the current pose's is added again by the composition in initTagFrom; the part
+  // of the earlier poses' errors correlated with the state other than through the current pose is not
+  // represented (dense measurement-level Monte Carlo: tags and pose ~1.2 d, docs/results/README.md). Giving the
+  // filter only this view's information at this linearisation point instead was far worse (pose 1.8 d, tags to 30 d)
+  Mat6 J_T;
+  const Pose C = ekf::compose(XE.inverse(), best.T, nullptr, &J_T);
+  const Mat6 Sigma = J_T * cov_ref * J_T.transpose();
+  return initTagFrom(det, C, 0.5 * (Sigma + Sigma.transpose()), true);
+}
+
 // ---------------------------------------------------------------------------------------------------------------
 // start-up
 
-const TagDetection* TagEkf::chooseAnchor(const std::vector<TagDetection>& dets, Pose* C, Mat6* Sigma) const {
+double TagEkf::anchorLimit(int64_t t_ns) const {
+  if (cfg_.init_anchor_max_wait_s > 0.0 && first_anchor_view_ns_ >= 0 &&
+      static_cast<double>(t_ns - first_anchor_view_ns_) * 1e-9 >= cfg_.init_anchor_max_wait_s) {
+    return std::numeric_limits<double>::infinity();
+  }
+  return cfg_.init_anchor_max_rot_sigma;
+}
+
+const TagDetection* TagEkf::chooseAnchor(int64_t t_ns, const std::vector<TagDetection>& dets, double max_rot_sigma,
+                                         Pose* C, Mat6* Sigma) {
   // the anchor: a tag of the loaded map, else the configured reference tag, else the first tag seen
   const TagDetection* anchor = nullptr;
+  const int64_t counted_ns = last_anchor_count_ns_;
   for (const auto& d : dets) {
     bool eligible;
     if (have_map_) {
@@ -429,12 +534,20 @@ const TagDetection* TagEkf::chooseAnchor(const std::vector<TagDetection>& dets, 
     }
     // the anchor defines ref: a small or distant tag whose two IPPE solutions both fit would flip the whole
     // frame, so wait for a view that tells them apart; of those, the best-determined attitude, and only below
-    // init_anchor_max_rot_sigma (a poor first attitude is linearised badly into every tag initialised from it)
+    // max_rot_sigma (a poor first attitude is linearised badly into every tag initialised from it)
     Pose Cd;
     Mat6 Sd;
     if (eligible && pnpPose(d, &Cd, &Sd, true)) {
       const double rot_sigma = std::sqrt(Sd.bottomRightCorner<3, 3>().trace() / 3.0);
-      if (rot_sigma < cfg_.init_anchor_max_rot_sigma &&
+      if (!initialised_ && t_ns > counted_ns) {
+        last_anchor_count_ns_ = t_ns;
+        ++counters_.anchor_views;
+        if (first_anchor_view_ns_ < 0) first_anchor_view_ns_ = t_ns;
+        if (counters_.best_anchor_rot_sigma < 0.0 || rot_sigma < counters_.best_anchor_rot_sigma) {
+          counters_.best_anchor_rot_sigma = rot_sigma;
+        }
+      }
+      if (rot_sigma < max_rot_sigma &&
           (!anchor || Sd.bottomRightCorner<3, 3>().trace() < Sigma->bottomRightCorner<3, 3>().trace())) {
         anchor = &d;
         *C = Cd;
@@ -479,7 +592,8 @@ ekf::ImuNominal TagEkf::startGuess(const Pose& A, const Pose& C, const Vec3& a_m
 bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets, bool with_other_tags) {
   Pose C;
   Mat6 Sigma;
-  const TagDetection* anchor = chooseAnchor(dets, &C, &Sigma);
+  const double limit = anchorLimit(t_ns);
+  const TagDetection* anchor = chooseAnchor(t_ns, dets, limit, &C, &Sigma);
   if (!anchor) return false;
 
   // gravity from the accelerometer window
@@ -546,6 +660,8 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets, bool w
 
   t_ns_ = t_ns;
   initialised_ = true;
+  counters_.start_t_ns = t_ns;
+  counters_.anchor_wait_expired = std::sqrt(Sigma.bottomRightCorner<3, 3>().trace() / 3.0) >= cfg_.init_anchor_max_rot_sigma;
   Phi_acc_.setIdentity();
   Q_acc_.setZero();
   if (!imu_buffer_.empty()) last_rate_ = imu_buffer_.back().gyro;

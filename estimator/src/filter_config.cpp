@@ -44,6 +44,8 @@ void FilterConfig::validate() const {
   require(gravity_window_s > 0.0, "gravity_window_s must be > 0");
   require(init_sigma_motion_accel >= 0.0, "init_sigma_motion_accel must be >= 0");
   require(init_anchor_max_rot_sigma > 0.0, "init_anchor_max_rot_sigma must be > 0");
+  require(init_tag_window_s >= 0.0 && init_tag_window_s <= 10.0, "init_tag_window_s must be within [0, 10] s");
+  require(init_anchor_max_wait_s >= 0.0, "init_anchor_max_wait_s must be >= 0");
   require(startup_window_s >= 0.0 && startup_window_s <= 10.0, "startup_window_s must be within [0, 10] s");
   require(init_sigma_velocity > 0.0 && init_sigma_accel_bias > 0.0 && init_sigma_gyro_bias > 0.0 &&
               init_sigma_gravity_min > 0.0 && init_sigma_extrinsic_pos > 0.0 && init_sigma_extrinsic_rot > 0.0,
@@ -100,6 +102,8 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
       {"init_sigma_gravity_min", dbl(&c.init_sigma_gravity_min)},
       {"init_sigma_motion_accel", dbl(&c.init_sigma_motion_accel)},
       {"init_anchor_max_rot_sigma", dbl(&c.init_anchor_max_rot_sigma)},
+      {"init_anchor_max_wait_s", dbl(&c.init_anchor_max_wait_s)},
+      {"init_tag_window_s", dbl(&c.init_tag_window_s)},
       {"startup_window_s", dbl(&c.startup_window_s)},
       {"estimate_extrinsics", boolean(&c.estimate_extrinsics)},
       {"init_sigma_extrinsic_pos", dbl(&c.init_sigma_extrinsic_pos)},

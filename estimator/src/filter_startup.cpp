@@ -62,7 +62,7 @@ bool TagEkf::windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets) 
     // the window opens at a frame from which the classic start-up would be possible
     Vec3 a_mean;
     double spread2;
-    const TagDetection* anchor = chooseAnchor(dets, &C, &Sigma);
+    const TagDetection* anchor = chooseAnchor(t_ns, dets, anchorLimit(t_ns), &C, &Sigma);
     if (!anchor || !accelWindow(t_ns, &a_mean, &spread2)) return false;
     // the batch needs a fixed anchor (the future reference tag or a tag of a fixed map); a map tag that comes
     // with a covariance starts the classic way
@@ -78,7 +78,7 @@ bool TagEkf::windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets) 
 
   // the tags known before start-up: the anchor (it becomes ref, the identity) or the fixed map
   const WindowFrame& first = window_.front();
-  const TagDetection* anchor = chooseAnchor(first.dets, &C, &Sigma);
+  const TagDetection* anchor = chooseAnchor(first.t_ns, first.dets, anchorLimit(first.t_ns), &C, &Sigma);
   auto restart = [&]() {
     // start a new window, from this frame if it can open one
     window_.clear();
@@ -118,6 +118,7 @@ bool TagEkf::windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets) 
   P_.leftCols<kImuDim>().setZero();
   P_.topLeftCorner<kImuDim, kImuDim>() = 0.5 * (P_end + P_end.transpose());
   t_ns_ = t_ns;
+  counters_.start_t_ns = t_ns;
   last_rate_ = (imu_buffer_.empty() ? Vec3::Zero() : imu_buffer_.back().gyro) - x_.bg;
   for (const WindowFrame& f : window_)
     for (const auto& d : f.dets)

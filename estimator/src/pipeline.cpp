@@ -81,15 +81,42 @@ void writeSummary(const std::string& path, const RunResult& r) {
                "{\n  \"source\": \"%s\",\n  \"reference_tag\": %d,\n  \"frames\": %ld,\n  \"frames_with_detections\": %ld,\n"
                "  \"detections\": %ld,\n  \"imu_samples\": %ld,\n  \"tags\": %zu,\n  \"updates_accepted\": %ld,\n"
                "  \"outliers_gated\": %ld,\n  \"reinitialisations\": %ld,\n  \"frames_skipped\": %ld,\n"
-               "  \"mean_nis\": %.6g,\n  \"states\": %zu,\n"
+               "  \"mean_nis\": %.6g,\n  \"states\": %zu,\n  \"start_time_s\": %.6g,\n  \"anchor_views\": %ld,\n"
+               "  \"best_anchor_rot_sigma_rad\": %.6g,\n  \"anchor_wait_expired\": %s,\n"
                "  \"time_s\": {\"detection\": %.6f, \"filter\": %.6f, \"total\": %.6f},\n  \"failure\": \"%s\"\n}\n",
                jsonEscape(r.source).c_str(), r.reference_tag, c.frames, c.frames_with_detections, c.detections,
                c.imu_samples, r.map.tags.size(), c.updates_accepted, c.outliers_gated, c.reinitialisations,
-               c.frames_skipped, r.meanNis(), r.states.size(), r.time_detect_s, r.time_filter_s, r.time_total_s,
+               c.frames_skipped, r.meanNis(), r.states.size(),
+               c.start_t_ns < 0 || r.frames.empty() ? -1.0 : static_cast<double>(c.start_t_ns - r.frames.front().first) * 1e-9,
+               c.anchor_views, c.best_anchor_rot_sigma, c.anchor_wait_expired ? "true" : "false", r.time_detect_s, r.time_filter_s, r.time_total_s,
                jsonEscape(r.failure).c_str());
 }
 
 }  // namespace
+
+std::string RunResult::startupReport(const FilterConfig& cfg) const {
+  const auto& c = counters;
+  char buf[512];
+  const double t0 = frames.empty() ? 0.0 : static_cast<double>(frames.front().first) * 1e-9;
+  if (c.start_t_ns >= 0) {
+    std::snprintf(buf, sizeof buf, "started %.3f s after the first frame, reference tag %d%s", static_cast<double>(c.start_t_ns) * 1e-9 - t0,
+                  reference_tag,
+                  c.anchor_wait_expired ? " (no anchor view below init_anchor_max_rot_sigma within init_anchor_max_wait_s: "
+                                          "started from the best one of a frame)"
+                                        : "");
+  } else if (c.anchor_views == 0) {
+    std::snprintf(buf, sizeof buf,
+                  "WARNING: the filter never started: no unambiguous view of an eligible anchor tag (reference_tag_id %d; "
+                  "a tag too small or too far to tell its two planar-pose solutions apart, or none detected)",
+                  cfg.reference_tag_id);
+  } else {
+    std::snprintf(buf, sizeof buf,
+                  "WARNING: the filter never started: %ld anchor views, the best with PnP attitude sigma %.4f rad, none "
+                  "below init_anchor_max_rot_sigma %.4f rad; raise it or set init_anchor_max_wait_s (now %.3g s)",
+                  c.anchor_views, c.best_anchor_rot_sigma, cfg.init_anchor_max_rot_sigma, cfg.init_anchor_max_wait_s);
+  }
+  return buf;
+}
 
 double RunResult::meanNis() const {
   double s = 0;

@@ -63,15 +63,7 @@ Outcome runScenario(const SimConfig& c, RunOptions opts) {
   }
   o.gt_ref = eval::toReferenceFrame(*gt, ref->T);
   o.m = eval::evaluate(o.run.states, o.gt_ref);
-  std::vector<eval::TagPose> est;
-  for (const auto& e : o.run.map.tags) {
-    eval::TagPose tp;
-    tp.id = e.id;
-    tp.size = e.size;
-    tp.T = e.T_ref_tag;
-    tp.P = e.covariance;
-    est.push_back(tp);
-  }
+  const std::vector<eval::TagPose> est = eval::tagPoses(o.run.map);
   eval::evaluateTags(est, gt_tags, o.run.reference_tag, o.m);
   return o;
 }

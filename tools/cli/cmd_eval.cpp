@@ -55,15 +55,7 @@ int runEval(const EvalArgs& a) {
   const auto gt_ref = eval::toReferenceFrame(gt_world, ref->T);
   eval::Metrics m = eval::evaluate(est, gt_ref, al, a.rpe);
   if (m.n == 0) throw InputError(a.est, 0, "no estimate inside the ground truth's time span");
-  std::vector<eval::TagPose> est_tags;
-  for (const auto& e : map.tags) {
-    eval::TagPose tp;
-    tp.id = e.id;
-    tp.size = e.size;
-    tp.T = e.T_ref_tag;
-    tp.P = e.covariance;
-    est_tags.push_back(tp);
-  }
+  const std::vector<eval::TagPose> est_tags = eval::tagPoses(map);
   eval::evaluateTags(est_tags, gt_tags, map.reference_tag, m);
 
   fs::create_directories(out);

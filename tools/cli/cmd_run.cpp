@@ -60,6 +60,7 @@ int runMain(const RunArgs& a) {
   std::cout << "frames " << c.frames << ", with detections " << c.frames_with_detections << ", detections "
             << c.detections << ", tags " << r.map.tags.size() << ", gated outliers " << c.outliers_gated
             << ", re-initialisations " << c.reinitialisations << ", mean NIS " << r.meanNis() << " (8 rows)\n";
+  std::cout << r.startupReport(opts.filter) << "\n";
   std::cout << "time: detection " << r.time_detect_s << " s, filter " << r.time_filter_s << " s, total "
             << r.time_total_s << " s\n";
   if (real) std::cout << formatRealValidation(*real);

@@ -81,15 +81,7 @@ bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os
   if (!ref) return false;
   const auto gt_ref = eval::toReferenceFrame(*src.gt, ref->T);
   eval::Metrics m = eval::evaluate(r.states, gt_ref);
-  std::vector<eval::TagPose> est_tags;
-  for (const auto& e : r.map.tags) {
-    eval::TagPose tp;
-    tp.id = e.id;
-    tp.size = e.size;
-    tp.T = e.T_ref_tag;
-    tp.P = e.covariance;
-    est_tags.push_back(tp);
-  }
+  const std::vector<eval::TagPose> est_tags = eval::tagPoses(r.map);
   eval::evaluateTags(est_tags, src.gt_tags, r.reference_tag, m);
   os << "accuracy against ground truth (reference tag " << r.reference_tag << ", no alignment):\n"
      << eval::formatMetrics(m);

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "tagvio/geometry.hpp"
+#include "tagvio/tag_map.hpp"
 
 namespace tagvio::eval {
 
@@ -107,6 +108,9 @@ Metrics evaluate(const std::vector<EstState>& est, const std::vector<GtState>& g
 /// (T_ref_tag_gt = T_world_ref^-1 T_world_tag); pairs over every two tags both estimated (reference included,
 /// at identity). Fills m.tag_pairs, m.tags and the tag summary fields.
 void evaluateTags(const std::vector<TagPose>& est_ref, const std::vector<TagPose>& gt_world, int ref_id, Metrics& m);
+
+/// The estimated tags of a map (T_ref_tag, size, covariance) as TagPoses for evaluateTags.
+std::vector<TagPose> tagPoses(const TagMap& map);
 
 /// Rigid alignment (rotation + translation, no scale) of point sets: returns T with b ~ T * a (Horn / Umeyama).
 Pose alignSE3(const std::vector<Vec3>& a, const std::vector<Vec3>& b);

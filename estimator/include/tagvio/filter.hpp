@@ -77,10 +77,20 @@
 /// pnp_ambiguity_px the solution whose face normal points more towards the camera.)
 /// T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag, covariance by EKF augmentation:
 ///   P_tt = Jx P_xx Jx^T + Jpnp Sigma_pnp Jpnp^T,  P_tx = Jx P_xx   (x = IMU pose and, if estimated, extrinsics).
+/// Multi-view (init_tag_window_s > 0, off by default): a tag none of whose single views meets init_tag_max_rot_sigma
+/// keeps its views of the last init_tag_window_s (corners, the filter's IMU pose after that frame and its 6x6
+/// covariance). From 3 views on, T_ref_tag is fitted by Gauss-Newton to all of them, each view's corners with
+/// covariance sigma^2 I + H_x P_pose H_x^T, seeded from this view's IPPE solutions and the basins of the previous
+/// fit; it enters (as T_cam_tag = (T_ref_imu T_imu_cam)^-1 T_ref_tag with the fit's covariance, then the
+/// augmentation above) when the best basin is plausible (whitened RMS < 3), beats every other basin by 13.82 and its
+/// attitude sigma meets init_tag_max_rot_sigma. The earlier poses' errors correlated with the state other than
+/// through the current pose are not represented: in the dense Monte Carlo (0.5 px) the map holds ~20 tags instead of
+/// 3 but pose and tags are ~1.2 d instead of 1.0 (docs/results/README.md).
 ///
 /// START-UP at the first frame that sees the reference tag (or a tag of a loaded map) with an unambiguous PnP (the
 /// other IPPE solution's fit chi-square exceeds the better one's by chi2_2(0.999) = 13.82 at sigma_px) and a PnP
-/// attitude sigma below init_anchor_max_rot_sigma (of several such tags, the best-determined one): T_ref_imu from
+/// attitude sigma below init_anchor_max_rot_sigma (of several such tags, the best-determined one; after
+/// init_anchor_max_wait_s from the first unambiguous anchor view, if set, whatever its sigma): T_ref_imu from
 /// its PnP composed
 /// with T_imu_cam^-1 (covariance by the same augmentation), gravity direction from the mean accelerometer of the last
 /// gravity_window_s (specific force = -g at rest). Its sigma per tilt axis is
@@ -114,12 +124,14 @@
 #include <map>
 #include <optional>
 #include <vector>
+#include <array>
 
 #include <Eigen/Core>
 
 #include "tagvio/filter_config.hpp"
 #include "tagvio/sensor.hpp"
 #include "tagvio/tag_map.hpp"
+#include "tagvio/pnp.hpp"
 
 namespace tagvio {
 
@@ -155,6 +167,10 @@ struct FilterCounters {
   long reinitialisations = 0;
   long tags_initialised = 0;    ///< new tags added (re-inits not counted)
   long frames_skipped = 0;      ///< frames before start-up or out of time order
+  long anchor_views = 0;        ///< unambiguous views of an eligible anchor tag seen before start-up
+  double best_anchor_rot_sigma = -1.0;  ///< smallest PnP attitude sigma of those views [rad]; -1 if none
+  int64_t start_t_ns = -1;      ///< time of the frame at which the filter started; -1 if it has not
+  bool anchor_wait_expired = false;  ///< started from a view above init_anchor_max_rot_sigma (init_anchor_max_wait_s)
 };
 
 /// Free functions of the filter maths, exposed for tests.
@@ -274,7 +290,11 @@ class TagEkf {
   void propagateTo(int64_t t_ns, const Vec3& gyro, const Vec3& accel);
   void flushCovariance();
   bool startUp(int64_t t_ns, const std::vector<TagDetection>& dets, bool with_other_tags = true);
-  const TagDetection* chooseAnchor(const std::vector<TagDetection>& dets, Pose* T_cam_tag, Mat6* Sigma) const;
+  /// best-determined eligible anchor of the frame below max_rot_sigma [rad]; records anchor_views / best sigma
+  const TagDetection* chooseAnchor(int64_t t_ns, const std::vector<TagDetection>& dets, double max_rot_sigma,
+                                   Pose* T_cam_tag, Mat6* Sigma);
+  /// the attitude-sigma limit for an anchor at t_ns (init_anchor_max_rot_sigma, lifted after the wait)
+  double anchorLimit(int64_t t_ns) const;
   bool accelWindow(int64_t t_ns, Vec3* a_mean, double* spread2) const;
   double gravitySigma(const Vec3& a_mean, double spread2) const;
   ekf::ImuNominal startGuess(const Pose& T_ref_anchor, const Pose& T_cam_anchor, const Vec3& a_mean) const;
@@ -284,6 +304,8 @@ class TagEkf {
   bool initTag(const TagDetection& det, bool count_new);
   bool initTagFrom(const TagDetection& det, const Pose& T_cam_tag, const Mat6& Sigma, bool count_new);
   bool observeNewTag(const TagDetection& det);
+  /// multi-view initialisation of a new tag from its kept views and this one (init_tag_window_s)
+  bool initTagMultiView(const TagDetection& det, const std::vector<PnpSolution>& sols);
   bool pnpPose(const TagDetection& det, Pose* T_cam_tag, Mat6* cov, bool unambiguous_only = false) const;
   bool relocalise(const TagDetection& det, const std::vector<const TagDetection*>& frame);
   void handleRejections(const std::vector<const TagDetection*>& seen, bool any_accepted);
@@ -333,6 +355,15 @@ class TagEkf {
     double cost = 0.0;
   };
   std::map<int, std::vector<TagHypothesis>> pending_tags_;
+  // views of a new tag kept for the multi-view initialisation (FilterConfig::init_tag_window_s)
+  struct TagView {
+    int64_t t_ns = 0;
+    Pose T_ref_imu;                 // the filter's IMU pose after that frame's updates
+    Mat6 P_pose = Mat6::Zero();     // and its covariance
+    std::array<Vec2, 4> corners_px;
+  };
+  std::map<int, std::vector<TagView>> tag_views_;
+  std::map<int, std::vector<Pose>> tag_view_seeds_;  // T_ref_tag of every basin the last multi-view fit found
   Eigen::MatrixXd P_;          // full covariance at the last flush
   ekf::Mat17 Phi_acc_ = ekf::Mat17::Identity();  // accumulated since the last flush
   ekf::Mat17 Q_acc_ = ekf::Mat17::Zero();
@@ -344,6 +375,8 @@ class TagEkf {
     std::vector<TagDetection> dets;
   };
   std::vector<WindowFrame> window_;
+  int64_t first_anchor_view_ns_ = -1;  ///< first unambiguous view of an eligible anchor (start of the wait)
+  int64_t last_anchor_count_ns_ = -1;  ///< frame time last counted in anchor_views (the window re-reads frames)
   std::optional<ImuSample> last_imu_;
   Vec3 last_rate_ = Vec3::Zero();
 

@@ -30,6 +30,11 @@ struct FilterConfig {
   /// single-view PnP of a far or small tag is far from Gaussian. Default 1 rad = off; config/vi_sensor.yaml sets
   /// 0.02 (needed for the dense measurement-level Monte Carlo consistency, docs/results/README.md) [rad]
   double init_tag_max_rot_sigma = 1.0;
+  /// Multi-view new-tag initialisation window [s]: a new tag none of whose single views meets
+  /// init_tag_max_rot_sigma keeps its views (corners and the filter's camera pose of that frame) for this long and
+  /// enters from the Gauss-Newton fit of its pose to all of them once that fit's attitude sigma meets the limit
+  /// (the window's relative camera motion taken as exact; filter.hpp, NEW TAG). 0 = single views only.
+  double init_tag_window_s = 0.0;
   /// IPPE ambiguity: if the two solutions' reprojection RMS differ by less than this [px], the one whose face
   /// normal points more towards the camera is taken instead of the lower-error one.
   double pnp_ambiguity_px = 0.3;
@@ -73,6 +78,10 @@ struct FilterConfig {
   /// the default 1 rad sets no requirement. 0.02 makes the dense scene's Monte Carlo pose ANEES 3x instead of 8x
   /// too large (docs/results/README.md) but needs a near, large anchor tag.
   double init_anchor_max_rot_sigma = 1.0;
+  /// Longest wait for such a view [s], counted from the first unambiguous view of an eligible anchor tag; after it
+  /// the best-determined unambiguous anchor view of a frame starts the filter whatever its attitude sigma (a far
+  /// or small tag then gives a poorer start, but the filter runs). 0 = wait for ever.
+  double init_anchor_max_wait_s = 0.0;
   /// Batch start-up window [s]: the anchor's first usable view opens a window; when it has lasted this long, the
   /// IMU state at its start (pose, velocity, biases, gravity direction) is solved by Gauss-Newton over all corners of
   /// known tags in the window's frames, integrated with the window's IMU samples (filter.hpp, START-UP), and the

@@ -61,6 +61,9 @@ struct RunResult {
   std::string source;
   std::string failure;                 ///< non-empty if the filter failed (covariance lost) mid-run
   double meanNis() const;              ///< mean NIS of accepted updates
+  /// One line on the start-up: when (seconds after the first frame) and from what the filter started, or why it
+  /// never did (no eligible anchor view, or none below init_anchor_max_rot_sigma; the knobs to change).
+  std::string startupReport(const FilterConfig& cfg) const;
 };
 
 /// Parse the `detector:` section of a YAML config (unknown keys are InputErrors); other sections ignored.
