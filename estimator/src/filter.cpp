@@ -7,6 +7,7 @@
 #include <set>
 
 #include <Eigen/Cholesky>
+#include <Eigen/QR>
 
 #include "tagvio/errors.hpp"
 #include "tagvio/pnp.hpp"
@@ -279,6 +280,46 @@ void TagEkf::applyCorrection(const Eigen::VectorXd& dx) {
   }
   if (cfg_.estimate_extrinsics) T_imu_cam_ = boxplus(T_imu_cam_, Vec6(dx.segment<6>(extrOffset())));
   for (int id : offset_slots_) offsets_[id] += dx.segment<8>(cornerOffsetIndex(id));
+  const int c0 = stateDim() - 6 * static_cast<int>(clones_.size());
+  for (size_t k = 0; k < clones_.size(); ++k) {
+    clones_[k].T_ref_imu = boxplus(clones_[k].T_ref_imu, Vec6(dx.segment<6>(c0 + 6 * static_cast<int>(k))));
+  }
+}
+
+int TagEkf::cloneIndex(int64_t t_ns) const {
+  for (size_t k = 0; k < clones_.size(); ++k) {
+    if (clones_[k].t_ns == t_ns) return stateDim() - 6 * static_cast<int>(clones_.size() - k);
+  }
+  return -1;
+}
+
+void TagEkf::addClone() {
+  // the clone equals the current IMU pose: its rows are the pose rows, at the end of the state
+  const int n = stateDim();
+  Eigen::MatrixXd Q(n + 6, n + 6);
+  Q.topLeftCorner(n, n) = P_;
+  Q.bottomLeftCorner(6, n) = P_.topRows<6>();
+  Q.topRightCorner(n, 6) = P_.leftCols<6>();
+  Q.bottomRightCorner<6, 6>() = P_.topLeftCorner<6, 6>();
+  P_ = std::move(Q);
+  clones_.push_back({t_ns_, x_.T_ref_imu});
+}
+
+void TagEkf::pruneClones() {
+  const int64_t window_ns = static_cast<int64_t>(cfg_.init_tag_window_s * 1e9);
+  std::set<int64_t> used;
+  for (auto it = tag_views_.begin(); it != tag_views_.end();) {
+    auto& views = it->second;
+    views.erase(std::remove_if(views.begin(), views.end(), [&](const TagView& v) { return t_ns_ - v.t_ns > window_ns; }),
+                views.end());
+    for (const TagView& v : views) used.insert(v.t_ns);
+    it = views.empty() ? tag_views_.erase(it) : std::next(it);
+  }
+  for (size_t k = clones_.size(); k-- > 0;) {
+    if (used.count(clones_[k].t_ns)) continue;
+    P_ = removeBlock(P_, stateDim() - 6 * static_cast<int>(clones_.size() - k), 6);
+    clones_.erase(clones_.begin() + static_cast<long>(k));
+  }
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -418,21 +459,23 @@ bool TagEkf::observeNewTag(const TagDetection& det) {
 }
 
 bool TagEkf::initTagMultiView(const TagDetection& det, const std::vector<PnpSolution>& sols) {
-  // keep this view, drop those older than the window
+  // keep this view (its frame's IMU pose cloned into the state), drop those older than the window
+  if (cloneIndex(t_ns_) < 0) addClone();
   std::vector<TagView>& views = tag_views_[det.id];
   const int64_t window_ns = static_cast<int64_t>(cfg_.init_tag_window_s * 1e9);
   views.erase(std::remove_if(views.begin(), views.end(), [&](const TagView& v) { return t_ns_ - v.t_ns > window_ns; }),
               views.end());
-  views.push_back({t_ns_, x_.T_ref_imu, P_.topLeftCorner<6, 6>(), det.corners_px});
+  views.push_back({t_ns_, det.corners_px});
   if (views.size() < 3) return false;
   const double size = sizeOf(det.id);
   const double s2 = singleViewSigma() * singleViewSigma();
-  const Pose XE = x_.T_ref_imu * T_imu_cam_;
-  // Gauss-Newton of T_ref_tag over the views, each view's IMU pose taken as exact; chi-square cost
+  const int n = stateDim();
+  auto clonePose = [&](const TagView& v) { return clones_[clones_.size() - (n - cloneIndex(v.t_ns)) / 6].T_ref_imu; };
+  // basin search: Gauss-Newton of T_ref_tag over the views at the clones' means, each view's corners with
+  // covariance sigma^2 I + H_x P_clone H_x^T (for the decision only; the initialisation below is exact)
   struct Fit {
     Pose T;
     double cost = std::numeric_limits<double>::infinity();
-    Mat6 H = Mat6::Zero();
   };
   auto fit = [&](Pose T) {
     Fit f;
@@ -443,13 +486,12 @@ bool TagEkf::initTagMultiView(const TagDetection& det, const std::vector<PnpSolu
       for (const TagView& v : views) {
         ekf::Vec8 z;
         ekf::Mat8x6 H_x, H_t;
-        if (!ekf::predictCorners(calib_.camera, v.T_ref_imu, T_imu_cam_, T, size, &z, &H_x, &H_t)) return Fit{};
+        if (!ekf::predictCorners(calib_.camera, clonePose(v), T_imu_cam_, T, size, &z, &H_x, &H_t)) return Fit{};
         ekf::Vec8 r;
         for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = v.corners_px[i] - z.segment<2>(2 * i);
-        // each view's pose error as independent noise on its corners (conservative: the part common to all views
-        // is counted again when composing with the current pose)
+        const int c = cloneIndex(v.t_ns);
         const Eigen::Matrix<double, 8, 8> R =
-            H_x * v.P_pose * H_x.transpose() + s2 * Eigen::Matrix<double, 8, 8>::Identity();
+            H_x * P_.block<6, 6>(c, c) * H_x.transpose() + s2 * Eigen::Matrix<double, 8, 8>::Identity();
         const Eigen::LLT<Eigen::Matrix<double, 8, 8>> lr(R);
         const ekf::Mat8x6 W = lr.solve(H_t);
         H += H_t.transpose() * W;
@@ -458,7 +500,6 @@ bool TagEkf::initTagMultiView(const TagDetection& det, const std::vector<PnpSolu
       }
       f.T = T;
       f.cost = cost;
-      f.H = H;
       const Vec6 step = H.ldlt().solve(g);
       if (!step.allFinite()) return Fit{};
       T = boxplus(T, step);
@@ -467,6 +508,7 @@ bool TagEkf::initTagMultiView(const TagDetection& det, const std::vector<PnpSolu
     return f;
   };
   // seeds: this view's IPPE solutions and the basins of the previous fit (a view may return only one solution)
+  const Pose XE = x_.T_ref_imu * T_imu_cam_;
   std::vector<Pose> seeds;
   for (const PnpSolution& s : sols) seeds.push_back(XE * s.T_cam_tag);
   for (const Pose& T : tag_view_seeds_[det.id]) seeds.push_back(T);
@@ -489,23 +531,48 @@ bool TagEkf::initTagMultiView(const TagDetection& det, const std::vector<PnpSolu
   tag_view_seeds_[det.id].clear();
   for (const Fit& f : fits) tag_view_seeds_[det.id].push_back(f.T);
   const Fit& best = fits.front();
-  const int n_res = 8 * static_cast<int>(views.size());
+  const int m = 8 * static_cast<int>(views.size());
   // plausible (RMS whitened residual below 3) and unambiguous (likelihood ratio of the two basins > 1000)
-  if (!std::isfinite(best.cost) || best.cost > 9.0 * n_res) return false;
+  if (best.cost > 9.0 * m) return false;
   if (fits.size() > 1 && fits[1].cost - best.cost <= kPnpDecisionChi2) return false;
-  const Eigen::LLT<Mat6> llt(best.H);
-  if (llt.info() != Eigen::Success) return false;
-  const Mat6 cov_ref = llt.solve(Mat6::Identity());
-  if (std::sqrt(cov_ref.bottomRightCorner<3, 3>().trace() / 3.0) > cfg_.init_tag_max_rot_sigma) return false;
-  // as a pose in the current camera frame: C = XE^-1 T_ref_tag. The views' pose errors entered the fit as
-  // independent corner noise, and the current pose's is added again by the composition in initTagFrom; the part
-  // of the earlier poses' errors correlated with the state other than through the current pose is not
-  // represented (dense measurement-level Monte Carlo: tags and pose ~1.2 d, docs/results/README.md). Giving the
-  // filter only this view's information at this linearisation point instead was far worse (pose 1.8 d, tags to 30 d)
-  Mat6 J_T;
-  const Pose C = ekf::compose(XE.inverse(), best.T, nullptr, &J_T);
-  const Mat6 Sigma = J_T * cov_ref * J_T.transpose();
-  return initTagFrom(det, C, 0.5 * (Sigma + Sigma.transpose()), true);
+
+  // delayed initialisation against the clones: r = H_x e_x + H_t e_T + n stacked over the views; with
+  // H_t = Q1 R1 (QR), the Q1 rows give e_T = -R1^-1 Q1^T (H_x e_x + n): P_tt = A P A^T + sigma^2 (R1^T R1)^-1,
+  // P_tx = -A P, A = R1^-1 Q1^T H_x (the Q2 rows, information on the clones alone, are not used)
+  Eigen::MatrixXd Hx = Eigen::MatrixXd::Zero(m, n);
+  Eigen::MatrixXd Ht(m, 6);
+  Eigen::VectorXd r(m);
+  for (size_t k = 0; k < views.size(); ++k) {
+    const TagView& v = views[k];
+    ekf::Vec8 z;
+    ekf::Mat8x6 H_x, H_t, H_e;
+    if (!ekf::predictCorners(calib_.camera, clonePose(v), T_imu_cam_, best.T, size, &z, &H_x, &H_t, &H_e)) return false;
+    const int row = 8 * static_cast<int>(k);
+    Hx.block<8, 6>(row, cloneIndex(v.t_ns)) = H_x;
+    if (cfg_.estimate_extrinsics) Hx.block<8, 6>(row, extrOffset()) = H_e;
+    Ht.middleRows<8>(row) = H_t;
+    for (int i = 0; i < 4; ++i) r.segment<2>(row + 2 * i) = v.corners_px[i] - z.segment<2>(2 * i);
+  }
+  const Eigen::HouseholderQR<Eigen::MatrixXd> qr(Ht);
+  const Eigen::MatrixXd Q1 = qr.householderQ() * Eigen::MatrixXd::Identity(m, 6);
+  const Mat6 R1 = qr.matrixQR().topLeftCorner<6, 6>().triangularView<Eigen::Upper>();
+  if (!(R1.diagonal().cwiseAbs().minCoeff() > 1e-12)) return false;
+  const auto R1u = R1.triangularView<Eigen::Upper>();
+  const Eigen::MatrixXd A = R1u.solve(Eigen::MatrixXd(Q1.transpose() * Hx));
+  // the white-noise least-squares optimum at the clones' means (one Gauss-Newton step from the basin's fit)
+  const Vec6 dT = R1u.solve(Vec6(Q1.transpose() * r));
+  const Pose T = boxplus(best.T, dT);
+  const Mat6 R1inv = R1u.solve(Mat6::Identity());
+  const Eigen::MatrixXd AP = A * P_;
+  Mat6 P_tt = AP * A.transpose() + s2 * R1inv * R1inv.transpose();
+  P_tt = 0.5 * (P_tt + P_tt.transpose()).eval();
+  if (std::sqrt(P_tt.bottomRightCorner<3, 3>().trace() / 3.0) > cfg_.init_tag_max_rot_sigma) return false;
+  insertTagBlock(det.id, T, -AP, P_tt);
+  pending_tags_.erase(det.id);
+  tag_views_.erase(det.id);
+  tag_view_seeds_.erase(det.id);
+  ++counters_.tags_initialised;
+  return true;
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -793,6 +860,7 @@ bool TagEkf::updateTag(const TagDetection& det) {
       const std::map<int, Pose> tags0 = tags_;
       const Pose E0 = T_imu_cam_;
       const auto offsets0 = offsets_;
+      const auto clones0 = clones_;
       Eigen::VectorXd dx = Eigen::VectorXd::Zero(n);
       Eigen::MatrixXd Hi = H;
       Eigen::VectorXd ri = r;
@@ -806,6 +874,7 @@ bool TagEkf::updateTag(const TagDetection& det) {
         tags_ = tags0;
         T_imu_cam_ = E0;
         offsets_ = offsets0;
+        clones_ = clones0;
         applyCorrection(dx_new);
         ekf::Vec8 zi;
         ekf::Mat8x6 Hi_imu, Hi_tag, Hi_extr;
@@ -817,6 +886,7 @@ bool TagEkf::updateTag(const TagDetection& det) {
         tags_ = tags0;
         T_imu_cam_ = E0;
         offsets_ = offsets0;
+        clones_ = clones0;
         if (!ok) break;
         dx = dx_new;
         Hi.leftCols<6>() = Hi_imu;
@@ -937,9 +1007,12 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
         info_[d.id].times_seen = 1;
       }
     }
+    if (!clones_.empty() || !tag_views_.empty()) pruneClones();
   }
   // the covariance must stay positive definite: the caller decides what to do if not
-  const Eigen::LLT<Eigen::MatrixXd> llt(P_);
+  // (a clone of this frame equals the current pose, exactly correlated with it until the next propagation: left out)
+  const int checked = stateDim() - (!clones_.empty() && clones_.back().t_ns == t_ns_ ? 6 : 0);
+  const Eigen::LLT<Eigen::MatrixXd> llt(P_.topLeftCorner(checked, checked));
   if (llt.info() != Eigen::Success || !P_.allFinite()) {
     throw RuntimeFailure("TagEkf: covariance is no longer positive definite at t = " + std::to_string(t_ns) + " ns");
   }

@@ -112,6 +112,7 @@ TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
   c.motion = "fast";
   c.duration_s = durationOr(60.0);
   c.seed = 2;
+  if (const char* seed = std::getenv("TAGVIO_ROOM_SEED")) c.seed = std::stoull(seed);  // diagnosis: other seeds
   c.render_images = false;
   c.stress.occluded_fraction = 0.1;
   c.stress.dropped_fraction = 0.05;

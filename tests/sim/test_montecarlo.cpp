@@ -99,13 +99,10 @@ TEST(MonteCarlo, MeasurementLevelTableIsConsistent) {
   expectTarget(monteCarlo("table", kRuns, 30.0, 0.5), kRuns);
 }
 
-// dense, 50 runs x 30 s as in the issue (about 7 s on 2 cores), with config/vi_sensor.yaml (iterated update, tag and
-// anchor PnP attitude gates 0.02 rad, 1 s batch start-up: docs/results/README.md).
-// NOT MET yet: every quantity meets it (pose 97.2 %, position 96.7 %, orientation 100 %, velocity 91.7 %, tags 3 and
-// 14 99.4 / 99.8 %, NIS 96.4 %) except tag 9, which enters the state in only 4 of the 50 runs and is overconfident
-// there (81.5 % inside, mean/d 1.31). Disabled with the assertions unchanged until the filter meets it; run with
-// build/tests/test_sim --gtest_also_run_disabled_tests --gtest_filter='MonteCarlo.*'
-TEST(MonteCarlo, DISABLED_MeasurementLevelDenseIsConsistent) {
+// dense, 50 runs x 30 s as in the issue (about 45 s on 2 cores), with config/vi_sensor.yaml (iterated update,
+// anchor PnP attitude gate 0.02 rad, 1 s batch start-up, new tags from a 1 s multi-view fit against cloned poses
+// with attitude sigma <= 0.01 rad: 19 of the 24 tags enter; docs/results/README.md)
+TEST(MonteCarlo, MeasurementLevelDenseIsConsistent) {
   constexpr int kRuns = 50;
   expectTarget(monteCarlo("dense", kRuns, 30.0, 0.5, "vi_sensor.yaml"), kRuns);
 }

@@ -49,10 +49,10 @@ Outcome runDense(uint64_t seed, const FilterConfig& f, double noise_px) {
 }
 
 FilterConfig denseConfig(double sigma_px) {
-  // the gates of config/vi_sensor.yaml
+  // the gates of config/vi_sensor.yaml (its multi-view window is switched on by the tests that need it)
   FilterConfig f;
   f.sigma_px = sigma_px;
-  f.init_tag_max_rot_sigma = 0.02;
+  f.init_tag_max_rot_sigma = 0.01;
   f.init_anchor_max_rot_sigma = 0.02;
   f.startup_window_s = 1.0;
   return f;
@@ -88,8 +88,8 @@ TEST(StartupOptions, AnchorWaitStartsTheFilterAndTheReportSaysWhy) {
   EXPECT_TRUE(std::isfinite(waited.m.ate_pos_rmse));
 }
 
-// 0.5 px corners: far tags whose single views never meet the 0.02 rad gate enter from the fit over their last
-// second of views; the map then holds several times as many tags, and the tag-to-tag distances stay at cm level
+// 0.5 px corners: far tags whose single views never meet the 0.01 rad gate enter by delayed initialisation over
+// their last second of views (poses cloned); the map then holds several times as many tags, at cm level
 TEST(StartupOptions, MultiViewInitialisationMapsFarTags) {
   FilterConfig f = denseConfig(0.5);
   const Outcome single = runDense(1, f, 0.5);

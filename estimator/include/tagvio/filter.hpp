@@ -77,15 +77,19 @@
 /// pnp_ambiguity_px the solution whose face normal points more towards the camera.)
 /// T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag, covariance by EKF augmentation:
 ///   P_tt = Jx P_xx Jx^T + Jpnp Sigma_pnp Jpnp^T,  P_tx = Jx P_xx   (x = IMU pose and, if estimated, extrinsics).
-/// Multi-view (init_tag_window_s > 0, off by default): a tag none of whose single views meets init_tag_max_rot_sigma
-/// keeps its views of the last init_tag_window_s (corners, the filter's IMU pose after that frame and its 6x6
-/// covariance). From 3 views on, T_ref_tag is fitted by Gauss-Newton to all of them, each view's corners with
-/// covariance sigma^2 I + H_x P_pose H_x^T, seeded from this view's IPPE solutions and the basins of the previous
-/// fit; it enters (as T_cam_tag = (T_ref_imu T_imu_cam)^-1 T_ref_tag with the fit's covariance, then the
-/// augmentation above) when the best basin is plausible (whitened RMS < 3), beats every other basin by 13.82 and its
-/// attitude sigma meets init_tag_max_rot_sigma. The earlier poses' errors correlated with the state other than
-/// through the current pose are not represented: in the dense Monte Carlo (0.5 px) the map holds ~20 tags instead of
-/// 3 but pose and tags are ~1.2 d instead of 1.0 (docs/results/README.md).
+/// Multi-view (init_tag_window_s > 0; 1 s in config/vi_sensor.yaml, library default 0): a tag none of whose single
+/// views meets init_tag_max_rot_sigma keeps its views of the last init_tag_window_s; the IMU pose of each such frame
+/// is cloned into the state (6 static dims at the end, one clone per frame shared by all pending tags, exactly
+/// correlated with the pose when made, updated with the rest of the state, dropped when no kept view refers to it).
+/// From 3 views on, the planar-pose basin is decided by Gauss-Newton fits of T_ref_tag to all views at the clones'
+/// means (corner covariance sigma^2 I + H_x P_clone H_x^T), seeded from this view's IPPE solutions and the previous
+/// fit's basins: plausible (whitened RMS < 3) and better than every other basin by 13.82. The tag then enters by
+/// delayed initialisation against the clones (as in MSCKF / OpenVINS): stacking r = H_x e_x + H_t e_T + n over the
+/// views and H_t = Q1 R1 (QR), e_T = -R1^-1 Q1^T (H_x e_x + n), so
+///   P_tt = A P A^T + sigma^2 (R1^T R1)^-1,  P_tx = -A P,  A = R1^-1 Q1^T H_x,
+/// if its attitude sigma meets init_tag_max_rot_sigma (the Q2 rows, information on the clones only, are dropped).
+/// Dense measurement-level Monte Carlo: 19 of 24 tags mapped instead of 3, every quantity consistent
+/// (docs/results/README.md). Not combinable with corner-offset states.
 ///
 /// START-UP at the first frame that sees the reference tag (or a tag of a loaded map) with an unambiguous PnP (the
 /// other IPPE solution's fit chi-square exceeds the better one's by chi2_2(0.999) = 13.82 at sigma_px) and a PnP
@@ -355,14 +359,21 @@ class TagEkf {
     double cost = 0.0;
   };
   std::map<int, std::vector<TagHypothesis>> pending_tags_;
-  // views of a new tag kept for the multi-view initialisation (FilterConfig::init_tag_window_s)
+  // views of a new tag kept for the multi-view initialisation (FilterConfig::init_tag_window_s): the IMU pose of
+  // each such frame is a cloned state (6 dims at the end of the state, static), the view keeps its corners
   struct TagView {
-    int64_t t_ns = 0;
-    Pose T_ref_imu;                 // the filter's IMU pose after that frame's updates
-    Mat6 P_pose = Mat6::Zero();     // and its covariance
+    int64_t t_ns = 0;  // the frame, i.e. the clone it refers to
     std::array<Vec2, 4> corners_px;
   };
   std::map<int, std::vector<TagView>> tag_views_;
+  struct Clone {
+    int64_t t_ns = 0;
+    Pose T_ref_imu;
+  };
+  std::vector<Clone> clones_;  // time order; state rows stateDim() - 6 (clones_.size() - k) for clone k
+  int cloneIndex(int64_t t_ns) const;  // state row of the clone of frame t_ns, -1 if none
+  void addClone();                     // clone the current IMU pose (at t_ns_)
+  void pruneClones();                  // drop views older than the window and clones no view refers to
   std::map<int, std::vector<Pose>> tag_view_seeds_;  // T_ref_tag of every basin the last multi-view fit found
   Eigen::MatrixXd P_;          // full covariance at the last flush
   ekf::Mat17 Phi_acc_ = ekf::Mat17::Identity();  // accumulated since the last flush

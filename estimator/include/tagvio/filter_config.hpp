@@ -26,14 +26,15 @@ struct FilterConfig {
   /// Gauss-Newton iterations of each tag update (iterated EKF: re-linearise the corners at the corrected pose and
   /// tag, covariance from the last linearisation; 1 = plain EKF) [-]
   int update_iterations = 3;
-  /// A new tag enters the state only from a view whose PnP attitude sigma (RMS of 3 axes) is below this: the
-  /// single-view PnP of a far or small tag is far from Gaussian. Default 1 rad = off; config/vi_sensor.yaml sets
-  /// 0.02 (needed for the dense measurement-level Monte Carlo consistency, docs/results/README.md) [rad]
+  /// A new tag enters the state only when its PnP attitude sigma (RMS of 3 axes; one view, or the multi-view fit of
+  /// init_tag_window_s) is below this: the single-view PnP of a far or small tag is far from Gaussian. Default
+  /// 1 rad = off; config/vi_sensor.yaml sets 0.01 with a 1 s multi-view window (dense measurement-level Monte Carlo
+  /// consistent, docs/results/README.md) [rad]
   double init_tag_max_rot_sigma = 1.0;
   /// Multi-view new-tag initialisation window [s]: a new tag none of whose single views meets
-  /// init_tag_max_rot_sigma keeps its views (corners and the filter's camera pose of that frame) for this long and
-  /// enters from the Gauss-Newton fit of its pose to all of them once that fit's attitude sigma meets the limit
-  /// (the window's relative camera motion taken as exact; filter.hpp, NEW TAG). 0 = single views only.
+  /// init_tag_max_rot_sigma keeps its views of this long (their frames' IMU poses cloned into the state) and enters
+  /// by delayed initialisation against those clones once the fit's attitude sigma meets the limit (filter.hpp, NEW
+  /// TAG). 0 = single views only. Not with corner_offset_sigma_px > 0.
   double init_tag_window_s = 0.0;
   /// IPPE ambiguity: if the two solutions' reprojection RMS differ by less than this [px], the one whose face
   /// normal points more towards the camera is taken instead of the lower-error one.
