@@ -101,7 +101,7 @@ TEST(MonteCarlo, MeasurementLevelTableIsConsistent) {
 
 // dense, 50 runs x 30 s as in the issue (about 45 s on 2 cores), with config/vi_sensor.yaml (iterated update,
 // anchor PnP attitude gate 0.02 rad, 1 s batch start-up, new tags from a 1 s multi-view fit against cloned poses
-// with attitude sigma <= 0.01 rad: 19 of the 24 tags enter; docs/results/README.md)
+// with attitude sigma <= 0.01 rad: 18 of the 24 tags are mapped; docs/results/README.md)
 TEST(MonteCarlo, MeasurementLevelDenseIsConsistent) {
   constexpr int kRuns = 50;
   expectTarget(monteCarlo("dense", kRuns, 30.0, 0.5, "vi_sensor.yaml"), kRuns);

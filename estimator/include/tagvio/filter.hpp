@@ -88,7 +88,7 @@
 /// views and H_t = Q1 R1 (QR), e_T = -R1^-1 Q1^T (H_x e_x + n), so
 ///   P_tt = A P A^T + sigma^2 (R1^T R1)^-1,  P_tx = -A P,  A = R1^-1 Q1^T H_x,
 /// if its attitude sigma meets init_tag_max_rot_sigma (the Q2 rows, information on the clones only, are dropped).
-/// Dense measurement-level Monte Carlo: 19 of 24 tags mapped instead of 3, every quantity consistent
+/// Dense measurement-level Monte Carlo: 18 of 24 tags mapped instead of 4, every quantity consistent
 /// (docs/results/README.md). Not combinable with corner-offset states.
 ///
 /// START-UP at the first frame that sees the reference tag (or a tag of a loaded map) with an unambiguous PnP (the
