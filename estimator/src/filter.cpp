@@ -242,11 +242,17 @@ int TagEkf::cornerOffsetIndex(int id) const {
 }
 
 void TagEkf::addCornerOffsets(int id) {
-  // a new Gauss-Markov block at the end of the state: zero mean, stationary covariance, uncorrelated
+  // a new Gauss-Markov block after the other offsets (before the clones): zero mean, stationary covariance,
+  // uncorrelated
   const int n = stateDim();
+  const int p = n - 6 * static_cast<int>(clones_.size());
+  const int e = n - p;
   Eigen::MatrixXd Q = Eigen::MatrixXd::Zero(n + 8, n + 8);
-  Q.topLeftCorner(n, n) = P_;
-  Q.block<8, 8>(n, n).diagonal().setConstant(cfg_.corner_offset_sigma_px * cfg_.corner_offset_sigma_px);
+  Q.topLeftCorner(p, p) = P_.topLeftCorner(p, p);
+  Q.topRightCorner(p, e) = P_.topRightCorner(p, e);
+  Q.bottomLeftCorner(e, p) = P_.bottomLeftCorner(e, p);
+  Q.bottomRightCorner(e, e) = P_.bottomRightCorner(e, e);
+  Q.block<8, 8>(p, p).diagonal().setConstant(cfg_.corner_offset_sigma_px * cfg_.corner_offset_sigma_px);
   P_ = std::move(Q);
   offset_slots_.push_back(id);
   offsets_[id].setZero();

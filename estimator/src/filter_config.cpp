@@ -45,8 +45,6 @@ void FilterConfig::validate() const {
   require(init_sigma_motion_accel >= 0.0, "init_sigma_motion_accel must be >= 0");
   require(init_anchor_max_rot_sigma > 0.0, "init_anchor_max_rot_sigma must be > 0");
   require(init_tag_window_s >= 0.0 && init_tag_window_s <= 10.0, "init_tag_window_s must be within [0, 10] s");
-  require(init_tag_window_s == 0.0 || corner_offset_sigma_px == 0.0,
-          "init_tag_window_s and corner_offset_sigma_px cannot be used together");
   require(init_anchor_max_wait_s >= 0.0, "init_anchor_max_wait_s must be >= 0");
   require(startup_window_s >= 0.0 && startup_window_s <= 10.0, "startup_window_s must be within [0, 10] s");
   require(init_sigma_velocity > 0.0 && init_sigma_accel_bias > 0.0 && init_sigma_gyro_bias > 0.0 &&

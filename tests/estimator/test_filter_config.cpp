@@ -22,7 +22,7 @@ TEST(FilterConfig, ShippedViSensorConfigParses) {
   EXPECT_DOUBLE_EQ(c.init_anchor_max_wait_s, 0.0);  // off: a poor anchor gives metres of error (docs/accuracy.md)
   EXPECT_DOUBLE_EQ(c.init_tag_window_s, 1.0);       // multi-view new tags (dense Monte Carlo)
   EXPECT_DOUBLE_EQ(FilterConfig().init_tag_window_s, 0.0);
-  EXPECT_THROW(parseFilterConfig("filter:\n  init_tag_window_s: 1\n  corner_offset_sigma_px: 0.1\n"), ConfigError);
+
   EXPECT_DOUBLE_EQ(parseFilterConfig("filter:\n  init_tag_window_s: 0.5\n").init_tag_window_s, 0.5);
   EXPECT_DOUBLE_EQ(parseFilterConfig("filter:\n  init_anchor_max_wait_s: 3\n").init_anchor_max_wait_s, 3.0);
   EXPECT_THROW(parseFilterConfig("filter:\n  init_tag_window_s: -1\n"), ConfigError);

@@ -89,7 +89,7 @@
 ///   P_tt = A P A^T + sigma^2 (R1^T R1)^-1,  P_tx = -A P,  A = R1^-1 Q1^T H_x,
 /// if its attitude sigma meets init_tag_max_rot_sigma (the Q2 rows, information on the clones only, are dropped).
 /// Dense measurement-level Monte Carlo: 18 of 24 tags mapped instead of 4, every quantity consistent
-/// (docs/results/README.md). Not combinable with corner-offset states.
+/// (docs/results/README.md). With corner-offset states the fit takes sigma_px and their sigma together as white.
 ///
 /// START-UP at the first frame that sees the reference tag (or a tag of a loaded map) with an unambiguous PnP (the
 /// other IPPE solution's fit chi-square exceeds the better one's by chi2_2(0.999) = 13.82 at sigma_px) and a PnP

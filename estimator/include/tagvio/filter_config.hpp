@@ -34,7 +34,7 @@ struct FilterConfig {
   /// Multi-view new-tag initialisation window [s]: a new tag none of whose single views meets
   /// init_tag_max_rot_sigma keeps its views of this long (their frames' IMU poses cloned into the state) and enters
   /// by delayed initialisation against those clones once the fit's attitude sigma meets the limit (filter.hpp, NEW
-  /// TAG). 0 = single views only. Not with corner_offset_sigma_px > 0.
+  /// TAG). 0 = single views only.
   double init_tag_window_s = 0.0;
   /// IPPE ambiguity: if the two solutions' reprojection RMS differ by less than this [px], the one whose face
   /// normal points more towards the camera is taken instead of the lower-error one.
