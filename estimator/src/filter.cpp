@@ -34,6 +34,18 @@ Eigen::MatrixXd removeBlock(const Eigen::MatrixXd& P, int o, int k) {
   return Q;
 }
 
+// P with k zero rows and columns inserted before row / column o
+Eigen::MatrixXd insertBlock(const Eigen::MatrixXd& P, int o, int k) {
+  const int n = static_cast<int>(P.rows());
+  const int e = n - o;
+  Eigen::MatrixXd Q = Eigen::MatrixXd::Zero(n + k, n + k);
+  Q.topLeftCorner(o, o) = P.topLeftCorner(o, o);
+  Q.topRightCorner(o, e) = P.topRightCorner(o, e);
+  Q.bottomLeftCorner(e, o) = P.bottomLeftCorner(e, o);
+  Q.bottomRightCorner(e, e) = P.bottomRightCorner(e, e);
+  return Q;
+}
+
 }  // namespace
 
 TagEkf::TagEkf(const Calibration& calib, const FilterConfig& config) : calib_(calib), cfg_(config) {
@@ -199,14 +211,9 @@ TagMap TagEkf::map() const {
 
 void TagEkf::insertTagBlock(int id, const Pose& T, const Eigen::MatrixXd& C, const Mat6& P_tt) {
   // C: 6 x n cross-covariance of the new tag with the current state; the slot goes before the extrinsics
-  const int n = stateDim();
   const int o = extrOffset();
-  const int e = n - o;
-  Eigen::MatrixXd Q = Eigen::MatrixXd::Zero(n + 6, n + 6);
-  Q.topLeftCorner(o, o) = P_.topLeftCorner(o, o);
-  Q.topRightCorner(o, e) = P_.topRightCorner(o, e);
-  Q.bottomLeftCorner(e, o) = P_.bottomLeftCorner(e, o);
-  Q.bottomRightCorner(e, e) = P_.bottomRightCorner(e, e);
+  const int e = stateDim() - o;
+  Eigen::MatrixXd Q = insertBlock(P_, o, 6);
   Q.block(o, 0, 6, o) = C.leftCols(o);
   Q.block(0, o, o, 6) = C.leftCols(o).transpose();
   Q.block(o, o + 6, 6, e) = C.rightCols(e);
@@ -244,16 +251,9 @@ int TagEkf::cornerOffsetIndex(int id) const {
 void TagEkf::addCornerOffsets(int id) {
   // a new Gauss-Markov block after the other offsets (before the clones): zero mean, stationary covariance,
   // uncorrelated
-  const int n = stateDim();
-  const int p = n - 6 * static_cast<int>(clones_.size());
-  const int e = n - p;
-  Eigen::MatrixXd Q = Eigen::MatrixXd::Zero(n + 8, n + 8);
-  Q.topLeftCorner(p, p) = P_.topLeftCorner(p, p);
-  Q.topRightCorner(p, e) = P_.topRightCorner(p, e);
-  Q.bottomLeftCorner(e, p) = P_.bottomLeftCorner(e, p);
-  Q.bottomRightCorner(e, e) = P_.bottomRightCorner(e, e);
-  Q.block<8, 8>(p, p).diagonal().setConstant(cfg_.corner_offset_sigma_px * cfg_.corner_offset_sigma_px);
-  P_ = std::move(Q);
+  const int p = stateDim() - 6 * static_cast<int>(clones_.size());
+  P_ = insertBlock(P_, p, 8);
+  P_.block<8, 8>(p, p).diagonal().setConstant(cfg_.corner_offset_sigma_px * cfg_.corner_offset_sigma_px);
   offset_slots_.push_back(id);
   offsets_[id].setZero();
 }
@@ -302,8 +302,7 @@ int TagEkf::cloneIndex(int64_t t_ns) const {
 void TagEkf::addClone() {
   // the clone equals the current IMU pose: its rows are the pose rows, at the end of the state
   const int n = stateDim();
-  Eigen::MatrixXd Q(n + 6, n + 6);
-  Q.topLeftCorner(n, n) = P_;
+  Eigen::MatrixXd Q = insertBlock(P_, n, 6);
   Q.bottomLeftCorner(6, n) = P_.topRows<6>();
   Q.topRightCorner(n, 6) = P_.leftCols<6>();
   Q.bottomRightCorner<6, 6>() = P_.topLeftCorner<6, 6>();
