@@ -208,6 +208,7 @@ int matchCorners(int sequence, int64_t frame, const std::vector<TagDetection>& d
       e.tag_id = d.id;
       e.corner = c;
       e.error_px = d.corners_px[size_t(c)] - it->corners_px[size_t(c)];
+      e.projected_px = it->corners_px[size_t(c)];
       const Vec2 r = it->corners_px[size_t(c)] - centre;
       if (r.norm() > 0) e.radial = r.normalized();
       out.push_back(e);

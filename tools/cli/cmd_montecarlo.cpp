@@ -627,12 +627,13 @@ int runCalibrate(const McArgs& a) {
     fs::create_directories(a.calib_out);
     std::ofstream(a.calib_out + "/corner_noise.json") << cornerNoiseJson(st) << "\n";
     std::ofstream f(a.calib_out + "/corner_errors.csv");
-    f << "#sequence,frame,tag_id,corner,error_u_px,error_v_px,radial_u,radial_v\n";
-    char b[160];
+    f << "#sequence,frame,tag_id,corner,error_u_px,error_v_px,radial_u,radial_v,u_px,v_px\n";
+    char b[200];
     for (const auto& r : runs)
       for (const auto& c : r.samples) {
-        std::snprintf(b, sizeof b, "%d,%ld,%d,%d,%.6f,%.6f,%.5f,%.5f\n", c.sequence, static_cast<long>(c.frame),
-                      c.tag_id, c.corner, c.error_px.x(), c.error_px.y(), c.radial.x(), c.radial.y());
+        std::snprintf(b, sizeof b, "%d,%ld,%d,%d,%.6f,%.6f,%.5f,%.5f,%.3f,%.3f\n", c.sequence, static_cast<long>(c.frame),
+                      c.tag_id, c.corner, c.error_px.x(), c.error_px.y(), c.radial.x(), c.radial.y(), c.projected_px.x(),
+                      c.projected_px.y());
         f << b;
       }
   }

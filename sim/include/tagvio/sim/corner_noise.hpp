@@ -44,6 +44,7 @@ struct CornerErrorSample {
   int corner = 0;           ///< corner index 0..3 (AprilTag order)
   Vec2 error_px = Vec2::Zero();  ///< detected - projected [px]
   Vec2 radial = Vec2::Zero();    ///< unit vector from the projected tag centre (mean of its 4 corners) to the corner
+  Vec2 projected_px = Vec2::Zero();  ///< the projected ground-truth corner [px]
 };
 
 /// Statistics of a set of corner errors (see the file comment for the definitions).
