@@ -29,7 +29,7 @@ filter:
   init_sigma_gravity_min: 0.005 # floor of the initial gravity-direction sigma per tilt axis [rad]
   init_sigma_motion_accel: 0.5  # mean motion acceleration over the gravity window, sigma per axis (0: start at rest) [m/s^2]
   init_anchor_max_rot_sigma: 0.02  # start-up waits for an anchor PnP with attitude sigma (RMS of 3 axes) below this [rad]
-  init_anchor_max_wait_s: 0.0   # after this long without such a view, start from the best unambiguous one of a frame (0 = wait for ever; a far anchor can give metres of error, docs/accuracy.md) [s]
+  init_anchor_max_wait_s: 0.0   # after this long without such a view, accept one within 1.5x (doubling per further wait) of the best sigma seen (0 = wait for ever; a far anchor can give metres of error, docs/accuracy.md) [s]
   startup_window_s: 1.0         # batch start-up: solve the start state over this first window of known-tag views (0 = single view) [s]
   # --- camera-IMU extrinsics ---
   estimate_extrinsics: false    # estimate T_imu_cam online (6 more error-state dimensions) [-]

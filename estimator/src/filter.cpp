@@ -22,6 +22,10 @@ namespace {
 // (likelihood ratio 1000, = chi2_2(0.999))
 constexpr double kPnpDecisionChi2 = 13.82;
 
+// after init_anchor_max_wait_s, an anchor view is accepted if its PnP attitude sigma is at most this many times
+// the best seen so far (doubled after every further init_anchor_max_wait_s)
+constexpr double kAnchorWaitFactor = 1.5;
+
 // remove rows and columns [o, o + k) of a square matrix
 Eigen::MatrixXd removeBlock(const Eigen::MatrixXd& P, int o, int k) {
   const int n = static_cast<int>(P.rows());
@@ -584,9 +588,16 @@ bool TagEkf::initTagMultiView(const TagDetection& det, const std::vector<PnpSolu
 // start-up
 
 double TagEkf::anchorLimit(int64_t t_ns) const {
-  if (cfg_.init_anchor_max_wait_s > 0.0 && first_anchor_view_ns_ >= 0 &&
-      static_cast<double>(t_ns - first_anchor_view_ns_) * 1e-9 >= cfg_.init_anchor_max_wait_s) {
-    return std::numeric_limits<double>::infinity();
+  // after the wait: a view at most kAnchorWaitFactor times as uncertain as the best one seen so far, the factor
+  // doubling with every further wait period (so the filter does start, from as good a view as the data offers)
+  const double wait = cfg_.init_anchor_max_wait_s;
+  if (wait > 0.0 && first_anchor_view_ns_ >= 0) {
+    const double waited = static_cast<double>(t_ns - first_anchor_view_ns_) * 1e-9;
+    if (waited >= wait) {
+      const double periods = std::floor(waited / wait) - 1.0;
+      return std::max(cfg_.init_anchor_max_rot_sigma,
+                      kAnchorWaitFactor * std::pow(2.0, std::min(periods, 30.0)) * counters_.best_anchor_rot_sigma);
+    }
   }
   return cfg_.init_anchor_max_rot_sigma;
 }
@@ -661,10 +672,10 @@ ekf::ImuNominal TagEkf::startGuess(const Pose& A, const Pose& C, const Vec3& a_m
   return x;
 }
 
-bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets, bool with_other_tags) {
+bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets, bool with_other_tags, double anchor_limit) {
   Pose C;
   Mat6 Sigma;
-  const double limit = anchorLimit(t_ns);
+  const double limit = anchor_limit < 0.0 ? anchorLimit(t_ns) : anchor_limit;
   const TagDetection* anchor = chooseAnchor(t_ns, dets, limit, &C, &Sigma);
   if (!anchor) return false;
 

@@ -62,7 +62,9 @@ bool TagEkf::windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets) 
     // the window opens at a frame from which the classic start-up would be possible
     Vec3 a_mean;
     double spread2;
-    const TagDetection* anchor = chooseAnchor(t_ns, dets, anchorLimit(t_ns), &C, &Sigma);
+    // (the limit of this moment holds for the whole window: after init_anchor_max_wait_s it follows the best view)
+    window_anchor_limit_ = anchorLimit(t_ns);
+    const TagDetection* anchor = chooseAnchor(t_ns, dets, window_anchor_limit_, &C, &Sigma);
     if (!anchor || !accelWindow(t_ns, &a_mean, &spread2)) return false;
     // the batch needs a fixed anchor (the future reference tag or a tag of a fixed map); a map tag that comes
     // with a covariance starts the classic way
@@ -78,7 +80,7 @@ bool TagEkf::windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets) 
 
   // the tags known before start-up: the anchor (it becomes ref, the identity) or the fixed map
   const WindowFrame& first = window_.front();
-  const TagDetection* anchor = chooseAnchor(first.t_ns, first.dets, anchorLimit(first.t_ns), &C, &Sigma);
+  const TagDetection* anchor = chooseAnchor(first.t_ns, first.dets, window_anchor_limit_, &C, &Sigma);
   auto restart = [&]() {
     // start a new window, from this frame if it can open one
     window_.clear();
@@ -112,7 +114,7 @@ bool TagEkf::windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets) 
   // takes the extrinsics and the fixed tags as exact)
   const std::vector<TagDetection> first_dets = first.dets;
   const int64_t t_first = first.t_ns;
-  if (!startUp(t_first, first_dets, false)) return restart();
+  if (!startUp(t_first, first_dets, false, window_anchor_limit_)) return restart();
   x_ = x_end;
   P_.topRows<kImuDim>().setZero();
   P_.leftCols<kImuDim>().setZero();

@@ -102,7 +102,7 @@ std::string RunResult::startupReport(const FilterConfig& cfg) const {
     std::snprintf(buf, sizeof buf, "started %.3f s after the first frame, reference tag %d%s", static_cast<double>(c.start_t_ns) * 1e-9 - t0,
                   reference_tag,
                   c.anchor_wait_expired ? " (no anchor view below init_anchor_max_rot_sigma within init_anchor_max_wait_s: "
-                                          "started from the best one of a frame)"
+                                          "started from a view within 1.5x (doubled per further wait) of the best attitude sigma seen)"
                                         : "");
   } else if (c.anchor_views == 0) {
     std::snprintf(buf, sizeof buf,

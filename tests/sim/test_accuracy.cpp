@@ -177,6 +177,15 @@ TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
       }
     }
   }
+  if (std::getenv("TAGVIO_ROOM_TRACE")) {  // diagnosis: the position error every 0.5 s
+    int64_t next = 0;
+    for (const auto& row : o.m.rows) {
+      if (row.t_ns < next) continue;
+      next = row.t_ns + 500'000'000;
+      std::printf("  t %6.2f s  |e_p| %7.1f mm  |e_th| %5.2f deg  NEES pose %8.1f\n", row.t_ns * 1e-9, row.e_p.norm() * 1e3,
+                  row.e_theta.norm() * 180.0 / M_PI, row.nees_pose);
+    }
+  }
   const auto& m = o.m;
   std::printf("room/fast gaps %.0f s: %.1f %% frames without detection, %d re-observations after gaps >= 0.5 s, "
               "%d back under 2 cm within 2 s (worst %.2f s; worst error at re-observation %.1f cm); pos RMSE "

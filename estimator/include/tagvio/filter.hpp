@@ -94,7 +94,8 @@
 /// START-UP at the first frame that sees the reference tag (or a tag of a loaded map) with an unambiguous PnP (the
 /// other IPPE solution's fit chi-square exceeds the better one's by chi2_2(0.999) = 13.82 at sigma_px) and a PnP
 /// attitude sigma below init_anchor_max_rot_sigma (of several such tags, the best-determined one; after
-/// init_anchor_max_wait_s from the first unambiguous anchor view, if set, whatever its sigma): T_ref_imu from
+/// init_anchor_max_wait_s from the first unambiguous anchor view, if set, below 1.5x the best sigma seen so far,
+/// doubled per further wait period): T_ref_imu from
 /// its PnP composed
 /// with T_imu_cam^-1 (covariance by the same augmentation), gravity direction from the mean accelerometer of the last
 /// gravity_window_s (specific force = -g at rest). Its sigma per tilt axis is
@@ -293,7 +294,9 @@ class TagEkf {
 
   void propagateTo(int64_t t_ns, const Vec3& gyro, const Vec3& accel);
   void flushCovariance();
-  bool startUp(int64_t t_ns, const std::vector<TagDetection>& dets, bool with_other_tags = true);
+  /// anchor_limit: attitude-sigma limit of the anchor view (< 0: anchorLimit(t_ns))
+  bool startUp(int64_t t_ns, const std::vector<TagDetection>& dets, bool with_other_tags = true,
+               double anchor_limit = -1.0);
   /// best-determined eligible anchor of the frame below max_rot_sigma [rad]; records anchor_views / best sigma
   const TagDetection* chooseAnchor(int64_t t_ns, const std::vector<TagDetection>& dets, double max_rot_sigma,
                                    Pose* T_cam_tag, Mat6* Sigma);
@@ -386,6 +389,7 @@ class TagEkf {
     std::vector<TagDetection> dets;
   };
   std::vector<WindowFrame> window_;
+  double window_anchor_limit_ = 0.0;   ///< anchor limit in force when the start-up window opened
   int64_t first_anchor_view_ns_ = -1;  ///< first unambiguous view of an eligible anchor (start of the wait)
   int64_t last_anchor_count_ns_ = -1;  ///< frame time last counted in anchor_views (the window re-reads frames)
   std::optional<ImuSample> last_imu_;

@@ -80,8 +80,9 @@ struct FilterConfig {
   /// too large (docs/results/README.md) but needs a near, large anchor tag.
   double init_anchor_max_rot_sigma = 1.0;
   /// Longest wait for such a view [s], counted from the first unambiguous view of an eligible anchor tag; after it
-  /// the best-determined unambiguous anchor view of a frame starts the filter whatever its attitude sigma (a far
-  /// or small tag then gives a poorer start, but the filter runs). 0 = wait for ever.
+  /// a view is accepted if its attitude sigma is at most 1.5x the best seen so far, the factor doubling with every
+  /// further wait period (the filter then starts from about the best view the data offers, flagged in
+  /// FilterCounters::anchor_wait_expired). 0 = wait for ever.
   double init_anchor_max_wait_s = 0.0;
   /// Batch start-up window [s]: the anchor's first usable view opens a window; when it has lasted this long, the
   /// IMU state at its start (pose, velocity, biases, gravity direction) is solved by Gauss-Newton over all corners of
