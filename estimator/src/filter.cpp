@@ -314,13 +314,17 @@ void TagEkf::addClone() {
   clones_.push_back({t_ns_, x_.T_ref_imu});
 }
 
-void TagEkf::pruneClones() {
+void TagEkf::dropOldViews(std::vector<TagView>& views) const {
   const int64_t window_ns = static_cast<int64_t>(cfg_.init_tag_window_s * 1e9);
+  views.erase(std::remove_if(views.begin(), views.end(), [&](const TagView& v) { return t_ns_ - v.t_ns > window_ns; }),
+              views.end());
+}
+
+void TagEkf::pruneClones() {
   std::set<int64_t> used;
   for (auto it = tag_views_.begin(); it != tag_views_.end();) {
     auto& views = it->second;
-    views.erase(std::remove_if(views.begin(), views.end(), [&](const TagView& v) { return t_ns_ - v.t_ns > window_ns; }),
-                views.end());
+    dropOldViews(views);
     for (const TagView& v : views) used.insert(v.t_ns);
     it = views.empty() ? tag_views_.erase(it) : std::next(it);
   }
@@ -471,9 +475,7 @@ bool TagEkf::initTagMultiView(const TagDetection& det, const std::vector<PnpSolu
   // keep this view (its frame's IMU pose cloned into the state), drop those older than the window
   if (cloneIndex(t_ns_) < 0) addClone();
   std::vector<TagView>& views = tag_views_[det.id];
-  const int64_t window_ns = static_cast<int64_t>(cfg_.init_tag_window_s * 1e9);
-  views.erase(std::remove_if(views.begin(), views.end(), [&](const TagView& v) { return t_ns_ - v.t_ns > window_ns; }),
-              views.end());
+  dropOldViews(views);
   views.push_back({t_ns_, det.corners_px});
   if (views.size() < 3) return false;
   const double size = sizeOf(det.id);

@@ -377,6 +377,7 @@ class TagEkf {
   int cloneIndex(int64_t t_ns) const;  // state row of the clone of frame t_ns, -1 if none
   void addClone();                     // clone the current IMU pose (at t_ns_)
   void pruneClones();                  // drop views older than the window and clones no view refers to
+  void dropOldViews(std::vector<TagView>& views) const;  // views older than init_tag_window_s
   std::map<int, std::vector<Pose>> tag_view_seeds_;  // T_ref_tag of every basin the last multi-view fit found
   Eigen::MatrixXd P_;          // full covariance at the last flush
   ekf::Mat17 Phi_acc_ = ekf::Mat17::Identity();  // accumulated since the last flush
