@@ -18,9 +18,7 @@ using ekf::kImuDim;
 
 namespace {
 
-// the two IPPE solutions of a tag are told apart when their -2 log likelihoods differ by more than this
-// (likelihood ratio 1000, = chi2_2(0.999))
-constexpr double kPnpDecisionChi2 = 13.82;
+using ekf::kPnpDecisionChi2;
 
 // after init_anchor_max_wait_s, an anchor view is accepted if its PnP attitude sigma is at most this many times
 // the best seen so far (doubled after every further init_anchor_max_wait_s)

@@ -4,6 +4,7 @@
 // the window's last frame with that solution and its covariance.
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include <Eigen/Cholesky>
 
@@ -104,10 +105,34 @@ bool TagEkf::windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets) 
   Vec3 a_mean;
   double spread2;
   if (!accelWindow(first.t_ns, &a_mean, &spread2)) return restart();
-  const ekf::ImuNominal guess = startGuess(known.at(anchor->id), C, a_mean);
+  // both planar-pose solutions of the first anchor view seed the batch: a far tag's view may have looked
+  // unambiguous alone, the window tells (the worse basin must lose by a likelihood ratio of 1000, else wait)
   ekf::ImuNominal x_end;
   ekf::Mat17 P_end;
-  if (!solveStartWindow(known, guess, gravitySigma(a_mean, spread2), &x_end, &P_end)) return restart();
+  double best_cost = std::numeric_limits<double>::infinity(), other_cost = best_cost;
+  std::vector<Pose> seeds{C};
+  for (const PnpSolution& s : solveTagPnp(anchor->corners_px, sizeOf(anchor->id), calib_.camera, singleViewSigma())) {
+    if (logQuat(s.T_cam_tag.q.inverse() * C.q).norm() > 0.035) seeds.push_back(s.T_cam_tag);
+  }
+  for (const Pose& Cs : seeds) {
+    ekf::ImuNominal xe;
+    ekf::Mat17 Pe;
+    double cost = 0.0;
+    if (!solveStartWindow(known, startGuess(known.at(anchor->id), Cs, a_mean), gravitySigma(a_mean, spread2), &xe, &Pe,
+                          &cost)) {
+      continue;
+    }
+    if (cost < best_cost) {
+      other_cost = best_cost;
+      best_cost = cost;
+      x_end = xe;
+      P_end = Pe;
+    } else {
+      other_cost = std::min(other_cost, cost);
+    }
+  }
+  // (batch costs are sums of squared whitened residuals: -2 log likelihood up to a constant)
+  if (!std::isfinite(best_cost) || other_cost - best_cost <= ekf::kPnpDecisionChi2) return restart();
 
   // bookkeeping of the classic start-up at the window's first frame (reference tag, map priors, extrinsics
   // block), then the IMU part replaced by the window's solution at its last frame (no cross terms: the batch
@@ -143,7 +168,7 @@ bool TagEkf::windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets) 
 }
 
 bool TagEkf::solveStartWindow(const std::map<int, Pose>& known, const ekf::ImuNominal& guess, double gravity_sigma,
-                              ekf::ImuNominal* x_end, ekf::Mat17* P_end) const {
+                              ekf::ImuNominal* x_end, ekf::Mat17* P_end, double* cost_out) const {
   const WindowIntegrator integ{imu_buffer_, calib_.gravity, 1.0 / std::max(noise_.rate_hz, 1.0)};
   // the observations: every usable, unique detection of a known tag in the window
   struct Obs {
@@ -241,6 +266,7 @@ bool TagEkf::solveStartWindow(const std::map<int, Pose>& known, const ekf::ImuNo
   // RMS whitened corner residual below 3
   const double corner_chi2 = r.head(n_corner).squaredNorm();
   if (!std::isfinite(corner_chi2) || corner_chi2 > 9.0 * n_corner) return false;
+  if (cost_out) *cost_out = cost;
   const Eigen::LLT<Eigen::Matrix<double, kImuDim, kImuDim>> llt(H);
   if (llt.info() != Eigen::Success) return false;
   const ekf::Mat17 P0 = llt.solve(ekf::Mat17::Identity());

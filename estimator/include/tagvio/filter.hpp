@@ -116,7 +116,8 @@
 ///   + |v0 / sigma_v0|^2 + |ba / sigma_ba0|^2 + |bg / sigma_bg0|^2 + |dg / s_dir|^2,
 /// x_k = x0 carried to frame k by the filter's own closed-form integration of the buffered IMU samples (known
 /// tags: the anchor, i.e. the future reference, or the fixed map), numerical Jacobians, from the single-view
-/// start above as the first guess. The EKF starts at the window's last frame with x_end = x0 carried there and
+/// start above as the first guess and again from the anchor view's other planar-pose solution: the lower cost wins
+/// if the other is worse by 13.82 (likelihood ratio 1000), else the window starts over. The EKF starts at the window's last frame with x_end = x0 carried there and
 /// P = F (J^T J)^-1 F^T (F = d x_end / d x0, numerical); a fit with RMS whitened corner residual above 3 (a wrong
 /// basin) is discarded and the window starts over. The window's IMU noise is not added (that made the start
 /// underconfident). Measured over 20 seeds of table/handheld (StartupWindow test): start position error 7.8 mm
@@ -182,6 +183,9 @@ struct FilterCounters {
 namespace ekf {
 
 constexpr int kImuDim = 17;
+/// The two planar-pose (IPPE) solutions of a tag are told apart when their -2 log likelihoods differ by more than
+/// this (likelihood ratio 1000, = chi2_2(0.999)).
+constexpr double kPnpDecisionChi2 = 13.82;
 using Mat17 = Eigen::Matrix<double, kImuDim, kImuDim>;
 using Vec8 = Eigen::Matrix<double, 8, 1>;
 using Mat8x6 = Eigen::Matrix<double, 8, 6>;
@@ -307,7 +311,7 @@ class TagEkf {
   ekf::ImuNominal startGuess(const Pose& T_ref_anchor, const Pose& T_cam_anchor, const Vec3& a_mean) const;
   bool windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets);
   bool solveStartWindow(const std::map<int, Pose>& known, const ekf::ImuNominal& guess, double gravity_sigma,
-                        ekf::ImuNominal* x_end, ekf::Mat17* P_end) const;
+                        ekf::ImuNominal* x_end, ekf::Mat17* P_end, double* cost = nullptr) const;
   bool initTag(const TagDetection& det, bool count_new);
   bool initTagFrom(const TagDetection& det, const Pose& T_cam_tag, const Mat6& Sigma, bool count_new);
   bool observeNewTag(const TagDetection& det);
