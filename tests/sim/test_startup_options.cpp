@@ -12,6 +12,7 @@
 #include "tagvio/pipeline.hpp"
 #include "tagvio/sim/sim_source.hpp"
 #include "tagvio/sim/simulator.hpp"
+#include "test_paths.hpp"
 
 using namespace tagvio;
 using namespace tagvio::sim;
@@ -24,13 +25,7 @@ struct Outcome {
 };
 
 Outcome runDense(uint64_t seed, const FilterConfig& f, double noise_px) {
-  SimConfig c;
-  c.scene_path = std::string(TAGVIO_SOURCE_DIR) + "/scenes/dense.xml";
-  c.motion = "handheld";
-  c.duration_s = 20.0;
-  c.seed = seed;
-  c.render_images = false;
-  c.detection_noise_px = noise_px;
+  const SimConfig c = test::measurementSim("dense", "handheld", 20.0, seed, noise_px);
   auto gt = std::make_shared<std::vector<eval::GtState>>();
   SimSource src(c, groundTruthRecorder(gt));
   RunOptions o;

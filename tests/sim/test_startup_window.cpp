@@ -12,6 +12,7 @@
 #include "tagvio/pipeline.hpp"
 #include "tagvio/sim/sim_source.hpp"
 #include "tagvio/sim/simulator.hpp"
+#include "test_paths.hpp"
 
 using namespace tagvio;
 using namespace tagvio::sim;
@@ -24,13 +25,7 @@ struct Start {
 };
 
 Start firstState(uint64_t seed, double window_s) {
-  SimConfig c;
-  c.scene_path = std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml";
-  c.motion = "handheld";
-  c.duration_s = 3.0;
-  c.seed = seed;
-  c.render_images = false;
-  c.detection_noise_px = 0.5;
+  const SimConfig c = test::measurementSim("table", "handheld", 3.0, seed, 0.5);
   auto gt = std::make_shared<std::vector<eval::GtState>>();
   SimSource src(c, groundTruthRecorder(gt));
   RunOptions o;
