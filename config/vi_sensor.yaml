@@ -12,6 +12,7 @@ filter:
   chi2_threshold: 26.12         # gate on the NIS of one 8-row tag update; chi2_8(0.999) = 26.12 [-]
   max_consecutive_rejections: 3 # gated updates in a row after which a tag is re-initialised from PnP [-]
   update_iterations: 3          # Gauss-Newton iterations of each tag update (iterated EKF; 1 = plain EKF) [-]
+  observability_constraint: false  # OC-EKF transition: no information from the IMU along a rotation of everything about the reference (needs update_iterations 1; for a small, far first tag, docs/accuracy.md) [-]
   init_tag_max_rot_sigma: 0.01  # a new tag enters the state only when its PnP attitude sigma (one view, or the multi-view fit below) is below this [rad]
   init_tag_window_s: 1.0         # multi-view new-tag initialisation over the tag's views of the last this many seconds, their IMU poses cloned into the state (0 = single views only) [s]
   pnp_ambiguity_px: 0.3         # IPPE solutions closer than this in RMS reprojection: take the one facing the camera [px]

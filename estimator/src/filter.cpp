@@ -116,6 +116,23 @@ void TagEkf::flushCovariance() {
   if (P_.rows() == 0) return;
   const int n = stateDim();
   const int r = n - kImuDim;
+  if (cfg_.observability_constraint) {
+    // OC-EKF: the updates of the last frame were linearised at x_lin_, this frame's are at x_. The exact system
+    // carries a rotation phi of the whole estimate about the reference (ekf::rotationNullspace) from the one to
+    // the other; the transition computed along the corrected mean does not, and the filter would gain
+    // information along phi from the change of linearisation point. Fix the attitude columns of Phi so that
+    // Phi N(x_lin) = N(x) holds exactly (N's attitude rows are R^T, so the columns are solved for; the attitude
+    // row becomes R^T R_lin, the first-estimate transition; Hesch et al. 2014, restricted to the IMU block).
+    if (x_lin_) {
+      const Eigen::Matrix<double, kImuDim, 3> N0 = ekf::rotationNullspace(*x_lin_, calib_.gravity);
+      const Eigen::Matrix<double, kImuDim, 3> N1 = ekf::rotationNullspace(x_, calib_.gravity);
+      Eigen::Matrix<double, kImuDim, 3> rest = N1;
+      for (int c = 0; c < kImuDim; ++c)
+        if (c < 3 || c >= 6) rest -= Phi_acc_.col(c) * N0.row(c);
+      Phi_acc_.middleCols<3>(3) = rest * x_lin_->T_ref_imu.R();
+    }
+    x_lin_ = x_;
+  }
   P_.topLeftCorner<kImuDim, kImuDim>() = Phi_acc_ * P_.topLeftCorner<kImuDim, kImuDim>() * Phi_acc_.transpose() + Q_acc_;
   if (r > 0) {
     P_.topRightCorner(kImuDim, r) = Phi_acc_ * P_.topRightCorner(kImuDim, r);
@@ -744,6 +761,7 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets, bool w
   t_ns_ = t_ns;
   initialised_ = true;
   counters_.start_t_ns = t_ns;
+  x_lin_ = x_;
   counters_.anchor_wait_expired = std::sqrt(Sigma.bottomRightCorner<3, 3>().trace() / 3.0) >= cfg_.init_anchor_max_rot_sigma;
   Phi_acc_.setIdentity();
   Q_acc_.setZero();
@@ -769,6 +787,7 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets, bool w
 bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDetection*>& frame) {
   // the IMU pose is lost: re-seed it (and the velocity) from this tag's PnP composed with the tag's pose, with the
   // covariance of that chain (as at start-up): X = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1
+  x_lin_.reset();
   Pose C;
   Mat6 Sigma;
   if (!pnpPose(det, &C, &Sigma)) return false;

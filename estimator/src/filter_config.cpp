@@ -34,6 +34,9 @@ void FilterConfig::validate() const {
   require(chi2_threshold > 0.0, "chi2_threshold must be > 0");
   require(max_consecutive_rejections >= 1, "max_consecutive_rejections must be >= 1");
   require(update_iterations >= 1 && update_iterations <= 20, "update_iterations must be in [1, 20]");
+  require(!observability_constraint || update_iterations == 1,
+          "observability_constraint needs update_iterations: 1 (the iterated update re-linearises at the corrected "
+          "state, where the unconstrained transition already starts)");
   require(init_tag_max_rot_sigma > 0.0, "init_tag_max_rot_sigma must be > 0");
   require(pnp_ambiguity_px >= 0.0, "pnp_ambiguity_px must be >= 0");
   require(image_margin_px >= 0.0, "image_margin_px must be >= 0");
@@ -88,6 +91,7 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
       {"chi2_threshold", dbl(&c.chi2_threshold)},
       {"max_consecutive_rejections", integer(&c.max_consecutive_rejections)},
       {"update_iterations", integer(&c.update_iterations)},
+      {"observability_constraint", boolean(&c.observability_constraint)},
       {"init_tag_max_rot_sigma", dbl(&c.init_tag_max_rot_sigma)},
       {"pnp_ambiguity_px", dbl(&c.pnp_ambiguity_px)},
       {"image_margin_px", dbl(&c.image_margin_px)},

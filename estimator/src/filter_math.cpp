@@ -108,6 +108,15 @@ Mat17 propagationJacobian(const ImuNominal& x, const Vec3& gyro, const Vec3& acc
   return Phi;
 }
 
+Eigen::Matrix<double, kImuDim, 3> rotationNullspace(const ImuNominal& x, double g) {
+  Eigen::Matrix<double, kImuDim, 3> N = Eigen::Matrix<double, kImuDim, 3>::Zero();
+  N.block<3, 3>(0, 0) = -hat(x.T_ref_imu.p);
+  N.block<3, 3>(3, 0) = x.T_ref_imu.R().transpose();
+  N.block<3, 3>(6, 0) = -hat(x.v);
+  N.block<2, 3>(15, 0) = -(gravityJacobian(x.R_g, g).transpose() * hat(gravityRef(x.R_g, g))) / (g * g);
+  return N;
+}
+
 bool predictCorners(const CameraModel& cam, const Pose& T_ref_imu, const Pose& T_imu_cam, const Pose& T_ref_tag,
                     double size, Vec8* z, Mat8x6* H_imu, Mat8x6* H_tag, Mat8x6* H_extr) {
   const Mat3 R = T_ref_imu.R();

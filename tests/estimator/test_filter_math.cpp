@@ -94,6 +94,39 @@ TEST(FilterMath, PropagationJacobianMatchesNumerical) {
   }
 }
 
+// the rotation of the whole estimate about the reference (ekf::rotationNullspace) is invisible to the IMU: the
+// transition carries N(x) to N(f(x)) up to the discretisation, and N is the derivative of that rotation
+TEST(FilterMath, RotationNullspaceIsPropagatedAndMatchesTheRotation) {
+  const ImuNominal x = someState();
+  const Vec3 gyro(0.8, -1.2, 1.5), accel(1.5, -2.0, 9.5);
+  const double g = 9.81;
+  const ImuNoise noise;
+  const double dt = 0.005;
+  const ekf::Mat17 Phi = ekf::propagationJacobian(x, gyro, accel, dt, g, noise);
+  const ImuNominal y = ekf::propagateMean(x, gyro, accel, dt, g);
+  const auto N0 = ekf::rotationNullspace(x, g);
+  const auto N1 = ekf::rotationNullspace(y, g);
+  EXPECT_LT((Phi * N0 - N1).cwiseAbs().maxCoeff(), 1e-5);
+  // numerical: rotate every part of the state by Exp(eps e_k) about the origin, boxminus against x
+  const double eps = 1e-6;
+  for (int k = 0; k < 3; ++k) {
+    auto rotated = [&](double s) {
+      const Mat3 Q = expSO3(s * Vec3::Unit(k));
+      ImuNominal r = x;
+      r.T_ref_imu = Pose(Quat(Q) * x.T_ref_imu.q, Q * x.T_ref_imu.p);
+      r.v = Q * x.v;
+      r.R_g = Quat(Q) * x.R_g;  // the gravity direction rotates; its rotation about itself is not a state
+      return r;
+    };
+    const auto d = (ekf::boxminus(rotated(eps), x) - ekf::boxminus(rotated(-eps), x)) / (2 * eps);
+    // the 2-dim gravity error: compare the resulting gravity vectors, not the (gauge-dependent) R_g tangent
+    const Vec3 dg_num = ekf::gravityJacobian(x.R_g, g) * d.segment<2>(15);
+    const Vec3 dg_N = ekf::gravityJacobian(x.R_g, g) * N0.col(k).segment<2>(15);
+    EXPECT_LT((d.head<15>() - N0.col(k).head<15>()).norm(), 1e-6) << k;
+    EXPECT_LT((dg_num - dg_N).norm(), 1e-6) << k;
+  }
+}
+
 CameraModel radtanCamera() {
   CameraModel cam;
   cam.model = DistortionModel::RadTan;

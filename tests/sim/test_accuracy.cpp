@@ -7,6 +7,7 @@
 
 #include <cmath>
 #include <cstdlib>
+#include <limits>
 #include <map>
 #include <memory>
 #include <string>
@@ -106,16 +107,36 @@ TEST(Accuracy, TableHandheldImageLevel) {
 // the EKF locks in a rotation of the whole estimate about the reference tag (tags 7 deg off with NEES 500-700,
 // gravity in ref 7 deg off at 60 s) that only that one small tag could correct. Run with
 // --gtest_also_run_disabled_tests to see the current figures.
-TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
+namespace {
+// the room test's scenario: measurement level, fast motion, 10 % occluded and 5 % dropped frames
+SimConfig roomScenario(uint64_t seed) {
   SimConfig c;
   c.scene_path = scenePath("room");
   c.motion = "fast";
   c.duration_s = durationOr(60.0);
-  c.seed = 2;
-  if (const char* seed = std::getenv("TAGVIO_ROOM_SEED")) c.seed = std::stoull(seed);  // diagnosis: other seeds
+  c.seed = seed;
   c.render_images = false;
   c.stress.occluded_fraction = 0.1;
   c.stress.dropped_fraction = 0.05;
+  return c;
+}
+
+// mean pose NEES (d = 6) of the states after t0_s
+double meanPoseNeesAfter(const Outcome& o, double t0_s) {
+  double sum = 0;
+  int n = 0;
+  for (const auto& row : o.m.rows) {
+    if (row.t_ns * 1e-9 < t0_s) continue;
+    sum += row.nees_pose;
+    ++n;
+  }
+  return n ? sum / n : std::numeric_limits<double>::infinity();
+}
+}  // namespace
+
+TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
+  SimConfig c = roomScenario(2);
+  if (const char* seed = std::getenv("TAGVIO_ROOM_SEED")) c.seed = std::stoull(seed);  // diagnosis: other seeds
   // library defaults; TAGVIO_ROOM_CONFIG=file.yaml runs the same scenario and checks with that config (diagnosis)
   RunOptions opts;
   if (const char* cfg = std::getenv("TAGVIO_ROOM_CONFIG")) loadRunConfig(cfg, opts);
@@ -179,13 +200,22 @@ TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
   }
   if (std::getenv("TAGVIO_ROOM_TRACE")) {  // diagnosis: the position error every 0.5 s
     int64_t next = 0;
+    const double fine_until = std::getenv("TAGVIO_ROOM_TRACE_FINE_S") ? std::atof(std::getenv("TAGVIO_ROOM_TRACE_FINE_S")) : 0.0;
     for (const auto& row : o.m.rows) {
+      if (row.t_ns * 1e-9 < fine_until) {  // every frame: rotation error and sigma per axis [deg]
+        std::printf("  t %6.2f s  e_th %6.2f %6.2f %6.2f  sig_th %6.2f %6.2f %6.2f deg  NEES rot %7.1f pos %7.1f\n",
+                    row.t_ns * 1e-9, row.e_theta.x() * 180 / M_PI, row.e_theta.y() * 180 / M_PI,
+                    row.e_theta.z() * 180 / M_PI, row.sigma_theta.x() * 180 / M_PI, row.sigma_theta.y() * 180 / M_PI,
+                    row.sigma_theta.z() * 180 / M_PI, row.nees_rot, row.nees_pos);
+        continue;
+      }
       if (row.t_ns < next) continue;
       next = row.t_ns + 500'000'000;
       std::printf("  t %6.2f s  |e_p| %7.1f mm  |e_th| %5.2f deg  NEES pose %8.1f\n", row.t_ns * 1e-9, row.e_p.norm() * 1e3,
                   row.e_theta.norm() * 180.0 / M_PI, row.nees_pose);
     }
   }
+  std::printf("room/fast: mean pose NEES after 20 s %.1f (d = 6)\n", meanPoseNeesAfter(o, 20.0));
   const auto& m = o.m;
   std::printf("room/fast gaps %.0f s: %.1f %% frames without detection, %d re-observations after gaps >= 0.5 s, "
               "%d back under 2 cm within 2 s (worst %.2f s; worst error at re-observation %.1f cm); pos RMSE "
@@ -200,3 +230,26 @@ TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
   EXPECT_GE(gaps, 2);  // the scenario really has outages followed by re-observations
   EXPECT_EQ(recovered, gaps);
 }
+
+// The lock-in of the room test (docs/accuracy.md, session 5): started from a 16 cm tag at ~3 m (attitude sigma
+// ~19 deg), the plain EKF gains information along the rotation of everything about that reference from its own
+// corrections and ends up far overconfident; the observability-constrained transition removes that. Same seed
+// and scenario as the room test, plain EKF update in both (the constraint needs it). Measured: mean pose NEES
+// after 20 s 450 without, 14.8 with (d = 6; the remaining excess decays: the estimate is information-limited,
+// ~1 deg about the far reference, not locked in).
+TEST(Accuracy, RoomFastObservabilityConstraintRemovesTheLockIn) {
+  RunOptions plain;
+  plain.filter.update_iterations = 1;
+  RunOptions oc = plain;
+  oc.filter.observability_constraint = true;
+  const Outcome a = runScenario(roomScenario(2), plain);
+  const Outcome b = runScenario(roomScenario(2), oc);
+  const double nees_plain = meanPoseNeesAfter(a, 20.0), nees_oc = meanPoseNeesAfter(b, 20.0);
+  std::printf("room/fast seed 2, mean pose NEES after 20 s (d = 6): plain EKF %.1f, with the constraint %.1f; "
+              "pos RMSE %.1f -> %.1f mm\n", nees_plain, nees_oc, a.m.ate_pos_rmse * 1e3, b.m.ate_pos_rmse * 1e3);
+  EXPECT_GT(nees_plain, 100.0);  // the scenario does lock the unconstrained filter in
+  EXPECT_LT(nees_oc, 18.0);      // within 3 d: no lock-in
+  EXPECT_LT(b.m.ate_pos_rmse, 0.5 * a.m.ate_pos_rmse);
+  for (const auto& s : b.run.states) ASSERT_TRUE(s.T_ref_imu.p.allFinite());
+}
+

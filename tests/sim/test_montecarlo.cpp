@@ -4,6 +4,7 @@
 // of the time steps, and the time mean of each within 15 % of its dimension.
 #include <algorithm>
 #include <atomic>
+#include <cstdlib>
 #include <mutex>
 #include <string>
 #include <thread>
@@ -50,6 +51,8 @@ eval::ConsistencyAccumulator monteCarlo(const std::string& scene, int runs, doub
       RunOptions opts;
       opts.progress = false;
       if (!config.empty()) opts.filter = loadFilterConfig(std::string(TAGVIO_SOURCE_DIR) + "/config/" + config);
+      // diagnosis: TAGVIO_MC_CONFIG=file.yaml runs the same scenario with that filter config
+      if (const char* f = std::getenv("TAGVIO_MC_CONFIG")) opts.filter = loadFilterConfig(f);
       opts.filter.sigma_px = noise_px;
       for (const auto& t : gt_tags) opts.filter.tag_sizes[t.id] = t.size;
       const eval::RunRecord rec = eval::recordRun(src, opts);

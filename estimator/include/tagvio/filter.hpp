@@ -40,6 +40,18 @@
 /// (sigma_g^2, sigma_a^2 white noise on dth / dv; sigma_bg^2, sigma_ba^2 random walks).
 /// Only the IMU block and its cross terms change (tags and extrinsics are static); Phi and Qd are accumulated over the
 /// samples between two frames and applied to the covariance once per frame (same result, cheaper).
+/// OBSERVABILITY CONSTRAINT (observability_constraint, off by default; needs update_iterations 1). A rotation phi of
+/// the whole estimate about the reference origin (R -> Exp(phi) R, p, v, g_ref rotated alike; ekf::rotationNullspace
+/// N(x): dp = -[p]x, dth = R^T, dv = -[v]x, dg = -Jg^T [g_ref]x / g^2) is invisible to the IMU and to every tag but
+/// the reference, which sees it only through its own perspective: weakly when it is small and far. The exact
+/// transition carries N(x_k) to N(x_k+1); the one computed along the corrected mean does not carry N at the point
+/// where the last frame's updates were linearised (x_lin, before them), and the EKF gains information along phi
+/// from every correction (on room/fast, started from a 16 cm tag at 3 m with a 19 deg attitude sigma: pose NEES
+/// 300-450 after 20 s). With the constraint, the attitude columns of the frame-to-frame Phi are solved so that
+/// Phi N(x_lin) = N(x) exactly (the attitude row becomes R^T R_lin, the first-estimate transition; the structured
+/// OC-EKF of Hesch et al., "Consistency analysis and improvement of vision-aided inertial navigation", TRO 2014,
+/// for this nullspace). Measured: docs/accuracy.md, room section. The iterated update linearises the corners at
+/// the corrected state, which is where the plain transition starts, so the two are not combined.
 ///
 /// UPDATE, one 8-row update per detected tag: corner i predicted by
 ///   p_cam = T_imu_cam^-1 * T_ref_imu^-1 * T_ref_tag * tagCornerInTag(i, size),  u = CameraModel::project(p_cam)
@@ -218,6 +230,11 @@ ImuNominal propagateMean(const ImuNominal& x, const Vec3& gyro, const Vec3& acce
 Mat17 propagationJacobian(const ImuNominal& x, const Vec3& gyro, const Vec3& accel, double dt, double g,
                           const ImuNoise& noise, Mat17* Qd = nullptr);
 
+/// Error-state directions (17x3) of a small rotation phi of the whole estimate about the reference origin
+/// (R -> Exp(phi) R, p -> Exp(phi) p, v -> Exp(phi) v, g -> Exp(phi) g): dp = -hat(p), dth = R^T, dv = -hat(v),
+/// dg = -Jg^T hat(g_ref) / |g|^2, biases 0. The IMU measurements cannot see it; only the reference tag's views can.
+Eigen::Matrix<double, kImuDim, 3> rotationNullspace(const ImuNominal& x, double g);
+
 /// Predicted corners (u0 v0 u1 v1 ...) [px] and Jacobians w.r.t. the IMU pose, tag pose and extrinsics (tangent
 /// [dp; dth] each). Returns false if a corner is not in front of the camera (z < 1 cm).
 bool predictCorners(const CameraModel& cam, const Pose& T_ref_imu, const Pose& T_imu_cam, const Pose& T_ref_tag,
@@ -385,6 +402,8 @@ class TagEkf {
   std::map<int, std::vector<Pose>> tag_view_seeds_;  // T_ref_tag of every basin the last multi-view fit found
   Eigen::MatrixXd P_;          // full covariance at the last flush
   ekf::Mat17 Phi_acc_ = ekf::Mat17::Identity();  // accumulated since the last flush
+  // observability_constraint: the IMU state at which the last frame's updates were linearised (before them)
+  std::optional<ekf::ImuNominal> x_lin_;
   ekf::Mat17 Q_acc_ = ekf::Mat17::Zero();
 
   std::vector<ImuSample> imu_buffer_;  // before start-up
