@@ -828,6 +828,23 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   Eigen::MatrixXd Jx = Eigen::MatrixXd::Zero(6, n);
   if (estimated) Jx.middleCols<6>(tagOffset(det.id)) = J_AC * J_A;
   if (cfg_.estimate_extrinsics) Jx.middleCols<6>(extrOffset()) = J_Ei * jacobianInverse(T_imu_cam_);
+  {
+    // does this view prove the estimate wrong? If the PnP pose and the estimate agree within their combined
+    // uncertainty (chi2_6(0.999) = 22.46), the view is merely worse determined than the estimate it contradicts
+    // (a small, far tag, 19 deg attitude sigma): keep the mean and widen the pose by the view's uncertainty and
+    // the velocity by its prior instead of replacing a good mean by a poor one. Else (e.g. an IMU glitch moved
+    // the pose by centimetres) re-seed from the view.
+    const Mat6 Pc = J_C * Sigma * J_C.transpose();
+    const Vec6 d = boxminus(X, x_.T_ref_imu);
+    const Mat6 S = (P_.topLeftCorner<6, 6>() + Pc).eval();
+    const Eigen::LDLT<Mat6> ldlt(S);
+    if (ldlt.info() == Eigen::Success && d.dot(ldlt.solve(d)) < ekf::kRelocaliseAgreeChi2) {
+      P_.topLeftCorner<6, 6>() += Pc;
+      P_.block<3, 3>(6, 6).diagonal().array() += cfg_.init_sigma_velocity * cfg_.init_sigma_velocity;
+      P_ = 0.5 * (P_ + P_.transpose()).eval();
+      return true;
+    }
+  }
   x_.T_ref_imu = X;
   x_.v.setZero();
   // forget the old pose and velocity (rows and columns), then augment with the new pose: P_x. = Jx P,

@@ -74,7 +74,11 @@
 ///  - if no tag of the frame was accepted, the IMU pose is lost (long outage, IMU glitch): it is re-seeded from the
 ///    best-known rejected tag (fixed, else smallest position covariance) as T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1,
 ///    covariance by augmentation (tag and extrinsics cross terms kept), velocity reset to 0 +- init_sigma_velocity;
-///    of the two IPPE solutions, the one under which the frame's other known tags reproject best.
+///    of the two IPPE solutions, the one under which the frame's other known tags reproject best. Unless that pose
+///    and the estimate agree within their summed covariance (Mahalanobis^2 < ekf::kRelocaliseAgreeChi2): then the
+///    view does not show the estimate is lost, only that it is overconfident (a small far tag's PnP is worse
+///    determined than the estimate), and the mean is kept, the pose covariance widened by the view's chain
+///    covariance and the velocity's by init_sigma_velocity^2 (room/fast: docs/accuracy.md, session 5).
 /// The covariance is checked by LLT after each frame's updates; failure throws RuntimeFailure.
 ///
 /// NEW TAG (observeNewTag): only from a view whose best PnP attitude sigma (RMS of 3 axes) is below
@@ -198,6 +202,9 @@ constexpr int kImuDim = 17;
 /// The two planar-pose (IPPE) solutions of a tag are told apart when their -2 log likelihoods differ by more than
 /// this (likelihood ratio 1000, = chi2_2(0.999)).
 constexpr double kPnpDecisionChi2 = 13.82;
+/// A lost-pose re-seed (TagEkf::relocalise) keeps the mean and widens the pose instead when the tag's PnP pose and
+/// the estimate agree within their combined covariance: chi2_6(0.999).
+constexpr double kRelocaliseAgreeChi2 = 22.46;
 using Mat17 = Eigen::Matrix<double, kImuDim, kImuDim>;
 using Vec8 = Eigen::Matrix<double, 8, 1>;
 using Mat8x6 = Eigen::Matrix<double, 8, 6>;
