@@ -203,10 +203,12 @@ TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
     const double fine_until = std::getenv("TAGVIO_ROOM_TRACE_FINE_S") ? std::atof(std::getenv("TAGVIO_ROOM_TRACE_FINE_S")) : 0.0;
     for (const auto& row : o.m.rows) {
       if (row.t_ns * 1e-9 < fine_until) {  // every frame: rotation error and sigma per axis [deg]
-        std::printf("  t %6.2f s  e_th %6.2f %6.2f %6.2f  sig_th %6.2f %6.2f %6.2f deg  NEES rot %7.1f pos %7.1f\n",
+        std::printf("  t %6.2f s  e_th %6.2f %6.2f %6.2f  sig_th %6.2f %6.2f %6.2f deg  |e_p| %6.1f mm  |sig_p| %6.1f mm"
+                    "  NEES rot %7.1f pos %7.1f\n",
                     row.t_ns * 1e-9, row.e_theta.x() * 180 / M_PI, row.e_theta.y() * 180 / M_PI,
                     row.e_theta.z() * 180 / M_PI, row.sigma_theta.x() * 180 / M_PI, row.sigma_theta.y() * 180 / M_PI,
-                    row.sigma_theta.z() * 180 / M_PI, row.nees_rot, row.nees_pos);
+                    row.sigma_theta.z() * 180 / M_PI, row.e_p.norm() * 1e3, row.sigma_p.norm() * 1e3, row.nees_rot,
+                    row.nees_pos);
         continue;
       }
       if (row.t_ns < next) continue;
