@@ -141,6 +141,7 @@ bool TagEkf::windowStartUp(int64_t t_ns, const std::vector<TagDetection>& dets) 
   const int64_t t_first = first.t_ns;
   if (!startUp(t_first, first_dets, false, window_anchor_limit_)) return restart();
   x_ = x_end;
+  x_lin_ = x_;  // the covariance below is the window solution's, linearised there (not at startUp's guess)
   P_.topRows<kImuDim>().setZero();
   P_.leftCols<kImuDim>().setZero();
   P_.topLeftCorner<kImuDim, kImuDim>() = 0.5 * (P_end + P_end.transpose());

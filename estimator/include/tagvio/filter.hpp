@@ -411,6 +411,10 @@ class TagEkf {
   ekf::Mat17 Phi_acc_ = ekf::Mat17::Identity();  // accumulated since the last flush
   // observability_constraint: the IMU state at which the last frame's updates were linearised (before them)
   std::optional<ekf::ImuNominal> x_lin_;
+  // observability_constraint: the frame's accepted tag rows, applied as one update (updateTag only gates them)
+  bool stacking_ = false;
+  std::vector<Eigen::MatrixXd> stack_H_;
+  std::vector<Eigen::VectorXd> stack_r_;
   ekf::Mat17 Q_acc_ = ekf::Mat17::Zero();
 
   std::vector<ImuSample> imu_buffer_;  // before start-up
