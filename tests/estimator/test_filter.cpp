@@ -435,6 +435,9 @@ TEST(TagEkf, NewTagAugmentationMatchesNumericalChain) {
   const World w = makeWorld(calib);
   FilterConfig cfg = testConfig();
   cfg.estimate_extrinsics = true;
+  // the observability constraint re-maps the IMU block at every frame after updates (even with no IMU sample in
+  // between: the linearisation point moved); this test isolates the augmentation
+  cfg.observability_constraint = false;
   TagEkf ekf(calib, cfg);
   // the first frame after 3 s that sees tag 17
   double t = 3.0;

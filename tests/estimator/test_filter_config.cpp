@@ -55,11 +55,12 @@ TEST(FilterConfig, BadValuesRejected) {
   EXPECT_THROW(parseFilterConfig("filter:\n  sigma_px: -1\n", "c"), ConfigError);
   EXPECT_THROW(parseFilterConfig("filter: [1, 2\n", "c"), InputError);
   EXPECT_THROW(loadFilterConfig("/nonexistent/cfg.yaml"), InputError);
-  // the observability constraint is defined for the plain EKF update only
-  EXPECT_THROW(parseFilterConfig("filter:\n  observability_constraint: true\n", "c"), ConfigError);
-  const FilterConfig oc =
-      parseFilterConfig("filter:\n  observability_constraint: true\n  update_iterations: 1\n", "c");
-  EXPECT_TRUE(oc.observability_constraint);
+  // the observability constraint (on by default) is defined for the plain EKF update only
+  EXPECT_THROW(parseFilterConfig("filter:\n  update_iterations: 3\n", "c"), ConfigError);
+  const FilterConfig iekf =
+      parseFilterConfig("filter:\n  observability_constraint: false\n  update_iterations: 3\n", "c");
+  EXPECT_FALSE(iekf.observability_constraint);
+  EXPECT_EQ(iekf.update_iterations, 3);
 }
 
 }  // namespace

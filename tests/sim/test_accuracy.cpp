@@ -242,6 +242,7 @@ TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
 TEST(Accuracy, RoomFastObservabilityConstraintRemovesTheLockIn) {
   RunOptions plain;
   plain.filter.update_iterations = 1;
+  plain.filter.observability_constraint = false;
   RunOptions oc = plain;
   oc.filter.observability_constraint = true;
   const Outcome a = runScenario(roomScenario(2), plain);

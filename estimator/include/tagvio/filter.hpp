@@ -40,7 +40,7 @@
 /// (sigma_g^2, sigma_a^2 white noise on dth / dv; sigma_bg^2, sigma_ba^2 random walks).
 /// Only the IMU block and its cross terms change (tags and extrinsics are static); Phi and Qd are accumulated over the
 /// samples between two frames and applied to the covariance once per frame (same result, cheaper).
-/// OBSERVABILITY CONSTRAINT (observability_constraint, off by default; needs update_iterations 1). A rotation phi of
+/// OBSERVABILITY CONSTRAINT (observability_constraint, on by default; needs update_iterations 1). A rotation phi of
 /// the whole estimate about the reference origin (R -> Exp(phi) R, p, v, g_ref rotated alike; ekf::rotationNullspace
 /// N(x): dp = -[p]x, dth = R^T, dv = -[v]x, dg = -Jg^T [g_ref]x / g^2) is invisible to the IMU and to every tag but
 /// the reference, which sees it only through its own perspective: weakly when it is small and far. The exact
@@ -51,7 +51,9 @@
 /// Phi N(x_lin) = N(x) exactly (the attitude row becomes R^T R_lin, the first-estimate transition; the structured
 /// OC-EKF of Hesch et al., "Consistency analysis and improvement of vision-aided inertial navigation", TRO 2014,
 /// for this nullspace). Measured: docs/accuracy.md, room section. The iterated update linearises the corners at
-/// the corrected state, which is where the plain transition starts, so the two are not combined.
+/// the corrected state, which is where the plain transition starts, so the two are not combined. With the
+/// constraint, the known tags of a frame are gated one by one at the frame's prior and the accepted ones applied as
+/// one stacked update (all linearised at x_lin, the point the constraint assumes).
 ///
 /// UPDATE, one 8-row update per detected tag: corner i predicted by
 ///   p_cam = T_imu_cam^-1 * T_ref_imu^-1 * T_ref_tag * tagCornerInTag(i, size),  u = CameraModel::project(p_cam)
@@ -65,7 +67,8 @@
 /// rows/columns scaled by phi plus (1 - phi^2) sigma_c^2 I; corners predicted as project(...) + c (H has I8 on the
 /// tag's offsets), R = sigma_px^2 I8 the white part; PnP and new-tag tests use sqrt(sigma_px^2 + sigma_c^2).
 /// Kalman update (kalmanUpdate): S = H P H^T + R, LLT solve (no explicit inverse), Joseph form computed as two rank-8
-/// corrections, re-symmetrised. With update_iterations > 1 (default 3) the update is iterated (Gauss-Newton): gated on
+/// corrections, re-symmetrised. With update_iterations > 1 (default 1; 3 in config/vi_sensor.yaml, without the
+/// observability constraint) the update is iterated (Gauss-Newton): gated on
 /// the NIS at the prior, then the corners are re-linearised at x0 [+] dx_i, dx_{i+1} = K_i (r_i + H_i dx_i), and the
 /// covariance comes from the last linearisation (dense scene: pose ANEES mean/d 8.2 -> 3.4). Chi-square gate on NIS = r^T S^-1 r (default 26.12 = chi2_8(0.999)); a tag seen
 /// but predicted behind the camera counts as gated. After max_consecutive_rejections gated updates in a row:

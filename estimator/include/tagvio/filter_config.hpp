@@ -25,11 +25,12 @@ struct FilterConfig {
   int max_consecutive_rejections = 3;
   /// Gauss-Newton iterations of each tag update (iterated EKF: re-linearise the corners at the corrected pose and
   /// tag, covariance from the last linearisation; 1 = plain EKF) [-]
-  int update_iterations = 3;
+  int update_iterations = 1;
   /// Observability-constrained propagation (OC-EKF, filter.hpp): the attitude columns of the IMU transition
   /// between frames are solved so that it carries a rotation of the whole estimate about the reference from the
-  /// last frame's linearisation point to this frame's, as the true system does. Needs update_iterations 1 [-]
-  bool observability_constraint = false;
+  /// last frame's linearisation point to this frame's, as the true system does. Needs update_iterations 1.
+  /// Default on: without it a start from a small, far reference tag locks in (docs/accuracy.md, session 5) [-]
+  bool observability_constraint = true;
   /// A new tag enters the state only when its PnP attitude sigma (RMS of 3 axes; one view, or the multi-view fit of
   /// init_tag_window_s) is below this: the single-view PnP of a far or small tag is far from Gaussian. Default
   /// 1 rad = off; config/vi_sensor.yaml sets 0.01 with a 1 s multi-view window (dense measurement-level Monte Carlo
