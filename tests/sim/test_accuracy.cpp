@@ -101,12 +101,6 @@ TEST(Accuracy, TableHandheldImageLevel) {
 // gaps come from occluders (10 % of frames lose one tag in view) and 5 % dropped frames, which gives ~19 % frames
 // without detection (motion blur on images gives gaps of the same kind: the image-level command and its figures
 // are in docs/accuracy.md).
-// DISABLED: the filter does not meet this yet. Diagnosis (docs/accuracy.md, ekf5): IMU coasting is not the
-// problem (closed-form propagation with exact IMU drifts 0.03 mm mean / 0.14 mm worst over 1 s on this motion),
-// nothing is gated; the start-up PnP of the first (distant) reference tag has an attitude sigma of ~19 deg, and
-// the EKF locks in a rotation of the whole estimate about the reference tag (tags 7 deg off with NEES 500-700,
-// gravity in ref 7 deg off at 60 s) that only that one small tag could correct. Run with
-// --gtest_also_run_disabled_tests to see the current figures.
 namespace {
 // the room test's scenario: measurement level, fast motion, 10 % occluded and 5 % dropped frames
 SimConfig roomScenario(uint64_t seed) {
@@ -134,6 +128,13 @@ double meanPoseNeesAfter(const Outcome& o, double t0_s) {
 }
 }  // namespace
 
+// DISABLED: the filter does not meet this yet. Diagnosis (docs/accuracy.md, room section): the first tag (the
+// reference) is a 16 cm tag at ~3 m whose views alone determine the rotation of everything about it. The old
+// lock-in (iterated update and unconstrained transition: pose NEES ~1500, 586 mm) is gone with the observability-
+// constrained default (NEES ~15, 104 mm; Accuracy.RoomFastObservabilityConstraintRemovesTheLockIn); what remains
+// is information: after 30 s the filter's own position sigma is still 31-40 mm (median), so "under 2 cm within 2 s"
+// holds only by luck (15 of 36 re-observations over seeds 1-8). Run with --gtest_also_run_disabled_tests to see
+// the current figures.
 TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
   SimConfig c = roomScenario(2);
   if (const char* seed = std::getenv("TAGVIO_ROOM_SEED")) c.seed = std::stoull(seed);  // diagnosis: other seeds
