@@ -897,16 +897,11 @@ bool TagEkf::updateTag(const TagDetection& det) {
 
   ekf::KalmanResult res;
   if (stacking_) {
-    // gate against the frame's prior; the accepted rows are applied together after the frame's known tags
-    const Eigen::LLT<Eigen::MatrixXd> llt((H * P_ * H.transpose() + Rm).eval());
-    if (llt.info() != Eigen::Success) throw RuntimeFailure("EKF update: innovation covariance not positive definite");
-    res.nis = llt.matrixL().solve(r).squaredNorm();
-    if (!std::isfinite(res.nis)) throw RuntimeFailure("EKF update: NIS is not finite");
-    res.accepted = res.nis <= cfg_.chi2_threshold;
-    if (res.accepted) {
-      stack_H_.push_back(H);
-      stack_r_.push_back(r);
-    }
+    // linearised at the frame's prior (the mean is not moved until all known tags are done), sequential in the
+    // covariance and the accumulated correction: gate and gain condition on the tags accepted before, and the
+    // result equals one stacked update at the prior
+    res = ekf::kalmanUpdate(P_, H, (r - H * stack_dx_).eval(), Rm, cfg_.chi2_threshold);
+    if (res.accepted) stack_dx_ += res.dx;
   } else if (cfg_.update_iterations <= 1) {
     res = ekf::kalmanUpdate(P_, H, r, Rm, cfg_.chi2_threshold);
   } else {
@@ -1059,7 +1054,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     std::vector<const TagDetection*> seen;
     bool any_accepted = false;
     // with the observability constraint every known tag of the frame is linearised at the same prior (the point
-    // the constraint assumes) and the accepted ones are applied as one stacked update
+    // the constraint assumes); the accepted corrections are accumulated and applied after the last one
     stacking_ = cfg_.observability_constraint;
     if (stacking_ && cfg_.corner_offset_sigma_px > 0.0) {
       for (const auto& d : dets)
@@ -1067,6 +1062,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
             cornerOffsetIndex(d.id) < 0)
           addCornerOffsets(d.id);
     }
+    if (stacking_) stack_dx_ = Eigen::VectorXd::Zero(stateDim());
     for (const auto& d : dets) {
       if (count[d.id] == 1 && (tags_.count(d.id) || fixed_tags_.count(d.id))) {
         seen.push_back(&d);
@@ -1075,20 +1071,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     }
     if (stacking_) {
       stacking_ = false;
-      if (!stack_H_.empty()) {
-        const int rows = 8 * static_cast<int>(stack_H_.size());
-        Eigen::MatrixXd H(rows, stateDim());
-        Eigen::VectorXd r(rows);
-        for (size_t k = 0; k < stack_H_.size(); ++k) {
-          H.middleRows<8>(8 * static_cast<int>(k)) = stack_H_[k];
-          r.segment<8>(8 * static_cast<int>(k)) = stack_r_[k];
-        }
-        const Eigen::MatrixXd Rm = Eigen::MatrixXd::Identity(rows, rows) * (cfg_.sigma_px * cfg_.sigma_px);
-        const ekf::KalmanResult res = ekf::kalmanUpdate(P_, H, r, Rm, std::numeric_limits<double>::infinity());
-        applyCorrection(res.dx);
-      }
-      stack_H_.clear();
-      stack_r_.clear();
+      applyCorrection(stack_dx_);
     }
     handleRejections(seen, any_accepted);
     for (const auto& d : dets) {

@@ -52,8 +52,9 @@
 /// OC-EKF of Hesch et al., "Consistency analysis and improvement of vision-aided inertial navigation", TRO 2014,
 /// for this nullspace). Measured: docs/accuracy.md, room section. The iterated update linearises the corners at
 /// the corrected state, which is where the plain transition starts, so the two are not combined. With the
-/// constraint, the known tags of a frame are gated one by one at the frame's prior and the accepted ones applied as
-/// one stacked update (all linearised at x_lin, the point the constraint assumes).
+/// constraint, the known tags of a frame are all linearised at the frame's prior x_lin (the point the constraint
+/// assumes): sequential in P and in the accumulated correction (tag k's residual r_k - H_k dx_acc, gated on its NIS
+/// given the tags accepted before it), the mean moved once after the last; equal to one stacked update at x_lin.
 ///
 /// UPDATE, one 8-row update per detected tag: corner i predicted by
 ///   p_cam = T_imu_cam^-1 * T_ref_imu^-1 * T_ref_tag * tagCornerInTag(i, size),  u = CameraModel::project(p_cam)
@@ -414,10 +415,10 @@ class TagEkf {
   ekf::Mat17 Phi_acc_ = ekf::Mat17::Identity();  // accumulated since the last flush
   // observability_constraint: the IMU state at which the last frame's updates were linearised (before them)
   std::optional<ekf::ImuNominal> x_lin_;
-  // observability_constraint: the frame's accepted tag rows, applied as one update (updateTag only gates them)
+  // observability_constraint: the frame's known tags are all linearised at its prior; updateTag updates P and
+  // accumulates the correction here, applied after the last one
   bool stacking_ = false;
-  std::vector<Eigen::MatrixXd> stack_H_;
-  std::vector<Eigen::VectorXd> stack_r_;
+  Eigen::VectorXd stack_dx_;
   ekf::Mat17 Q_acc_ = ekf::Mat17::Zero();
 
   std::vector<ImuSample> imu_buffer_;  // before start-up
