@@ -249,6 +249,15 @@ def edge_blur_field(kp,vel,key,ci):
         d=np.stack([np.abs(np.sum(V*n1,1)),np.abs(np.sum(V*n2,1))],1)/1000
         out[:,j]=np.linalg.solve(M,d)
     res=np.zeros_like(kp); res[o]=out.reshape(-1,2); return res
+def formal_sd(pb, rec, mode, with_sig=False):
+    """Formal (Gauss-Newton) standard deviations of the free camera parameters into rec ('sd', 'corr', optionally
+    'sig'), and for mode 'free' the mean formal sd of the tag rotations [deg] and positions [mm]; returns sd."""
+    C,sig2=pb.covariance(); nt=pb.ntagpar(); Ck=C[nt:,nt:]; sd=np.sqrt(np.diag(Ck)); rec['sd']=sd; rec['corr']=Ck/np.outer(sd,sd)
+    if with_sig: rec['sig']=np.sqrt(sig2)
+    if mode=='free':
+        sdt=np.sqrt(np.diag(C[:nt,:nt])).reshape(35,6); rec['sd_tag_rot_deg']=np.degrees(sdt[:,:3]).mean(0); rec['sd_tag_pos_mm']=1e3*sdt[:,3:].mean(0)
+    return sd
+
 def bias_correct(obs,b=0.22):
     kp=obs['kp'].copy(); key=obs['frame']*100+obs['tag']
     u,inv=np.unique(key,return_inverse=True); c=np.zeros((len(u),2)); np.add.at(c,inv,kp); c/=4

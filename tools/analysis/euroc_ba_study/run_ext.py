@@ -12,9 +12,7 @@ def do(name,obs,mode,fi,kinit=K0):
     r=pb.resid(); rec['res_rms']=np.sqrt(np.mean(r**2)); rec['cost']=pb.cost()
     if mode=='free':
         ev=evaluate(pb); rec.update(ev); rec['scale']=scale_fit(pb); rec['Rt']=pb.Rt.copy(); rec['tt']=pb.tt.copy()
-    C,sig2=pb.covariance(); nt=pb.ntagpar(); Ck=C[nt:,nt:]; sd=np.sqrt(np.diag(Ck)); rec['sd']=sd; rec['corr']=Ck/np.outer(sd,sd)
-    if mode=='free':
-        sdt=np.sqrt(np.diag(C[:nt,:nt])).reshape(35,6); rec['sd_tag_rot_deg']=np.degrees(sdt[:,:3]).mean(0); rec['sd_tag_pos_mm']=1e3*sdt[:,3:].mean(0)
+    sd=formal_sd(pb,rec,mode)
     out[name]=rec
     msg=f"{name:28s} res_rms={rec['res_rms']:.4f}px cost={rec['cost']:.1f}"
     if mode=='free': msg+=f" pos={rec['pos_rms_mm']:.2f}mm xyz={np.round(rec['pos_rms_xyz_mm'],2)} rot={rec['rot_rms_deg']:.3f}deg xyz={np.round(rec['rot_rms_xyz_deg'],3)} scale={rec['scale']:.5f}"

@@ -8,9 +8,7 @@ def do(name,obs,mode,fi,kinit=K0,cam='radtan'):
     rec=dict(k=pb.k.copy(),free=fi,mode=mode,res_rms=np.sqrt(np.mean(pb.resid()**2)),cost=pb.cost(),time=time.time()-t)
     if mode=='free': rec.update(evaluate(pb)); rec['Rt']=pb.Rt.copy(); rec['tt']=pb.tt.copy()
     if fi:
-        C,sig2=pb.covariance(); nt=pb.ntagpar(); Ck=C[nt:,nt:]; sd=np.sqrt(np.diag(Ck)); rec['sd']=sd; rec['corr']=Ck/np.outer(sd,sd)
-        if mode=='free':
-            sdt=np.sqrt(np.diag(C[:nt,:nt])).reshape(35,6); rec['sd_tag_rot_deg']=np.degrees(sdt[:,:3]).mean(0); rec['sd_tag_pos_mm']=1e3*sdt[:,3:].mean(0)
+        sd=formal_sd(pb,rec,mode)
     else: sd=[]
     out[name]=rec; names=INAMES_KB+['']*12+INAMES[20:] if cam=='kb' else INAMES
     msg=f"{name:26s} res_rms={rec['res_rms']:.4f} cost={rec['cost']:.1f}"

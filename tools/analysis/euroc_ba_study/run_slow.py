@@ -11,9 +11,7 @@ def do(name,obs,fr,mode,fi,kinit=K0,cam='radtan'):
     if mode=='free': rec.update(evaluate(pb)); rec['Rt']=pb.Rt.copy(); rec['tt']=pb.tt.copy()
     sd=[]
     if fi:
-        C,sig2=pb.covariance(); nt=pb.ntagpar(); Ck=C[nt:,nt:]; sd=np.sqrt(np.diag(Ck)); rec['sd']=sd; rec['corr']=Ck/np.outer(sd,sd)
-        if mode=='free':
-            sdt=np.sqrt(np.diag(C[:nt,:nt])).reshape(35,6); rec['sd_tag_rot_deg']=np.degrees(sdt[:,:3]).mean(0); rec['sd_tag_pos_mm']=1e3*sdt[:,3:].mean(0)
+        sd=formal_sd(pb,rec,mode)
     out[name]=rec; names=(INAMES_KB+INAMES[8:]) if cam=='kb' else INAMES
     msg=f"{name:30s} F={pb.F} res_rms={rec['res_rms']:.4f}"
     if mode=='free': msg+=f" pos={rec['pos_rms_mm']:.2f}mm xyz={np.round(rec['pos_rms_xyz_mm'],2)} rot={rec['rot_rms_deg']:.3f}deg xyz={np.round(rec['rot_rms_xyz_deg'],3)} mean rot err={np.round(rec['rv'].mean(0),3)}"
