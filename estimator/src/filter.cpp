@@ -787,7 +787,6 @@ bool TagEkf::startUp(int64_t t_ns, const std::vector<TagDetection>& dets, bool w
 bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDetection*>& frame) {
   // the IMU pose is lost: re-seed it (and the velocity) from this tag's PnP composed with the tag's pose, with the
   // covariance of that chain (as at start-up): X = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1
-  x_lin_.reset();
   Pose C;
   Mat6 Sigma;
   if (!pnpPose(det, &C, &Sigma)) return false;
@@ -847,6 +846,7 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   }
   x_.T_ref_imu = X;
   x_.v.setZero();
+  x_lin_.reset();  // a new pose, not a correction: no transition constraint from the old linearisation point
   // forget the old pose and velocity (rows and columns), then augment with the new pose: P_x. = Jx P,
   // P_xx = Jx P Jx^T + J_C Sigma J_C^T; Jx has no pose or velocity columns, so P stays positive definite
   P_.topRows<9>().setZero();
