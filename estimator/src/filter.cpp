@@ -264,17 +264,54 @@ void TagEkf::setTagPrior(int id, const Pose& T_ref_tag, const Mat6& covariance) 
 int TagEkf::cornerOffsetIndex(int id) const {
   auto it = std::find(offset_slots_.begin(), offset_slots_.end(), id);
   if (it == offset_slots_.end()) return -1;
-  return extrOffset() + (cfg_.estimate_extrinsics ? 6 : 0) + 8 * static_cast<int>(it - offset_slots_.begin());
+  return extrOffset() + (cfg_.estimate_extrinsics ? 6 : 0) + offsetDim() * static_cast<int>(it - offset_slots_.begin());
+}
+
+double TagEkf::offsetSigma(int j) const {
+  return cfg_.corner_offset_model == "modes" && j >= 3 ? cfg_.corner_offset_rotation_sigma_px : cfg_.corner_offset_sigma_px;
+}
+
+double TagEkf::offsetTime(int j) const {
+  return cfg_.corner_offset_model == "modes" && j >= 3 ? cfg_.corner_offset_rotation_time_s : cfg_.corner_offset_time_s;
+}
+
+double TagEkf::singleViewSigma() const {
+  const double s2 = cfg_.sigma_px * cfg_.sigma_px;
+  const double ss = cfg_.sigma_shift_scale_px > 0.0 ? cfg_.sigma_shift_scale_px : cfg_.sigma_px;
+  const double sr = cfg_.sigma_rotation_px > 0.0 ? cfg_.sigma_rotation_px : cfg_.sigma_px;
+  double total = 3.0 * ss * ss + 3.0 * sr * sr + 2.0 * s2;  // white, summed over the 8 orthonormal directions
+  if (cfg_.corner_offset_sigma_px > 0.0)
+    for (int j = 0; j < offsetDim(); ++j) total += offsetSigma(j) * offsetSigma(j);
+  return std::sqrt(total / 8.0);
+}
+
+Eigen::MatrixXd TagEkf::cornerCovariance(const ekf::Vec8& z, const ekf::Mat8x6& H_tag) const {
+  const double s2 = cfg_.sigma_px * cfg_.sigma_px;
+  Eigen::MatrixXd R = Eigen::MatrixXd::Identity(8, 8) * s2;
+  if (cfg_.sigma_shift_scale_px > 0.0 || cfg_.sigma_rotation_px > 0.0) {
+    const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, H_tag);
+    const double ss = cfg_.sigma_shift_scale_px > 0.0 ? cfg_.sigma_shift_scale_px : cfg_.sigma_px;
+    const double sr = cfg_.sigma_rotation_px > 0.0 ? cfg_.sigma_rotation_px : cfg_.sigma_px;
+    R += (ss * ss - s2) * Q.leftCols<3>() * Q.leftCols<3>().transpose();
+    R += (sr * sr - s2) * Q.rightCols<3>() * Q.rightCols<3>().transpose();
+  }
+  return R;
+}
+
+Eigen::MatrixXd TagEkf::offsetBasis(const ekf::Vec8& z, const ekf::Mat8x6& H_tag) const {
+  if (offsetDim() == 8) return Eigen::MatrixXd::Identity(8, 8);
+  return ekf::cornerModeBasis(z, H_tag).leftCols(offsetDim());
 }
 
 void TagEkf::addCornerOffsets(int id) {
   // a new Gauss-Markov block after the other offsets (before the clones): zero mean, stationary covariance,
   // uncorrelated
   const int p = stateDim() - 6 * static_cast<int>(clones_.size());
-  P_ = insertBlock(P_, p, 8);
-  P_.block<8, 8>(p, p).diagonal().setConstant(cfg_.corner_offset_sigma_px * cfg_.corner_offset_sigma_px);
+  const int k = offsetDim();
+  P_ = insertBlock(P_, p, k);
+  for (int j = 0; j < k; ++j) P_(p + j, p + j) = offsetSigma(j) * offsetSigma(j);
   offset_slots_.push_back(id);
-  offsets_[id].setZero();
+  offsets_[id] = Eigen::VectorXd::Zero(k);
 }
 
 void TagEkf::decayCornerOffsets(int64_t t_ns) {
@@ -286,14 +323,20 @@ void TagEkf::decayCornerOffsets(int64_t t_ns) {
   const double dt = static_cast<double>(t_ns - t_offsets_ns_) * 1e-9;
   t_offsets_ns_ = t_ns;
   if (!(dt > 0.0)) return;
-  const double phi = std::exp(-dt / cfg_.corner_offset_time_s);
-  const double q = (1.0 - phi * phi) * cfg_.corner_offset_sigma_px * cfg_.corner_offset_sigma_px;
+  const int k = offsetDim();
+  Eigen::VectorXd phi(k), q(k);
+  for (int j = 0; j < k; ++j) {
+    phi(j) = std::exp(-dt / offsetTime(j));
+    q(j) = (1.0 - phi(j) * phi(j)) * offsetSigma(j) * offsetSigma(j);
+  }
   for (int id : offset_slots_) {
     const int o = cornerOffsetIndex(id);
-    offsets_[id] *= phi;
-    P_.middleRows<8>(o) *= phi;
-    P_.middleCols<8>(o) *= phi;
-    P_.block<8, 8>(o, o).diagonal().array() += q;
+    offsets_[id] = offsets_[id].cwiseProduct(phi);
+    for (int j = 0; j < k; ++j) {
+      P_.row(o + j) *= phi(j);
+      P_.col(o + j) *= phi(j);
+      P_(o + j, o + j) += q(j);
+    }
   }
 }
 
@@ -304,7 +347,7 @@ void TagEkf::applyCorrection(const Eigen::VectorXd& dx) {
     T = boxplus(T, Vec6(dx.segment<6>(kImuDim + 6 * static_cast<int>(k))));
   }
   if (cfg_.estimate_extrinsics) T_imu_cam_ = boxplus(T_imu_cam_, Vec6(dx.segment<6>(extrOffset())));
-  for (int id : offset_slots_) offsets_[id] += dx.segment<8>(cornerOffsetIndex(id));
+  for (int id : offset_slots_) offsets_[id] += dx.segment(cornerOffsetIndex(id), offsetDim());
   const int c0 = stateDim() - 6 * static_cast<int>(clones_.size());
   for (size_t k = 0; k < clones_.size(); ++k) {
     clones_[k].T_ref_imu = boxplus(clones_[k].T_ref_imu, Vec6(dx.segment<6>(c0 + 6 * static_cast<int>(k))));
@@ -888,12 +931,13 @@ bool TagEkf::updateTag(const TagDetection& det) {
   // corner offsets: predicted corners are project(...) + c
   const int oc = cornerOffsetIndex(det.id);
   if (oc >= 0) {
-    H.middleCols<8>(oc).setIdentity();
-    z += offsets_.at(det.id);
+    const Eigen::MatrixXd B = offsetBasis(z, H_tag);
+    H.middleCols(oc, offsetDim()) = B;
+    z += B * offsets_.at(det.id);
   }
   Eigen::VectorXd r(8);
   for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = det.corners_px[i] - z.segment<2>(2 * i);
-  const Eigen::MatrixXd Rm = Eigen::MatrixXd::Identity(8, 8) * (cfg_.sigma_px * cfg_.sigma_px);
+  const Eigen::MatrixXd Rm = cornerCovariance(z, H_tag);
 
   ekf::KalmanResult res;
   if (stacking_) {
@@ -939,7 +983,11 @@ bool TagEkf::updateTag(const TagDetection& det) {
         const Pose T_i = estimated ? tags_.at(det.id) : T_tag;
         const bool ok = ekf::predictCorners(calib_.camera, x_.T_ref_imu, T_imu_cam_, T_i, sizeOf(det.id), &zi, &Hi_imu,
                                             &Hi_tag, &Hi_extr);
-        if (oc >= 0) zi += offsets_.at(det.id);
+        Eigen::MatrixXd Bi;
+        if (oc >= 0) {
+          Bi = offsetBasis(zi, Hi_tag);
+          zi += Bi * offsets_.at(det.id);
+        }
         x_ = x0;
         tags_ = tags0;
         T_imu_cam_ = E0;
@@ -950,6 +998,7 @@ bool TagEkf::updateTag(const TagDetection& det) {
         Hi.leftCols<6>() = Hi_imu;
         if (estimated) Hi.middleCols<6>(tagOffset(det.id)) = Hi_tag;
         if (cfg_.estimate_extrinsics) Hi.middleCols<6>(extrOffset()) = Hi_extr;
+        if (oc >= 0) Hi.middleCols(oc, offsetDim()) = Bi;
         for (int i = 0; i < 4; ++i) ri.segment<2>(2 * i) = det.corners_px[i] - zi.segment<2>(2 * i);
         if (converged) break;
       }

@@ -43,6 +43,12 @@ void FilterConfig::validate() const {
   require(corner_bias_px >= -5.0 && corner_bias_px <= 5.0, "corner_bias_px must be within [-5, 5] px");
   require(corner_offset_sigma_px >= 0.0, "corner_offset_sigma_px must be >= 0");
   require(corner_offset_time_s > 0.0, "corner_offset_time_s must be > 0");
+  require(corner_offset_model == "corners" || corner_offset_model == "modes",
+          "corner_offset_model must be corners or modes");
+  require(corner_offset_rotation_sigma_px >= 0.0, "corner_offset_rotation_sigma_px must be >= 0");
+  require(corner_offset_rotation_time_s > 0.0, "corner_offset_rotation_time_s must be > 0");
+  require(sigma_shift_scale_px >= 0.0, "sigma_shift_scale_px must be >= 0");
+  require(sigma_rotation_px >= 0.0, "sigma_rotation_px must be >= 0");
   require(imu_noise_scale > 0.0, "imu_noise_scale must be > 0");
   require(gravity_window_s > 0.0, "gravity_window_s must be > 0");
   require(init_sigma_motion_accel >= 0.0, "init_sigma_motion_accel must be >= 0");
@@ -76,6 +82,7 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
   auto dbl = [&](double* f) { return Setter([&src, f](const YAML::Node& n, const std::string& k) { *f = scalarAs<double>(n, src, k); }); };
   auto integer = [&](int* f) { return Setter([&src, f](const YAML::Node& n, const std::string& k) { *f = scalarAs<int>(n, src, k); }); };
   auto boolean = [&](bool* f) { return Setter([&src, f](const YAML::Node& n, const std::string& k) { *f = scalarAs<bool>(n, src, k); }); };
+  auto text = [&](std::string* f) { return Setter([&src, f](const YAML::Node& n, const std::string& k) { *f = scalarAs<std::string>(n, src, k); }); };
   const std::map<std::string, Setter> setters = {
       {"reference_tag_id", integer(&c.reference_tag_id)},
       {"default_tag_size", dbl(&c.default_tag_size)},
@@ -88,6 +95,8 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
          }
        }},
       {"sigma_px", dbl(&c.sigma_px)},
+      {"sigma_shift_scale_px", dbl(&c.sigma_shift_scale_px)},
+      {"sigma_rotation_px", dbl(&c.sigma_rotation_px)},
       {"chi2_threshold", dbl(&c.chi2_threshold)},
       {"max_consecutive_rejections", integer(&c.max_consecutive_rejections)},
       {"update_iterations", integer(&c.update_iterations)},
@@ -98,6 +107,9 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
       {"corner_bias_px", dbl(&c.corner_bias_px)},
       {"corner_offset_sigma_px", dbl(&c.corner_offset_sigma_px)},
       {"corner_offset_time_s", dbl(&c.corner_offset_time_s)},
+      {"corner_offset_model", text(&c.corner_offset_model)},
+      {"corner_offset_rotation_sigma_px", dbl(&c.corner_offset_rotation_sigma_px)},
+      {"corner_offset_rotation_time_s", dbl(&c.corner_offset_rotation_time_s)},
       {"imu_noise_scale", dbl(&c.imu_noise_scale)},
       {"gravity_window_s", dbl(&c.gravity_window_s)},
       {"init_sigma_velocity", dbl(&c.init_sigma_velocity)},

@@ -2,13 +2,17 @@
 #include "tagvio/sim/corner_noise.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <map>
 #include <tuple>
 #include <variant>
 
+#include <Eigen/Eigenvalues>
+
 #include "tagvio/errors.hpp"
+#include "tagvio/filter.hpp"
 
 namespace tagvio::sim {
 namespace {
@@ -142,6 +146,99 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
   }
   s.correlated_sigma_px = std::sqrt(0.5 * (s.bias_px.squaredNorm() + s.sigma_px.cwiseProduct(s.sigma_px).dot(s.autocorr_time)));
 
+  // Gauss-Markov fit per mode group of each tag (shift/scale, rotation, non-rigid)
+  {
+    std::map<std::tuple<int, int64_t, int>, std::array<const CornerErrorSample*, 4>> quads;
+    for (const auto& c : samples)
+      if (c.corner >= 0 && c.corner < 4)
+        quads.try_emplace({c.sequence, c.frame, c.tag_id}, std::array<const CornerErrorSample*, 4>{})
+            .first->second[size_t(c.corner)] = &c;
+    // per quad: shift/scale coordinates (3), rotation coordinates (3), non-rigid residual (8, in a 2-dim subspace)
+    struct Modes {
+      Eigen::Vector3d ss, rot;
+      Eigen::Matrix<double, 8, 1> rest;
+    };
+    std::map<std::tuple<int, int64_t, int>, Modes> modes;
+    for (const auto& [k, q] : quads) {
+      if (std::any_of(q.begin(), q.end(), [](const CornerErrorSample* c) { return c == nullptr; })) continue;
+      Eigen::Matrix<double, 8, 1> e;
+      Eigen::Matrix<double, 8, 6> Q;
+      for (int i = 0; i < 4; ++i) {
+        e.segment<2>(2 * i) = q[size_t(i)]->error_px - s.bias_px;
+        Q.middleRows<2>(2 * i) = q[size_t(i)]->mode_rows;
+      }
+      if (Q.isZero()) continue;
+      const Eigen::Matrix<double, 6, 1> a = Q.transpose() * e;
+      modes[k] = Modes{a.head<3>(), a.tail<3>(), e - Q * a};
+    }
+    auto dotOf = [](const Modes& x, const Modes& y, int g) {
+      return g == 0 ? x.ss.dot(y.ss) : g == 1 ? x.rot.dot(y.rot) : x.rest.dot(y.rest);
+    };
+    const double dims[3] = {3.0, 3.0, 2.0};
+    auto autocov = [&](int g, int64_t lag, long* np) {
+      double sab = 0;
+      *np = 0;
+      for (const auto& [k, m] : modes) {
+        auto it = modes.find({std::get<0>(k), std::get<1>(k) + lag, std::get<2>(k)});
+        if (it == modes.end()) continue;
+        sab += dotOf(m, it->second, g);
+        ++*np;
+      }
+      return *np > 0 ? sab / double(*np) / dims[g] : 0.0;
+    };
+    const double b2 = 0.5 * s.bias_px.squaredNorm();
+    for (int g = 0; g < 3 && !modes.empty(); ++g) {
+      long np = 0;
+      const double var = autocov(g, 0, &np);
+      std::vector<double> cov;
+      for (int64_t lag = 1; lag <= 20; ++lag) {
+        const double c = autocov(g, lag, &np);
+        if (np < 30) break;
+        cov.push_back(c);
+      }
+      s.mode_lag1[g] = !cov.empty() && var > 0 ? cov[0] / var : std::numeric_limits<double>::quiet_NaN();
+      double best = std::numeric_limits<double>::infinity(), A_best = 0, phi_best = 0;
+      for (int i = 1; i < 100 && !cov.empty(); ++i) {
+        const double phi = 0.01 * i;
+        double num = 0, den = 0;
+        for (size_t k = 0; k < cov.size(); ++k) {
+          const double pk = std::pow(phi, double(k + 1));
+          num += cov[k] * pk;
+          den += pk * pk;
+        }
+        const double A = std::clamp(num / den, 0.0, var);
+        double res = 0;
+        for (size_t k = 0; k < cov.size(); ++k) res += std::pow(cov[k] - A * std::pow(phi, double(k + 1)), 2);
+        if (res < best) {
+          best = res;
+          A_best = A;
+          phi_best = phi;
+        }
+      }
+      s.mode_offset_sigma_px[g] = std::sqrt(A_best);
+      s.mode_corr_frames[g] = phi_best > 0 ? -1.0 / std::log(phi_best) : 0.0;
+      s.mode_white_sigma_px[g] = std::sqrt(b2 + std::max(0.0, var - A_best));
+    }
+    // the 8-row chi-square of each quad under this model, and its 99.9 % point
+    std::vector<double> q;
+    q.reserve(modes.size());
+    double v[3];
+    for (int g = 0; g < 3; ++g) {
+      long np = 0;
+      v[g] = b2 + autocov(g, 0, &np);
+    }
+    if (v[0] > 0 && v[1] > 0 && v[2] > 0)
+      for (const auto& [k, m] : modes) q.push_back(m.ss.squaredNorm() / v[0] + m.rot.squaredNorm() / v[1] + m.rest.squaredNorm() / v[2]);
+    s.mode_quads = long(q.size());
+    if (!q.empty()) {
+      std::sort(q.begin(), q.end());
+      const double pos = 0.999 * double(q.size() - 1);
+      const size_t i = size_t(pos);
+      const double f = pos - double(i);
+      s.mode_chi2_999 = i + 1 < q.size() ? (1 - f) * q[i] + f * q[i + 1] : q.back();
+    }
+  }
+
   // radial component and corner-to-corner correlation within (sequence, frame, tag)
   double rs = 0, rs2 = 0;
   for (const auto& c : samples) {
@@ -232,7 +329,21 @@ CornerNoiseRun collectCornerErrors(Simulator& sim, int sequence, const CornerNoi
     ++run.counts.frames;
     if (!det.empty()) ++run.counts.frames_with_detection;
     run.counts.projected_tags += long(proj.size());
+    const size_t first = run.samples.size();
     run.counts.matched_tags += matchCorners(sequence, f->index, det, proj, run.samples, &run.counts.unmatched_detections);
+    // the tag's mode basis at the projected corners, from the true camera and tag poses
+    for (size_t i = first; i + 4 <= run.samples.size(); i += 4) {
+      const int id = run.samples[i].tag_id;
+      const auto tag = std::find_if(sim.tags().begin(), sim.tags().end(), [&](const TagInfo& t) { return t.id == id; });
+      if (tag == sim.tags().end()) continue;
+      ekf::Vec8 z;
+      ekf::Mat8x6 H_tag;
+      if (!ekf::predictCorners(sim.config().camera, f->T_world_imu, sim.config().T_imu_cam, tag->T_world_tag, tag->size,
+                               &z, nullptr, &H_tag))
+        continue;
+      const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, H_tag);
+      for (int c = 0; c < 4; ++c) run.samples[i + size_t(c)].mode_rows = Q.middleRows<2>(2 * c);
+    }
     if (progress) progress(run.counts.frames);
     if (opts.max_frames > 0 && run.counts.frames >= opts.max_frames) break;
   }

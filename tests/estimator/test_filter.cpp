@@ -94,6 +94,7 @@ struct RunStats {
   double pos_rmse = 0, rot_rmse_deg = 0, vel_rmse = 0;
   double max_tag_pos_err = 0, max_tag_rot_err_deg = 0;
   double max_tag_rot_nees = 0;     // per tag e_rot^T P_rot^-1 e_rot (d = 3)
+  double max_tag_pos_nees = 0;     // per tag e_pos^T P_pos^-1 e_pos (d = 3)
   double max_tag_rot_sigma_deg = 0;  // per tag sqrt(trace P_rot)
   double nis_mean = 0;
   long nis_count = 0;
@@ -192,6 +193,8 @@ RunStats run(double duration, unsigned seed, const Hook& hook, double eval_after
     if (const auto P = ekf.tagCovariance(id)) {
       const Mat3 Pr = P->bottomRightCorner<3, 3>();
       st.max_tag_rot_nees = std::max(st.max_tag_rot_nees, e_rot.dot(Pr.llt().solve(e_rot)));
+      const Vec3 e_pos = truth.p - est->p;
+      st.max_tag_pos_nees = std::max(st.max_tag_pos_nees, e_pos.dot(P->topLeftCorner<3, 3>().llt().solve(e_pos)));
       st.max_tag_rot_sigma_deg = std::max(st.max_tag_rot_sigma_deg, std::sqrt(Pr.trace()) * 180.0 / M_PI);
     }
   }
@@ -614,6 +617,55 @@ TEST(TagEkf, CornerOffsetStatesModelTimeCorrelatedCornerErrors) {
   EXPECT_GT(m.nis_mean, 6.5);
   EXPECT_LT(m.nis_mean, 9.5);
   EXPECT_LT(m.max_tag_rot_nees, 16.27);
+  EXPECT_LT(m.pos_rmse, 5e-3);
+}
+
+// corner_offset_model modes: a common image shift of every tag's corners, correlated from frame to frame (the
+// rendered detector's dominant correlated mode), is carried by the 6 mode states per tag; as white noise of the same
+// per-frame variance it makes the tags overconfident.
+TEST(TagEkf, ModeOffsetStatesModelACorrelatedCommonShift) {
+  const double sigma_s = 0.4, T = 0.5, phi = std::exp(-0.05 / T);  // per-corner shift sigma [px]
+  auto runWith = [&](bool model, int* dim) {
+    std::mt19937 rng(12);
+    std::normal_distribution<double> n01;
+    std::map<int, Vec2> shift;
+    const Hook hook = [&](int, double, TagEkf& ekf, std::vector<TagDetection>& dets) {
+      for (auto& d : dets) {
+        auto it = shift.find(d.id);
+        if (it == shift.end()) it = shift.emplace(d.id, Vec2(sigma_s * n01(rng), sigma_s * n01(rng))).first;
+        for (int a = 0; a < 2; ++a) it->second(a) = phi * it->second(a) + sigma_s * std::sqrt(1 - phi * phi) * n01(rng);
+        for (int i = 0; i < 4; ++i) d.corners_px[i] += it->second;
+      }
+      if (ekf.initialised()) *dim = ekf.stateDim();
+    };
+    Variation v;
+    v.config = [&](FilterConfig& f) {
+      f.sigma_px = 0.5;
+      if (model) {
+        f.corner_offset_model = "modes";
+        f.corner_offset_sigma_px = 2.0 * sigma_s;  // orthonormal coordinate of a shift s of 4 corners: 2 s
+        f.corner_offset_time_s = T;
+        f.corner_offset_rotation_sigma_px = 0.0;   // the rotation modes carry no correlated error here
+      } else {
+        f.sigma_px = 0.5;
+        f.sigma_shift_scale_px = std::hypot(0.5, 2.0 * sigma_s / std::sqrt(3.0));  // same variance in the 3 modes
+      }
+    };
+    return run(20.0, 3, hook, 5.0, {}, v);
+  };
+  int dim_model = 0, dim_white = 0;
+  const RunStats m = runWith(true, &dim_model);
+  const RunStats w = runWith(false, &dim_white);
+  std::printf("correlated shift: modelled NIS %.2f, max tag rot NEES %.2f, max tag pos NEES %.2f, pos RMSE %.2f mm; "
+              "as white noise NIS %.2f, max tag rot NEES %.2f, max tag pos NEES %.2f; state %d vs %d\n",
+              m.nis_mean, m.max_tag_rot_nees, m.max_tag_pos_nees, m.pos_rmse * 1e3, w.nis_mean, w.max_tag_rot_nees,
+              w.max_tag_pos_nees, dim_model, dim_white);
+  EXPECT_TRUE(m.spd_throughout);
+  EXPECT_EQ(dim_model, dim_white + 3 * 3);  // 3 tags seen (reference included), shift/scale offsets only
+  EXPECT_GT(m.nis_mean, 6.5);
+  EXPECT_LT(m.nis_mean, 9.5);
+  EXPECT_LT(m.max_tag_pos_nees, 16.27);
+  EXPECT_GT(w.max_tag_pos_nees, m.max_tag_pos_nees);
   EXPECT_LT(m.pos_rmse, 5e-3);
 }
 

@@ -63,5 +63,22 @@ TEST(FilterConfig, BadValuesRejected) {
   EXPECT_EQ(iekf.update_iterations, 3);
 }
 
+TEST(FilterConfig, CornerModeModelParsedAndChecked) {
+  const FilterConfig m = parseFilterConfig(
+      "filter:\n  corner_offset_model: modes\n  corner_offset_sigma_px: 0.03\n  corner_offset_rotation_sigma_px: 0.02\n"
+      "  corner_offset_rotation_time_s: 0.2\n  sigma_shift_scale_px: 0.044\n  sigma_rotation_px: 0.057\n",
+      "c");
+  EXPECT_EQ(m.corner_offset_model, "modes");
+  EXPECT_DOUBLE_EQ(m.corner_offset_rotation_sigma_px, 0.02);
+  EXPECT_DOUBLE_EQ(m.corner_offset_rotation_time_s, 0.2);
+  EXPECT_DOUBLE_EQ(m.sigma_shift_scale_px, 0.044);
+  EXPECT_DOUBLE_EQ(m.sigma_rotation_px, 0.057);
+  EXPECT_EQ(FilterConfig().corner_offset_model, "corners");
+  EXPECT_THROW(parseFilterConfig("filter:\n  corner_offset_model: shift\n", "c"), ConfigError);
+  EXPECT_THROW(parseFilterConfig("filter:\n  corner_offset_model: [a]\n", "c"), InputError);
+  EXPECT_THROW(parseFilterConfig("filter:\n  sigma_rotation_px: -0.1\n", "c"), ConfigError);
+  EXPECT_THROW(parseFilterConfig("filter:\n  corner_offset_rotation_time_s: 0\n", "c"), ConfigError);
+}
+
 }  // namespace
 }  // namespace tagvio

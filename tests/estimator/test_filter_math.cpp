@@ -169,6 +169,47 @@ TEST(FilterMath, CornerJacobiansMatchNumerical) {
   EXPECT_FALSE(ekf::predictCorners(cam, behind * T_imu_cam.inverse(), T_imu_cam, T_ref_tag, size, &z));
 }
 
+// The corner-mode basis: orthonormal, shift/scale first, then the tag rotations with those removed, inside the
+// span of the rigid motions, and continuous in the pose (so offset states keep their meaning between frames).
+TEST(FilterMath, CornerModeBasisIsOrthonormalRigidAndContinuous) {
+  const CameraModel cam = radtanCamera();
+  const Pose T_imu_cam(expQuat(Vec3(0.02, -0.01, 1.57)), Vec3(-0.02, -0.06, 0.01));
+  const Pose T_ref_tag(expQuat(Vec3(0.3, 0.1, -0.2)), Vec3(0.1, 0.05, 0.0));
+  const Pose T_ref_cam(expQuat(Vec3(M_PI, 0.0, 0.0)) * expQuat(Vec3(0.2, -0.1, 0.05)), Vec3(0.05, 0.1, 0.5));
+  const Pose T_ref_imu = T_ref_cam * T_imu_cam.inverse();
+  const double size = 0.12;
+  ekf::Vec8 z;
+  ekf::Mat8x6 Ht;
+  ASSERT_TRUE(ekf::predictCorners(cam, T_ref_imu, T_imu_cam, T_ref_tag, size, &z, nullptr, &Ht));
+  const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, Ht);
+  EXPECT_LT((Q.transpose() * Q - Eigen::Matrix<double, 6, 6>::Identity()).norm(), 1e-12);
+  // column 0: the common u shift, column 1: the common v shift, column 2: the radial pattern made orthogonal
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_NEAR(Q(2 * i, 0), 0.5, 1e-12);
+    EXPECT_NEAR(Q(2 * i + 1, 0), 0.0, 1e-12);
+    EXPECT_NEAR(Q(2 * i + 1, 1), 0.5, 1e-12);
+  }
+  Vec2 c = Vec2::Zero();
+  for (int i = 0; i < 4; ++i) c += 0.25 * z.segment<2>(2 * i);
+  ekf::Vec8 radial;
+  for (int i = 0; i < 4; ++i) radial.segment<2>(2 * i) = (z.segment<2>(2 * i) - c).normalized();
+  const auto Q3 = Q.leftCols<3>();
+  EXPECT_LT((radial - Q3 * (Q3.transpose() * radial)).norm(), 1e-12);
+  // the tag's rotation columns lie in span(Q); shift and scale are rigid motions too (nearly: span of H_tag)
+  const Eigen::Matrix<double, 8, 8> P = Q * Q.transpose();
+  for (int k = 3; k < 6; ++k) EXPECT_LT((Ht.col(k) - P * Ht.col(k)).norm(), 1e-9 * Ht.col(k).norm()) << k;
+  const Eigen::HouseholderQR<ekf::Mat8x6> qr(Ht);
+  const Eigen::Matrix<double, 8, 6> Qh = qr.householderQ() * Eigen::Matrix<double, 8, 6>::Identity();
+  for (int k = 0; k < 3; ++k) EXPECT_LT((Q.col(k) - Qh * (Qh.transpose() * Q.col(k))).norm(), 0.05) << k;
+  // a small camera motion changes the basis by about as much (no sign flips or re-orderings)
+  ekf::Vec8 z2;
+  ekf::Mat8x6 Ht2;
+  Vec6 d;
+  d << 0.002, -0.001, 0.001, 0.002, 0.001, -0.002;
+  ASSERT_TRUE(ekf::predictCorners(cam, boxplus(T_ref_imu, d), T_imu_cam, T_ref_tag, size, &z2, nullptr, &Ht2));
+  EXPECT_LT((ekf::cornerModeBasis(z2, Ht2) - Q).norm(), 0.05);
+}
+
 TEST(FilterMath, ComposeJacobiansMatchNumerical) {
   const Pose A(expQuat(Vec3(0.4, -0.3, 0.9)), Vec3(0.3, 0.2, -0.1));
   const Pose B(expQuat(Vec3(-0.2, 0.6, 0.1)), Vec3(-0.5, 0.1, 0.8));

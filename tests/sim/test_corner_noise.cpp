@@ -2,6 +2,7 @@
 // matching by id, and a short rendered sequence.
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <random>
 #include <string>
 #include <vector>
@@ -9,6 +10,7 @@
 #include <gtest/gtest.h>
 
 #include "tagvio/errors.hpp"
+#include "tagvio/filter.hpp"
 #include "tagvio/sim/corner_noise.hpp"
 #include "tagvio/sim/simulator.hpp"
 
@@ -189,4 +191,58 @@ TEST(CornerNoise, SeedDependentAndSharedPartsSeparate) {
   const CornerNoiseStats one = summariseCornerErrors(samples);
   EXPECT_EQ(one.seed_pairs, 0);
   EXPECT_TRUE(std::isnan(one.random_sigma_px.x()));
+}
+
+// The per-mode fit (corner_offset_model modes): a Gauss-Markov common shift and white noise in all 8 coordinates
+// of a square tag, in the basis the filter uses. The fit returns the shift's correlated sigma and time, white
+// parts equal to the white noise, no correlated part in the rotation modes, and a chi-square 99.9 % point near
+// the Gaussian one.
+TEST(CornerNoise, ModeFitRecoversACorrelatedShiftAndWhiteRest) {
+  const CameraModel cam = SimConfig::eurocCam0Camera(false);
+  const Pose T_cam_tag(Quat(Eigen::AngleAxisd(M_PI, Vec3::UnitX())) * Quat(Eigen::AngleAxisd(0.3, Vec3::UnitY())),
+                       Vec3(0.05, -0.02, 0.8));
+  ekf::Vec8 z;
+  ekf::Mat8x6 Ht;
+  ASSERT_TRUE(ekf::predictCorners(cam, Pose(), Pose(), T_cam_tag, 0.16, &z, nullptr, &Ht));
+  const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, Ht);
+  const double white = 0.05, gm = 0.03, frames_T = 6.0, phi = std::exp(-1.0 / frames_T);
+  std::mt19937_64 rng(21);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  std::vector<CornerErrorSample> samples;
+  for (int tag = 0; tag < 4; ++tag) {
+    Vec2 a(gm * n01(rng), gm * n01(rng));  // orthonormal shift coordinates (u, v)
+    for (int k = 0; k < 2000; ++k) {
+      for (int ax = 0; ax < 2; ++ax) a[ax] = phi * a[ax] + gm * std::sqrt(1 - phi * phi) * n01(rng);
+      ekf::Vec8 e = Q.col(0) * a[0] + Q.col(1) * a[1];
+      for (int i = 0; i < 8; ++i) e(i) += white * n01(rng);
+      Vec2 c = Vec2::Zero();
+      for (int i = 0; i < 4; ++i) c += 0.25 * z.segment<2>(2 * i);
+      for (int i = 0; i < 4; ++i) {
+        CornerErrorSample s;
+        s.frame = k;
+        s.tag_id = tag;
+        s.corner = i;
+        s.error_px = e.segment<2>(2 * i);
+        s.projected_px = z.segment<2>(2 * i);
+        s.radial = (s.projected_px - c).normalized();
+        s.mode_rows = Q.middleRows<2>(2 * i);
+        samples.push_back(s);
+      }
+    }
+  }
+  const CornerNoiseStats s = summariseCornerErrors(samples);
+  std::printf("mode fit: white %.4f %.4f %.4f, correlated %.4f %.4f %.4f px over %.2f %.2f %.2f frames, lag-1 %.3f "
+              "%.3f %.3f, chi2 99.9 %% %.2f (%ld)\n",
+              s.mode_white_sigma_px[0], s.mode_white_sigma_px[1], s.mode_white_sigma_px[2], s.mode_offset_sigma_px[0],
+              s.mode_offset_sigma_px[1], s.mode_offset_sigma_px[2], s.mode_corr_frames[0], s.mode_corr_frames[1],
+              s.mode_corr_frames[2], s.mode_lag1[0], s.mode_lag1[1], s.mode_lag1[2], s.mode_chi2_999, s.mode_quads);
+  EXPECT_EQ(s.mode_quads, 8000);
+  // shift/scale group: 2 of its 3 dimensions carry the shift, so the per-dimension correlated variance is 2/3 gm^2
+  EXPECT_NEAR(s.mode_offset_sigma_px[0], gm * std::sqrt(2.0 / 3.0), 0.15 * gm);
+  EXPECT_NEAR(s.mode_corr_frames[0], frames_T, 0.35 * frames_T);
+  for (int g = 0; g < 3; ++g) EXPECT_NEAR(s.mode_white_sigma_px[g], white, 0.06 * white) << g;
+  EXPECT_LT(s.mode_offset_sigma_px[1], 0.3 * gm);
+  EXPECT_LT(std::abs(s.mode_lag1[1]), 0.05);
+  EXPECT_GT(s.mode_lag1[0], 0.15);
+  EXPECT_NEAR(s.mode_chi2_999, 26.12, 0.2 * 26.12);
 }

@@ -227,6 +227,7 @@ std::pair<sim::CornerNoiseStats, std::vector<sim::CornerNoiseRun>> calibrateNois
 
 std::string cornerNoiseJson(const sim::CornerNoiseStats& s) {
   auto v2 = [](const Vec2& v) { return "[" + jsonNum(v.x()) + ", " + jsonNum(v.y()) + "]"; };
+  auto v3 = [](const Eigen::Vector3d& v) { return "[" + jsonNum(v.x()) + ", " + jsonNum(v.y()) + ", " + jsonNum(v.z()) + "]"; };
   std::ostringstream js;
   js << "{\"frames\": " << s.frames << ", \"frames_with_detection\": " << s.frames_with_detection
      << ", \"detection_rate\": " << jsonNum(s.detectionRate()) << ", \"projected_tags\": " << s.projected_tags
@@ -241,7 +242,11 @@ std::string cornerNoiseJson(const sim::CornerNoiseStats& s) {
      << ", \"filter_sigma_px\": " << jsonNum(s.filter_sigma_px) << ", \"autocorr_time\": " << v2(s.autocorr_time)
      << ", \"correlated_sigma_px\": " << jsonNum(s.correlated_sigma_px) << ", \"gm_fraction\": " << jsonNum(s.gm_fraction)
      << ", \"gm_corr_frames\": " << jsonNum(s.gm_corr_frames) << ", \"gm_white_sigma_px\": " << jsonNum(s.gm_white_sigma_px)
-     << ", \"gm_offset_sigma_px\": " << jsonNum(s.gm_offset_sigma_px) << "}";
+     << ", \"gm_offset_sigma_px\": " << jsonNum(s.gm_offset_sigma_px)
+     << ", \"modes\": {\"groups\": [\"shift_scale\", \"rotation\", \"non_rigid\"], \"white_sigma_px\": "
+     << v3(s.mode_white_sigma_px) << ", \"offset_sigma_px\": " << v3(s.mode_offset_sigma_px) << ", \"corr_frames\": "
+     << v3(s.mode_corr_frames) << ", \"lag1_corr\": " << v3(s.mode_lag1) << ", \"chi2_999\": "
+     << jsonNum(s.mode_chi2_999) << ", \"quads\": " << s.mode_quads << "}}";
   return js.str();
 }
 
@@ -269,6 +274,15 @@ void printCornerNoise(const sim::CornerNoiseStats& s, std::ostream& os) {
                 "correlated %.4f px\n",
                 s.autocorr_time.x(), s.autocorr_time.y(), s.correlated_sigma_px, s.gm_fraction, s.gm_corr_frames,
                 s.gm_white_sigma_px, s.gm_offset_sigma_px);
+  os << b;
+  std::snprintf(b, sizeof b,
+                "  tag image modes (orthonormal, per dimension): shift/scale, rotation, non-rigid: lag-1 corr %+.3f "
+                "%+.3f %+.3f; Gauss-Markov fit: white %.4f %.4f %.4f px + correlated %.4f %.4f %.4f px over %.2f %.2f "
+                "%.2f frames; 8-row chi-square 99.9 %% point %.2f (%ld tags; Gaussian 26.12)\n",
+                s.mode_lag1[0], s.mode_lag1[1], s.mode_lag1[2], s.mode_white_sigma_px[0], s.mode_white_sigma_px[1],
+                s.mode_white_sigma_px[2], s.mode_offset_sigma_px[0], s.mode_offset_sigma_px[1],
+                s.mode_offset_sigma_px[2], s.mode_corr_frames[0], s.mode_corr_frames[1], s.mode_corr_frames[2],
+                s.mode_chi2_999, s.mode_quads);
   os << b;
   if (s.seed_pairs >= 2) {
     std::snprintf(b, sizeof b,
@@ -423,6 +437,26 @@ int runMonteCarlo(const McArgs& a) {
       std::ostringstream os;
       os << ", white part; correlated part " << st.gm_offset_sigma_px << " px over " << st.gm_corr_frames
          << " frames as Gauss-Markov corner offsets";
+      sigma_source += os.str();
+    } else if (a.noise_model == "modes") {
+      const double rate = calibrationConfig(a, a.calib_seed).camera_rate_hz;
+      // the non-rigid modes have no offset states: their white sigma carries all of their variance
+      base.filter.sigma_px = std::hypot(st.mode_white_sigma_px[2], st.mode_offset_sigma_px[2]);
+      // gate at the calibrated corners' own 99.9 % point (heavy tails), never below the Gaussian one
+      base.filter.chi2_threshold = std::max(base.filter.chi2_threshold, st.mode_chi2_999);
+      base.filter.sigma_shift_scale_px = st.mode_white_sigma_px[0];
+      base.filter.sigma_rotation_px = st.mode_white_sigma_px[1];
+      base.filter.corner_offset_model = "modes";
+      base.filter.corner_offset_sigma_px = st.mode_offset_sigma_px[0];
+      base.filter.corner_offset_time_s = std::max(st.mode_corr_frames[0], 0.1) / rate;
+      base.filter.corner_offset_rotation_sigma_px = st.mode_offset_sigma_px[1];
+      base.filter.corner_offset_rotation_time_s = std::max(st.mode_corr_frames[1], 0.1) / rate;
+      std::ostringstream os;
+      os << ", per mode group: white " << st.mode_white_sigma_px[0] << " / " << st.mode_white_sigma_px[1] << " / "
+         << st.mode_white_sigma_px[2] << " px (shift-scale / rotation / non-rigid), Gauss-Markov offsets "
+         << st.mode_offset_sigma_px[0] << " px over " << st.mode_corr_frames[0] << " frames / "
+         << st.mode_offset_sigma_px[1] << " px over " << st.mode_corr_frames[1] << " frames; gate chi2 "
+         << base.filter.chi2_threshold;
       sigma_source += os.str();
     } else {
       base.filter.sigma_px = st.filter_sigma_px;
@@ -676,8 +710,10 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
                   "image mode, calibrated filter sigma: white = the pooled rms; correlated = sqrt(bias^2 + sigma^2 "
                   "tau) with tau the corners' integrated frame-to-frame autocorrelation time (what a filter using "
                   "every frame must assume to average them right); gauss-markov = white part as sigma_px plus the "
-                  "fitted correlated part as Gauss-Markov corner-offset states (corner_offset_sigma_px, _time_s)")
-      ->check(CLI::IsMember({"correlated", "white", "gauss-markov"}))
+                  "fitted correlated part as Gauss-Markov corner-offset states (corner_offset_sigma_px, _time_s); "
+                  "modes = white and Gauss-Markov parts fitted per group of each tag's image modes (shift/scale, "
+                  "rotation, non-rigid; corner_offset_model modes, 6 offset states per tag)")
+      ->check(CLI::IsMember({"correlated", "white", "gauss-markov", "modes"}))
       ->capture_default_str();
   sub->add_option("--vary-offset", a->vary_offset_s,
                   "run i starts U[0, S) seconds into the motion, drawn from its seed: runs see different geometry "

@@ -18,7 +18,8 @@
 ///         15..16 dg     gravity direction [rad]               R_g Exp([dg; 0])
 ///         17 + 6k ..    tag k: T_ref_tag [dp; dth]  (slot k of tagIds(); slots are compacted on removal)
 ///         then 6        T_imu_cam [dp; dth]  (only with FilterConfig::estimate_extrinsics)
-///         then 8 per tag corner offsets c [px] (u0 v0 .. u3 v3; only with corner_offset_sigma_px > 0), c + dc
+///         then per tag corner offsets c [px] (only with corner_offset_sigma_px > 0), c + dc: 8 (u0 v0 .. u3 v3)
+///               with corner_offset_model corners, 6 rigid-mode coordinates (cornerModeBasis) with modes
 ///
 /// The number of tags is unbounded (dynamic Eigen), ids are any int.
 ///
@@ -64,9 +65,14 @@
 /// the real EuRoC AprilGrid (measured in docs/accuracy.md), which otherwise shrinks every tag by ~1 % at 1 m and
 /// inflates the map by that much against the IMU's metric scale. Default 0.
 /// CORNER OFFSETS (corner_offset_sigma_px > 0): the detector's errors are correlated from frame to frame; each tag
-/// seen gets 8 offset states, first-order Gauss-Markov: between frames c <- phi c with phi = exp(-dt / T), covariance
-/// rows/columns scaled by phi plus (1 - phi^2) sigma_c^2 I; corners predicted as project(...) + c (H has I8 on the
-/// tag's offsets), R = sigma_px^2 I8 the white part; PnP and new-tag tests use sqrt(sigma_px^2 + sigma_c^2).
+/// seen gets offset states, first-order Gauss-Markov: between frames c_j <- phi_j c_j with phi_j = exp(-dt / T_j),
+/// covariance rows/columns scaled by phi_j plus (1 - phi_j^2) sigma_j^2; corners predicted as project(...) + B c.
+/// corner_offset_model corners: 8 states, B = I8, one sigma and T. modes: 6 states (3, the shift/scale ones, when
+/// corner_offset_rotation_sigma_px is 0), B = the first 6 (3) columns of cornerModeBasis(z, H_tag)
+/// (orthonormal: shift u, shift v, scale, then the three tag rotations with those removed, evaluated at the
+/// prediction like H), sigma/T of the shift/scale three and of the rotation three. White part: R = sigma_px^2 I8,
+/// or per mode group with sigma_shift_scale_px / sigma_rotation_px (cornerCovariance). PnP and new-tag tests use
+/// singleViewSigma(), the RMS over the 8 coordinates of white plus stationary offset variance.
 /// Kalman update (kalmanUpdate): S = H P H^T + R, LLT solve (no explicit inverse), Joseph form computed as two rank-8
 /// corrections, re-symmetrised. With update_iterations > 1 (default 1; 3 in config/vi_sensor.yaml, without the
 /// observability constraint) the update is iterated (Gauss-Newton): gated on
@@ -252,6 +258,14 @@ bool predictCorners(const CameraModel& cam, const Pose& T_ref_imu, const Pose& T
                     double size, Vec8* z, Mat8x6* H_imu = nullptr, Mat8x6* H_tag = nullptr,
                     Mat8x6* H_extr = nullptr);
 
+/// Orthonormal basis (8x6, columns) of a tag's rigid image modes at predicted corners z [px] with tag Jacobian
+/// H_tag (predictCorners): columns 0..2 the common shift in u, in v and the radial scale (each corner along the unit
+/// vector from the centroid of z to it), Gram-Schmidt in that order; columns 3..5 the tag's rotation columns of
+/// H_tag (about its own x, y, z) with those removed, Gram-Schmidt in that order. The remaining two directions of
+/// the 8 corner coordinates are the non-rigid ones. Continuous in z and H_tag, so a state expressed in it keeps
+/// its meaning from frame to frame. Degenerate columns (zero after the projection) are left zero.
+Eigen::Matrix<double, 8, 6> cornerModeBasis(const Vec8& z, const Mat8x6& H_tag);
+
 /// C = A * B and d C / d A, d C / d B (6x6, Pose tangents).
 Pose compose(const Pose& A, const Pose& B, Mat6* JA = nullptr, Mat6* JB = nullptr);
 
@@ -356,9 +370,20 @@ class TagEkf {
   /// start of the corner-offset states of tag id (after the extrinsics), -1 if it has none
   int cornerOffsetIndex(int id) const;
   /// corner sigma of one view alone (PnP, new-tag tests): white and correlated parts together [px]
-  double singleViewSigma() const {
-    return std::sqrt(cfg_.sigma_px * cfg_.sigma_px + cfg_.corner_offset_sigma_px * cfg_.corner_offset_sigma_px);
+  double singleViewSigma() const;
+  /// corner-offset states per tag: 8 (corner_offset_model corners) or 6 (modes; 3 without rotation offsets)
+  int offsetDim() const {
+    if (cfg_.corner_offset_model != "modes") return 8;
+    return cfg_.corner_offset_rotation_sigma_px > 0.0 ? 6 : 3;
   }
+  /// stationary sigma [px] and correlation time [s] of offset state j (0..offsetDim()-1)
+  double offsetSigma(int j) const;
+  double offsetTime(int j) const;
+  /// 8 x offsetDim() map from a tag's offset states to its corner coordinates, at predicted corners z [px] and the
+  /// tag Jacobian H_tag there
+  Eigen::MatrixXd offsetBasis(const ekf::Vec8& z, const ekf::Mat8x6& H_tag) const;
+  /// 8 x 8 white corner covariance at predicted corners z (sigma_px, sigma_shift_scale_px, sigma_rotation_px) [px^2]
+  Eigen::MatrixXd cornerCovariance(const ekf::Vec8& z, const ekf::Mat8x6& H_tag) const;
   void addCornerOffsets(int id);
   void decayCornerOffsets(int64_t t_ns);
   void applyCorrection(const Eigen::VectorXd& dx);
@@ -381,9 +406,9 @@ class TagEkf {
   Pose T_imu_cam_;
   std::map<int, Pose> tags_;   // estimated tags
   std::vector<int> slots_;     // slot order of tags_
-  // corner-offset states (FilterConfig::corner_offset_sigma_px): 8 per detected tag, after the extrinsics
+  // corner-offset states (FilterConfig::corner_offset_sigma_px): offsetDim() per detected tag, after the extrinsics
   std::vector<int> offset_slots_;
-  std::map<int, Eigen::Matrix<double, 8, 1>> offsets_;
+  std::map<int, Eigen::VectorXd> offsets_;
   int64_t t_offsets_ns_ = -1;  // time the offsets were last decayed to
   std::map<int, TagInfo> info_;
   // a new tag whose two IPPE solutions no view has told apart yet: both candidate T_ref_tag [m], their 6x6

@@ -19,6 +19,13 @@ struct FilterConfig {
   // --- measurement ---
   /// Standard deviation of one corner coordinate in the raw image [px].
   double sigma_px = 1.0;
+  /// White corner noise in a tag's rigid image modes [px, per orthonormal mode coordinate] (cornerModeBasis in
+  /// filter.hpp: common shift u, v and radial scale; the tag's rotations about its own axes with those removed):
+  /// R = sigma_px^2 (I - Q Q^T) + sigma_shift_scale_px^2 Qs Qs^T + sigma_rotation_px^2 Qr Qr^T, so sigma_px is then
+  /// the white noise of the two non-rigid modes. 0 = sigma_px (R = sigma_px^2 I8). Rendered corners are less
+  /// noisy in the shift/scale modes than in the others (docs/montecarlo.md, "Corner-error modes").
+  double sigma_shift_scale_px = 0.0;
+  double sigma_rotation_px = 0.0;
   /// Chi-square gate on the NIS of one 8-row tag update (chi2_8(0.999) = 26.12).
   double chi2_threshold = 26.12;
   /// Consecutive gated updates of one tag after which it is re-initialised from PnP.
@@ -59,6 +66,15 @@ struct FilterConfig {
   double corner_offset_sigma_px = 0.0;
   /// Correlation time of those offsets [s]: c <- exp(-dt / T) c between frames.
   double corner_offset_time_s = 0.4;
+  /// Which corner-error modes the offsets span: "corners" = each of the 8 corner coordinates on its own (8 states
+  /// per tag, corner_offset_sigma_px / _time_s each); "modes" = the 6 rigid image modes of the tag (cornerModeBasis),
+  /// orthonormal coordinates [px]: the shift/scale three with corner_offset_sigma_px / _time_s, the rotation three
+  /// with corner_offset_rotation_sigma_px / _time_s (0: no rotation offsets, 3 states per tag). Rendered corners
+  /// are correlated from frame to frame mostly in the shift/scale modes (docs/montecarlo.md).
+  std::string corner_offset_model = "corners";
+  /// Rotation-mode offsets of corner_offset_model modes: stationary sigma [px] and correlation time [s].
+  double corner_offset_rotation_sigma_px = 0.0;
+  double corner_offset_rotation_time_s = 0.4;
 
   // --- IMU ---
   /// Multiplies the Kalibr noise densities of the calibration (1 = as calibrated) [-].

@@ -45,6 +45,9 @@ struct CornerErrorSample {
   Vec2 error_px = Vec2::Zero();  ///< detected - projected [px]
   Vec2 radial = Vec2::Zero();    ///< unit vector from the projected tag centre (mean of its 4 corners) to the corner
   Vec2 projected_px = Vec2::Zero();  ///< the projected ground-truth corner [px]
+  /// This corner's two rows of the tag's mode basis ekf::cornerModeBasis at the projected corners (filled by
+  /// collectCornerErrors; all zero when unknown, e.g. samples made by matchCorners alone)
+  Eigen::Matrix<double, 2, 6> mode_rows = Eigen::Matrix<double, 2, 6>::Zero();
 };
 
 /// Statistics of a set of corner errors (see the file comment for the definitions).
@@ -86,6 +89,24 @@ struct CornerNoiseStats {
   double gm_corr_frames = 0;
   double gm_offset_sigma_px = 0;
   double gm_white_sigma_px = 0;
+  /// The same Gauss-Markov fit per group of the tag's image modes (FilterConfig corner_offset_model modes): per
+  /// (sequence, frame, tag) with 4 corners, the error e (about the mean) in the orthonormal basis Q of
+  /// ekf::cornerModeBasis at the projected corners: group 0 the shift/scale coordinates a = Q[:, 0:3]^T e, group 1
+  /// the rotation ones Q[:, 3:6]^T e, group 2 the non-rigid rest e - Q Q^T e. Per group, the autocovariance per
+  /// dimension E[x_j . x_{j+k}] / dim at frame lags k = 1..20 (same sequence and tag) is fitted as A phi^k:
+  /// mode_offset_sigma_px = sqrt(A), mode_corr_frames = -1 / ln(phi), mode_white_sigma_px = sqrt(b2 + var - A)
+  /// (var the lag-0 value, b2 the mean squared bias per axis), mode_lag1 the lag-1 correlation. Index: 0 shift/scale,
+  /// 1 rotation, 2 non-rigid. Rendered corners: the shift/scale modes carry most of the correlation.
+  Eigen::Vector3d mode_white_sigma_px = Eigen::Vector3d::Zero();
+  Eigen::Vector3d mode_offset_sigma_px = Eigen::Vector3d::Zero();
+  Eigen::Vector3d mode_corr_frames = Eigen::Vector3d::Zero();
+  Eigen::Vector3d mode_lag1 = Eigen::Vector3d::Zero();
+  /// Tails: per quad q = sum over groups |x_g|^2 / (b2 + var_g), the 8-row chi-square of one tag's corners under
+  /// that model (what the EKF's NIS is with a well-known state); its 99.9 % point (empirical, linear interpolation)
+  /// and the number of quads. chi2_8(0.999) = 26.12 for Gaussian corners; rendered ones give ~44 (kurtosis ~5),
+  /// so a Gaussian gate rejects ~4 % of correct detections.
+  double mode_chi2_999 = 0;
+  long mode_quads = 0;
 
   /// Detection rate: frames_with_detection / frames (NaN without frames).
   double detectionRate() const;
