@@ -190,30 +190,22 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
     for (int g = 0; g < 3 && !modes.empty(); ++g) {
       long np = 0;
       const double var = autocov(g, 0, &np);
+      // autocovariance up to its first non-positive value (at most 60 frames): lag 1 and the integrated sum
       std::vector<double> cov;
-      for (int64_t lag = 1; lag <= 20; ++lag) {
+      for (int64_t lag = 1; lag <= 60; ++lag) {
         const double c = autocov(g, lag, &np);
-        if (np < 30) break;
+        if (np < 30 || !(c > 0)) break;
         cov.push_back(c);
       }
-      s.mode_lag1[g] = !cov.empty() && var > 0 ? cov[0] / var : std::numeric_limits<double>::quiet_NaN();
-      double best = std::numeric_limits<double>::infinity(), A_best = 0, phi_best = 0;
-      for (int i = 1; i < 100 && !cov.empty(); ++i) {
-        const double phi = 0.01 * i;
-        double num = 0, den = 0;
-        for (size_t k = 0; k < cov.size(); ++k) {
-          const double pk = std::pow(phi, double(k + 1));
-          num += cov[k] * pk;
-          den += pk * pk;
-        }
-        const double A = std::clamp(num / den, 0.0, var);
-        double res = 0;
-        for (size_t k = 0; k < cov.size(); ++k) res += std::pow(cov[k] - A * std::pow(phi, double(k + 1)), 2);
-        if (res < best) {
-          best = res;
-          A_best = A;
-          phi_best = phi;
-        }
+      s.mode_lag1[g] = var > 0 ? autocov(g, 1, &np) / var : std::numeric_limits<double>::quiet_NaN();
+      // Gauss-Markov A phi^k with the measured lag-1 value A phi = c1 and the measured sum A phi / (1 - phi) = sum:
+      // the short-window and the long-window (integrated) correlation both right
+      double A_best = 0, phi_best = 0;
+      if (!cov.empty()) {
+        double sum = 0;
+        for (double c : cov) sum += c;
+        phi_best = std::clamp(1.0 - cov[0] / sum, 0.1, 0.99);
+        A_best = std::min(cov[0] / phi_best, var);
       }
       s.mode_offset_sigma_px[g] = std::sqrt(A_best);
       s.mode_corr_frames[g] = phi_best > 0 ? -1.0 / std::log(phi_best) : 0.0;

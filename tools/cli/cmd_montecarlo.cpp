@@ -53,6 +53,7 @@ struct McArgs {
   double min_fraction = 0.9, max_mean_dev = 0.15;
   std::string out;
   bool no_plot = false;
+  bool write_runs = false;
   // corner-noise calibration (image mode): sequences x frames rendered before the runs, seeds calib_seed + j
   long calib_frames = 200;
   int calib_sequences = 0;  // 0: --jobs
@@ -547,6 +548,11 @@ int runMonteCarlo(const McArgs& a) {
         << (s.frames_delivered > 0 ? double(s.frames_detected) / double(s.frames_delivered) : 0.0) << ",\""
         << s.failure << "\"\n";
   }
+  if (a.write_runs) {
+    // every run's own per-step NEES (consistency.csv format, one run per file)
+    std::filesystem::create_directories(a.out + "/runs");
+    for (int k = 0; k < n; ++k) per_run[k].write(a.out + "/runs/run_" + std::to_string(sums[k].index) + ".csv");
+  }
   {
     // per run and quantity: which runs drive an ANEES out of its band
     std::ofstream f(a.out + "/run_nees.csv");
@@ -719,6 +725,9 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
                   "run i starts U[0, S) seconds into the motion, drawn from its seed: runs see different geometry "
                   "(without it every image-level run renders the same clean images) [s]");
   sub->add_option("--config", a->config, "YAML config with `filter:` and `detector:` sections");
+  sub->add_flag("--write-runs", a->write_runs,
+                "also write each run's per-step NEES to OUT/runs/run_<i>.csv (consistency.csv format): which run "
+                "is off, and when");
   sub->add_option("--run-range", a->run_range,
                   "only runs a..b-1 of --runs (a shard; combine the output folders with `montecarlo merge`)");
   sub->add_option("--skip", a->skip_s, "ignore time steps before this time [s] in the verdicts")->capture_default_str();

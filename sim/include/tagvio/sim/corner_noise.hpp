@@ -93,7 +93,11 @@ struct CornerNoiseStats {
   /// (sequence, frame, tag) with 4 corners, the error e (about the mean) in the orthonormal basis Q of
   /// ekf::cornerModeBasis at the projected corners: group 0 the shift/scale coordinates a = Q[:, 0:3]^T e, group 1
   /// the rotation ones Q[:, 3:6]^T e, group 2 the non-rigid rest e - Q Q^T e. Per group, the autocovariance per
-  /// dimension E[x_j . x_{j+k}] / dim at frame lags k = 1..20 (same sequence and tag) is fitted as A phi^k:
+  /// dimension c_k = E[x_j . x_{j+k}] / dim at frame lags k >= 1 (same sequence and tag, up to the first c_k <= 0,
+  /// at most 60) is matched by A phi^k with the same lag-1 value (A phi = c_1) and the same sum (A phi / (1 - phi) =
+  /// sum c_k, i.e. the same integrated autocorrelation time, which sets how a filter averages many frames):
+  /// phi = 1 - c_1 / sum (within [0.1, 0.99]), A = min(c_1 / phi, var). The measured c_k are flat for a few frames
+  /// and then fall, which a least-squares exponential overestimates in the tail (its sum was 1.8x the measured one).
   /// mode_offset_sigma_px = sqrt(A), mode_corr_frames = -1 / ln(phi), mode_white_sigma_px = sqrt(b2 + var - A)
   /// (var the lag-0 value, b2 the mean squared bias per axis), mode_lag1 the lag-1 correlation. Index: 0 shift/scale,
   /// 1 rotation, 2 non-rigid. Rendered corners: the shift/scale modes carry most of the correlation.
