@@ -134,14 +134,21 @@ CameraModel radtanCamera() {
   return cam;
 }
 
+// a camera looking at a 12 cm tag from about 0.5 m, oblique, through a radial-tangential lens
+struct ObliqueView {
+  CameraModel cam = radtanCamera();
+  Pose T_imu_cam{expQuat(Vec3(0.02, -0.01, 1.57)), Vec3(-0.02, -0.06, 0.01)};
+  Pose T_ref_tag{expQuat(Vec3(0.3, 0.1, -0.2)), Vec3(0.1, 0.05, 0.0)};
+  Pose T_ref_cam{expQuat(Vec3(M_PI, 0.0, 0.0)) * expQuat(Vec3(0.2, -0.1, 0.05)), Vec3(0.05, 0.1, 0.5)};
+  Pose T_ref_imu = T_ref_cam * T_imu_cam.inverse();
+  double size = 0.12;
+};
+
 TEST(FilterMath, CornerJacobiansMatchNumerical) {
-  const CameraModel cam = radtanCamera();
-  const Pose T_imu_cam(expQuat(Vec3(0.02, -0.01, 1.57)), Vec3(-0.02, -0.06, 0.01));
-  // camera looking at the tag from about 0.5 m, oblique
-  const Pose T_ref_tag(expQuat(Vec3(0.3, 0.1, -0.2)), Vec3(0.1, 0.05, 0.0));
-  const Pose T_ref_cam(expQuat(Vec3(M_PI, 0.0, 0.0)) * expQuat(Vec3(0.2, -0.1, 0.05)), Vec3(0.05, 0.1, 0.5));
-  const Pose T_ref_imu = T_ref_cam * T_imu_cam.inverse();
-  const double size = 0.12;
+  const ObliqueView v;
+  const CameraModel& cam = v.cam;
+  const Pose &T_imu_cam = v.T_imu_cam, &T_ref_tag = v.T_ref_tag, &T_ref_imu = v.T_ref_imu;
+  const double size = v.size;
   ekf::Vec8 z;
   ekf::Mat8x6 Hi, Ht, He;
   ASSERT_TRUE(ekf::predictCorners(cam, T_ref_imu, T_imu_cam, T_ref_tag, size, &z, &Hi, &Ht, &He));
@@ -165,19 +172,17 @@ TEST(FilterMath, CornerJacobiansMatchNumerical) {
   const Vec3 p_cam = (T_imu_cam.inverse() * T_ref_imu.inverse() * T_ref_tag) * tagCornerInTag(2, size);
   EXPECT_LT((cam.project(p_cam) - z.segment<2>(4)).norm(), 1e-9);
   // behind the camera
-  const Pose behind = T_ref_cam * Pose(Quat::Identity(), Vec3(0, 0, 1.0));  // past the tag
+  const Pose behind = v.T_ref_cam * Pose(Quat::Identity(), Vec3(0, 0, 1.0));  // past the tag
   EXPECT_FALSE(ekf::predictCorners(cam, behind * T_imu_cam.inverse(), T_imu_cam, T_ref_tag, size, &z));
 }
 
 // The corner-mode basis: orthonormal, shift/scale first, then the tag rotations with those removed, inside the
 // span of the rigid motions, and continuous in the pose (so offset states keep their meaning between frames).
 TEST(FilterMath, CornerModeBasisIsOrthonormalRigidAndContinuous) {
-  const CameraModel cam = radtanCamera();
-  const Pose T_imu_cam(expQuat(Vec3(0.02, -0.01, 1.57)), Vec3(-0.02, -0.06, 0.01));
-  const Pose T_ref_tag(expQuat(Vec3(0.3, 0.1, -0.2)), Vec3(0.1, 0.05, 0.0));
-  const Pose T_ref_cam(expQuat(Vec3(M_PI, 0.0, 0.0)) * expQuat(Vec3(0.2, -0.1, 0.05)), Vec3(0.05, 0.1, 0.5));
-  const Pose T_ref_imu = T_ref_cam * T_imu_cam.inverse();
-  const double size = 0.12;
+  const ObliqueView v;
+  const CameraModel& cam = v.cam;
+  const Pose &T_imu_cam = v.T_imu_cam, &T_ref_tag = v.T_ref_tag, &T_ref_imu = v.T_ref_imu;
+  const double size = v.size;
   ekf::Vec8 z;
   ekf::Mat8x6 Ht;
   ASSERT_TRUE(ekf::predictCorners(cam, T_ref_imu, T_imu_cam, T_ref_tag, size, &z, nullptr, &Ht));
