@@ -427,6 +427,27 @@ bool TagEkf::initTag(const TagDetection& det, bool count_new) {
   return initTagFrom(det, C, Sigma, count_new);
 }
 
+void TagEkf::addViewOffsets(int id, const Pose& C, const Mat6& Sigma, const Mat6& J_C, int row) {
+  // the view's corners hold this frame's offsets, so its PnP error is -G (B c + n) (G = (J^T J)^-1 J^T, J the
+  // corners' Jacobian w.r.t. T_cam_tag): the state block made from it enters correlated with the tag's new offset
+  // states, or the next views (same offsets, decayed by phi) would read as independent confirmations of it
+  ekf::Vec8 z;
+  ekf::Mat8x6 J;
+  if (!ekf::predictCorners(calib_.camera, Pose(), Pose(), C, sizeOf(id), &z, nullptr, &J)) return;
+  addCornerOffsets(id);
+  const int o = cornerOffsetIndex(id), k = offsetDim();
+  const Eigen::Matrix<double, 6, 8> G = (J.transpose() * J).ldlt().solve(J.transpose());
+  const Eigen::MatrixXd B = offsetBasis(z, J);
+  const Eigen::MatrixXd Pc = P_.block(o, o, k, k);
+  // the view's share of the block from the same model, G (R_white + B Pc B^T) G^T, instead of the PnP's isotropic
+  // sigma (the joint covariance is then positive definite by construction)
+  const Mat6 Sigma_joint = G * (cornerCovariance(z, J) + B * Pc * B.transpose()) * G.transpose();
+  P_.block<6, 6>(row, row) += J_C * (Sigma_joint - Sigma) * J_C.transpose();
+  const Eigen::MatrixXd C_xc = -J_C * G * B * Pc;
+  P_.block(row, o, 6, k) = C_xc;
+  P_.block(o, row, k, 6) = C_xc.transpose();
+}
+
 bool TagEkf::initTagFrom(const TagDetection& det, const Pose& C, const Mat6& Sigma, bool count_new) {
   // T_ref_tag = (T_ref_imu * T_imu_cam) * T_cam_tag and its Jacobians
   Mat6 J_X1, J_E1, J_XE, J_C;
@@ -441,27 +462,8 @@ bool TagEkf::initTagFrom(const TagDetection& det, const Pose& C, const Mat6& Sig
   P_tt += Cx.leftCols<6>() * J_X.transpose();
   if (cfg_.estimate_extrinsics) P_tt += Cx.middleCols(extrOffset(), 6) * J_E.transpose();
   insertTagBlock(det.id, T, Cx, P_tt);
-  if (cfg_.corner_offset_sigma_px > 0.0 && cornerOffsetIndex(det.id) < 0) {
-    // the view's corners hold this frame's offsets, so the PnP error is -G (B c + n) (G = (J^T J)^-1 J^T, J the
-    // corners' Jacobian w.r.t. T_cam_tag): the tag enters correlated with its new offset states, or the next
-    // views (same offsets, decayed by phi) would read as independent confirmations of it
-    ekf::Vec8 z;
-    ekf::Mat8x6 J;
-    if (ekf::predictCorners(calib_.camera, Pose(), Pose(), C, sizeOf(det.id), &z, nullptr, &J)) {
-      addCornerOffsets(det.id);
-      const int o = cornerOffsetIndex(det.id), k = offsetDim(), t = tagOffset(det.id);
-      const Eigen::Matrix<double, 6, 8> G = (J.transpose() * J).ldlt().solve(J.transpose());
-      const Eigen::MatrixXd B = offsetBasis(z, J);
-      const Eigen::MatrixXd Pc = P_.block(o, o, k, k);
-      // the view's share of the tag covariance from the same model: G (R_white + B Pc B^T) G^T instead of the
-      // PnP's isotropic sigma (the joint covariance is then positive definite by construction)
-      const Mat6 Sigma_joint = G * (cornerCovariance(z, J) + B * Pc * B.transpose()) * G.transpose();
-      P_.block<6, 6>(t, t) += J_C * (Sigma_joint - Sigma) * J_C.transpose();
-      const Eigen::MatrixXd C_tc = -J_C * G * B * Pc;
-      P_.block(t, o, 6, k) = C_tc;
-      P_.block(o, t, k, 6) = C_tc.transpose();
-    }
-  }
+  if (cfg_.corner_offset_sigma_px > 0.0 && cornerOffsetIndex(det.id) < 0)
+    addViewOffsets(det.id, C, Sigma, J_C, tagOffset(det.id));
   pending_tags_.erase(det.id);
   tag_views_.erase(det.id);
   tag_view_seeds_.erase(det.id);

@@ -385,6 +385,9 @@ class TagEkf {
   /// 8 x 8 white corner covariance at predicted corners z (sigma_px, sigma_shift_scale_px, sigma_rotation_px) [px^2]
   Eigen::MatrixXd cornerCovariance(const ekf::Vec8& z, const ekf::Mat8x6& H_tag) const;
   void addCornerOffsets(int id);
+  /// add tag id's offset states for a view whose PnP T_cam_tag = C (covariance Sigma) made the 6 state rows at `row`
+  /// through J_C: that block gets the view's model covariance and its cross-covariance with the new offsets
+  void addViewOffsets(int id, const Pose& C, const Mat6& Sigma, const Mat6& J_C, int row);
   void decayCornerOffsets(int64_t t_ns);
   void applyCorrection(const Eigen::VectorXd& dx);
   void insertTagBlock(int id, const Pose& T, const Eigen::MatrixXd& P_row_prefix, const Mat6& P_tt);
