@@ -285,11 +285,15 @@ double TagEkf::singleViewSigma() const {
   return std::sqrt(total / 8.0);
 }
 
-Eigen::MatrixXd TagEkf::cornerCovariance(const ekf::Vec8& z, const ekf::Mat8x6& H_tag) const {
+bool TagEkf::usesModeBasis() const {
+  return (cfg_.corner_offset_sigma_px > 0.0 && offsetDim() != 8) || cfg_.sigma_shift_scale_px > 0.0 ||
+         cfg_.sigma_rotation_px > 0.0;
+}
+
+Eigen::MatrixXd TagEkf::cornerCovariance(const Eigen::Matrix<double, 8, 6>& Q) const {
   const double s2 = cfg_.sigma_px * cfg_.sigma_px;
   Eigen::MatrixXd R = Eigen::MatrixXd::Identity(8, 8) * s2;
   if (cfg_.sigma_shift_scale_px > 0.0 || cfg_.sigma_rotation_px > 0.0) {
-    const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, H_tag);
     const double ss = cfg_.sigma_shift_scale_px > 0.0 ? cfg_.sigma_shift_scale_px : cfg_.sigma_px;
     const double sr = cfg_.sigma_rotation_px > 0.0 ? cfg_.sigma_rotation_px : cfg_.sigma_px;
     R += (ss * ss - s2) * Q.leftCols<3>() * Q.leftCols<3>().transpose();
@@ -298,9 +302,9 @@ Eigen::MatrixXd TagEkf::cornerCovariance(const ekf::Vec8& z, const ekf::Mat8x6& 
   return R;
 }
 
-Eigen::MatrixXd TagEkf::offsetBasis(const ekf::Vec8& z, const ekf::Mat8x6& H_tag) const {
+Eigen::MatrixXd TagEkf::offsetBasis(const Eigen::Matrix<double, 8, 6>& Q) const {
   if (offsetDim() == 8) return Eigen::MatrixXd::Identity(8, 8);
-  return ekf::cornerModeBasis(z, H_tag).leftCols(offsetDim());
+  return Q.leftCols(offsetDim());
 }
 
 void TagEkf::addCornerOffsets(int id) {
@@ -437,11 +441,13 @@ void TagEkf::addViewOffsets(int id, const Pose& C, const Mat6& Sigma, const Mat6
   addCornerOffsets(id);
   const int o = cornerOffsetIndex(id), k = offsetDim();
   const Eigen::Matrix<double, 6, 8> G = (J.transpose() * J).ldlt().solve(J.transpose());
-  const Eigen::MatrixXd B = offsetBasis(z, J);
+  const Eigen::Matrix<double, 8, 6> Q =
+      usesModeBasis() ? ekf::cornerModeBasis(z, J) : Eigen::Matrix<double, 8, 6>::Zero().eval();
+  const Eigen::MatrixXd B = offsetBasis(Q);
   const Eigen::MatrixXd Pc = P_.block(o, o, k, k);
   // the view's share of the block from the same model, G (R_white + B Pc B^T) G^T, instead of the PnP's isotropic
   // sigma (the joint covariance is then positive definite by construction)
-  const Mat6 Sigma_joint = G * (cornerCovariance(z, J) + B * Pc * B.transpose()) * G.transpose();
+  const Mat6 Sigma_joint = G * (cornerCovariance(Q) + B * Pc * B.transpose()) * G.transpose();
   P_.block<6, 6>(row, row) += J_C * (Sigma_joint - Sigma) * J_C.transpose();
   const Eigen::MatrixXd C_xc = -J_C * G * B * Pc;
   P_.block(row, o, 6, k) = C_xc;
@@ -953,14 +959,17 @@ bool TagEkf::updateTag(const TagDetection& det) {
   if (cfg_.estimate_extrinsics) H.middleCols<6>(extrOffset()) = H_extr;
   // corner offsets: predicted corners are project(...) + c
   const int oc = cornerOffsetIndex(det.id);
+  // the tag's image-mode basis at the prediction, once per update (only when a mode model is configured)
+  const Eigen::Matrix<double, 8, 6> Q =
+      usesModeBasis() ? ekf::cornerModeBasis(z, H_tag) : Eigen::Matrix<double, 8, 6>::Zero().eval();
   if (oc >= 0) {
-    const Eigen::MatrixXd B = offsetBasis(z, H_tag);
+    const Eigen::MatrixXd B = offsetBasis(Q);
     H.middleCols(oc, offsetDim()) = B;
     z += B * offsets_.at(det.id);
   }
   Eigen::VectorXd r(8);
   for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = det.corners_px[i] - z.segment<2>(2 * i);
-  const Eigen::MatrixXd Rm = cornerCovariance(z, H_tag);
+  const Eigen::MatrixXd Rm = cornerCovariance(Q);
 
   ekf::KalmanResult res;
   if (stacking_) {
@@ -1008,7 +1017,8 @@ bool TagEkf::updateTag(const TagDetection& det) {
                                             &Hi_tag, &Hi_extr);
         Eigen::MatrixXd Bi;
         if (oc >= 0) {
-          Bi = offsetBasis(zi, Hi_tag);
+          Bi = offsetBasis(usesModeBasis() ? ekf::cornerModeBasis(zi, Hi_tag)
+                                           : Eigen::Matrix<double, 8, 6>::Zero().eval());
           zi += Bi * offsets_.at(det.id);
         }
         x_ = x0;

@@ -379,11 +379,13 @@ class TagEkf {
   /// stationary sigma [px] and correlation time [s] of offset state j (0..offsetDim()-1)
   double offsetSigma(int j) const;
   double offsetTime(int j) const;
-  /// 8 x offsetDim() map from a tag's offset states to its corner coordinates, at predicted corners z [px] and the
-  /// tag Jacobian H_tag there
-  Eigen::MatrixXd offsetBasis(const ekf::Vec8& z, const ekf::Mat8x6& H_tag) const;
-  /// 8 x 8 white corner covariance at predicted corners z (sigma_px, sigma_shift_scale_px, sigma_rotation_px) [px^2]
-  Eigen::MatrixXd cornerCovariance(const ekf::Vec8& z, const ekf::Mat8x6& H_tag) const;
+  /// whether the corner model needs the tag's image-mode basis (ekf::cornerModeBasis)
+  bool usesModeBasis() const;
+  /// 8 x offsetDim() map from a tag's offset states to its corner coordinates, given the tag's mode basis Q at the
+  /// prediction (unused for corner_offset_model corners)
+  Eigen::MatrixXd offsetBasis(const Eigen::Matrix<double, 8, 6>& Q) const;
+  /// 8 x 8 white corner covariance (sigma_px, sigma_shift_scale_px, sigma_rotation_px) given the mode basis Q [px^2]
+  Eigen::MatrixXd cornerCovariance(const Eigen::Matrix<double, 8, 6>& Q) const;
   void addCornerOffsets(int id);
   /// add tag id's offset states for a view whose PnP T_cam_tag = C (covariance Sigma) made the 6 state rows at `row`
   /// through J_C: that block gets the view's model covariance and its cross-covariance with the new offsets
