@@ -9,8 +9,6 @@
 #include <tuple>
 #include <variant>
 
-#include <Eigen/Eigenvalues>
-
 #include "tagvio/errors.hpp"
 #include "tagvio/filter.hpp"
 
@@ -187,9 +185,10 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
       return *np > 0 ? sab / double(*np) / dims[g] : 0.0;
     };
     const double b2 = 0.5 * s.bias_px.squaredNorm();
+    double var_g[3] = {0.0, 0.0, 0.0};  // lag-0 value per group
     for (int g = 0; g < 3 && !modes.empty(); ++g) {
       long np = 0;
-      const double var = autocov(g, 0, &np);
+      const double var = var_g[g] = autocov(g, 0, &np);
       // autocovariance up to its first non-positive value (at most 60 frames): lag 1 and the integrated sum
       std::vector<double> cov;
       for (int64_t lag = 1; lag <= 60; ++lag) {
@@ -214,11 +213,7 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
     // the 8-row chi-square of each quad under this model, and its 99.9 % point
     std::vector<double> q;
     q.reserve(modes.size());
-    double v[3];
-    for (int g = 0; g < 3; ++g) {
-      long np = 0;
-      v[g] = b2 + autocov(g, 0, &np);
-    }
+    const double v[3] = {b2 + var_g[0], b2 + var_g[1], b2 + var_g[2]};
     if (v[0] > 0 && v[1] > 0 && v[2] > 0)
       for (const auto& [k, m] : modes) q.push_back(m.ss.squaredNorm() / v[0] + m.rot.squaredNorm() / v[1] + m.rest.squaredNorm() / v[2]);
     s.mode_quads = long(q.size());

@@ -180,12 +180,9 @@ TEST(FilterMath, CornerJacobiansMatchNumerical) {
 // span of the rigid motions, and continuous in the pose (so offset states keep their meaning between frames).
 TEST(FilterMath, CornerModeBasisIsOrthonormalRigidAndContinuous) {
   const ObliqueView v;
-  const CameraModel& cam = v.cam;
-  const Pose &T_imu_cam = v.T_imu_cam, &T_ref_tag = v.T_ref_tag, &T_ref_imu = v.T_ref_imu;
-  const double size = v.size;
   ekf::Vec8 z;
   ekf::Mat8x6 Ht;
-  ASSERT_TRUE(ekf::predictCorners(cam, T_ref_imu, T_imu_cam, T_ref_tag, size, &z, nullptr, &Ht));
+  ASSERT_TRUE(ekf::predictCorners(v.cam, v.T_ref_imu, v.T_imu_cam, v.T_ref_tag, v.size, &z, nullptr, &Ht));
   const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, Ht);
   EXPECT_LT((Q.transpose() * Q - Eigen::Matrix<double, 6, 6>::Identity()).norm(), 1e-12);
   // column 0: the common u shift, column 1: the common v shift, column 2: the radial pattern made orthogonal
@@ -211,7 +208,7 @@ TEST(FilterMath, CornerModeBasisIsOrthonormalRigidAndContinuous) {
   ekf::Mat8x6 Ht2;
   Vec6 d;
   d << 0.002, -0.001, 0.001, 0.002, 0.001, -0.002;
-  ASSERT_TRUE(ekf::predictCorners(cam, boxplus(T_ref_imu, d), T_imu_cam, T_ref_tag, size, &z2, nullptr, &Ht2));
+  ASSERT_TRUE(ekf::predictCorners(v.cam, boxplus(v.T_ref_imu, d), v.T_imu_cam, v.T_ref_tag, v.size, &z2, nullptr, &Ht2));
   EXPECT_LT((ekf::cornerModeBasis(z2, Ht2) - Q).norm(), 0.05);
 }
 
