@@ -3,6 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <tuple>
+#include <vector>
+
+#include <Eigen/Eigenvalues>
 
 extern "C" {
 #include <apriltag/apriltag.h>
@@ -37,7 +40,119 @@ void validate(const DetectorConfig& cfg) {
   if (!std::isfinite(cfg.min_decision_margin)) throw ConfigError("detector min_decision_margin must be finite");
 }
 
+// bilinear intensity at (x, y), pixel centres at integers; false outside the image
+bool sampleBilinear(const cv::Mat& g, double x, double y, double& v) {
+  const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
+  if (x0 < 0 || y0 < 0 || x0 + 1 >= g.cols || y0 + 1 >= g.rows) return false;
+  const double fx = x - x0, fy = y - y0;
+  const uint8_t* r0 = g.ptr<uint8_t>(y0) + x0;
+  const uint8_t* r1 = g.ptr<uint8_t>(y0 + 1) + x0;
+  v = (1 - fy) * ((1 - fx) * r0[0] + fx * r0[1]) + fy * ((1 - fx) * r1[0] + fx * r1[1]);
+  return true;
+}
+
+// signed offset along n (outward) of the dark-to-bright mid-level crossing of the profile centred at p; false when
+// the profile leaves the image, has too little contrast or no crossing
+bool edgeCrossing(const cv::Mat& g, const Vec2& p, const Vec2& n, double R, double& t_edge) {
+  constexpr double kStep = 0.25;
+  const int K = static_cast<int>(std::ceil(R / kStep));
+  std::vector<double> I(static_cast<size_t>(2 * K + 1));
+  for (int i = -K; i <= K; ++i) {
+    const Vec2 q = p + (i * kStep) * n;
+    if (!sampleBilinear(g, q.x(), q.y(), I[static_cast<size_t>(i + K)])) return false;
+  }
+  // plateaus: the outer 40 % of each side
+  const int np = std::max(1, static_cast<int>(std::lround(0.4 * K)));
+  double dark = 0, bright = 0;
+  for (int i = 0; i < np; ++i) {
+    dark += I[static_cast<size_t>(i)];
+    bright += I[static_cast<size_t>(2 * K - i)];
+  }
+  dark /= np;
+  bright /= np;
+  if (bright - dark < 10.0) return false;
+  const double mid = 0.5 * (dark + bright);
+  // the crossing nearest the centre
+  double best = 1e9;
+  for (int i = 0; i < 2 * K; ++i) {
+    const double a = I[static_cast<size_t>(i)] - mid, b = I[static_cast<size_t>(i + 1)] - mid;
+    if (a < 0 && b >= 0) {
+      const double t = (i - K + a / (a - b)) * kStep;
+      if (std::abs(t) < std::abs(best)) best = t;
+    }
+  }
+  if (std::abs(best) > R) return false;
+  t_edge = best;
+  return true;
+}
+
 }  // namespace
+
+bool refineTagCorners(const cv::Mat& gray, std::array<Vec2, 4>& corners, int border_cells, double max_shift_px) {
+  if (gray.empty() || gray.type() != CV_8UC1 || border_cells < 1) return false;
+  const Vec2 centre = 0.25 * (corners[0] + corners[1] + corners[2] + corners[3]);
+  // one line per edge k (corner k to corner k+1): point and unit direction
+  std::array<Vec2, 4> lp, ld;
+  for (int k = 0; k < 4; ++k) {
+    const Vec2 A = corners[static_cast<size_t>(k)], B = corners[static_cast<size_t>((k + 1) % 4)];
+    const double L = (B - A).norm();
+    if (!(L > 8.0)) return false;
+    const Vec2 d = (B - A) / L;
+    Vec2 n(-d.y(), d.x());
+    if (n.dot(0.5 * (A + B) - centre) < 0) n = -n;  // outward: inside is the black border, outside the white margin
+    const double cell = L / border_cells;
+    const double R = std::clamp(0.45 * cell, 1.5, 6.0);
+    std::vector<Vec2> pts;
+    for (double s = 0.12 * L; s <= 0.88 * L; s += 1.0) {
+      const Vec2 p = A + s * d;
+      double t1 = 0, t2 = 0;
+      if (!edgeCrossing(gray, p, n, R, t1)) continue;
+      if (!edgeCrossing(gray, p + t1 * n, n, R, t2)) continue;  // re-centred: symmetric plateau windows
+      pts.push_back(p + (t1 + t2) * n);
+    }
+    if (pts.size() < 6) return false;
+    // total least squares line, refitted once without the points farther than 3 robust sigmas (and 0.05 px)
+    auto fit = [](const std::vector<Vec2>& q, Vec2& m, Vec2& dir) {
+      m = Vec2::Zero();
+      for (const auto& x : q) m += x;
+      m /= static_cast<double>(q.size());
+      Eigen::Matrix2d S = Eigen::Matrix2d::Zero();
+      for (const auto& x : q) S += (x - m) * (x - m).transpose();
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(S);
+      dir = es.eigenvectors().col(1);
+    };
+    Vec2 m, dir;
+    fit(pts, m, dir);
+    std::vector<double> res(pts.size());
+    const Vec2 nrm(-dir.y(), dir.x());
+    for (size_t i = 0; i < pts.size(); ++i) res[i] = std::abs(nrm.dot(pts[i] - m));
+    std::vector<double> sorted = res;
+    std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(sorted.size() / 2), sorted.end());
+    const double cut = std::max(0.05, 3.0 * 1.4826 * sorted[sorted.size() / 2]);
+    std::vector<Vec2> kept;
+    for (size_t i = 0; i < pts.size(); ++i)
+      if (res[i] <= cut) kept.push_back(pts[i]);
+    if (kept.size() < 6) return false;
+    if (kept.size() < pts.size()) fit(kept, m, dir);
+    lp[static_cast<size_t>(k)] = m;
+    ld[static_cast<size_t>(k)] = dir;
+  }
+  std::array<Vec2, 4> out;
+  for (int k = 0; k < 4; ++k) {
+    // corner k joins edge k-1 and edge k: p1 + a d1 = p2 + b d2
+    const size_t i = static_cast<size_t>((k + 3) % 4), j = static_cast<size_t>(k);
+    Eigen::Matrix2d M;
+    M.col(0) = ld[i];
+    M.col(1) = -ld[j];
+    const double det = M.determinant();
+    if (std::abs(det) < 1e-3) return false;
+    const Vec2 ab = M.inverse() * (lp[j] - lp[i]);
+    out[static_cast<size_t>(k)] = lp[i] + ab.x() * ld[i];
+    if (!((out[static_cast<size_t>(k)] - corners[static_cast<size_t>(k)]).norm() <= max_shift_px)) return false;
+  }
+  corners = out;
+  return true;
+}
 
 struct TagDetector::Impl {
   DetectorConfig cfg;
@@ -94,6 +209,7 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray) const {
     t.hamming = d->hamming;
     t.decision_margin = d->decision_margin;
     for (int k = 0; k < 4; ++k) t.corners_px[k] = Vec2(d->p[k][0] - 0.5, d->p[k][1] - 0.5);
+    if (impl_->cfg.subpixel_edges) refineTagCorners(gray, t.corners_px, d->family->width_at_border);
     out.push_back(t);
   }
 

@@ -155,6 +155,7 @@ DetectorConfig parseDetectorConfig(const std::string& yaml_text, const std::stri
       else if (key == "quad_decimate") d.quad_decimate = kv.second.as<double>();
       else if (key == "quad_sigma") d.quad_sigma = kv.second.as<double>();
       else if (key == "refine_edges") d.refine_edges = kv.second.as<bool>();
+      else if (key == "subpixel_edges") d.subpixel_edges = kv.second.as<bool>();
       else if (key == "threads") d.threads = kv.second.as<int>();
       else if (key == "max_hamming") d.max_hamming = kv.second.as<int>();
       else if (key == "min_decision_margin") d.min_decision_margin = kv.second.as<double>();

@@ -90,9 +90,11 @@ Renderer::Renderer(Scene& scene, const CameraModel& camera, const RenderOptions&
   if (!(camera.fx > 0 && camera.fy > 0)) throw ConfigError("camera focal lengths must be positive");
   if (opts.supersample < 1 || opts.supersample > 8) throw ConfigError("supersample must be in 1..8");
   if (opts.msaa_samples < 0 || opts.msaa_samples > 16) throw ConfigError("msaa_samples must be in 0..16");
+  if (!(opts.optics_blur_px >= 0 && opts.optics_blur_px <= 5))
+    throw ConfigError("optics_blur_px must be in [0, 5] px");
 
   // intermediate camera: the target itself, or a centred pinhole covering the whole target view
-  I.remap = opts.force_remap || opts.supersample > 1 || !isDirectPinhole(camera);
+  I.remap = opts.force_remap || opts.supersample > 1 || opts.optics_blur_px > 0 || !isDirectPinhole(camera);
   if (!I.remap) {
     I.wi = camera.width;
     I.hi = camera.height;
@@ -228,6 +230,10 @@ cv::Mat Renderer::renderCurrent() {
     cv::Mat small;
     cv::resize(grayf, small, cv::Size(I.wi, I.hi), 0, 0, cv::INTER_AREA);
     grayf = small;
+  }
+  if (I.opts.optics_blur_px > 0) {
+    const double sigma_i = I.opts.optics_blur_px * I.fi / std::min(I.cam.fx, I.cam.fy);
+    cv::GaussianBlur(grayf, grayf, cv::Size(0, 0), sigma_i, sigma_i, cv::BORDER_REPLICATE);
   }
   cv::Mat out(I.cam.height, I.cam.width, CV_8UC1);
   for (int v = 0; v < out.rows; ++v) {

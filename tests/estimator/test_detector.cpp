@@ -11,9 +11,11 @@
 #include <vector>
 
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "tagvio/detector.hpp"
 #include "tagvio/errors.hpp"
+#include "tagvio/tag_family.hpp"
 
 using tagvio::DetectorConfig;
 using tagvio::TagDetection;
@@ -205,4 +207,91 @@ TEST(TagDetector, OneDetectorPerThreadIsConsistent) {
     ASSERT_EQ(r.size(), ref.size());
     for (size_t i = 0; i < r.size(); ++i) EXPECT_EQ((r[i].corners_px[2] - ref[i].corners_px[2]).norm(), 0.0);
   }
+}
+
+namespace {
+
+// a tag36h11 tag seen under a homography, rendered analytically: every pixel averages 8 x 8 sub-samples of the
+// cell pattern (pixel-area integration, no resampling), then an optics blur. Truth: the black border's outer
+// corners, i.e. cells (1, 1), (9, 1), (9, 9), (1, 9) mapped through H (cell coordinates -> OpenCV pixels).
+struct SyntheticTag {
+  cv::Mat gray;
+  std::array<Vec2, 4> corners;
+};
+
+SyntheticTag renderSyntheticTag(const std::array<Vec2, 4>& quad_px, double blur_sigma_px) {
+  const tagvio::TagFamily fam("tag36h11");
+  const int W = fam.totalWidth(), B = fam.widthAtBorder(), m = (W - B) / 2;
+  const cv::Mat cells = fam.render(0, 1);
+  // homography from cell coordinates (x right, y down, 0..W) to pixels, fixed by the border's outer corners
+  std::vector<cv::Point2f> src{{float(m), float(m)}, {float(m + B), float(m)}, {float(m + B), float(m + B)},
+                               {float(m), float(m + B)}};
+  std::vector<cv::Point2f> dst;
+  for (const auto& q : quad_px) dst.emplace_back(float(q.x()), float(q.y()));
+  const cv::Matx33d H = cv::getPerspectiveTransform(src, dst);
+  const cv::Matx33d Hi = H.inv();
+  SyntheticTag t;
+  cv::Mat f(240, 320, CV_64FC1);
+  constexpr int S = 8;
+  for (int v = 0; v < f.rows; ++v)
+    for (int u = 0; u < f.cols; ++u) {
+      double acc = 0;
+      for (int a = 0; a < S; ++a)
+        for (int b = 0; b < S; ++b) {
+          const cv::Vec3d p = Hi * cv::Vec3d(u - 0.5 + (b + 0.5) / S, v - 0.5 + (a + 0.5) / S, 1.0);
+          const double x = p[0] / p[2], y = p[1] / p[2];
+          double val = 80;  // background outside the quiet zone
+          if (x >= 0 && y >= 0 && x < W && y < W) val = cells.at<uint8_t>(int(y), int(x)) > 127 ? 220 : 10;
+          acc += val;
+        }
+      f.at<double>(v, u) = acc / (S * S);
+    }
+  if (blur_sigma_px > 0) cv::GaussianBlur(f, f, cv::Size(0, 0), blur_sigma_px);
+  f.convertTo(t.gray, CV_8UC1);
+  for (int k = 0; k < 4; ++k) t.corners[k] = quad_px[k];
+  return t;
+}
+
+// max over detected corners of the distance to the nearest true corner
+double maxErrorToTruth(const std::vector<TagDetection>& dets, const std::array<Vec2, 4>& truth) {
+  double m = 0;
+  for (const auto& d : dets)
+    for (const auto& c : d.corners_px) {
+      double best = 1e9;
+      for (const auto& t : truth) best = std::min(best, (c - t).norm());
+      m = std::max(m, best);
+    }
+  return m;
+}
+
+}  // namespace
+
+// the edge re-fit finds the corners of an area-integrated, blurred, perspective tag to a few hundredths of a pixel,
+// over sub-pixel placements and blur widths where AprilTag's own corners are off by up to a tenth or more
+TEST(TagDetector, SubpixelEdgesRecoverSyntheticCorners) {
+  DetectorConfig plain;
+  DetectorConfig refined;
+  refined.subpixel_edges = true;
+  TagDetector det_plain(plain), det_refined(refined);
+  double worst_plain = 0, worst_refined = 0;
+  int n = 0;
+  for (double blur : {0.0, 0.6, 1.0})
+    for (int k = 0; k < 6; ++k) {
+      const double du = 0.17 * k, dv = 0.29 * k;
+      // a tilted, foreshortened quad ~70-90 px across
+      // (top-left, top-right, bottom-right, bottom-left, image y down: not mirrored)
+      const std::array<Vec2, 4> quad{Vec2(128.6 + du, 77.9 + dv), Vec2(198.4 + du, 80.1 + dv),
+                                     Vec2(205.9 + du, 157.2 + dv), Vec2(120.3 + du, 150.7 + dv)};
+      const SyntheticTag t = renderSyntheticTag(quad, blur);
+      const auto a = det_plain.detect(t.gray), b = det_refined.detect(t.gray);
+      ASSERT_EQ(a.size(), 1u) << "blur " << blur << " placement " << k;
+      ASSERT_EQ(b.size(), 1u) << "blur " << blur << " placement " << k;
+      worst_plain = std::max(worst_plain, maxErrorToTruth(a, t.corners));
+      worst_refined = std::max(worst_refined, maxErrorToTruth(b, t.corners));
+      ++n;
+    }
+  std::printf("[ info ] %d synthetic tags: max corner error AprilTag %.4f px, with subpixel_edges %.4f px\n", n,
+              worst_plain, worst_refined);
+  EXPECT_LT(worst_refined, 0.05);
+  EXPECT_LT(worst_refined, 0.5 * worst_plain);
 }

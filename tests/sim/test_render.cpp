@@ -188,6 +188,41 @@ TEST(Render, DirectPinholeCornersMatchProjection) {
   EXPECT_LE(mx, 0.5);
 }
 
+// the optics blur (a Gaussian PSF before the remap) softens edges, keeps the brightness and leaves the corners
+// where the projection puts them; an out-of-range sigma is a ConfigError
+TEST(Render, OpticsBlurSoftensEdgesKeepsCorners) {
+  Scene s = Scene::fromFile(scenePath("table"));
+  s.setCameraExtrinsics(testExtrinsics());
+  RenderOptions ro;
+  ro.optics_blur_px = 0.8;
+  Renderer sharp(s, eurocCamera(false));
+  Renderer soft(s, eurocCamera(false), ro);
+  const TagDetector det(accurateDetector("tag36h11"));
+  const TagInfo& t = *s.findTag(1);
+  const Pose view = viewOfTag(t, 0.6, 0.3, 0.5, 0.4);
+  const cv::Mat a = sharp.render(view), b = soft.render(view);
+  auto edgeEnergy = [](const cv::Mat& im) {
+    cv::Mat gx;
+    cv::Sobel(im, gx, CV_32F, 1, 0);
+    return cv::norm(gx, cv::NORM_L2SQR);
+  };
+  EXPECT_LT(edgeEnergy(b), 0.8 * edgeEnergy(a));
+  EXPECT_NEAR(cv::mean(a)[0], cv::mean(b)[0], 0.5);
+  Errors e;
+  for (int k = 0; k < 6; ++k) {
+    const double d = 0.45 + 0.08 * k, tilt = 0.1 + 0.07 * k, az = 0.9 * k, roll = 0.2 + 0.37 * k;
+    checkView(soft, det, s, t, viewOfTag(t, d, tilt, az, roll, 0.05 * std::cos(k), 0.04 * std::sin(k)), e);
+  }
+  EXPECT_EQ(e.missed, 0);
+  const double med = median(e.err), mx = *std::max_element(e.err.begin(), e.err.end());
+  std::printf("[optics blur 0.8 px] %zu corners: median %.3f px, max %.3f px\n", e.err.size(), med, mx);
+  EXPECT_LE(med, 0.1);
+  EXPECT_LE(mx, 0.5);
+  RenderOptions bad;
+  bad.optics_blur_px = -1;
+  EXPECT_THROW(Renderer(s, eurocCamera(false), bad), ConfigError);
+}
+
 // the remap path reproduces MuJoCo's own image when the camera needs no remap
 TEST(Render, ForcedRemapReproducesDirectImage) {
   Scene s = Scene::fromFile(scenePath("table"));

@@ -43,6 +43,8 @@ struct McArgs {
   double noise_px = 0.5;
   double sigma_px = -1;  // filter corner sigma; < 0: noise_px (measurement) or the config's
   double exposure_s = 0, occluded = 0, dropped = 0, read_noise = 0, shot_gain = 0;
+  int supersample = 1;
+  double optics_blur_px = 0, fovy_deg = 0;
   int subframes = 1;
   double vary_offset_s = 0;  // run i starts U[0, vary_offset_s) into the motion (seeded by its seed)
   std::string noise_model = "white";  // calibrated filter sigma: rms (white) or white-equivalent of correlated
@@ -90,6 +92,9 @@ std::string simSpec(const McArgs& a, uint64_t seed) {
   if (a.dropped > 0) s << ",dropped=" << a.dropped;
   if (a.read_noise > 0) s << ",read_noise=" << a.read_noise;
   if (a.shot_gain > 0) s << ",shot_gain=" << a.shot_gain;
+  if (a.supersample > 1) s << ",supersample=" << a.supersample;
+  if (a.optics_blur_px > 0) s << ",optics_blur=" << a.optics_blur_px;
+  if (a.fovy_deg > 0) s << ",fovy=" << a.fovy_deg;
   if (a.distortion != "none") s << ",distortion=" << a.distortion;
   return s.str();
 }
@@ -712,6 +717,12 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   sub->add_option("--read-noise", a->read_noise, "image read noise sigma [DN] (image mode)");
   sub->add_option("--shot-gain", a->shot_gain, "image shot-noise gain [DN^2/DN] (image mode)");
   sub->add_option("--distortion", a->distortion, "none or radtan (EuRoC cam0 coefficients)")->capture_default_str();
+  sub->add_option("--supersample", a->supersample, "render supersampling factor, box-filtered down (image mode)")
+      ->capture_default_str();
+  sub->add_option("--optics-blur", a->optics_blur_px, "Gaussian optics blur sigma [px] (image mode)");
+  sub->add_option("--fovy", a->fovy_deg,
+                  "centred pinhole camera with this vertical field of view [deg] instead of the EuRoC cam0 intrinsics "
+                  "(MuJoCo renders it directly, no resampling)");
   sub->add_option("--noise-model", a->noise_model,
                   "image mode, calibrated filter sigma: white = the pooled rms; correlated = sqrt(bias^2 + sigma^2 "
                   "tau) with tau the corners' integrated frame-to-frame autocorrelation time (what a filter using "
@@ -771,6 +782,11 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   cal->add_option("--read-noise", a->read_noise, "image read noise sigma [DN]");
   cal->add_option("--shot-gain", a->shot_gain, "image shot-noise gain [DN^2/DN]");
   cal->add_option("--distortion", a->distortion, "none or radtan")->capture_default_str();
+  cal->add_option("--supersample", a->supersample, "render supersampling factor")->capture_default_str();
+  cal->add_option("--optics-blur", a->optics_blur_px, "Gaussian optics blur sigma [px]");
+  cal->add_option("--fovy", a->fovy_deg, "centred pinhole camera with this vertical field of view [deg]");
+  cal->add_option("--vary-offset", a->vary_offset_s,
+                  "sequence i starts U[0, S) seconds into the motion, drawn from its seed (as montecarlo's runs) [s]");
   cal->add_option("--config", a->config, "YAML config (its `detector:` section is used)");
   cal->add_option("--out", a->calib_out, "folder for corner_noise.json and corner_errors.csv (optional)");
   auto* merge = sub->add_subcommand("merge", "Combine shard folders (--run-range outputs) into one report");

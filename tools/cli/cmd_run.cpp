@@ -77,7 +77,8 @@ void addRunCommand(CLI::App& app, Action& action) {
   sub->add_option("source", args->source,
                   "EuRoC/ASL folder (with mav0/), corner-CSV folder (imu0.csv + cam0/<ts>.csv), or an in-process "
                   "simulation 'sim:scene=scenes/table.xml,motion=handheld,duration=60,seed=1[,measurement=1,"
-                  "noise_px=0.5,exposure=0.01,subframes=8,occluded=0.2,dropped=0.05,read_noise=2,offset=12.5]'")
+                  "noise_px=0.5,exposure=0.01,subframes=8,occluded=0.2,dropped=0.05,read_noise=2,offset=12.5,supersample=2,"
+                  "msaa=4,optics_blur=0.8,fovy=55.4]' (fovy: centred pinhole instead of the EuRoC cam0 intrinsics)")
       ->required();
   sub->add_option("--config", args->config, "YAML config with `filter:` and `detector:` sections (config/vi_sensor.yaml)");
   sub->add_option("--out", args->out, "output folder (trajectory.tum, states.csv, tags.yaml, summary.json, ...)");

@@ -35,6 +35,10 @@ sim::SimConfig parseSimSpec(const std::string& spec) {
       else if (k == "dropped") c.stress.dropped_fraction = std::stod(v);
       else if (k == "read_noise") c.stress.read_noise_dn = std::stod(v);
       else if (k == "shot_gain") c.stress.shot_noise_gain = std::stod(v);
+      else if (k == "supersample") c.render.supersample = std::stoi(v);
+      else if (k == "msaa") c.render.msaa_samples = std::stoi(v);
+      else if (k == "optics_blur") c.render.optics_blur_px = std::stod(v);
+      else if (k == "fovy") c.camera = sim::SimConfig::pinholeFromFovy(c.camera.width, c.camera.height, std::stod(v));
       else if (k == "distortion") c.camera = sim::SimConfig::eurocCam0Camera(v == "radtan");
       else throw ConfigError("simulation spec: unknown key '" + k + "'");
     } catch (const std::logic_error&) {

@@ -29,6 +29,12 @@ struct RenderOptions {
   int supersample = 1;
   /// MSAA samples of MuJoCo's offscreen buffer (model->vis.quality.offsamples).
   int msaa_samples = 4;
+  /// Optics blur: Gaussian point-spread function applied to the intermediate image before the remap, standard
+  /// deviation in target pixels (0 = none). The remap samples the intermediate bilinearly; without a blur the
+  /// near-step edges of MuJoCo's render move by a fraction of a pixel that depends on where the target pixel falls
+  /// between intermediate pixels, and with fx != fy that phase drifts across the image (a slowly varying,
+  /// geometry-dependent corner error). Only used on the remap path.
+  double optics_blur_px = 0.0;
   /// Extra field of view of the intermediate image, so remap never reads outside it [fraction of size].
   double fov_margin = 0.04;
   /// Headlight (a light at the camera) diffuse and ambient intensity [0..1]; scene lights come on top.
