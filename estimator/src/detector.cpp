@@ -40,50 +40,123 @@ void validate(const DetectorConfig& cfg) {
   if (!std::isfinite(cfg.min_decision_margin)) throw ConfigError("detector min_decision_margin must be finite");
 }
 
-// bilinear intensity at (x, y), pixel centres at integers; false outside the image
-bool sampleBilinear(const cv::Mat& g, double x, double y, double& v) {
-  const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
-  if (x0 < 0 || y0 < 0 || x0 + 1 >= g.cols || y0 + 1 >= g.rows) return false;
-  const double fx = x - x0, fy = y - y0;
-  const uint8_t* r0 = g.ptr<uint8_t>(y0) + x0;
-  const uint8_t* r1 = g.ptr<uint8_t>(y0 + 1) + x0;
-  v = (1 - fy) * ((1 - fx) * r0[0] + fx * r0[1]) + fy * ((1 - fx) * r1[0] + fx * r1[1]);
-  return true;
-}
+// One border edge fitted to the pixels themselves: I(x) = a + (b - a) Phi((n(th) . x - rho) / w), n the outward
+// normal at angle th, a the dark (inside) and b the bright (outside) level, w the edge width (pixel footprint and
+// blur). Pixels: centres within +-R of the current line and between 12 % and 88 % of the edge. The model is
+// symmetric about the line, so sampling the edge at every phase of the pixel grid leaves rho unbiased (a per-row
+// mid-level crossing is not: it carries a sawtooth of up to ~0.1 px with the phase, which a short edge does not
+// average out). Gauss-Newton with a Levenberg damping; false when it does not converge or the contrast is too low.
+constexpr double kMinEdgeWidth = 0.3;  // [px]
 
-// signed offset along n (outward) of the dark-to-bright mid-level crossing of the profile centred at p; false when
-// the profile leaves the image, has too little contrast or no crossing
-bool edgeCrossing(const cv::Mat& g, const Vec2& p, const Vec2& n, double R, double& t_edge) {
-  constexpr double kStep = 0.25;
-  const int K = static_cast<int>(std::ceil(R / kStep));
-  std::vector<double> I(static_cast<size_t>(2 * K + 1));
-  for (int i = -K; i <= K; ++i) {
-    const Vec2 q = p + (i * kStep) * n;
-    if (!sampleBilinear(g, q.x(), q.y(), I[static_cast<size_t>(i + K)])) return false;
-  }
-  // plateaus: the outer 40 % of each side
-  const int np = std::max(1, static_cast<int>(std::lround(0.4 * K)));
-  double dark = 0, bright = 0;
-  for (int i = 0; i < np; ++i) {
-    dark += I[static_cast<size_t>(i)];
-    bright += I[static_cast<size_t>(2 * K - i)];
-  }
-  dark /= np;
-  bright /= np;
-  if (bright - dark < 10.0) return false;
-  const double mid = 0.5 * (dark + bright);
-  // the crossing nearest the centre
-  double best = 1e9;
-  for (int i = 0; i < 2 * K; ++i) {
-    const double a = I[static_cast<size_t>(i)] - mid, b = I[static_cast<size_t>(i + 1)] - mid;
-    if (a < 0 && b >= 0) {
-      const double t = (i - K + a / (a - b)) * kStep;
-      if (std::abs(t) < std::abs(best)) best = t;
+struct EdgeLine {
+  double th = 0, rho = 0;  // n = (cos th, sin th), points x with n . x = rho
+  double w = 0;            // fitted edge width [px]
+};
+
+bool fitEdge(const cv::Mat& g, const Vec2& A, const Vec2& B, const Vec2& n0, double R, EdgeLine& line) {
+  const Vec2 d = (B - A).normalized();
+  const double L = (B - A).norm();
+  double th = std::atan2(n0.y(), n0.x()), rho = n0.dot(A);
+  double a = 0, b = 0, w = std::max(0.8, kMinEdgeWidth);
+  std::vector<Vec2> xs;
+  std::vector<double> Is;
+  auto select = [&]() {
+    xs.clear();
+    Is.clear();
+    const Vec2 n(std::cos(th), std::sin(th));
+    const Vec2 lo = A + 0.12 * L * d, hi = A + 0.88 * L * d;
+    const int u0 = static_cast<int>(std::floor(std::min(lo.x(), hi.x()) - R - 1)),
+              u1 = static_cast<int>(std::ceil(std::max(lo.x(), hi.x()) + R + 1));
+    const int v0 = static_cast<int>(std::floor(std::min(lo.y(), hi.y()) - R - 1)),
+              v1 = static_cast<int>(std::ceil(std::max(lo.y(), hi.y()) + R + 1));
+    for (int v = std::max(0, v0); v <= std::min(g.rows - 1, v1); ++v)
+      for (int u = std::max(0, u0); u <= std::min(g.cols - 1, u1); ++u) {
+        const Vec2 x(u, v);
+        const double s = d.dot(x - A);
+        if (s < 0.12 * L || s > 0.88 * L || std::abs(n.dot(x) - rho) > R) continue;
+        xs.push_back(x);
+        Is.push_back(g.at<uint8_t>(v, u));
+      }
+  };
+  select();
+  if (xs.size() < 20) return false;
+  {  // levels from the two sides
+    const Vec2 n(std::cos(th), std::sin(th));
+    double sa = 0, sb = 0;
+    int na = 0, nb = 0;
+    for (size_t i = 0; i < xs.size(); ++i) {
+      const double t = n.dot(xs[i]) - rho;
+      if (t < -0.5 * R) sa += Is[i], ++na;
+      if (t > 0.5 * R) sb += Is[i], ++nb;
     }
+    if (na == 0 || nb == 0) return false;
+    a = sa / na;
+    b = sb / nb;
+    if (b - a < 10.0) return false;
   }
-  if (std::abs(best) > R) return false;
-  t_edge = best;
-  return true;
+  double lambda = 1e-3;
+  auto cost = [&](double th_, double rho_, double a_, double b_, double w_) {
+    const Vec2 n(std::cos(th_), std::sin(th_));
+    double c = 0;
+    for (size_t i = 0; i < xs.size(); ++i) {
+      const double z = (n.dot(xs[i]) - rho_) / w_;
+      const double r = a_ + (b_ - a_) * 0.5 * std::erfc(-z / std::sqrt(2.0)) - Is[i];
+      c += r * r;
+    }
+    return c;
+  };
+  double c = cost(th, rho, a, b, w);
+  for (int it = 0; it < 30; ++it) {
+    if (it == 5 || it == 10) {  // re-centre the pixel window on the current line
+      select();
+      if (xs.size() < 20) return false;
+      c = cost(th, rho, a, b, w);
+    }
+    const Vec2 n(std::cos(th), std::sin(th)), dn(-std::sin(th), std::cos(th));
+    Eigen::Matrix<double, 5, 5> H = Eigen::Matrix<double, 5, 5>::Zero();
+    Eigen::Matrix<double, 5, 1> gvec = Eigen::Matrix<double, 5, 1>::Zero();
+    for (size_t i = 0; i < xs.size(); ++i) {
+      const double z = (n.dot(xs[i]) - rho) / w;
+      const double Phi = 0.5 * std::erfc(-z / std::sqrt(2.0)), phi = std::exp(-0.5 * z * z) / std::sqrt(2 * M_PI);
+      const double r = a + (b - a) * Phi - Is[i];
+      const double k = (b - a) * phi / w;
+      Eigen::Matrix<double, 5, 1> J;
+      J << k * dn.dot(xs[i]), -k, 1 - Phi, Phi, -k * z;
+      H += J * J.transpose();
+      gvec += J * r;
+    }
+    bool stepped = false;
+    for (int tries = 0; tries < 8 && !stepped; ++tries) {
+      Eigen::Matrix<double, 5, 5> Hd = H;
+      Hd.diagonal() *= (1 + lambda);
+      const Eigen::Matrix<double, 5, 1> dx = -Hd.ldlt().solve(gvec);
+      if (!dx.allFinite()) return false;
+      // the width stays >= 0.3 px (about a pixel footprint's): a narrower model is a step whose cost is flat in rho
+      // between pixel centres, and a symmetric model a little too wide still leaves rho unbiased
+      const double w2 = std::clamp(w + dx(4), kMinEdgeWidth, 0.5 * R);
+      const double c2 = cost(th + dx(0), rho + dx(1), a + dx(2), b + dx(3), w2);
+      if (c2 <= c) {
+        th += dx(0), rho += dx(1), a += dx(2), b += dx(3), w = w2;
+        const bool small = std::abs(dx(1)) < 1e-5 && std::abs(dx(0)) * L < 1e-5;
+        c = c2;
+        lambda = std::max(1e-7, lambda * 0.3);
+        stepped = true;
+        if (small && it >= 10) {
+          line.w = w;
+          line.th = th;
+          line.rho = rho;
+          return b - a >= 10.0;
+        }
+      } else {
+        lambda *= 10;
+      }
+    }
+    if (!stepped) break;  // no decrease possible: at the minimum
+  }
+  line.th = th;
+  line.rho = rho;
+  line.w = w;
+  return b - a >= 10.0 && std::isfinite(th) && std::isfinite(rho);
 }
 
 }  // namespace
@@ -102,38 +175,10 @@ bool refineTagCorners(const cv::Mat& gray, std::array<Vec2, 4>& corners, int bor
     if (n.dot(0.5 * (A + B) - centre) < 0) n = -n;  // outward: inside is the black border, outside the white margin
     const double cell = L / border_cells;
     const double R = std::clamp(0.45 * cell, 1.5, 6.0);
-    std::vector<Vec2> pts;
-    for (double s = 0.12 * L; s <= 0.88 * L; s += 1.0) {
-      const Vec2 p = A + s * d;
-      double t1 = 0, t2 = 0;
-      if (!edgeCrossing(gray, p, n, R, t1)) continue;
-      if (!edgeCrossing(gray, p + t1 * n, n, R, t2)) continue;  // re-centred: symmetric plateau windows
-      pts.push_back(p + (t1 + t2) * n);
-    }
-    if (pts.size() < 6) return false;
-    // total least squares line, refitted once without the points farther than 3 robust sigmas (and 0.05 px)
-    auto fit = [](const std::vector<Vec2>& q, Vec2& m, Vec2& dir) {
-      m = Vec2::Zero();
-      for (const auto& x : q) m += x;
-      m /= static_cast<double>(q.size());
-      Eigen::Matrix2d S = Eigen::Matrix2d::Zero();
-      for (const auto& x : q) S += (x - m) * (x - m).transpose();
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(S);
-      dir = es.eigenvectors().col(1);
-    };
-    Vec2 m, dir;
-    fit(pts, m, dir);
-    std::vector<double> res(pts.size());
-    const Vec2 nrm(-dir.y(), dir.x());
-    for (size_t i = 0; i < pts.size(); ++i) res[i] = std::abs(nrm.dot(pts[i] - m));
-    std::vector<double> sorted = res;
-    std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(sorted.size() / 2), sorted.end());
-    const double cut = std::max(0.05, 3.0 * 1.4826 * sorted[sorted.size() / 2]);
-    std::vector<Vec2> kept;
-    for (size_t i = 0; i < pts.size(); ++i)
-      if (res[i] <= cut) kept.push_back(pts[i]);
-    if (kept.size() < 6) return false;
-    if (kept.size() < pts.size()) fit(kept, m, dir);
+    EdgeLine line;
+    if (!fitEdge(gray, A, B, n, R, line)) return false;
+    const Vec2 nf(std::cos(line.th), std::sin(line.th));
+    const Vec2 m = line.rho * nf, dir(-nf.y(), nf.x());
     lp[static_cast<size_t>(k)] = m;
     ld[static_cast<size_t>(k)] = dir;
   }

@@ -21,9 +21,8 @@ struct DetectorConfig {
   double quad_decimate = 2.0;       ///< AprilTag quad_decimate (2.0 is more robust under blur)
   double quad_sigma = 0.0;          ///< Gaussian blur before quad detection [px]
   bool refine_edges = true;         ///< AprilTag refine_edges
-  /// Re-fit each corner after AprilTag (refineTagCorners): edge points at the mid-level crossing of intensity
-  /// profiles along each border edge's normal, one straight line per edge, corners at the lines' intersections.
-  /// Assumes straight edges (no lens distortion over the tag).
+  /// Re-fit each corner after AprilTag (refineTagCorners): one blurred-step line fitted to the pixels of each
+  /// border edge, corners at the lines' intersections. Assumes straight edges (no lens distortion over the tag).
   bool subpixel_edges = false;
   int threads = 1;                  ///< AprilTag worker threads inside one detector
   int max_hamming = 1;              ///< reject detections that corrected more bits than this
@@ -31,11 +30,13 @@ struct DetectorConfig {
 };
 
 /// The corner re-fit behind DetectorConfig::subpixel_edges, exposed for tests. `corners` (tagvio convention, in
-/// AprilTag's order: the quad's outer black-border corners) are replaced when every edge yields enough points and no
-/// corner moves more than `max_shift_px`; `border_cells` is the family's width at the border (8 for tag36h11).
-/// Each edge point is where the profile along the edge normal crosses the mean of its dark (inside) and bright
-/// (outside) plateaus, found twice with the profile re-centred on the first crossing, so the plateau windows sit
-/// symmetric about the edge (a symmetric blur then leaves the crossing unbiased). Returns whether it replaced them.
+/// AprilTag's order: the quad's outer black-border corners) are replaced when every edge fits and no corner moves
+/// more than `max_shift_px`; `border_cells` is the family's width at the border (8 for tag36h11). Each border edge
+/// is fitted to the pixels within +-0.45 cell of it (12-88 % of its length) as a blurred step
+/// I = a + (b - a) Phi((n . x - rho) / w) (Gauss-Newton over angle, offset, both levels and the width w >= 0.3 px);
+/// the model is symmetric about the line, so an edge sampled at every phase of the pixel grid gives an unbiased
+/// line, where per-row crossings carry a phase sawtooth of up to ~0.1 px. Corners are the adjacent lines'
+/// intersections. Assumes straight edges (no lens distortion over the tag). Returns whether it replaced them.
 bool refineTagCorners(const cv::Mat& gray, std::array<Vec2, 4>& corners, int border_cells, double max_shift_px = 1.5);
 
 class TagDetector {
