@@ -128,18 +128,14 @@ double meanPoseNeesAfter(const Outcome& o, double t0_s) {
 }
 }  // namespace
 
-// DISABLED: the filter does not meet this yet. Diagnosis (docs/accuracy.md, room section): the first tag (the
-// reference) is a 16 cm tag at ~3 m whose views alone determine the rotation of everything about it. The old
-// lock-in (iterated update and unconstrained transition: pose NEES ~1500, 586 mm) is gone with the observability-
-// constrained default (NEES ~15, 104 mm; Accuracy.RoomFastObservabilityConstraintRemovesTheLockIn); what remains
-// is information: after 30 s the filter's own position sigma is still 31-40 mm (median), so "under 2 cm within 2 s"
-// holds only by luck (15 of 36 re-observations over seeds 1-8). Run with --gtest_also_run_disabled_tests to see
-// the current figures.
-TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
-  SimConfig c = roomScenario(2);
-  if (const char* seed = std::getenv("TAGVIO_ROOM_SEED")) c.seed = std::stoull(seed);  // diagnosis: other seeds
-  // library defaults; TAGVIO_ROOM_CONFIG=file.yaml runs the same scenario and checks with that config (diagnosis)
-  RunOptions opts;
+// room + fast, 60 s, occluders and dropped frames: never diverges, and after every gap >= 0.5 s the position error
+// is back under 2 cm within 2 s of re-observing a well-estimated tag (issue 3, item 6b). The filter's corner sigma
+// must match the detections: with the library default 1 px against 0.5 px corners the filter under-weighted every
+// tag and recovered only 15 of 36 re-observations over seeds 1-8 (position sigma 31-40 mm after 30 s); at 0.5 px
+// it recovers all 36 (docs/accuracy.md, room section). TAGVIO_ROOM_SEED / TAGVIO_ROOM_CONFIG / TAGVIO_ROOM_TRACE:
+// diagnosis.
+static void checkRoomRecovery(SimConfig c, RunOptions opts) {
+  if (const char* seed = std::getenv("TAGVIO_ROOM_SEED")) c.seed = std::stoull(seed);
   if (const char* cfg = std::getenv("TAGVIO_ROOM_CONFIG")) loadRunConfig(cfg, opts);
   const Outcome o = runScenario(c, opts);
   const RunResult& r = o.run;
@@ -232,6 +228,29 @@ TEST(Accuracy, DISABLED_RoomFastBlurNeverDivergesAndRecovers) {
   EXPECT_TRUE(pd);
   EXPECT_GE(gaps, 2);  // the scenario really has outages followed by re-observations
   EXPECT_EQ(recovered, gaps);
+}
+
+// the spec's scenario on rendered images: 15 ms motion blur (6 sub-frames), AprilTag on the images. The blurred
+// corners' calibrated rms is 0.14 px, but 1 % of them are beyond 0.8 px (max 2.2 px; `tagvio montecarlo
+// calibrate-noise --scene room --motion fast --exposure 0.015 --subframes 6`): at sigma_px 0.15 / 0.3 the gate
+// rejects 123 / 31 updates and the filter re-initialises 33 / 3 times; 0.5 px covers the tails (3 gated, none).
+// ~2 min on 2 cores.
+TEST(Accuracy, RoomFastBlurNeverDivergesAndRecovers) {
+  SimConfig c = roomScenario(2);
+  c.render_images = true;
+  c.stress.exposure_s = 0.015;
+  c.stress.blur_subframes = 6;
+  RunOptions opts;
+  opts.filter.sigma_px = 0.5;
+  checkRoomRecovery(c, opts);
+}
+
+// the same at measurement level (no rendering, no blur: 0.5 px Gaussian corners, the filter told so), a few seconds
+TEST(Accuracy, RoomFastGapsRecoverMeasurementLevel) {
+  SimConfig c = roomScenario(2);
+  RunOptions opts;
+  opts.filter.sigma_px = c.detection_noise_px;
+  checkRoomRecovery(c, opts);
 }
 
 // The lock-in of the room test (docs/accuracy.md, session 5): started from a 16 cm tag at ~3 m (attitude sigma
