@@ -226,21 +226,28 @@ cv::Mat Renderer::renderCurrent() {
   cv::Mat rgbf, grayf;
   rgb.convertTo(rgbf, CV_32FC3);
   cv::cvtColor(rgbf, grayf, cv::COLOR_RGB2GRAY);
-  if (I.opts.supersample > 1) {
-    cv::Mat small;
-    cv::resize(grayf, small, cv::Size(I.wi, I.hi), 0, 0, cv::INTER_AREA);
-    grayf = small;
-  }
-  if (I.opts.optics_blur_px > 0) {
-    const double sigma_i = I.opts.optics_blur_px * I.fi / std::min(I.cam.fx, I.cam.fy);
+  // intermediate pixels per target pixel
+  const double scale = I.fi / std::min(I.cam.fx, I.cam.fy);
+  const int s = I.opts.supersample;
+  if (s > 1) {
+    // oversampled: the target pixel's footprint (a 1 px box, as a Gaussian of sigma sqrt(1/12) px) and the optics
+    // blur applied at the raw resolution, then sampled there: a band-limited image that bilinear sampling follows,
+    // without the phase beat of resampling a nearly aliased image (docs/architecture.md, rendering path)
+    const double sigma_t = std::sqrt(I.opts.optics_blur_px * I.opts.optics_blur_px + 1.0 / 12.0);
+    const double sigma_raw = sigma_t * scale * s;
+    cv::GaussianBlur(grayf, grayf, cv::Size(0, 0), sigma_raw, sigma_raw, cv::BORDER_REPLICATE);
+  } else if (I.opts.optics_blur_px > 0) {
+    const double sigma_i = I.opts.optics_blur_px * scale;
     cv::GaussianBlur(grayf, grayf, cv::Size(0, 0), sigma_i, sigma_i, cv::BORDER_REPLICATE);
   }
+  const double off = 0.5 * (s - 1);  // raw coordinate of intermediate pixel centre 0
   cv::Mat out(I.cam.height, I.cam.width, CV_8UC1);
   for (int v = 0; v < out.rows; ++v) {
     const double* mx = I.map_x.ptr<double>(v);
     const double* my = I.map_y.ptr<double>(v);
     uint8_t* o = out.ptr<uint8_t>(v);
-    for (int u = 0; u < out.cols; ++u) o[u] = cv::saturate_cast<uint8_t>(sampleBilinear(grayf, mx[u], my[u]));
+    for (int u = 0; u < out.cols; ++u)
+      o[u] = cv::saturate_cast<uint8_t>(sampleBilinear(grayf, s * mx[u] + off, s * my[u] + off));
   }
   return out;
 }

@@ -169,23 +169,29 @@ TEST_P(EveryTag, DetectedWithRightIdAndAccurateCorners) {
 INSTANTIATE_TEST_SUITE_P(AllScenes, EveryTag, ::testing::Values("table", "room", "dense", "aprilgrid"));
 
 // a set of oblique, off-centre views of the table tags, straight MuJoCo pinhole (no remap)
-TEST(Render, DirectPinholeCornersMatchProjection) {
-  Scene s = Scene::fromFile(scenePath("table"));
-  s.setCameraExtrinsics(testExtrinsics());
-  Renderer r(s, directCamera());
-  EXPECT_FALSE(r.usesRemap());
+// n views of tag 1 at varied distance, tilt, azimuth, roll and image position: every tag detected, corner errors
+// against the projection median <= 0.1 px, max <= 0.5 px
+static void checkViewSweep(Renderer& r, const Scene& s, int n, const char* label) {
   const TagDetector det(accurateDetector("tag36h11"));
   Errors e;
   const TagInfo& t = *s.findTag(1);
-  for (int k = 0; k < 8; ++k) {
+  for (int k = 0; k < n; ++k) {
     const double d = 0.45 + 0.08 * k, tilt = 0.1 + 0.07 * k, az = 0.9 * k, roll = 0.2 + 0.37 * k;
     checkView(r, det, s, t, viewOfTag(t, d, tilt, az, roll, 0.05 * std::cos(k), 0.04 * std::sin(k)), e);
   }
   EXPECT_EQ(e.missed, 0);
   const double med = median(e.err), mx = *std::max_element(e.err.begin(), e.err.end());
-  std::printf("[direct pinhole] %zu corners: median %.3f px, max %.3f px\n", e.err.size(), med, mx);
+  std::printf("[%s] %zu corners: median %.3f px, max %.3f px\n", label, e.err.size(), med, mx);
   EXPECT_LE(med, 0.1);
   EXPECT_LE(mx, 0.5);
+}
+
+TEST(Render, DirectPinholeCornersMatchProjection) {
+  Scene s = Scene::fromFile(scenePath("table"));
+  s.setCameraExtrinsics(testExtrinsics());
+  Renderer r(s, directCamera());
+  EXPECT_FALSE(r.usesRemap());
+  checkViewSweep(r, s, 8, "direct pinhole");
 }
 
 // the optics blur (a Gaussian PSF before the remap) softens edges, keeps the brightness and leaves the corners
@@ -197,7 +203,6 @@ TEST(Render, OpticsBlurSoftensEdgesKeepsCorners) {
   ro.optics_blur_px = 0.8;
   Renderer sharp(s, eurocCamera(false));
   Renderer soft(s, eurocCamera(false), ro);
-  const TagDetector det(accurateDetector("tag36h11"));
   const TagInfo& t = *s.findTag(1);
   const Pose view = viewOfTag(t, 0.6, 0.3, 0.5, 0.4);
   const cv::Mat a = sharp.render(view), b = soft.render(view);
@@ -208,16 +213,7 @@ TEST(Render, OpticsBlurSoftensEdgesKeepsCorners) {
   };
   EXPECT_LT(edgeEnergy(b), 0.8 * edgeEnergy(a));
   EXPECT_NEAR(cv::mean(a)[0], cv::mean(b)[0], 0.5);
-  Errors e;
-  for (int k = 0; k < 6; ++k) {
-    const double d = 0.45 + 0.08 * k, tilt = 0.1 + 0.07 * k, az = 0.9 * k, roll = 0.2 + 0.37 * k;
-    checkView(soft, det, s, t, viewOfTag(t, d, tilt, az, roll, 0.05 * std::cos(k), 0.04 * std::sin(k)), e);
-  }
-  EXPECT_EQ(e.missed, 0);
-  const double med = median(e.err), mx = *std::max_element(e.err.begin(), e.err.end());
-  std::printf("[optics blur 0.8 px] %zu corners: median %.3f px, max %.3f px\n", e.err.size(), med, mx);
-  EXPECT_LE(med, 0.1);
-  EXPECT_LE(mx, 0.5);
+  checkViewSweep(soft, s, 6, "optics blur 0.8 px");
   RenderOptions bad;
   bad.optics_blur_px = -1;
   EXPECT_THROW(Renderer(s, eurocCamera(false), bad), ConfigError);

@@ -25,7 +25,9 @@
 namespace tagvio::sim {
 
 struct RenderOptions {
-  /// Supersampling factor of the intermediate image (1 = none); an s x s box filter brings it back down.
+  /// Supersampling factor of the intermediate image (1 = none). With s > 1 the target pixel's footprint (a 1 px box
+  /// as a Gaussian of sigma sqrt(1/12) px) and the optics blur are applied at the raw resolution, which is then
+  /// sampled bilinearly: no phase beat between the target and intermediate pixel grids.
   int supersample = 1;
   /// MSAA samples of MuJoCo's offscreen buffer (model->vis.quality.offsamples).
   int msaa_samples = 4;
