@@ -5,7 +5,7 @@
 #include <tuple>
 #include <vector>
 
-#include <Eigen/Eigenvalues>
+#include <Eigen/Dense>
 
 extern "C" {
 #include <apriltag/apriltag.h>
@@ -45,19 +45,19 @@ void validate(const DetectorConfig& cfg) {
 // blur). Pixels: centres within +-R of the current line and between 12 % and 88 % of the edge. The model is
 // symmetric about the line, so sampling the edge at every phase of the pixel grid leaves rho unbiased (a per-row
 // mid-level crossing is not: it carries a sawtooth of up to ~0.1 px with the phase, which a short edge does not
-// average out). Gauss-Newton with a Levenberg damping; false when it does not converge or the contrast is too low.
+// average out). Gauss-Newton with a Levenberg damping, the window re-centred twice; false when the window holds too
+// few pixels, the contrast is under 10 DN or a step is not finite.
 constexpr double kMinEdgeWidth = 0.3;  // [px]
 
 struct EdgeLine {
   double th = 0, rho = 0;  // n = (cos th, sin th), points x with n . x = rho
-  double w = 0;            // fitted edge width [px]
 };
 
 bool fitEdge(const cv::Mat& g, const Vec2& A, const Vec2& B, const Vec2& n0, double R, EdgeLine& line) {
   const Vec2 d = (B - A).normalized();
   const double L = (B - A).norm();
   double th = std::atan2(n0.y(), n0.x()), rho = n0.dot(A);
-  double a = 0, b = 0, w = std::max(0.8, kMinEdgeWidth);
+  double a = 0, b = 0, w = 0.8;  // start a little wider than a sharp edge
   std::vector<Vec2> xs;
   std::vector<double> Is;
   auto select = [&]() {
@@ -142,7 +142,6 @@ bool fitEdge(const cv::Mat& g, const Vec2& A, const Vec2& B, const Vec2& n0, dou
         lambda = std::max(1e-7, lambda * 0.3);
         stepped = true;
         if (small && it >= 10) {
-          line.w = w;
           line.th = th;
           line.rho = rho;
           return b - a >= 10.0;
@@ -155,7 +154,6 @@ bool fitEdge(const cv::Mat& g, const Vec2& A, const Vec2& B, const Vec2& n0, dou
   }
   line.th = th;
   line.rho = rho;
-  line.w = w;
   return b - a >= 10.0 && std::isfinite(th) && std::isfinite(rho);
 }
 

@@ -149,6 +149,7 @@ std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, con
   y += "render:\n";
   y += "  supersample: " + std::to_string(c.render.supersample) + "\n";
   y += "  msaa_samples: " + std::to_string(c.render.msaa_samples) + "\n";
+  y += "  optics_blur_px: " + std::to_string(c.render.optics_blur_px) + "\n";
   y += "  fov_margin: " + num(c.render.fov_margin) + "\n";
   y += "  headlight_diffuse: " + num(c.render.headlight_diffuse) + "\n";
   y += "  headlight_ambient: " + num(c.render.headlight_ambient) + "\n";

@@ -717,7 +717,7 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   sub->add_option("--read-noise", a->read_noise, "image read noise sigma [DN] (image mode)");
   sub->add_option("--shot-gain", a->shot_gain, "image shot-noise gain [DN^2/DN] (image mode)");
   sub->add_option("--distortion", a->distortion, "none or radtan (EuRoC cam0 coefficients)")->capture_default_str();
-  sub->add_option("--supersample", a->supersample, "render supersampling factor, box-filtered down (image mode)")
+  sub->add_option("--supersample", a->supersample, "render supersampling factor: S times larger, pixel footprint and optics blur applied there (image mode)")
       ->capture_default_str();
   sub->add_option("--optics-blur", a->optics_blur_px, "Gaussian optics blur sigma [px] (image mode)");
   sub->add_option("--fovy", a->fovy_deg,

@@ -143,10 +143,14 @@ void addSimulateCommand(CLI::App& app, Action& action) {
                                                     "(default: EuRoC cam0 T_BS)")->expected(16);
   g_cam->add_option("--timeshift", c.timeshift_cam_imu_s, "timeshift_cam_imu [s]: t_imu = t_cam + shift")
       ->capture_default_str();
-  g_cam->add_option("--supersample", c.render.supersample, "render supersampling factor [1]")
+  g_cam->add_option("--supersample", c.render.supersample, "render supersampling factor: S times larger, pixel footprint and optics blur applied there [1]")
       ->check(CLI::Range(1, 8))->capture_default_str();
   g_cam->add_option("--msaa", c.render.msaa_samples, "MSAA samples of the offscreen buffer")
       ->check(CLI::Range(0, 16))->capture_default_str();
+  g_cam->add_option("--optics-blur", c.render.optics_blur_px,
+                    "Gaussian optics blur sigma [px] (0.4 matches the real VI-Sensor's edge width)")
+      ->check(CLI::Range(0.0, 5.0))
+      ->capture_default_str();
 
   // imu
   auto* g_imu = sub->add_option_group("imu", "IMU (defaults: ADIS16448, Kalibr continuous-time densities)");
