@@ -264,7 +264,8 @@ void TagEkf::setTagPrior(int id, const Pose& T_ref_tag, const Mat6& covariance) 
 int TagEkf::cornerOffsetIndex(int id) const {
   auto it = std::find(offset_slots_.begin(), offset_slots_.end(), id);
   if (it == offset_slots_.end()) return -1;
-  return extrOffset() + (cfg_.estimate_extrinsics ? 6 : 0) + offsetDim() * static_cast<int>(it - offset_slots_.begin());
+  return extrOffset() + (cfg_.estimate_extrinsics ? 6 : 0) + (common_on_ ? 3 : 0) +
+         offsetDim() * static_cast<int>(it - offset_slots_.begin());
 }
 
 double TagEkf::offsetSigma(int j) const {
@@ -308,6 +309,15 @@ Eigen::MatrixXd TagEkf::offsetBasis(const Eigen::Matrix<double, 8, 6>& Q) const 
 }
 
 void TagEkf::addCornerOffsets(int id) {
+  // the common block first, with the first tag's offsets: zero mean, stationary covariance
+  if (!common_on_ && cfg_.corner_offset_common_sigma_px > 0.0) {
+    const int g = extrOffset() + (cfg_.estimate_extrinsics ? 6 : 0);
+    P_ = insertBlock(P_, g, 3);
+    const double s2 = cfg_.corner_offset_common_sigma_px * cfg_.corner_offset_common_sigma_px;
+    for (int j = 0; j < 3; ++j) P_(g + j, g + j) = s2;
+    common_on_ = true;
+    common_.setZero();
+  }
   // a new Gauss-Markov block after the other offsets (before the clones): zero mean, stationary covariance,
   // uncorrelated
   const int p = stateDim() - 6 * static_cast<int>(clones_.size());
@@ -333,6 +343,17 @@ void TagEkf::decayCornerOffsets(int64_t t_ns) {
     phi(j) = std::exp(-dt / offsetTime(j));
     q(j) = (1.0 - phi(j) * phi(j)) * offsetSigma(j) * offsetSigma(j);
   }
+  if (common_on_) {
+    const double pg = std::exp(-dt / cfg_.corner_offset_common_time_s);
+    const double qg = (1.0 - pg * pg) * cfg_.corner_offset_common_sigma_px * cfg_.corner_offset_common_sigma_px;
+    const int g = commonOffsetIndex();
+    common_ *= pg;
+    for (int j = 0; j < 3; ++j) {
+      P_.row(g + j) *= pg;
+      P_.col(g + j) *= pg;
+      P_(g + j, g + j) += qg;
+    }
+  }
   for (int id : offset_slots_) {
     const int o = cornerOffsetIndex(id);
     offsets_[id] = offsets_[id].cwiseProduct(phi);
@@ -351,6 +372,7 @@ void TagEkf::applyCorrection(const Eigen::VectorXd& dx) {
     T = boxplus(T, Vec6(dx.segment<6>(kImuDim + 6 * static_cast<int>(k))));
   }
   if (cfg_.estimate_extrinsics) T_imu_cam_ = boxplus(T_imu_cam_, Vec6(dx.segment<6>(extrOffset())));
+  if (common_on_) common_ += dx.segment<3>(commonOffsetIndex());
   for (int id : offset_slots_) offsets_[id] += dx.segment(cornerOffsetIndex(id), offsetDim());
   const int c0 = stateDim() - 6 * static_cast<int>(clones_.size());
   for (size_t k = 0; k < clones_.size(); ++k) {
@@ -464,9 +486,23 @@ bool TagEkf::initTagFrom(const TagDetection& det, const Pose& C, const Mat6& Sig
   // augmentation: P_tx = Jx P, P_tt = Jx P Jx^T + J_C Sigma J_C^T
   Eigen::MatrixXd Cx = J_X * P_.topRows<6>();
   if (cfg_.estimate_extrinsics) Cx += J_E * P_.middleRows(extrOffset(), 6);
+  // the view's corners also hold the common offsets g: its PnP error has a part -G Qs g (G as in addViewOffsets),
+  // so the new block depends on g like on the pose
+  Eigen::Matrix<double, 6, 3> J_g = Eigen::Matrix<double, 6, 3>::Zero();
+  const int og = commonOffsetIndex();
+  if (og >= 0) {
+    ekf::Vec8 z;
+    ekf::Mat8x6 J;
+    if (ekf::predictCorners(calib_.camera, Pose(), Pose(), C, sizeOf(det.id), &z, nullptr, &J)) {
+      const Eigen::Matrix<double, 6, 8> G = (J.transpose() * J).ldlt().solve(J.transpose());
+      J_g = -J_C * G * ekf::cornerModeBasis(z, J).leftCols<3>();
+      Cx += J_g * P_.middleRows(og, 3);
+    }
+  }
   Mat6 P_tt = J_C * Sigma * J_C.transpose();
   P_tt += Cx.leftCols<6>() * J_X.transpose();
   if (cfg_.estimate_extrinsics) P_tt += Cx.middleCols(extrOffset(), 6) * J_E.transpose();
+  if (og >= 0) P_tt += Cx.middleCols(og, 3) * J_g.transpose();
   insertTagBlock(det.id, T, Cx, P_tt);
   if (cfg_.corner_offset_sigma_px > 0.0 && cornerOffsetIndex(det.id) < 0)
     addViewOffsets(det.id, C, Sigma, J_C, tagOffset(det.id));
@@ -967,6 +1003,11 @@ bool TagEkf::updateTag(const TagDetection& det) {
     H.middleCols(oc, offsetDim()) = B;
     z += B * offsets_.at(det.id);
   }
+  const int og = commonOffsetIndex();
+  if (og >= 0) {
+    H.middleCols<3>(og) = Q.leftCols<3>();
+    z += Q.leftCols<3>() * common_;
+  }
   Eigen::VectorXd r(8);
   for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = det.corners_px[i] - z.segment<2>(2 * i);
   const Eigen::MatrixXd Rm = cornerCovariance(Q);
@@ -994,6 +1035,7 @@ bool TagEkf::updateTag(const TagDetection& det) {
       const std::map<int, Pose> tags0 = tags_;
       const Pose E0 = T_imu_cam_;
       const auto offsets0 = offsets_;
+      const Vec3 common0 = common_;
       const auto clones0 = clones_;
       Eigen::VectorXd dx = Eigen::VectorXd::Zero(n);
       Eigen::MatrixXd Hi = H;
@@ -1008,6 +1050,7 @@ bool TagEkf::updateTag(const TagDetection& det) {
         tags_ = tags0;
         T_imu_cam_ = E0;
         offsets_ = offsets0;
+        common_ = common0;
         clones_ = clones0;
         applyCorrection(dx_new);
         ekf::Vec8 zi;
@@ -1016,15 +1059,18 @@ bool TagEkf::updateTag(const TagDetection& det) {
         const bool ok = ekf::predictCorners(calib_.camera, x_.T_ref_imu, T_imu_cam_, T_i, sizeOf(det.id), &zi, &Hi_imu,
                                             &Hi_tag, &Hi_extr);
         Eigen::MatrixXd Bi;
+        const Eigen::Matrix<double, 8, 6> Qi =
+            usesModeBasis() ? ekf::cornerModeBasis(zi, Hi_tag) : Eigen::Matrix<double, 8, 6>::Zero().eval();
         if (oc >= 0) {
-          Bi = offsetBasis(usesModeBasis() ? ekf::cornerModeBasis(zi, Hi_tag)
-                                           : Eigen::Matrix<double, 8, 6>::Zero().eval());
+          Bi = offsetBasis(Qi);
           zi += Bi * offsets_.at(det.id);
         }
+        if (og >= 0) zi += Qi.leftCols<3>() * common_;
         x_ = x0;
         tags_ = tags0;
         T_imu_cam_ = E0;
         offsets_ = offsets0;
+        common_ = common0;
         clones_ = clones0;
         if (!ok) break;
         dx = dx_new;
@@ -1032,6 +1078,7 @@ bool TagEkf::updateTag(const TagDetection& det) {
         if (estimated) Hi.middleCols<6>(tagOffset(det.id)) = Hi_tag;
         if (cfg_.estimate_extrinsics) Hi.middleCols<6>(extrOffset()) = Hi_extr;
         if (oc >= 0) Hi.middleCols(oc, offsetDim()) = Bi;
+        if (og >= 0) Hi.middleCols<3>(og) = Qi.leftCols<3>();
         for (int i = 0; i < 4; ++i) ri.segment<2>(2 * i) = det.corners_px[i] - zi.segment<2>(2 * i);
         if (converged) break;
       }

@@ -47,6 +47,10 @@ void FilterConfig::validate() const {
           "corner_offset_model must be corners or modes");
   require(corner_offset_rotation_sigma_px >= 0.0, "corner_offset_rotation_sigma_px must be >= 0");
   require(corner_offset_rotation_time_s > 0.0, "corner_offset_rotation_time_s must be > 0");
+  require(corner_offset_common_sigma_px >= 0.0, "corner_offset_common_sigma_px must be >= 0");
+  require(corner_offset_common_time_s > 0.0, "corner_offset_common_time_s must be > 0");
+  require(corner_offset_common_sigma_px == 0.0 || (corner_offset_model == "modes" && corner_offset_sigma_px > 0.0),
+          "corner_offset_common_sigma_px needs corner_offset_model modes and corner_offset_sigma_px > 0");
   require(sigma_shift_scale_px >= 0.0, "sigma_shift_scale_px must be >= 0");
   require(sigma_rotation_px >= 0.0, "sigma_rotation_px must be >= 0");
   require(imu_noise_scale > 0.0, "imu_noise_scale must be > 0");
@@ -110,6 +114,8 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
       {"corner_offset_model", text(&c.corner_offset_model)},
       {"corner_offset_rotation_sigma_px", dbl(&c.corner_offset_rotation_sigma_px)},
       {"corner_offset_rotation_time_s", dbl(&c.corner_offset_rotation_time_s)},
+      {"corner_offset_common_sigma_px", dbl(&c.corner_offset_common_sigma_px)},
+      {"corner_offset_common_time_s", dbl(&c.corner_offset_common_time_s)},
       {"imu_noise_scale", dbl(&c.imu_noise_scale)},
       {"gravity_window_s", dbl(&c.gravity_window_s)},
       {"init_sigma_velocity", dbl(&c.init_sigma_velocity)},

@@ -210,6 +210,21 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
       s.mode_corr_frames[g] = phi_best > 0 ? -1.0 / std::log(phi_best) : 0.0;
       s.mode_white_sigma_px[g] = std::sqrt(b2 + std::max(0.0, var - A_best));
     }
+    // shift/scale coordinates of two tags in the same frame: their mean product per dimension is the part the
+    // tags of a frame share (the common offset of FilterConfig::corner_offset_common_sigma_px)
+    {
+      double sxy = 0;
+      long nxy = 0;
+      for (auto it = modes.begin(); it != modes.end(); ++it)
+        for (auto jt = std::next(it); jt != modes.end(); ++jt) {
+          if (std::get<0>(jt->first) != std::get<0>(it->first) || std::get<1>(jt->first) != std::get<1>(it->first))
+            break;  // the map is ordered by (sequence, frame, tag): the same frame's tags are adjacent
+          sxy += it->second.ss.dot(jt->second.ss);
+          ++nxy;
+        }
+      s.mode_common_pairs = nxy;
+      s.mode_common_sigma_px = nxy > 0 ? std::sqrt(std::max(0.0, sxy / double(nxy) / 3.0)) : 0.0;
+    }
     // the 8-row chi-square of each quad under this model, and its 99.9 % point
     std::vector<double> q;
     q.reserve(modes.size());

@@ -669,4 +669,59 @@ TEST(TagEkf, ModeOffsetStatesModelACorrelatedCommonShift) {
   EXPECT_LT(m.pos_rmse, 5e-3);
 }
 
+// a Gauss-Markov shift shared by every tag of a frame: it moves all tags' corners alike, so it cannot change one
+// tag's pose relative to another. With the common offset states the filter knows that (tags' rotation sigma
+// smaller, NEES still inside chi2_3's 99.9 % point); per-tag offsets of the same size treat each tag's shift as its
+// own and stay less certain of the tags
+TEST(TagEkf, CommonOffsetStatesModelAShiftSharedByTheTags) {
+  const double sigma_s = 0.4, T = 0.5, phi = std::exp(-0.05 / T);  // per-corner shift sigma [px]
+  auto runWith = [&](bool common, int* dim) {
+    std::mt19937 rng(21);
+    std::normal_distribution<double> n01;
+    Vec2 shift(sigma_s * n01(rng), sigma_s * n01(rng));
+    int last_frame = -1;
+    const Hook hook = [&](int frame, double, TagEkf& ekf, std::vector<TagDetection>& dets) {
+      if (frame != last_frame) {
+        for (int a = 0; a < 2; ++a) shift(a) = phi * shift(a) + sigma_s * std::sqrt(1 - phi * phi) * n01(rng);
+        last_frame = frame;
+      }
+      for (auto& d : dets)
+        for (int i = 0; i < 4; ++i) d.corners_px[i] += shift;
+      if (ekf.initialised()) *dim = ekf.stateDim();
+    };
+    Variation v;
+    v.config = [&](FilterConfig& f) {
+      f.sigma_px = 0.5;
+      f.corner_offset_model = "modes";
+      f.corner_offset_time_s = T;
+      f.corner_offset_rotation_sigma_px = 0.0;
+      if (common) {
+        f.corner_offset_sigma_px = 0.01;                  // nothing of the tags' own
+        f.corner_offset_common_sigma_px = 2.0 * sigma_s;  // orthonormal coordinate of a shift s of 4 corners: 2 s
+        f.corner_offset_common_time_s = T;
+      } else {
+        f.corner_offset_sigma_px = 2.0 * sigma_s;
+      }
+    };
+    return run(20.0, 3, hook, 5.0, {}, v);
+  };
+  int dim_common = 0, dim_own = 0;
+  const RunStats c = runWith(true, &dim_common);
+  const RunStats o = runWith(false, &dim_own);
+  std::printf("shared shift: common offsets NIS %.2f, max tag rot NEES %.2f, pos NEES %.2f, max tag rot sigma %.4f deg, "
+              "pos RMSE %.2f mm; per-tag offsets NIS %.2f, max tag rot NEES %.2f, pos NEES %.2f, max tag rot sigma "
+              "%.4f deg; state %d vs %d\n",
+              c.nis_mean, c.max_tag_rot_nees, c.max_tag_pos_nees, c.max_tag_rot_sigma_deg, c.pos_rmse * 1e3,
+              o.nis_mean, o.max_tag_rot_nees, o.max_tag_pos_nees, o.max_tag_rot_sigma_deg, dim_common, dim_own);
+  EXPECT_TRUE(c.spd_throughout);
+  EXPECT_EQ(dim_common, dim_own + 3);  // one common block of 3
+  EXPECT_GT(c.nis_mean, 6.5);
+  EXPECT_LT(c.nis_mean, 9.5);
+  EXPECT_LT(c.max_tag_rot_nees, 16.27);
+  EXPECT_LT(c.max_tag_pos_nees, 16.27);
+  EXPECT_LT(c.max_tag_rot_sigma_deg, o.max_tag_rot_sigma_deg);
+  EXPECT_LT(o.max_tag_pos_nees, c.max_tag_pos_nees);  // per-tag offsets: underconfident tags
+  EXPECT_LT(c.pos_rmse, 5e-3);
+}
+
 }  // namespace tagvio

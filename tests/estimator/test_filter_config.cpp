@@ -78,6 +78,17 @@ TEST(FilterConfig, CornerModeModelParsedAndChecked) {
   EXPECT_THROW(parseFilterConfig("filter:\n  corner_offset_model: [a]\n", "c"), InputError);
   EXPECT_THROW(parseFilterConfig("filter:\n  sigma_rotation_px: -0.1\n", "c"), ConfigError);
   EXPECT_THROW(parseFilterConfig("filter:\n  corner_offset_rotation_time_s: 0\n", "c"), ConfigError);
+  // the common shift/scale offsets: parsed, and only on top of the modes model's own offsets
+  const FilterConfig g = parseFilterConfig(
+      "filter:\n  corner_offset_model: modes\n  corner_offset_sigma_px: 0.02\n  corner_offset_common_sigma_px: 0.015\n"
+      "  corner_offset_common_time_s: 0.3\n",
+      "c");
+  EXPECT_DOUBLE_EQ(g.corner_offset_common_sigma_px, 0.015);
+  EXPECT_DOUBLE_EQ(g.corner_offset_common_time_s, 0.3);
+  EXPECT_DOUBLE_EQ(FilterConfig().corner_offset_common_sigma_px, 0.0);
+  EXPECT_THROW(parseFilterConfig("filter:\n  corner_offset_common_sigma_px: 0.01\n", "c"), ConfigError);
+  EXPECT_THROW(parseFilterConfig("filter:\n  corner_offset_model: modes\n  corner_offset_sigma_px: 0.02\n"
+                                 "  corner_offset_common_sigma_px: -1\n", "c"), ConfigError);
 }
 
 }  // namespace

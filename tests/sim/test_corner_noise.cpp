@@ -245,4 +245,48 @@ TEST(CornerNoise, ModeFitRecoversACorrelatedShiftAndWhiteRest) {
   EXPECT_LT(std::abs(s.mode_lag1[1]), 0.05);
   EXPECT_GT(s.mode_lag1[0], 0.15);
   EXPECT_NEAR(s.mode_chi2_999, 26.12, 0.2 * 26.12);
+  // the four tags' shifts are independent: nothing shared by the tags of a frame
+  EXPECT_LT(s.mode_common_sigma_px, 0.25 * gm);
+  EXPECT_GT(s.mode_common_pairs, 10000);
+}
+
+// a shift shared by the three tags of every frame (plus white noise of each): the common part is its per-dimension
+// share of the shift/scale group, sqrt(2/3) of the shift's sigma
+TEST(CornerNoise, CommonShiftOfTheTagsOfAFrameIsRecovered) {
+  const CameraModel cam = SimConfig::eurocCam0Camera(false);
+  const double shared = 0.03, white = 0.05;
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  std::vector<CornerErrorSample> samples;
+  for (int k = 0; k < 1500; ++k) {
+    const Vec2 a(shared * n01(rng), shared * n01(rng));
+    for (int tag = 0; tag < 3; ++tag) {
+      const Pose T_cam_tag(Quat(Eigen::AngleAxisd(M_PI, Vec3::UnitX())) * Quat(Eigen::AngleAxisd(0.2 * tag, Vec3::UnitY())),
+                           Vec3(-0.25 + 0.25 * tag, -0.02, 0.8));
+      ekf::Vec8 z;
+      ekf::Mat8x6 Ht;
+      ASSERT_TRUE(ekf::predictCorners(cam, Pose(), Pose(), T_cam_tag, 0.16, &z, nullptr, &Ht));
+      const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, Ht);
+      ekf::Vec8 e = Q.col(0) * a[0] + Q.col(1) * a[1];
+      for (int i = 0; i < 8; ++i) e(i) += white * n01(rng);
+      Vec2 c = Vec2::Zero();
+      for (int i = 0; i < 4; ++i) c += 0.25 * z.segment<2>(2 * i);
+      for (int i = 0; i < 4; ++i) {
+        CornerErrorSample s;
+        s.frame = k;
+        s.tag_id = tag;
+        s.corner = i;
+        s.error_px = e.segment<2>(2 * i);
+        s.projected_px = z.segment<2>(2 * i);
+        s.radial = (s.projected_px - c).normalized();
+        s.mode_rows = Q.middleRows<2>(2 * i);
+        samples.push_back(s);
+      }
+    }
+  }
+  const CornerNoiseStats s = summariseCornerErrors(samples);
+  std::printf("common shift/scale sigma %.4f px over %ld tag pairs (expected %.4f)\n", s.mode_common_sigma_px,
+              s.mode_common_pairs, shared * std::sqrt(2.0 / 3.0));
+  EXPECT_EQ(s.mode_common_pairs, 1500 * 3);
+  EXPECT_NEAR(s.mode_common_sigma_px, shared * std::sqrt(2.0 / 3.0), 0.15 * shared);
 }

@@ -45,6 +45,7 @@ struct McArgs {
   double exposure_s = 0, occluded = 0, dropped = 0, read_noise = 0, shot_gain = 0;
   int supersample = 1;
   double optics_blur_px = 0, fovy_deg = 0;
+  bool common_offset = false;
   int subframes = 1;
   double vary_offset_s = 0;  // run i starts U[0, vary_offset_s) into the motion (seeded by its seed)
   std::string noise_model = "white";  // calibrated filter sigma: rms (white) or white-equivalent of correlated
@@ -252,7 +253,9 @@ std::string cornerNoiseJson(const sim::CornerNoiseStats& s) {
      << ", \"modes\": {\"groups\": [\"shift_scale\", \"rotation\", \"non_rigid\"], \"white_sigma_px\": "
      << v3(s.mode_white_sigma_px) << ", \"offset_sigma_px\": " << v3(s.mode_offset_sigma_px) << ", \"corr_frames\": "
      << v3(s.mode_corr_frames) << ", \"lag1_corr\": " << v3(s.mode_lag1) << ", \"chi2_999\": "
-     << jsonNum(s.mode_chi2_999) << ", \"quads\": " << s.mode_quads << "}}";
+     << jsonNum(s.mode_chi2_999) << ", \"quads\": " << s.mode_quads
+     << ", \"common_sigma_px\": " << jsonNum(s.mode_common_sigma_px) << ", \"common_pairs\": " << s.mode_common_pairs
+     << "}}";
   return js.str();
 }
 
@@ -458,6 +461,24 @@ int runMonteCarlo(const McArgs& a) {
       base.filter.corner_offset_rotation_sigma_px = st.mode_offset_sigma_px[1];
       base.filter.corner_offset_rotation_time_s = std::max(st.mode_corr_frames[1], 0.1) / rate;
       std::ostringstream os;
+      if (a.common_offset && st.mode_common_sigma_px > 0.0) {
+        // the shared part moves from the tags' own shift/scale offsets (then from their white part) to the common
+        // offsets, which decay with the same correlation time
+        const double g2 = st.mode_common_sigma_px * st.mode_common_sigma_px;
+        const double A = base.filter.corner_offset_sigma_px * base.filter.corner_offset_sigma_px;
+        if (g2 <= A) {
+          base.filter.corner_offset_sigma_px = std::sqrt(std::max(A - g2, 1e-8));
+        } else {
+          base.filter.corner_offset_sigma_px = 1e-4;
+          const double w2 = base.filter.sigma_shift_scale_px * base.filter.sigma_shift_scale_px;
+          base.filter.sigma_shift_scale_px = std::sqrt(std::max(w2 - (g2 - A), 1e-8));
+        }
+        base.filter.corner_offset_common_sigma_px = st.mode_common_sigma_px;
+        base.filter.corner_offset_common_time_s = base.filter.corner_offset_time_s;
+        os << ", common shift/scale offset " << st.mode_common_sigma_px << " px (" << st.mode_common_pairs
+           << " tag pairs; the tags' own shift/scale offsets then " << base.filter.corner_offset_sigma_px
+           << " px, white " << base.filter.sigma_shift_scale_px << " px)";
+      }
       os << ", per mode group: white " << st.mode_white_sigma_px[0] << " / " << st.mode_white_sigma_px[1] << " / "
          << st.mode_white_sigma_px[2] << " px (shift-scale / rotation / non-rigid), Gauss-Markov offsets "
          << st.mode_offset_sigma_px[0] << " px over " << st.mode_corr_frames[0] << " frames / "
@@ -732,6 +753,9 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
                   "rotation, non-rigid; corner_offset_model modes, 6 offset states per tag)")
       ->check(CLI::IsMember({"correlated", "white", "gauss-markov", "modes"}))
       ->capture_default_str();
+  sub->add_flag("--common-offset", a->common_offset,
+               "with --noise-model modes: also a common shift/scale offset shared by the tags of a frame, calibrated "
+               "from two tags' shift/scale errors in the same frame (corner_offset_common_sigma_px)");
   sub->add_option("--vary-offset", a->vary_offset_s,
                   "run i starts U[0, S) seconds into the motion, drawn from its seed: runs see different geometry "
                   "(without it every image-level run renders the same clean images) [s]");

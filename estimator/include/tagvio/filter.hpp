@@ -73,6 +73,9 @@
 /// prediction like H), sigma/T of the shift/scale three and of the rotation three. White part: R = sigma_px^2 I8,
 /// or per mode group with sigma_shift_scale_px / sigma_rotation_px (cornerCovariance). PnP and new-tag tests use
 /// singleViewSigma(), the RMS over the 8 coordinates of white plus stationary offset variance.
+/// COMMON OFFSETS (corner_offset_common_sigma_px > 0, modes model): 3 more Gauss-Markov states g after the
+/// extrinsics, shared by every tag: corners predicted as project(...) + B c + Qs g, Qs = the tag's shift/scale
+/// columns of cornerModeBasis. A new tag's block depends on g through its PnP view (-G Qs g, initTagFrom).
 /// Kalman update (kalmanUpdate): S = H P H^T + R, LLT solve (no explicit inverse), Joseph form computed as two rank-8
 /// corrections, re-symmetrised. With update_iterations > 1 (default 1; 3 in config/vi_sensor.yaml, without the
 /// observability constraint) the update is iterated (Gauss-Newton): gated on
@@ -369,6 +372,8 @@ class TagEkf {
   int extrOffset() const { return ekf::kImuDim + 6 * static_cast<int>(slots_.size()); }
   /// start of the corner-offset states of tag id (after the extrinsics), -1 if it has none
   int cornerOffsetIndex(int id) const;
+  /// start of the common shift/scale offset states (after the extrinsics, before the tags' offsets), -1 if none
+  int commonOffsetIndex() const { return common_on_ ? extrOffset() + (cfg_.estimate_extrinsics ? 6 : 0) : -1; }
   /// corner sigma of one view alone (PnP, new-tag tests): white and correlated parts together [px]
   double singleViewSigma() const;
   /// corner-offset states per tag: 8 (corner_offset_model corners) or 6 (modes; 3 without rotation offsets)
@@ -414,6 +419,8 @@ class TagEkf {
   // corner-offset states (FilterConfig::corner_offset_sigma_px): offsetDim() per detected tag, after the extrinsics
   std::vector<int> offset_slots_;
   std::map<int, Eigen::VectorXd> offsets_;
+  bool common_on_ = false;           // the common shift/scale offsets are in the state
+  Vec3 common_ = Vec3::Zero();       // their mean [px]
   int64_t t_offsets_ns_ = -1;  // time the offsets were last decayed to
   std::map<int, TagInfo> info_;
   // a new tag whose two IPPE solutions no view has told apart yet: both candidate T_ref_tag [m], their 6x6

@@ -75,6 +75,13 @@ struct FilterConfig {
   /// Rotation-mode offsets of corner_offset_model modes: stationary sigma [px] and correlation time [s].
   double corner_offset_rotation_sigma_px = 0.0;
   double corner_offset_rotation_time_s = 0.4;
+  /// Common shift/scale offset of corner_offset_model modes: 3 more states g shared by every tag of a frame, each
+  /// tag's corners predicted as project(...) + B c_tag + Qs g (Qs its shift/scale basis), stationary sigma [px] and
+  /// correlation time [s]. The detections' shift/scale errors of the tags in one frame correlate (the same camera
+  /// pose, blur and resampling phase); independent offsets then over-predict the error of one tag relative to
+  /// another. 0 = off.
+  double corner_offset_common_sigma_px = 0.0;
+  double corner_offset_common_time_s = 0.4;
 
   // --- IMU ---
   /// Multiplies the Kalibr noise densities of the calibration (1 = as calibrated) [-].

@@ -104,6 +104,10 @@ struct CornerNoiseStats {
   Eigen::Vector3d mode_white_sigma_px = Eigen::Vector3d::Zero();
   Eigen::Vector3d mode_offset_sigma_px = Eigen::Vector3d::Zero();
   Eigen::Vector3d mode_corr_frames = Eigen::Vector3d::Zero();
+  /// shift/scale part shared by the tags of one frame: sqrt of the mean product of two tags' shift/scale
+  /// coordinates in the same frame, per dimension (0 when negative), and the number of tag pairs behind it
+  double mode_common_sigma_px = 0.0;
+  long mode_common_pairs = 0;
   Eigen::Vector3d mode_lag1 = Eigen::Vector3d::Zero();
   /// Tails: per quad q = sum over groups |x_g|^2 / (b2 + var_g), the 8-row chi-square of one tag's corners under
   /// that model (what the EKF's NIS is with a well-known state); its 99.9 % point (empirical, linear interpolation)
