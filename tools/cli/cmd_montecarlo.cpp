@@ -130,8 +130,14 @@ int runPlot(const std::string& script, const std::vector<std::string>& args) {
     std::cerr << "tagvio: plot script tools/" << script << " not found; skipping plots\n";
     return -1;
   }
-  std::string cmd = "/usr/bin/python3 '" + s + "'";
-  for (const auto& a : args) cmd += " '" + a + "'";
+  // each argument single-quoted for the shell, its own single quotes as '\''
+  auto quoted = [](const std::string& a) {
+    std::string q = "'";
+    for (char ch : a) q += ch == '\'' ? std::string("'\\''") : std::string(1, ch);
+    return q + "'";
+  };
+  std::string cmd = "/usr/bin/python3 " + quoted(s);
+  for (const auto& a : args) cmd += " " + quoted(a);
   const int rc = std::system(cmd.c_str());
   if (rc != 0) std::cerr << "tagvio: plotting failed (" << cmd << ")\n";
   return rc;
@@ -476,7 +482,7 @@ int runMonteCarlo(const McArgs& a) {
         base.filter.corner_offset_common_sigma_px = st.mode_common_sigma_px;
         base.filter.corner_offset_common_time_s = base.filter.corner_offset_time_s;
         os << ", common shift/scale offset " << st.mode_common_sigma_px << " px (" << st.mode_common_pairs
-           << " tag pairs; the tags' own shift/scale offsets then " << base.filter.corner_offset_sigma_px
+           << " tag pairs; per-tag shift/scale offsets then " << base.filter.corner_offset_sigma_px
            << " px, white " << base.filter.sigma_shift_scale_px << " px)";
       }
       os << ", per mode group: white " << st.mode_white_sigma_px[0] << " / " << st.mode_white_sigma_px[1] << " / "
