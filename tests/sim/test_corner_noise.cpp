@@ -193,6 +193,24 @@ TEST(CornerNoise, SeedDependentAndSharedPartsSeparate) {
   EXPECT_TRUE(std::isnan(one.random_sigma_px.x()));
 }
 
+// the four corner samples of one tag in one frame: projection z, mode basis Q, error e (8 rows)
+static void appendQuad(std::vector<CornerErrorSample>& samples, int frame, int tag, const ekf::Vec8& z,
+                       const Eigen::Matrix<double, 8, 6>& Q, const ekf::Vec8& e) {
+  Vec2 c = Vec2::Zero();
+  for (int i = 0; i < 4; ++i) c += 0.25 * z.segment<2>(2 * i);
+  for (int i = 0; i < 4; ++i) {
+    CornerErrorSample s;
+    s.frame = frame;
+    s.tag_id = tag;
+    s.corner = i;
+    s.error_px = e.segment<2>(2 * i);
+    s.projected_px = z.segment<2>(2 * i);
+    s.radial = (s.projected_px - c).normalized();
+    s.mode_rows = Q.middleRows<2>(2 * i);
+    samples.push_back(s);
+  }
+}
+
 // The per-mode fit (corner_offset_model modes): a Gauss-Markov common shift and white noise in all 8 coordinates
 // of a square tag, in the basis the filter uses. The fit returns the shift's correlated sigma and time, white
 // parts equal to the white noise, no correlated part in the rotation modes, and a chi-square 99.9 % point near
@@ -215,19 +233,7 @@ TEST(CornerNoise, ModeFitRecoversACorrelatedShiftAndWhiteRest) {
       for (int ax = 0; ax < 2; ++ax) a[ax] = phi * a[ax] + gm * std::sqrt(1 - phi * phi) * n01(rng);
       ekf::Vec8 e = Q.col(0) * a[0] + Q.col(1) * a[1];
       for (int i = 0; i < 8; ++i) e(i) += white * n01(rng);
-      Vec2 c = Vec2::Zero();
-      for (int i = 0; i < 4; ++i) c += 0.25 * z.segment<2>(2 * i);
-      for (int i = 0; i < 4; ++i) {
-        CornerErrorSample s;
-        s.frame = k;
-        s.tag_id = tag;
-        s.corner = i;
-        s.error_px = e.segment<2>(2 * i);
-        s.projected_px = z.segment<2>(2 * i);
-        s.radial = (s.projected_px - c).normalized();
-        s.mode_rows = Q.middleRows<2>(2 * i);
-        samples.push_back(s);
-      }
+      appendQuad(samples, k, tag, z, Q, e);
     }
   }
   const CornerNoiseStats s = summariseCornerErrors(samples);
@@ -269,19 +275,7 @@ TEST(CornerNoise, CommonShiftOfTheTagsOfAFrameIsRecovered) {
       const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, Ht);
       ekf::Vec8 e = Q.col(0) * a[0] + Q.col(1) * a[1];
       for (int i = 0; i < 8; ++i) e(i) += white * n01(rng);
-      Vec2 c = Vec2::Zero();
-      for (int i = 0; i < 4; ++i) c += 0.25 * z.segment<2>(2 * i);
-      for (int i = 0; i < 4; ++i) {
-        CornerErrorSample s;
-        s.frame = k;
-        s.tag_id = tag;
-        s.corner = i;
-        s.error_px = e.segment<2>(2 * i);
-        s.projected_px = z.segment<2>(2 * i);
-        s.radial = (s.projected_px - c).normalized();
-        s.mode_rows = Q.middleRows<2>(2 * i);
-        samples.push_back(s);
-      }
+      appendQuad(samples, k, tag, z, Q, e);
     }
   }
   const CornerNoiseStats s = summariseCornerErrors(samples);
