@@ -620,6 +620,11 @@ TEST(TagEkf, CornerOffsetStatesModelTimeCorrelatedCornerErrors) {
   EXPECT_LT(m.pos_rmse, 5e-3);
 }
 
+// one step of a stationary first-order Gauss-Markov image shift (both axes): x <- phi x + sigma sqrt(1 - phi^2) n
+void gaussMarkovStep(Vec2& x, double phi, double sigma, std::mt19937& rng, std::normal_distribution<double>& n01) {
+  for (int a = 0; a < 2; ++a) x(a) = phi * x(a) + sigma * std::sqrt(1 - phi * phi) * n01(rng);
+}
+
 // corner_offset_model modes: a common image shift of every tag's corners, correlated from frame to frame (the
 // rendered detector's dominant correlated mode), is carried by the 6 mode states per tag; as white noise of the same
 // per-frame variance it makes the tags overconfident.
@@ -633,7 +638,7 @@ TEST(TagEkf, ModeOffsetStatesModelACorrelatedCommonShift) {
       for (auto& d : dets) {
         auto it = shift.find(d.id);
         if (it == shift.end()) it = shift.emplace(d.id, Vec2(sigma_s * n01(rng), sigma_s * n01(rng))).first;
-        for (int a = 0; a < 2; ++a) it->second(a) = phi * it->second(a) + sigma_s * std::sqrt(1 - phi * phi) * n01(rng);
+        gaussMarkovStep(it->second, phi, sigma_s, rng, n01);
         for (int i = 0; i < 4; ++i) d.corners_px[i] += it->second;
       }
       if (ekf.initialised()) *dim = ekf.stateDim();
@@ -682,7 +687,7 @@ TEST(TagEkf, CommonOffsetStatesModelAShiftSharedByTheTags) {
     int last_frame = -1;
     const Hook hook = [&](int frame, double, TagEkf& ekf, std::vector<TagDetection>& dets) {
       if (frame != last_frame) {
-        for (int a = 0; a < 2; ++a) shift(a) = phi * shift(a) + sigma_s * std::sqrt(1 - phi * phi) * n01(rng);
+        gaussMarkovStep(shift, phi, sigma_s, rng, n01);
         last_frame = frame;
       }
       for (auto& d : dets)
