@@ -269,11 +269,13 @@ int TagEkf::cornerOffsetIndex(int id) const {
 }
 
 double TagEkf::offsetSigma(int j) const {
-  return cfg_.corner_offset_model == "modes" && j >= 3 ? cfg_.corner_offset_rotation_sigma_px : cfg_.corner_offset_sigma_px;
+  if (cfg_.corner_offset_model != "modes") return cfg_.corner_offset_sigma_px;
+  return j >= 3 ? cfg_.corner_offset_rotation_sigma_px : cfg_.shiftScaleOffsetSigma(j);
 }
 
 double TagEkf::offsetTime(int j) const {
-  return cfg_.corner_offset_model == "modes" && j >= 3 ? cfg_.corner_offset_rotation_time_s : cfg_.corner_offset_time_s;
+  if (cfg_.corner_offset_model != "modes") return cfg_.corner_offset_time_s;
+  return j >= 3 ? cfg_.corner_offset_rotation_time_s : cfg_.shiftScaleOffsetTime(j);
 }
 
 double TagEkf::singleViewSigma() const {
@@ -310,11 +312,10 @@ Eigen::MatrixXd TagEkf::offsetBasis(const Eigen::Matrix<double, 8, 6>& Q) const 
 
 void TagEkf::addCornerOffsets(int id) {
   // the common block first, with the first tag's offsets: zero mean, stationary covariance
-  if (!common_on_ && cfg_.corner_offset_common_sigma_px > 0.0) {
+  if (!common_on_ && cfg_.commonOffsets()) {
     const int g = extrOffset() + (cfg_.estimate_extrinsics ? 6 : 0);
     P_ = insertBlock(P_, g, 3);
-    const double s2 = cfg_.corner_offset_common_sigma_px * cfg_.corner_offset_common_sigma_px;
-    for (int j = 0; j < 3; ++j) P_(g + j, g + j) = s2;
+    for (int j = 0; j < 3; ++j) P_(g + j, g + j) = cfg_.commonSigma(j) * cfg_.commonSigma(j);
     common_on_ = true;
     common_.setZero();
   }
@@ -344,14 +345,13 @@ void TagEkf::decayCornerOffsets(int64_t t_ns) {
     q(j) = (1.0 - phi(j) * phi(j)) * offsetSigma(j) * offsetSigma(j);
   }
   if (common_on_) {
-    const double pg = std::exp(-dt / cfg_.corner_offset_common_time_s);
-    const double qg = (1.0 - pg * pg) * cfg_.corner_offset_common_sigma_px * cfg_.corner_offset_common_sigma_px;
     const int g = commonOffsetIndex();
-    common_ *= pg;
     for (int j = 0; j < 3; ++j) {
+      const double pg = std::exp(-dt / cfg_.commonTime(j));
+      common_[j] *= pg;
       P_.row(g + j) *= pg;
       P_.col(g + j) *= pg;
-      P_(g + j, g + j) += qg;
+      P_(g + j, g + j) += (1.0 - pg * pg) * cfg_.commonSigma(j) * cfg_.commonSigma(j);
     }
   }
   for (int id : offset_slots_) {

@@ -24,6 +24,36 @@ T scalarAs(const YAML::Node& n, const std::string& src, const std::string& key) 
 
 }  // namespace
 
+double FilterConfig::shiftScaleOffsetSigma(int j) const {
+  for (double x : corner_offset_shift_scale_sigmas_px)
+    if (x > 0.0) return corner_offset_shift_scale_sigmas_px[size_t(j)];
+  return corner_offset_sigma_px;
+}
+
+double FilterConfig::shiftScaleOffsetTime(int j) const {
+  for (double x : corner_offset_shift_scale_sigmas_px)
+    if (x > 0.0) return corner_offset_shift_scale_times_s[size_t(j)];
+  return corner_offset_time_s;
+}
+
+bool FilterConfig::commonOffsets() const {
+  for (double x : corner_offset_common_sigmas_px)
+    if (x > 0.0) return true;
+  return corner_offset_common_sigma_px > 0.0;
+}
+
+double FilterConfig::commonSigma(int j) const {
+  for (double x : corner_offset_common_sigmas_px)
+    if (x > 0.0) return corner_offset_common_sigmas_px[size_t(j)];
+  return corner_offset_common_sigma_px;
+}
+
+double FilterConfig::commonTime(int j) const {
+  for (double x : corner_offset_common_sigmas_px)
+    if (x > 0.0) return corner_offset_common_times_s[size_t(j)];
+  return corner_offset_common_time_s;
+}
+
 void FilterConfig::validate() const {
   auto require = [](bool ok, const std::string& what) {
     if (!ok) throw ConfigError("filter config: " + what);
@@ -49,8 +79,14 @@ void FilterConfig::validate() const {
   require(corner_offset_rotation_time_s > 0.0, "corner_offset_rotation_time_s must be > 0");
   require(corner_offset_common_sigma_px >= 0.0, "corner_offset_common_sigma_px must be >= 0");
   require(corner_offset_common_time_s > 0.0, "corner_offset_common_time_s must be > 0");
-  require(corner_offset_common_sigma_px == 0.0 || (corner_offset_model == "modes" && corner_offset_sigma_px > 0.0),
-          "corner_offset_common_sigma_px needs corner_offset_model modes and corner_offset_sigma_px > 0");
+  for (int j = 0; j < 3; ++j) {
+    require(corner_offset_shift_scale_sigmas_px[size_t(j)] >= 0.0, "corner_offset_shift_scale_sigmas_px must be >= 0");
+    require(corner_offset_shift_scale_times_s[size_t(j)] > 0.0, "corner_offset_shift_scale_times_s must be > 0");
+    require(corner_offset_common_sigmas_px[size_t(j)] >= 0.0, "corner_offset_common_sigmas_px must be >= 0");
+    require(corner_offset_common_times_s[size_t(j)] > 0.0, "corner_offset_common_times_s must be > 0");
+  }
+  require(!commonOffsets() || (corner_offset_model == "modes" && corner_offset_sigma_px > 0.0),
+          "corner_offset_common_sigma_px / _sigmas_px need corner_offset_model modes and corner_offset_sigma_px > 0");
   require(sigma_shift_scale_px >= 0.0, "sigma_shift_scale_px must be >= 0");
   require(sigma_rotation_px >= 0.0, "sigma_rotation_px must be >= 0");
   require(imu_noise_scale > 0.0, "imu_noise_scale must be > 0");
@@ -86,6 +122,13 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
   auto dbl = [&](double* f) { return Setter([&src, f](const YAML::Node& n, const std::string& k) { *f = scalarAs<double>(n, src, k); }); };
   auto integer = [&](int* f) { return Setter([&src, f](const YAML::Node& n, const std::string& k) { *f = scalarAs<int>(n, src, k); }); };
   auto boolean = [&](bool* f) { return Setter([&src, f](const YAML::Node& n, const std::string& k) { *f = scalarAs<bool>(n, src, k); }); };
+  auto triple = [&](std::array<double, 3>* f) {
+    return Setter([&src, f](const YAML::Node& n, const std::string& k) {
+      if (!n.IsSequence() || n.size() != 3)
+        throw InputError(src, lineOf(n), "filter key '" + k + "' must be a list of 3 numbers [u, v, scale]");
+      for (size_t j = 0; j < 3; ++j) (*f)[j] = scalarAs<double>(n[j], src, k);
+    });
+  };
   auto text = [&](std::string* f) { return Setter([&src, f](const YAML::Node& n, const std::string& k) { *f = scalarAs<std::string>(n, src, k); }); };
   const std::map<std::string, Setter> setters = {
       {"reference_tag_id", integer(&c.reference_tag_id)},
@@ -116,6 +159,10 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
       {"corner_offset_rotation_time_s", dbl(&c.corner_offset_rotation_time_s)},
       {"corner_offset_common_sigma_px", dbl(&c.corner_offset_common_sigma_px)},
       {"corner_offset_common_time_s", dbl(&c.corner_offset_common_time_s)},
+      {"corner_offset_common_sigmas_px", triple(&c.corner_offset_common_sigmas_px)},
+      {"corner_offset_shift_scale_sigmas_px", triple(&c.corner_offset_shift_scale_sigmas_px)},
+      {"corner_offset_shift_scale_times_s", triple(&c.corner_offset_shift_scale_times_s)},
+      {"corner_offset_common_times_s", triple(&c.corner_offset_common_times_s)},
       {"imu_noise_scale", dbl(&c.imu_noise_scale)},
       {"gravity_window_s", dbl(&c.gravity_window_s)},
       {"init_sigma_velocity", dbl(&c.init_sigma_velocity)},

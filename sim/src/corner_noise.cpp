@@ -24,10 +24,50 @@ double median(std::vector<double> v) {
   return 0.5 * (lo + hi);
 }
 
+// Gauss-Markov A phi^k matched to an autocovariance: the lag-1 value A phi = c_1 and the sum over the lags up to
+// the first c_k <= 0, A phi / (1 - phi) = sum (phi within [0.1, 0.99], A <= var). {0, 0} when c_1 <= 0.
+std::pair<double, double> fitGaussMarkov(double var, const std::vector<double>& c) {
+  if (c.empty() || !(c[0] > 0)) return {0.0, 0.0};
+  double sum = 0;
+  for (double x : c) {
+    if (!(x > 0)) break;
+    sum += x;
+  }
+  const double phi = std::clamp(1.0 - c[0] / sum, 0.1, 0.99);
+  return {std::min(c[0] / phi, var), phi};
+}
+
 }  // namespace
 
 double CornerNoiseStats::detectionRate() const {
   return frames > 0 ? double(frames_with_detection) / double(frames) : std::numeric_limits<double>::quiet_NaN();
+}
+
+std::vector<CornerModeSample> cornerModeSamples(const std::vector<CornerErrorSample>& samples, const Vec2& bias_px) {
+  std::map<std::tuple<int, int64_t, int>, std::array<const CornerErrorSample*, 4>> quads;
+  for (const auto& c : samples)
+    if (c.corner >= 0 && c.corner < 4)
+      quads.try_emplace({c.sequence, c.frame, c.tag_id}, std::array<const CornerErrorSample*, 4>{})
+          .first->second[size_t(c.corner)] = &c;
+  std::vector<CornerModeSample> out;
+  for (const auto& [k, q] : quads) {
+    if (std::any_of(q.begin(), q.end(), [](const CornerErrorSample* c) { return c == nullptr; })) continue;
+    Eigen::Matrix<double, 8, 1> e;
+    Eigen::Matrix<double, 8, 6> Q;
+    for (int i = 0; i < 4; ++i) {
+      e.segment<2>(2 * i) = q[size_t(i)]->error_px - bias_px;
+      Q.middleRows<2>(2 * i) = q[size_t(i)]->mode_rows;
+    }
+    if (Q.isZero()) continue;
+    const Eigen::Matrix<double, 6, 1> a = Q.transpose() * e;
+    CornerModeSample m;
+    std::tie(m.sequence, m.frame, m.tag_id) = k;
+    m.shift_scale = a.head<3>();
+    m.rotation = a.tail<3>();
+    m.rest = e - Q * a;
+    out.push_back(m);
+  }
+  return out;
 }
 
 CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& samples) {
@@ -146,29 +186,13 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
 
   // Gauss-Markov fit per mode group of each tag (shift/scale, rotation, non-rigid)
   {
-    std::map<std::tuple<int, int64_t, int>, std::array<const CornerErrorSample*, 4>> quads;
-    for (const auto& c : samples)
-      if (c.corner >= 0 && c.corner < 4)
-        quads.try_emplace({c.sequence, c.frame, c.tag_id}, std::array<const CornerErrorSample*, 4>{})
-            .first->second[size_t(c.corner)] = &c;
-    // per quad: shift/scale coordinates (3), rotation coordinates (3), non-rigid residual (8, in a 2-dim subspace)
     struct Modes {
       Eigen::Vector3d ss, rot;
       Eigen::Matrix<double, 8, 1> rest;
     };
     std::map<std::tuple<int, int64_t, int>, Modes> modes;
-    for (const auto& [k, q] : quads) {
-      if (std::any_of(q.begin(), q.end(), [](const CornerErrorSample* c) { return c == nullptr; })) continue;
-      Eigen::Matrix<double, 8, 1> e;
-      Eigen::Matrix<double, 8, 6> Q;
-      for (int i = 0; i < 4; ++i) {
-        e.segment<2>(2 * i) = q[size_t(i)]->error_px - s.bias_px;
-        Q.middleRows<2>(2 * i) = q[size_t(i)]->mode_rows;
-      }
-      if (Q.isZero()) continue;
-      const Eigen::Matrix<double, 6, 1> a = Q.transpose() * e;
-      modes[k] = Modes{a.head<3>(), a.tail<3>(), e - Q * a};
-    }
+    for (const CornerModeSample& m : cornerModeSamples(samples, s.bias_px))
+      modes[{m.sequence, m.frame, m.tag_id}] = Modes{m.shift_scale, m.rotation, m.rest};
     auto dotOf = [](const Modes& x, const Modes& y, int g) {
       return g == 0 ? x.ss.dot(y.ss) : g == 1 ? x.rot.dot(y.rot) : x.rest.dot(y.rest);
     };
@@ -199,16 +223,36 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
       s.mode_lag1[g] = var > 0 ? autocov(g, 1, &np) / var : std::numeric_limits<double>::quiet_NaN();
       // Gauss-Markov A phi^k with the measured lag-1 value A phi = c1 and the measured sum A phi / (1 - phi) = sum:
       // the short-window and the long-window (integrated) correlation both right
-      double A_best = 0, phi_best = 0;
-      if (!cov.empty()) {
-        double sum = 0;
-        for (double c : cov) sum += c;
-        phi_best = std::clamp(1.0 - cov[0] / sum, 0.1, 0.99);
-        A_best = std::min(cov[0] / phi_best, var);
-      }
+      const auto [A_best, phi_best] = fitGaussMarkov(var, cov);
       s.mode_offset_sigma_px[g] = std::sqrt(A_best);
       s.mode_corr_frames[g] = phi_best > 0 ? -1.0 / std::log(phi_best) : 0.0;
       s.mode_white_sigma_px[g] = std::sqrt(b2 + std::max(0.0, var - A_best));
+    }
+    // the shift/scale group per dimension (u, v, scale): the same fit on each coordinate alone
+    for (int d = 0; d < 3 && !modes.empty(); ++d) {
+      auto cov1 = [&](int64_t lag, long* np) {
+        double sab = 0;
+        *np = 0;
+        for (const auto& [k, m] : modes) {
+          auto it = modes.find({std::get<0>(k), std::get<1>(k) + lag, std::get<2>(k)});
+          if (it == modes.end()) continue;
+          sab += m.ss[d] * it->second.ss[d];
+          ++*np;
+        }
+        return *np > 0 ? sab / double(*np) : 0.0;
+      };
+      long np = 0;
+      const double var = cov1(0, &np);
+      std::vector<double> cov;
+      for (int64_t lag = 1; lag <= 60; ++lag) {
+        const double c = cov1(lag, &np);
+        if (np < 30 || !(c > 0)) break;
+        cov.push_back(c);
+      }
+      const auto [A, phi] = fitGaussMarkov(var, cov);
+      s.mode_ss_var_px2[d] = var;
+      s.mode_ss_offset_sigmas_px[d] = std::sqrt(A);
+      s.mode_ss_corr_frames[d] = phi > 0 ? -1.0 / std::log(phi) : 0.0;
     }
     // shift/scale coordinates of two tags in the same frame: their mean product per dimension is the part the
     // tags of a frame share (the common offset of FilterConfig::corner_offset_common_sigma_px)
@@ -224,6 +268,41 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
         }
       s.mode_common_pairs = nxy;
       s.mode_common_sigma_px = nxy > 0 ? std::sqrt(std::max(0.0, sxy / double(nxy) / 3.0)) : 0.0;
+      // per dimension and frame lag: two different tags, the second k frames later (k = 0: each pair once)
+      auto crossCov = [&](int64_t lag, long* np) {
+        Eigen::Vector3d sab = Eigen::Vector3d::Zero();
+        *np = 0;
+        for (const auto& [k, m] : modes) {
+          const auto [seq, frame, id] = k;
+          auto it = modes.lower_bound({seq, frame + lag, std::numeric_limits<int>::min()});
+          for (; it != modes.end() && std::get<0>(it->first) == seq && std::get<1>(it->first) == frame + lag; ++it) {
+            const int other = std::get<2>(it->first);
+            if (other == id || (lag == 0 && other < id)) continue;
+            sab += m.ss.cwiseProduct(it->second.ss);
+            ++*np;
+          }
+        }
+        return *np > 0 ? Eigen::Vector3d(sab / double(*np)) : Eigen::Vector3d::Zero();
+      };
+      long np = 0;
+      const Eigen::Vector3d c0 = crossCov(0, &np);
+      std::vector<Eigen::Vector3d> ck;
+      for (int64_t lag = 1; lag <= 60; ++lag) {
+        const Eigen::Vector3d c = crossCov(lag, &np);
+        if (np < 30) break;
+        ck.push_back(c);
+      }
+      for (int d = 0; d < 3; ++d) {
+        s.mode_common_sigmas_px[d] = 0.0;
+        s.mode_common_frames[d] = 0.0;
+        if (!(c0[d] > 0)) continue;
+        std::vector<double> cd;
+        for (const auto& c : ck) cd.push_back(c[d]);
+        const auto [A, phi] = fitGaussMarkov(c0[d], cd);
+        // no lag-1 correlation: the same-frame product as a 1-frame process
+        s.mode_common_sigmas_px[d] = std::sqrt(phi > 0 ? A : c0[d]);
+        s.mode_common_frames[d] = phi > 0 ? -1.0 / std::log(phi) : 1.0;
+      }
     }
     // the 8-row chi-square of each quad under this model, and its 99.9 % point
     std::vector<double> q;

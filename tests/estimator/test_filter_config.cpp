@@ -89,6 +89,27 @@ TEST(FilterConfig, CornerModeModelParsedAndChecked) {
   EXPECT_THROW(parseFilterConfig("filter:\n  corner_offset_common_sigma_px: 0.01\n", "c"), ConfigError);
   EXPECT_THROW(parseFilterConfig("filter:\n  corner_offset_model: modes\n  corner_offset_sigma_px: 0.02\n"
                                  "  corner_offset_common_sigma_px: -1\n", "c"), ConfigError);
+  EXPECT_TRUE(g.commonOffsets());
+  EXPECT_DOUBLE_EQ(g.commonSigma(1), 0.015);
+  EXPECT_DOUBLE_EQ(g.commonTime(2), 0.3);
+  // per axis (u, v, scale): the lists replace the scalars, for the common and the per-tag shift/scale offsets
+  const FilterConfig h = parseFilterConfig(
+      "filter:\n  corner_offset_model: modes\n  corner_offset_sigma_px: 0.02\n"
+      "  corner_offset_shift_scale_sigmas_px: [0.03, 0.01, 0.02]\n  corner_offset_shift_scale_times_s: [0.5, 0.3, 0.4]\n"
+      "  corner_offset_common_sigmas_px: [0.005, 0.02, 0.015]\n  corner_offset_common_times_s: [0.2, 0.35, 0.3]\n",
+      "c");
+  EXPECT_DOUBLE_EQ(h.shiftScaleOffsetSigma(0), 0.03);
+  EXPECT_DOUBLE_EQ(h.shiftScaleOffsetTime(1), 0.3);
+  EXPECT_TRUE(h.commonOffsets());
+  EXPECT_DOUBLE_EQ(h.commonSigma(1), 0.02);
+  EXPECT_DOUBLE_EQ(h.commonTime(0), 0.2);
+  EXPECT_DOUBLE_EQ(FilterConfig().shiftScaleOffsetSigma(2), FilterConfig().corner_offset_sigma_px);
+  EXPECT_FALSE(FilterConfig().commonOffsets());
+  // a list of the wrong length, a negative entry, or per-axis common offsets without the modes model
+  EXPECT_THROW(parseFilterConfig("filter:\n  corner_offset_common_sigmas_px: [0.01, 0.02]\n", "c"), InputError);
+  EXPECT_THROW(parseFilterConfig("filter:\n  corner_offset_model: modes\n  corner_offset_sigma_px: 0.02\n"
+                                 "  corner_offset_shift_scale_sigmas_px: [0.01, -0.02, 0.01]\n", "c"), ConfigError);
+  EXPECT_THROW(parseFilterConfig("filter:\n  corner_offset_common_sigmas_px: [0.01, 0.02, 0.01]\n", "c"), ConfigError);
 }
 
 }  // namespace

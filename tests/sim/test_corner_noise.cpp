@@ -1,6 +1,7 @@
 // Corner-noise calibration (corner_noise.hpp): statistics against the parameters of a synthetic process, corner
 // matching by id, and a short rendered sequence.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -283,4 +284,50 @@ TEST(CornerNoise, CommonShiftOfTheTagsOfAFrameIsRecovered) {
               s.mode_common_pairs, shared * std::sqrt(2.0 / 3.0));
   EXPECT_EQ(s.mode_common_pairs, 1500 * 3);
   EXPECT_NEAR(s.mode_common_sigma_px, shared * std::sqrt(2.0 / 3.0), 0.15 * shared);
+}
+
+// The shift/scale fit per axis: a Gauss-Markov shift in v shared by the tags of a frame, an own Gauss-Markov shift
+// in u per tag, white on all 8 coordinates. The per-axis fit finds the shared part in v only and each tag's own
+// correlated part in u (and in v, where the tag's series holds the shared one), with their times.
+TEST(CornerNoise, PerAxisSharedAndOwnOffsetsAreRecovered) {
+  const CameraModel cam = SimConfig::eurocCam0Camera(false);
+  const double sig = 0.03, white = 0.04, phi_v = 0.85, phi_u = 0.9;
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  std::vector<CornerErrorSample> samples;
+  double g = sig * n01(rng);
+  std::array<double, 3> own{{sig * n01(rng), sig * n01(rng), sig * n01(rng)}};
+  for (int k = 0; k < 4000; ++k) {
+    g = phi_v * g + std::sqrt(1 - phi_v * phi_v) * sig * n01(rng);
+    for (int tag = 0; tag < 3; ++tag) {
+      own[size_t(tag)] = phi_u * own[size_t(tag)] + std::sqrt(1 - phi_u * phi_u) * sig * n01(rng);
+      const Pose T_cam_tag(Quat(Eigen::AngleAxisd(M_PI, Vec3::UnitX())) * Quat(Eigen::AngleAxisd(0.2 * tag, Vec3::UnitY())),
+                           Vec3(-0.25 + 0.25 * tag, -0.02, 0.8));
+      ekf::Vec8 z;
+      ekf::Mat8x6 Ht;
+      ASSERT_TRUE(ekf::predictCorners(cam, Pose(), Pose(), T_cam_tag, 0.16, &z, nullptr, &Ht));
+      const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, Ht);
+      ekf::Vec8 e = Q.col(0) * own[size_t(tag)] + Q.col(1) * g;
+      for (int i = 0; i < 8; ++i) e(i) += white * n01(rng);
+      appendQuad(samples, k, tag, z, Q, e);
+    }
+  }
+  const CornerNoiseStats s = summariseCornerErrors(samples);
+  std::printf("shared u/v/scale %.4f %.4f %.4f px over %.2f %.2f %.2f frames; own %.4f %.4f %.4f px over %.2f %.2f %.2f\n",
+              s.mode_common_sigmas_px[0], s.mode_common_sigmas_px[1], s.mode_common_sigmas_px[2],
+              s.mode_common_frames[0], s.mode_common_frames[1], s.mode_common_frames[2], s.mode_ss_offset_sigmas_px[0],
+              s.mode_ss_offset_sigmas_px[1], s.mode_ss_offset_sigmas_px[2], s.mode_ss_corr_frames[0],
+              s.mode_ss_corr_frames[1], s.mode_ss_corr_frames[2]);
+  EXPECT_LT(s.mode_common_sigmas_px[0], 0.25 * sig);
+  EXPECT_NEAR(s.mode_common_sigmas_px[1], sig, 0.2 * sig);
+  EXPECT_LT(s.mode_common_sigmas_px[2], 0.25 * sig);
+  EXPECT_NEAR(s.mode_common_frames[1], -1.0 / std::log(phi_v), 0.35 / (1 - phi_v));
+  EXPECT_NEAR(s.mode_ss_offset_sigmas_px[0], sig, 0.2 * sig);
+  EXPECT_NEAR(s.mode_ss_corr_frames[0], -1.0 / std::log(phi_u), 0.35 / (1 - phi_u));
+  EXPECT_NEAR(s.mode_ss_offset_sigmas_px[1], sig, 0.2 * sig);
+  // the white scale axis: no correlated part, or one shorter than a frame (a chance positive lag-1 value of
+  // white noise is fitted at the shortest time, phi 0.1)
+  EXPECT_TRUE(s.mode_ss_offset_sigmas_px[2] < 0.25 * sig || s.mode_ss_corr_frames[2] < 1.0)
+      << s.mode_ss_offset_sigmas_px[2] << " px over " << s.mode_ss_corr_frames[2] << " frames";
+  EXPECT_NEAR(std::sqrt(s.mode_ss_var_px2[0]), std::hypot(sig, white), 0.1 * sig);
 }

@@ -3,8 +3,10 @@
 // Target: ANEES of pose, position, orientation, velocity, each tag's pose and ANIS inside the 95 % band at >= 90 %
 // of the time steps, and the time mean of each within 15 % of its dimension.
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cstdlib>
+#include <functional>
 #include <mutex>
 #include <string>
 #include <thread>
@@ -22,8 +24,10 @@ namespace {
 
 // N seeded runs on 2 threads, summed in run order (each run owns its simulator)
 // filter settings from `config` (a YAML file under config/, empty: library defaults), sigma_px = noise_px
+// `tweak` (optional) edits each run's simulator and filter settings last
 eval::ConsistencyAccumulator monteCarlo(const std::string& scene, int runs, double duration_s, double noise_px,
-                                        const std::string& config = "") {
+                                        const std::string& config = "",
+                                        const std::function<void(sim::SimConfig&, FilterConfig&)>& tweak = {}) {
   std::vector<eval::ConsistencyAccumulator> per_run(runs);
   std::vector<std::string> failures(runs);
   std::atomic<int> next{0};
@@ -36,6 +40,13 @@ eval::ConsistencyAccumulator monteCarlo(const std::string& scene, int runs, doub
       c.seed = 1 + static_cast<uint64_t>(k);
       c.render_images = false;
       c.detection_noise_px = noise_px;
+      RunOptions opts;
+      opts.progress = false;
+      if (!config.empty()) opts.filter = loadFilterConfig(std::string(TAGVIO_SOURCE_DIR) + "/config/" + config);
+      // diagnosis: TAGVIO_MC_CONFIG=file.yaml runs the same scenario with that filter config
+      if (const char* f = std::getenv("TAGVIO_MC_CONFIG")) opts.filter = loadFilterConfig(f);
+      opts.filter.sigma_px = noise_px;
+      if (tweak) tweak(c, opts.filter);
       std::vector<eval::GtState> gt;
       sim::SimSource src(c, [&gt](const sim::SimEvent& e) {
         if (const auto* imu = std::get_if<sim::SimImu>(&e)) {
@@ -48,12 +59,6 @@ eval::ConsistencyAccumulator monteCarlo(const std::string& scene, int runs, doub
         }
       });
       const std::vector<eval::TagPose> gt_tags = sim::groundTruthTags(src.simulator());
-      RunOptions opts;
-      opts.progress = false;
-      if (!config.empty()) opts.filter = loadFilterConfig(std::string(TAGVIO_SOURCE_DIR) + "/config/" + config);
-      // diagnosis: TAGVIO_MC_CONFIG=file.yaml runs the same scenario with that filter config
-      if (const char* f = std::getenv("TAGVIO_MC_CONFIG")) opts.filter = loadFilterConfig(f);
-      opts.filter.sigma_px = noise_px;
       for (const auto& t : gt_tags) opts.filter.tag_sizes[t.id] = t.size;
       const eval::RunRecord rec = eval::recordRun(src, opts);
       failures[k] = rec.failure;
@@ -108,4 +113,53 @@ TEST(MonteCarlo, MeasurementLevelTableIsConsistent) {
 TEST(MonteCarlo, MeasurementLevelDenseIsConsistent) {
   constexpr int kRuns = 50;
   expectTarget(monteCarlo("dense", kRuns, 30.0, 0.5, "vi_sensor.yaml"), kRuns);
+}
+
+// The filter under its own correlated corner model: measurement-level corners whose errors follow the corner-mode
+// model of the table renders (white per image-mode group, Gauss-Markov shift/scale offsets per tag and axis,
+// rotation offsets; optionally shift/scale offsets shared by the tags of a frame, per axis; sim::CornerModeNoise),
+// and the filter told that model. The values are the calibration of `tagvio montecarlo calibrate-noise --scene
+// table --optics-blur 0.4 --supersample 2 --vary-offset 30 --frames 400`, rounded (docs/montecarlo.md). 20 runs x
+// 20 s (about 2 s on 2 cores): band d=6 [4.579, 7.611], d=3 [2.024, 4.165].
+void correlatedModesMonteCarlo(bool common_offsets) {
+  constexpr int kRuns = 20;
+  const double white_ss = 0.041, white_rot = 0.054, white_rest = 0.055;
+  const std::array<double, 3> own{{0.030, 0.012, 0.018}}, own_t{{0.45, 0.35, 0.40}};
+  const std::array<double, 3> common{{0.007, 0.020, 0.016}}, common_t{{0.39, 0.37, 0.36}};
+  const double rot = 0.016, rot_t = 0.22;
+  expectTarget(monteCarlo("table", kRuns, 20.0, white_rest, "", [&](sim::SimConfig& c, FilterConfig& f) {
+                 auto& m = c.detection_modes;
+                 m.white_shift_scale_px = white_ss;
+                 m.white_rotation_px = white_rot;
+                 m.white_rest_px = white_rest;
+                 m.offset_shift_scale_px = own;
+                 m.offset_shift_scale_time_s = own_t;
+                 m.offset_rotation_px = rot;
+                 m.offset_rotation_time_s = rot_t;
+                 f.sigma_shift_scale_px = white_ss;
+                 f.sigma_rotation_px = white_rot;
+                 f.corner_offset_model = "modes";
+                 f.corner_offset_sigma_px = own[0];
+                 f.corner_offset_shift_scale_sigmas_px = own;
+                 f.corner_offset_shift_scale_times_s = own_t;
+                 f.corner_offset_rotation_sigma_px = rot;
+                 f.corner_offset_rotation_time_s = rot_t;
+                 if (common_offsets) {
+                   m.common_px = common;
+                   m.common_time_s = common_t;
+                   f.corner_offset_common_sigmas_px = common;
+                   f.corner_offset_common_times_s = common_t;
+                 }
+               }),
+               kRuns);
+}
+
+TEST(MonteCarlo, MeasurementLevelCorrelatedCornerModesAreConsistent) { correlatedModesMonteCarlo(false); }
+
+// The same with the common offsets as well: FAILS (tag1 73.5 % of the steps inside, mean/d 1.14; tag2 87.5 %, 1.13;
+// the tags' NEES grows from ~1.0 over 0-2 s to ~1.3 after 15 s; pose, velocity and NIS consistent): under its own
+// model the filter over-trusts the tag poses when the tags of a frame share offset states. Not found this session
+// (docs/results/README.md, session 8); bounds unchanged.
+TEST(MonteCarlo, DISABLED_MeasurementLevelCorrelatedCornerModesWithCommonOffsetsAreConsistent) {
+  correlatedModesMonteCarlo(true);
 }

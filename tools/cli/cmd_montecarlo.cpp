@@ -46,6 +46,8 @@ struct McArgs {
   int supersample = 1;
   double optics_blur_px = 0, fovy_deg = 0;
   bool common_offset = false;
+  bool synthetic_modes = false;
+  bool common_offset_axes = false;  // --common-offset-axes: per dimension (u, v, scale) with its own time  // measurement mode: corner errors drawn from the filter's own corner-mode model
   int subframes = 1;
   double vary_offset_s = 0;  // run i starts U[0, vary_offset_s) into the motion (seeded by its seed)
   std::string noise_model = "white";  // calibrated filter sigma: rms (white) or white-equivalent of correlated
@@ -261,6 +263,9 @@ std::string cornerNoiseJson(const sim::CornerNoiseStats& s) {
      << v3(s.mode_corr_frames) << ", \"lag1_corr\": " << v3(s.mode_lag1) << ", \"chi2_999\": "
      << jsonNum(s.mode_chi2_999) << ", \"quads\": " << s.mode_quads
      << ", \"common_sigma_px\": " << jsonNum(s.mode_common_sigma_px) << ", \"common_pairs\": " << s.mode_common_pairs
+     << ", \"common_sigmas_px\": " << v3(s.mode_common_sigmas_px) << ", \"common_frames\": " << v3(s.mode_common_frames)
+     << ", \"shift_scale_var_px2\": " << v3(s.mode_ss_var_px2) << ", \"shift_scale_offset_sigmas_px\": "
+     << v3(s.mode_ss_offset_sigmas_px) << ", \"shift_scale_corr_frames\": " << v3(s.mode_ss_corr_frames)
      << "}}";
   return js.str();
 }
@@ -299,6 +304,18 @@ void printCornerNoise(const sim::CornerNoiseStats& s, std::ostream& os) {
                 s.mode_offset_sigma_px[2], s.mode_corr_frames[0], s.mode_corr_frames[1], s.mode_corr_frames[2],
                 s.mode_chi2_999, s.mode_quads);
   os << b;
+  if (s.mode_common_pairs > 0) {
+    std::snprintf(b, sizeof b,
+                  "  shift/scale per axis u / v / scale: sd %.4f / %.4f / %.4f px, Gauss-Markov %.4f / %.4f / %.4f px "
+                  "over %.2f / %.2f / %.2f frames; shared by the tags of a frame (%ld pairs): %.4f px pooled, per axis "
+                  "%.4f / %.4f / %.4f px over %.2f / %.2f / %.2f frames\n",
+                  std::sqrt(s.mode_ss_var_px2[0]), std::sqrt(s.mode_ss_var_px2[1]), std::sqrt(s.mode_ss_var_px2[2]),
+                  s.mode_ss_offset_sigmas_px[0], s.mode_ss_offset_sigmas_px[1], s.mode_ss_offset_sigmas_px[2],
+                  s.mode_ss_corr_frames[0], s.mode_ss_corr_frames[1], s.mode_ss_corr_frames[2], s.mode_common_pairs,
+                  s.mode_common_sigma_px, s.mode_common_sigmas_px[0], s.mode_common_sigmas_px[1],
+                  s.mode_common_sigmas_px[2], s.mode_common_frames[0], s.mode_common_frames[1], s.mode_common_frames[2]);
+    os << b;
+  }
   if (s.seed_pairs >= 2) {
     std::snprintf(b, sizeof b,
                   "  across seeds (%ld corner pairs): seed-dependent sigma u %.4f v %.4f px, shared by every seed "
@@ -409,15 +426,19 @@ int runMonteCarlo(const McArgs& a) {
   std::array<Vec2, 4> bias{Vec2::Zero(), Vec2::Zero(), Vec2::Zero(), Vec2::Zero()};
   if (a.bias_correction != "none" && a.bias_correction != "corner")
     throw ConfigError("--bias-correction must be none or corner");
-  if (a.bias_correction == "corner" && (a.mode != "image" || a.calib_frames == 0))
-    throw ConfigError("--bias-correction corner needs --mode image and a calibration (--calibrate-frames > 0)");
+  if (a.synthetic_modes && a.mode != "measurement") throw ConfigError("--synthetic-modes needs --mode measurement");
+  // calibrated from rendered frames: image mode, or measurement mode drawing from the calibrated mode model
+  const bool calibrate = a.calib_frames != 0 && (a.mode == "image" || (a.synthetic_modes && a.noise_model == "modes"));
+  if (a.bias_correction == "corner" && !calibrate)
+    throw ConfigError("--bias-correction corner needs a calibration (--calibrate-frames > 0) and --mode image, or "
+                      "--synthetic-modes --noise-model modes");
   if (a.sigma_px > 0) {
     base.filter.sigma_px = a.sigma_px;
     sigma_source = "--sigma-px";
-  } else if (a.mode == "measurement") {
-    base.filter.sigma_px = a.noise_px;
-    sigma_source = "--noise-px";
-  } else if (a.calib_frames != 0) {
+  } else if (a.mode == "measurement" && !calibrate) {
+    if (!a.synthetic_modes) base.filter.sigma_px = a.noise_px;
+    sigma_source = a.synthetic_modes ? "config" : "--noise-px";
+  } else if (calibrate) {
     auto [st, runs] = calibrateNoise(a, base.detector);
     printCornerNoise(st, std::cout);
     if (a.bias_correction == "corner") {
@@ -467,10 +488,11 @@ int runMonteCarlo(const McArgs& a) {
       base.filter.corner_offset_rotation_sigma_px = st.mode_offset_sigma_px[1];
       base.filter.corner_offset_rotation_time_s = std::max(st.mode_corr_frames[1], 0.1) / rate;
       std::ostringstream os;
-      if (a.common_offset && st.mode_common_sigma_px > 0.0) {
+      if ((a.common_offset && st.mode_common_sigma_px > 0.0) || (a.common_offset_axes && st.mode_common_sigmas_px.maxCoeff() > 0.0)) {
         // the shared part moves from the tags' own shift/scale offsets (then from their white part) to the common
-        // offsets, which decay with the same correlation time
-        const double g2 = st.mode_common_sigma_px * st.mode_common_sigma_px;
+        // offsets: one sigma with the tags' correlation time, or per dimension with its own fitted time
+        const double g2 = a.common_offset_axes ? st.mode_common_sigmas_px.squaredNorm() / 3.0
+                                               : st.mode_common_sigma_px * st.mode_common_sigma_px;
         const double A = base.filter.corner_offset_sigma_px * base.filter.corner_offset_sigma_px;
         if (g2 <= A) {
           base.filter.corner_offset_sigma_px = std::sqrt(std::max(A - g2, 1e-8));
@@ -479,11 +501,34 @@ int runMonteCarlo(const McArgs& a) {
           const double w2 = base.filter.sigma_shift_scale_px * base.filter.sigma_shift_scale_px;
           base.filter.sigma_shift_scale_px = std::sqrt(std::max(w2 - (g2 - A), 1e-8));
         }
-        base.filter.corner_offset_common_sigma_px = st.mode_common_sigma_px;
-        base.filter.corner_offset_common_time_s = base.filter.corner_offset_time_s;
-        os << ", common shift/scale offset " << st.mode_common_sigma_px << " px (" << st.mode_common_pairs
-           << " tag pairs; per-tag shift/scale offsets then " << base.filter.corner_offset_sigma_px
-           << " px, white " << base.filter.sigma_shift_scale_px << " px)";
+        if (a.common_offset_axes) {
+          // each coordinate's own fit, less the part the tags share
+          for (int d = 0; d < 3; ++d) {
+            const double Ad = st.mode_ss_offset_sigmas_px[d] * st.mode_ss_offset_sigmas_px[d] -
+                              st.mode_common_sigmas_px[d] * st.mode_common_sigmas_px[d];
+            base.filter.corner_offset_shift_scale_sigmas_px[size_t(d)] = std::sqrt(std::max(Ad, 1e-8));
+            base.filter.corner_offset_shift_scale_times_s[size_t(d)] = std::max(st.mode_ss_corr_frames[d], 0.1) / rate;
+          }
+          os << ", per-tag shift/scale offsets per axis u / v / scale " << base.filter.corner_offset_shift_scale_sigmas_px[0]
+             << " / " << base.filter.corner_offset_shift_scale_sigmas_px[1] << " / "
+             << base.filter.corner_offset_shift_scale_sigmas_px[2] << " px over " << st.mode_ss_corr_frames[0] << " / "
+             << st.mode_ss_corr_frames[1] << " / " << st.mode_ss_corr_frames[2] << " frames";
+          for (int d = 0; d < 3; ++d) {
+            // a dimension without a shared part keeps a negligible state (the array form needs all three)
+            base.filter.corner_offset_common_sigmas_px[size_t(d)] = std::max(st.mode_common_sigmas_px[d], 1e-5);
+            base.filter.corner_offset_common_times_s[size_t(d)] = std::max(st.mode_common_frames[d], 0.1) / rate;
+          }
+          os << ", common shift/scale offsets per axis u / v / scale " << st.mode_common_sigmas_px[0] << " / "
+             << st.mode_common_sigmas_px[1] << " / " << st.mode_common_sigmas_px[2] << " px over "
+             << st.mode_common_frames[0] << " / " << st.mode_common_frames[1] << " / " << st.mode_common_frames[2]
+             << " frames";
+        } else {
+          base.filter.corner_offset_common_sigma_px = st.mode_common_sigma_px;
+          base.filter.corner_offset_common_time_s = base.filter.corner_offset_time_s;
+          os << ", common shift/scale offset " << st.mode_common_sigma_px << " px";
+        }
+        os << " (" << st.mode_common_pairs << " tag pairs; per-tag shift/scale offsets then "
+           << base.filter.corner_offset_sigma_px << " px, white " << base.filter.sigma_shift_scale_px << " px)";
       }
       os << ", per mode group: white " << st.mode_white_sigma_px[0] << " / " << st.mode_white_sigma_px[1] << " / "
          << st.mode_white_sigma_px[2] << " px (shift-scale / rotation / non-rigid), Gauss-Markov offsets "
@@ -499,6 +544,29 @@ int runMonteCarlo(const McArgs& a) {
     std::ofstream(a.out + "/corner_noise.json") << cornerNoiseJson(st) << "\n";
   }
   std::cout << "filter sigma_px " << base.filter.sigma_px << " px (" << sigma_source << ")" << std::endl;
+  // --synthetic-modes: the simulator draws each view's corner errors from the filter's corner model (white per
+  // mode group, Gauss-Markov offsets per tag, the shared offset): the filter's consistency under its own model
+  std::string modes_spec;
+  if (a.synthetic_modes) {
+    const FilterConfig& f = base.filter;
+    if (f.corner_offset_sigma_px > 0 && f.corner_offset_model != "modes")
+      throw ConfigError("--synthetic-modes: the filter's corner offsets must use corner_offset_model modes (got " +
+                        f.corner_offset_model + ")");
+    const double ws = f.sigma_shift_scale_px > 0 ? f.sigma_shift_scale_px : f.sigma_px;
+    const double wr = f.sigma_rotation_px > 0 ? f.sigma_rotation_px : f.sigma_px;
+    std::ostringstream m;
+    m.precision(9);
+    const bool offsets = f.corner_offset_sigma_px > 0;
+    m << ",corner_modes=" << ws << ':' << wr << ':' << f.sigma_px;
+    for (int j = 0; j < 3; ++j) m << ':' << (offsets ? f.shiftScaleOffsetSigma(j) : 0.0);
+    for (int j = 0; j < 3; ++j) m << ':' << f.shiftScaleOffsetTime(j);
+    m << ':' << (offsets ? f.corner_offset_rotation_sigma_px : 0.0) << ':' << f.corner_offset_rotation_time_s
+      << ':' << f.commonSigma(0) << ':' << f.commonSigma(1) << ':' << f.commonSigma(2) << ':' << f.commonTime(0) << ':'
+      << f.commonTime(1) << ':' << f.commonTime(2);
+    modes_spec = m.str();
+    (void)parseSimSpec(simSpec(a, a.seed) + modes_spec);
+    std::cout << "synthetic corner errors from the filter's model: spec" << modes_spec << std::endl;
+  }
 
   const int n = r1 - r0;
   std::vector<eval::ConsistencyAccumulator> per_run(n);
@@ -516,7 +584,7 @@ int runMonteCarlo(const McArgs& a) {
         const int i = r0 + k;
         const uint64_t seed = a.seed + static_cast<uint64_t>(i);
         // each run owns its simulator (and renderer in image mode) and detector
-        OpenedSource src = openSource(simSpec(a, seed));
+        OpenedSource src = openSource(simSpec(a, seed) + modes_spec);
         RunOptions opts = base;
         if (opts.filter.tag_sizes.empty())
           for (const auto& t : src.gt_tags) opts.filter.tag_sizes[t.id] = t.size;
@@ -613,7 +681,7 @@ int runMonteCarlo(const McArgs& a) {
   {
     std::ofstream f(a.out + "/command.txt");
     f << "runs " << r0 << ":" << r1 << " of " << a.runs << ", seeds " << a.seed + r0 << ".." << a.seed + r1 - 1
-      << ", spec " << simSpec(a, a.seed) << ", filter sigma_px " << base.filter.sigma_px << " (" << sigma_source
+      << ", spec " << simSpec(a, a.seed) << modes_spec << ", filter sigma_px " << base.filter.sigma_px << " (" << sigma_source
       << ")\n";
   }
   double ate = 0;
@@ -636,7 +704,9 @@ int runMonteCarlo(const McArgs& a) {
   std::ostringstream d;
   d << a.mode << "-level, " << fs::path(resolveScene(a.scene)).stem().string() << " / " << a.motion << ", runs " << r0
     << ":" << r1 << " x " << a.duration_s << " s, ";
-  if (a.mode == "measurement") d << "noise " << a.noise_px << " px";
+  if (a.mode == "measurement" && a.synthetic_modes)
+    d << "corner errors from the filter's mode model" << modes_spec << " (" << sigma_source << ")";
+  else if (a.mode == "measurement") d << "noise " << a.noise_px << " px";
   else d << "filter sigma " << jsonNum(base.filter.sigma_px) << " px (" << sigma_source << ")";
   if (a.exposure_s > 0) d << ", exposure " << a.exposure_s * 1e3 << " ms";
   if (a.occluded > 0) d << ", occluded " << a.occluded;
@@ -708,6 +778,19 @@ int runCalibrate(const McArgs& a) {
                       c.projected_px.y());
         f << b;
       }
+    // the same errors in each tag's mode coordinates (corner bias removed): cross-tag and lag correlations per mode
+    std::vector<sim::CornerErrorSample> all;
+    for (const auto& r : runs) all.insert(all.end(), r.samples.begin(), r.samples.end());
+    std::ofstream fm(a.calib_out + "/corner_modes.csv");
+    fm << "#sequence,frame,tag_id,shift_u_px,shift_v_px,scale_px,rot_x_px,rot_y_px,rot_z_px,rest0..rest7_px\n";
+    for (const auto& m : sim::cornerModeSamples(all, st.bias_px)) {
+      std::snprintf(b, sizeof b, "%d,%ld,%d", m.sequence, static_cast<long>(m.frame), m.tag_id);
+      fm << b;
+      for (int k = 0; k < 3; ++k) fm << ',' << m.shift_scale[k];
+      for (int k = 0; k < 3; ++k) fm << ',' << m.rotation[k];
+      for (int k = 0; k < 8; ++k) fm << ',' << m.rest[k];
+      fm << '\n';
+    }
   }
   return 0;
 }
@@ -759,6 +842,14 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
                   "rotation, non-rigid; corner_offset_model modes, 6 offset states per tag)")
       ->check(CLI::IsMember({"correlated", "white", "gauss-markov", "modes"}))
       ->capture_default_str();
+  sub->add_flag("--common-offset-axes", a->common_offset_axes,
+                "with --noise-model modes: the common offset per dimension (shift u, shift v, scale), each with its own "
+                "sigma and correlation time fitted from two tags' lagged cross-covariance (corner_offset_common_sigmas_px, "
+                "_times_s)");
+  sub->add_flag("--synthetic-modes", a->synthetic_modes,
+                "measurement mode: draw each view's corner errors from the filter's own corner model (white per image-mode "
+                "group, Gauss-Markov offsets per tag, the common offset) instead of white --noise-px; with --noise-model "
+                "modes and --calibrate-frames that model is calibrated from rendered frames first, else the config's");
   sub->add_flag("--common-offset", a->common_offset,
                "with --noise-model modes: also a common shift/scale offset shared by the tags of a frame, calibrated "
                "from two tags' shift/scale errors in the same frame (corner_offset_common_sigma_px)");
@@ -818,7 +909,7 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   cal->add_option("--vary-offset", a->vary_offset_s,
                   "sequence i starts U[0, S) seconds into the motion, drawn from its seed (as montecarlo's runs) [s]");
   cal->add_option("--config", a->config, "YAML config (its `detector:` section is used)");
-  cal->add_option("--out", a->calib_out, "folder for corner_noise.json and corner_errors.csv (optional)");
+  cal->add_option("--out", a->calib_out, "folder for corner_noise.json, corner_errors.csv and corner_modes.csv (optional)");
   auto* merge = sub->add_subcommand("merge", "Combine shard folders (--run-range outputs) into one report");
   merge->add_option("dirs", a->merge_dirs, "shard output folders (each with consistency.csv, runs.csv)")->required();
   merge->add_option("--out", a->out, "output folder of the merged report")->required();

@@ -2,6 +2,7 @@
 
 #include <filesystem>
 #include <sstream>
+#include <vector>
 
 #include "tagvio/errors.hpp"
 #include "tagvio/sim/sim_source.hpp"
@@ -39,6 +40,26 @@ sim::SimConfig parseSimSpec(const std::string& spec) {
       else if (k == "msaa") c.render.msaa_samples = std::stoi(v);
       else if (k == "optics_blur") c.render.optics_blur_px = std::stod(v);
       else if (k == "fovy") c.camera = sim::SimConfig::pinholeFromFovy(c.camera.width, c.camera.height, std::stod(v));
+      else if (k == "corner_modes") {
+        // white ss/rot/rest; per-tag shift/scale offsets sigma u/v/scale, time u/v/scale; rotation offsets
+        // sigma/time; common offsets sigma u/v/scale, time u/v/scale: 17 numbers, ':'-separated
+        std::vector<double> x;
+        std::stringstream vs(v);
+        for (std::string item; std::getline(vs, item, ':');) x.push_back(std::stod(item));
+        if (x.size() != 17) throw ConfigError("simulation spec: corner_modes needs 17 ':'-separated numbers, got '" + v + "'");
+        auto& m = c.detection_modes;
+        m.white_shift_scale_px = x[0];
+        m.white_rotation_px = x[1];
+        m.white_rest_px = x[2];
+        m.offset_rotation_px = x[9];
+        m.offset_rotation_time_s = x[10];
+        for (size_t j = 0; j < 3; ++j) {
+          m.offset_shift_scale_px[j] = x[3 + j];
+          m.offset_shift_scale_time_s[j] = x[6 + j];
+          m.common_px[j] = x[11 + j];
+          m.common_time_s[j] = x[14 + j];
+        }
+      }
       else if (k == "distortion") c.camera = sim::SimConfig::eurocCam0Camera(v == "radtan");
       else throw ConfigError("simulation spec: unknown key '" + k + "'");
     } catch (const std::logic_error&) {

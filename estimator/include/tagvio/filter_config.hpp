@@ -2,6 +2,7 @@
 /// @file filter_config.hpp
 /// Parameters of the tag EKF (filter.hpp), read from the `filter:` section of a YAML file such as
 /// config/vi_sensor.yaml. Every field carries its unit; the YAML keys are the field names.
+#include <array>
 #include <map>
 #include <string>
 
@@ -72,6 +73,11 @@ struct FilterConfig {
   /// with corner_offset_rotation_sigma_px / _time_s (0: no rotation offsets, 3 states per tag). Rendered corners
   /// are correlated from frame to frame mostly in the shift/scale modes (docs/montecarlo.md).
   std::string corner_offset_model = "corners";
+  /// Shift/scale offsets of corner_offset_model modes per coordinate (u, v, scale): sigma [px] and correlation time
+  /// [s]. When any sigma here is > 0 these replace corner_offset_sigma_px / _time_s for those three states
+  /// (corner_offset_sigma_px > 0 still switches the offsets on).
+  std::array<double, 3> corner_offset_shift_scale_sigmas_px{{0.0, 0.0, 0.0}};
+  std::array<double, 3> corner_offset_shift_scale_times_s{{0.4, 0.4, 0.4}};
   /// Rotation-mode offsets of corner_offset_model modes: stationary sigma [px] and correlation time [s].
   double corner_offset_rotation_sigma_px = 0.0;
   double corner_offset_rotation_time_s = 0.4;
@@ -82,6 +88,19 @@ struct FilterConfig {
   /// another. 0 = off.
   double corner_offset_common_sigma_px = 0.0;
   double corner_offset_common_time_s = 0.4;
+  /// The common offsets per dimension (shift u, shift v, scale): sigma [px] and correlation time [s]. When any
+  /// sigma here is > 0 these replace the two scalars above (the dimensions share their image cause unequally: on
+  /// the table renders v and the scale are shared by the tags far more than u, docs/montecarlo.md).
+  std::array<double, 3> corner_offset_common_sigmas_px{{0.0, 0.0, 0.0}};
+  std::array<double, 3> corner_offset_common_times_s{{0.4, 0.4, 0.4}};
+  /// Whether the common offsets are on, and their sigma / time of dimension j (0..2), from the fields above.
+  bool commonOffsets() const;
+  /// The shift/scale offsets' sigma / time of coordinate j (0..2) of corner_offset_model modes, from the fields
+  /// above (the per-coordinate arrays when set, else corner_offset_sigma_px / _time_s).
+  double shiftScaleOffsetSigma(int j) const;
+  double shiftScaleOffsetTime(int j) const;
+  double commonSigma(int j) const;
+  double commonTime(int j) const;
 
   // --- IMU ---
   /// Multiplies the Kalibr noise densities of the calibration (1 = as calibrated) [-].

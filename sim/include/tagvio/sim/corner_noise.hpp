@@ -108,6 +108,19 @@ struct CornerNoiseStats {
   /// coordinates in the same frame, per dimension (0 when negative), and the number of tag pairs behind it
   double mode_common_sigma_px = 0.0;
   long mode_common_pairs = 0;
+  /// The shared part per dimension (shift u, shift v, scale) with its own time: the cross-covariance of two
+  /// different tags' coordinate at frame lags k (k = 0: the same frame; k >= 1 both orders), fitted as the
+  /// per-tag groups above (A phi^k with the lag-1 value and the sum up to the first k with c_k <= 0; a dimension
+  /// whose lag-1 value is <= 0 gets its lag-0 value as A with a 1-frame time). sigma = sqrt(A) (0 when the same-frame
+  /// product is <= 0), frames = -1 / ln(phi).
+  Eigen::Vector3d mode_common_sigmas_px = Eigen::Vector3d::Zero();
+  /// The shift/scale group's fit per coordinate (u, v, scale) of each tag alone: lag-0 variance [px^2], Gauss-Markov
+  /// sigma [px] and time [frames] (same fit as the groups). The coordinates differ: on the table renders the tags'
+  /// own u part is larger and longer-lived than v's, which the tags of a frame share.
+  Eigen::Vector3d mode_ss_var_px2 = Eigen::Vector3d::Zero();
+  Eigen::Vector3d mode_ss_offset_sigmas_px = Eigen::Vector3d::Zero();
+  Eigen::Vector3d mode_ss_corr_frames = Eigen::Vector3d::Zero();
+  Eigen::Vector3d mode_common_frames = Eigen::Vector3d::Zero();
   Eigen::Vector3d mode_lag1 = Eigen::Vector3d::Zero();
   /// Tails: per quad q = sum over groups |x_g|^2 / (b2 + var_g), the 8-row chi-square of one tag's corners under
   /// that model (what the EKF's NIS is with a well-known state); its 99.9 % point (empirical, linear interpolation)
@@ -123,6 +136,20 @@ struct CornerNoiseStats {
 /// Statistics of samples (counts of frames and tags are left at zero; calibrateCornerNoise fills them).
 /// Throws ConfigError if `samples` is empty.
 CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& samples);
+
+/// One tag view's corner error in the orthonormal coordinates of its mode basis (ekf::cornerModeBasis).
+struct CornerModeSample {
+  int sequence = 0;
+  int64_t frame = 0;
+  int tag_id = -1;
+  Vec3 shift_scale = Vec3::Zero();  ///< shift u, shift v, radial scale [px]
+  Vec3 rotation = Vec3::Zero();     ///< the tag's three rotations, shift/scale removed [px]
+  Eigen::Matrix<double, 8, 1> rest = Eigen::Matrix<double, 8, 1>::Zero();  ///< non-rigid residual (2-dim subspace)
+};
+
+/// The mode coordinates of every complete quad (4 corners, mode rows known) of `samples`, with `bias_px` subtracted
+/// from each corner error first; ordered by (sequence, frame, tag_id).
+std::vector<CornerModeSample> cornerModeSamples(const std::vector<CornerErrorSample>& samples, const Vec2& bias_px);
 
 /// Match one frame's detections with its projected tags by id and append the corner errors to `out`.
 /// Returns the number of matched tags; `unmatched` (if given) is increased by the detections without projection.
