@@ -56,6 +56,7 @@ struct McArgs {
   std::string run_range;
   double skip_s = 0;
   double min_fraction = 0.9, max_mean_dev = 0.15;
+  bool anees_only = false;  // the verdict over the ANEES quantities only (NIS reported, not judged)
   std::string out;
   bool no_plot = false;
   bool write_runs = false;
@@ -330,7 +331,7 @@ void printCornerNoise(const sim::CornerNoiseStats& s, std::ostream& os) {
 
 // reports, ANEES table, summary and plot of an accumulator
 int writeReport(const eval::ConsistencyAccumulator& acc, const std::string& out, double skip_s, double min_fraction,
-                double max_mean_dev, bool plot, const std::string& description, const std::string& extra_json = {}) {
+                double max_mean_dev, bool anees_only, bool plot, const std::string& description, const std::string& extra_json = {}) {
   std::vector<eval::QuantityReport> reps;
   const int64_t t_min = static_cast<int64_t>(std::llround(skip_s * 1e9));
   // fixed order: imu quantities, tags, nis
@@ -367,8 +368,9 @@ int writeReport(const eval::ConsistencyAccumulator& acc, const std::string& out,
      << ", \"max_time_mean_deviation\": " << max_mean_dev << "},\n  \"quantities\": [\n";
   for (size_t i = 0; i < reps.size(); ++i) {
     const auto& r = reps[i];
+    const bool judged = !(anees_only && r.name == "nis");
     const bool ok = eval::meetsTarget(r, min_fraction, max_mean_dev);
-    all_ok = all_ok && ok;
+    all_ok = all_ok && (ok || !judged);
     const eval::Band full = acc.runs > 0 && r.name != "nis" ? eval::averageChi2Band(acc.runs, r.dim) : eval::Band{};
     js << "    {\"name\": \"" << r.name << "\", \"dim\": " << r.dim << ", \"steps\": " << r.steps
        << ", \"fraction_inside\": " << jsonNum(r.fraction_inside) << ", \"fraction_above\": " << jsonNum(r.fraction_above)
@@ -376,9 +378,9 @@ int writeReport(const eval::ConsistencyAccumulator& acc, const std::string& out,
        << ", \"time_mean_ratio\": " << jsonNum(r.time_mean_ratio) << ", \"first_above_s\": " << jsonNum(r.first_above_s)
        << ", \"mean_count\": " << jsonNum(r.mean_count) << ", \"invalid\": " << r.invalid
        << ", \"band_all_runs\": [" << jsonNum(full.lo) << ", " << jsonNum(full.hi) << "], \"verdict\": \"" << r.verdict
-       << "\", \"meets_target\": " << (ok ? "true" : "false") << "}" << (i + 1 < reps.size() ? "," : "") << "\n";
+       << "\", \"meets_target\": " << (ok ? "true" : "false") << ", \"judged\": " << (judged ? "true" : "false") << "}" << (i + 1 < reps.size() ? "," : "") << "\n";
   }
-  js << "  ],\n  \"all_meet_target\": " << (all_ok ? "true" : "false") << "\n}\n";
+  js << "  ],\n  \"anees_only\": " << (anees_only ? "true" : "false") << ",\n  \"all_meet_target\": " << (all_ok ? "true" : "false") << "\n}\n";
   std::ofstream(out + "/summary.json") << js.str();
 
   std::cout << description << "\n" << acc.runs << " runs (" << acc.failed_runs << " failed), steps from t >= " << skip_s
@@ -389,7 +391,7 @@ int writeReport(const eval::ConsistencyAccumulator& acc, const std::string& out,
               << eval::averageChi2Band(acc.runs, 6).hi << "]\n";
   std::cout << eval::formatReports(reps);
   std::cout << "target (inside >= " << 100 * min_fraction << " % of steps, |mean/d - 1| <= " << 100 * max_mean_dev
-            << " %): " << (all_ok ? "MET" : "NOT MET") << "\n";
+            << " %" << (anees_only ? ", ANEES only: NIS not judged" : "") << "): " << (all_ok ? "MET" : "NOT MET") << "\n";
   if (plot) runPlot("plot_montecarlo.py", {out + "/anees.csv", out + "/anees.png", description});
   return all_ok ? 0 : 1;
 }
@@ -527,8 +529,9 @@ int runMonteCarlo(const McArgs& a) {
           base.filter.corner_offset_common_time_s = base.filter.corner_offset_time_s;
           os << ", common shift/scale offset " << st.mode_common_sigma_px << " px";
         }
-        os << " (" << st.mode_common_pairs << " tag pairs; per-tag shift/scale offsets then "
-           << base.filter.corner_offset_sigma_px << " px, white " << base.filter.sigma_shift_scale_px << " px)";
+        os << " (" << st.mode_common_pairs << " tag pairs; ";
+        if (!a.common_offset_axes) os << "per-tag shift/scale offsets then " << base.filter.corner_offset_sigma_px << " px, ";
+        os << "white " << base.filter.sigma_shift_scale_px << " px)";
       }
       os << ", per mode group: white " << st.mode_white_sigma_px[0] << " / " << st.mode_white_sigma_px[1] << " / "
          << st.mode_white_sigma_px[2] << " px (shift-scale / rotation / non-rigid), Gauss-Markov offsets "
@@ -712,7 +715,7 @@ int runMonteCarlo(const McArgs& a) {
   if (a.occluded > 0) d << ", occluded " << a.occluded;
   if (a.read_noise > 0) d << ", read noise " << a.read_noise << " DN";
   if (a.vary_offset_s > 0) d << ", start offsets U[0, " << a.vary_offset_s << ") s";
-  return writeReport(acc, a.out, a.skip_s, a.min_fraction, a.max_mean_dev, !a.no_plot, d.str(), extra);
+  return writeReport(acc, a.out, a.skip_s, a.min_fraction, a.max_mean_dev, a.anees_only, !a.no_plot, d.str(), extra);
 }
 
 int runMerge(const McArgs& a) {
@@ -749,7 +752,7 @@ int runMerge(const McArgs& a) {
     }
   }
   const std::string extra = fr > 0 ? "  \"detection_rate\": " + jsonNum(double(fd) / double(fr)) + ",\n" : "";
-  return writeReport(acc, a.out, a.skip_s, a.min_fraction, a.max_mean_dev, !a.no_plot,
+  return writeReport(acc, a.out, a.skip_s, a.min_fraction, a.max_mean_dev, a.anees_only, !a.no_plot,
                      "merged " + std::to_string(a.merge_dirs.size()) + " shards", extra);
 }
 
@@ -864,6 +867,8 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
                   "only runs a..b-1 of --runs (a shard; combine the output folders with `montecarlo merge`)");
   sub->add_option("--skip", a->skip_s, "ignore time steps before this time [s] in the verdicts")->capture_default_str();
   sub->add_option("--min-fraction", a->min_fraction, "target: fraction of steps inside the band")->capture_default_str();
+  sub->add_flag("--anees-target-only", a->anees_only,
+                "judge the target on the ANEES quantities only (issue 4's image-level target); NIS is still reported");
   sub->add_option("--max-mean-deviation", a->max_mean_dev, "target: |time mean of ANEES / d - 1|")
       ->capture_default_str();
   sub->add_option("--out", a->out, "output folder");
@@ -918,6 +923,7 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
       ->capture_default_str();
   merge->add_option("--max-mean-deviation", a->max_mean_dev, "target: |time mean of ANEES / d - 1|")
       ->capture_default_str();
+  merge->add_flag("--anees-target-only", a->anees_only, "judge the target on the ANEES quantities only");
   merge->add_flag("--no-plot", a->no_plot, "do not call tools/plot_montecarlo.py");
   sub->require_subcommand(0, 1);
   sub->callback([&action, a, merge, cal] {
