@@ -95,6 +95,14 @@ TEST(Cli, BadInputExitsTwoAndNamesTheFileAndLine) {
   r = runCli("run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml,duration=1,measurement=1 --config " + cfg);
   EXPECT_NE(r.code, 0) << r.output;
   EXPECT_NE(r.output.find("startup_window_s"), std::string::npos) << r.output;
+  // corner-mode noise: the wrong count of numbers, and synthetic modes outside measurement mode
+  r = runCli("run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml,duration=1,measurement=1,corner_modes=0.1:0.2");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("corner_modes needs 17"), std::string::npos) << r.output;
+  r = runCli("montecarlo --scene " + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml --mode image --synthetic-modes --runs 1 --out " +
+             (d / "mc").string());
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("--synthetic-modes needs --mode measurement"), std::string::npos) << r.output;
 }
 
 // a run started 5 s into the motion sees the motion of [5, 7] s: another geometry than from 0, same IMU clock
