@@ -24,34 +24,32 @@ T scalarAs(const YAML::Node& n, const std::string& src, const std::string& key) 
 
 }  // namespace
 
+namespace {
+// entry j of a per-axis list when any of its sigmas is set, else the scalar
+bool anySet(const std::array<double, 3>& sigmas) { return sigmas[0] > 0.0 || sigmas[1] > 0.0 || sigmas[2] > 0.0; }
+double perAxis(const std::array<double, 3>& sigmas, const std::array<double, 3>& values, int j, double scalar) {
+  return anySet(sigmas) ? values[size_t(j)] : scalar;
+}
+}  // namespace
+
 double FilterConfig::shiftScaleOffsetSigma(int j) const {
-  for (double x : corner_offset_shift_scale_sigmas_px)
-    if (x > 0.0) return corner_offset_shift_scale_sigmas_px[size_t(j)];
-  return corner_offset_sigma_px;
+  return perAxis(corner_offset_shift_scale_sigmas_px, corner_offset_shift_scale_sigmas_px, j, corner_offset_sigma_px);
 }
 
 double FilterConfig::shiftScaleOffsetTime(int j) const {
-  for (double x : corner_offset_shift_scale_sigmas_px)
-    if (x > 0.0) return corner_offset_shift_scale_times_s[size_t(j)];
-  return corner_offset_time_s;
+  return perAxis(corner_offset_shift_scale_sigmas_px, corner_offset_shift_scale_times_s, j, corner_offset_time_s);
 }
 
 bool FilterConfig::commonOffsets() const {
-  for (double x : corner_offset_common_sigmas_px)
-    if (x > 0.0) return true;
-  return corner_offset_common_sigma_px > 0.0;
+  return anySet(corner_offset_common_sigmas_px) || corner_offset_common_sigma_px > 0.0;
 }
 
 double FilterConfig::commonSigma(int j) const {
-  for (double x : corner_offset_common_sigmas_px)
-    if (x > 0.0) return corner_offset_common_sigmas_px[size_t(j)];
-  return corner_offset_common_sigma_px;
+  return perAxis(corner_offset_common_sigmas_px, corner_offset_common_sigmas_px, j, corner_offset_common_sigma_px);
 }
 
 double FilterConfig::commonTime(int j) const {
-  for (double x : corner_offset_common_sigmas_px)
-    if (x > 0.0) return corner_offset_common_times_s[size_t(j)];
-  return corner_offset_common_time_s;
+  return perAxis(corner_offset_common_sigmas_px, corner_offset_common_times_s, j, corner_offset_common_time_s);
 }
 
 void FilterConfig::validate() const {

@@ -212,6 +212,17 @@ static void appendQuad(std::vector<CornerErrorSample>& samples, int frame, int t
   }
 }
 
+// tag `tag` (0..2) of a row of three 0.16 m tags 0.8 m in front of the camera, turned 0.2 rad more each: its
+// projected corners and mode basis
+static bool tagRowView(const CameraModel& cam, int tag, ekf::Vec8* z, Eigen::Matrix<double, 8, 6>* Q) {
+  const Pose T_cam_tag(Quat(Eigen::AngleAxisd(M_PI, Vec3::UnitX())) * Quat(Eigen::AngleAxisd(0.2 * tag, Vec3::UnitY())),
+                       Vec3(-0.25 + 0.25 * tag, -0.02, 0.8));
+  ekf::Mat8x6 Ht;
+  if (!ekf::predictCorners(cam, Pose(), Pose(), T_cam_tag, 0.16, z, nullptr, &Ht)) return false;
+  *Q = ekf::cornerModeBasis(*z, Ht);
+  return true;
+}
+
 // The per-mode fit (corner_offset_model modes): a Gauss-Markov common shift and white noise in all 8 coordinates
 // of a square tag, in the basis the filter uses. The fit returns the shift's correlated sigma and time, white
 // parts equal to the white noise, no correlated part in the rotation modes, and a chi-square 99.9 % point near
@@ -268,12 +279,9 @@ TEST(CornerNoise, CommonShiftOfTheTagsOfAFrameIsRecovered) {
   for (int k = 0; k < 1500; ++k) {
     const Vec2 a(shared * n01(rng), shared * n01(rng));
     for (int tag = 0; tag < 3; ++tag) {
-      const Pose T_cam_tag(Quat(Eigen::AngleAxisd(M_PI, Vec3::UnitX())) * Quat(Eigen::AngleAxisd(0.2 * tag, Vec3::UnitY())),
-                           Vec3(-0.25 + 0.25 * tag, -0.02, 0.8));
       ekf::Vec8 z;
-      ekf::Mat8x6 Ht;
-      ASSERT_TRUE(ekf::predictCorners(cam, Pose(), Pose(), T_cam_tag, 0.16, &z, nullptr, &Ht));
-      const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, Ht);
+      Eigen::Matrix<double, 8, 6> Q;
+      ASSERT_TRUE(tagRowView(cam, tag, &z, &Q));
       ekf::Vec8 e = Q.col(0) * a[0] + Q.col(1) * a[1];
       for (int i = 0; i < 8; ++i) e(i) += white * n01(rng);
       appendQuad(samples, k, tag, z, Q, e);
@@ -301,12 +309,9 @@ TEST(CornerNoise, PerAxisSharedAndOwnOffsetsAreRecovered) {
     g = phi_v * g + std::sqrt(1 - phi_v * phi_v) * sig * n01(rng);
     for (int tag = 0; tag < 3; ++tag) {
       own[size_t(tag)] = phi_u * own[size_t(tag)] + std::sqrt(1 - phi_u * phi_u) * sig * n01(rng);
-      const Pose T_cam_tag(Quat(Eigen::AngleAxisd(M_PI, Vec3::UnitX())) * Quat(Eigen::AngleAxisd(0.2 * tag, Vec3::UnitY())),
-                           Vec3(-0.25 + 0.25 * tag, -0.02, 0.8));
       ekf::Vec8 z;
-      ekf::Mat8x6 Ht;
-      ASSERT_TRUE(ekf::predictCorners(cam, Pose(), Pose(), T_cam_tag, 0.16, &z, nullptr, &Ht));
-      const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, Ht);
+      Eigen::Matrix<double, 8, 6> Q;
+      ASSERT_TRUE(tagRowView(cam, tag, &z, &Q));
       ekf::Vec8 e = Q.col(0) * own[size_t(tag)] + Q.col(1) * g;
       for (int i = 0; i < 8; ++i) e(i) += white * n01(rng);
       appendQuad(samples, k, tag, z, Q, e);
