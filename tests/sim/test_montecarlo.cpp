@@ -158,7 +158,8 @@ TEST(MonteCarlo, MeasurementLevelCorrelatedCornerModesAreConsistent) { correlate
 
 // The same with the common offsets as well: FAILS (tag1 73.5 % of the steps inside, mean/d 1.14; tag2 87.5 %, 1.13;
 // the tags' NEES grows from ~1.0 over 0-2 s to ~1.3 after 15 s; pose, velocity and NIS consistent): under its own
-// model the filter over-trusts the tag poses when the tags of a frame share offset states. Not found this session
+// model the filter over-trusts the tag poses when the tags of a frame share offset states: the shared scale does it
+// (shift-only sharing is consistent), on handheld motion (orbit is consistent). Not found this session
 // (docs/results/README.md, session 8); bounds unchanged.
 TEST(MonteCarlo, DISABLED_MeasurementLevelCorrelatedCornerModesWithCommonOffsetsAreConsistent) {
   correlatedModesMonteCarlo(true);
