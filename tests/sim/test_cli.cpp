@@ -103,6 +103,10 @@ TEST(Cli, BadInputExitsTwoAndNamesTheFileAndLine) {
              (d / "mc").string());
   EXPECT_EQ(r.code, 2) << r.output;
   EXPECT_NE(r.output.find("--synthetic-modes needs --mode measurement"), std::string::npos) << r.output;
+  r = runCli("montecarlo --scene " + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml --common-offset-axes --runs 1 --out " +
+             (d / "mc").string());
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("need --noise-model modes"), std::string::npos) << r.output;
 }
 
 // a run started 5 s into the motion sees the motion of [5, 7] s: another geometry than from 0, same IMU clock

@@ -46,8 +46,8 @@ struct McArgs {
   int supersample = 1;
   double optics_blur_px = 0, fovy_deg = 0;
   bool common_offset = false;
-  bool synthetic_modes = false;
-  bool common_offset_axes = false;  // --common-offset-axes: per dimension (u, v, scale) with its own time  // measurement mode: corner errors drawn from the filter's own corner-mode model
+  bool synthetic_modes = false;     // measurement mode: corner errors drawn from the filter's own corner-mode model
+  bool common_offset_axes = false;  // the shift/scale group per axis (u, v, scale), own and shared, each with its time
   int subframes = 1;
   double vary_offset_s = 0;  // run i starts U[0, vary_offset_s) into the motion (seeded by its seed)
   std::string noise_model = "white";  // calibrated filter sigma: rms (white) or white-equivalent of correlated
@@ -431,6 +431,9 @@ int runMonteCarlo(const McArgs& a) {
   if (a.synthetic_modes && a.mode != "measurement") throw ConfigError("--synthetic-modes needs --mode measurement");
   // calibrated from rendered frames: image mode, or measurement mode drawing from the calibrated mode model
   const bool calibrate = a.calib_frames != 0 && (a.mode == "image" || (a.synthetic_modes && a.noise_model == "modes"));
+  if ((a.common_offset || a.common_offset_axes) && !(calibrate && a.noise_model == "modes"))
+    throw ConfigError("--common-offset / --common-offset-axes need --noise-model modes and a calibration "
+                      "(--calibrate-frames > 0, --mode image or --synthetic-modes)");
   if (a.bias_correction == "corner" && !calibrate)
     throw ConfigError("--bias-correction corner needs a calibration (--calibrate-frames > 0) and --mode image, or "
                       "--synthetic-modes --noise-model modes");
