@@ -179,7 +179,11 @@ struct Simulator::Impl {
   int64_t n_delivered = 0;
   uint64_t seed_pixel = 0, seed_occ = 0, seed_det = 0, seed_exp = 0;
   // measurement level with detection_modes: the Gauss-Markov offsets per tag and the shared one, at frame k_modes
-  std::map<int, Eigen::Matrix<double, 6, 1>> mode_offsets;
+  struct ModeOffsets {
+    Eigen::Matrix<double, 6, 1> c = Eigen::Matrix<double, 6, 1>::Zero();
+    int64_t k = -1;  // frame of the tag's last view
+  };
+  std::map<int, ModeOffsets> mode_offsets;
   Vec3 common_offset = Vec3::Zero();
   int64_t k_modes = -1;
 
@@ -202,19 +206,18 @@ struct Simulator::Impl {
 void Simulator::Impl::addModeErrors(int64_t k, const Pose& T_world_imu, std::vector<TagDetection>& dets,
                                     SplitMix& rng) {
   const CornerModeNoise& m = cfg.detection_modes;
-  const double dt = k_modes < 0 ? 0.0 : double(k - k_modes) / cfg.camera_rate_hz;
-  const bool first = k_modes < 0;
-  k_modes = k;
-  // one Gauss-Markov step over dt (exact): x <- phi x + sqrt(1 - phi^2) sigma n; a new process starts stationary
-  const auto step = [&](double& x, double sigma, double time_s, bool fresh) {
+  // one Gauss-Markov step from frame k0 to this frame (exact): x <- phi x + sqrt(1 - phi^2) sigma n, phi =
+  // exp(-dt / time); a new process (k0 < 0) starts stationary
+  const auto step = [&](double& x, double sigma, double time_s, int64_t k0) {
     if (!(sigma > 0)) {
       x = 0;
       return;
     }
-    const double phi = fresh ? 0.0 : std::exp(-dt / time_s);
+    const double phi = k0 < 0 ? 0.0 : std::exp(-double(k - k0) / cfg.camera_rate_hz / time_s);
     x = phi * x + std::sqrt(1.0 - phi * phi) * sigma * rng.normal();
   };
-  for (int j = 0; j < 3; ++j) step(common_offset[j], m.common_px[size_t(j)], m.common_time_s[size_t(j)], first);
+  for (int j = 0; j < 3; ++j) step(common_offset[j], m.common_px[size_t(j)], m.common_time_s[size_t(j)], k_modes);
+  k_modes = k;
   for (TagDetection& d : dets) {
     const auto tag = std::find_if(scene->tags().begin(), scene->tags().end(), [&](const TagInfo& t) { return t.id == d.id; });
     if (tag == scene->tags().end()) continue;
@@ -223,12 +226,12 @@ void Simulator::Impl::addModeErrors(int64_t k, const Pose& T_world_imu, std::vec
     if (!ekf::predictCorners(cfg.camera, T_world_imu, cfg.T_imu_cam, tag->T_world_tag, tag->size, &z, nullptr, &H_tag))
       continue;
     const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, H_tag);
-    auto [it, fresh] = mode_offsets.try_emplace(d.id, Eigen::Matrix<double, 6, 1>::Zero());
-    Eigen::Matrix<double, 6, 1>& c = it->second;
+    ModeOffsets& o = mode_offsets[d.id];  // each tag's processes advance over the time since its last view
     for (int j = 0; j < 6; ++j)
-      step(c[j], j < 3 ? m.offset_shift_scale_px[size_t(j)] : m.offset_rotation_px,
-           j < 3 ? m.offset_shift_scale_time_s[size_t(j)] : m.offset_rotation_time_s, fresh);
-    Eigen::Matrix<double, 6, 1> a = c;
+      step(o.c[j], j < 3 ? m.offset_shift_scale_px[size_t(j)] : m.offset_rotation_px,
+           j < 3 ? m.offset_shift_scale_time_s[size_t(j)] : m.offset_rotation_time_s, o.k);
+    o.k = k;
+    Eigen::Matrix<double, 6, 1> a = o.c;
     a.head<3>() += common_offset;
     for (int j = 0; j < 6; ++j) a[j] += (j < 3 ? m.white_shift_scale_px : m.white_rotation_px) * rng.normal();
     ekf::Vec8 n;
