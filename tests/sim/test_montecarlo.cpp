@@ -119,10 +119,9 @@ TEST(MonteCarlo, MeasurementLevelDenseIsConsistent) {
 // model of the table renders (white per image-mode group, Gauss-Markov shift/scale offsets per tag and axis,
 // rotation offsets; optionally shift/scale offsets shared by the tags of a frame, per axis; sim::CornerModeNoise),
 // and the filter told that model. The values are the calibration of `tagvio montecarlo calibrate-noise --scene
-// table --optics-blur 0.4 --supersample 2 --vary-offset 30 --frames 400`, rounded (docs/montecarlo.md). 20 runs x
-// 20 s (about 2 s on 2 cores): band d=6 [4.579, 7.611], d=3 [2.024, 4.165].
-void correlatedModesMonteCarlo(bool common_offsets) {
-  constexpr int kRuns = 20;
+// table --optics-blur 0.4 --supersample 2 --vary-offset 30 --frames 400`, rounded (docs/montecarlo.md); each run
+// 20 s, the exact band of the run count (100 runs: about 5 s on 2 cores).
+void correlatedModesMonteCarlo(bool common_offsets, int kRuns) {
   const double white_ss = 0.041, white_rot = 0.054, white_rest = 0.055;
   const std::array<double, 3> own{{0.030, 0.012, 0.018}}, own_t{{0.45, 0.35, 0.40}};
   const std::array<double, 3> common{{0.007, 0.020, 0.016}}, common_t{{0.39, 0.37, 0.36}};
@@ -154,13 +153,13 @@ void correlatedModesMonteCarlo(bool common_offsets) {
                kRuns);
 }
 
-TEST(MonteCarlo, MeasurementLevelCorrelatedCornerModesAreConsistent) { correlatedModesMonteCarlo(false); }
+TEST(MonteCarlo, MeasurementLevelCorrelatedCornerModesAreConsistent) { correlatedModesMonteCarlo(false, 100); }
 
-// The same with the common offsets as well: FAILS (tag1 73.5 % of the steps inside, mean/d 1.14; tag2 87.5 %, 1.13;
-// the tags' NEES grows from ~1.0 over 0-2 s to ~1.3 after 15 s; pose, velocity and NIS consistent): under its own
-// model the filter over-trusts the tag poses when the tags of a frame share offset states: the shared scale does it
-// (shift-only sharing is consistent), on handheld motion (orbit is consistent). Not found this session
-// (docs/results/README.md, session 8); bounds unchanged.
+// The same with the common offsets: FAILS, mildly overconfident (100 runs, seeds 1..100: pose 82.0 % inside, mean/d
+// 1.06; position 84.5 %, 1.10; orientation 83.8 %, 1.10; tag2 68.2 %, 1.10; velocity, tag1 and NIS consistent). A
+// tag's error persists through a run, so 20-run tag figures rest on few independent draws (seeds 1..20 alone: tag1
+// 73.5 %; 101..120: 100 %); with 100 runs the common shift alone and the common scale alone are each consistent
+// (docs/results/README.md, session 8). Not found this session; bounds unchanged.
 TEST(MonteCarlo, DISABLED_MeasurementLevelCorrelatedCornerModesWithCommonOffsetsAreConsistent) {
-  correlatedModesMonteCarlo(true);
+  correlatedModesMonteCarlo(true, 100);
 }
