@@ -196,31 +196,41 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
     auto dotOf = [](const Modes& x, const Modes& y, int g) {
       return g == 0 ? x.ss.dot(y.ss) : g == 1 ? x.rot.dot(y.rot) : x.rest.dot(y.rest);
     };
-    const double dims[3] = {3.0, 3.0, 2.0};
-    auto autocov = [&](int g, int64_t lag, long* np) {
+    // mean of prod(a tag's view, the same tag's view `lag` frames later) over the pairs, and their count
+    auto sameTagCov = [&](int64_t lag, long* np, const auto& prod) {
       double sab = 0;
       *np = 0;
       for (const auto& [k, m] : modes) {
         auto it = modes.find({std::get<0>(k), std::get<1>(k) + lag, std::get<2>(k)});
         if (it == modes.end()) continue;
-        sab += dotOf(m, it->second, g);
+        sab += prod(m, it->second);
         ++*np;
       }
-      return *np > 0 ? sab / double(*np) / dims[g] : 0.0;
+      return *np > 0 ? sab / double(*np) : 0.0;
     };
-    const double b2 = 0.5 * s.bias_px.squaredNorm();
-    double var_g[3] = {0.0, 0.0, 0.0};  // lag-0 value per group
-    for (int g = 0; g < 3 && !modes.empty(); ++g) {
+    // lag-0 value and the autocovariance at lags 1.. up to its first non-positive value (at most 60 frames, each
+    // from >= 30 pairs): what fitGaussMarkov matches
+    auto lagSeries = [&](const auto& prod, double* var) {
       long np = 0;
-      const double var = var_g[g] = autocov(g, 0, &np);
-      // autocovariance up to its first non-positive value (at most 60 frames): lag 1 and the integrated sum
+      *var = sameTagCov(0, &np, prod);
       std::vector<double> cov;
       for (int64_t lag = 1; lag <= 60; ++lag) {
-        const double c = autocov(g, lag, &np);
+        const double c = sameTagCov(lag, &np, prod);
         if (np < 30 || !(c > 0)) break;
         cov.push_back(c);
       }
-      s.mode_lag1[g] = var > 0 ? autocov(g, 1, &np) / var : std::numeric_limits<double>::quiet_NaN();
+      return cov;
+    };
+    const double dims[3] = {3.0, 3.0, 2.0};
+    const double b2 = 0.5 * s.bias_px.squaredNorm();
+    double var_g[3] = {0.0, 0.0, 0.0};  // lag-0 value per group
+    for (int g = 0; g < 3 && !modes.empty(); ++g) {
+      const auto prod = [&](const Modes& x, const Modes& y) { return dotOf(x, y, g) / dims[g]; };
+      double var = 0;
+      const std::vector<double> cov = lagSeries(prod, &var);
+      var_g[g] = var;
+      long np = 0;
+      s.mode_lag1[g] = var > 0 ? sameTagCov(1, &np, prod) / var : std::numeric_limits<double>::quiet_NaN();
       // Gauss-Markov A phi^k with the measured lag-1 value A phi = c1 and the measured sum A phi / (1 - phi) = sum:
       // the short-window and the long-window (integrated) correlation both right
       const auto [A_best, phi_best] = fitGaussMarkov(var, cov);
@@ -230,45 +240,17 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
     }
     // the shift/scale group per dimension (u, v, scale): the same fit on each coordinate alone
     for (int d = 0; d < 3 && !modes.empty(); ++d) {
-      auto cov1 = [&](int64_t lag, long* np) {
-        double sab = 0;
-        *np = 0;
-        for (const auto& [k, m] : modes) {
-          auto it = modes.find({std::get<0>(k), std::get<1>(k) + lag, std::get<2>(k)});
-          if (it == modes.end()) continue;
-          sab += m.ss[d] * it->second.ss[d];
-          ++*np;
-        }
-        return *np > 0 ? sab / double(*np) : 0.0;
-      };
-      long np = 0;
-      const double var = cov1(0, &np);
-      std::vector<double> cov;
-      for (int64_t lag = 1; lag <= 60; ++lag) {
-        const double c = cov1(lag, &np);
-        if (np < 30 || !(c > 0)) break;
-        cov.push_back(c);
-      }
+      double var = 0;
+      const std::vector<double> cov = lagSeries([d](const Modes& x, const Modes& y) { return x.ss[d] * y.ss[d]; }, &var);
       const auto [A, phi] = fitGaussMarkov(var, cov);
       s.mode_ss_var_px2[d] = var;
       s.mode_ss_offset_sigmas_px[d] = std::sqrt(A);
       s.mode_ss_corr_frames[d] = phi > 0 ? -1.0 / std::log(phi) : 0.0;
     }
-    // shift/scale coordinates of two tags in the same frame: their mean product per dimension is the part the
-    // tags of a frame share (the common offset of FilterConfig::corner_offset_common_sigma_px)
+    // the part the tags of a frame share: the shift/scale cross-covariance of two different tags, per dimension and
+    // frame lag (the second tag k frames later; k = 0: each pair of the same frame once). Pooled over the
+    // dimensions at lag 0 it is the common offset of FilterConfig::corner_offset_common_sigma_px
     {
-      double sxy = 0;
-      long nxy = 0;
-      for (auto it = modes.begin(); it != modes.end(); ++it)
-        for (auto jt = std::next(it); jt != modes.end(); ++jt) {
-          if (std::get<0>(jt->first) != std::get<0>(it->first) || std::get<1>(jt->first) != std::get<1>(it->first))
-            break;  // the map is ordered by (sequence, frame, tag): the same frame's tags are adjacent
-          sxy += it->second.ss.dot(jt->second.ss);
-          ++nxy;
-        }
-      s.mode_common_pairs = nxy;
-      s.mode_common_sigma_px = nxy > 0 ? std::sqrt(std::max(0.0, sxy / double(nxy) / 3.0)) : 0.0;
-      // per dimension and frame lag: two different tags, the second k frames later (k = 0: each pair once)
       auto crossCov = [&](int64_t lag, long* np) {
         Eigen::Vector3d sab = Eigen::Vector3d::Zero();
         *np = 0;
@@ -286,6 +268,8 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
       };
       long np = 0;
       const Eigen::Vector3d c0 = crossCov(0, &np);
+      s.mode_common_pairs = np;
+      s.mode_common_sigma_px = std::sqrt(std::max(0.0, c0.sum() / 3.0));
       std::vector<Eigen::Vector3d> ck;
       for (int64_t lag = 1; lag <= 60; ++lag) {
         const Eigen::Vector3d c = crossCov(lag, &np);
