@@ -35,6 +35,7 @@ find_path(OSMESA_INCLUDE_DIR GL/osmesa.h REQUIRED)
 
 add_subdirectory(estimator)
 add_subdirectory(sim)
+add_subdirectory(eval)
 add_subdirectory(tools/cli)
 
 if(TAGVIO_BUILD_TESTS)
@@ -48,9 +49,9 @@ endif()
 
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
-install(TARGETS tagvio_estimator tagvio_sim EXPORT tagvioTargets
+install(TARGETS tagvio_core tagvio_frontend tagvio_io tagvio_filter tagvio_estimator tagvio_sim tagvio_eval EXPORT tagvioTargets
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
-install(DIRECTORY estimator/include/ sim/include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(DIRECTORY estimator/include/ sim/include/ eval/include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(EXPORT tagvioTargets NAMESPACE tagvio:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tagvio)
 configure_package_config_file(cmake/tagvioConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/tagvioConfig.cmake
   INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tagvio)

@@ -1,10 +1,10 @@
 # tagvio configuration for the real EuRoC `imu_april` recording (../shared/data/euroc_imu_april): Skybotix VI-Sensor
 # waved in front of a Kalibr 6x6 AprilGrid (tag36h11 ids 0..35 with a two-cell border, 0.088 m, spacing 0.3).
-# Used by `tagvio validate` and tests/estimator/test_real_euroc.cpp. Everything not set here keeps the defaults of
-# estimator/include/tagvio/filter_config.hpp (documented in config/vi_sensor.yaml). The tag map is NOT given: the
+# Used by `tagvio validate` and tests/system/test_real_euroc.cpp. Everything not set here keeps the library defaults
+# (config/vi_sensor.yaml). The tag map is NOT given: the
 # filter estimates all 36 tag poses from scratch; the board is only used afterwards to check the result.
 #
-# Where the values come from (measured on this data, not tuned on the targets; see estimator/include/tagvio/real_eval.hpp):
+# Where the values come from (measured on this data, not tuned on the targets; see eval/include/tagvio/eval/real_eval.hpp):
 #  - sigma_px: a per-frame PnP of the whole known board over every frame with >= 4 tags (1416 frames, 179524 corners,
 #    EuRoC cam0 intrinsics + radtan) leaves residuals of sqrt(sum r^2 / sum(2N - 6)) = 0.377 px per coordinate
 #    (mean per-point 2-D RMS 0.503 px). This is the corner noise as a filter that trusts the calibration sees it
@@ -23,13 +23,14 @@
 #  - pixel convention: the corner CSVs are in the OpenCV convention already (sources.hpp, CornerCsvSource).
 
 filter:
-  reference_tag_id: -1          # the first tag seen defines ref (tag 0 here) [-]
-  default_tag_size: 0.088       # AprilGrid tag edge (outer black border) [m]
-  sigma_px: 0.38                # corner noise per coordinate, from the board-PnP residuals above [px]
-  corner_bias_px: 0.22          # detector corners lie this far inside the true ones; from the board-PnP tag-scale vs depth regression above [px]
-  chi2_threshold: 26.12         # gate on the 8-row NIS, chi2_8(0.999) [-]
-  init_sigma_gyro_bias: 0.1     # initial gyro bias sigma per axis; measured bias reaches 0.078 rad/s [rad/s]
-  init_sigma_accel_bias: 0.1    # initial accelerometer bias sigma per axis [m/s^2]
+  tags:
+    reference_id: -1            # the first tag seen defines ref (tag 0 here) [-]
+    default_size: 0.088         # AprilGrid tag edge (outer black border) [m]
+  update:
+    sigma_px: 0.38              # corner noise per coordinate, from the board-PnP residuals above [px]
+    corner_bias_px: 0.22        # detector corners lie this far inside the true ones; from the board-PnP tag-scale vs depth regression above [px]
+  startup:
+    sigma_gyro_bias: 0.1        # initial gyro bias sigma per axis; measured bias reaches 0.078 rad/s [rad/s]
 
 # detector (used only when frames carry images; the corner CSVs carry detections already)
 detector:

@@ -1,12 +1,38 @@
-# tagvio::estimator — geometry, camera models, tag families and detection, sensor interface, filter.
-# Must never link MuJoCo or OSMesa: simulation reaches it only through the sensor interface.
-file(GLOB TAGVIO_ESTIMATOR_SRC CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
-add_library(tagvio_estimator ${TAGVIO_ESTIMATOR_SRC})
+# The estimator, one library per concern; each may use only the ones listed before it:
+#   core      geometry, camera models, sensor types, errors, CSV, progress, tag maps
+#   frontend  tag families, AprilTag detection, PnP, corner prediction, tag sheets (core)
+#   io        sensor sources (EuRoC/ASL, corner CSV), calibration readers/writers  (core)
+#   filter    the tag EKF: options, state, propagation, tag measurement, tag initialisation, start-up (core, frontend)
+#   estimator the pipeline: a source through the detector into the filter, and its outputs (all of the above)
+# None of them links MuJoCo or OSMesa: simulation reaches the estimator only through the sensor interface.
+function(tagvio_library name dir)
+  file(GLOB _src CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/${dir}/*.cpp)
+  add_library(tagvio_${name} ${_src})
+  add_library(tagvio::${name} ALIAS tagvio_${name})
+  set_target_properties(tagvio_${name} PROPERTIES EXPORT_NAME ${name} POSITION_INDEPENDENT_CODE ON)
+  target_include_directories(tagvio_${name} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
+  tagvio_warnings(tagvio_${name})
+endfunction()
+
+tagvio_library(core core)
+target_link_libraries(tagvio_core PUBLIC Eigen3::Eigen opencv_core PRIVATE yaml-cpp)
+
+tagvio_library(frontend frontend)
+target_link_libraries(tagvio_frontend PUBLIC tagvio_core opencv_imgproc
+  PRIVATE opencv_calib3d apriltag::apriltag)
+
+tagvio_library(io io)
+target_link_libraries(tagvio_io PUBLIC tagvio_core PRIVATE opencv_imgcodecs yaml-cpp)
+
+tagvio_library(filter filter)
+target_link_libraries(tagvio_filter PUBLIC tagvio_core tagvio_frontend PRIVATE yaml-cpp)
+
+add_library(tagvio_estimator src/pipeline.cpp)
 add_library(tagvio::estimator ALIAS tagvio_estimator)
 set_target_properties(tagvio_estimator PROPERTIES EXPORT_NAME estimator POSITION_INDEPENDENT_CODE ON)
 target_include_directories(tagvio_estimator PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
-target_link_libraries(tagvio_estimator
-  PUBLIC Eigen3::Eigen opencv_core opencv_imgproc
-  PRIVATE opencv_calib3d opencv_imgcodecs apriltag::apriltag yaml-cpp Threads::Threads)
+target_link_libraries(tagvio_estimator PUBLIC tagvio_core tagvio_frontend tagvio_io tagvio_filter
+  PRIVATE Threads::Threads)
 tagvio_warnings(tagvio_estimator)

@@ -7,7 +7,7 @@ target_include_directories(tagvio_sim PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
 target_include_directories(tagvio_sim PRIVATE ${OSMESA_INCLUDE_DIR})
 target_link_libraries(tagvio_sim
-  PUBLIC tagvio_estimator
+  PUBLIC tagvio_core tagvio_frontend tagvio_io
   PRIVATE mujoco::mujoco ${OSMESA_LIBRARY} opencv_imgcodecs yaml-cpp Threads::Threads)
 target_compile_definitions(tagvio_sim PRIVATE TAGVIO_VERSION_STRING="${PROJECT_VERSION}")
 tagvio_warnings(tagvio_sim)

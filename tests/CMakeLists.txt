@@ -1,25 +1,37 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# paths the tests read from: the project's own scenes/config and the shared real data (never copied in)
+# One test program per module, mirroring the source tree; system/ holds whole runs (CLI, real data, accuracy).
+# Paths the tests read from: the project's own scenes/config and the shared real data (never copied in).
 set(TAGVIO_TEST_DEFS
   TAGVIO_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   TAGVIO_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
 
-file(GLOB TEST_ESTIMATOR_SRC CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/estimator/*.cpp)
-add_executable(test_estimator ${TEST_ESTIMATOR_SRC})
-target_link_libraries(test_estimator PRIVATE tagvio::estimator GTest::gtest_main GTest::gmock opencv_imgcodecs opencv_calib3d yaml-cpp)
-target_compile_definitions(test_estimator PRIVATE ${TAGVIO_TEST_DEFS})
-tagvio_warnings(test_estimator)
-gtest_discover_tests(test_estimator DISCOVERY_TIMEOUT 60 PROPERTIES LABELS estimator)
+function(tagvio_test name)
+  file(GLOB _src CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${name}/*.cpp)
+  list(FILTER _src EXCLUDE REGEX "test_real_euroc\\.cpp$")
+  add_executable(test_${name} ${_src})
+  target_link_libraries(test_${name} PRIVATE ${ARGN} GTest::gtest_main GTest::gmock opencv_imgcodecs opencv_calib3d yaml-cpp)
+  target_include_directories(test_${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/common)
+  target_compile_definitions(test_${name} PRIVATE ${TAGVIO_TEST_DEFS} TAGVIO_BINARY="$<TARGET_FILE:tagvio>")
+  tagvio_warnings(test_${name})
+  gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${name})
+endfunction()
 
-file(GLOB TEST_SIM_SRC CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/sim/*.cpp)
-if(NOT TEST_SIM_SRC)
-  return()
-endif()
-add_executable(test_sim ${TEST_SIM_SRC})
-target_link_libraries(test_sim PRIVATE tagvio::sim tagvio::estimator GTest::gtest_main GTest::gmock
-  mujoco::mujoco opencv_imgcodecs opencv_calib3d yaml-cpp)
-target_compile_definitions(test_sim PRIVATE ${TAGVIO_TEST_DEFS} TAGVIO_BINARY="$<TARGET_FILE:tagvio>")
-tagvio_warnings(test_sim)
-gtest_discover_tests(test_sim DISCOVERY_TIMEOUT 60 PROPERTIES LABELS sim)
+tagvio_test(core tagvio::core tagvio::frontend)
+tagvio_test(frontend tagvio::frontend)
+tagvio_test(io tagvio::io)
+tagvio_test(filter tagvio::filter)
+tagvio_test(sim tagvio::sim tagvio::estimator mujoco::mujoco)
+tagvio_test(eval tagvio::eval mujoco::mujoco)
+tagvio_test(system tagvio::eval mujoco::mujoco)
+
+# the real EuRoC recording: every test reads one 72 s estimator run made once per process (a gtest fixture), so
+# ctest runs the program once instead of once per test
+add_executable(test_real_euroc ${CMAKE_CURRENT_SOURCE_DIR}/system/test_real_euroc.cpp)
+target_link_libraries(test_real_euroc PRIVATE tagvio::eval GTest::gtest_main yaml-cpp)
+target_include_directories(test_real_euroc PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/common)
+target_compile_definitions(test_real_euroc PRIVATE ${TAGVIO_TEST_DEFS})
+tagvio_warnings(test_real_euroc)
+add_test(NAME RealEuroc COMMAND test_real_euroc)
+set_tests_properties(RealEuroc PROPERTIES LABELS system)

@@ -1,26 +1,35 @@
 #!/bin/sh
-# Stress study (issue 4 item 4): image-level Monte Carlo (render, detect, filter) on the table scene with the
-# handheld motion, sweeping exposure time (motion blur), occluded-frame fraction and image read noise, one setting
-# changed at a time from a clean baseline (exposure 0, no occluder, no noise). For every setting the detector's
-# corner noise is first calibrated on rendered frames of that setting (`--calibrate-frames`, see docs/montecarlo.md)
-# and the filter runs with that sigma_px. Seeds 1..RUNS for every setting (common random numbers), calibration
-# seeds 1000001.. . Writes docs/results/stress/<setting>/ (summary.json, runs.csv, corner_noise.json, anees.png,
-# log) and docs/results/stress_table.md + docs/results/stress.png (detection rate, RMSE, ANEES, calibrated sigma).
+# Stress study: image-level Monte Carlo (render, detect, filter) on the table scene with the handheld motion,
+# sweeping exposure time (motion blur), occluded-frame fraction and image read noise, one setting changed at a time
+# from a clean baseline (exposure 0, no occluder, no noise). For every setting the detector's corner noise is first
+# calibrated on rendered frames of that setting (`--calibrate-frames`, docs/montecarlo.md) and the filter runs with
+# the calibrated sigma_px. Seeds 1..RUNS for every setting (common random numbers), calibration seeds 1000001.. .
+# Writes $STRESS_OUT/<setting>/ (the montecarlo outputs and log.txt), the table $STRESS_TABLE and the plot
+# $STRESS_PLOT (detection rate, tags detected, ATE, pose ANEES, calibrated sigma per setting).
 #
 # usage: tools/stress_study.sh [BUILD_DIR] [RUNS] [DURATION_S] [JOBS] [CALIB_FRAMES]
-#   defaults: build-study, 4 runs, 12 s, 2 jobs, 200 calibration frames; run from the repository root.
-#   STRESS_EXTRA="--vary-offset 30 ..." adds montecarlo flags to every setting.
-# Cost: ~20 frames/s per core without blur; blur renders 8 sub-frames per frame (~4x slower per frame here).
+#   defaults: build, 4 runs, 12 s, 2 jobs, 200 calibration frames; run from the repository root.
+#   STRESS_EXTRA="--vary-offset 30 ..." adds montecarlo flags to every setting (tools/results.sh uses
+#   "--vary-offset 30 --bias-correction corner").
+#   STRESS_OUT (default out/stress), STRESS_TABLE (default $STRESS_OUT/stress_table.md),
+#   STRESS_PLOT (default $STRESS_OUT/stress.png).
+# Cost with the defaults: about 15-20 min on 2 cores (the blurred settings render 8 sub-frames per frame and take
+# ~3.5 min each; the others ~1 min).
 set -eu
-BUILD=${1:-build-study}
+BUILD=${1:-build}
 RUNS=${2:-4}
 DUR=${3:-12}
 JOBS=${4:-2}
 CALIB=${5:-200}
 TAGVIO="$BUILD/tools/cli/tagvio"
-OUT=${STRESS_OUT:-docs/results/stress}          # override (both) for a trial run elsewhere
-TABLE=${STRESS_TABLE:-docs/results/stress_table.md}
-mkdir -p "$OUT"
+OUT=${STRESS_OUT:-out/stress}
+TABLE=${STRESS_TABLE:-$OUT/stress_table.md}
+PLOT=${STRESS_PLOT:-$OUT/stress.png}
+if [ ! -x "$TAGVIO" ]; then
+  echo "stress_study.sh: $TAGVIO not found; build it first: cmake --build $BUILD -j2 --target tagvio" >&2
+  exit 2
+fi
+mkdir -p "$OUT" "$(dirname "$TABLE")" "$(dirname "$PLOT")"
 
 run() {  # name, extra flags
   name=$1
@@ -38,13 +47,14 @@ for e in 0.005 0.01 0.02; do run "exposure_$e" --exposure "$e"; done
 for o in 0.1 0.2 0.4; do run "occluded_$o" --occluded "$o"; done
 for n in 2 5 10; do run "read_noise_$n" --read-noise "$n"; done
 
-/usr/bin/python3 - "$OUT" "$TABLE" "$RUNS" "$DUR" "$CALIB" "$BUILD" <<'PY'
+/usr/bin/python3 - "$OUT" "$TABLE" "$RUNS" "$DUR" "$CALIB" "$BUILD" "$PLOT" "$JOBS" <<'PY'
 import json, os, sys
 import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-out, table, runs, dur, calib, build = sys.argv[1:7]
+out, table, runs, dur, calib, build, plot, jobs = sys.argv[1:9]
+nan = float("nan")
 # setting -> (sweep, value)
 def setting(name):
     if name == "baseline":
@@ -52,56 +62,59 @@ def setting(name):
     k, v = name.rsplit("_", 1)
     return k, float(v)
 
+def num(x):
+    return x if isinstance(x, (int, float)) else nan
+
 rows = {}
 for name in sorted(os.listdir(out)):
     s = os.path.join(out, name, "summary.json")
     if not os.path.exists(s):
         continue
     j = json.load(open(s))
-    q = {x["name"]: x for x in j["quantities"]}
-    cn = j.get("corner_noise", {})
-    tags = [x for x in j["quantities"] if x["name"].startswith("tag")]
+    qs = j.get("quantities", [])
+    q = {x.get("name"): x for x in qs}
+    cn = j.get("corner_noise", {}) or {}
+    tags = [x for x in qs if str(x.get("name", "")).startswith("tag")]
     rows[name] = dict(
-        sigma=j.get("filter_sigma_px", float("nan")),
-        robust=(sum(v * v for v in cn.get("robust_sigma_px", [float("nan")] * 2)) / 2) ** 0.5,
-        lag1=max(cn.get("lag1_corr", [float("nan")] * 2)),
-        tagdet=cn.get("matched_tags", 0) / max(1, cn.get("projected_tags", 0)),
-        det=j.get("detection_rate", float("nan")), det_min=j.get("detection_rate_min_run", float("nan")),
-        ate=1e3 * j.get("mean_ate_pos_m", float("nan")), failed=j.get("failed_runs", 0),
-        **{k + "_m": q.get(k, {}).get("time_mean", float("nan")) for k in ("pose", "position", "orientation", "velocity", "nis")},
-        **{k + "_in": q.get(k, {}).get("fraction_inside", float("nan")) for k in ("pose", "velocity", "nis")},
-        tag_m=max([t["time_mean"] for t in tags] or [float("nan")]))
+        sigma=num(j.get("filter_sigma_px")),
+        tagdet=num(cn.get("matched_tags", nan)) / max(1, cn.get("projected_tags", 0) or 0),
+        det=num(j.get("detection_rate")), det_min=num(j.get("detection_rate_min_run")),
+        ate=1e3 * num(j.get("mean_ate_pos_m")), failed=int(j.get("failed_runs", 0) or 0),
+        **{k + "_m": num(q.get(k, {}).get("time_mean")) for k in ("pose", "position", "orientation", "velocity", "nis")},
+        **{k + "_in": num(q.get(k, {}).get("fraction_inside")) for k in ("pose", "velocity", "nis")},
+        tag_m=max([num(t.get("time_mean")) for t in tags] or [nan]),
+        bands={x.get("dim"): x.get("band_all_runs") for x in qs if x.get("name") in ("position", "pose")})
 
 def label(name):
     if name == "baseline":
         return "baseline (clean)"
     k, v = setting(name)
     return {"exposure": "exposure %g ms" % (1e3 * v), "occluded": "occluded %g %%" % (100 * v),
-            "read_noise": "read noise %g DN" % v}[k]
+            "read_noise": "read noise %g DN" % v}.get(k, name)
 
+if "baseline" not in rows:
+    sys.exit("stress_study.sh: no baseline/summary.json in %s (see %s/baseline/log.txt)" % (out, out))
 order = ["baseline"] + sorted([n for n in rows if n != "baseline"], key=lambda n: setting(n))
 with open(table, "w") as f:
-    f.write("# Stress study (image level, table scene, handheld motion)\n\n")
-    f.write("%s runs x %s s per setting, seeds 1..%s (the same for every setting), ANEES over t >= 2 s; filter "
-            "sigma_px calibrated per setting on %s rendered frames (calibration seed 1000001).\n\n" % (runs, dur, runs, calib))
-    f.write("Detection rate: delivered frames with >= 1 detection / delivered frames, over the runs. Tags detected: "
-            "of the tags fully in view (projected), the fraction the detector found, on the calibration frames.\n\n")
     extra = os.environ.get("STRESS_EXTRA", "").strip()
-    f.write("Command (from the repository root): `%stools/stress_study.sh %s %s %s 2 %s`\n\n"
-            % ('STRESS_EXTRA="%s" ' % extra if extra else "", build, runs, dur, calib))
-    bands = {x["dim"]: x["band_all_runs"] for x in json.load(open(os.path.join(out, "baseline", "summary.json")))["quantities"]
-             if x["name"] in ("position", "pose")}
-    f.write("95 %% band of the ANEES with all %s runs: d=3 [%.2f, %.2f], d=6 [%.2f, %.2f]; with so few runs the band is "
-            "wide, so read the time means as well as the fraction inside.\n\n" % (runs, bands[3][0], bands[3][1], bands[6][0], bands[6][1]))
-    f.write("| setting | sigma_px (calibrated) | MAD sigma [px] | detection rate (min run) | failed runs | position ATE [mm] "
-            "| tags detected (calibration) | ANEES pose (d=6) | position (3) | orientation (3) | velocity (3) | worst tag (6) | ANIS (8) | pose steps in band |\n")
-    f.write("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+    f.write("# Stress study (image level, table scene, handheld motion)\n\n")
+    f.write("Command (from the repository root): `%stools/stress_study.sh %s %s %s %s %s`\n\n"
+            % ('STRESS_EXTRA="%s" ' % extra if extra else "", build, runs, dur, jobs, calib))
+    f.write("%s runs x %s s per setting, seeds 1..%s for every setting, ANEES over t >= 2 s; filter sigma_px "
+            "calibrated per setting on %s rendered frames. Detection: delivered frames with >= 1 detection. Tags "
+            "detected: of the tags fully in view on the calibration frames, the fraction found.\n" % (runs, dur, runs, calib))
+    b = rows["baseline"]["bands"]
+    if b.get(3) and b.get(6):
+        f.write("95 %% band of the ANEES with %s runs: d=3 [%.2f, %.2f], d=6 [%.2f, %.2f] (few runs: a sweep, not a "
+                "consistency verdict).\n" % (runs, b[3][0], b[3][1], b[6][0], b[6][1]))
+    f.write("\n| setting | sigma_px | detection | tags detected | failed runs | position ATE [mm] "
+            "| ANEES pose (6) | pose in band | position (3) | orientation (3) | velocity (3) | worst tag (6) | ANIS (8) |\n")
+    f.write("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     for n in order:
         r = rows[n]
-        f.write("| %s | %.3f | %.3f | %.1f %% (%.1f %%) | %d | %.2f | %.1f %% | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.0f %% |\n" % (
-            label(n), r["sigma"], r["robust"], 100 * r["det"], 100 * r["det_min"], r["failed"], r["ate"],
-            100 * r["tagdet"], r["pose_m"],
-            r["position_m"], r["orientation_m"], r["velocity_m"], r["tag_m"], r["nis_m"], 100 * r["pose_in"]))
+        f.write("| %s | %.3f | %.1f %% | %.1f %% | %d | %.2f | %.2f | %.0f %% | %.2f | %.2f | %.2f | %.2f | %.2f |\n" % (
+            label(n), r["sigma"], 100 * r["det"], 100 * r["tagdet"], r["failed"], r["ate"], r["pose_m"],
+            100 * r["pose_in"], r["position_m"], r["orientation_m"], r["velocity_m"], r["tag_m"], r["nis_m"]))
 
 # one column per sweep (baseline at 0), one row per metric
 sweeps = [("exposure", "exposure [ms]", 1e3), ("occluded", "occluded frames [%]", 100), ("read_noise", "read noise [DN]", 1)]
@@ -116,8 +129,8 @@ for c, (sw, xl, xs) in enumerate(sweeps):
         ax.plot(xv, [ys * rows[n][m] for n in names], "o-")
         if m == "pose_m":
             ax.axhline(6, color="k", ls="--", lw=0.8, label="d = 6")
-            # a log axis only when the values span a decade (they did before the corner-noise model)
-            vals = [ys * rows[n][m] for n in names]
+            # a log axis only when the values span a decade
+            vals = [v for v in (ys * rows[n][m] for n in names) if v == v] or [6.0]
             if max(vals) > 10 * 6:
                 ax.set_yscale("log")
             else:
@@ -132,6 +145,6 @@ for c, (sw, xl, xs) in enumerate(sweeps):
             ax.set_xlabel(xl)
 fig.suptitle("stress study: table / handheld, image level, %s runs x %s s per setting" % (runs, dur), fontsize=10)
 fig.tight_layout()
-fig.savefig(os.path.join(os.path.dirname(table), "stress.png"), dpi=70)
+fig.savefig(plot, dpi=70)
 PY
-echo "wrote $TABLE and $(dirname "$TABLE")/stress.png"
+echo "wrote $TABLE and $PLOT"

@@ -10,10 +10,10 @@
 
 #include <yaml-cpp/yaml.h>
 
-#include "tagvio/csv.hpp"
-#include "tagvio/errors.hpp"
-#include "tagvio/progress.hpp"
-#include "tagvio/tag_family.hpp"
+#include "tagvio/core/csv.hpp"
+#include "tagvio/core/errors.hpp"
+#include "tagvio/core/progress.hpp"
+#include "tagvio/frontend/tag_family.hpp"
 
 namespace tagvio {
 namespace {
@@ -108,12 +108,12 @@ std::string RunResult::startupReport(const FilterConfig& cfg) const {
     std::snprintf(buf, sizeof buf,
                   "WARNING: the filter never started: no unambiguous view of an eligible anchor tag (reference_tag_id %d; "
                   "a tag too small or too far to tell its two planar-pose solutions apart, or none detected)",
-                  cfg.reference_tag_id);
+                  cfg.tags.reference_id);
   } else {
     std::snprintf(buf, sizeof buf,
                   "WARNING: the filter never started: %ld anchor views, the best with PnP attitude sigma %.4f rad, none "
                   "below init_anchor_max_rot_sigma %.4f rad; raise it or set init_anchor_max_wait_s (now %.3g s)",
-                  c.anchor_views, c.best_anchor_rot_sigma, cfg.init_anchor_max_rot_sigma, cfg.init_anchor_max_wait_s);
+                  c.anchor_views, c.best_anchor_rot_sigma, cfg.startup.anchor_max_rot_sigma, cfg.startup.anchor_max_wait_s);
   }
   return buf;
 }
@@ -255,7 +255,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
       const FilterState& s = ekf.stateAtLastFrame();
       const Mat6 Pp = ekf.poseCovariance();
       const Mat3 Pv = ekf.velocityCovariance();
-      eval::EstState e;
+      EstState e;
       e.t_ns = s.t_ns;
       e.T_ref_imu = s.T_ref_imu;
       e.v_ref = s.v_ref;
@@ -298,12 +298,12 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   return res;
 }
 
-std::vector<eval::EstState> readStatesCsv(const std::string& path) {
+std::vector<EstState> readStatesCsv(const std::string& path) {
   CsvReader rd(path, 23 + 36 + 9);
-  std::vector<eval::EstState> out;
+  std::vector<EstState> out;
   CsvRow row;
   while (rd.next(row)) {
-    eval::EstState e;
+    EstState e;
     e.t_ns = rd.integer(row, 0, "t_ns");
     auto num = [&](int c) { return rd.number(row, c); };
     e.T_ref_imu = Pose(Quat(num(4), num(5), num(6), num(7)), Vec3(num(1), num(2), num(3)));

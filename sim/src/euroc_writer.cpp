@@ -12,8 +12,8 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "tagvio/calibration_io.hpp"
-#include "tagvio/errors.hpp"
+#include "tagvio/io/calibration_io.hpp"
+#include "tagvio/core/errors.hpp"
 
 #ifndef TAGVIO_VERSION_STRING
 #define TAGVIO_VERSION_STRING "0.1.0"

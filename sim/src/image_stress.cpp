@@ -5,7 +5,7 @@
 
 #include <opencv2/imgproc.hpp>
 
-#include "tagvio/errors.hpp"
+#include "tagvio/core/errors.hpp"
 
 namespace tagvio::sim {
 

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "tagvio/errors.hpp"
+#include "tagvio/core/errors.hpp"
 
 namespace tagvio::sim {
 

@@ -9,7 +9,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "tagvio/errors.hpp"
+#include "tagvio/core/errors.hpp"
 
 namespace tagvio::sim {
 

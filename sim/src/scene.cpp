@@ -7,8 +7,8 @@
 #include <cstring>
 #include <sstream>
 
-#include "tagvio/errors.hpp"
-#include "tagvio/tag_family.hpp"
+#include "tagvio/core/errors.hpp"
+#include "tagvio/frontend/tag_family.hpp"
 
 namespace tagvio::sim {
 namespace {

@@ -2,7 +2,7 @@
 
 #include <utility>
 
-#include "tagvio/errors.hpp"
+#include "tagvio/core/errors.hpp"
 
 namespace tagvio::sim {
 
@@ -43,10 +43,10 @@ std::string SimSource::describe() const { return "simulation " + sim_->describe(
 
 long SimSource::sizeHint() const { return static_cast<long>(sim_->numImuSamples() + sim_->numDeliveredFrames()); }
 
-SimSource::TruthSink groundTruthRecorder(std::shared_ptr<std::vector<eval::GtState>> out) {
+SimSource::TruthSink groundTruthRecorder(std::shared_ptr<std::vector<GtState>> out) {
   return [out](const SimEvent& e) {
     if (const auto* imu = std::get_if<SimImu>(&e)) {
-      eval::GtState g;
+      GtState g;
       g.t_ns = imu->truth.t_ns;
       g.T_world_imu = imu->truth.state.T_world_imu;
       g.v_world = imu->truth.state.v_world;
@@ -58,10 +58,10 @@ SimSource::TruthSink groundTruthRecorder(std::shared_ptr<std::vector<eval::GtSta
   };
 }
 
-std::vector<eval::TagPose> groundTruthTags(const Simulator& sim) {
-  std::vector<eval::TagPose> tags;
+std::vector<TagPose> groundTruthTags(const Simulator& sim) {
+  std::vector<TagPose> tags;
   for (const auto& t : sim.tags()) {
-    eval::TagPose tp;
+    TagPose tp;
     tp.id = t.id;
     tp.size = t.size;
     tp.T = t.T_world_tag;

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <map>
 #include <optional>
 #include <random>
 #include <sstream>
@@ -11,8 +10,7 @@
 
 #include <opencv2/imgproc.hpp>
 
-#include "tagvio/errors.hpp"
-#include "tagvio/filter.hpp"
+#include "tagvio/core/errors.hpp"
 #include "tagvio/sim/image_stress.hpp"
 #include "tagvio/sim/imu_model.hpp"
 
@@ -147,19 +145,6 @@ void SimConfig::validate() const {
   if (!(s.dropped_fraction >= 0 && s.dropped_fraction <= 1)) fail("dropped fraction must be in [0, 1]");
   if (!(detection_noise_px >= 0 && finite(detection_noise_px))) fail("detection noise must be >= 0 px");
   if (render.supersample < 1) fail("supersample must be >= 1");
-  const CornerModeNoise& m = detection_modes;
-  for (double x : {m.white_shift_scale_px, m.white_rotation_px, m.white_rest_px, m.offset_rotation_px})
-    if (!(x >= 0 && finite(x))) fail("corner-mode noise sigmas must be >= 0 px");
-  std::vector<std::pair<double, double>> gm = {{m.offset_rotation_px, m.offset_rotation_time_s}};
-  for (size_t j = 0; j < 3; ++j) {
-    gm.emplace_back(m.offset_shift_scale_px[j], m.offset_shift_scale_time_s[j]);
-    gm.emplace_back(m.common_px[j], m.common_time_s[j]);
-  }
-  for (auto [sigma, time] : gm) {
-    if (!(sigma >= 0 && finite(sigma))) fail("corner-mode noise sigmas must be >= 0 px");
-    if (sigma > 0 && !(time > 0 && finite(time))) fail("corner-mode offsets need a correlation time > 0 s");
-  }
-  if (m.enabled() && render_images) fail("corner-mode noise is measurement-level only (measurement=1)");
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -178,15 +163,6 @@ struct Simulator::Impl {
   std::vector<char> dropped;     // per frame
   int64_t n_delivered = 0;
   uint64_t seed_pixel = 0, seed_occ = 0, seed_det = 0, seed_exp = 0;
-  // measurement level with detection_modes: the Gauss-Markov offsets per tag and the shared one, at frame k_modes
-  struct ModeOffsets {
-    Eigen::Matrix<double, 6, 1> c = Eigen::Matrix<double, 6, 1>::Zero();
-    int64_t k = -1;  // frame of the tag's last view
-  };
-  std::map<int, ModeOffsets> mode_offsets;
-  Vec3 common_offset = Vec3::Zero();
-  int64_t k_modes = -1;
-
   int64_t imuTimeNs(int64_t k) const { return cfg.start_time_ns + std::llround(double(k) * 1e9 / cfg.imu.rate_hz); }
   int64_t frameTimeNs(int64_t k) const {
     return cfg.start_time_ns + std::llround((double(k) + 0.5) * 1e9 / cfg.camera_rate_hz);
@@ -200,46 +176,7 @@ struct Simulator::Impl {
   SimFrame makeFrame(int64_t k);
   cv::Mat renderExposure(double t_mid);
   std::vector<TagDetection> project(const Pose& T_world_imu) const;
-  void addModeErrors(int64_t k, const Pose& T_world_imu, std::vector<TagDetection>& dets, SplitMix& rng);
 };
-
-void Simulator::Impl::addModeErrors(int64_t k, const Pose& T_world_imu, std::vector<TagDetection>& dets,
-                                    SplitMix& rng) {
-  const CornerModeNoise& m = cfg.detection_modes;
-  // one Gauss-Markov step from frame k0 to this frame (exact): x <- phi x + sqrt(1 - phi^2) sigma n, phi =
-  // exp(-dt / time); a new process (k0 < 0) starts stationary
-  const auto step = [&](double& x, double sigma, double time_s, int64_t k0) {
-    if (!(sigma > 0)) {
-      x = 0;
-      return;
-    }
-    const double phi = k0 < 0 ? 0.0 : std::exp(-double(k - k0) / cfg.camera_rate_hz / time_s);
-    x = phi * x + std::sqrt(1.0 - phi * phi) * sigma * rng.normal();
-  };
-  for (int j = 0; j < 3; ++j) step(common_offset[j], m.common_px[size_t(j)], m.common_time_s[size_t(j)], k_modes);
-  k_modes = k;
-  for (TagDetection& d : dets) {
-    const auto tag = std::find_if(scene->tags().begin(), scene->tags().end(), [&](const TagInfo& t) { return t.id == d.id; });
-    if (tag == scene->tags().end()) continue;
-    ekf::Vec8 z;
-    ekf::Mat8x6 H_tag;
-    if (!ekf::predictCorners(cfg.camera, T_world_imu, cfg.T_imu_cam, tag->T_world_tag, tag->size, &z, nullptr, &H_tag))
-      continue;
-    const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, H_tag);
-    ModeOffsets& o = mode_offsets[d.id];  // each tag's processes advance over the time since its last view
-    for (int j = 0; j < 6; ++j)
-      step(o.c[j], j < 3 ? m.offset_shift_scale_px[size_t(j)] : m.offset_rotation_px,
-           j < 3 ? m.offset_shift_scale_time_s[size_t(j)] : m.offset_rotation_time_s, o.k);
-    o.k = k;
-    Eigen::Matrix<double, 6, 1> a = o.c;
-    a.head<3>() += common_offset;
-    for (int j = 0; j < 6; ++j) a[j] += (j < 3 ? m.white_shift_scale_px : m.white_rotation_px) * rng.normal();
-    ekf::Vec8 n;
-    for (int j = 0; j < 8; ++j) n[j] = m.white_rest_px * rng.normal();
-    const ekf::Vec8 e = Q * a + n - Q * (Q.transpose() * n);
-    for (int i = 0; i < 4; ++i) d.corners_px[i] += e.segment<2>(2 * i);
-  }
-}
 
 SimImu Simulator::Impl::makeImu(int64_t k) {
   SimImu out;
@@ -323,15 +260,11 @@ SimFrame Simulator::Impl::makeFrame(int64_t k) {
     // measurement level: projected ground-truth corners + Gaussian pixel noise
     SplitMix det_rng(frameSeed(seed_det, k));
     std::vector<TagDetection> dets = project(f.T_world_imu);
-    if (cfg.detection_modes.enabled()) {
-      addModeErrors(k, f.T_world_imu, dets, det_rng);
-    } else {
-      for (TagDetection& d : dets)
-        for (Vec2& c : d.corners_px) {
-          const double nx = det_rng.normal(), ny = det_rng.normal();
-          c += cfg.detection_noise_px * Vec2(nx, ny);
-        }
-    }
+    for (TagDetection& d : dets)
+      for (Vec2& c : d.corners_px) {
+        const double nx = det_rng.normal(), ny = det_rng.normal();
+        c += cfg.detection_noise_px * Vec2(nx, ny);
+      }
     // an occluder hides one tag in view (chosen by the occluder stream)
     if (f.occluded) {
       f.occluded = !dets.empty();

@@ -7,7 +7,7 @@
 #include <string>
 #include <vector>
 
-#include "tagvio/errors.hpp"
+#include "tagvio/core/errors.hpp"
 #include "trajectory_jet.hpp"
 
 namespace tagvio::sim {

@@ -6,7 +6,7 @@
 #include <array>
 #include <cmath>
 
-#include "tagvio/geometry.hpp"
+#include "tagvio/core/geometry.hpp"
 #include "tagvio/sim/trajectory.hpp"
 
 namespace tagvio::sim::detail {

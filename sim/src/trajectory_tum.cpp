@@ -15,7 +15,7 @@
 #include <string>
 #include <vector>
 
-#include "tagvio/errors.hpp"
+#include "tagvio/core/errors.hpp"
 #include "tagvio/sim/trajectory.hpp"
 #include "trajectory_jet.hpp"
 

@@ -22,12 +22,12 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "test_paths.hpp"
-#include "tagvio/calibration_io.hpp"
-#include "tagvio/csv.hpp"
-#include "tagvio/detector.hpp"
+#include "tagvio/io/calibration_io.hpp"
+#include "tagvio/core/csv.hpp"
+#include "tagvio/frontend/detector.hpp"
 #include "tagvio/sim/euroc_writer.hpp"
 #include "tagvio/sim/simulator.hpp"
-#include "tagvio/sources.hpp"
+#include "tagvio/io/sources.hpp"
 
 namespace fs = std::filesystem;
 using namespace tagvio;

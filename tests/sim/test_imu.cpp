@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "tagvio/errors.hpp"
+#include "tagvio/core/errors.hpp"
 #include "tagvio/sim/imu_model.hpp"
 #include "tagvio/sim/mujoco_handles.hpp"
 #include "tagvio/sim/trajectory.hpp"

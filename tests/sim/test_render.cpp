@@ -18,8 +18,8 @@
 #include <opencv2/imgproc.hpp>
 
 #include "test_paths.hpp"
-#include "tagvio/detector.hpp"
-#include "tagvio/errors.hpp"
+#include "tagvio/frontend/detector.hpp"
+#include "tagvio/core/errors.hpp"
 #include "tagvio/sim/image_stress.hpp"
 #include "tagvio/sim/renderer.hpp"
 #include "tagvio/sim/scene.hpp"

@@ -8,9 +8,9 @@
 #include <string>
 
 #include "test_paths.hpp"
-#include "tagvio/errors.hpp"
+#include "tagvio/core/errors.hpp"
 #include "tagvio/sim/scene.hpp"
-#include "tagvio/tag_family.hpp"
+#include "tagvio/frontend/tag_family.hpp"
 
 using namespace tagvio;
 using namespace tagvio::sim;

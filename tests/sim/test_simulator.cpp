@@ -13,9 +13,8 @@
 #include <opencv2/core.hpp>
 
 #include "test_paths.hpp"
-#include "tagvio/errors.hpp"
-#include "tagvio/filter.hpp"
-#include "tagvio/progress.hpp"
+#include "tagvio/core/errors.hpp"
+#include "tagvio/core/progress.hpp"
 #include "tagvio/sim/sim_source.hpp"
 #include "tagvio/sim/simulator.hpp"
 
@@ -303,16 +302,6 @@ TEST(SimConfig, RejectsBadParameters) {
   c.camera.model = DistortionModel::RadTan;  // without coefficients
   expectBad(c);
   c = baseConfig(1.0, 1, false);
-  c.detection_modes.white_rotation_px = -0.1;
-  expectBad(c);
-  c = baseConfig(1.0, 1, false);
-  c.detection_modes.common_px = {{0.0, 0.02, 0.0}};
-  c.detection_modes.common_time_s = {{0.3, 0.0, 0.3}};  // a process without a correlation time
-  expectBad(c);
-  c = baseConfig(1.0, 1, true);
-  c.detection_modes.white_rest_px = 0.05;  // measurement level only
-  expectBad(c);
-  c = baseConfig(1.0, 1, false);
   c.scene_path = scenePath("does-not-exist");
   EXPECT_THROW(Simulator{c}, InputError);
 }
@@ -389,57 +378,4 @@ TEST(Simulator, MeasurementLevelOccluderRemovesOneTag) {
   // binomial(with_tags, 0.4): 4 sd band
   const double mean = 0.4 * with_tags, sd = std::sqrt(with_tags * 0.4 * 0.6);
   EXPECT_NEAR(double(occluded), mean, 4 * sd);
-}
-
-// measurement level with corner modes: errors in each tag's mode basis follow the configured processes. Here a
-// shift in v shared by the tags of a frame (Gauss-Markov, 0.03 px, 0.3 s) and an own white rotation part: the
-// tags' v coordinates agree within a frame, have the configured sigma and lag-1 correlation exp(-dt / T), and no
-// error leaves the configured modes.
-TEST(Simulator, MeasurementLevelCornerModesFollowTheirProcesses) {
-  SimConfig c = baseConfig(40.0, 3, false);
-  c.detection_modes.common_px = {{0.0, 0.03, 0.0}};
-  c.detection_modes.common_time_s = {{0.3, 0.3, 0.3}};
-  c.detection_modes.white_rotation_px = 0.02;
-  Simulator s(c);
-  std::vector<double> v_prev_frame;
-  double sv2 = 0, svv1 = 0, sdiff2 = 0, srest2 = 0, sss_u2 = 0;
-  long n = 0, n1 = 0, npair = 0;
-  double last = std::numeric_limits<double>::quiet_NaN();
-  int64_t last_k = -10;
-  while (auto e = s.next()) {
-    const auto* f = std::get_if<SimFrame>(&*e);
-    if (!f || f->detections->empty()) continue;
-    const auto clean = s.projectTags(f->T_world_imu);
-    ASSERT_EQ(clean.size(), f->detections->size());
-    std::vector<double> v;
-    for (size_t j = 0; j < clean.size(); ++j) {
-      const auto tag = std::find_if(s.tags().begin(), s.tags().end(), [&](const TagInfo& t) { return t.id == clean[j].id; });
-      ekf::Vec8 z, err;
-      ekf::Mat8x6 H;
-      ASSERT_TRUE(ekf::predictCorners(c.camera, f->T_world_imu, c.T_imu_cam, tag->T_world_tag, tag->size, &z, nullptr, &H));
-      const Eigen::Matrix<double, 8, 6> Q = ekf::cornerModeBasis(z, H);
-      for (int i = 0; i < 4; ++i) err.segment<2>(2 * i) = (*f->detections)[j].corners_px[size_t(i)] - clean[j].corners_px[size_t(i)];
-      const Eigen::Matrix<double, 6, 1> a = Q.transpose() * err;
-      srest2 += (err - Q * a).squaredNorm();
-      sss_u2 += a[0] * a[0] + a[2] * a[2];
-      v.push_back(a[1]);
-      sv2 += a[1] * a[1];
-      ++n;
-    }
-    for (size_t j = 1; j < v.size(); ++j, ++npair) sdiff2 += (v[j] - v[0]) * (v[j] - v[0]);
-    if (f->index == last_k + 1 && std::isfinite(last)) {
-      svv1 += v[0] * last;
-      ++n1;
-    }
-    last = v[0];
-    last_k = f->index;
-  }
-  ASSERT_GT(n, 1000);
-  ASSERT_GT(npair, 200);
-  const double var = sv2 / double(n);
-  EXPECT_NEAR(std::sqrt(var), 0.03, 0.006);
-  EXPECT_NEAR(svv1 / double(n1) / var, std::exp(-1.0 / (c.camera_rate_hz * 0.3)), 0.08);
-  EXPECT_LT(std::sqrt(sdiff2 / double(npair)), 1e-9);  // one shared process
-  EXPECT_LT(std::sqrt(sss_u2 / double(n)), 1e-9);      // nothing in u or the scale
-  EXPECT_LT(std::sqrt(srest2 / double(n)), 1e-9);      // nothing in the non-rigid directions
 }

@@ -10,7 +10,7 @@
 
 #include <unistd.h>
 
-#include "tagvio/errors.hpp"
+#include "tagvio/core/errors.hpp"
 #include "tagvio/sim/trajectory.hpp"
 
 namespace tagvio::sim {

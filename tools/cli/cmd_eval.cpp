@@ -7,10 +7,10 @@
 #include <vector>
 
 #include "commands.hpp"
-#include "tagvio/errors.hpp"
-#include "tagvio/evaluation.hpp"
+#include "tagvio/core/errors.hpp"
+#include "tagvio/eval/evaluation.hpp"
 #include "tagvio/pipeline.hpp"
-#include "tagvio/tag_map.hpp"
+#include "tagvio/core/tag_map.hpp"
 
 namespace tagvio::cli {
 namespace {
@@ -43,10 +43,10 @@ int runEval(const EvalArgs& a) {
   const auto gt_world = eval::readEurocGroundTruth(a.gt);
   const auto est = readStatesCsv(a.est + "/states.csv");
   const TagMap map = loadTagMap(a.est + "/tags.yaml");
-  std::vector<eval::TagPose> gt_tags;
+  std::vector<TagPose> gt_tags;
   if (fs::exists(a.gt + "/mav0/tags_groundtruth/data.csv")) gt_tags = eval::readTagsGroundTruth(a.gt);
   // the workspace frame is the reference tag's: move ground truth there with its true pose
-  const eval::TagPose* ref = nullptr;
+  const TagPose* ref = nullptr;
   for (const auto& t : gt_tags)
     if (t.id == map.reference_tag) ref = &t;
   if (!ref)
@@ -55,7 +55,7 @@ int runEval(const EvalArgs& a) {
   const auto gt_ref = eval::toReferenceFrame(gt_world, ref->T);
   eval::Metrics m = eval::evaluate(est, gt_ref, al, a.rpe);
   if (m.n == 0) throw InputError(a.est, 0, "no estimate inside the ground truth's time span");
-  const std::vector<eval::TagPose> est_tags = eval::tagPoses(map);
+  const std::vector<TagPose> est_tags = eval::tagPoses(map);
   eval::evaluateTags(est_tags, gt_tags, map.reference_tag, m);
 
   fs::create_directories(out);

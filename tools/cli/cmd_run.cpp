@@ -7,11 +7,11 @@
 
 #include "commands.hpp"
 #include "run_common.hpp"
-#include "tagvio/errors.hpp"
-#include "tagvio/evaluation.hpp"
+#include "tagvio/core/errors.hpp"
+#include "tagvio/eval/evaluation.hpp"
 #include "tagvio/pipeline.hpp"
-#include "tagvio/real_eval.hpp"
-#include "tagvio/sources.hpp"
+#include "tagvio/eval/real_eval.hpp"
+#include "tagvio/io/sources.hpp"
 #include "tagvio/sim/sim_source.hpp"
 
 namespace tagvio::cli {
@@ -32,7 +32,7 @@ struct RunArgs {
 int runMain(const RunArgs& a) {
   RunOptions opts;
   if (!a.config.empty()) loadRunConfig(a.config, opts);
-  if (a.reference != -2) opts.filter.reference_tag_id = a.reference;
+  if (a.reference != -2) opts.filter.tags.reference_id = a.reference;
   opts.out_dir = a.out;
   opts.imu_rate_output = a.imu_rate;
   if (!a.map.empty()) {
@@ -43,8 +43,8 @@ int runMain(const RunArgs& a) {
   std::cerr << "tagvio run: " << src.source->describe() << "\n";
   // printed tag sizes are known to the user, like a calibration: a simulated scene states them, so use them
   // unless the config gives per-id sizes
-  if (opts.filter.tag_sizes.empty() && !src.gt_tags.empty() && !a.no_scene_sizes) {
-    for (const auto& t : src.gt_tags) opts.filter.tag_sizes[t.id] = t.size;
+  if (opts.filter.tags.sizes.empty() && !src.gt_tags.empty() && !a.no_scene_sizes) {
+    for (const auto& t : src.gt_tags) opts.filter.tags.sizes[t.id] = t.size;
     std::cerr << "tagvio run: tag sizes of " << src.gt_tags.size() << " tags taken from the scene description\n";
   }
   RunResult r;

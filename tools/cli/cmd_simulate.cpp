@@ -5,8 +5,8 @@
 #include <vector>
 
 #include "commands.hpp"
-#include "tagvio/errors.hpp"
-#include "tagvio/progress.hpp"
+#include "tagvio/core/errors.hpp"
+#include "tagvio/core/progress.hpp"
 #include "tagvio/sim/euroc_writer.hpp"
 #include "tagvio/sim/simulator.hpp"
 

@@ -1,27 +1,19 @@
 // `tagvio tags`: print-ready tag sheets (A4 PNG at a given dpi) and Kalibr AprilGrid boards.
-#include <algorithm>
-#include <cmath>
 #include <cstdio>
 #include <iostream>
-#include <set>
-#include <sstream>
+#include <memory>
 #include <string>
-#include <vector>
 
 #include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include "commands.hpp"
-#include "tagvio/errors.hpp"
-#include "tagvio/tag_family.hpp"
+#include "tagvio/core/errors.hpp"
+#include "tagvio/frontend/tag_sheet.hpp"
 
 namespace tagvio::cli {
 namespace {
 
-constexpr double kPageW_mm = 210.0, kPageH_mm = 297.0;  // A4 portrait
-constexpr double kMargin_mm = 10.0;
-
-struct TagsOptions {
+struct TagsArgs {
   std::string family = "tag36h11";
   std::string ids = "0";
   double size_m = 0.16;
@@ -30,103 +22,6 @@ struct TagsOptions {
   std::string grid;
   double spacing = 0.3;
 };
-
-// "0-5,7" -> {0,1,2,3,4,5,7}; strict: integers, a <= b, no duplicates, inside the family
-std::vector<int> parseIds(const std::string& spec, int num_ids, const std::string& family) {
-  std::vector<int> ids;
-  std::set<int> seen;
-  std::stringstream ss(spec);
-  std::string tok;
-  auto toInt = [&](const std::string& s) {
-    if (s.empty() || s.find_first_not_of("0123456789") != std::string::npos || s.size() > 6)
-      throw ConfigError("bad id range '" + spec + "': '" + s + "' is not a non-negative integer");
-    return std::stoi(s);
-  };
-  if (spec.empty()) throw ConfigError("empty --ids");
-  while (std::getline(ss, tok, ',')) {
-    const size_t dash = tok.find('-');
-    const int a = toInt(dash == std::string::npos ? tok : tok.substr(0, dash));
-    const int b = dash == std::string::npos ? a : toInt(tok.substr(dash + 1));
-    if (b < a) throw ConfigError("bad id range '" + tok + "' in '" + spec + "': end before start");
-    for (int i = a; i <= b; ++i) {
-      if (i >= num_ids)
-        throw ConfigError("tag id " + std::to_string(i) + " is outside family " + family + " (0.." +
-                          std::to_string(num_ids - 1) + ")");
-      if (!seen.insert(i).second) throw ConfigError("tag id " + std::to_string(i) + " appears twice in '" + spec + "'");
-      ids.push_back(i);
-    }
-  }
-  if (spec.back() == ',') throw ConfigError("bad id range '" + spec + "': trailing comma");
-  return ids;
-}
-
-// page geometry in pixels
-struct Page {
-  double px_per_mm;
-  cv::Mat img;
-  explicit Page(double dpi) : px_per_mm(dpi / 25.4) {
-    img = cv::Mat(px(kPageH_mm), px(kPageW_mm), CV_8UC1, cv::Scalar(255));
-  }
-  int px(double mm) const { return static_cast<int>(std::lround(mm * px_per_mm)); }
-  // text of cap height ~h_mm with its baseline at (x_mm, y_mm)
-  void text(const std::string& s, double x_mm, double y_mm, double h_mm, bool centre = false, int grey = 0) {
-    int base = 0;
-    const cv::Size ref = cv::getTextSize("H", cv::FONT_HERSHEY_SIMPLEX, 1.0, 1, &base);
-    const double scale = h_mm * px_per_mm / ref.height;
-    const int thick = std::max(1, static_cast<int>(std::lround(scale * 1.6)));
-    const cv::Size sz = cv::getTextSize(s, cv::FONT_HERSHEY_SIMPLEX, scale, thick, &base);
-    const int x = px(x_mm) - (centre ? sz.width / 2 : 0);
-    cv::putText(img, s, cv::Point(x, px(y_mm)), cv::FONT_HERSHEY_SIMPLEX, scale, cv::Scalar(grey), thick, cv::LINE_AA);
-  }
-  double textWidthMm(const std::string& s, double h_mm) const {
-    int base = 0;
-    const cv::Size ref = cv::getTextSize("H", cv::FONT_HERSHEY_SIMPLEX, 1.0, 1, &base);
-    const double scale = h_mm * px_per_mm / ref.height;
-    const int thick = std::max(1, static_cast<int>(std::lround(scale * 1.6)));
-    return cv::getTextSize(s, cv::FONT_HERSHEY_SIMPLEX, scale, thick, &base).width / px_per_mm;
-  }
-  // a square image placed with its top-left corner at (x_mm, y_mm), side side_mm (nearest-neighbour scaling keeps
-  // the cells sharp; the side is exact to one pixel)
-  void paste(const cv::Mat& cells, double x_mm, double y_mm, double side_mm) {
-    const int x0 = px(x_mm), y0 = px(y_mm), x1 = px(x_mm + side_mm), y1 = px(y_mm + side_mm);
-    cv::Mat scaled;
-    cv::resize(cells, scaled, cv::Size(x1 - x0, y1 - y0), 0, 0, cv::INTER_NEAREST);
-    scaled.copyTo(img(cv::Rect(x0, y0, x1 - x0, y1 - y0)));
-  }
-  void line(double x0, double y0, double x1, double y1, double w_mm, int grey = 0) {
-    cv::line(img, cv::Point(px(x0), px(y0)), cv::Point(px(x1), px(y1)), cv::Scalar(grey),
-             std::max(1, px(w_mm)));
-  }
-  void rect(double x0, double y0, double x1, double y1, int grey) {
-    cv::rectangle(img, cv::Point(px(x0), px(y0)), cv::Point(px(x1) - 1, px(y1) - 1), cv::Scalar(grey), cv::FILLED);
-  }
-};
-
-// cut marks: short lines outside the four corners of the rectangle (x, y, w, h), never inside it
-void cutMarks(Page& p, double x, double y, double w_mm, double h_mm, double len = 2.5, double off = 0.8) {
-  const double w = 0.2;
-  for (int cx = 0; cx < 2; ++cx)
-    for (int cy = 0; cy < 2; ++cy) {
-      const double X = x + cx * w_mm, Y = y + cy * h_mm;
-      const double sx = cx ? 1 : -1, sy = cy ? 1 : -1;
-      p.line(X + sx * off, Y, X + sx * (off + len), Y, w, 90);
-      p.line(X, Y + sy * off, X, Y + sy * (off + len), w, 90);
-    }
-}
-
-// scale bar with 10 mm segments, left end at (x, y) [mm]; returns its length [mm]
-double scaleBar(Page& p, double x, double y, double max_len) {
-  const double len = max_len >= 100 ? 100 : max_len >= 50 ? 50 : std::floor(max_len / 10) * 10;
-  if (len < 10) return 0;
-  const double h = 2.5;
-  for (int i = 0; i * 10 < len; ++i) p.rect(x + 10 * i, y, x + 10 * (i + 1), y + h, i % 2 ? 255 : 0);
-  p.line(x, y, x + len, y, 0.15);
-  p.line(x, y + h, x + len, y + h, 0.15);
-  p.line(x, y - 1, x, y + h + 1, 0.15);
-  p.line(x + len, y - 1, x + len, y + h + 1, 0.15);
-  p.text(std::to_string(int(len)) + " mm: measure this bar to check the print scale", x, y + h + 5, 2.5);
-  return len;
-}
 
 std::string fmtMm(double mm) {
   char b[32];
@@ -144,123 +39,43 @@ void writePng(const std::string& path, const cv::Mat& img) {
   if (!ok) throw InputError(path, 0, "cannot write image (unknown extension or unwritable folder)");
 }
 
-// a sheet of separate tags, laid out in rows
-int runSheet(const TagsOptions& o) {
-  TagFamily fam(o.family);
-  const std::vector<int> ids = parseIds(o.ids, fam.numIds(), fam.name());
-  Page page(o.dpi);
-  const double tag_mm = o.size_m * 1000.0;
-  const double img_mm = tag_mm * fam.imageToTagRatio();  // white quiet zone included
-  const double gap = 8.0, label_h = 3.0, label_gap = 2.0;
-  const double header = 14.0, footer = 16.0;
-  const double top = kMargin_mm + header, bottom = kPageH_mm - kMargin_mm - footer;
-  const double avail_w = kPageW_mm - 2 * kMargin_mm, avail_h = bottom - top;
-  const double cell_w = img_mm, cell_h = img_mm + label_gap + label_h;
-  if (cell_w > avail_w || cell_h > avail_h)
-    throw ConfigError("a " + fmtMm(tag_mm) + " " + fam.name() + " tag (" + fmtMm(img_mm) +
-                      " with its quiet zone) does not fit on an A4 page: at most " +
-                      fmtMm(std::min(avail_w, avail_h - label_gap - label_h) / fam.imageToTagRatio()) + " tag size");
-  const int per_row = std::max(1, static_cast<int>((avail_w + gap) / (cell_w + gap)));
-  const int rows = std::max(1, static_cast<int>((avail_h + gap) / (cell_h + gap)));
-  if (static_cast<int>(ids.size()) > per_row * rows)
-    throw ConfigError(std::to_string(ids.size()) + " tags of " + fmtMm(tag_mm) + " do not fit on one A4 page (at most " +
-                      std::to_string(per_row * rows) + "); print fewer ids per sheet or a smaller --size");
-
-  // header: what this is and how to print it
-  page.text("tagvio tag sheet: " + fam.name() + ", tag size " + fmtMm(tag_mm) + " (outer edge of the black border)",
-            kMargin_mm, kMargin_mm + 4, 3.2);
-  page.text("A4 at " + std::to_string(int(std::lround(o.dpi))) +
-                " dpi: print at 100 % (no fit-to-page). Cut along the marks, keep the white border.",
-            kMargin_mm, kMargin_mm + 9.5, 2.4, false, 60);
-
-  // tags, row-major, centred horizontally
-  const int used_cols = std::min<int>(per_row, static_cast<int>(ids.size()));
-  const double x_start = kMargin_mm + (avail_w - (used_cols * cell_w + (used_cols - 1) * gap)) / 2;
-  for (size_t k = 0; k < ids.size(); ++k) {
-    const int r = static_cast<int>(k) / per_row, c = static_cast<int>(k) % per_row;
-    const double x = x_start + c * (cell_w + gap), y = top + r * (cell_h + gap);
-    page.paste(fam.render(ids[k], 1), x, y, img_mm);
-    cutMarks(page, x, y, img_mm, img_mm);
-    std::string label = fam.name() + " id " + std::to_string(ids[k]);
-    double lh = label_h;
-    while (page.textWidthMm(label, lh) > img_mm && lh > 1.2) lh *= 0.9;
-    page.text(label, x + img_mm / 2, y + img_mm + label_gap + lh, lh, true);
-  }
-  scaleBar(page, kMargin_mm, kPageH_mm - kMargin_mm - footer + 6, avail_w);
-  writePng(o.out, page.img);
-  std::cout << "wrote " << o.out << ": " << ids.size() << " " << fam.name() << " tag(s) of " << fmtMm(tag_mm) << ", A4 "
-            << page.img.cols << "x" << page.img.rows << " px at " << o.dpi << " dpi\n";
+int runSheet(const TagsArgs& a) {
+  TagSheetOptions o;
+  o.family = a.family;
+  o.ids = parseIds(a.ids);
+  o.size_m = a.size_m;
+  o.dpi = a.dpi;
+  const TagSheet sheet = renderTagSheet(o);
+  writePng(a.out, sheet.image);
+  std::cout << "wrote " << a.out << ": " << sheet.ids.size() << " " << sheet.family << " tag(s) of "
+            << fmtMm(sheet.tag_size_mm) << ", A4 " << sheet.image.cols << "x" << sheet.image.rows << " px at " << a.dpi
+            << " dpi\n";
   return 0;
 }
 
-// a Kalibr AprilGrid: rows x cols tags (id = row * cols + col, row 0 at the bottom), gap = spacing * size, black
-// squares of side gap at every gap crossing (as Kalibr's own target generator draws them)
-int runGrid(const TagsOptions& o) {
-  int R = 0, C = 0;
+int runGrid(const TagsArgs& a) {
+  AprilGridOptions o;
   char extra = 0;
-  if (std::sscanf(o.grid.c_str(), "%dx%d%c", &R, &C, &extra) != 2 || R < 1 || C < 1)
-    throw ConfigError("bad --grid '" + o.grid + "': expected RxC, e.g. 6x6");
-  if (!(o.spacing > 0 && o.spacing <= 2)) throw ConfigError("--spacing must be in (0, 2] (gap / tag size)");
-  TagFamily fam(o.family);
-  if (fam.name() != "aprilgrid")
-    throw ConfigError("--grid makes a Kalibr AprilGrid and needs --family aprilgrid (got " + fam.name() + ")");
-  if (R * C > fam.numIds()) throw ConfigError("grid has more tags than the family has ids");
-  Page page(o.dpi);
-  const double s = o.size_m * 1000.0, g = s * o.spacing;
-  const double W = C * s + (C + 1) * g, H = R * s + (R + 1) * g;
-  const double header = 14.0, footer = 16.0;
-  const double avail_w = kPageW_mm - 2 * kMargin_mm, avail_h = kPageH_mm - 2 * kMargin_mm - header - footer;
-  if (W > avail_w || H > avail_h)
-    throw ConfigError("AprilGrid " + o.grid + " of " + fmtMm(s) + " tags is " + fmtMm(W) + " x " + fmtMm(H) +
-                      ": does not fit on an A4 page (" + fmtMm(avail_w) + " x " + fmtMm(avail_h) + " usable)");
-
-  page.text("tagvio AprilGrid (Kalibr) " + std::to_string(R) + "x" + std::to_string(C) + ": tag size " + fmtMm(s) +
-                ", spacing " + std::to_string(o.spacing).substr(0, 5) + " (gap " + fmtMm(g) + ")",
-            kMargin_mm, kMargin_mm + 4, 3.2);
-  page.text("A4 at " + std::to_string(int(std::lround(o.dpi))) +
-                " dpi: print at 100 % and glue flat. Family aprilgrid (tag36h11 codes, 2-cell black border).",
-            kMargin_mm, kMargin_mm + 9.5, 2.4, false, 60);
-
-  const double x0 = kMargin_mm + (avail_w - W) / 2, y0 = kMargin_mm + header + (avail_h - H) / 2;
-  // the rendered tag carries one white cell of quiet zone around the border; place the border exactly
-  const double cell = s / fam.widthAtBorder();
-  const double quiet = cell * (fam.totalWidth() - fam.widthAtBorder()) / 2.0;
-  for (int r = 0; r < R; ++r)
-    for (int c = 0; c < C; ++c) {
-      const int id = r * C + c;
-      // row 0 is the bottom row of the board
-      const double x = x0 + g + c * (s + g), y = y0 + H - g - s - r * (s + g);
-      page.paste(fam.render(id, 1), x - quiet, y - quiet, s + 2 * quiet);
-    }
-  // black squares at every crossing of the gaps (drawn after the tags; they sit in the gaps only)
-  for (int r = 0; r <= R; ++r)
-    for (int c = 0; c <= C; ++c) {
-      const double x = x0 + c * (s + g), y = y0 + H - g - r * (s + g);
-      page.rect(x, y, x + g, y + g, 0);
-    }
-  // small id labels in the gap under each tag, when the gap is tall enough to hold them
-  if (g >= 4.0)
-    for (int r = 0; r < R; ++r)
-      for (int c = 0; c < C; ++c) {
-        const double x = x0 + g + c * (s + g), y = y0 + H - g - r * (s + g);
-        page.text(std::to_string(r * C + c), x + s / 2, y + std::min(g * 0.65, 3.0 + 0.8), std::min(2.0, g * 0.4), true,
-                  110);
-      }
-  cutMarks(page, x0, y0, W, H, 3.0, 1.0);
-  scaleBar(page, kMargin_mm, kPageH_mm - kMargin_mm - footer + 6, avail_w);
-  writePng(o.out, page.img);
+  if (std::sscanf(a.grid.c_str(), "%dx%d%c", &o.rows, &o.cols, &extra) != 2 || o.rows < 1 || o.cols < 1)
+    throw ConfigError("bad --grid '" + a.grid + "': expected RxC, e.g. 6x6");
+  o.family = a.family;
+  o.size_m = a.size_m;
+  o.spacing = a.spacing;
+  o.dpi = a.dpi;
+  const AprilGridSheet grid = renderAprilGrid(o);
+  writePng(a.out, grid.image);
   // the matching Kalibr target file, ready to paste
-  std::cout << "wrote " << o.out << ": AprilGrid " << R << "x" << C << ", " << page.img.cols << "x" << page.img.rows
-            << " px at " << o.dpi << " dpi\n"
-            << "# Kalibr target.yaml\ntarget_type: 'aprilgrid'\ntagCols: " << C << "\ntagRows: " << R
-            << "\ntagSize: " << o.size_m << "\ntagSpacing: " << o.spacing << "\n";
+  std::cout << "wrote " << a.out << ": AprilGrid " << grid.rows << "x" << grid.cols << ", " << grid.image.cols << "x"
+            << grid.image.rows << " px at " << a.dpi << " dpi\n"
+            << "# Kalibr target.yaml\ntarget_type: 'aprilgrid'\ntagCols: " << grid.cols << "\ntagRows: " << grid.rows
+            << "\ntagSize: " << a.size_m << "\ntagSpacing: " << a.spacing << "\n";
   return 0;
 }
 
 }  // namespace
 
 void addTagsCommand(CLI::App& app, Action& action) {
-  auto opts = std::make_shared<TagsOptions>();
+  auto opts = std::make_shared<TagsArgs>();
   auto* sub = app.add_subcommand(
       "tags",
       "Print a tag sheet: an A4 PNG at the given dpi with tags at their true printed size, id and family under each,\n"

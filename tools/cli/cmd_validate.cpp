@@ -1,6 +1,6 @@
 // tagvio validate: run the estimator with the map unknown and check it against what is known about the data.
 //  - corner-CSV recording of a Kalibr AprilGrid (real data): map vs board, NIS, camera vs per-frame board PnP
-//    (real_eval.hpp), exit 3 if the run diverges, 1 with --strict if a target of issue 3 item 7 is missed;
+//    (real_eval.hpp), exit 3 if the run diverges, 1 with --strict if a real-data target (real_eval.hpp) is missed;
 //  - measurement-level simulation ("sim:...,measurement=1"): the filter against a per-frame PnP over the true tag map
 //    (pnp_baseline.hpp), position RMSE and finite-difference velocity RMSE.
 #include <filesystem>
@@ -10,11 +10,11 @@
 
 #include "commands.hpp"
 #include "run_common.hpp"
-#include "tagvio/errors.hpp"
+#include "tagvio/core/errors.hpp"
 #include "tagvio/pipeline.hpp"
-#include "tagvio/pnp_baseline.hpp"
-#include "tagvio/real_eval.hpp"
-#include "tagvio/sources.hpp"
+#include "tagvio/eval/pnp_baseline.hpp"
+#include "tagvio/eval/real_eval.hpp"
+#include "tagvio/io/sources.hpp"
 
 namespace tagvio::cli {
 namespace {
@@ -31,7 +31,7 @@ int validateCorners(const ValidateArgs& a, RunOptions& opts) {
   CornerCsvSource src(a.source);
   if (a.config.empty()) {
     // no config: the board's tag size is known from the files, the rest stays at the defaults
-    opts.filter.default_tag_size = src.grid().tag_size;
+    opts.filter.tags.default_size = src.grid().tag_size;
     std::cerr << "tagvio validate: no --config, using default_tag_size " << src.grid().tag_size
               << " m from the recording and default filter parameters (see config/euroc_aprilgrid.yaml)\n";
   }
@@ -45,8 +45,8 @@ int validateCorners(const ValidateArgs& a, RunOptions& opts) {
 
 int validateSim(const ValidateArgs& a, RunOptions& opts) {
   OpenedSource src = openSource(a.source);
-  if (opts.filter.tag_sizes.empty())
-    for (const auto& t : src.gt_tags) opts.filter.tag_sizes[t.id] = t.size;
+  if (opts.filter.tags.sizes.empty())
+    for (const auto& t : src.gt_tags) opts.filter.tags.sizes[t.id] = t.size;
   std::cerr << "tagvio validate: " << src.source->describe() << "\n";
   RecordingSource rec(*src.source);
   const RunResult r = runEstimator(rec, opts);
@@ -60,14 +60,14 @@ int validateSim(const ValidateArgs& a, RunOptions& opts) {
     std::cout << "no PnP baseline: frames carry images (use measurement=1) or the filter never started\n";
     return 0;
   }
-  const eval::TagPose* ref = nullptr;
+  const TagPose* ref = nullptr;
   for (const auto& t : src.gt_tags)
     if (t.id == r.reference_tag) ref = &t;
   if (!ref) throw InputError("validate: the reference tag is not in the scene's ground truth");
   std::map<int, Pose> T_ref_tag;
   PnpBaselineOptions po;
-  po.default_tag_size = opts.filter.default_tag_size;
-  po.tag_sizes = opts.filter.tag_sizes;
+  po.default_tag_size = opts.filter.tags.default_size;
+  po.tag_sizes = opts.filter.tags.sizes;
   for (const auto& t : src.gt_tags) T_ref_tag[t.id] = ref->T.inverse() * t.T;
   const auto gt_ref = eval::toReferenceFrame(*src.gt, ref->T);
   const int64_t t_from = r.states.empty() ? 0 : r.states.front().t_ns + static_cast<int64_t>(a.skip_s * 1e9);
@@ -111,7 +111,7 @@ void addValidateCommand(CLI::App& app, Action& action) {
       ->required();
   sub->add_option("--config", args->config, "YAML config (config/euroc_aprilgrid.yaml for the EuRoC AprilGrid)");
   sub->add_option("--out", args->out, "also write the run's outputs (trajectory.tum, states.csv, tags.yaml, ...)");
-  sub->add_flag("--strict", args->strict, "exit 1 if a target of issue 3 item 7 is missed (real data)");
+  sub->add_flag("--strict", args->strict, "exit 1 if a real-data target (map, NIS, trajectory vs board PnP) is missed");
   sub->add_option("--skip", args->skip_s, "simulation: ignore the first SKIP seconds after start-up [s]");
   sub->callback([&action, args] { action = [args] { return validateMain(*args); }; });
 }

@@ -2,7 +2,7 @@
 #include <iostream>
 
 #include "commands.hpp"
-#include "tagvio/errors.hpp"
+#include "tagvio/core/errors.hpp"
 
 int main(int argc, char** argv) {
   CLI::App app{"tagvio — AprilTag visual-inertial state estimator and MuJoCo simulation harness"};

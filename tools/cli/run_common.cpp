@@ -4,9 +4,9 @@
 #include <sstream>
 #include <vector>
 
-#include "tagvio/errors.hpp"
+#include "tagvio/core/errors.hpp"
 #include "tagvio/sim/sim_source.hpp"
-#include "tagvio/sources.hpp"
+#include "tagvio/io/sources.hpp"
 
 namespace tagvio::cli {
 namespace fs = std::filesystem;
@@ -40,26 +40,6 @@ sim::SimConfig parseSimSpec(const std::string& spec) {
       else if (k == "msaa") c.render.msaa_samples = std::stoi(v);
       else if (k == "optics_blur") c.render.optics_blur_px = std::stod(v);
       else if (k == "fovy") c.camera = sim::SimConfig::pinholeFromFovy(c.camera.width, c.camera.height, std::stod(v));
-      else if (k == "corner_modes") {
-        // white ss/rot/rest; per-tag shift/scale offsets sigma u/v/scale, time u/v/scale; rotation offsets
-        // sigma/time; common offsets sigma u/v/scale, time u/v/scale: 17 numbers, ':'-separated
-        std::vector<double> x;
-        std::stringstream vs(v);
-        for (std::string item; std::getline(vs, item, ':');) x.push_back(std::stod(item));
-        if (x.size() != 17) throw ConfigError("simulation spec: corner_modes needs 17 ':'-separated numbers, got '" + v + "'");
-        auto& m = c.detection_modes;
-        m.white_shift_scale_px = x[0];
-        m.white_rotation_px = x[1];
-        m.white_rest_px = x[2];
-        m.offset_rotation_px = x[9];
-        m.offset_rotation_time_s = x[10];
-        for (size_t j = 0; j < 3; ++j) {
-          m.offset_shift_scale_px[j] = x[3 + j];
-          m.offset_shift_scale_time_s[j] = x[6 + j];
-          m.common_px[j] = x[11 + j];
-          m.common_time_s[j] = x[14 + j];
-        }
-      }
       else if (k == "distortion") c.camera = sim::SimConfig::eurocCam0Camera(v == "radtan");
       else throw ConfigError("simulation spec: unknown key '" + k + "'");
     } catch (const std::logic_error&) {
@@ -100,13 +80,13 @@ OpenedSource openSource(const std::string& spec) {
 
 bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os, eval::Metrics* out) {
   if (src.gt->empty() || src.gt_tags.empty() || r.reference_tag < 0) return false;
-  const eval::TagPose* ref = nullptr;
+  const TagPose* ref = nullptr;
   for (const auto& t : src.gt_tags)
     if (t.id == r.reference_tag) ref = &t;
   if (!ref) return false;
   const auto gt_ref = eval::toReferenceFrame(*src.gt, ref->T);
   eval::Metrics m = eval::evaluate(r.states, gt_ref);
-  const std::vector<eval::TagPose> est_tags = eval::tagPoses(r.map);
+  const std::vector<TagPose> est_tags = eval::tagPoses(r.map);
   eval::evaluateTags(est_tags, src.gt_tags, r.reference_tag, m);
   os << "accuracy against ground truth (reference tag " << r.reference_tag << ", no alignment):\n"
      << eval::formatMetrics(m);

@@ -6,9 +6,9 @@
 #include <string>
 #include <vector>
 
-#include "tagvio/evaluation.hpp"
+#include "tagvio/eval/evaluation.hpp"
 #include "tagvio/pipeline.hpp"
-#include "tagvio/sensor.hpp"
+#include "tagvio/core/sensor.hpp"
 #include "tagvio/sim/simulator.hpp"
 
 namespace tagvio::cli {
@@ -18,8 +18,8 @@ struct OpenedSource {
   std::unique_ptr<SensorSource> source;
   std::string kind;                         ///< "sim", "euroc", "corners"
   std::string path;                         ///< folder for file sources
-  std::shared_ptr<std::vector<eval::GtState>> gt = std::make_shared<std::vector<eval::GtState>>();
-  std::vector<eval::TagPose> gt_tags;       ///< world frame
+  std::shared_ptr<std::vector<GtState>> gt = std::make_shared<std::vector<GtState>>();
+  std::vector<TagPose> gt_tags;       ///< world frame
 };
 
 /// Parse `sim:key=value,...` into a SimConfig (throws ConfigError naming a bad key or value).

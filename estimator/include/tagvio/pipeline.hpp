@@ -27,12 +27,12 @@
 #include <string>
 #include <vector>
 
-#include "tagvio/detector.hpp"
-#include "tagvio/evaluation.hpp"
-#include "tagvio/filter.hpp"
-#include "tagvio/filter_config.hpp"
-#include "tagvio/sensor.hpp"
-#include "tagvio/tag_map.hpp"
+#include "tagvio/frontend/detector.hpp"
+#include "tagvio/core/states.hpp"
+#include "tagvio/filter/tag_ekf.hpp"
+#include "tagvio/filter/filter_config.hpp"
+#include "tagvio/core/sensor.hpp"
+#include "tagvio/core/tag_map.hpp"
 
 namespace tagvio {
 
@@ -51,7 +51,7 @@ struct RunOptions {
 
 /// What a run produced, in memory.
 struct RunResult {
-  std::vector<eval::EstState> states;  ///< one per frame after its update (once initialised)
+  std::vector<EstState> states;  ///< one per frame after its update (once initialised)
   std::vector<UpdateRecord> updates;   ///< every tag update attempt
   std::vector<std::pair<int64_t, int>> frames;  ///< (t_ns, detections) for every frame
   TagMap map;
@@ -77,6 +77,6 @@ void loadRunConfig(const std::string& path, RunOptions& opts);
 RunResult runEstimator(SensorSource& source, const RunOptions& opts);
 
 /// Read states.csv back (evaluation). Throws InputError naming file and line.
-std::vector<eval::EstState> readStatesCsv(const std::string& path);
+std::vector<EstState> readStatesCsv(const std::string& path);
 
 }  // namespace tagvio

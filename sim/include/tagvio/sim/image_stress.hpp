@@ -13,7 +13,7 @@
 
 #include <opencv2/core.hpp>
 
-#include "tagvio/geometry.hpp"
+#include "tagvio/core/geometry.hpp"
 
 namespace tagvio::sim {
 

@@ -6,8 +6,8 @@
 #include <random>
 #include <vector>
 
-#include "tagvio/geometry.hpp"
-#include "tagvio/sensor.hpp"
+#include "tagvio/core/geometry.hpp"
+#include "tagvio/core/sensor.hpp"
 #include "tagvio/sim/trajectory.hpp"
 
 namespace tagvio::sim {

@@ -18,8 +18,8 @@
 
 #include <opencv2/core.hpp>
 
-#include "tagvio/camera_model.hpp"
-#include "tagvio/geometry.hpp"
+#include "tagvio/core/camera_model.hpp"
+#include "tagvio/core/geometry.hpp"
 #include "tagvio/sim/scene.hpp"
 
 namespace tagvio::sim {

@@ -22,7 +22,7 @@
 #include <string>
 #include <vector>
 
-#include "tagvio/geometry.hpp"
+#include "tagvio/core/geometry.hpp"
 #include "tagvio/sim/mujoco_handles.hpp"
 #include "tagvio/sim/trajectory.hpp"
 

@@ -15,8 +15,8 @@
 #include <optional>
 #include <string>
 
-#include "tagvio/evaluation.hpp"
-#include "tagvio/sensor.hpp"
+#include "tagvio/core/states.hpp"
+#include "tagvio/core/sensor.hpp"
 #include "tagvio/sim/simulator.hpp"
 
 namespace tagvio::sim {
@@ -47,10 +47,10 @@ class SimSource : public SensorSource {
 };
 
 /// A truth sink that appends every IMU sample's ground truth (world frame) to `out`, for evaluation.
-SimSource::TruthSink groundTruthRecorder(std::shared_ptr<std::vector<eval::GtState>> out);
+SimSource::TruthSink groundTruthRecorder(std::shared_ptr<std::vector<GtState>> out);
 
 /// The scene's tags as ground-truth tag poses (T_world_tag) for evaluation.
-std::vector<eval::TagPose> groundTruthTags(const Simulator& sim);
+std::vector<TagPose> groundTruthTags(const Simulator& sim);
 
 /// The stripped sensor event of a simulator event; nullopt for a dropped frame.
 std::optional<SensorEvent> toSensorEvent(const SimEvent& e);

@@ -34,9 +34,9 @@
 
 #include <opencv2/core.hpp>
 
-#include "tagvio/camera_model.hpp"
-#include "tagvio/geometry.hpp"
-#include "tagvio/sensor.hpp"
+#include "tagvio/core/camera_model.hpp"
+#include "tagvio/core/geometry.hpp"
+#include "tagvio/core/sensor.hpp"
 #include "tagvio/sim/renderer.hpp"
 #include "tagvio/sim/scene.hpp"
 #include "tagvio/sim/trajectory.hpp"
@@ -51,7 +51,7 @@ enum class SeedStream : uint64_t {
   Occluder = 4,     ///< which frames are occluded and where the occluder sits
   Drop = 5,         ///< which frames are dropped
   InitialBias = 6,  ///< initial gyro and accel biases
-  Detection = 7,    ///< measurement-level mode: Gaussian corner noise
+  Detection = 7,    ///< measurement-level mode: white Gaussian corner noise
   Exposure = 8,     ///< per-frame exposure/gain changes
   MotionOffset = 9, ///< Monte Carlo: where in the motion a run starts (tagvio montecarlo --vary-offset)
 };
@@ -75,25 +75,6 @@ struct StressConfig {
 };
 
 /// Every parameter of a simulation, with units and defaults (the default is a clean EuRoC-like VI-Sensor).
-/// Measurement-level corner errors with the structure of the filter's corner-mode model (FilterConfig,
-/// corner_offset_model modes): in each tag's orthonormal image-mode basis ekf::cornerModeBasis Q (shift u, shift v,
-/// radial scale, the tag's three rotations; then the 2 non-rigid directions) the error of one view is
-///   e = Q_ss (c_tag,ss + g + w_ss) + Q_rot (c_tag,rot + w_rot) + (I - Q Q^T) w_rest
-/// with white w per group, Gauss-Markov c per tag and group (stationary, exp(-dt / time)) and g one Gauss-Markov
-/// shift/scale shared by the tags of a frame. All sigmas per orthonormal dimension [px], times [s]. Enabled when any
-/// sigma is > 0; it then replaces detection_noise_px.
-struct CornerModeNoise {
-  double white_shift_scale_px = 0, white_rotation_px = 0, white_rest_px = 0;
-  std::array<double, 3> offset_shift_scale_px{{0, 0, 0}}, offset_shift_scale_time_s{{0, 0, 0}};  ///< u, v, scale
-  double offset_rotation_px = 0, offset_rotation_time_s = 0;
-  std::array<double, 3> common_px{{0, 0, 0}}, common_time_s{{0, 0, 0}};  ///< per dimension u, v, scale
-  bool enabled() const {
-    double m = std::max({white_shift_scale_px, white_rotation_px, white_rest_px, offset_rotation_px});
-    for (int j = 0; j < 3; ++j) m = std::max({m, offset_shift_scale_px[size_t(j)], common_px[size_t(j)]});
-    return m > 0;
-  }
-};
-
 struct SimConfig {
   std::string scene_path = "scenes/table.xml";  ///< MJCF scene (see scene.hpp)
   std::string motion = "handheld";              ///< motion preset (presetTrajectoryNames()), used when tum_path is empty
@@ -122,7 +103,6 @@ struct SimConfig {
   bool render_images = true;                    ///< false: measurement-level mode (no rendering, no OSMesa)
   double detection_noise_px = 0.5;              ///< measurement-level corner noise, standard deviation [px]
   double detection_margin_px = 0.0;             ///< measurement-level: corners must be this far inside [px]
-  CornerModeNoise detection_modes;              ///< measurement-level: structured corner errors instead of white
 
   /// The VI-Sensor cam0 of EuRoC: 752x480, [458.654, 457.296, 367.215, 248.375]; with `radtan` its
   /// radial-tangential coefficients [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05].

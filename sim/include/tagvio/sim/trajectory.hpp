@@ -7,7 +7,7 @@
 #include <string>
 #include <vector>
 
-#include "tagvio/geometry.hpp"
+#include "tagvio/core/geometry.hpp"
 
 namespace tagvio::sim {
 

@@ -1,0 +1,129 @@
+#pragma once
+/// @file state.hpp
+/// The filter's state: mean and covariance of an error-state EKF on the manifold, with named blocks that own the
+/// index bookkeeping. Layout of the error state (docs/filter.md, "State"):
+///
+///   [ IMU 17 | tag 6 per estimated tag | extrinsics T_imu_cam 6 (optional) | clone 6 per cloned IMU pose ]
+///
+/// IMU block: dp 0..2, dθ 3..5, dv 6..8, dba 9..11, dbg 12..14, dg 15..16 (ImuBlock). Tags are in slot order
+/// (tagIds()); slots are compacted when a tag is removed. Clones are cloned IMU poses of past frames, in time
+/// order, kept while a new tag waits for its multi-view initialisation.
+///
+/// PERTURBATION CONVENTION (one for the whole filter, geometry.hpp): right perturbation on the local tangent,
+///   pose  T [+] [dp; dθ] = (p + dp, R Exp(dθ)),   vectors x [+] d = x + d,   gravity R_g [+] dg = R_g Exp([dg; 0]).
+/// The covariance P is the covariance of that error state.
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "tagvio/core/geometry.hpp"
+#include "tagvio/filter/propagation.hpp"
+
+namespace tagvio::ekf {
+
+/// Offsets of the IMU block's parts in the error state.
+struct ImuBlock {
+  static constexpr int kPosition = 0;
+  static constexpr int kAttitude = 3;
+  static constexpr int kPose = 0;  ///< [dp; dθ], 6
+  static constexpr int kVelocity = 6;
+  static constexpr int kAccelBias = 9;
+  static constexpr int kGyroBias = 12;
+  static constexpr int kGravity = 15;  ///< 2
+};
+
+/// Online camera-IMU extrinsics (YAML `filter: extrinsics:`): whether T_imu_cam is a state block, its initial
+/// sigmas per axis.
+struct ExtrinsicsOptions {
+  bool estimate = false;
+  double sigma_pos = 0.005;  ///< [m]
+  double sigma_rot = 0.005;  ///< [rad]
+};
+
+/// A cloned IMU pose: T_ref_imu at the frame t_ns.
+struct Clone {
+  int64_t t_ns = 0;
+  Pose T_ref_imu;
+};
+
+/// The mean: IMU part, estimated tags, optional extrinsics and clones, and where each sits in the error state.
+class StateMean {
+ public:
+  ImuNominal imu;
+
+  int dim() const { return kImuDim + 6 * numTags() + (extrinsics_ ? 6 : 0) + 6 * static_cast<int>(clones_.size()); }
+  int numTags() const { return static_cast<int>(tag_ids_.size()); }
+
+  /// Ids of the estimated tags, in slot order.
+  const std::vector<int>& tagIds() const { return tag_ids_; }
+  bool hasTag(int id) const { return tags_.count(id) > 0; }
+  const Pose& tag(int id) const { return tags_.at(id); }
+  /// First error-state row of tag `id`, -1 if it is not estimated.
+  int tagIndex(int id) const;
+
+  /// T_imu_cam: estimated (extrinsicsIndex() >= 0) or the calibration.
+  const Pose& T_imu_cam() const { return extrinsics_ ? *extrinsics_ : T_imu_cam_calib_; }
+  void setCalibratedExtrinsics(const Pose& T_imu_cam) { T_imu_cam_calib_ = T_imu_cam; }
+  /// First row of the extrinsics block, -1 if not estimated.
+  int extrinsicsIndex() const { return extrinsics_ ? kImuDim + 6 * numTags() : -1; }
+
+  const std::vector<Clone>& clones() const { return clones_; }
+  /// First row of the clone of frame t_ns, -1 if none.
+  int cloneIndex(int64_t t_ns) const;
+  /// The clone of frame t_ns (must exist).
+  const Clone& clone(int64_t t_ns) const;
+
+  /// x [+] dx over the whole layout.
+  StateMean boxplus(const Eigen::VectorXd& dx) const;
+
+ private:
+  friend class EkfState;
+  std::map<int, Pose> tags_;
+  std::vector<int> tag_ids_;
+  std::optional<Pose> extrinsics_;
+  Pose T_imu_cam_calib_;
+  std::vector<Clone> clones_;
+};
+
+/// Mean and covariance. Every change of the layout goes through these members, which keep P consistent.
+class EkfState {
+ public:
+  StateMean x;
+  Eigen::MatrixXd P;
+
+  int dim() const { return static_cast<int>(P.rows()); }
+
+  /// Start: the IMU block alone with covariance P_imu (17x17).
+  void reset(const ImuNominal& imu, const Mat17& P_imu);
+  /// Add a tag (slot after the other tags) with cross-covariance C (6 x dim(), w.r.t. the current layout) and
+  /// covariance P_tt. Replaces nothing: the tag must not be estimated yet.
+  void addTag(int id, const Pose& T_ref_tag, const Eigen::MatrixXd& C, const Mat6& P_tt);
+  /// Marginalise a tag out. Returns false if it is not estimated.
+  bool removeTag(int id);
+  /// Estimate the extrinsics from now on, uncorrelated, with covariance P_ee.
+  void addExtrinsics(const Pose& T_imu_cam, const Mat6& P_ee);
+  /// Clone the current IMU pose as the pose of frame t_ns (exactly correlated with it).
+  void addClone(int64_t t_ns);
+  /// Marginalise the clones for which keep(t_ns) is false.
+  template <typename Keep>
+  void pruneClones(Keep keep) {
+    for (size_t k = x.clones_.size(); k-- > 0;)
+      if (!keep(x.clones_[k].t_ns)) removeClone(k);
+  }
+  /// Apply a correction to the mean.
+  void correct(const Eigen::VectorXd& dx) { x = x.boxplus(dx); }
+  /// P <- (P + P^T) / 2.
+  void symmetrise();
+
+ private:
+  void removeClone(size_t k);
+};
+
+/// P with rows and columns [o, o + k) removed / with k zero rows and columns inserted before o.
+Eigen::MatrixXd removeBlock(const Eigen::MatrixXd& P, int o, int k);
+Eigen::MatrixXd insertBlock(const Eigen::MatrixXd& P, int o, int k);
+
+}  // namespace tagvio::ekf

@@ -1,0 +1,168 @@
+#pragma once
+/// @file tag_ekf.hpp
+/// TagEkf: the error-state EKF over IMU samples and AprilTag corners, with online 6-DoF tag poses. It ties the
+/// parts together: the state (state.hpp), IMU propagation (propagation.hpp), the tag measurement model
+/// (tag_measurement.hpp) and the gated update (update.hpp), new tags (tag_init.hpp) and the start-up
+/// (startup.hpp). Frames, state and derivations: docs/filter.md.
+///
+/// The workspace frame `ref` is the frame of the reference tag (or of a loaded map); the reference tag is not in
+/// the state (it is the identity by definition), which removes the gauge freedom of EKF-SLAM.
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "tagvio/core/sensor.hpp"
+#include "tagvio/core/tag_map.hpp"
+#include "tagvio/filter/filter_config.hpp"
+#include "tagvio/filter/propagation.hpp"
+#include "tagvio/filter/startup.hpp"
+#include "tagvio/filter/state.hpp"
+#include "tagvio/filter/tag_init.hpp"
+#include "tagvio/filter/tag_measurement.hpp"
+
+namespace tagvio {
+
+/// Estimate at one time.
+struct FilterState {
+  int64_t t_ns = 0;               ///< IMU clock [ns]
+  Pose T_ref_imu;                 ///< IMU pose in ref [m]
+  Vec3 v_ref = Vec3::Zero();      ///< IMU velocity in ref [m/s]
+  Vec3 body_rate = Vec3::Zero();  ///< gyro - b_g, in imu [rad/s]
+  Vec3 accel_bias = Vec3::Zero(); ///< [m/s^2]
+  Vec3 gyro_bias = Vec3::Zero();  ///< [rad/s]
+  Vec3 g_ref = Vec3::Zero();      ///< gravity in ref [m/s^2]
+  Pose T_imu_cam;                 ///< camera in imu (estimated or calibrated) [m]
+};
+
+/// One tag update attempt.
+struct UpdateRecord {
+  int64_t t_ns = 0;
+  int tag_id = -1;
+  double nis = 0.0;            ///< r^T S^-1 r [-]
+  bool accepted = false;       ///< passed the chi-square gate
+  bool reinitialised = false;  ///< this detection re-initialised the tag
+  Eigen::Matrix<double, 8, 1> innovation = Eigen::Matrix<double, 8, 1>::Zero();  ///< measured - predicted [px]
+};
+
+struct FilterCounters {
+  long imu_samples = 0;
+  long frames = 0;
+  long frames_with_detections = 0;
+  long detections = 0;          ///< tag detections received
+  long updates_accepted = 0;
+  long outliers_gated = 0;
+  long reinitialisations = 0;
+  long tags_initialised = 0;    ///< new tags added (re-inits not counted)
+  long frames_skipped = 0;      ///< frames before start-up or out of time order
+  long anchor_views = 0;        ///< unambiguous views of an eligible anchor tag seen before start-up
+  double best_anchor_rot_sigma = -1.0;  ///< smallest PnP attitude sigma of those views [rad]; -1 if none
+  int64_t start_t_ns = -1;      ///< time of the frame at which the filter started; -1 if it has not
+  bool anchor_wait_expired = false;  ///< started from a view above the anchor limit (after the anchor wait)
+};
+
+namespace ekf {
+/// A lost-pose re-seed keeps the mean and widens the pose instead when the tag's PnP pose and the estimate agree
+/// within their combined covariance: chi2_6(0.999).
+constexpr double kRelocaliseAgreeChi2 = 22.46;
+}  // namespace ekf
+
+class TagEkf {
+ public:
+  /// Throws ConfigError if the config is invalid.
+  TagEkf(const Calibration& calib, const FilterConfig& config);
+
+  /// Use a known map (before the first frame; throws ConfigError otherwise). Its frame becomes ref.
+  void loadMap(const TagMap& map, MapPriorMode mode);
+  /// Put a tag into the state with a given pose and covariance, no cross-correlation (replaces an existing one).
+  /// Requires an initialised filter, throws ConfigError otherwise. Used for priors and tests.
+  void setTagPrior(int id, const Pose& T_ref_tag, const Mat6& covariance);
+  /// Remove a tag from the state (marginalise its slot). Returns false if it is not in the state.
+  bool removeTag(int id);
+
+  /// Feed one IMU sample (non-decreasing time).
+  void addImu(const ImuSample& s);
+  /// Feed the detections of one frame at IMU-clock time t_imu_ns (raw distorted pixels).
+  /// Throws RuntimeFailure if the covariance stops being positive definite.
+  void addFrame(int64_t t_imu_ns, const std::vector<TagDetection>& dets);
+
+  bool initialised() const { return initialised_; }
+  /// Newest estimate (IMU rate, low latency).
+  FilterState state() const;
+  /// Estimate right after the last frame's updates.
+  const FilterState& stateAtLastFrame() const { return last_frame_state_; }
+
+  /// 6x6 covariance of T_ref_imu [dp; dθ], at the newest IMU sample.
+  Mat6 poseCovariance() const;
+  /// 3x3 velocity covariance, at the newest IMU sample.
+  Mat3 velocityCovariance() const;
+  /// 17x17 IMU block at the newest IMU sample.
+  ekf::Mat17 imuCovariance() const;
+  /// Covariance of a tag in the state, std::nullopt if it is not estimated.
+  std::optional<Mat6> tagCovariance(int id) const;
+  /// Pose of a tag (estimated, fixed map or the reference tag).
+  std::optional<Pose> tagPose(int id) const;
+  /// Ids of the estimated tags, in slot order.
+  const std::vector<int>& tagIds() const { return s_.x.tagIds(); }
+  /// Full covariance at the last frame (IMU block not yet propagated to the newest sample).
+  const Eigen::MatrixXd& covarianceAtLastFrame() const { return s_.P; }
+  int stateDim() const { return s_.dim(); }
+  /// The state (mean, covariance and layout) at the last frame.
+  const ekf::EkfState& ekfState() const { return s_; }
+
+  /// Reference tag id (-1 before it is chosen or with a map that has none).
+  int referenceTagId() const { return known_.reference_id; }
+  const std::vector<UpdateRecord>& lastUpdates() const { return last_updates_; }
+  const FilterCounters& counters() const;
+  const FilterConfig& config() const { return cfg_; }
+
+  /// The map: reference tag (identity, zero covariance), fixed tags and estimated tags with covariances.
+  TagMap map() const;
+
+ private:
+  struct TagInfo {
+    int consecutive_rejections = 0;
+    int times_seen = 0;
+  };
+  double sizeOf(int id) const;
+  bool cornersUsable(const TagDetection& det) const;
+  bool known(int id) const { return s_.x.hasTag(id) || known_.fixed.count(id) > 0; }
+  const Pose& fixedPose(int id) const;
+  void start(const ekf::StartResult& r, const std::vector<TagDetection>& dets);
+  void flushCovariance();
+  bool updateTag(const TagDetection& det);
+  void newTag(const TagDetection& det);
+  bool reinitialiseTag(const TagDetection& det);
+  bool relocalise(const TagDetection& det, const std::vector<const TagDetection*>& frame);
+  void handleRejections(const std::vector<const TagDetection*>& seen, bool any_accepted);
+  FilterState makeState() const;
+
+  Calibration calib_;
+  FilterConfig cfg_;
+  ekf::Propagator prop_;
+  ekf::StartUp startup_;
+  ekf::TagInitialiser tag_init_;
+
+  bool initialised_ = false;
+  ekf::KnownTags known_;
+  std::map<int, double> fixed_sizes_;
+
+  int64_t t_ns_ = 0;   ///< time of the mean
+  ekf::EkfState s_;    ///< mean at t_ns_; covariance at the last frame (IMU block carried by prop_)
+  std::map<int, TagInfo> info_;
+  /// observability constraint: the IMU state at which the last frame's updates were linearised (before them)
+  std::optional<ekf::ImuNominal> x_lin_;
+  /// the frame's known tags are all linearised at its prior: the accumulated correction, applied after the last
+  bool stacking_ = false;
+  Eigen::VectorXd stack_dx_;
+
+  std::optional<ImuSample> last_imu_;
+  Vec3 last_rate_ = Vec3::Zero();
+  FilterState last_frame_state_;
+  std::vector<UpdateRecord> last_updates_;
+  mutable FilterCounters counters_;
+};
+
+}  // namespace tagvio

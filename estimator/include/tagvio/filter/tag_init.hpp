@@ -1,0 +1,82 @@
+#pragma once
+/// @file tag_init.hpp
+/// New tags into the state (docs/filter.md, "New tags"): from one view by EKF augmentation of its PnP pose, after
+/// the two planar-pose (IPPE) hypotheses have been told apart over several views, or for a far tag whose single
+/// views are too poorly determined, by delayed initialisation over a window of views against cloned IMU poses.
+#include <cstdint>
+#include <map>
+#include <vector>
+
+#include "tagvio/core/camera_model.hpp"
+#include "tagvio/core/sensor.hpp"
+#include "tagvio/filter/state.hpp"
+#include "tagvio/frontend/pnp.hpp"
+
+namespace tagvio::ekf {
+
+/// The two planar-pose (IPPE) solutions of a tag are told apart when their -2 log likelihoods differ by more than
+/// this (likelihood ratio 1000, = chi2_2(0.999)).
+constexpr double kPnpDecisionChi2 = 13.82;
+
+/// Options of the new-tag initialisation (YAML `filter: new_tags:`).
+struct TagInitOptions {
+  /// A new tag enters only when its PnP attitude sigma (RMS of 3 axes; one view or the multi-view fit) is below
+  /// this [rad]; 1 rad sets no limit.
+  double max_rot_sigma = 1.0;
+  /// Multi-view window [s], within [0, 10]: a tag none of whose single views meets max_rot_sigma keeps its views of
+  /// this long (their IMU poses cloned into the state) and enters by delayed initialisation once the fit meets it.
+  /// 0 = single views only.
+  double window_s = 0.0;
+  /// IPPE solutions closer than this in RMS reprojection [px]: take the one facing the camera (re-initialisation).
+  double pnp_ambiguity_px = 0.3;
+};
+
+/// The PnP pose of one tag view: the lower-error IPPE solution, or within ambiguity_px the one whose face normal
+/// points more towards the camera. With unambiguous_only, fails unless the other solution is less likely by
+/// kPnpDecisionChi2 at sigma_px. Returns false if PnP fails.
+bool tagPnpPose(const TagDetection& det, double size, const CameraModel& cam, double sigma_px, double ambiguity_px,
+                bool unambiguous_only, Pose* T_cam_tag, Mat6* covariance);
+
+/// Put tag `id` into the state at T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag by EKF augmentation:
+///   P_tt = J_x P_xx J_x^T + J_C Sigma J_C^T,   P_tx = J_x P_x.   (x = IMU pose and, if estimated, extrinsics)
+void augmentTag(EkfState& s, int id, const Pose& T_cam_tag, const Mat6& Sigma);
+
+/// Decides when and how a tag that is not in the state enters it.
+class TagInitialiser {
+ public:
+  TagInitialiser(const CameraModel& cam, const TagInitOptions& options, double sigma_px, double chi2_gate)
+      : cam_(cam), opt_(options), sigma_px_(sigma_px), gate_(chi2_gate) {}
+
+  /// A usable view of a tag that is not in the state, at frame t_ns (s is at that frame). Returns true if the tag
+  /// entered the state.
+  bool observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size);
+  /// Forget what is pending for tag `id` (it entered the state another way).
+  void forget(int id);
+  /// After a frame: drop views older than the window and the clones no view refers to.
+  void prune(EkfState& s, int64_t t_ns);
+
+ private:
+  struct Hypothesis {
+    Pose T_ref_tag;
+    Mat6 cov = Mat6::Identity();
+    double cost = 0.0;  ///< accumulated -2 log likelihood
+  };
+  struct View {
+    int64_t t_ns = 0;  ///< the frame, i.e. the clone it refers to
+    std::array<Vec2, 4> corners_px;
+  };
+  bool initialise(EkfState& s, const TagDetection& det, const Pose& T_cam_tag, const Mat6& Sigma);
+  bool observeMultiView(EkfState& s, int64_t t_ns, const TagDetection& det, double size,
+                        const std::vector<PnpSolution>& sols);
+  void dropOldViews(std::vector<View>& views, int64_t t_ns) const;
+
+  CameraModel cam_;
+  TagInitOptions opt_;
+  double sigma_px_;
+  double gate_;
+  std::map<int, std::vector<Hypothesis>> hypotheses_;  ///< both IPPE hypotheses of a tag not decided yet
+  std::map<int, std::vector<View>> views_;             ///< kept views for the multi-view initialisation
+  std::map<int, std::vector<Pose>> seeds_;             ///< basins of the last multi-view fit
+};
+
+}  // namespace tagvio::ekf

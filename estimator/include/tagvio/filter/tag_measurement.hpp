@@ -1,0 +1,54 @@
+#pragma once
+/// @file tag_measurement.hpp
+/// The measurement model of one detected tag: its 4 corners (8 rows) predicted from a state, with the Jacobian
+/// blocks and the corner covariance. A pure function of the state: it never changes the filter, so an update may
+/// evaluate it anywhere (docs/filter.md, "Tag measurement").
+#include <Eigen/Core>
+
+#include "tagvio/core/camera_model.hpp"
+#include "tagvio/core/sensor.hpp"
+#include "tagvio/filter/state.hpp"
+#include "tagvio/frontend/corner_prediction.hpp"
+
+namespace tagvio::ekf {
+
+using Mat8 = Eigen::Matrix<double, 8, 8>;
+
+/// Prediction and linearisation of one tag's corners.
+struct TagMeasurement {
+  bool valid = false;   ///< false if a corner is predicted behind the camera
+  Vec8 z = Vec8::Zero();  ///< predicted corners [px]
+  Vec8 r = Vec8::Zero();  ///< measured - predicted [px]
+  Mat8x6 H_imu = Mat8x6::Zero();   ///< w.r.t. the IMU pose [dp; dθ] (error-state columns 0..5)
+  Mat8x6 H_tag = Mat8x6::Zero();   ///< w.r.t. the tag pose, at column tag_col (unused when the tag is fixed)
+  Mat8x6 H_extr = Mat8x6::Zero();  ///< w.r.t. T_imu_cam, at column extr_col (unused when not estimated)
+  int tag_col = -1;
+  int extr_col = -1;
+  Mat8 R = Mat8::Identity();  ///< corner covariance [px^2]
+
+  /// The Jacobian as a dense 8 x n matrix of the state's layout.
+  Eigen::MatrixXd denseH(int n) const;
+};
+
+/// Options of the tag measurement and its update (YAML `filter: update:`).
+struct TagUpdateOptions {
+  /// Corner noise, white, per coordinate in the raw image: R = sigma_px^2 I8 [px].
+  double sigma_px = 1.0;
+  /// Chi-square gate on the NIS of one 8-row tag update (chi2_8(0.999) = 26.12) [-].
+  double chi2_threshold = 26.12;
+  /// Gated updates of one tag in a row after which it is re-initialised (or the pose re-seeded) [-].
+  int max_consecutive_rejections = 3;
+  /// Corners must lie at least this far inside the image to be used [px].
+  double image_margin_px = 2.0;
+  /// Systematic inward bias of the detector's corners [px], within [-5, 5]: every corner is moved this far
+  /// outward from its detection's corner centroid before any use (docs/filter.md, "Tag measurement"). 0 = trust
+  /// the detector.
+  double corner_bias_px = 0.0;
+};
+
+/// Predict the corners of `det` from the mean x. The tag's pose is x's if it is estimated, else `fixed_pose`
+/// (a tag of a fixed map or the reference tag). `size`: the tag's edge [m].
+TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagDetection& det, const Pose& fixed_pose,
+                          double size, double sigma_px);
+
+}  // namespace tagvio::ekf

@@ -1,0 +1,124 @@
+#pragma once
+/// @file sources.hpp
+/// Sensor sources that read recorded data from disk (see sensor.hpp for the interface and the time convention).
+///
+/// Both sources merge IMU samples and camera frames into one stream ordered by IMU-clock time; a frame's
+/// IMU-clock time is t_cam + timeshift_cam_imu. At equal times the IMU sample comes first, so the estimator has
+/// propagated up to a frame before it sees it. Input is checked strictly: missing files, malformed rows, NaN/inf,
+/// timestamps that do not strictly increase -> InputError naming the file and the 1-based line.
+#include <array>
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "tagvio/core/sensor.hpp"
+
+namespace tagvio {
+
+/// Options shared by the file sources.
+struct SourceOptions {
+  /// Use this calibration instead of the one stored with the data.
+  std::optional<Calibration> calibration;
+  /// Emit only events with IMU-clock time in [t_begin_ns, t_end_ns] [ns].
+  int64_t t_begin_ns = INT64_MIN;
+  int64_t t_end_ns = INT64_MAX;
+};
+
+/// EuRoC / ASL folder: `<dir>/mav0/{imu0,cam0}/...` (or `dir` being `mav0` itself).
+///  - `imu0/data.csv`: `#timestamp [ns],w_x,w_y,w_z [rad/s],a_x,a_y,a_z [m/s^2]`
+///  - `cam0/data.csv`: `#timestamp [ns],filename`, images in `cam0/data/<filename>`
+///  - `cam0/sensor.yaml`, `imu0/sensor.yaml`: calibration (see calibration_io.hpp; optional tagvio key
+///    `timeshift_cam_imu` in the camera file).
+/// Images are read lazily, one per next() call, as CV_8UC1; an unreadable image throws InputError naming it.
+class EurocSource : public SensorSource {
+ public:
+  explicit EurocSource(const std::string& dataset_dir, const SourceOptions& opts = {});
+  const Calibration& calibration() const override { return calib_; }
+  std::optional<SensorEvent> next() override;
+  std::string describe() const override;
+  long sizeHint() const override { return static_cast<long>(imu_.size() + frames_.size()); }
+
+  size_t numImu() const { return imu_.size(); }
+  size_t numFrames() const { return frames_.size(); }
+
+ private:
+  struct FrameRef {
+    int64_t t_ns;  // camera clock
+    std::string path;
+  };
+  std::string dir_;
+  Calibration calib_;
+  std::vector<ImuSample> imu_;
+  std::vector<FrameRef> frames_;
+  size_t i_imu_ = 0, i_frame_ = 0;
+};
+
+/// The Kalibr AprilGrid a corner CSV folder was recorded with.
+struct AprilGridSpec {
+  int rows = 0;            ///< tag rows
+  int cols = 0;            ///< tag columns
+  double tag_size = 0.0;   ///< outer edge of the black border [m]
+  double spacing = 0.0;    ///< gap between tags / tag size [-]
+};
+
+/// Per-frame AprilGrid corner CSVs (the layout of `shared/data/euroc_imu_april`):
+///  - `imu0.csv`: `#ts,wx,wy,wz,ax,ay,az` [ns, rad/s, m/s^2]
+///  - `cam0/<ts>.csv`, one per frame: `ts,tag_rows,tag_cols,tag_size,tag_spacing,kp_x,kp_y,p_x,p_y,p_z,tag_id,corner_idx`
+///    (a frame without detections has only the header line)
+///  - `cam0_sensor.yaml`, `imu0_sensor.yaml`: EuRoC sensor.yaml calibration.
+///
+/// Frames carry precomputed detections (CameraFrame::detections, no image), tags with all four corners only.
+/// Corner order: the file's corner_idx 0..3 = bottom-left, bottom-right, top-right, top-left of the tag, with the
+/// board frame x right, y up, z out of the board: this is tagvio's corner order and tag frame, so corner i maps to
+/// TagDetection::corners_px[i] unchanged and every tag's frame is the board frame translated to the tag centre.
+///
+/// Pixel convention: kp_x, kp_y are taken as already in the OpenCV/Kalibr convention (pixel centres at integers),
+/// NOT AprilTag's +0.5, and pass through unchanged (`pixel_shift_px` = 0). Evidence
+/// (tests/estimator/test_sources.cpp `CornerCsvPixelConvention`): a per-frame PnP of the whole board (279 frames with
+/// >= 12 tags, EuRoC cam0 intrinsics + radtan) gives a mean reprojection RMS of 0.5023 px as given, 0.5038 px after
+/// removing a supposed +0.5 px (shift -0.5) and 0.5010 px with +0.5; the as-given corners fit better than the
+/// shifted-by-(-0.5) ones in 231 of 279 frames. A common shift is nearly absorbed by the pose, so the data alone only
+/// weakly says "not AprilTag's convention"; it agrees with the producer (yac: an ethz/Kaess-style AprilTag detector
+/// refined by cv::cornerSubPix, both in the OpenCV convention) and with the intrinsics having been calibrated from
+/// such corners.
+class CornerCsvSource : public SensorSource {
+ public:
+  /// Shift added to kp_x and kp_y to reach tagvio's pixel convention [px].
+  static constexpr double pixel_shift_px = 0.0;
+
+  explicit CornerCsvSource(const std::string& dir, const SourceOptions& opts = {});
+  const Calibration& calibration() const override { return calib_; }
+  std::optional<SensorEvent> next() override;
+  std::string describe() const override;
+  long sizeHint() const override { return static_cast<long>(imu_.size() + frames_.size()); }
+
+  size_t numImu() const { return imu_.size(); }
+  size_t numFrames() const { return frames_.size(); }
+  /// Grid parameters found in the files (InputError at load if files disagree).
+  const AprilGridSpec& grid() const { return grid_; }
+  /// Board position of every tag corner seen in any frame [m], board frame (corner order as in TagDetection).
+  const std::map<int, std::array<Vec3, 4>>& boardCorners() const { return board_; }
+  /// Pose of each seen tag in the board frame (identity rotation, origin at the tag centre) [m].
+  std::map<int, Pose> boardTagPoses() const;
+
+ private:
+  struct Frame {
+    int64_t t_ns;  // camera clock
+    std::string path;
+    std::vector<TagDetection> detections;
+  };
+  std::string dir_;
+  Calibration calib_;
+  AprilGridSpec grid_;
+  std::map<int, std::array<Vec3, 4>> board_;
+  std::vector<ImuSample> imu_;
+  std::vector<Frame> frames_;
+  size_t i_imu_ = 0, i_frame_ = 0;
+};
+
+/// Reads an IMU CSV with 7 columns (t [ns], gyro xyz [rad/s], accel xyz [m/s^2]); strictly increasing times.
+std::vector<ImuSample> readImuCsv(const std::string& path);
+
+}  // namespace tagvio

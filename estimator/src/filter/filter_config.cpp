@@ -1,0 +1,197 @@
+// Filter options: one table of keys per section, each with its range, used by the YAML parser and by validate().
+#include "tagvio/filter/filter_config.hpp"
+
+#include <fstream>
+#include <functional>
+#include <limits>
+#include <sstream>
+#include <vector>
+
+#include <yaml-cpp/yaml.h>
+
+#include "tagvio/core/errors.hpp"
+
+namespace tagvio {
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+long lineOf(const YAML::Node& n) { return n.Mark().line >= 0 ? n.Mark().line + 1 : 0; }
+
+template <typename T>
+T scalarAs(const YAML::Node& n, const std::string& src, const std::string& key) {
+  try {
+    return n.as<T>();
+  } catch (const YAML::Exception&) {
+    throw InputError(src, lineOf(n), "filter key '" + key + "' has a value of the wrong type");
+  }
+}
+
+/// One key of a section: how to read it from YAML, how to check it (an empty string when the value is fine) and
+/// how to print it.
+struct Key {
+  std::string name;
+  std::function<void(const YAML::Node&, const std::string& src, const std::string& key)> read;
+  std::function<std::string()> check;
+  std::function<std::string()> print;
+};
+
+template <typename T>
+std::function<std::string()> printer(const T* f) {
+  return [f]() {
+    std::ostringstream os;
+    os.precision(17);
+    os << std::boolalpha << *f;
+    return os.str();
+  };
+}
+
+std::string inRange(double v, double lo, double hi, bool lo_open) {
+  const bool ok = (lo_open ? v > lo : v >= lo) && v <= hi;
+  if (ok) return "";
+  std::ostringstream os;
+  os << "must be ";
+  if (hi == kInf) {
+    os << (lo_open ? "> " : ">= ") << lo;
+  } else {
+    os << "within " << (lo_open ? "(" : "[") << lo << ", " << hi << "]";
+  }
+  os << " (got " << v << ")";
+  return os.str();
+}
+
+Key real(const std::string& name, double* f, double lo, double hi = kInf, bool lo_open = false) {
+  return {name, [f](const YAML::Node& n, const std::string& src, const std::string& k) { *f = scalarAs<double>(n, src, k); },
+          [f, lo, hi, lo_open]() { return inRange(*f, lo, hi, lo_open); }, printer(f)};
+}
+Key positive(const std::string& name, double* f, double hi = kInf) { return real(name, f, 0.0, hi, true); }
+Key integer(const std::string& name, int* f, int lo) {
+  return {name, [f](const YAML::Node& n, const std::string& src, const std::string& k) { *f = scalarAs<int>(n, src, k); },
+          [f, lo]() { return inRange(*f, lo, kInf, false); }, printer(f)};
+}
+Key boolean(const std::string& name, bool* f) {
+  return {name, [f](const YAML::Node& n, const std::string& src, const std::string& k) { *f = scalarAs<bool>(n, src, k); },
+          []() { return std::string(); }, printer(f)};
+}
+
+using Sections = std::vector<std::pair<std::string, std::vector<Key>>>;
+
+// every section and key of FilterConfig, bound to the fields of c
+Sections sections(FilterConfig& c) {
+  Key sizes{"sizes",
+            [&c](const YAML::Node& n, const std::string& src, const std::string& k) {
+              if (n.IsNull()) return;
+              if (!n.IsMap()) throw InputError(src, lineOf(n), "filter key '" + k + "' must be a map id: size");
+              for (const auto& kv : n) c.tags.sizes[scalarAs<int>(kv.first, src, k)] = scalarAs<double>(kv.second, src, k);
+            },
+            [&c]() {
+              for (const auto& [id, s] : c.tags.sizes)
+                if (!(s > 0.0)) return "of tag " + std::to_string(id) + " must be > 0";
+              return std::string();
+            },
+            [&c]() {
+              std::ostringstream os;
+              os.precision(17);
+              os << "{";
+              for (const auto& [id, s] : c.tags.sizes) os << (os.tellp() > 1 ? ", " : "") << id << ": " << s;
+              os << "}";
+              return os.str();
+            }};
+  Key reference{"reference_id",
+                [&c](const YAML::Node& n, const std::string& src, const std::string& k) {
+                  c.tags.reference_id = scalarAs<int>(n, src, k);
+                },
+                [&c]() { return inRange(c.tags.reference_id, -1, kInf, false); }, printer(&c.tags.reference_id)};
+  auto& u = c.update;
+  auto& t = c.new_tags;
+  auto& s = c.startup;
+  auto& e = c.extrinsics;
+  return {
+      {"tags", {reference, positive("default_size", &c.tags.default_size), sizes}},
+      {"update",
+       {positive("sigma_px", &u.sigma_px), positive("chi2_threshold", &u.chi2_threshold),
+        integer("max_consecutive_rejections", &u.max_consecutive_rejections, 1),
+        real("image_margin_px", &u.image_margin_px, 0.0), real("corner_bias_px", &u.corner_bias_px, -5.0, 5.0)}},
+      {"new_tags",
+       {positive("max_rot_sigma", &t.max_rot_sigma), real("window_s", &t.window_s, 0.0, 10.0),
+        real("pnp_ambiguity_px", &t.pnp_ambiguity_px, 0.0)}},
+      {"imu", {positive("noise_scale", &c.imu.noise_scale)}},
+      {"startup",
+       {positive("gravity_window_s", &s.gravity_window_s), positive("sigma_velocity", &s.sigma_velocity),
+        positive("sigma_accel_bias", &s.sigma_accel_bias), positive("sigma_gyro_bias", &s.sigma_gyro_bias),
+        positive("sigma_gravity_min", &s.sigma_gravity_min), real("sigma_motion_accel", &s.sigma_motion_accel, 0.0),
+        positive("anchor_max_rot_sigma", &s.anchor_max_rot_sigma), real("anchor_max_wait_s", &s.anchor_max_wait_s, 0.0),
+        real("window_s", &s.window_s, 0.0, 10.0)}},
+      {"extrinsics",
+       {boolean("estimate", &e.estimate), positive("sigma_pos", &e.sigma_pos), positive("sigma_rot", &e.sigma_rot)}},
+  };
+}
+
+}  // namespace
+
+void FilterConfig::validate() const {
+  FilterConfig c = *this;
+  for (const auto& [section, keys] : sections(c))
+    for (const Key& k : keys)
+      if (const std::string why = k.check(); !why.empty())
+        throw ConfigError("filter config: " + section + "." + k.name + " " + why);
+}
+
+std::vector<std::pair<std::string, std::string>> filterConfigValues(const FilterConfig& config) {
+  FilterConfig c = config;
+  std::vector<std::pair<std::string, std::string>> out;
+  for (const auto& [section, keys] : sections(c))
+    for (const Key& k : keys) out.emplace_back(section + "." + k.name, k.print());
+  return out;
+}
+
+FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& src) {
+  YAML::Node root;
+  try {
+    root = YAML::Load(yaml_text);
+  } catch (const YAML::ParserException& e) {
+    throw InputError(src, e.mark.line + 1, std::string("malformed YAML: ") + e.msg);
+  }
+  FilterConfig c;
+  if (!root || root.IsNull()) return c;
+  // a sectioned config file (filter:, detector:, ...) or a bare filter map
+  const bool sectioned = root.IsMap() && (root["filter"] || root["detector"]);
+  if (sectioned && !root["filter"]) return c;
+  const YAML::Node node = sectioned ? YAML::Node(root["filter"]) : root;
+  if (node.IsNull()) return c;
+  if (!node.IsMap()) throw InputError(src, lineOf(node), "filter section must be a map");
+
+  const Sections table = sections(c);
+  for (const auto& sec : node) {
+    const std::string name = scalarAs<std::string>(sec.first, src, "<section>");
+    auto it = std::find_if(table.begin(), table.end(), [&](const auto& p) { return p.first == name; });
+    if (it == table.end()) {
+      std::string known;
+      for (const auto& p : table) known += (known.empty() ? "" : ", ") + p.first;
+      throw InputError(src, lineOf(sec.first), "unknown filter section '" + name + "' (sections: " + known + ")");
+    }
+    if (sec.second.IsNull()) continue;
+    if (!sec.second.IsMap()) throw InputError(src, lineOf(sec.second), "filter section '" + name + "' must be a map");
+    for (const auto& kv : sec.second) {
+      const std::string key = scalarAs<std::string>(kv.first, src, "<key>");
+      auto k = std::find_if(it->second.begin(), it->second.end(), [&](const Key& x) { return x.name == key; });
+      if (k == it->second.end())
+        throw InputError(src, lineOf(kv.first), "unknown filter key '" + name + "." + key + "'");
+      const std::string qualified = name + "." + key;
+      k->read(kv.second, src, qualified);
+      if (const std::string why = k->check(); !why.empty())
+        throw InputError(src, lineOf(kv.second), "filter key '" + qualified + "' " + why);
+    }
+  }
+  return c;
+}
+
+FilterConfig loadFilterConfig(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw InputError(path, 0, "cannot open filter config");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return parseFilterConfig(ss.str(), path);
+}
+
+}  // namespace tagvio

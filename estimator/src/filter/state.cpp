@@ -1,0 +1,120 @@
+// The filter state's index bookkeeping (state.hpp).
+#include "tagvio/filter/state.hpp"
+
+#include <algorithm>
+#include <stdexcept>
+
+namespace tagvio::ekf {
+
+Eigen::MatrixXd removeBlock(const Eigen::MatrixXd& P, int o, int k) {
+  const int n = static_cast<int>(P.rows());
+  const int e = n - o - k;
+  Eigen::MatrixXd Q(n - k, n - k);
+  Q.topLeftCorner(o, o) = P.topLeftCorner(o, o);
+  Q.topRightCorner(o, e) = P.topRightCorner(o, e);
+  Q.bottomLeftCorner(e, o) = P.bottomLeftCorner(e, o);
+  Q.bottomRightCorner(e, e) = P.bottomRightCorner(e, e);
+  return Q;
+}
+
+Eigen::MatrixXd insertBlock(const Eigen::MatrixXd& P, int o, int k) {
+  const int n = static_cast<int>(P.rows());
+  const int e = n - o;
+  Eigen::MatrixXd Q = Eigen::MatrixXd::Zero(n + k, n + k);
+  Q.topLeftCorner(o, o) = P.topLeftCorner(o, o);
+  Q.topRightCorner(o, e) = P.topRightCorner(o, e);
+  Q.bottomLeftCorner(e, o) = P.bottomLeftCorner(e, o);
+  Q.bottomRightCorner(e, e) = P.bottomRightCorner(e, e);
+  return Q;
+}
+
+int StateMean::tagIndex(int id) const {
+  auto it = std::find(tag_ids_.begin(), tag_ids_.end(), id);
+  return it == tag_ids_.end() ? -1 : kImuDim + 6 * static_cast<int>(it - tag_ids_.begin());
+}
+
+int StateMean::cloneIndex(int64_t t_ns) const {
+  const int c0 = dim() - 6 * static_cast<int>(clones_.size());
+  for (size_t k = 0; k < clones_.size(); ++k)
+    if (clones_[k].t_ns == t_ns) return c0 + 6 * static_cast<int>(k);
+  return -1;
+}
+
+const Clone& StateMean::clone(int64_t t_ns) const {
+  for (const Clone& c : clones_)
+    if (c.t_ns == t_ns) return c;
+  throw std::out_of_range("StateMean::clone: no clone of that frame");
+}
+
+StateMean StateMean::boxplus(const Eigen::VectorXd& dx) const {
+  StateMean y = *this;
+  y.imu = ekf::boxplus(imu, dx.head<kImuDim>());
+  for (size_t k = 0; k < tag_ids_.size(); ++k) {
+    Pose& T = y.tags_[tag_ids_[k]];
+    T = tagvio::boxplus(T, Vec6(dx.segment<6>(kImuDim + 6 * static_cast<int>(k))));
+  }
+  if (extrinsics_) y.extrinsics_ = tagvio::boxplus(*extrinsics_, Vec6(dx.segment<6>(extrinsicsIndex())));
+  const int c0 = dim() - 6 * static_cast<int>(clones_.size());
+  for (size_t k = 0; k < clones_.size(); ++k)
+    y.clones_[k].T_ref_imu = tagvio::boxplus(clones_[k].T_ref_imu, Vec6(dx.segment<6>(c0 + 6 * static_cast<int>(k))));
+  return y;
+}
+
+void EkfState::reset(const ImuNominal& imu, const Mat17& P_imu) {
+  const Pose calib = x.T_imu_cam_calib_;
+  x = StateMean();
+  x.T_imu_cam_calib_ = calib;
+  x.imu = imu;
+  P = P_imu;
+}
+
+void EkfState::addTag(int id, const Pose& T, const Eigen::MatrixXd& C, const Mat6& P_tt) {
+  // the slot goes after the other tags, before the extrinsics and clones
+  const int o = kImuDim + 6 * x.numTags();
+  const int e = dim() - o;
+  Eigen::MatrixXd Q = insertBlock(P, o, 6);
+  Q.block(o, 0, 6, o) = C.leftCols(o);
+  Q.block(0, o, o, 6) = C.leftCols(o).transpose();
+  Q.block(o, o + 6, 6, e) = C.rightCols(e);
+  Q.block(o + 6, o, e, 6) = C.rightCols(e).transpose();
+  Q.block<6, 6>(o, o) = 0.5 * (P_tt + P_tt.transpose());
+  P = std::move(Q);
+  x.tag_ids_.push_back(id);
+  x.tags_[id] = T;
+}
+
+bool EkfState::removeTag(int id) {
+  const int o = x.tagIndex(id);
+  if (o < 0) return false;
+  P = removeBlock(P, o, 6);
+  x.tag_ids_.erase(std::find(x.tag_ids_.begin(), x.tag_ids_.end(), id));
+  x.tags_.erase(id);
+  return true;
+}
+
+void EkfState::addExtrinsics(const Pose& T_imu_cam, const Mat6& P_ee) {
+  const int o = kImuDim + 6 * x.numTags();
+  P = insertBlock(P, o, 6);
+  P.block<6, 6>(o, o) = P_ee;
+  x.extrinsics_ = T_imu_cam;
+}
+
+void EkfState::addClone(int64_t t_ns) {
+  // the clone equals the current IMU pose: its rows are the pose rows, at the end of the state
+  const int n = dim();
+  Eigen::MatrixXd Q = insertBlock(P, n, 6);
+  Q.bottomLeftCorner(6, n) = P.topRows<6>();
+  Q.topRightCorner(n, 6) = P.leftCols<6>();
+  Q.bottomRightCorner<6, 6>() = P.topLeftCorner<6, 6>();
+  P = std::move(Q);
+  x.clones_.push_back({t_ns, x.imu.T_ref_imu});
+}
+
+void EkfState::removeClone(size_t k) {
+  P = removeBlock(P, dim() - 6 * static_cast<int>(x.clones_.size() - k), 6);
+  x.clones_.erase(x.clones_.begin() + static_cast<long>(k));
+}
+
+void EkfState::symmetrise() { P = 0.5 * (P + P.transpose()).eval(); }
+
+}  // namespace tagvio::ekf

@@ -1,0 +1,496 @@
+// TagEkf: ties state, propagation, tag measurement, new tags and start-up together (tag_ekf.hpp).
+#include "tagvio/filter/tag_ekf.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include <Eigen/Cholesky>
+
+#include "tagvio/core/errors.hpp"
+#include "tagvio/filter/update.hpp"
+#include "tagvio/frontend/corner_prediction.hpp"
+#include "tagvio/frontend/pnp.hpp"
+
+namespace tagvio {
+
+using ekf::kImuDim;
+
+namespace {
+
+ImuNoise scaledNoise(const ImuNoise& n, double scale) {
+  ImuNoise s = n;
+  s.gyro_noise *= scale;
+  s.gyro_walk *= scale;
+  s.accel_noise *= scale;
+  s.accel_walk *= scale;
+  return s;
+}
+
+const FilterConfig& validated(const FilterConfig& c) {
+  c.validate();
+  return c;
+}
+
+}  // namespace
+
+TagEkf::TagEkf(const Calibration& calib, const FilterConfig& config)
+    : calib_(calib),
+      cfg_(validated(config)),
+      prop_(scaledNoise(calib.imu, config.imu.noise_scale), calib.gravity),
+      startup_(calib.camera, calib.T_imu_cam, calib.gravity, calib.imu.rate_hz, config.startup, config.extrinsics,
+               config.update.sigma_px, config.new_tags.pnp_ambiguity_px),
+      tag_init_(calib.camera, config.new_tags, config.update.sigma_px, config.update.chi2_threshold) {
+  s_.x.setCalibratedExtrinsics(calib.T_imu_cam);
+  if (cfg_.tags.reference_id >= 0) known_.reference_id = cfg_.tags.reference_id;
+}
+
+void TagEkf::loadMap(const TagMap& map, MapPriorMode mode) {
+  if (initialised_) throw ConfigError("TagEkf::loadMap must be called before the first frame");
+  known_.have_map = true;
+  known_.reference_id = map.reference_tag;
+  for (const auto& t : map.tags) {
+    fixed_sizes_[t.id] = t.size;
+    if (mode == MapPriorMode::Fixed || t.id == map.reference_tag) {
+      known_.fixed[t.id] = t.T_ref_tag;
+    } else {
+      known_.priors.push_back(t);
+    }
+  }
+}
+
+double TagEkf::sizeOf(int id) const {
+  auto it = fixed_sizes_.find(id);
+  return it != fixed_sizes_.end() ? it->second : cfg_.tags.sizeOf(id);
+}
+
+bool TagEkf::cornersUsable(const TagDetection& det) const {
+  for (const auto& c : det.corners_px) {
+    if (!std::isfinite(c.x()) || !std::isfinite(c.y()) || !calib_.camera.inImage(c, cfg_.update.image_margin_px))
+      return false;
+  }
+  return true;
+}
+
+const Pose& TagEkf::fixedPose(int id) const {
+  static const Pose kNone;
+  auto it = known_.fixed.find(id);
+  return it == known_.fixed.end() ? kNone : it->second;
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// propagation
+
+void TagEkf::flushCovariance() {
+  if (s_.P.rows() == 0) return;
+  const int r = s_.dim() - kImuDim;
+  // observability constraint (docs/filter.md): the updates of the last frame were linearised at x_lin_, this
+  // frame's are at the current mean. The attitude columns of Phi are solved so that Phi N(x_lin) = N(x): the
+  // transition carries a rotation of the whole estimate about the reference exactly
+  if (x_lin_) {
+    ekf::Mat17& Phi = prop_.Phi();
+    const Eigen::Matrix<double, kImuDim, 3> N0 = ekf::rotationNullspace(*x_lin_, calib_.gravity);
+    const Eigen::Matrix<double, kImuDim, 3> N1 = ekf::rotationNullspace(s_.x.imu, calib_.gravity);
+    Eigen::Matrix<double, kImuDim, 3> rest = N1;
+    for (int c = 0; c < kImuDim; ++c)
+      if (c < 3 || c >= 6) rest -= Phi.col(c) * N0.row(c);
+    Phi.middleCols<3>(3) = rest * x_lin_->T_ref_imu.R();
+  }
+  x_lin_ = s_.x.imu;
+  const ekf::Mat17& Phi = prop_.Phi();
+  s_.P.topLeftCorner<kImuDim, kImuDim>() = prop_.carry(s_.P.topLeftCorner<kImuDim, kImuDim>());
+  if (r > 0) {
+    s_.P.topRightCorner(kImuDim, r) = Phi * s_.P.topRightCorner(kImuDim, r);
+    s_.P.bottomLeftCorner(r, kImuDim) = s_.P.topRightCorner(kImuDim, r).transpose();
+  }
+  s_.symmetrise();
+  prop_.reset();
+}
+
+void TagEkf::addImu(const ImuSample& s) {
+  ++counters_.imu_samples;
+  if (!initialised_) {
+    startup_.addImu(s);
+    last_imu_ = s;
+    return;
+  }
+  if (last_imu_ && s.t_ns > t_ns_) {
+    // midpoint of the part of [last, s] after the mean's time
+    const int64_t t0 = std::max(t_ns_, last_imu_->t_ns);
+    const ImuSample mid = ekf::interpolateImu(*last_imu_, s, t0 + (s.t_ns - t0) / 2);
+    prop_.propagate(s_.x.imu, t_ns_, s.t_ns, mid.gyro, mid.accel);
+  }
+  last_imu_ = s;
+  last_rate_ = s.gyro - s_.x.imu.bg;
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// outputs
+
+ekf::Mat17 TagEkf::imuCovariance() const {
+  if (s_.P.rows() == 0) return ekf::Mat17::Zero();
+  return prop_.carry(s_.P.topLeftCorner<kImuDim, kImuDim>());
+}
+Mat6 TagEkf::poseCovariance() const { return imuCovariance().topLeftCorner<6, 6>(); }
+Mat3 TagEkf::velocityCovariance() const { return imuCovariance().block<3, 3>(6, 6); }
+
+std::optional<Mat6> TagEkf::tagCovariance(int id) const {
+  const int o = s_.x.tagIndex(id);
+  if (o < 0) return std::nullopt;
+  return Mat6(s_.P.block<6, 6>(o, o));
+}
+
+std::optional<Pose> TagEkf::tagPose(int id) const {
+  if (s_.x.hasTag(id)) return s_.x.tag(id);
+  if (auto it = known_.fixed.find(id); it != known_.fixed.end()) return it->second;
+  return std::nullopt;
+}
+
+const FilterCounters& TagEkf::counters() const {
+  counters_.anchor_views = startup_.anchorViews();
+  counters_.best_anchor_rot_sigma = startup_.bestAnchorRotSigma();
+  return counters_;
+}
+
+FilterState TagEkf::makeState() const {
+  FilterState st;
+  st.t_ns = t_ns_;
+  st.T_ref_imu = s_.x.imu.T_ref_imu;
+  st.v_ref = s_.x.imu.v;
+  st.body_rate = last_rate_;
+  st.accel_bias = s_.x.imu.ba;
+  st.gyro_bias = s_.x.imu.bg;
+  st.g_ref = ekf::gravityRef(s_.x.imu.R_g, calib_.gravity);
+  st.T_imu_cam = s_.x.T_imu_cam();
+  return st;
+}
+FilterState TagEkf::state() const { return makeState(); }
+
+TagMap TagEkf::map() const {
+  TagMap m;
+  m.reference_tag = known_.reference_id;
+  for (const auto& [id, T] : known_.fixed) {
+    TagMapEntry e;
+    e.id = id;
+    e.size = sizeOf(id);
+    e.T_ref_tag = T;
+    if (auto it = info_.find(id); it != info_.end()) e.times_seen = it->second.times_seen;
+    m.tags.push_back(e);
+  }
+  for (int id : s_.x.tagIds()) {
+    TagMapEntry e;
+    e.id = id;
+    e.size = sizeOf(id);
+    e.T_ref_tag = s_.x.tag(id);
+    e.covariance = *tagCovariance(id);
+    e.times_seen = info_.count(id) ? info_.at(id).times_seen : 0;
+    m.tags.push_back(e);
+  }
+  std::sort(m.tags.begin(), m.tags.end(), [](const TagMapEntry& a, const TagMapEntry& b) { return a.id < b.id; });
+  return m;
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// tags in and out of the state
+
+bool TagEkf::removeTag(int id) { return s_.removeTag(id); }
+
+void TagEkf::setTagPrior(int id, const Pose& T_ref_tag, const Mat6& covariance) {
+  if (!initialised_) throw ConfigError("TagEkf::setTagPrior needs an initialised filter");
+  if (known_.fixed.count(id)) throw ConfigError("TagEkf::setTagPrior: tag " + std::to_string(id) + " is fixed");
+  flushCovariance();
+  s_.removeTag(id);
+  s_.addTag(id, T_ref_tag, Eigen::MatrixXd::Zero(6, s_.dim()), covariance);
+  info_[id].consecutive_rejections = 0;
+}
+
+void TagEkf::newTag(const TagDetection& det) {
+  if (!cornersUsable(det)) return;
+  if (tag_init_.observe(s_, t_ns_, det, sizeOf(det.id))) {
+    info_[det.id].consecutive_rejections = 0;
+    info_[det.id].times_seen = 1;
+    ++counters_.tags_initialised;
+  }
+}
+
+bool TagEkf::reinitialiseTag(const TagDetection& det) {
+  // marginalise the tag and re-add it from this detection's PnP
+  s_.removeTag(det.id);
+  Pose C;
+  Mat6 Sigma;
+  if (!cornersUsable(det) || !ekf::tagPnpPose(det, sizeOf(det.id), calib_.camera, cfg_.update.sigma_px,
+                                              cfg_.new_tags.pnp_ambiguity_px, false, &C, &Sigma))
+    return false;
+  ekf::augmentTag(s_, det.id, C, Sigma);
+  tag_init_.forget(det.id);
+  info_[det.id].consecutive_rejections = 0;
+  return true;
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// start-up
+
+void TagEkf::start(const ekf::StartResult& r, const std::vector<TagDetection>& dets) {
+  s_ = r.state;
+  known_.reference_id = r.reference_id;
+  t_ns_ = r.t_ns;
+  initialised_ = true;
+  counters_.start_t_ns = r.t_ns;
+  counters_.anchor_wait_expired = startup_.anchorWaitExpired();
+  x_lin_ = s_.x.imu;
+  prop_.reset();
+  last_rate_ = r.body_rate;
+  for (const auto& [id, n] : r.views) info_[id].times_seen += n;
+  // the other tags of the start frame: known ones are updated, new ones initialised from the start pose
+  std::map<int, int> count;
+  for (const auto& d : dets) ++count[d.id];
+  for (const auto& d : dets) {
+    if (r.used_ids.count(d.id) || (r.from_window && count[d.id] != 1)) continue;
+    if (known(d.id)) {
+      updateTag(d);
+    } else {
+      newTag(d);
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// updates
+
+bool TagEkf::updateTag(const TagDetection& det) {
+  if (!cornersUsable(det)) return false;
+  UpdateRecord rec;
+  rec.t_ns = t_ns_;
+  rec.tag_id = det.id;
+  TagInfo& info = info_[det.id];
+  const ekf::TagMeasurement m =
+      ekf::measureTag(s_.x, calib_.camera, det, fixedPose(det.id), sizeOf(det.id), cfg_.update.sigma_px);
+  if (!m.valid) {
+    // the tag is seen but predicted behind the camera: the estimate is far off, count it as a gated update
+    rec.nis = std::numeric_limits<double>::infinity();
+    ++counters_.outliers_gated;
+    ++info.consecutive_rejections;
+    last_updates_.push_back(rec);
+    return false;
+  }
+  const Eigen::MatrixXd H = m.denseH(s_.dim());
+  const Eigen::MatrixXd Rm = m.R;
+  const Eigen::VectorXd r = m.r;
+  ekf::KalmanResult res;
+  if (stacking_) {
+    // linearised at the frame's prior (the mean is not moved until all known tags are done), sequential in the
+    // covariance and the accumulated correction: equal to one stacked update at the prior
+    res = ekf::kalmanUpdate(s_.P, H, (r - H * stack_dx_).eval(), Rm, cfg_.update.chi2_threshold);
+    if (res.accepted) stack_dx_ += res.dx;
+  } else {
+    // (the start frame's other tags: one at a time)
+    res = ekf::kalmanUpdate(s_.P, H, r, Rm, cfg_.update.chi2_threshold);
+    if (res.accepted) s_.correct(res.dx);
+  }
+  rec.nis = res.nis;
+  rec.accepted = res.accepted;
+  rec.innovation = m.r;
+  if (res.accepted) {
+    info.consecutive_rejections = 0;
+    ++info.times_seen;
+    ++counters_.updates_accepted;
+  } else {
+    ++counters_.outliers_gated;
+    ++info.consecutive_rejections;
+  }
+  last_updates_.push_back(rec);
+  return res.accepted;
+}
+
+bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDetection*>& frame) {
+  // the IMU pose is lost: re-seed it (and the velocity) from this tag's PnP composed with the tag's pose, with the
+  // covariance of that chain (as at start-up): X = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1
+  Pose C;
+  Mat6 Sigma;
+  if (!cornersUsable(det) ||
+      !ekf::tagPnpPose(det, sizeOf(det.id), calib_.camera, cfg_.update.sigma_px, cfg_.new_tags.pnp_ambiguity_px,
+                       false, &C, &Sigma))
+    return false;
+  const bool estimated = s_.x.hasTag(det.id);
+  const Pose A = estimated ? s_.x.tag(det.id) : known_.fixed.at(det.id);
+  const Pose& E = s_.x.T_imu_cam();
+  // one small tag is often ambiguous (IPPE): if other known tags are in view, take the solution under which
+  // they reproject best (mean squared corner error, own fit included)
+  if (frame.size() > 1) {
+    const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, cfg_.update.sigma_px);
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& sol : sols) {
+      const Pose X = A * sol.T_cam_tag.inverse() * E.inverse();
+      double se = 4.0 * sol.reprojection_rms_px * sol.reprojection_rms_px;
+      int n = 4;
+      for (const TagDetection* o : frame) {
+        if (o->id == det.id) continue;
+        const Pose T_o = s_.x.hasTag(o->id) ? s_.x.tag(o->id) : known_.fixed.at(o->id);
+        Vec8 z;
+        if (!predictCorners(calib_.camera, X, E, T_o, sizeOf(o->id), &z)) {
+          se += 1e12;
+          continue;
+        }
+        for (int i = 0; i < 4; ++i) se += (o->corners_px[i] - z.segment<2>(2 * i)).squaredNorm();
+        n += 4;
+      }
+      if (se / n < best) {
+        best = se / n;
+        C = sol.T_cam_tag;
+        Sigma = sol.covariance;
+      }
+    }
+  }
+  Mat6 J_A, J_Ci, J_AC, J_Ei;
+  const Pose ACi = compose(A, C.inverse(), &J_A, &J_Ci);
+  const Pose X = compose(ACi, E.inverse(), &J_AC, &J_Ei);
+  const Mat6 J_C = J_AC * J_Ci * jacobianInverse(C);
+  const int n = s_.dim();
+  Eigen::MatrixXd Jx = Eigen::MatrixXd::Zero(6, n);
+  if (estimated) Jx.middleCols<6>(s_.x.tagIndex(det.id)) = J_AC * J_A;
+  if (s_.x.extrinsicsIndex() >= 0) Jx.middleCols<6>(s_.x.extrinsicsIndex()) = J_Ei * jacobianInverse(E);
+  Eigen::MatrixXd& P = s_.P;
+  const double sv2 = cfg_.startup.sigma_velocity * cfg_.startup.sigma_velocity;
+  {
+    // does this view prove the estimate wrong? If the PnP pose and the estimate agree within their combined
+    // uncertainty (chi2_6(0.999)), the view is merely worse determined than the estimate it contradicts (a small,
+    // far tag): keep the mean and widen the pose by the view's uncertainty and the velocity by its prior instead
+    // of replacing a good mean by a poor one. Else (e.g. an IMU glitch moved the pose) re-seed from the view.
+    const Mat6 Pc = J_C * Sigma * J_C.transpose();
+    const Vec6 d = boxminus(X, s_.x.imu.T_ref_imu);
+    const Mat6 S = (P.topLeftCorner<6, 6>() + Pc).eval();
+    const Eigen::LDLT<Mat6> ldlt(S);
+    if (ldlt.info() == Eigen::Success && d.dot(ldlt.solve(d)) < ekf::kRelocaliseAgreeChi2) {
+      P.topLeftCorner<6, 6>() += Pc;
+      P.block<3, 3>(6, 6).diagonal().array() += sv2;
+      s_.symmetrise();
+      return true;
+    }
+  }
+  s_.x.imu.T_ref_imu = X;
+  s_.x.imu.v.setZero();
+  x_lin_.reset();  // a new pose, not a correction: no transition constraint from the old linearisation point
+  // forget the old pose and velocity (rows and columns), then augment with the new pose: P_x. = Jx P,
+  // P_xx = Jx P Jx^T + J_C Sigma J_C^T; Jx has no pose or velocity columns, so P stays positive definite
+  P.topRows<9>().setZero();
+  P.leftCols<9>().setZero();
+  const Eigen::MatrixXd Cx = Jx * P;
+  P.topRows<6>() = Cx;
+  P.leftCols<6>() = Cx.transpose();
+  P.topLeftCorner<6, 6>() = Cx * Jx.transpose() + J_C * Sigma * J_C.transpose();
+  P.block<3, 3>(6, 6).diagonal().setConstant(sv2);
+  s_.symmetrise();
+  return true;
+}
+
+void TagEkf::handleRejections(const std::vector<const TagDetection*>& seen, bool any_accepted) {
+  // tags gated max_consecutive_rejections times in a row
+  std::vector<const TagDetection*> lost;
+  for (const TagDetection* d : seen)
+    if (info_[d->id].consecutive_rejections >= cfg_.update.max_consecutive_rejections) lost.push_back(d);
+  if (lost.empty()) return;
+  auto markReinit = [&](int id) {
+    for (auto& u : last_updates_)
+      if (u.tag_id == id) u.reinitialised = true;
+    info_[id].consecutive_rejections = 0;
+    ++counters_.reinitialisations;
+  };
+  if (!any_accepted) {
+    // no tag of this frame agrees with the IMU pose: the pose is lost (e.g. after a long outage), not the tags.
+    // Re-seed it from the best-known rejected tag (a fixed one, else the smallest position covariance); the
+    // others are kept and updated against the new pose from the next frame on.
+    const TagDetection* best = nullptr;
+    double best_var = std::numeric_limits<double>::infinity();
+    for (const TagDetection* d : lost) {
+      const int o = s_.x.tagIndex(d->id);
+      const double var = o < 0 ? 0.0 : s_.P.block<3, 3>(o, o).trace();
+      if (var < best_var) {
+        best_var = var;
+        best = d;
+      }
+    }
+    if (relocalise(*best, seen)) markReinit(best->id);
+    for (const TagDetection* d : lost) info_[d->id].consecutive_rejections = 0;
+    return;
+  }
+  // other tags vouch for the pose: an estimated tag that keeps failing is wrong (e.g. the other IPPE solution):
+  // re-initialise it from this detection's PnP; a fixed tag cannot be wrong: re-seed the pose
+  for (const TagDetection* d : lost) {
+    if (s_.x.hasTag(d->id)) {
+      reinitialiseTag(*d);
+      markReinit(d->id);
+    } else if (relocalise(*d, seen)) {
+      markReinit(d->id);
+    }
+  }
+}
+
+void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
+  // undo the detector's systematic inward corner bias (corner_bias_px, outward from the corner centroid)
+  std::vector<TagDetection> dets = raw_dets;
+  if (cfg_.update.corner_bias_px != 0.0) {
+    for (auto& d : dets) {
+      const Vec2 c = 0.25 * (d.corners_px[0] + d.corners_px[1] + d.corners_px[2] + d.corners_px[3]);
+      for (auto& p : d.corners_px) {
+        const double r = (p - c).norm();
+        if (r > 0.0) p += (cfg_.update.corner_bias_px / r) * (p - c);
+      }
+    }
+  }
+  ++counters_.frames;
+  last_updates_.clear();
+  if (!dets.empty()) ++counters_.frames_with_detections;
+  counters_.detections += static_cast<long>(dets.size());
+  if (!initialised_) {
+    const std::optional<ekf::StartResult> r =
+        startup_.addFrame(t_ns, dets, known_, [this](int id) { return sizeOf(id); },
+                          [this](const TagDetection& d) { return cornersUsable(d); });
+    if (!r) {
+      ++counters_.frames_skipped;
+      return;
+    }
+    start(*r, dets);
+  } else {
+    if (t_ns < t_ns_) {
+      ++counters_.frames_skipped;
+      return;
+    }
+    // extrapolate from the newest sample to the frame time (zero when frames sit on IMU samples)
+    if (last_imu_ && t_ns > t_ns_) prop_.propagate(s_.x.imu, t_ns_, t_ns, last_imu_->gyro, last_imu_->accel);
+    flushCovariance();
+
+    // one detection per id: duplicates in one frame are ambiguous and dropped
+    std::map<int, int> count;
+    for (const auto& d : dets) ++count[d.id];
+    // updates of known tags first, then new tags from the updated pose
+    std::vector<const TagDetection*> seen;
+    bool any_accepted = false;
+    // every known tag of the frame is linearised at the same prior (the point the observability constraint
+    // assumes); the accepted corrections are accumulated and applied after the last one
+    stacking_ = true;
+    stack_dx_ = Eigen::VectorXd::Zero(s_.dim());
+    for (const auto& d : dets) {
+      if (count[d.id] == 1 && known(d.id)) {
+        seen.push_back(&d);
+        any_accepted = updateTag(d) || any_accepted;
+      }
+    }
+    stacking_ = false;
+    s_.correct(stack_dx_);
+    handleRejections(seen, any_accepted);
+    for (const auto& d : dets)
+      if (count[d.id] == 1 && !known(d.id)) newTag(d);
+    tag_init_.prune(s_, t_ns_);
+  }
+  // the covariance must stay positive definite: the caller decides what to do if not
+  // (a clone of this frame equals the current pose, exactly correlated with it until the next propagation: left out)
+  const auto& clones = s_.x.clones();
+  const int checked = s_.dim() - (!clones.empty() && clones.back().t_ns == t_ns_ ? 6 : 0);
+  const Eigen::LLT<Eigen::MatrixXd> llt(s_.P.topLeftCorner(checked, checked));
+  if (llt.info() != Eigen::Success || !s_.P.allFinite()) {
+    throw RuntimeFailure("TagEkf: covariance is no longer positive definite at t = " + std::to_string(t_ns) + " ns");
+  }
+  last_frame_state_ = makeState();
+}
+
+}  // namespace tagvio

@@ -1,0 +1,27 @@
+// The tag measurement model (tag_measurement.hpp).
+#include "tagvio/filter/tag_measurement.hpp"
+
+namespace tagvio::ekf {
+
+Eigen::MatrixXd TagMeasurement::denseH(int n) const {
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(8, n);
+  H.leftCols<6>() = H_imu;
+  if (tag_col >= 0) H.middleCols<6>(tag_col) = H_tag;
+  if (extr_col >= 0) H.middleCols<6>(extr_col) = H_extr;
+  return H;
+}
+
+TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagDetection& det, const Pose& fixed_pose,
+                          double size, double sigma_px) {
+  TagMeasurement m;
+  m.tag_col = x.tagIndex(det.id);
+  m.extr_col = x.extrinsicsIndex();
+  const Pose& T_tag = m.tag_col >= 0 ? x.tag(det.id) : fixed_pose;
+  m.valid = predictCorners(cam, x.imu.T_ref_imu, x.T_imu_cam(), T_tag, size, &m.z, &m.H_imu, &m.H_tag, &m.H_extr);
+  if (!m.valid) return m;
+  for (int i = 0; i < 4; ++i) m.r.segment<2>(2 * i) = det.corners_px[i] - m.z.segment<2>(2 * i);
+  m.R = Mat8::Identity() * (sigma_px * sigma_px);
+  return m;
+}
+
+}  // namespace tagvio::ekf

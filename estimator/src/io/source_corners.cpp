@@ -1,0 +1,129 @@
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+
+#include "tagvio/io/calibration_io.hpp"
+#include "tagvio/core/csv.hpp"
+#include "tagvio/core/errors.hpp"
+#include "tagvio/io/sources.hpp"
+
+namespace fs = std::filesystem;
+
+namespace tagvio {
+namespace {
+
+constexpr int kColumns = 12;  // ts,tag_rows,tag_cols,tag_size,tag_spacing,kp_x,kp_y,p_x,p_y,p_z,tag_id,corner_idx
+
+}  // namespace
+
+CornerCsvSource::CornerCsvSource(const std::string& dir, const SourceOptions& opts) : dir_(dir) {
+  const fs::path root(dir);
+  if (!fs::is_directory(root / "cam0")) throw InputError(dir, 0, "not a corner CSV folder (no cam0/)");
+  calib_ = opts.calibration ? *opts.calibration
+                            : readEurocCalibration((root / "cam0_sensor.yaml").string(),
+                                                   (root / "imu0_sensor.yaml").string());
+  const int64_t shift_ns = static_cast<int64_t>(std::llround(calib_.timeshift_cam_imu * 1e9));
+
+  for (const auto& s : readImuCsv((root / "imu0.csv").string()))
+    if (s.t_ns >= opts.t_begin_ns && s.t_ns <= opts.t_end_ns) imu_.push_back(s);
+
+  // frame files named <ts>.csv, in time order
+  std::vector<std::pair<int64_t, std::string>> files;
+  for (const auto& e : fs::directory_iterator(root / "cam0")) {
+    if (!e.is_regular_file() || e.path().extension() != ".csv") continue;
+    int64_t t = 0;
+    if (!parseInt64(e.path().stem().string(), t))
+      throw InputError(e.path().string(), 0, "frame file name is not a nanosecond timestamp");
+    files.emplace_back(t, e.path().string());
+  }
+  std::sort(files.begin(), files.end());
+
+  bool have_grid = false;
+  for (const auto& [t_file, path] : files) {
+    const int64_t t_imu = t_file + shift_ns;
+    if (t_imu < opts.t_begin_ns || t_imu > opts.t_end_ns) continue;
+    Frame frame{t_file, path, {}};
+    // corners per tag, filled by corner_idx
+    std::map<int, std::array<std::optional<Vec2>, 4>> seen;
+    CsvReader r(path, kColumns);
+    CsvRow row;
+    while (r.next(row)) {
+      if (r.integer(row, 0, "ts") != t_file) r.fail(row, "ts differs from the file name's timestamp");
+      AprilGridSpec g;
+      g.rows = static_cast<int>(r.integer(row, 1, "tag_rows"));
+      g.cols = static_cast<int>(r.integer(row, 2, "tag_cols"));
+      g.tag_size = r.number(row, 3, "tag_size");
+      g.spacing = r.number(row, 4, "tag_spacing");
+      if (g.rows < 1 || g.cols < 1 || !(g.tag_size > 0) || !(g.spacing >= 0)) r.fail(row, "invalid grid parameters");
+      if (!have_grid) {
+        grid_ = g;
+        have_grid = true;
+      } else if (g.rows != grid_.rows || g.cols != grid_.cols || std::abs(g.tag_size - grid_.tag_size) > 1e-9 ||
+                 std::abs(g.spacing - grid_.spacing) > 1e-9) {
+        r.fail(row, "grid parameters differ from earlier frames");
+      }
+      // pixels pass through: they are already in the OpenCV convention (see sources.hpp)
+      const Vec2 kp(r.number(row, 5, "kp_x") + pixel_shift_px, r.number(row, 6, "kp_y") + pixel_shift_px);
+      const Vec3 p(r.number(row, 7, "p_x"), r.number(row, 8, "p_y"), r.number(row, 9, "p_z"));
+      const int64_t id = r.integer(row, 10, "tag_id");
+      const int64_t ci = r.integer(row, 11, "corner_idx");
+      if (id < 0 || id >= int64_t(grid_.rows) * grid_.cols) r.fail(row, "tag_id outside the grid");
+      if (ci < 0 || ci > 3) r.fail(row, "corner_idx must be 0..3");
+      auto& slot = seen[int(id)][size_t(ci)];
+      if (slot) r.fail(row, "duplicate corner for tag " + std::to_string(id));
+      slot = kp;
+      // the board is rigid: one position per corner over the whole recording
+      auto it = board_.find(int(id));
+      if (it == board_.end()) {
+        std::array<Vec3, 4> init;
+        init.fill(Vec3::Constant(std::numeric_limits<double>::quiet_NaN()));
+        it = board_.emplace(int(id), init).first;
+      }
+      Vec3& bp = it->second[size_t(ci)];
+      if (std::isnan(bp.x())) bp = p;
+      else if ((bp - p).norm() > 1e-6) r.fail(row, "board point differs from earlier frames");
+    }
+    for (const auto& [id, corners] : seen) {
+      if (!(corners[0] && corners[1] && corners[2] && corners[3])) continue;  // incomplete tags are skipped
+      TagDetection d;
+      d.id = id;
+      for (int k = 0; k < 4; ++k) d.corners_px[k] = *corners[k];
+      frame.detections.push_back(d);
+    }
+    frames_.push_back(std::move(frame));
+  }
+  // drop board entries with unseen corners (never complete)
+  for (auto it = board_.begin(); it != board_.end();) {
+    bool ok = true;
+    for (const auto& c : it->second) ok = ok && !std::isnan(c.x());
+    it = ok ? std::next(it) : board_.erase(it);
+  }
+}
+
+std::map<int, Pose> CornerCsvSource::boardTagPoses() const {
+  std::map<int, Pose> out;
+  for (const auto& [id, c] : board_) out[id] = Pose(Quat::Identity(), (c[0] + c[1] + c[2] + c[3]) / 4.0);
+  return out;
+}
+
+std::optional<SensorEvent> CornerCsvSource::next() {
+  const int64_t shift_ns = static_cast<int64_t>(std::llround(calib_.timeshift_cam_imu * 1e9));
+  const bool have_imu = i_imu_ < imu_.size();
+  const bool have_frame = i_frame_ < frames_.size();
+  if (!have_imu && !have_frame) return std::nullopt;
+  // imu first at equal times
+  if (have_imu && (!have_frame || imu_[i_imu_].t_ns <= frames_[i_frame_].t_ns + shift_ns)) return imu_[i_imu_++];
+  const Frame& f = frames_[i_frame_++];
+  CameraFrame frame;
+  frame.t_ns = f.t_ns;
+  frame.source_name = f.path;
+  frame.detections = f.detections;
+  return frame;
+}
+
+std::string CornerCsvSource::describe() const {
+  return "corner CSV folder " + dir_ + " (" + std::to_string(imu_.size()) + " IMU samples, " +
+         std::to_string(frames_.size()) + " frames)";
+}
+
+}  // namespace tagvio

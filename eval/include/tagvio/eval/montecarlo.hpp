@@ -1,0 +1,193 @@
+#pragma once
+/// @file montecarlo.hpp
+/// The Monte Carlo consistency study behind `tagvio montecarlo`: N seeded simulation runs in parallel, each through
+/// the estimator, their NEES/NIS summed per time step (consistency.hpp), ANEES with exact chi-square bands and a
+/// verdict per quantity against a target.
+///
+/// Runs: run i (0 <= i < runs) simulates with master seed `seed + i`; every run has its own simulator (and renderer
+/// and detector at image level), so runs are independent of the thread schedule and sums are added in run order.
+/// Measurement level: corners projected from ground truth plus white Gaussian noise of `noise_px`; image level:
+/// rendered, stressed images through the AprilTag detector.
+///
+/// The filter's corner sigma: `sigma_px` when > 0; else at measurement level `noise_px` (the noise added); at
+/// image level calibrated from rendered frames (corner_noise.hpp, `calibration`) unless calibration.frames is 0,
+/// then the config's update.sigma_px.
+///
+/// Outputs in `out_dir` (nothing is written when it is empty):
+///   consistency.csv  per-step sums and counts of every quantity (the mergeable shard; ConsistencyAccumulator)
+///   anees.csv        `#quantity,dim,t_s,anees,count,band_lo,band_hi` per step
+///   runs.csv         `#run,seed,steps,frames,gated,reinitialisations,reference_tag,ate_pos_m,ate_rot_deg,
+///                    frames_detected,detection_rate,failure` one row per run
+///   run_nees.csv     `#run,seed,quantity,dim,steps,mean_nees,max_nees,max_at_s` per run and quantity
+///   summary.json     description, runs, target, every quantity's report and verdict, filter sigma and its source,
+///                    detection rates, mean ATE, the corner-noise calibration (image level)
+///   command.txt      run range, seeds, the equivalent `sim:` spec of run 0, the filter sigma
+///   corner_noise.json (image level, calibrated) the calibration (cornerNoiseJson)
+///   runs/run_<i>.csv (write_runs) each run's own per-step NEES in the consistency.csv format
+#include <array>
+#include <cstdint>
+#include <iosfwd>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "tagvio/eval/consistency.hpp"
+#include "tagvio/eval/corner_noise.hpp"
+#include "tagvio/filter/filter_config.hpp"
+#include "tagvio/frontend/detector.hpp"
+#include "tagvio/sim/simulator.hpp"
+
+namespace tagvio::eval {
+
+/// How a run's corners are made.
+enum class SimulationLevel {
+  Measurement,  ///< projected ground truth + white Gaussian noise, no rendering
+  Image,        ///< rendered, stressed images through the detector
+};
+
+/// Which calibrated value becomes the filter's (white) sigma_px.
+enum class CornerSigmaModel {
+  White,       ///< the pooled RMS (CornerNoiseStats::filter_sigma_px)
+  Correlated,  ///< the white-equivalent of the correlated errors sqrt(bias^2 + sigma^2 tau) (correlated_sigma_px)
+};
+
+/// Corner-noise calibration on rendered frames of the study's settings, before image-level runs.
+struct CalibrationOptions {
+  /// Delivered frames per sequence. runMonteCarlo: 0 = no calibration (the config's update.sigma_px);
+  /// calibrateCornerNoise: 0 = the whole duration. The sequence is extended to cover the frames.
+  long frames = 200;
+  /// Sequences rendered in parallel; 0: `jobs` when the images differ between seeds (read or shot noise,
+  /// occluders, drops, vary_offset_s), else 1 (noise-free images of one motion segment are the same for every seed).
+  int sequences = 0;
+  uint64_t seed = 1000001;  ///< seed of sequence 0 (sequence j: seed + j), apart from the runs' seeds
+  CornerSigmaModel sigma_model = CornerSigmaModel::White;
+  /// Subtract the calibrated mean error of each corner index (0..3) from every image-level detection; the sigma
+  /// is then calibrated on what remains (a diagnostic: the bias belongs to this renderer and view geometry).
+  bool corner_bias_correction = false;
+};
+
+/// The target of a study: per quantity, ANEES inside its exact 95 % band at >= min_fraction of the steps with
+/// t >= skip_s, and |time mean / d - 1| <= max_mean_deviation.
+struct TargetOptions {
+  double skip_s = 0.0;
+  double min_fraction = 0.9;
+  double max_mean_deviation = 0.15;
+  bool anees_only = false;  ///< judge the ANEES quantities only; the NIS is reported, not judged
+};
+
+/// Every setting of a study.
+struct MonteCarloOptions {
+  // the simulated world
+  std::string scene = "table";   ///< MJCF file, or a name resolved to scenes/<name>.xml from the current folder
+  std::string motion = "handheld";  ///< motion preset (sim::presetTrajectoryNames())
+  double duration_s = 30.0;      ///< simulated time per run [s]
+  SimulationLevel level = SimulationLevel::Measurement;
+  double noise_px = 0.5;         ///< measurement level: white corner noise sigma [px]
+  /// Image stress. With exposure_s > 0 at least 8 renders are averaged over the exposure (blur_subframes).
+  sim::StressConfig stress;
+  sim::RenderOptions render;     ///< supersample, optics_blur_px, ...
+  double fovy_deg = 0.0;         ///< > 0: a centred pinhole with this vertical field of view instead of EuRoC cam0
+  bool radtan_distortion = false;  ///< EuRoC cam0 with its radial-tangential distortion (not with fovy_deg)
+  /// Run i starts U[0, vary_offset_s) seconds into the motion, drawn from its seed (sim::SeedStream::MotionOffset).
+  double vary_offset_s = 0.0;
+
+  // the runs
+  int runs = 50;
+  int run_begin = 0, run_end = -1;  ///< only runs [run_begin, run_end) of `runs` (a shard); run_end < 0: all
+  int jobs = 2;                     ///< threads
+  uint64_t seed = 1;                ///< seed of run 0
+
+  // the estimator
+  FilterConfig filter;            ///< filter settings (replaced by config_path's when that is set)
+  DetectorConfig detector;        ///< detector settings (replaced by config_path's when that is set)
+  std::string config_path;        ///< YAML with `filter:` and `detector:` sections; empty: the two fields above
+  double sigma_px = -1.0;         ///< > 0: the filter's corner sigma, no calibration of it
+  CalibrationOptions calibration;
+
+  // verdict and outputs
+  TargetOptions target;
+  std::string out_dir;            ///< output folder; empty: nothing written
+  bool write_runs = false;        ///< also OUT/runs/run_<i>.csv
+  bool progress = true;           ///< progress bars on a terminal (stderr)
+  std::ostream* log = nullptr;    ///< calibration tables and the chosen filter sigma as they happen; null: quiet
+
+  /// Throws ConfigError naming the first bad setting (runs, jobs, run range, duration, noise, fovy with
+  /// distortion, negative calibration frames, bias correction without calibration, a bad simulator setting).
+  void validate() const;
+};
+
+/// Resolve a scene argument: an existing file as is, else scenes/<name>.xml. Throws InputError if neither exists.
+std::string resolveScene(const std::string& scene);
+/// The simulator configuration of one run of the study (image level when `image`, whatever opts.level says).
+sim::SimConfig simulationConfig(const MonteCarloOptions& opts, uint64_t seed, bool image);
+sim::SimConfig simulationConfig(const MonteCarloOptions& opts, uint64_t seed);
+/// The same as a `sim:key=value,...` spec for `tagvio run` (to reproduce one run; written to command.txt).
+std::string simulationSpec(const MonteCarloOptions& opts, uint64_t seed);
+
+/// What one run did.
+struct RunSummary {
+  int index = 0;
+  uint64_t seed = 0;
+  long steps = 0, frames = 0, gated = 0, reinitialisations = 0;
+  long frames_delivered = 0, frames_detected = 0;  ///< delivered frames, and those with >= 1 detection
+  int reference_tag = -1;
+  double ate_pos_m = 0, ate_rot_deg = 0;  ///< absolute trajectory error against ground truth (no alignment)
+  std::string failure;                    ///< non-empty if the filter failed
+};
+
+/// One quantity's report and verdict.
+struct QuantityVerdict {
+  QuantityReport report;
+  Band band_all_runs;         ///< the band of a step with every run counted (not for the NIS)
+  bool meets_target = false;
+  bool judged = true;         ///< false for the NIS under TargetOptions::anees_only
+};
+
+/// The corner-noise calibration of a study.
+struct CornerCalibration {
+  CornerNoiseStats stats;                 ///< of the corners the filter sees (after the corner bias correction)
+  std::optional<CornerNoiseStats> before_correction;  ///< with corner_bias_correction: the raw corners
+  std::array<Vec2, 4> corner_bias_px{{Vec2::Zero(), Vec2::Zero(), Vec2::Zero(), Vec2::Zero()}};  ///< subtracted
+  std::vector<CornerNoiseRun> sequences;  ///< every sequence's corners (after the correction)
+  uint64_t first_seed = 0;                ///< sequence j used seed first_seed + j
+};
+
+/// The outcome of a study (or of merged shards).
+struct MonteCarloResult {
+  std::string description;               ///< one line: level, scene, motion, runs, noise or filter sigma, stress
+  ConsistencyAccumulator consistency;    ///< per-step sums of every run
+  std::vector<QuantityVerdict> quantities;  ///< pose, position, orientation, velocity, tags, nis (those present)
+  bool all_meet_target = false;          ///< every judged quantity meets the target (false without quantities)
+  TargetOptions target;
+  std::vector<RunSummary> runs;          ///< per run (empty after a merge)
+  double filter_sigma_px = 0;            ///< the filter's corner sigma (not known after a merge: 0)
+  std::string sigma_source;              ///< where it came from
+  double detection_rate = 0;             ///< delivered frames with >= 1 detection, over all runs
+  double detection_rate_min_run = 1;     ///< the lowest run's
+  double mean_ate_pos_m = 0;             ///< mean over runs
+  std::optional<CornerCalibration> calibration;  ///< image level, calibrated
+};
+
+/// Render and detect the study's calibration sequences (image level whatever opts.level says), with
+/// opts.calibration. Writes corner_noise.json and corner_errors.csv to opts.out_dir if set; logs the statistics.
+CornerCalibration calibrateCornerNoise(const MonteCarloOptions& opts);
+
+/// Run the study: validate, calibrate if needed, run [run_begin, run_end) in parallel, write the outputs.
+/// Throws ConfigError / InputError for bad settings; a run whose filter fails is recorded (RunSummary::failure,
+/// ConsistencyAccumulator::failed_runs), not thrown.
+MonteCarloResult runMonteCarlo(const MonteCarloOptions& opts);
+
+/// Combine the output folders of shards (each with consistency.csv and runs.csv) into one report in out_dir
+/// (consistency.csv, anees.csv, runs.csv, summary.json). Sums are exact: merged shards give the figures of one
+/// run over the same seeds. Throws InputError for a missing or malformed shard file, ConfigError without shards.
+MonteCarloResult mergeShards(const std::vector<std::string>& shard_dirs, const std::string& out_dir,
+                             const TargetOptions& target);
+
+/// Reports and verdicts of an accumulator against a target (quantities in the fixed order above).
+MonteCarloResult judge(const ConsistencyAccumulator& acc, const TargetOptions& target);
+
+/// The text a terminal gets: ATE and detection rate (when runs are known), description, bands, the table, the
+/// verdict line.
+std::string formatMonteCarloResult(const MonteCarloResult& r);
+
+}  // namespace tagvio::eval

@@ -1,0 +1,299 @@
+#include "tagvio/eval/real_eval.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+#include "tagvio/core/errors.hpp"
+#include "tagvio/frontend/pnp.hpp"
+
+namespace tagvio {
+namespace {
+
+constexpr double kRadToDeg = 180.0 / M_PI;
+
+double rmsOf(const std::vector<double>& v) {
+  if (v.empty()) return 0;
+  double s = 0;
+  for (double x : v) s += x * x;
+  return std::sqrt(s / static_cast<double>(v.size()));
+}
+
+double maxOf(const std::vector<double>& v) { return v.empty() ? 0 : *std::max_element(v.begin(), v.end()); }
+
+bool finitePose(const Pose& T) { return T.p.allFinite() && T.q.coeffs().allFinite(); }
+
+// estimate at time t by interpolation between frame states (sorted); false outside their span
+bool stateAt(const std::vector<EstState>& s, int64_t t, Pose* T) {
+  auto it = std::lower_bound(s.begin(), s.end(), t, [](const EstState& a, int64_t x) { return a.t_ns < x; });
+  if (it == s.end()) return false;
+  if (it->t_ns == t) {
+    *T = it->T_ref_imu;
+    return true;
+  }
+  if (it == s.begin()) return false;
+  const auto& b = *it;
+  const auto& a = *(it - 1);
+  const double u = static_cast<double>(t - a.t_ns) / static_cast<double>(b.t_ns - a.t_ns);
+  *T = Pose(a.T_ref_imu.q.slerp(u, b.T_ref_imu.q), (1 - u) * a.T_ref_imu.p + u * b.T_ref_imu.p);
+  return true;
+}
+
+}  // namespace
+
+MapAlignment alignMapToBoard(const TagMap& est, const std::map<int, Pose>& board_tags) {
+  std::vector<Vec3> a, b;
+  std::vector<const TagMapEntry*> used;
+  for (const auto& e : est.tags) {
+    auto it = board_tags.find(e.id);
+    if (it == board_tags.end()) continue;
+    a.push_back(e.T_ref_tag.p);
+    b.push_back(it->second.p);
+    used.push_back(&e);
+  }
+  if (used.size() < 3) throw InputError("map alignment: fewer than 3 estimated tags are on the board");
+  MapAlignment m;
+  m.n_tags = static_cast<int>(used.size());
+  m.T_board_ref = eval::alignSE3(a, b);
+  std::vector<double> ep, er;
+  for (size_t i = 0; i < used.size(); ++i) {
+    const Pose T_board_tag_est = m.T_board_ref * used[i]->T_ref_tag;
+    const Pose& T_true = board_tags.at(used[i]->id);
+    TagAlignmentError t;
+    t.id = used[i]->id;
+    t.pos_error_m = (T_board_tag_est.p - T_true.p).norm();
+    t.rot_error_deg = logQuat(T_true.q.conjugate() * T_board_tag_est.q).norm() * kRadToDeg;
+    ep.push_back(t.pos_error_m);
+    er.push_back(t.rot_error_deg);
+    m.tags.push_back(t);
+  }
+  // scale diagnostic: centred aligned estimate against centred board
+  Vec3 ce = Vec3::Zero(), cb = Vec3::Zero();
+  for (size_t i = 0; i < used.size(); ++i) {
+    ce += m.T_board_ref * a[i];
+    cb += b[i];
+  }
+  ce /= static_cast<double>(used.size());
+  cb /= static_cast<double>(used.size());
+  double num = 0, den = 0;
+  for (size_t i = 0; i < used.size(); ++i) {
+    num += (m.T_board_ref * a[i] - ce).dot(b[i] - cb);
+    den += (b[i] - cb).squaredNorm();
+  }
+  if (den > 0) m.scale = num / den;
+  m.pos_rms_m = rmsOf(ep);
+  m.pos_max_m = maxOf(ep);
+  m.rot_rms_deg = rmsOf(er);
+  m.rot_max_deg = maxOf(er);
+  return m;
+}
+
+NisSummary summariseNis(const std::vector<UpdateRecord>& updates, int64_t t_from_ns) {
+  NisSummary s;
+  std::vector<double> acc;
+  double sum_all = 0;
+  for (const auto& u : updates) {
+    if (u.t_ns < t_from_ns || !std::isfinite(u.nis)) continue;
+    ++s.attempts;
+    sum_all += u.nis;
+    if (u.accepted) {
+      acc.push_back(u.nis);
+      s.frac_in_band += (u.nis >= 2.18 && u.nis <= 17.53) ? 1.0 : 0.0;
+    } else {
+      ++s.gated;
+    }
+  }
+  s.accepted = static_cast<long>(acc.size());
+  if (s.attempts > 0) s.mean_all = sum_all / static_cast<double>(s.attempts);
+  if (!acc.empty()) {
+    double sum = 0;
+    for (double x : acc) sum += x;
+    s.mean_accepted = sum / static_cast<double>(acc.size());
+    s.frac_in_band /= static_cast<double>(acc.size());
+    std::nth_element(acc.begin(), acc.begin() + acc.size() / 2, acc.end());
+    s.median_accepted = acc[acc.size() / 2];
+  }
+  return s;
+}
+
+std::vector<BoardPnpFrame> boardPnp(const std::vector<RecordedFrame>& frames,
+                                    const std::map<int, std::array<Vec3, 4>>& board_corners, const CameraModel& cam,
+                                    const BoardPnpOptions& opts) {
+  std::vector<BoardPnpFrame> out;
+  for (const auto& f : frames) {
+    std::vector<Vec3> obj;
+    std::vector<Vec2> px;
+    int tags = 0;
+    for (const auto& d : f.detections) {
+      auto it = board_corners.find(d.id);
+      if (it == board_corners.end()) continue;
+      ++tags;
+      for (int i = 0; i < 4; ++i) {
+        obj.push_back(it->second[i]);
+        px.push_back(d.corners_px[i]);
+      }
+    }
+    if (tags < opts.min_tags) continue;
+    const auto sol = solvePointsPnp(obj, px, cam, opts.sigma_px);
+    if (!sol || !(sol->reprojection_rms_px <= opts.max_rms_px)) continue;
+    BoardPnpFrame b;
+    b.t_ns = f.t_ns;
+    b.T_board_cam = sol->T_cam_tag.inverse();
+    b.n_points = static_cast<int>(obj.size());
+    b.rms_px = sol->reprojection_rms_px;
+    b.sum_sq_px = sol->reprojection_rms_px * sol->reprojection_rms_px * static_cast<double>(obj.size());
+    out.push_back(b);
+  }
+  return out;
+}
+
+PnpResidualStats pnpResidualStats(const std::vector<BoardPnpFrame>& pnp) {
+  PnpResidualStats s;
+  double ss = 0, dof = 0, rms = 0;
+  for (const auto& f : pnp) {
+    ++s.frames;
+    s.points += f.n_points;
+    ss += f.sum_sq_px;
+    dof += 2.0 * f.n_points - 6.0;
+    rms += f.rms_px;
+  }
+  if (dof > 0) s.sigma_px = std::sqrt(ss / dof);
+  if (s.frames > 0) s.mean_rms_px = rms / s.frames;
+  return s;
+}
+
+TrajectoryAgreement compareTrajectory(const std::vector<EstState>& states, const Pose& T_board_ref,
+                                      const Pose& T_imu_cam, const std::vector<BoardPnpFrame>& pnp,
+                                      int64_t t_from_ns, int64_t time_offset_ns) {
+  TrajectoryAgreement a;
+  std::vector<double> ep, er;
+  for (const auto& f : pnp) {
+    if (f.t_ns < t_from_ns) continue;
+    Pose T_ref_imu;
+    if (!stateAt(states, f.t_ns + time_offset_ns, &T_ref_imu)) continue;
+    const Pose T_board_cam = T_board_ref * T_ref_imu * T_imu_cam;
+    ep.push_back((T_board_cam.p - f.T_board_cam.p).norm());
+    er.push_back(logQuat(f.T_board_cam.q.conjugate() * T_board_cam.q).norm() * kRadToDeg);
+  }
+  a.n = static_cast<int>(ep.size());
+  a.pos_rms_m = rmsOf(ep);
+  a.pos_max_m = maxOf(ep);
+  a.rot_rms_deg = rmsOf(er);
+  return a;
+}
+
+std::vector<std::string> RealValidation::misses(const RealTargets& t) const {
+  std::vector<std::string> m;
+  char buf[200];
+  if (diverged()) m.push_back("run diverged: " + failure);
+  if (!(map.pos_rms_m <= t.tag_pos_rms_m)) {
+    std::snprintf(buf, sizeof buf, "tag-position RMS %.3f mm > %.3f mm", map.pos_rms_m * 1e3, t.tag_pos_rms_m * 1e3);
+    m.push_back(buf);
+  }
+  if (!(map.rot_rms_deg <= t.tag_rot_rms_deg)) {
+    std::snprintf(buf, sizeof buf, "tag-rotation RMS %.3f deg > %.3f deg", map.rot_rms_deg, t.tag_rot_rms_deg);
+    m.push_back(buf);
+  }
+  if (!(nis.mean_accepted >= t.nis_min && nis.mean_accepted <= t.nis_max)) {
+    std::snprintf(buf, sizeof buf, "mean NIS %.2f outside [%.1f, %.1f]", nis.mean_accepted, t.nis_min, t.nis_max);
+    m.push_back(buf);
+  }
+  if (!(trajectory.n > 0 && trajectory.pos_rms_m <= t.traj_rms_m)) {
+    std::snprintf(buf, sizeof buf, "trajectory vs board PnP %.2f mm RMS > %.2f mm (%d frames)",
+                  trajectory.pos_rms_m * 1e3, t.traj_rms_m * 1e3, trajectory.n);
+    m.push_back(buf);
+  }
+  return m;
+}
+
+RealValidation validateAgainstBoard(const RunResult& run, const std::vector<RecordedFrame>& frames,
+                                    const std::map<int, Pose>& board_tags,
+                                    const std::map<int, std::array<Vec3, 4>>& board_corners, const Calibration& calib,
+                                    const BoardPnpOptions& pnp_opts) {
+  RealValidation v;
+  v.failure = run.failure;
+  v.n_states = static_cast<int>(run.states.size());
+  v.frames = static_cast<long>(frames.size());
+  v.tags_estimated = static_cast<int>(run.map.tags.size());
+  // divergence: NaN anywhere or a pose covariance that is not positive definite
+  for (const auto& s : run.states) {
+    if (!v.failure.empty()) break;
+    if (!finitePose(s.T_ref_imu) || !s.v_ref.allFinite() || !s.P_pose.allFinite()) {
+      v.failure = "non-finite state at t = " + std::to_string(s.t_ns) + " ns";
+    } else if (Eigen::LLT<Mat6>(s.P_pose).info() != Eigen::Success) {
+      v.failure = "pose covariance not positive definite at t = " + std::to_string(s.t_ns) + " ns";
+    }
+  }
+  if (run.states.empty() && v.failure.empty()) v.failure = "the filter never initialised";
+  if (!run.states.empty()) {
+    v.final_gyro_bias = run.states.back().bg;
+    v.final_accel_bias = run.states.back().ba;
+  }
+  v.nis = summariseNis(run.updates);
+  const auto pnp = boardPnp(frames, board_corners, calib.camera, pnp_opts);
+  v.residuals = pnpResidualStats(pnp);
+  if (run.map.tags.size() >= 3) {
+    v.map = alignMapToBoard(run.map, board_tags);
+    v.trajectory = compareTrajectory(run.states, v.map.T_board_ref, calib.T_imu_cam, pnp);
+  }
+  return v;
+}
+
+RealValidation runRealValidation(CornerCsvSource& source, const RunOptions& opts, const BoardPnpOptions& pnp_opts,
+                                 RunResult* run_out) {
+  RecordingSource rec(source);
+  RunResult run;
+  try {
+    run = runEstimator(rec, opts);
+  } catch (const RuntimeFailure& e) {
+    RealValidation v;
+    v.failure = e.what();
+    v.frames = static_cast<long>(rec.frames().size());
+    return v;
+  }
+  RealValidation v =
+      validateAgainstBoard(run, rec.frames(), source.boardTagPoses(), source.boardCorners(), source.calibration(), pnp_opts);
+  if (run_out) *run_out = std::move(run);
+  return v;
+}
+
+std::string formatRealValidation(const RealValidation& v, const RealTargets& t) {
+  std::ostringstream os;
+  char buf[256];
+  auto line = [&](const char* fmt, auto... args) {
+    std::snprintf(buf, sizeof buf, fmt, args...);
+    os << buf << "\n";
+  };
+  line("real-data validation (map unknown at start): %ld frames, %d estimates, %d tags", v.frames, v.n_states,
+       v.tags_estimated);
+  line("  divergence:          %s", v.diverged() ? v.failure.c_str() : "none");
+  line("  map vs board (%d tags, one SE(3) alignment):", v.map.n_tags);
+  line("    tag position RMS   %8.3f mm  (max %.3f mm)   target <= %.3f mm", v.map.pos_rms_m * 1e3,
+       v.map.pos_max_m * 1e3, t.tag_pos_rms_m * 1e3);
+  line("    tag rotation RMS   %8.3f deg (max %.3f deg)  target <= %.3f deg", v.map.rot_rms_deg, v.map.rot_max_deg,
+       t.tag_rot_rms_deg);
+  line("    map scale / board  %8.5f  (diagnostic)", v.map.scale);
+  line("  NIS (8 rows):        mean %.2f over %ld accepted (median %.2f, %.1f %% in [2.18, 17.53]); "
+       "%ld gated of %ld, mean of all %.2f   target [%.0f, %.0f]",
+       v.nis.mean_accepted, v.nis.accepted, v.nis.median_accepted, 100.0 * v.nis.frac_in_band, v.nis.gated,
+       v.nis.attempts, v.nis.mean_all, t.nis_min, t.nis_max);
+  line("  camera vs board PnP: %8.3f mm RMS (max %.3f mm), rotation %.3f deg RMS, %d frames   target <= %.1f mm",
+       v.trajectory.pos_rms_m * 1e3, v.trajectory.pos_max_m * 1e3, v.trajectory.rot_rms_deg, v.trajectory.n,
+       t.traj_rms_m * 1e3);
+  line("  board-PnP corner noise: sigma %.3f px per coordinate (pooled, %d frames, %ld corners), mean RMS %.3f px",
+       v.residuals.sigma_px, v.residuals.frames, v.residuals.points, v.residuals.mean_rms_px);
+  line("  final biases: gyro [%.5f %.5f %.5f] rad/s, accel [%.4f %.4f %.4f] m/s^2", v.final_gyro_bias.x(),
+       v.final_gyro_bias.y(), v.final_gyro_bias.z(), v.final_accel_bias.x(), v.final_accel_bias.y(),
+       v.final_accel_bias.z());
+  const auto miss = v.misses(t);
+  if (miss.empty()) {
+    os << "  all targets met\n";
+  } else {
+    for (const auto& m : miss) os << "  MISSED: " << m << "\n";
+  }
+  return os.str();
+}
+
+}  // namespace tagvio

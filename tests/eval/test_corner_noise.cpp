@@ -1,0 +1,218 @@
+// Corner-noise calibration (corner_noise.hpp): statistics against the parameters of a simulated process, corner
+// matching by id, and a short rendered sequence.
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <random>
+#include <string>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "tagvio/core/errors.hpp"
+#include "tagvio/eval/corner_noise.hpp"
+#include "tagvio/sim/simulator.hpp"
+
+using namespace tagvio;
+using namespace tagvio::eval;
+using tagvio::sim::SimConfig;
+using tagvio::sim::Simulator;
+
+namespace {
+
+// corner errors of 10 tags x 4 corners over `frames` frames: bias + AR(1) noise with stationary sigma
+std::vector<CornerErrorSample> ar1Errors(const Vec2& bias, const Vec2& sigma, const Vec2& rho, int frames,
+                                            uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  std::vector<CornerErrorSample> out;
+  for (int tag = 0; tag < 10; ++tag)
+    for (int c = 0; c < 4; ++c) {
+      Vec2 x(sigma.x() * n01(rng), sigma.y() * n01(rng));
+      for (int k = 0; k < frames; ++k) {
+        if (k > 0)
+          for (int ax = 0; ax < 2; ++ax)
+            x[ax] = rho[ax] * x[ax] + sigma[ax] * std::sqrt(1 - rho[ax] * rho[ax]) * n01(rng);
+        CornerErrorSample s;
+        s.sequence = 0;
+        s.frame = k;
+        s.tag_id = tag;
+        s.corner = c;
+        s.error_px = bias + x;
+        out.push_back(s);
+      }
+    }
+  return out;
+}
+
+}  // namespace
+
+TEST(CornerNoise, StatisticsRecoverSyntheticBiasSigmaAndCorrelation) {
+  const Vec2 bias(0.2, -0.1), sigma(0.7, 0.4), rho(0.6, 0.0);
+  const auto samples = ar1Errors(bias, sigma, rho, 1000, 42);  // 40000 corners
+  const CornerNoiseStats s = summariseCornerErrors(samples);
+  EXPECT_EQ(s.corners, 40000);
+  EXPECT_EQ(s.lag1_pairs, 40 * 999);
+  for (int ax = 0; ax < 2; ++ax) {
+    // the standard error of the mean grows with (1 + rho) / (1 - rho) for AR(1): bound at ~5 of them
+    EXPECT_NEAR(s.bias_px[ax], bias[ax], 0.03) << ax;
+    EXPECT_NEAR(s.median_px[ax], bias[ax], 0.04) << ax;
+    EXPECT_NEAR(s.sigma_px[ax], sigma[ax], 0.03 * sigma[ax]) << ax;
+    EXPECT_NEAR(s.robust_sigma_px[ax], sigma[ax], 0.05 * sigma[ax]) << ax;
+    EXPECT_NEAR(s.rms_px[ax], std::hypot(sigma[ax], bias[ax]), 0.03 * sigma[ax]) << ax;
+    EXPECT_NEAR(s.lag1_corr[ax], rho[ax], 0.03) << ax;
+  }
+  const double expected_filter =
+      std::sqrt(0.5 * (sigma.squaredNorm() + bias.squaredNorm()));  // pooled RMS of the process
+  EXPECT_NEAR(s.filter_sigma_px, expected_filter, 0.03 * expected_filter);
+}
+
+// AR(1) with correlation rho has the integrated autocorrelation time (1 + rho) / (1 - rho): 4 for 0.6, 1 for white
+TEST(CornerNoise, AutocorrelationTimeAndWhiteEquivalentSigmaOfAr1) {
+  const Vec2 bias(0.05, 0.0), sigma(0.3, 0.2), rho(0.6, 0.0);
+  const CornerNoiseStats s = summariseCornerErrors(ar1Errors(bias, sigma, rho, 1000, 7));
+  EXPECT_NEAR(s.autocorr_time.x(), 4.0, 0.4);
+  EXPECT_NEAR(s.autocorr_time.y(), 1.0, 0.1);
+  const double expected = std::sqrt(0.5 * (bias.squaredNorm() + sigma.x() * sigma.x() * 4.0 + sigma.y() * sigma.y()));
+  EXPECT_NEAR(s.correlated_sigma_px, expected, 0.05 * expected);
+  EXPECT_GT(s.correlated_sigma_px, 1.3 * s.filter_sigma_px);
+}
+
+TEST(CornerNoise, RobustSigmaIgnoresGrossOutliersPlainDoesNot) {
+  auto samples = ar1Errors(Vec2::Zero(), Vec2(0.5, 0.5), Vec2::Zero(), 250, 7);  // 10000 corners
+  // 2 % of the corners 40 px off (a mis-ordered or half-occluded detection)
+  for (size_t i = 0; i < samples.size(); i += 50) samples[i].error_px += Vec2(40.0, -40.0);
+  const CornerNoiseStats s = summariseCornerErrors(samples);
+  for (int ax = 0; ax < 2; ++ax) {
+    EXPECT_NEAR(s.robust_sigma_px[ax], 0.5, 0.05) << ax;
+    EXPECT_GT(s.sigma_px[ax], 5.0) << ax;  // sqrt(0.02 * 40^2) = 5.66 px
+  }
+  EXPECT_GT(s.max_abs_px, 38.0);
+}
+
+TEST(CornerNoise, NoSamplesIsAConfigError) {
+  EXPECT_THROW(summariseCornerErrors({}), ConfigError);
+}
+
+TEST(CornerNoise, MatchByIdCountsUnmatchedAndSignIsDetectedMinusProjected) {
+  TagDetection p1, p2, d1, d3;
+  p1.id = 1;
+  p2.id = 2;
+  d1.id = 1;
+  d3.id = 3;
+  for (int c = 0; c < 4; ++c) {
+    p1.corners_px[size_t(c)] = Vec2(100 + 10 * c, 200);
+    p2.corners_px[size_t(c)] = Vec2(300, 50 + c);
+    d1.corners_px[size_t(c)] = p1.corners_px[size_t(c)] + Vec2(0.25 * c, -0.5);
+    d3.corners_px[size_t(c)] = Vec2(5, 5);
+  }
+  std::vector<CornerErrorSample> out;
+  long unmatched = 0;
+  EXPECT_EQ(matchCorners(2, 17, {d1, d3}, {p1, p2}, out, &unmatched), 1);
+  EXPECT_EQ(unmatched, 1);
+  ASSERT_EQ(out.size(), 4u);
+  for (int c = 0; c < 4; ++c) {
+    EXPECT_EQ(out[size_t(c)].sequence, 2);
+    EXPECT_EQ(out[size_t(c)].frame, 17);
+    EXPECT_EQ(out[size_t(c)].tag_id, 1);
+    EXPECT_EQ(out[size_t(c)].corner, c);
+    EXPECT_DOUBLE_EQ(out[size_t(c)].error_px.x(), 0.25 * c);
+    EXPECT_DOUBLE_EQ(out[size_t(c)].error_px.y(), -0.5);
+  }
+}
+
+namespace {
+SimConfig tableConfig(double read_noise_dn) {
+  SimConfig c;
+  c.scene_path = std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml";
+  c.motion = "handheld";
+  c.duration_s = 2.0;
+  c.seed = 5;
+  c.stress.read_noise_dn = read_noise_dn;
+  return c;
+}
+}  // namespace
+
+TEST(CornerNoise, RenderedTableCornersAreSubPixelAndNoiseRaisesSigma) {
+  CornerNoiseOptions opts;
+  opts.max_frames = 16;
+  Simulator clean_sim(tableConfig(0.0));
+  const CornerNoiseRun clean = collectCornerErrors(clean_sim, 0, opts);
+  EXPECT_EQ(clean.counts.frames, 16);
+  EXPECT_EQ(clean.counts.frames_with_detection, 16);
+  // every tag fully in view on a clean, sharp image is detected
+  EXPECT_GT(clean.counts.projected_tags, 0);
+  EXPECT_EQ(clean.counts.matched_tags, clean.counts.projected_tags);
+  const CornerNoiseStats cs = combineCornerRuns({clean});
+  EXPECT_EQ(cs.corners, 4 * clean.counts.matched_tags);
+  EXPECT_LT(cs.filter_sigma_px, 1.0);
+  EXPECT_LT(cs.max_abs_px, 3.0);
+  EXPECT_LT(cs.bias_px.norm(), 0.5);
+
+  Simulator noisy_sim(tableConfig(12.0));
+  const CornerNoiseStats ns = combineCornerRuns({collectCornerErrors(noisy_sim, 0, opts)});
+  EXPECT_GT(ns.robust_sigma_px.norm(), cs.robust_sigma_px.norm());
+}
+
+TEST(CornerNoise, MeasurementLevelSimulatorIsRejected) {
+  SimConfig c = tableConfig(0.0);
+  c.render_images = false;
+  Simulator sim(c);
+  EXPECT_THROW(collectCornerErrors(sim, 0, {}), ConfigError);
+}
+
+TEST(CornerNoise, SeedDependentAndSharedPartsSeparate) {
+  // two sequences: a shared per-(frame, corner) error of sigma 0.3 plus independent noise of sigma 0.4 each
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  std::vector<CornerErrorSample> samples;
+  for (int k = 0; k < 2000; ++k)
+    for (int c = 0; c < 4; ++c) {
+      const Vec2 shared(0.3 * n01(rng), 0.3 * n01(rng));
+      for (int seq = 0; seq < 2; ++seq) {
+        CornerErrorSample s;
+        s.sequence = seq;
+        s.frame = k;
+        s.tag_id = 3;
+        s.corner = c;
+        s.error_px = shared + Vec2(0.4 * n01(rng), 0.4 * n01(rng));
+        samples.push_back(s);
+      }
+    }
+  const CornerNoiseStats s = summariseCornerErrors(samples);
+  EXPECT_EQ(s.seed_pairs, 8000);
+  for (int ax = 0; ax < 2; ++ax) {
+    EXPECT_NEAR(s.random_sigma_px[ax], 0.4, 0.02) << ax;
+    EXPECT_NEAR(s.shared_rms_px[ax], 0.3, 0.03) << ax;
+    EXPECT_NEAR(s.rms_px[ax], 0.5, 0.02) << ax;
+  }
+  // a single sequence has no seed pairs
+  samples.erase(std::remove_if(samples.begin(), samples.end(), [](const CornerErrorSample& c) { return c.sequence == 1; }),
+                samples.end());
+  const CornerNoiseStats one = summariseCornerErrors(samples);
+  EXPECT_EQ(one.seed_pairs, 0);
+  EXPECT_TRUE(std::isnan(one.random_sigma_px.x()));
+}
+
+// a constant error per corner index (the renderer's corner bias) is measured per index and removed exactly
+TEST(CornerNoise, PerCornerBiasIsMeasuredAndRemoved) {
+  const std::array<Vec2, 4> offset{{Vec2(0.05, 0.03), Vec2(-0.02, 0.03), Vec2(0.04, -0.01), Vec2(0.0, -0.06)}};
+  auto samples = ar1Errors(Vec2::Zero(), Vec2(0.1, 0.1), Vec2::Zero(), 500, 3);  // 20000 corners
+  for (auto& c : samples) c.error_px += offset[size_t(c.corner)];
+  CornerNoiseRun run;
+  run.samples = samples;
+  std::vector<CornerNoiseRun> runs{run};
+  const CornerNoiseStats s = combineCornerRuns(runs);
+  for (size_t c = 0; c < 4; ++c) EXPECT_LT((s.corner_bias_px[c] - offset[c]).norm(), 0.01) << c;
+  removeCornerBias(runs, s.corner_bias_px);
+  const CornerNoiseStats r = combineCornerRuns(runs);
+  for (size_t c = 0; c < 4; ++c) EXPECT_LT(r.corner_bias_px[c].norm(), 1e-12) << c;
+  EXPECT_LT(r.bias_px.norm(), 1e-12);
+  EXPECT_LT(r.filter_sigma_px, s.filter_sigma_px);
+  EXPECT_NEAR(r.filter_sigma_px, 0.1, 0.005);
+  // the JSON carries the per-corner bias and writes NaN as null
+  const std::string js = cornerNoiseJson(r);
+  EXPECT_NE(js.find("\"corner_bias_px\": [["), std::string::npos) << js;
+  EXPECT_NE(js.find("\"random_sigma_px\": [null, null]"), std::string::npos) << js;
+}

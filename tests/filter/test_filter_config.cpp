@@ -1,0 +1,113 @@
+// Filter configuration: the shipped files against the library defaults, the nested sections, and bad input refused
+// with file and line.
+#include <map>
+#include <set>
+#include <string>
+
+#include <fstream>
+#include <iterator>
+
+#include <gtest/gtest.h>
+
+#include "tagvio/core/errors.hpp"
+#include "tagvio/filter/filter_config.hpp"
+
+namespace tagvio {
+namespace {
+
+const std::string kConfigDir = std::string(TAGVIO_SOURCE_DIR) + "/config/";
+
+// the keys whose values differ between two configurations
+std::set<std::string> differences(const FilterConfig& a, const FilterConfig& b) {
+  const auto va = filterConfigValues(a), vb = filterConfigValues(b);
+  std::set<std::string> d;
+  for (size_t i = 0; i < va.size(); ++i)
+    if (va[i].second != vb[i].second) d.insert(va[i].first);
+  return d;
+}
+
+std::string messageOf(const std::string& yaml) {
+  try {
+    parseFilterConfig(yaml, "cfg.yaml");
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "no exception";
+}
+
+// config/vi_sensor.yaml spells out the recommended settings: every key, each equal to the library default
+TEST(FilterConfig, ViSensorFileIsTheLibraryDefaults) {
+  const FilterConfig c = loadFilterConfig(kConfigDir + "vi_sensor.yaml");
+  EXPECT_TRUE(differences(c, FilterConfig{}).empty());
+  // every key is written out (a key missing from the file would hide a default from the reader)
+  const std::string text = [&] {
+    std::ifstream in(kConfigDir + "vi_sensor.yaml");
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  }();
+  for (const auto& [key, value] : filterConfigValues(FilterConfig{})) {
+    const std::string leaf = key.substr(key.find('.') + 1) + ":";
+    EXPECT_NE(text.find(leaf), std::string::npos) << key << " is not in config/vi_sensor.yaml";
+  }
+}
+
+// every other shipped file differs from the defaults exactly in the keys its header documents
+TEST(FilterConfig, OtherShippedFilesDifferOnlyWhereDocumented) {
+  EXPECT_EQ(differences(loadFilterConfig(kConfigDir + "far_tags.yaml"), FilterConfig{}),
+            (std::set<std::string>{"new_tags.max_rot_sigma", "new_tags.window_s", "startup.anchor_max_rot_sigma",
+                                   "startup.window_s"}));
+  EXPECT_EQ(differences(loadFilterConfig(kConfigDir + "euroc_aprilgrid.yaml"), FilterConfig{}),
+            (std::set<std::string>{"update.sigma_px", "update.corner_bias_px", "startup.sigma_gyro_bias"}));
+}
+
+TEST(FilterConfig, NestedSectionsAndPerIdSizes) {
+  const FilterConfig c = parseFilterConfig(
+      "detector:\n  family: tag36h11\nfilter:\n  tags:\n    default_size: 0.1\n    sizes: {3: 0.16, 7: 0.05}\n"
+      "  extrinsics:\n    estimate: true\n  startup:\n    window_s: 0.5\n");
+  EXPECT_DOUBLE_EQ(c.tags.sizeOf(3), 0.16);
+  EXPECT_DOUBLE_EQ(c.tags.sizeOf(7), 0.05);
+  EXPECT_DOUBLE_EQ(c.tags.sizeOf(8), 0.1);
+  EXPECT_TRUE(c.extrinsics.estimate);
+  EXPECT_DOUBLE_EQ(c.startup.window_s, 0.5);
+  EXPECT_EQ(differences(c, FilterConfig{}),
+            (std::set<std::string>{"tags.default_size", "tags.sizes", "extrinsics.estimate", "startup.window_s"}));
+  // a file without a filter section, or an empty one, is the defaults
+  EXPECT_TRUE(differences(parseFilterConfig("detector:\n  family: tag36h11\n"), FilterConfig{}).empty());
+  EXPECT_TRUE(differences(parseFilterConfig("filter:\n  update:\n"), FilterConfig{}).empty());
+}
+
+TEST(FilterConfig, UnknownSectionsAndKeysAreNamedWithTheLine) {
+  std::string w = messageOf("filter:\n  update:\n    sigma_px: 0.5\n    chi2_treshold: 10\n");
+  EXPECT_NE(w.find("update.chi2_treshold"), std::string::npos) << w;
+  EXPECT_NE(w.find("cfg.yaml:4"), std::string::npos) << w;
+  // the flat keys of older files are unknown sections, and the message lists the sections
+  w = messageOf("filter:\n  sigma_px: 0.5\n");
+  EXPECT_NE(w.find("cfg.yaml:2"), std::string::npos) << w;
+  EXPECT_NE(w.find("unknown filter section 'sigma_px'"), std::string::npos) << w;
+  EXPECT_NE(w.find("update"), std::string::npos) << w;
+}
+
+TEST(FilterConfig, BadValuesRejectedWithTheLine) {
+  std::string w = messageOf("filter:\n  update:\n    sigma_px: abc\n");
+  EXPECT_NE(w.find("cfg.yaml:3"), std::string::npos) << w;
+  EXPECT_NE(w.find("wrong type"), std::string::npos) << w;
+  w = messageOf("filter:\n  update:\n    sigma_px: -1\n");
+  EXPECT_NE(w.find("cfg.yaml:3"), std::string::npos) << w;
+  EXPECT_NE(w.find("update.sigma_px' must be > 0"), std::string::npos) << w;
+  w = messageOf("filter:\n  tags:\n    reference_id: 3\n  startup:\n    window_s: 11\n");
+  EXPECT_NE(w.find("cfg.yaml:5"), std::string::npos) << w;
+  EXPECT_NE(w.find("within [0, 10]"), std::string::npos) << w;
+  EXPECT_NE(messageOf("filter:\n  new_tags:\n    window_s: -1\n").find("cfg.yaml:3"), std::string::npos);
+  EXPECT_NE(messageOf("filter:\n  update:\n    max_consecutive_rejections: 0\n").find("cfg.yaml:3"),
+            std::string::npos);
+  EXPECT_NE(messageOf("filter:\n  tags:\n    sizes: {3: -0.1}\n").find("cfg.yaml:3"), std::string::npos);
+  EXPECT_NE(messageOf("filter:\n  update: 3\n").find("must be a map"), std::string::npos);
+  EXPECT_THROW(parseFilterConfig("filter: [1, 2\n", "c"), InputError);
+  EXPECT_THROW(loadFilterConfig("/nonexistent/cfg.yaml"), InputError);
+  // a config built in code is checked as well
+  FilterConfig c;
+  c.update.sigma_px = 0.0;
+  EXPECT_THROW(c.validate(), ConfigError);
+}
+
+}  // namespace
+}  // namespace tagvio

@@ -1,0 +1,249 @@
+// filter maths: Gamma functions, propagation Jacobian, the tag measurement's Jacobian over the state layout, the
+// Kalman update, each checked against an independent numerical computation.
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "tagvio/filter/tag_ekf.hpp"
+#include "tagvio/filter/update.hpp"
+#include "tagvio/frontend/corner_prediction.hpp"
+#include "tagvio/frontend/pnp.hpp"
+
+namespace tagvio {
+namespace {
+
+using ekf::ImuNominal;
+using ekf::kImuDim;
+
+ImuNominal someState() {
+  ImuNominal x;
+  x.T_ref_imu = Pose(expQuat(Vec3(0.3, -0.5, 1.1)), Vec3(0.2, -0.4, 0.7));
+  x.v = Vec3(0.4, -0.2, 0.3);
+  x.ba = Vec3(0.05, -0.08, 0.1);
+  x.bg = Vec3(0.01, 0.02, -0.015);
+  x.R_g = expQuat(Vec3(0.2, -0.1, 0.4));
+  return x;
+}
+
+// numerical Gamma_k(phi) = int_0^1 (1 - s)^(k-1) Exp(s phi) ds (k = 1, 2) by Simpson's rule
+Mat3 numericGamma(const Vec3& phi, int k) {
+  const int n = 2000;
+  Mat3 sum = Mat3::Zero();
+  for (int i = 0; i <= n; ++i) {
+    const double s = double(i) / n;
+    const double w = (i == 0 || i == n) ? 1.0 : (i % 2 ? 4.0 : 2.0);
+    sum += w * (k == 1 ? 1.0 : (1.0 - s)) * expSO3(s * phi);
+  }
+  return sum / (3.0 * n);
+}
+
+TEST(FilterMath, GammaFunctionsMatchQuadrature) {
+  for (const Vec3& phi : {Vec3(1e-8, 0, 0), Vec3(0.01, -0.02, 0.03), Vec3(0.04, 0.0, 0.0), Vec3(0.3, -0.2, 0.5),
+                          Vec3(0.0, 2.5, -1.0)}) {
+    EXPECT_LT((ekf::gamma1(phi) - numericGamma(phi, 1)).norm(), 1e-10) << phi.transpose();
+    EXPECT_LT((ekf::gamma2(phi) - numericGamma(phi, 2)).norm(), 1e-10) << phi.transpose();
+  }
+  // both sides of the series / closed-form switch at 0.05 rad
+  for (const double t : {0.0499999, 0.0500001}) {
+    const Vec3 phi(0.6 * t, -0.8 * t, 0.0);
+    EXPECT_LT((ekf::gamma2(phi) - numericGamma(phi, 2)).norm(), 1e-12) << t;
+  }
+}
+
+TEST(FilterMath, BoxplusBoxminusRoundTrip) {
+  const ImuNominal x = someState();
+  Eigen::Matrix<double, kImuDim, 1> d;
+  for (int i = 0; i < kImuDim; ++i) d(i) = 0.01 * (i + 1) * (i % 2 ? -1 : 1);
+  EXPECT_LT((ekf::boxminus(ekf::boxplus(x, d), x) - d).norm(), 1e-12);
+}
+
+TEST(FilterMath, GravityJacobianMatchesNumerical) {
+  const Quat Rg = expQuat(Vec3(0.3, -0.2, 0.7));
+  const auto J = ekf::gravityJacobian(Rg, 9.81);
+  for (int k = 0; k < 2; ++k) {
+    Vec3 d = Vec3::Zero();
+    d(k) = 1e-6;
+    const Vec3 num = (ekf::gravityRef(boxplus(Rg, d), 9.81) - ekf::gravityRef(boxplus(Rg, Vec3(-d)), 9.81)) / 2e-6;
+    EXPECT_LT((num - J.col(k)).norm(), 1e-8);
+  }
+}
+
+// Phi against the numerical Jacobian of the closed-form mean propagation, every error-state component
+TEST(FilterMath, PropagationJacobianMatchesNumerical) {
+  const ImuNominal x = someState();
+  const Vec3 gyro(0.8, -1.2, 1.5), accel(1.5, -2.0, 9.5);
+  const double g = 9.81;
+  const ImuNoise noise;
+  for (double dt : {0.005, 0.0025}) {
+    ekf::Mat17 Qd;
+    const ekf::Mat17 Phi = ekf::propagationJacobian(x, gyro, accel, dt, g, noise, &Qd);
+    const ImuNominal y = ekf::propagateMean(x, gyro, accel, dt, g);
+    ekf::Mat17 Jnum;
+    const double eps = 1e-6;
+    for (int k = 0; k < kImuDim; ++k) {
+      Eigen::Matrix<double, kImuDim, 1> d = Eigen::Matrix<double, kImuDim, 1>::Zero();
+      d(k) = eps;
+      const auto yp = ekf::propagateMean(ekf::boxplus(x, d), gyro, accel, dt, g);
+      const auto ym = ekf::propagateMean(ekf::boxplus(x, -d), gyro, accel, dt, g);
+      Jnum.col(k) = (ekf::boxminus(yp, y) - ekf::boxminus(ym, y)) / (2 * eps);
+    }
+    // second-order exact: residual O(dt^3 |w|^2 |a|) ~ 1e-6 at 5 ms for these rates (a first-order Phi misses
+    // terms of dt^2 |w| |a| / 2 ~ 1e-4); halving dt must shrink it about 8 times
+    const double err = (Phi - Jnum).cwiseAbs().maxCoeff();
+    EXPECT_LT(err, 4e-6 * std::pow(dt / 0.005, 3)) << "dt " << dt;
+    EXPECT_GT(Qd(3, 3), 0.0);
+    EXPECT_NEAR(Qd(6, 6), noise.accel_noise * noise.accel_noise * dt, 1e-18);
+  }
+}
+
+// the rotation of the whole estimate about the reference (ekf::rotationNullspace) is invisible to the IMU: the
+// transition carries N(x) to N(f(x)) up to the discretisation, and N is the derivative of that rotation
+TEST(FilterMath, RotationNullspaceIsPropagatedAndMatchesTheRotation) {
+  const ImuNominal x = someState();
+  const Vec3 gyro(0.8, -1.2, 1.5), accel(1.5, -2.0, 9.5);
+  const double g = 9.81;
+  const ImuNoise noise;
+  const double dt = 0.005;
+  const ekf::Mat17 Phi = ekf::propagationJacobian(x, gyro, accel, dt, g, noise);
+  const ImuNominal y = ekf::propagateMean(x, gyro, accel, dt, g);
+  const auto N0 = ekf::rotationNullspace(x, g);
+  const auto N1 = ekf::rotationNullspace(y, g);
+  EXPECT_LT((Phi * N0 - N1).cwiseAbs().maxCoeff(), 1e-5);
+  // numerical: rotate every part of the state by Exp(eps e_k) about the origin, boxminus against x
+  const double eps = 1e-6;
+  for (int k = 0; k < 3; ++k) {
+    auto rotated = [&](double s) {
+      const Mat3 Q = expSO3(s * Vec3::Unit(k));
+      ImuNominal r = x;
+      r.T_ref_imu = Pose(Quat(Q) * x.T_ref_imu.q, Q * x.T_ref_imu.p);
+      r.v = Q * x.v;
+      r.R_g = Quat(Q) * x.R_g;  // the gravity direction rotates; its rotation about itself is not a state
+      return r;
+    };
+    const auto d = (ekf::boxminus(rotated(eps), x) - ekf::boxminus(rotated(-eps), x)) / (2 * eps);
+    // the 2-dim gravity error: compare the resulting gravity vectors, not the (gauge-dependent) R_g tangent
+    const Vec3 dg_num = ekf::gravityJacobian(x.R_g, g) * d.segment<2>(15);
+    const Vec3 dg_N = ekf::gravityJacobian(x.R_g, g) * N0.col(k).segment<2>(15);
+    EXPECT_LT((d.head<15>() - N0.col(k).head<15>()).norm(), 1e-6) << k;
+    EXPECT_LT((dg_num - dg_N).norm(), 1e-6) << k;
+  }
+}
+
+// the tag measurement model over a whole state (IMU, two tags, extrinsics, a clone): its dense Jacobian equals the
+// numerical derivative of the residual through StateMean::boxplus, the same perturbation the update applies
+TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
+  CameraModel cam;
+  cam.model = DistortionModel::RadTan;
+  cam.coeffs = {-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
+  const Pose T_imu_cam(expQuat(Vec3(0.02, -0.01, 1.57)), Vec3(-0.02, -0.06, 0.01));
+  const Pose T_ref_tag(expQuat(Vec3(0.3, 0.1, -0.2)), Vec3(0.1, 0.05, 0.0));
+  const Pose T_ref_cam(expQuat(Vec3(M_PI, 0.0, 0.0)) * expQuat(Vec3(0.2, -0.1, 0.05)), Vec3(0.05, 0.1, 0.5));
+  ekf::EkfState s;
+  ekf::ImuNominal x0;
+  x0.T_ref_imu = T_ref_cam * T_imu_cam.inverse();
+  s.reset(x0, ekf::Mat17::Identity());
+  s.addTag(4, Pose(Quat::Identity(), Vec3(0.3, 0, 0)), Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
+  s.addTag(9, T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
+  s.addExtrinsics(T_imu_cam, Mat6::Identity());
+  s.addClone(1);
+  ASSERT_EQ(s.dim(), ekf::kImuDim + 6 + 6 + 6 + 6);
+  TagDetection det;
+  det.id = 9;
+  Vec8 z;
+  ASSERT_TRUE(predictCorners(cam, s.x.imu.T_ref_imu, T_imu_cam, T_ref_tag, 0.12, &z));
+  for (int i = 0; i < 4; ++i) det.corners_px[i] = z.segment<2>(2 * i) + Vec2(0.3 * i, -0.2);
+  const ekf::TagMeasurement m = ekf::measureTag(s.x, cam, det, Pose(), 0.12, 0.5);
+  ASSERT_TRUE(m.valid);
+  EXPECT_EQ(m.tag_col, s.x.tagIndex(9));
+  EXPECT_EQ(m.extr_col, s.x.extrinsicsIndex());
+  EXPECT_LT((m.R - 0.25 * ekf::Mat8::Identity()).norm(), 1e-15);
+  const Eigen::MatrixXd H = m.denseH(s.dim());
+  const double eps = 1e-6;
+  for (int k = 0; k < s.dim(); ++k) {
+    Eigen::VectorXd d = Eigen::VectorXd::Zero(s.dim());
+    d(k) = eps;
+    const Vec8 rp = ekf::measureTag(s.x.boxplus(d), cam, det, Pose(), 0.12, 0.5).r;
+    const Vec8 rm = ekf::measureTag(s.x.boxplus(-d), cam, det, Pose(), 0.12, 0.5).r;
+    // r = z_measured - h(x): dr/dx = -H
+    EXPECT_LT(((rm - rp) / (2 * eps) - H.col(k)).norm(), 1e-4 * (1 + H.col(k).norm())) << "column " << k;
+  }
+  // a fixed tag (not in the state): its pose comes from the caller and it has no columns
+  det.id = 77;
+  const ekf::TagMeasurement f = ekf::measureTag(s.x, cam, det, T_ref_tag, 0.12, 0.5);
+  ASSERT_TRUE(f.valid);
+  EXPECT_EQ(f.tag_col, -1);
+  EXPECT_LT((f.r - m.r).norm(), 1e-12);
+}
+
+TEST(FilterMath, KalmanUpdateMatchesTextbookAndGates) {
+  std::mt19937 rng(7);
+  std::normal_distribution<double> n01;
+  const int n = 12, m = 8;
+  Eigen::MatrixXd L(n, n), H(m, n), Rm = 0.25 * Eigen::MatrixXd::Identity(m, m);
+  Eigen::VectorXd r(m);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) L(i, j) = n01(rng);
+  for (int i = 0; i < m; ++i) {
+    r(i) = 0.3 * n01(rng);
+    for (int j = 0; j < n; ++j) H(i, j) = n01(rng);
+  }
+  const Eigen::MatrixXd P0 = 0.01 * L * L.transpose() + 1e-3 * Eigen::MatrixXd::Identity(n, n);
+  // textbook with explicit inverse, for reference only
+  const Eigen::MatrixXd S = H * P0 * H.transpose() + Rm;
+  const Eigen::MatrixXd K = P0 * H.transpose() * S.inverse();
+  const Eigen::MatrixXd P_ref = P0 - K * S * K.transpose();
+  const double nis_ref = r.dot(S.inverse() * r);
+
+  Eigen::MatrixXd P = P0;
+  const auto res = ekf::kalmanUpdate(P, H, r, Rm, 1e9);
+  ASSERT_TRUE(res.accepted);
+  EXPECT_NEAR(res.nis, nis_ref, 1e-9 * nis_ref);
+  EXPECT_LT((res.dx - K * r).norm(), 1e-10);
+  EXPECT_LT((P - P_ref).norm(), 1e-10);
+  EXPECT_EQ((P - P.transpose()).norm(), 0.0);
+
+  Eigen::MatrixXd P2 = P0;
+  const auto rej = ekf::kalmanUpdate(P2, H, r, Rm, 0.5 * nis_ref);
+  EXPECT_FALSE(rej.accepted);
+  EXPECT_NEAR(rej.nis, nis_ref, 1e-9 * nis_ref);
+  EXPECT_EQ((P2 - P0).norm(), 0.0);
+}
+
+// exact IMU from an analytic motion, integrated as the filter does (midpoint of sample pairs): < 1 mm in 1 s
+TEST(FilterMath, PropagationOfAnalyticMotionDriftsLessThanOneMillimetre) {
+  const double g = 9.81;
+  const Vec3 gw(0, 0, -g);
+  auto pos = [](double t) { return Vec3(0.3 * std::sin(2.0 * t), 0.2 * std::cos(1.5 * t), 0.1 * std::sin(3.0 * t)); };
+  auto acc = [](double t) {
+    return Vec3(-1.2 * std::sin(2.0 * t), -0.45 * std::cos(1.5 * t), -0.9 * std::sin(3.0 * t));
+  };
+  auto vel = [](double t) { return Vec3(0.6 * std::cos(2.0 * t), -0.3 * std::sin(1.5 * t), 0.3 * std::cos(3.0 * t)); };
+  // R(t) = Exp(phi(t)) with phi smooth; body rate by a central difference of R (h = 1e-5 s, error ~1e-10 rad/s)
+  auto rot = [](double t) { return expSO3(Vec3(0.4 * std::sin(1.1 * t), 0.3 * std::sin(0.7 * t + 0.5), 0.8 * t)); };
+  auto rate = [&](double t) {
+    const double h = 1e-5;
+    return Vec3(logSO3(rot(t - h).transpose() * rot(t + h)) / (2 * h));
+  };
+  auto sample = [&](double t) {
+    ImuSample s;
+    s.gyro = rate(t);
+    s.accel = rot(t).transpose() * (acc(t) - gw);
+    return s;
+  };
+  ImuNominal x;
+  x.T_ref_imu = Pose(rot(0.0), pos(0.0));
+  x.v = vel(0.0);
+  const double dt = 0.005;
+  ImuSample prev = sample(0.0);
+  for (int k = 1; k <= 200; ++k) {
+    const ImuSample cur = sample(k * dt);
+    x = ekf::propagateMean(x, 0.5 * (prev.gyro + cur.gyro), 0.5 * (prev.accel + cur.accel), dt, g);
+    prev = cur;
+  }
+  EXPECT_LT((x.T_ref_imu.p - pos(1.0)).norm(), 1e-3);
+  EXPECT_LT((x.v - vel(1.0)).norm(), 2e-3);
+  EXPECT_LT(logSO3(x.T_ref_imu.R().transpose() * rot(1.0)).norm(), 1e-4);
+}
+
+}  // namespace
+}  // namespace tagvio

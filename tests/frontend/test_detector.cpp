@@ -1,0 +1,297 @@
+// TagDetector on real images: AprilTag's own reference photos and a raw EuRoC AprilGrid image.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <fstream>
+#include <limits>
+#include <set>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "tagvio/frontend/detector.hpp"
+#include "tagvio/core/errors.hpp"
+#include "tagvio/frontend/tag_family.hpp"
+
+using tagvio::DetectorConfig;
+using tagvio::TagDetection;
+using tagvio::TagDetector;
+using tagvio::Vec2;
+
+namespace {
+
+const std::string kData = TAGVIO_SHARED_DATA_DIR;
+
+struct Expected {
+  int id;
+  std::array<Vec2, 4> p;  // AprilTag convention (+0.5 px)
+};
+
+// parse AprilTag's reference format `id, (x y), (x y), (x y), (x y)`
+std::vector<Expected> readExpected(const std::string& path) {
+  std::ifstream in(path);
+  EXPECT_TRUE(in.good()) << path;
+  std::vector<Expected> out;
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    Expected e{};
+    double v[8];
+    int n = std::sscanf(line.c_str(), "%d, (%lf %lf), (%lf %lf), (%lf %lf), (%lf %lf)", &e.id, &v[0], &v[1], &v[2],
+                        &v[3], &v[4], &v[5], &v[6], &v[7]);
+    EXPECT_EQ(n, 9) << path << ": " << line;
+    for (int k = 0; k < 4; ++k) e.p[k] = Vec2(v[2 * k], v[2 * k + 1]);
+    out.push_back(e);
+  }
+  return out;
+}
+
+DetectorConfig upstreamTestConfig() {
+  DetectorConfig c;
+  c.family = "tag36h11";
+  c.quad_decimate = 1.0;
+  c.refine_edges = false;
+  c.max_hamming = 2;
+  c.min_decision_margin = 0.0;
+  return c;
+}
+
+double maxCornerError(const TagDetection& d, const Expected& e) {
+  double m = 0;
+  for (int k = 0; k < 4; ++k) m = std::max(m, (d.corners_px[k] - (e.p[k] - Vec2(0.5, 0.5))).norm());
+  return m;
+}
+
+}  // namespace
+
+class AprilTagPhotos : public ::testing::TestWithParam<const char*> {};
+
+// every reference detection is found, corners within 0.1 px once AprilTag's +0.5 px is removed.
+// the reference was made on images decoded by AprilTag's own JPEG decoder (pjpeg); OpenCV's libjpeg decode differs
+// by one grey level on ~2 % of the pixels, which moves a few corners by up to ~0.15 px. so: 0.1 px for at least
+// 90 % of the tags, 0.2 px for every tag.
+TEST_P(AprilTagPhotos, MatchesUpstreamReferenceCorners) {
+  const std::string stem = kData + "/apriltag_photos/" + GetParam();
+  cv::Mat gray = cv::imread(stem + ".jpg", cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(gray.empty()) << stem;
+  const auto expected = readExpected(stem + ".txt");
+  ASSERT_FALSE(expected.empty());
+
+  TagDetector det(upstreamTestConfig());
+  const auto found = det.detect(gray);
+  EXPECT_EQ(found.size(), expected.size());
+  for (size_t i = 1; i < found.size(); ++i) EXPECT_LE(found[i - 1].id, found[i].id) << "not sorted by id";
+
+  int within = 0;
+  double worst = 0;
+  for (const auto& e : expected) {
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& d : found)
+      if (d.id == e.id) best = std::min(best, maxCornerError(d, e));
+    EXPECT_LT(best, 0.2) << "tag " << e.id << " at (" << e.p[0].transpose() << ") in " << GetParam();
+    within += best < 0.1;
+    worst = std::max(worst, best);
+  }
+  EXPECT_GE(within, 0.9 * double(expected.size()));
+  std::printf("[ detector ] %s: %zu found / %zu expected, %d within 0.1 px, worst %.4f px\n", GetParam(),
+              found.size(), expected.size(), within, worst);
+}
+
+INSTANTIATE_TEST_SUITE_P(Upstream, AprilTagPhotos,
+                         ::testing::Values("33369213973_9d9bb4cc96_c", "34085369442_304b6bafd9_c",
+                                           "34139872896_defdb2f8d9_c"));
+
+// the convention shift is exactly -0.5 px: without it the reference corners would be off by ~0.7 px
+TEST(TagDetector, CornersAreShiftedByHalfPixel) {
+  const std::string stem = kData + "/apriltag_photos/34139872896_defdb2f8d9_c";
+  cv::Mat gray = cv::imread(stem + ".jpg", cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(gray.empty());
+  const auto expected = readExpected(stem + ".txt");
+  const auto found = TagDetector(upstreamTestConfig()).detect(gray);
+  ASSERT_FALSE(found.empty());
+  // mean signed offset between detection and reference over all matched corners
+  Vec2 sum = Vec2::Zero();
+  int n = 0;
+  for (const auto& e : expected)
+    for (const auto& d : found)
+      if (d.id == e.id && maxCornerError(d, e) < 0.1)
+        for (int k = 0; k < 4; ++k, ++n) sum += d.corners_px[k] - e.p[k];
+  ASSERT_GT(n, 0);
+  EXPECT_NEAR(sum.x() / n, -0.5, 0.02);
+  EXPECT_NEAR(sum.y() / n, -0.5, 0.02);
+}
+
+TEST(TagDetector, AprilGridFamilyDecodesKalibrBoard) {
+  cv::Mat gray = cv::imread(kData + "/euroc_aprilgrid_image/cam0_1403709395937837056.png", cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(gray.empty());
+  DetectorConfig c;
+  c.family = "aprilgrid";
+  const auto found = TagDetector(c).detect(gray);
+  EXPECT_GE(found.size(), 21u);
+  std::set<int> ids;
+  for (const auto& d : found) {
+    EXPECT_GE(d.id, 0);
+    EXPECT_LE(d.id, 35);
+    ids.insert(d.id);
+    for (const auto& p : d.corners_px) {
+      EXPECT_GE(p.x(), -0.5);
+      EXPECT_LE(p.x(), gray.cols - 0.5);
+      EXPECT_GE(p.y(), -0.5);
+      EXPECT_LE(p.y(), gray.rows - 0.5);
+    }
+  }
+  EXPECT_EQ(ids.size(), found.size()) << "each grid id appears once";
+  std::printf("[ detector ] aprilgrid on raw EuRoC image: %zu of 36 tags\n", found.size());
+
+  // the stock family cannot see the two-cell border
+  DetectorConfig stock;
+  stock.family = "tag36h11";
+  EXPECT_EQ(TagDetector(stock).detect(gray).size(), 0u);
+}
+
+TEST(TagDetector, RejectsNon8BitImages) {
+  TagDetector det;
+  EXPECT_THROW(det.detect(cv::Mat(48, 64, CV_8UC3, cv::Scalar(0, 0, 0))), tagvio::InputError);
+  EXPECT_THROW(det.detect(cv::Mat(48, 64, CV_16UC1, cv::Scalar(0))), tagvio::InputError);
+  EXPECT_THROW(det.detect(cv::Mat(48, 64, CV_32FC1, cv::Scalar(0))), tagvio::InputError);
+  EXPECT_THROW(det.detect(cv::Mat()), tagvio::InputError);
+  EXPECT_TRUE(det.detect(cv::Mat(48, 64, CV_8UC1, cv::Scalar(128))).empty());
+}
+
+TEST(TagDetector, BadConfigThrowsConfigError) {
+  DetectorConfig c;
+  c.family = "tag99h1";
+  EXPECT_THROW(TagDetector{c}, tagvio::ConfigError);
+  c = DetectorConfig{};
+  c.quad_decimate = 0.5;
+  EXPECT_THROW(TagDetector{c}, tagvio::ConfigError);
+  c = DetectorConfig{};
+  c.threads = 0;
+  EXPECT_THROW(TagDetector{c}, tagvio::ConfigError);
+  c = DetectorConfig{};
+  c.max_hamming = 4;
+  EXPECT_THROW(TagDetector{c}, tagvio::ConfigError);
+}
+
+// a sub-image view (stride != width) gives the same detections as a compact copy, shifted by the offset
+TEST(TagDetector, HandlesRoiStride) {
+  cv::Mat gray = cv::imread(kData + "/apriltag_photos/34139872896_defdb2f8d9_c.jpg", cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(gray.empty());
+  const cv::Rect roi(100, 200, 500, 300);
+  TagDetector det(upstreamTestConfig());
+  const auto a = det.detect(gray(roi));
+  const auto b = det.detect(gray(roi).clone());
+  ASSERT_EQ(a.size(), b.size());
+  ASSERT_GT(a.size(), 0u);
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].id, b[i].id);
+    EXPECT_LT((a[i].corners_px[0] - b[i].corners_px[0]).norm(), 1e-9);
+  }
+}
+
+// one detector per thread: concurrent detectors give identical results to a serial run
+TEST(TagDetector, OneDetectorPerThreadIsConsistent) {
+  cv::Mat gray = cv::imread(kData + "/apriltag_photos/34085369442_304b6bafd9_c.jpg", cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(gray.empty());
+  const auto ref = TagDetector(upstreamTestConfig()).detect(gray);
+  std::vector<std::vector<TagDetection>> res(2);
+  std::vector<std::thread> th;
+  for (int t = 0; t < 2; ++t)
+    th.emplace_back([&, t] { res[t] = TagDetector(upstreamTestConfig()).detect(gray); });
+  for (auto& t : th) t.join();
+  for (const auto& r : res) {
+    ASSERT_EQ(r.size(), ref.size());
+    for (size_t i = 0; i < r.size(); ++i) EXPECT_EQ((r[i].corners_px[2] - ref[i].corners_px[2]).norm(), 0.0);
+  }
+}
+
+namespace {
+
+// a tag36h11 tag seen under a homography, rendered analytically: every pixel averages 8 x 8 sub-samples of the
+// cell pattern (pixel-area integration, no resampling), then an optics blur. Truth: the black border's outer
+// corners, i.e. cells (1, 1), (9, 1), (9, 9), (1, 9) mapped through H (cell coordinates -> OpenCV pixels).
+struct SyntheticTag {
+  cv::Mat gray;
+  std::array<Vec2, 4> corners;
+};
+
+SyntheticTag renderSyntheticTag(const std::array<Vec2, 4>& quad_px, double blur_sigma_px) {
+  const tagvio::TagFamily fam("tag36h11");
+  const int W = fam.totalWidth(), B = fam.widthAtBorder(), m = (W - B) / 2;
+  const cv::Mat cells = fam.render(0, 1);
+  // homography from cell coordinates (x right, y down, 0..W) to pixels, fixed by the border's outer corners
+  std::vector<cv::Point2f> src{{float(m), float(m)}, {float(m + B), float(m)}, {float(m + B), float(m + B)},
+                               {float(m), float(m + B)}};
+  std::vector<cv::Point2f> dst;
+  for (const auto& q : quad_px) dst.emplace_back(float(q.x()), float(q.y()));
+  const cv::Matx33d H = cv::getPerspectiveTransform(src, dst);
+  const cv::Matx33d Hi = H.inv();
+  SyntheticTag t;
+  cv::Mat f(240, 320, CV_64FC1);
+  constexpr int S = 8;
+  for (int v = 0; v < f.rows; ++v)
+    for (int u = 0; u < f.cols; ++u) {
+      double acc = 0;
+      for (int a = 0; a < S; ++a)
+        for (int b = 0; b < S; ++b) {
+          const cv::Vec3d p = Hi * cv::Vec3d(u - 0.5 + (b + 0.5) / S, v - 0.5 + (a + 0.5) / S, 1.0);
+          const double x = p[0] / p[2], y = p[1] / p[2];
+          double val = 80;  // background outside the quiet zone
+          if (x >= 0 && y >= 0 && x < W && y < W) val = cells.at<uint8_t>(int(y), int(x)) > 127 ? 220 : 10;
+          acc += val;
+        }
+      f.at<double>(v, u) = acc / (S * S);
+    }
+  if (blur_sigma_px > 0) cv::GaussianBlur(f, f, cv::Size(0, 0), blur_sigma_px);
+  f.convertTo(t.gray, CV_8UC1);
+  for (int k = 0; k < 4; ++k) t.corners[k] = quad_px[k];
+  return t;
+}
+
+// max over detected corners of the distance to the nearest true corner
+double maxErrorToTruth(const std::vector<TagDetection>& dets, const std::array<Vec2, 4>& truth) {
+  double m = 0;
+  for (const auto& d : dets)
+    for (const auto& c : d.corners_px) {
+      double best = 1e9;
+      for (const auto& t : truth) best = std::min(best, (c - t).norm());
+      m = std::max(m, best);
+    }
+  return m;
+}
+
+}  // namespace
+
+// the edge re-fit finds the corners of an area-integrated, blurred, perspective tag to a few hundredths of a pixel,
+// over sub-pixel placements and blur widths where AprilTag's own corners are off by up to a tenth or more
+TEST(TagDetector, SubpixelEdgesRecoverSyntheticCorners) {
+  DetectorConfig plain;
+  DetectorConfig refined;
+  refined.subpixel_edges = true;
+  TagDetector det_plain(plain), det_refined(refined);
+  double worst_plain = 0, worst_refined = 0;
+  int n = 0;
+  for (double blur : {0.0, 0.6, 1.0})
+    for (int k = 0; k < 6; ++k) {
+      const double du = 0.17 * k, dv = 0.29 * k;
+      // a tilted, foreshortened quad ~70-90 px across
+      // (top-left, top-right, bottom-right, bottom-left, image y down: not mirrored)
+      const std::array<Vec2, 4> quad{Vec2(128.6 + du, 77.9 + dv), Vec2(198.4 + du, 80.1 + dv),
+                                     Vec2(205.9 + du, 157.2 + dv), Vec2(120.3 + du, 150.7 + dv)};
+      const SyntheticTag t = renderSyntheticTag(quad, blur);
+      const auto a = det_plain.detect(t.gray), b = det_refined.detect(t.gray);
+      ASSERT_EQ(a.size(), 1u) << "blur " << blur << " placement " << k;
+      ASSERT_EQ(b.size(), 1u) << "blur " << blur << " placement " << k;
+      worst_plain = std::max(worst_plain, maxErrorToTruth(a, t.corners));
+      worst_refined = std::max(worst_refined, maxErrorToTruth(b, t.corners));
+      ++n;
+    }
+  std::printf("[ info ] %d synthetic tags: max corner error AprilTag %.4f px, with subpixel_edges %.4f px\n", n,
+              worst_plain, worst_refined);
+  EXPECT_LT(worst_refined, 0.05);
+  EXPECT_LT(worst_refined, 0.5 * worst_plain);
+}

@@ -1,0 +1,134 @@
+// The tagvio program as a user runs it: printed tag sheets decode back, bad input exits 2 naming the file.
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <set>
+#include <string>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "tagvio/frontend/detector.hpp"
+
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Result {
+  int code = -1;
+  std::string output;
+};
+
+// run the CLI through the shell, capturing stdout+stderr and the exit code
+Result runCli(const std::string& args) {
+  Result r;
+  const std::string cmd = std::string(TAGVIO_BINARY) + " " + args + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return r;
+  std::array<char, 512> buf{};
+  while (fgets(buf.data(), buf.size(), p)) r.output += buf.data();
+  const int status = pclose(p);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+fs::path tempDir(const std::string& name) {
+  fs::path d = fs::temp_directory_path() / ("tagvio_cli_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+}  // namespace
+
+TEST(Cli, TagSheetDecodesBackToTheRequestedIds) {
+  const auto d = tempDir("sheet");
+  const auto png = (d / "sheet.png").string();
+  const Result r = runCli("tags --family tag25h9 --ids 3-6,9 --size 0.03 --dpi 200 --out " + png);
+  ASSERT_EQ(r.code, 0) << r.output;
+  cv::Mat im = cv::imread(png, cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(im.empty());
+  tagvio::DetectorConfig cfg;
+  cfg.family = "tag25h9";
+  cfg.quad_decimate = 1.0;
+  std::set<int> ids;
+  for (const auto& det : tagvio::TagDetector(cfg).detect(im)) {
+    ids.insert(det.id);
+    // printed edge at 200 dpi: 0.03 m / 0.0254 m * 200 = 236.2 px
+    EXPECT_NEAR((det.corners_px[1] - det.corners_px[0]).norm(), 0.03 / 0.0254 * 200, 1.5);
+  }
+  EXPECT_EQ(ids, (std::set<int>{3, 4, 5, 6, 9}));
+}
+
+TEST(Cli, BadInputExitsTwoAndNamesTheFileAndLine) {
+  const auto d = tempDir("bad");
+  // a config with a malformed value
+  const auto cfg = (d / "bad.yaml").string();
+  std::ofstream(cfg) << "filter:\n  sigma_px: [1\n";
+  Result r = runCli("run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml,duration=1,measurement=1 --config " + cfg);
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("bad.yaml:"), std::string::npos) << r.output;
+  // an unknown tag family in the detector section
+  std::ofstream(cfg) << "detector:\n  family: tag99h9\n";
+  r = runCli("run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml,duration=1,measurement=1 --config " + cfg);
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("bad.yaml:2"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("tag99h9"), std::string::npos) << r.output;
+  // a source that does not exist
+  r = runCli("run " + (d / "nothing").string());
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("nothing"), std::string::npos) << r.output;
+  // an unknown simulation key
+  r = runCli("run sim:scene=x.xml,speed=3");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("speed"), std::string::npos) << r.output;
+  // an unknown family for a tag sheet
+  r = runCli("tags --family tag99h9 --ids 1 --out " + (d / "x.png").string());
+  EXPECT_EQ(r.code, 2) << r.output;
+  // a negative motion offset, and a filter key out of range
+  r = runCli("run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml,duration=1,measurement=1,offset=-2");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("offset"), std::string::npos) << r.output;
+  std::ofstream(cfg) << "filter:\n  startup:\n    window_s: -1\n";
+  r = runCli("run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml,duration=1,measurement=1 --config " + cfg);
+  EXPECT_NE(r.code, 0) << r.output;
+  EXPECT_NE(r.output.find("startup.window_s"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find(":3"), std::string::npos) << r.output;  // the line of the bad value
+}
+
+// a run started 5 s into the motion sees the motion of [5, 7] s: another geometry than from 0, same IMU clock
+TEST(Cli, SimulationOffsetStartsLaterInTheMotion) {
+  const auto d = tempDir("offset");
+  const std::string base = "run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml,duration=2,measurement=1";
+  Result a = runCli(base + " --out " + (d / "a").string());
+  Result b = runCli(base + ",offset=5 --out " + (d / "b").string());
+  ASSERT_EQ(a.code, 0) << a.output;
+  ASSERT_EQ(b.code, 0) << b.output;
+  std::ifstream fa(d / "a" / "trajectory.tum"), fb(d / "b" / "trajectory.tum");
+  std::string la = "#", lb = "#";
+  while (!la.empty() && la[0] == '#' && std::getline(fa, la)) {}
+  while (!lb.empty() && lb[0] == '#' && std::getline(fb, lb)) {}
+  // the same first time stamp, another pose
+  EXPECT_EQ(la.substr(0, la.find(' ')), lb.substr(0, lb.find(' ')));
+  ASSERT_FALSE(la.empty());
+  ASSERT_FALSE(lb.empty());
+  EXPECT_NE(la, lb);
+}
+
+TEST(Cli, RunOnMeasurementLevelSimulationWritesEveryOutput) {
+  const auto d = tempDir("run");
+  const Result r = runCli("run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) +
+                          "/scenes/table.xml,motion=handheld,duration=3,seed=4,measurement=1 --imu-rate --out " + d.string());
+  ASSERT_EQ(r.code, 0) << r.output;
+  for (const char* f : {"trajectory.tum", "states.csv", "imu_rate.csv", "updates.csv", "frames.csv", "tags.yaml", "summary.json"})
+    EXPECT_TRUE(fs::exists(d / f)) << f;
+  // 3 s at 20 Hz: one TUM row per frame after start-up (header line excluded)
+  std::ifstream tum(d / "trajectory.tum");
+  int rows = 0;
+  for (std::string line; std::getline(tum, line);) rows += (!line.empty() && line[0] != '#');
+  EXPECT_GE(rows, 55);
+  EXPECT_LE(rows, 60);
+  EXPECT_NE(r.output.find("position RMSE"), std::string::npos) << r.output;
+}

@@ -1,0 +1,83 @@
+// Batch start-up (FilterConfig::startup_window_s): the start state solved over the first window is consistent with
+// its covariance across seeds, and the start comes one window after the first usable view.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "tagvio/eval/consistency.hpp"
+#include "tagvio/eval/evaluation.hpp"
+#include "tagvio/pipeline.hpp"
+#include "tagvio/sim/sim_source.hpp"
+#include "tagvio/sim/simulator.hpp"
+#include "test_paths.hpp"
+
+using namespace tagvio;
+using namespace tagvio::sim;
+
+namespace {
+
+struct Start {
+  double t_first_frame_s = 0, t_start_s = 0;
+  double nees_pose = 0, nees_vel = 0, err_p = 0, err_deg = 0;
+};
+
+Start firstState(uint64_t seed, double window_s) {
+  const SimConfig c = test::measurementSim("table", "handheld", 3.0, seed, 0.5);
+  auto gt = std::make_shared<std::vector<GtState>>();
+  SimSource src(c, groundTruthRecorder(gt));
+  RunOptions o;
+  o.progress = false;
+  o.filter.update.sigma_px = 0.5;
+  o.filter.startup.window_s = window_s;
+  std::vector<TagPose> gt_tags = groundTruthTags(src.simulator());
+  for (const auto& t : gt_tags) o.filter.tags.sizes[t.id] = t.size;
+  const RunResult r = runEstimator(src, o);
+  Start s;
+  if (r.states.empty() || r.frames.empty()) return s;
+  const TagPose* ref = nullptr;
+  for (const auto& t : gt_tags)
+    if (t.id == r.reference_tag) ref = &t;
+  if (!ref) return s;
+  const eval::Metrics m = eval::evaluate(r.states, eval::toReferenceFrame(*gt, ref->T));
+  if (m.rows.empty()) return s;
+  const eval::ErrorRow& e = m.rows.front();
+  s.t_first_frame_s = r.frames.front().first * 1e-9;
+  s.t_start_s = e.t_ns * 1e-9;
+  s.nees_pose = e.nees_pose;
+  s.nees_vel = e.nees_vel;
+  s.err_p = e.e_p.norm();
+  s.err_deg = e.e_theta.norm() * 180.0 / M_PI;
+  return s;
+}
+
+}  // namespace
+
+TEST(StartupWindow, StartStateIsConsistentAcrossSeeds) {
+  const int n = 20;
+  double sum_pose = 0, sum_vel = 0, classic_pose = 0, classic_vel = 0, mean_p = 0, classic_p = 0;
+  for (int k = 0; k < n; ++k) {
+    const Start w = firstState(100 + k, 1.0);
+    const Start c = firstState(100 + k, 0.0);
+    ASSERT_GT(w.t_start_s, 0.0) << "seed " << 100 + k << ": no start";
+    // the window opens at the first usable view and lasts 1 s
+    EXPECT_GE(w.t_start_s, w.t_first_frame_s + 1.0 - 1e-6);
+    EXPECT_LE(w.t_start_s, w.t_first_frame_s + 1.2);
+    sum_pose += w.nees_pose;
+    sum_vel += w.nees_vel;
+    classic_pose += c.nees_pose;
+    classic_vel += c.nees_vel;
+    mean_p += w.err_p / n;
+    classic_p += c.err_p / n;
+  }
+  const eval::Band b6 = eval::averageChi2Band(n, 6, 0.99), b3 = eval::averageChi2Band(n, 3, 0.99);
+  std::printf("start state over %d seeds: window 1 s ANEES pose %.2f, velocity %.2f, mean |e_p| %.1f mm; "
+              "classic start ANEES pose %.2f, velocity %.2f, mean |e_p| %.1f mm; 99 %% bands d=6 [%.2f, %.2f], "
+              "d=3 [%.2f, %.2f]\n",
+              n, sum_pose / n, sum_vel / n, mean_p * 1e3, classic_pose / n, classic_vel / n, classic_p * 1e3, b6.lo,
+              b6.hi, b3.lo, b3.hi);
+  EXPECT_TRUE(b6.contains(sum_pose / n));
+  EXPECT_TRUE(b3.contains(sum_vel / n));
+}
