@@ -320,6 +320,11 @@ if "stress" in steps:
         out()
         out("Plot: `stress.png`.")
         out()
+else:
+    out("## Stress study")
+    out()
+    out("Not regenerated in this run (`SKIP_STRESS=1`); `bash tools/results.sh` runs it (about 20 min on 2 cores).")
+    out()
 
 while L and not L[-1]:
     L.pop()
