@@ -7,7 +7,9 @@ set(TAGVIO_TEST_DEFS
   TAGVIO_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   TAGVIO_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
 
-function(tagvio_test name)
+# tagvio_test(NAME COST LIBS...): COST orders a fresh ctest run (higher first) so the long whole-run tests of system/
+# and eval/ start at once instead of forming a serial tail (ctest keeps measured costs after its first run)
+function(tagvio_test name cost)
   file(GLOB _src CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${name}/*.cpp)
   list(FILTER _src EXCLUDE REGEX "test_real_euroc\\.cpp$")
   add_executable(test_${name} ${_src})
@@ -15,16 +17,16 @@ function(tagvio_test name)
   target_include_directories(test_${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/common)
   target_compile_definitions(test_${name} PRIVATE ${TAGVIO_TEST_DEFS} TAGVIO_BINARY="$<TARGET_FILE:tagvio>")
   tagvio_warnings(test_${name})
-  gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${name})
+  gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${name} COST ${cost})
 endfunction()
 
-tagvio_test(core tagvio::core tagvio::frontend)
-tagvio_test(frontend tagvio::frontend)
-tagvio_test(io tagvio::io)
-tagvio_test(filter tagvio::filter)
-tagvio_test(sim tagvio::sim tagvio::estimator mujoco::mujoco)
-tagvio_test(eval tagvio::eval mujoco::mujoco)
-tagvio_test(system tagvio::eval mujoco::mujoco)
+tagvio_test(core 1 tagvio::core tagvio::frontend)
+tagvio_test(frontend 1 tagvio::frontend)
+tagvio_test(io 1 tagvio::io)
+tagvio_test(filter 1 tagvio::filter)
+tagvio_test(sim 2 tagvio::sim tagvio::estimator mujoco::mujoco)
+tagvio_test(eval 50 tagvio::eval mujoco::mujoco)
+tagvio_test(system 100 tagvio::eval mujoco::mujoco)
 
 # the real EuRoC recording: every test reads one 72 s estimator run made once per process (a gtest fixture), so
 # ctest runs the program once instead of once per test
@@ -34,4 +36,4 @@ target_include_directories(test_real_euroc PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/c
 target_compile_definitions(test_real_euroc PRIVATE ${TAGVIO_TEST_DEFS})
 tagvio_warnings(test_real_euroc)
 add_test(NAME RealEuroc COMMAND test_real_euroc)
-set_tests_properties(RealEuroc PROPERTIES LABELS system)
+set_tests_properties(RealEuroc PROPERTIES LABELS system COST 100)
