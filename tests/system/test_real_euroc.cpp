@@ -2,8 +2,8 @@
 // at the start, checked against the known 6x6 grid with config/euroc_aprilgrid.yaml (the targets of
 // RealTargets; `tagvio validate` prints the same figures).
 // The estimator runs ONCE per test program over the whole 72 s (~35 s, in SetUpTestSuite); every RealEuroc test
-// reads that shared result. ctest runs each discovered test in its own process, so there the whole suite should be one
-// ctest entry: `test_system --gtest_filter='RealEuroc.*'`.
+// reads that shared result. It is its own program, test_real_euroc, registered as one ctest test (RealEuroc), since
+// ctest would run each discovered test in a process of its own.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -81,7 +81,7 @@ TEST_F(RealEuroc, MapPositionMatchesGrid) {
 // unchanged, until the filter or the camera model reaches it: the tag faces fan out smoothly across the board while
 // the centres stay within ~1 mm; a vision-only bundle adjustment of the same corners gives 0.70 deg RMS, so much of
 // it is in the data and its calibration (docs/accuracy.md, real data; tools/analysis/euroc_ba_study).
-// Run: build/tests/test_system --gtest_also_run_disabled_tests --gtest_filter='RealEuroc.*'
+// Run: build/tests/test_real_euroc --gtest_also_run_disabled_tests
 TEST_F(RealEuroc, DISABLED_MapRotationMatchesGrid) {
   const RealValidation& v = *validation_;
   const RealTargets t;
