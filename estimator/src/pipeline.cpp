@@ -101,18 +101,18 @@ std::string RunResult::startupReport(const FilterConfig& cfg) const {
   if (c.start_t_ns >= 0) {
     std::snprintf(buf, sizeof buf, "started %.3f s after the first frame, reference tag %d%s", static_cast<double>(c.start_t_ns) * 1e-9 - t0,
                   reference_tag,
-                  c.anchor_wait_expired ? " (no anchor view below init_anchor_max_rot_sigma within init_anchor_max_wait_s: "
+                  c.anchor_wait_expired ? " (no anchor view below startup.anchor_max_rot_sigma within startup.anchor_max_wait_s: "
                                           "started from a view within 1.5x (doubled per further wait) of the best attitude sigma seen)"
                                         : "");
   } else if (c.anchor_views == 0) {
     std::snprintf(buf, sizeof buf,
-                  "WARNING: the filter never started: no unambiguous view of an eligible anchor tag (reference_tag_id %d; "
+                  "WARNING: the filter never started: no unambiguous view of an eligible anchor tag (tags.reference_id %d; "
                   "a tag too small or too far to tell its two planar-pose solutions apart, or none detected)",
                   cfg.tags.reference_id);
   } else {
     std::snprintf(buf, sizeof buf,
                   "WARNING: the filter never started: %ld anchor views, the best with PnP attitude sigma %.4f rad, none "
-                  "below init_anchor_max_rot_sigma %.4f rad; raise it or set init_anchor_max_wait_s (now %.3g s)",
+                  "below startup.anchor_max_rot_sigma %.4f rad; raise it or set startup.anchor_max_wait_s (now %.3g s)",
                   c.anchor_views, c.best_anchor_rot_sigma, cfg.startup.anchor_max_rot_sigma, cfg.startup.anchor_max_wait_s);
   }
   return buf;

@@ -132,7 +132,7 @@ double meanPoseNeesAfter(const Outcome& o, double t0_s) {
 // is back under 2 cm within 2 s of re-observing a well-estimated tag. The filter's corner sigma
 // must match the detections: with the library default 1 px against 0.5 px corners the filter under-weighted every
 // tag and recovered only 15 of 36 re-observations over seeds 1-8 (position sigma 31-40 mm after 30 s); at 0.5 px
-// it recovers all 36 (docs/accuracy.md, room section). TAGVIO_ROOM_SEED / TAGVIO_ROOM_CONFIG / TAGVIO_ROOM_TRACE:
+// it recovers all 36 (docs/accuracy.md, "Corner noise is the input that matters"). TAGVIO_ROOM_SEED / TAGVIO_ROOM_CONFIG / TAGVIO_ROOM_TRACE:
 // diagnosis.
 static void checkRoomRecovery(SimConfig c, RunOptions opts) {
   if (const char* seed = std::getenv("TAGVIO_ROOM_SEED")) c.seed = std::stoull(seed);

@@ -1,5 +1,5 @@
-// Start-up and new-tag options for large rooms: the anchor wait (FilterConfig::init_anchor_max_wait_s) and the
-// multi-view new-tag initialisation (FilterConfig::init_tag_window_s), on the dense scene (4 x 4 x 4 m, 24 tags,
+// Start-up and new-tag options for large rooms: the anchor wait (startup.anchor_max_wait_s) and the
+// multi-view new-tag initialisation (new_tags.window_s), on the dense scene (4 x 4 x 4 m, 24 tags,
 // most of them 2-4 m away), measurement level, fixed seeds.
 #include <gtest/gtest.h>
 
@@ -67,7 +67,7 @@ TEST(StartupOptions, AnchorWaitStartsTheFilterAndTheReportSaysWhy) {
   EXPECT_GT(never.run.counters.best_anchor_rot_sigma, 0.02);
   const std::string why = never.run.startupReport(f);
   EXPECT_NE(why.find("never started"), std::string::npos) << why;
-  EXPECT_NE(why.find("init_anchor_max_rot_sigma"), std::string::npos) << why;
+  EXPECT_NE(why.find("startup.anchor_max_rot_sigma"), std::string::npos) << why;
 
   f.startup.anchor_max_wait_s = 3.0;
   const Outcome waited = runDense(9, f, 1.0);
