@@ -1,4 +1,4 @@
-// Batch start-up (FilterConfig::startup_window_s): the start state solved over the first window is consistent with
+// Batch start-up (startup.window_s): the start state solved over the first window is consistent with
 // its covariance across seeds, and the start comes one window after the first usable view.
 #include <gtest/gtest.h>
 
