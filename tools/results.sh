@@ -39,6 +39,10 @@ if [ "$QUICK" = 1 ]; then
 else
   DEMO_S=60 MC_RUNS=50 MC_S=30 IMG_RUNS=20 IMG_S=20 IMG_CAL=400 STRESS_ARGS=(4 12 2 200)
 fi
+if [ -e "$WORK" ] && [ ! -f "$WORK/steps.tsv" ]; then
+  echo "results.sh: $WORK exists and is not a work folder of this script; not deleting it (set RESULTS_WORK)" >&2
+  exit 2
+fi
 rm -rf "$WORK"
 mkdir -p "$WORK/stage"
 STAGE=$WORK/stage
@@ -170,8 +174,8 @@ def section(title, names):
 out("<!-- written by tools/results.sh from the outputs of the commands below; do not edit by hand -->")
 out("# Results")
 out()
-out("The current figures of tagvio. `bash tools/results.sh [BUILD_DIR]` (from the repository root, about 35 min on 2 "
-    "cores) reran every command below and wrote every file here, this one included.")
+out("The current figures of tagvio. `bash tools/results.sh [BUILD_DIR]` (from the repository root; about 35 min on 2 "
+    "otherwise idle cores) reran every command below and wrote every file here, this one included.")
 out("Commit %s%s, %s, %s cores; this run took %s.%s" % (
     commit, " with uncommitted changes" if dirty else "", time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), ncores,
     dur(int(total_s)), " **Quick mode (RESULTS_QUICK=1): few, short runs, not the real figures.**" if quick == "1" else ""))
@@ -259,7 +263,7 @@ def mc(title, name, extra=None):
             out("| %d tags | 6 | %s | %s | | | %s | %d meet%s |" % (
                 len(tags), rng("steps", "%d"), rng("fraction_inside", "%.1f %%", 100), rng("time_mean_ratio", "%.3f"),
                 len(tags) - len(miss), "; misses: " + ", ".join(
-                    "%s (%s steps, %s inside, mean/d %s)" % (q2.get("name"), q2.get("steps"),
+                    "%s (steps %s, %s inside, mean/d %s)" % (q2.get("name"), q2.get("steps"),
                     f(q2.get("fraction_inside"), "%.1f %%", 100), f(q2.get("time_mean_ratio"), "%.3f")) for q2 in miss)
                 if miss else ""))
         row(q)
