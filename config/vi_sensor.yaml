@@ -34,6 +34,14 @@ filter:
     estimate: false             # estimate T_imu_cam online (6 more error-state dimensions) [-]
     sigma_pos: 0.005            # initial extrinsic translation sigma per axis [m]
     sigma_rot: 0.005            # initial extrinsic rotation sigma per axis [rad]
+  corner_noise:
+    model: white                # white: R = update.sigma_px^2 I8 | gauss_markov: the lists below (docs/filter.md)
+    # gauss_markov only (all zero = unused); `tagvio montecarlo calibrate-noise --out D` writes a fitted set
+    white_px: [0, 0, 0]         # white sigma of shift/scale, rotation, non-rigid modes [px]
+    tag_sigma_px: [0, 0, 0, 0]  # each tag's Gauss-Markov offsets: shift u, shift v, scale, rotation [px]
+    tag_time_s: [0, 0, 0, 0]    # and their correlation times [s]
+    shared_sigma_px: [0, 0, 0]  # offsets shared by the tags of a frame: shift u, shift v, scale [px]
+    shared_time_s: [0, 0, 0]    # and their correlation times [s]
 
 detector:
   family: tag36h11              # tag36h11 | tag25h9 | tag16h5 | aprilgrid (Kalibr's two-cell border)

@@ -12,6 +12,7 @@
 #include <variant>
 
 #include "tagvio/core/errors.hpp"
+#include "tagvio/frontend/corner_prediction.hpp"
 
 namespace tagvio::eval {
 namespace {
@@ -34,7 +35,211 @@ std::string jsonNum(double v) {
   return b;
 }
 
+// Gauss-Markov A phi^k matched to an autocovariance c_1, c_2, ...: the lag-1 value A phi = c_1 and the sum over the
+// lags up to the first c_k <= 0, A phi / (1 - phi) = sum (phi within [0.1, 0.99], A <= var). {0, 0} if c_1 <= 0.
+std::pair<double, double> fitGaussMarkov(double var, const std::vector<double>& c) {
+  if (c.empty() || !(c[0] > 0)) return {0.0, 0.0};
+  double sum = 0;
+  for (double x : c) {
+    if (!(x > 0)) break;
+    sum += x;
+  }
+  const double phi = std::clamp(1.0 - c[0] / sum, 0.1, 0.99);
+  return {std::min(c[0] / phi, var), phi};
+}
+
+double framesOf(double phi) { return phi > 0 ? -1.0 / std::log(phi) : 0.0; }
+
+// one tag view's error in its mode basis
+struct ViewModes {
+  Vec3 ss = Vec3::Zero();   // shift u, shift v, scale
+  Vec3 rot = Vec3::Zero();  // the three rotation modes
+  Eigen::Matrix<double, 8, 1> rest = Eigen::Matrix<double, 8, 1>::Zero();  // non-rigid
+};
+using ViewKey = std::tuple<int, int64_t, int>;  // sequence, frame, tag
+
+std::map<ViewKey, ViewModes> viewModes(const std::vector<CornerErrorSample>& samples, const Vec2& bias) {
+  std::map<ViewKey, std::array<const CornerErrorSample*, 4>> quads;
+  for (const auto& c : samples)
+    if (c.corner >= 0 && c.corner < 4)
+      quads.try_emplace({c.sequence, c.frame, c.tag_id}, std::array<const CornerErrorSample*, 4>{})
+          .first->second[size_t(c.corner)] = &c;
+  std::map<ViewKey, ViewModes> out;
+  for (const auto& [k, q] : quads) {
+    if (std::any_of(q.begin(), q.end(), [](const CornerErrorSample* c) { return c == nullptr; })) continue;
+    Eigen::Matrix<double, 8, 1> e;
+    Eigen::Matrix<double, 8, 6> Q;
+    for (int i = 0; i < 4; ++i) {
+      e.segment<2>(2 * i) = q[size_t(i)]->error_px - bias;
+      Q.middleRows<2>(2 * i) = q[size_t(i)]->mode_rows;
+    }
+    if (Q.isZero()) continue;
+    const Eigen::Matrix<double, 6, 1> a = Q.transpose() * e;
+    out[k] = ViewModes{a.head<3>(), a.tail<3>(), e - Q * a};
+  }
+  return out;
+}
+
+CornerModeFit fitModes(const std::vector<CornerErrorSample>& samples, const Vec2& bias) {
+  CornerModeFit f;
+  const std::map<ViewKey, ViewModes> modes = viewModes(samples, bias);
+  f.views = long(modes.size());
+  if (modes.empty()) return f;
+  // mean of prod(a view, the same tag's view `lag` frames later) over the pairs, and their count
+  auto sameTag = [&](int64_t lag, long* np, const auto& prod) {
+    double sab = 0;
+    *np = 0;
+    for (const auto& [k, m] : modes) {
+      auto it = modes.find({std::get<0>(k), std::get<1>(k) + lag, std::get<2>(k)});
+      if (it == modes.end()) continue;
+      sab += prod(m, it->second);
+      ++*np;
+    }
+    return *np > 0 ? sab / double(*np) : 0.0;
+  };
+  // the lag-0 value and the autocovariance at lags 1.. up to its first non-positive value (at most 60 frames,
+  // each from >= 30 pairs)
+  auto lagSeries = [&](const auto& prod, double* var) {
+    long np = 0;
+    *var = sameTag(0, &np, prod);
+    std::vector<double> cov;
+    for (int64_t lag = 1; lag <= 60; ++lag) {
+      const double c = sameTag(lag, &np, prod);
+      if (np < 30 || !(c > 0)) break;
+      cov.push_back(c);
+    }
+    return cov;
+  };
+  auto group = [](const ViewModes& x, const ViewModes& y, int g) {
+    return g == 0 ? x.ss.dot(y.ss) / 3.0 : g == 1 ? x.rot.dot(y.rot) / 3.0 : x.rest.dot(y.rest) / 2.0;
+  };
+  const double b2 = 0.5 * bias.squaredNorm();
+  Vec3 var_g = Vec3::Zero();
+  for (int g = 0; g < 3; ++g) {
+    const auto prod = [&](const ViewModes& x, const ViewModes& y) { return group(x, y, g); };
+    double var = 0;
+    const std::vector<double> cov = lagSeries(prod, &var);
+    var_g(g) = var;
+    long np = 0;
+    f.lag1(g) = var > 0 ? sameTag(1, &np, prod) / var : kNaN;
+    const auto [A, phi] = fitGaussMarkov(var, cov);
+    f.offset_px(g) = std::sqrt(A);
+    f.offset_frames(g) = framesOf(phi);
+    f.white_px(g) = std::sqrt(b2 + std::max(0.0, var - A));
+  }
+  for (int d = 0; d < 3; ++d) {
+    double var = 0;
+    const std::vector<double> cov =
+        lagSeries([d](const ViewModes& x, const ViewModes& y) { return x.ss(d) * y.ss(d); }, &var);
+    const auto [A, phi] = fitGaussMarkov(var, cov);
+    f.axis_offset_px(d) = std::sqrt(A);
+    f.axis_offset_frames(d) = framesOf(phi);
+  }
+  // shared by the tags of a frame: the shift/scale cross-covariance of two different tags, per axis and frame lag
+  // (the second tag k frames later; k = 0: each pair of one frame once)
+  auto cross = [&](int64_t lag, long* np) {
+    Vec3 sab = Vec3::Zero();
+    *np = 0;
+    for (const auto& [k, m] : modes) {
+      const auto [seq, frame, id] = k;
+      auto it = modes.lower_bound({seq, frame + lag, std::numeric_limits<int>::min()});
+      for (; it != modes.end() && std::get<0>(it->first) == seq && std::get<1>(it->first) == frame + lag; ++it) {
+        const int other = std::get<2>(it->first);
+        if (other == id || (lag == 0 && other < id)) continue;
+        sab += m.ss.cwiseProduct(it->second.ss);
+        ++*np;
+      }
+    }
+    return *np > 0 ? Vec3(sab / double(*np)) : Vec3::Zero();
+  };
+  long np = 0;
+  const Vec3 c0 = cross(0, &np);
+  f.shared_pairs = np;
+  std::vector<Vec3> ck;
+  for (int64_t lag = 1; lag <= 60; ++lag) {
+    const Vec3 c = cross(lag, &np);
+    if (np < 30) break;
+    ck.push_back(c);
+  }
+  for (int d = 0; d < 3; ++d) {
+    if (!(c0(d) > 0)) continue;
+    std::vector<double> cd;
+    for (const Vec3& c : ck) cd.push_back(c(d));
+    const auto [A, phi] = fitGaussMarkov(c0(d), cd);
+    // without lag-1 correlation: the same-frame product as a one-frame process
+    f.shared_px(d) = std::sqrt(phi > 0 ? A : c0(d));
+    f.shared_frames(d) = phi > 0 ? framesOf(phi) : 1.0;
+  }
+  // the 8-row chi-square of each view under the per-group variances, and its 99.9 % point
+  const Vec3 v = var_g.array() + b2;
+  if ((v.array() > 0).all()) {
+    std::vector<double> q;
+    q.reserve(modes.size());
+    for (const auto& [k, m] : modes)
+      q.push_back(m.ss.squaredNorm() / v(0) + m.rot.squaredNorm() / v(1) + m.rest.squaredNorm() / v(2));
+    std::sort(q.begin(), q.end());
+    const double pos = 0.999 * double(q.size() - 1);
+    const size_t i = size_t(pos);
+    const double w = pos - double(i);
+    f.chi2_999 = i + 1 < q.size() ? (1 - w) * q[i] + w * q[i + 1] : q.back();
+  }
+  return f;
+}
+
 }  // namespace
+
+ekf::CornerNoiseOptions fitCornerNoiseModel(const CornerNoiseStats& s, double rate_hz) {
+  const CornerModeFit& f = s.modes;
+  if (f.views == 0) throw ConfigError("corner noise model: the calibration has no tag views with a mode basis");
+  if (!(rate_hz > 0)) throw ConfigError("corner noise model: the camera rate must be > 0");
+  ekf::CornerNoiseOptions o;
+  o.model = ekf::CornerNoiseOptions::Model::GaussMarkov;
+  auto seconds = [rate_hz](double frames) { return std::max(frames, 0.1) / rate_hz; };
+  // the non-rigid directions have no offset states: their white sigma carries all of their variance
+  o.white_px = {{f.white_px(0), f.white_px(1), std::hypot(f.white_px(2), f.offset_px(2))}};
+  // the shared part is taken from each tag's own shift/scale offsets; where it exceeds the group's offset
+  // variance, from the white part
+  const double g2 = f.shared_px.squaredNorm() / 3.0, A = f.offset_px(0) * f.offset_px(0);
+  if (g2 > A) o.white_px[0] = std::sqrt(std::max(o.white_px[0] * o.white_px[0] - (g2 - A), 1e-8));
+  for (size_t d = 0; d < 3; ++d) {
+    const double own = f.axis_offset_px(int(d)) * f.axis_offset_px(int(d)) - f.shared_px(int(d)) * f.shared_px(int(d));
+    o.tag_sigma_px[d] = std::sqrt(std::max(own, 1e-8));
+    o.tag_time_s[d] = seconds(f.axis_offset_frames(int(d)));
+    o.shared_sigma_px[d] = std::max(f.shared_px(int(d)), 1e-5);
+    o.shared_time_s[d] = seconds(f.shared_frames(int(d)));
+  }
+  o.tag_sigma_px[3] = std::max(f.offset_px(1), 1e-5);
+  o.tag_time_s[3] = seconds(f.offset_frames(1));
+  for (double& w : o.white_px) w = std::max(w, 1e-5);
+  return o;
+}
+
+std::string cornerNoiseModelYaml(const ekf::CornerNoiseOptions& m, double chi2_threshold) {
+  std::ostringstream os;
+  os.precision(6);
+  auto list = [&os](const auto& a) {
+    os << "[";
+    for (size_t i = 0; i < a.size(); ++i) os << (i ? ", " : "") << a[i];
+    os << "]\n";
+  };
+  os << "# The corner-noise model fitted to rendered corners (tagvio montecarlo calibrate-noise); docs/filter.md,\n"
+     << "# \"Corner noise\". Use with --config, or copy the section into a config.\n"
+     << "filter:\n  update:\n    chi2_threshold: " << chi2_threshold << "\n  corner_noise:\n    model: "
+     << ekf::cornerNoiseModelName(m.model) << "\n";
+  if (m.gaussMarkov()) {
+    os << "    white_px: ";  // shift/scale, rotation, non-rigid
+    list(m.white_px);
+    os << "    tag_sigma_px: ";
+    list(m.tag_sigma_px);
+    os << "    tag_time_s: ";
+    list(m.tag_time_s);
+    os << "    shared_sigma_px: ";
+    list(m.shared_sigma_px);
+    os << "    shared_time_s: ";
+    list(m.shared_time_s);
+  }
+  return os.str();
+}
 
 double CornerNoiseStats::detectionRate() const {
   return frames > 0 ? double(frames_with_detection) / double(frames) : kNaN;
@@ -183,6 +388,7 @@ CornerNoiseStats summariseCornerErrors(const std::vector<CornerErrorSample>& sam
     for (const auto& c : samples) saa += (c.error_px[ax] - s.bias_px[ax]) * (c.error_px[ax] - s.bias_px[ax]);
     s.within_tag_corr[ax] = np > 0 && saa > 0 ? (sab / double(np)) / (saa / n) : kNaN;
   }
+  s.modes = fitModes(samples, s.bias_px);
   return s;
 }
 
@@ -230,8 +436,22 @@ CornerNoiseRun collectCornerErrors(sim::Simulator& sim, int sequence, const Corn
     ++run.counts.frames;
     if (!det.empty()) ++run.counts.frames_with_detection;
     run.counts.projected_tags += long(proj.size());
+    const size_t first = run.samples.size();
     run.counts.matched_tags +=
         matchCorners(sequence, f->index, det, proj, run.samples, &run.counts.unmatched_detections);
+    // each matched tag's mode basis at its true pose
+    for (size_t i = first; i + 4 <= run.samples.size(); i += 4) {
+      const int id = run.samples[i].tag_id;
+      const auto tag =
+          std::find_if(sim.tags().begin(), sim.tags().end(), [&](const sim::TagInfo& t) { return t.id == id; });
+      Vec8 z;
+      Mat8x6 H_tag;
+      if (tag == sim.tags().end() || !predictCorners(sim.config().camera, f->T_world_imu, sim.config().T_imu_cam,
+                                                      tag->T_world_tag, tag->size, &z, nullptr, &H_tag))
+        continue;
+      const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(z, H_tag);
+      for (int c = 0; c < 4; ++c) run.samples[i + size_t(c)].mode_rows = Q.middleRows<2>(2 * c);
+    }
     if (progress) progress(run.counts.frames);
     if (opts.max_frames > 0 && run.counts.frames >= opts.max_frames) break;
   }
@@ -274,7 +494,15 @@ std::string cornerNoiseJson(const CornerNoiseStats& s) {
   js << "], \"random_sigma_px\": " << v2(s.random_sigma_px) << ", \"shared_rms_px\": " << v2(s.shared_rms_px)
      << ", \"seed_pairs\": " << s.seed_pairs << ", \"filter_sigma_px\": " << jsonNum(s.filter_sigma_px)
      << ", \"autocorr_time\": " << v2(s.autocorr_time)
-     << ", \"correlated_sigma_px\": " << jsonNum(s.correlated_sigma_px) << "}";
+     << ", \"correlated_sigma_px\": " << jsonNum(s.correlated_sigma_px);
+  auto v3 = [](const Vec3& v) { return "[" + jsonNum(v.x()) + ", " + jsonNum(v.y()) + ", " + jsonNum(v.z()) + "]"; };
+  const CornerModeFit& m = s.modes;
+  js << ", \"modes\": {\"groups\": [\"shift_scale\", \"rotation\", \"non_rigid\"], \"views\": " << m.views
+     << ", \"lag1\": " << v3(m.lag1) << ", \"white_px\": " << v3(m.white_px) << ", \"offset_px\": " << v3(m.offset_px)
+     << ", \"offset_frames\": " << v3(m.offset_frames) << ", \"axes\": [\"shift_u\", \"shift_v\", \"scale\"]"
+     << ", \"axis_offset_px\": " << v3(m.axis_offset_px) << ", \"axis_offset_frames\": " << v3(m.axis_offset_frames)
+     << ", \"shared_pairs\": " << m.shared_pairs << ", \"shared_px\": " << v3(m.shared_px)
+     << ", \"shared_frames\": " << v3(m.shared_frames) << ", \"chi2_999\": " << jsonNum(m.chi2_999) << "}}";
   return js.str();
 }
 
@@ -305,6 +533,23 @@ std::string formatCornerNoise(const CornerNoiseStats& s) {
                 s.corner_bias_px[0].y(), s.corner_bias_px[1].x(), s.corner_bias_px[1].y(), s.corner_bias_px[2].x(),
                 s.corner_bias_px[2].y(), s.corner_bias_px[3].x(), s.corner_bias_px[3].y());
   out += b;
+  if (s.modes.views > 0) {
+    const CornerModeFit& m = s.modes;
+    std::snprintf(b, sizeof b,
+                  "  tag image modes (%ld views), shift-scale / rotation / non-rigid: lag-1 corr %+.3f / %+.3f / "
+                  "%+.3f, white %.4f / %.4f / %.4f px, Gauss-Markov %.4f px over %.1f frames / %.4f px over %.1f "
+                  "frames / %.4f px over %.1f frames\n"
+                  "  per tag, shift u / shift v / scale: %.4f / %.4f / %.4f px over %.1f / %.1f / %.1f frames; shared "
+                  "by the tags of a frame (%ld pairs): %.4f / %.4f / %.4f px over %.1f / %.1f / %.1f frames; "
+                  "chi2 99.9 %% %.2f\n",
+                  m.views, m.lag1(0), m.lag1(1), m.lag1(2), m.white_px(0), m.white_px(1), m.white_px(2),
+                  m.offset_px(0), m.offset_frames(0), m.offset_px(1), m.offset_frames(1), m.offset_px(2),
+                  m.offset_frames(2), m.axis_offset_px(0), m.axis_offset_px(1), m.axis_offset_px(2),
+                  m.axis_offset_frames(0), m.axis_offset_frames(1), m.axis_offset_frames(2), m.shared_pairs,
+                  m.shared_px(0), m.shared_px(1), m.shared_px(2), m.shared_frames(0), m.shared_frames(1),
+                  m.shared_frames(2), m.chi2_999);
+    out += b;
+  }
   if (s.seed_pairs >= 2) {
     std::snprintf(b, sizeof b,
                   "  across seeds (%ld corner pairs): seed-dependent sigma u %.4f v %.4f px, shared by every seed "

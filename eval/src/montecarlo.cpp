@@ -396,6 +396,12 @@ CornerCalibration calibrateCornerNoise(const MonteCarloOptions& o) {
     fs::create_directories(o.out_dir);
     std::ofstream(o.out_dir + "/corner_noise.json") << cornerNoiseJson(cal.stats) << "\n";
     writeCornerErrorsCsv(cal.sequences, o.out_dir + "/corner_errors.csv");
+    if (cal.stats.modes.views > 0) {
+      const double rate = calibrationConfig(o, o.calibration.seed).camera_rate_hz;
+      std::ofstream(o.out_dir + "/corner_noise_model.yaml")
+          << cornerNoiseModelYaml(fitCornerNoiseModel(cal.stats, rate),
+                                  std::max(ekf::TagUpdateOptions().chi2_threshold, cal.stats.modes.chi2_999));
+    }
   }
   return cal;
 }
@@ -453,9 +459,23 @@ MonteCarloResult runMonteCarlo(const MonteCarloOptions& o) {
     source = "noise_px";
   } else if (cal) {
     source = cal->before_correction ? "calibrated, corner bias removed" : "calibrated";
-    if (o.calibration.sigma_model == CornerSigmaModel::Correlated) {
-      base.filter.update.sigma_px = cal->stats.correlated_sigma_px;
-      source += ", white-equivalent of the correlated errors";
+    if (o.calibration.sigma_model == CornerSigmaModel::GaussMarkov) {
+      // the Gauss-Markov corner model, gated at the calibrated views' own 99.9 % point (heavy tails), never below
+      // the Gaussian one
+      base.filter.corner_noise = fitCornerNoiseModel(cal->stats, calibrationConfig(o, o.calibration.seed).camera_rate_hz);
+      base.filter.update.chi2_threshold = std::max(base.filter.update.chi2_threshold, cal->stats.modes.chi2_999);
+      const ekf::CornerNoiseOptions& m = base.filter.corner_noise;
+      std::ostringstream os;
+      os.precision(4);
+      os << ", Gauss-Markov corner model: white " << m.white_px[0] << " / " << m.white_px[1] << " / " << m.white_px[2]
+         << " px (shift-scale / rotation / non-rigid), per tag " << m.tag_sigma_px[0] << " / " << m.tag_sigma_px[1]
+         << " / " << m.tag_sigma_px[2] << " / " << m.tag_sigma_px[3] << " px over " << m.tag_time_s[0] << " / "
+         << m.tag_time_s[1] << " / " << m.tag_time_s[2] << " / " << m.tag_time_s[3]
+         << " s (shift u / shift v / scale / rotation), shared " << m.shared_sigma_px[0] << " / " << m.shared_sigma_px[1]
+         << " / " << m.shared_sigma_px[2] << " px over " << m.shared_time_s[0] << " / " << m.shared_time_s[1] << " / "
+         << m.shared_time_s[2] << " s; gate chi2 " << base.filter.update.chi2_threshold;
+      source += os.str();
+      base.filter.update.sigma_px = ekf::CornerNoiseModel(m, 1.0).singleViewSigma();
     } else {
       base.filter.update.sigma_px = cal->stats.filter_sigma_px;
       source += ", rms";

@@ -8,10 +8,12 @@
 #include <string>
 #include <vector>
 
+#include <Eigen/QR>
 #include <gtest/gtest.h>
 
 #include "tagvio/core/errors.hpp"
 #include "tagvio/eval/corner_noise.hpp"
+#include "tagvio/filter/filter_config.hpp"
 #include "tagvio/sim/simulator.hpp"
 
 using namespace tagvio;
@@ -77,6 +79,87 @@ TEST(CornerNoise, AutocorrelationTimeAndWhiteEquivalentSigmaOfAr1) {
   const double expected = std::sqrt(0.5 * (bias.squaredNorm() + sigma.x() * sigma.x() * 4.0 + sigma.y() * sigma.y()));
   EXPECT_NEAR(s.correlated_sigma_px, expected, 0.05 * expected);
   EXPECT_GT(s.correlated_sigma_px, 1.3 * s.filter_sigma_px);
+}
+
+// the image-mode fit against a process drawn from the filter's own Gauss-Markov corner model: 6 tags over 3000
+// frames, each tag's shift/scale and rotation offsets AR(1), a shift/scale offset shared by the tags of a frame,
+// white noise per mode group; the fit and the model made from it recover the parameters
+TEST(CornerNoise, ModeFitRecoversAGaussMarkovCornerProcess) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  // an orthonormal basis of R^8: 6 "modes" and 2 non-rigid directions
+  Eigen::Matrix<double, 8, 8> M;
+  for (int i = 0; i < 64; ++i) M(i) = n01(rng);
+  const Eigen::Matrix<double, 8, 8> B = Eigen::HouseholderQR<Eigen::Matrix<double, 8, 8>>(M).householderQ();
+  const Eigen::Matrix<double, 8, 6> Q = B.leftCols<6>();
+  const Eigen::Matrix<double, 8, 2> N = B.rightCols<2>();
+  const double phi = 0.8, phi_rot = 0.6, phi_g = 0.8;  // frame-to-frame
+  const Vec3 own(0.03, 0.02, 0.025), shared(0.01, 0.02, 0.015);
+  const double rot = 0.015, w_ss = 0.04, w_rot = 0.05, w_nr = 0.06;
+  const int tags = 6, frames = 3000;
+  auto ar = [&](double x, double p, double sigma) { return p * x + sigma * std::sqrt(1 - p * p) * n01(rng); };
+  std::vector<Eigen::Matrix<double, 6, 1>> c(tags, Eigen::Matrix<double, 6, 1>::Zero());
+  Vec3 g = Vec3::Zero();
+  std::vector<CornerErrorSample> samples;
+  for (int k = -50; k < frames; ++k) {
+    for (int d = 0; d < 3; ++d) g(d) = ar(g(d), phi_g, shared(d));
+    for (int t = 0; t < tags; ++t) {
+      for (int d = 0; d < 3; ++d) c[size_t(t)](d) = ar(c[size_t(t)](d), phi, own(d));
+      for (int d = 3; d < 6; ++d) c[size_t(t)](d) = ar(c[size_t(t)](d), phi_rot, rot);
+      if (k < 0) continue;  // burn-in
+      Eigen::Matrix<double, 6, 1> a = c[size_t(t)];
+      a.head<3>() += g;
+      for (int d = 0; d < 6; ++d) a(d) += (d < 3 ? w_ss : w_rot) * n01(rng);
+      const Eigen::Matrix<double, 8, 1> e = Q * a + N * Vec2(w_nr * n01(rng), w_nr * n01(rng));
+      for (int i = 0; i < 4; ++i) {
+        CornerErrorSample smp;
+        smp.frame = k;
+        smp.tag_id = t;
+        smp.corner = i;
+        smp.error_px = e.segment<2>(2 * i);
+        smp.mode_rows = Q.middleRows<2>(2 * i);
+        samples.push_back(smp);
+      }
+    }
+  }
+  const CornerNoiseStats s = summariseCornerErrors(samples);
+  const CornerModeFit& f = s.modes;
+  EXPECT_EQ(f.views, tags * frames);
+  EXPECT_EQ(f.shared_pairs, frames * tags * (tags - 1) / 2);
+  const double frames_ss = -1 / std::log(phi), frames_rot = -1 / std::log(phi_rot);  // 4.5, 2.0
+  for (int d = 0; d < 3; ++d) {
+    EXPECT_NEAR(f.axis_offset_px(d), std::hypot(own(d), shared(d)), 0.1 * std::hypot(own(d), shared(d))) << d;
+    EXPECT_NEAR(f.axis_offset_frames(d), frames_ss, 0.3 * frames_ss) << d;
+    EXPECT_NEAR(f.shared_px(d), shared(d), 0.15 * shared(d)) << d;
+    EXPECT_NEAR(f.shared_frames(d), frames_ss, 0.35 * frames_ss) << d;
+  }
+  EXPECT_NEAR(f.offset_px(1), rot, 0.15 * rot);
+  EXPECT_NEAR(f.offset_frames(1), frames_rot, 0.35 * frames_rot);
+  EXPECT_NEAR(f.white_px(0), w_ss, 0.1 * w_ss);
+  EXPECT_NEAR(f.white_px(1), w_rot, 0.1 * w_rot);
+  EXPECT_NEAR(f.white_px(2), w_nr, 0.05 * w_nr);  // no non-rigid offsets: all white
+  EXPECT_LT(f.offset_px(2), 0.3 * w_nr);
+  // the view chi-square is close to chi2_8 (99.9 %: 26.1): the process is Gaussian
+  EXPECT_NEAR(f.chi2_999, 26.1, 4.0);
+
+  // the filter's model at 20 Hz: each tag's own part less the shared one, per axis
+  const ekf::CornerNoiseOptions m = fitCornerNoiseModel(s, 20.0);
+  EXPECT_TRUE(m.gaussMarkov());
+  for (int d = 0; d < 3; ++d) {
+    EXPECT_NEAR(m.tag_sigma_px[size_t(d)], own(d), 0.2 * own(d)) << d;
+    EXPECT_NEAR(m.tag_time_s[size_t(d)], frames_ss / 20.0, 0.3 * frames_ss / 20.0) << d;
+    EXPECT_NEAR(m.shared_sigma_px[size_t(d)], shared(d), 0.15 * shared(d)) << d;
+  }
+  EXPECT_NEAR(m.tag_sigma_px[3], rot, 0.15 * rot);
+  EXPECT_NEAR(m.white_px[2], std::hypot(f.white_px(2), f.offset_px(2)), 1e-12);
+  // and the config it writes reads back as the same model
+  const FilterConfig back = parseFilterConfig(cornerNoiseModelYaml(m, 30.0), "model.yaml");
+  EXPECT_TRUE(back.corner_noise.gaussMarkov());
+  EXPECT_DOUBLE_EQ(back.update.chi2_threshold, 30.0);
+  for (size_t d = 0; d < 4; ++d) EXPECT_NEAR(back.corner_noise.tag_sigma_px[d], m.tag_sigma_px[d], 1e-5 * m.tag_sigma_px[d]);
+  // without mode bases there is no model to fit
+  EXPECT_THROW(fitCornerNoiseModel(summariseCornerErrors(ar1Errors(Vec2::Zero(), Vec2(0.1, 0.1), Vec2::Zero(), 10, 1)), 20.0),
+               ConfigError);
 }
 
 TEST(CornerNoise, RobustSigmaIgnoresGrossOutliersPlainDoesNot) {

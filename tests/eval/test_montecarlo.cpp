@@ -15,6 +15,7 @@
 
 #include "tagvio/core/errors.hpp"
 #include "tagvio/eval/montecarlo.hpp"
+#include "tagvio/filter/filter_config.hpp"
 
 using namespace tagvio;
 
@@ -292,16 +293,30 @@ TEST(MonteCarlo, ImageLevelCalibrationSetsTheFilterSigma) {
   EXPECT_TRUE(fs::exists(o.out_dir + "/corner_noise.json"));
   EXPECT_TRUE(fs::exists(o.out_dir + "/corner_errors.csv"));
 
+  // the fitted Gauss-Markov model as a config file that loads back as that model
+  const FilterConfig fitted = loadFilterConfig(o.out_dir + "/corner_noise_model.yaml");
+  EXPECT_TRUE(fitted.corner_noise.gaussMarkov());
+  EXPECT_GE(fitted.update.chi2_threshold, ekf::TagUpdateOptions().chi2_threshold);
+
+  // the default at image level: the filter gets that model (the sigma reported is its single-view sigma)
   o.out_dir = tempDir("image");
   const eval::MonteCarloResult r = eval::runMonteCarlo(o);
   ASSERT_TRUE(r.calibration.has_value());
-  EXPECT_EQ(r.filter_sigma_px, r.calibration->stats.filter_sigma_px);
-  EXPECT_EQ(r.filter_sigma_px, cal.stats.filter_sigma_px);  // the same frames, the same figures
-  EXPECT_EQ(r.sigma_source, "calibrated, corner bias removed, rms");
+  EXPECT_EQ(r.calibration->stats.filter_sigma_px, cal.stats.filter_sigma_px);  // the same frames, the same figures
+  EXPECT_EQ(r.sigma_source.rfind("calibrated, corner bias removed, Gauss-Markov corner model: white ", 0), 0u)
+      << r.sigma_source;
+  EXPECT_NEAR(r.filter_sigma_px, ekf::CornerNoiseModel(fitted.corner_noise, 1.0).singleViewSigma(), 1e-5);
   ASSERT_EQ(r.runs.size(), 2u);
   EXPECT_GT(r.detection_rate, 0.9);
   EXPECT_NE(readFile(o.out_dir + "/summary.json").find("\"corner_noise\": {"), std::string::npos);
   EXPECT_TRUE(fs::exists(o.out_dir + "/corner_noise.json"));
+  // a white model: the pooled rms
+  o.calibration.sigma_model = eval::CornerSigmaModel::White;
+  o.runs = 1;
+  o.out_dir = tempDir("white");
+  const eval::MonteCarloResult w = eval::runMonteCarlo(o);
+  EXPECT_EQ(w.filter_sigma_px, cal.stats.filter_sigma_px);
+  EXPECT_EQ(w.sigma_source, "calibrated, corner bias removed, rms");
   // --sigma-px given: no calibration
   o.calibration.corner_bias_correction = false;
   o.sigma_px = 0.2;

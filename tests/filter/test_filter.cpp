@@ -456,7 +456,7 @@ TEST(TagEkf, NewTagAugmentationMatchesNumericalChain) {
   Mat6 Sigma = Mat6::Zero();
   for (const auto& sol : solveTagPnp(d.corners_px, 0.14, calib.camera, cfg.update.sigma_px))
     if (boxminus(sol.T_cam_tag, C0).norm() < 1e-12) Sigma = sol.covariance;
-  ekf::augmentTag(s, 17, C0, Sigma);
+  ekf::augmentTag(s, 17, C0, Sigma, calib.camera, 0.14, ekf::CornerNoiseModel({}, cfg.update.sigma_px));
   ASSERT_EQ(s.x.tagIds().size(), 2u);
   ASSERT_EQ(s.x.tagIds()[1], 17);
   const Eigen::MatrixXd& P1 = s.P;
@@ -489,6 +489,70 @@ TEST(TagEkf, NewTagAugmentationMatchesNumericalChain) {
   EXPECT_LT(relErr(P1.topLeftCorner(o, o), P0.topLeftCorner(o, o)), 1e-14);
   EXPECT_LT(relErr(P1.bottomRightCorner(6, 6), P0.bottomRightCorner(6, 6)), 1e-14);
   EXPECT_LT(boxminus(s.x.tag(17), Pose(X * E * C0)).norm(), 1e-9);
+}
+
+// the same augmentation under the Gauss-Markov corner model: the view's corners carry the tag's own offsets and
+// the shared ones, so the new block is correlated with both through the PnP's numerical corner Jacobian J_z
+// (corner error Q c + Q_s g + n: tag error -J_z (Q c + Q_s g) - J_z n), and its white part is the model's
+TEST(TagEkf, NewTagAugmentationWithCornerOffsetsMatchesNumericalChain) {
+  const Calibration calib = viSensor();
+  const World w = makeWorld(calib);
+  FilterConfig cfg = testConfig();
+  double t = 3.0;
+  TagDetection d;
+  while (t < 20.0 && !project(w, calib.camera, t, 17, &d)) t += 0.05;
+  ASSERT_LT(t, 20.0);
+  TagEkf ekf(calib, cfg);
+  feedWorld(ekf, w, calib.camera, 0.0, t, {0, 5});
+  ASSERT_TRUE(ekf.initialised());
+  ekf::CornerNoiseOptions opt;
+  opt.model = ekf::CornerNoiseOptions::Model::GaussMarkov;
+  opt.white_px = {{0.05, 0.06, 0.07}};
+  opt.tag_sigma_px = {{0.03, 0.02, 0.025, 0.01}};
+  opt.tag_time_s = {{0.4, 0.3, 0.3, 0.2}};
+  opt.shared_sigma_px = {{0.01, 0.02, 0.015}};
+  opt.shared_time_s = {{0.4, 0.4, 0.4}};
+  const ekf::CornerNoiseModel model(opt, 1.0);
+  ekf::EkfState s = ekf.ekfState();
+  s.addSharedOffsets(Vec3(0.01, 0.02, 0.015));
+  Vec6 sig;
+  for (int j = 0; j < 6; ++j) sig(j) = model.tagSigma(j);
+  s.addTagOffsets(17, sig);
+  // correlate the offsets with the pose, as updates do
+  const int g = s.x.sharedOffsetIndex(), oc = s.x.tagOffsetIndex(17);
+  s.P(0, g + 1) = s.P(g + 1, 0) = 0.3 * std::sqrt(s.P(0, 0) * s.P(g + 1, g + 1));
+  s.P(4, oc + 2) = s.P(oc + 2, 4) = -0.2 * std::sqrt(s.P(4, 4) * s.P(oc + 2, oc + 2));
+  const Eigen::MatrixXd P0 = s.P;
+  const int n0 = static_cast<int>(P0.rows());
+  const Pose X = s.x.imu.T_ref_imu, E = s.x.T_imu_cam();
+  const Pose C0 = pnpNear(d, 0.14, calib.camera, nullptr);
+  ekf::augmentTag(s, 17, C0, Mat6::Identity(), calib.camera, 0.14, model);
+  const int o = s.x.tagIndex(17);
+  ASSERT_EQ(o, ekf::kImuDim + 6);
+
+  Vec8 z;
+  Mat8x6 J;
+  ASSERT_TRUE(predictCorners(calib.camera, Pose(), Pose(), C0, 0.14, &z, nullptr, &J));
+  const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(z, J);
+  const Mat6 J_X = poseJacobian(X, [&](const Pose& Xx) { return Pose(Xx * E * C0); });
+  const auto J_z = cornerJacobian(d, [&](const TagDetection& dd) {
+    return Pose(X * E * pnpNear(dd, 0.14, calib.camera, &C0));
+  });
+  Eigen::MatrixXd A = Eigen::MatrixXd::Zero(6, n0);
+  A.leftCols<6>() = J_X;
+  A.middleCols<3>(g) = -J_z * Q.leftCols<3>();
+  A.middleCols<6>(oc) = -J_z * Q;
+  const Eigen::MatrixXd P_tt = A * P0 * A.transpose() + J_z * model.whiteCovariance(Q) * J_z.transpose();
+  const Eigen::MatrixXd P_tx = A * P0;
+  // new layout: [IMU + tag 5 (o cols) | new tag | shared offsets | tag offsets]
+  Eigen::MatrixXd P_tx_filter(6, n0);
+  P_tx_filter << s.P.block(o, 0, 6, o), s.P.block(o, o + 6, 6, n0 - o);
+  const double e_tt = relErr(s.P.block<6, 6>(o, o), P_tt), e_tx = relErr(P_tx_filter, P_tx);
+  std::printf("new-tag chain with corner offsets: relative error tag block %.2e, cross block %.2e\n", e_tt, e_tx);
+  EXPECT_LT(e_tt, 1e-4);
+  EXPECT_LT(e_tx, 1e-4);
+  // the basis is a full orthonormal one here, so the offset columns of A are not trivially zero
+  EXPECT_LT((Q.transpose() * Q - Mat6::Identity()).norm(), 1e-9);
 }
 
 // start with a camera-IMU calibration off by 5 mm and 0.5 deg; online extrinsics converge to the true one

@@ -109,5 +109,42 @@ TEST(FilterConfig, BadValuesRejectedWithTheLine) {
   EXPECT_THROW(c.validate(), ConfigError);
 }
 
+// the Gauss-Markov corner model: its arrays only with model gauss_markov, all of them positive, and then without
+// update.sigma_px (unused); every violation named with its line
+TEST(FilterConfig, CornerNoiseModelKeysAreCheckedTogether) {
+  const std::string gm =
+      "filter:\n  corner_noise:\n    model: gauss_markov\n    white_px: [0.04, 0.05, 0.06]\n"
+      "    tag_sigma_px: [0.03, 0.02, 0.025, 0.01]\n    tag_time_s: [0.4, 0.3, 0.3, 0.2]\n"
+      "    shared_sigma_px: [0.01, 0.02, 0.015]\n    shared_time_s: [0.4, 0.35, 0.36]\n";
+  const FilterConfig c = parseFilterConfig(gm, "cfg.yaml");
+  EXPECT_TRUE(c.corner_noise.gaussMarkov());
+  EXPECT_DOUBLE_EQ(c.corner_noise.tag_sigma_px[3], 0.01);
+  EXPECT_DOUBLE_EQ(c.corner_noise.shared_time_s[1], 0.35);
+  EXPECT_EQ(differences(c, FilterConfig{}).size(), 6u);
+  // arrays without the model
+  std::string w = messageOf("filter:\n  corner_noise:\n    white_px: [0.04, 0.05, 0.06]\n");
+  EXPECT_NE(w.find("cfg.yaml:3"), std::string::npos) << w;
+  EXPECT_NE(w.find("only used with corner_noise.model gauss_markov"), std::string::npos) << w;
+  // the model with an array missing: named at the model's line
+  w = messageOf("filter:\n  corner_noise:\n    model: gauss_markov\n    white_px: [0.04, 0.05, 0.06]\n");
+  EXPECT_NE(w.find("cfg.yaml:3"), std::string::npos) << w;
+  EXPECT_NE(w.find("corner_noise.tag_sigma_px"), std::string::npos) << w;
+  // the white sigma beside the model
+  w = messageOf(gm + "  update:\n    sigma_px: 0.5\n");
+  EXPECT_NE(w.find("cfg.yaml:10"), std::string::npos) << w;
+  EXPECT_NE(w.find("not used with corner_noise.model gauss_markov"), std::string::npos) << w;
+  // wrong length, unknown model
+  w = messageOf("filter:\n  corner_noise:\n    model: gauss_markov\n    white_px: [0.04, 0.05]\n");
+  EXPECT_NE(w.find("list of 3 numbers"), std::string::npos) << w;
+  EXPECT_NE(w.find("cfg.yaml:4"), std::string::npos) << w;
+  w = messageOf("filter:\n  corner_noise:\n    model: coloured\n");
+  EXPECT_NE(w.find("white or gauss_markov"), std::string::npos) << w;
+  // a negative time
+  w = messageOf("filter:\n  corner_noise:\n    model: gauss_markov\n    white_px: [0.04, 0.05, 0.06]\n"
+                "    tag_sigma_px: [0.03, 0.02, 0.025, 0.01]\n    tag_time_s: [0.4, -0.3, 0.3, 0.2]\n"
+                "    shared_sigma_px: [0.01, 0.02, 0.015]\n    shared_time_s: [0.4, 0.35, 0.36]\n");
+  EXPECT_NE(w.find("cfg.yaml:6"), std::string::npos) << w;
+}
+
 }  // namespace
 }  // namespace tagvio

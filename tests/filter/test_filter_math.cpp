@@ -129,6 +129,22 @@ TEST(FilterMath, RotationNullspaceIsPropagatedAndMatchesTheRotation) {
   }
 }
 
+// the dense Jacobian of m (measureTag at x) against the numerical derivative of the residual through
+// StateMean::boxplus, the perturbation the update applies (r = z_measured - h(x): dr/dx = -H)
+void expectJacobianMatchesNumerical(const ekf::StateMean& x, const CameraModel& cam, const TagDetection& det,
+                                    const ekf::CornerNoiseModel& noise, const ekf::TagMeasurement& m) {
+  const int n = x.dim();
+  const Eigen::MatrixXd H = m.denseH(n);
+  const double eps = 1e-6;
+  for (int k = 0; k < n; ++k) {
+    Eigen::VectorXd d = Eigen::VectorXd::Zero(n);
+    d(k) = eps;
+    const Vec8 rp = ekf::measureTag(x.boxplus(d), cam, det, Pose(), 0.12, noise).r;
+    const Vec8 rm = ekf::measureTag(x.boxplus(-d), cam, det, Pose(), 0.12, noise).r;
+    EXPECT_LT(((rm - rp) / (2 * eps) - H.col(k)).norm(), 1e-4 * (1 + H.col(k).norm())) << "column " << k;
+  }
+}
+
 // the tag measurement model over a whole state (IMU, two tags, extrinsics, a clone): its dense Jacobian equals the
 // numerical derivative of the residual through StateMean::boxplus, the same perturbation the update applies
 TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
@@ -152,27 +168,118 @@ TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
   Vec8 z;
   ASSERT_TRUE(predictCorners(cam, s.x.imu.T_ref_imu, T_imu_cam, T_ref_tag, 0.12, &z));
   for (int i = 0; i < 4; ++i) det.corners_px[i] = z.segment<2>(2 * i) + Vec2(0.3 * i, -0.2);
-  const ekf::TagMeasurement m = ekf::measureTag(s.x, cam, det, Pose(), 0.12, 0.5);
+  const ekf::CornerNoiseModel white({}, 0.5);
+  const ekf::TagMeasurement m = ekf::measureTag(s.x, cam, det, Pose(), 0.12, white);
   ASSERT_TRUE(m.valid);
   EXPECT_EQ(m.tag_col, s.x.tagIndex(9));
   EXPECT_EQ(m.extr_col, s.x.extrinsicsIndex());
   EXPECT_LT((m.R - 0.25 * ekf::Mat8::Identity()).norm(), 1e-15);
-  const Eigen::MatrixXd H = m.denseH(s.dim());
-  const double eps = 1e-6;
-  for (int k = 0; k < s.dim(); ++k) {
-    Eigen::VectorXd d = Eigen::VectorXd::Zero(s.dim());
-    d(k) = eps;
-    const Vec8 rp = ekf::measureTag(s.x.boxplus(d), cam, det, Pose(), 0.12, 0.5).r;
-    const Vec8 rm = ekf::measureTag(s.x.boxplus(-d), cam, det, Pose(), 0.12, 0.5).r;
-    // r = z_measured - h(x): dr/dx = -H
-    EXPECT_LT(((rm - rp) / (2 * eps) - H.col(k)).norm(), 1e-4 * (1 + H.col(k).norm())) << "column " << k;
-  }
+  expectJacobianMatchesNumerical(s.x, cam, det, white, m);
   // a fixed tag (not in the state): its pose comes from the caller and it has no columns
   det.id = 77;
-  const ekf::TagMeasurement f = ekf::measureTag(s.x, cam, det, T_ref_tag, 0.12, 0.5);
+  const ekf::TagMeasurement f = ekf::measureTag(s.x, cam, det, T_ref_tag, 0.12, white);
   ASSERT_TRUE(f.valid);
   EXPECT_EQ(f.tag_col, -1);
   EXPECT_LT((f.r - m.r).norm(), 1e-12);
+}
+
+// with the Gauss-Markov corner model the prediction carries the tag's own and the shared offsets: z = h(x) + Q c +
+// Q_s g, with Q = cornerModeBasis at h(x). Its Jacobian columns for the offsets are exactly Q (the model is linear
+// in them); the pose columns are checked at zero offsets, where dQ/dx c vanishes
+TEST(FilterMath, TagMeasurementWithCornerOffsetsMatchesTheStateLayout) {
+  CameraModel cam;
+  const Pose T_imu_cam(expQuat(Vec3(0.02, -0.01, 1.57)), Vec3(-0.02, -0.06, 0.01));
+  const Pose T_ref_tag(expQuat(Vec3(0.3, 0.1, -0.2)), Vec3(0.1, 0.05, 0.0));
+  const Pose T_ref_cam(expQuat(Vec3(M_PI, 0.0, 0.0)) * expQuat(Vec3(0.2, -0.1, 0.05)), Vec3(0.05, 0.1, 0.5));
+  ekf::EkfState s;
+  ekf::ImuNominal x0;
+  x0.T_ref_imu = T_ref_cam * T_imu_cam.inverse();
+  s.x.setCalibratedExtrinsics(T_imu_cam);
+  s.reset(x0, ekf::Mat17::Identity());
+  s.addTag(9, T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
+  s.addSharedOffsets(Vec3::Constant(0.02));
+  s.addTagOffsets(3, Vec6::Constant(0.03));
+  s.addTagOffsets(9, Vec6::Constant(0.03));
+  s.addClone(1);
+  ASSERT_EQ(s.dim(), ekf::kImuDim + 6 + 3 + 6 + 6 + 6);
+  ASSERT_EQ(s.x.sharedOffsetIndex(), ekf::kImuDim + 6);
+  ASSERT_EQ(s.x.tagOffsetIndex(9), ekf::kImuDim + 6 + 3 + 6);
+  ASSERT_EQ(s.x.cloneIndex(1), s.dim() - 6);
+  ekf::CornerNoiseOptions opt;
+  opt.model = ekf::CornerNoiseOptions::Model::GaussMarkov;
+  opt.white_px = {{0.05, 0.06, 0.07}};
+  const ekf::CornerNoiseModel model(opt, 1.0);
+  TagDetection det;
+  det.id = 9;
+  Vec8 z;
+  Mat8x6 H_tag;
+  ASSERT_TRUE(predictCorners(cam, s.x.imu.T_ref_imu, T_imu_cam, T_ref_tag, 0.12, &z, nullptr, &H_tag));
+  for (int i = 0; i < 4; ++i) det.corners_px[i] = z.segment<2>(2 * i) + Vec2(0.3 * i, -0.2);
+  const ekf::TagMeasurement m = ekf::measureTag(s.x, cam, det, Pose(), 0.12, model);
+  ASSERT_TRUE(m.valid);
+  EXPECT_EQ(m.offset_col, s.x.tagOffsetIndex(9));
+  EXPECT_EQ(m.shared_col, s.x.sharedOffsetIndex());
+  expectJacobianMatchesNumerical(s.x, cam, det, model, m);
+  const Eigen::MatrixXd H = m.denseH(s.dim());
+  // the other tag's offsets have no column; nonzero offsets move the prediction by Q c + Q_s g
+  EXPECT_LT(H.middleCols<6>(s.x.tagOffsetIndex(3)).norm(), 1e-15);
+  Eigen::VectorXd dx = Eigen::VectorXd::Zero(s.dim());
+  const Vec3 g(0.01, -0.02, 0.03);
+  const Vec6 c = (Vec6() << 0.02, 0.01, -0.03, 0.005, -0.01, 0.02).finished();
+  dx.segment<3>(s.x.sharedOffsetIndex()) = g;
+  dx.segment<6>(s.x.tagOffsetIndex(9)) = c;
+  const ekf::TagMeasurement m2 = ekf::measureTag(s.x.boxplus(dx), cam, det, Pose(), 0.12, model);
+  EXPECT_LT((m2.z - m.z - m.Q * c - m.Q.leftCols<3>() * g).norm(), 1e-12);
+  // white part: per group sigma^2 along Q's columns, the non-rigid sigma on the rest
+  EXPECT_LT((m.Q.transpose() * m.R * m.Q -
+             Vec6(0.0025, 0.0025, 0.0025, 0.0036, 0.0036, 0.0036).asDiagonal().toDenseMatrix()).norm(), 1e-12);
+  EXPECT_NEAR(m.R.trace(), 3 * 0.0025 + 3 * 0.0036 + 2 * 0.0049, 1e-12);
+}
+
+// the decay of the offsets: x <- phi x, their rows and columns scaled by phi, (1 - phi^2) sigma^2 added, so a
+// stationary block stays stationary
+TEST(FilterMath, CornerOffsetsDecayAsGaussMarkov) {
+  ekf::EkfState s;
+  s.reset(ekf::ImuNominal(), ekf::Mat17::Identity() * 0.01);
+  s.addSharedOffsets(Vec3(0.01, 0.02, 0.03));
+  s.addTagOffsets(4, Vec6::Constant(0.05));
+  const int g = s.x.sharedOffsetIndex(), o = s.x.tagOffsetIndex(4);
+  s.P(0, o) = s.P(o, 0) = 0.004;
+  Eigen::VectorXd dx = Eigen::VectorXd::Zero(s.dim());
+  dx(o) = 0.1;
+  dx(g + 2) = -0.2;
+  s.correct(dx);
+  const Vec3 phi_s(0.5, 0.6, 0.7);
+  const Vec6 phi_t = Vec6::Constant(0.8);
+  const Vec3 q_s = (Vec3::Ones() - phi_s.cwiseAbs2()).cwiseProduct(Vec3(0.01, 0.02, 0.03).cwiseAbs2());
+  const Vec6 q_t = (Vec6::Ones() - phi_t.cwiseAbs2()) * 0.0025;
+  s.decayOffsets(phi_s, q_s, phi_t, q_t);
+  EXPECT_NEAR(s.x.tagOffsets(4)(0), 0.08, 1e-15);
+  EXPECT_NEAR(s.x.sharedOffsets()(2), -0.14, 1e-15);
+  EXPECT_NEAR(s.P(0, o), 0.0032, 1e-15);
+  EXPECT_NEAR(s.P(o, o), 0.0025, 1e-15);
+  EXPECT_NEAR(s.P(g + 2, g + 2), 0.0009, 1e-15);
+  EXPECT_NEAR(s.P(0, 0), 0.01, 1e-15);
+}
+
+// the image-mode basis: orthonormal, its first columns the plain shift u / shift v patterns, and the tag's
+// rotations lie in its span
+TEST(FilterMath, CornerModeBasisIsOrthonormalAndSpansTheRigidModes) {
+  CameraModel cam;
+  const Pose T_ref_tag(expQuat(Vec3(0.4, -0.2, 0.3)), Vec3(0.05, -0.02, 0.0));
+  const Pose T_ref_imu(expQuat(Vec3(M_PI, 0.0, 0.0)), Vec3(0.0, 0.0, 0.6));
+  Vec8 z;
+  Mat8x6 H_tag;
+  ASSERT_TRUE(predictCorners(cam, T_ref_imu, Pose(), T_ref_tag, 0.15, &z, nullptr, &H_tag));
+  const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(z, H_tag);
+  EXPECT_LT((Q.transpose() * Q - Mat6::Identity()).norm(), 1e-12);
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_NEAR(Q(2 * i, 0), 0.5, 1e-12);
+    EXPECT_NEAR(Q(2 * i + 1, 0), 0.0, 1e-12);
+    EXPECT_NEAR(Q(2 * i + 1, 1), 0.5, 1e-12);
+  }
+  const Mat8x6 rest = H_tag - Q * (Q.transpose() * H_tag);
+  EXPECT_LT(rest.rightCols<3>().norm(), 1e-9 * H_tag.rightCols<3>().norm());
 }
 
 TEST(FilterMath, KalmanUpdateMatchesTextbookAndGates) {

@@ -20,7 +20,7 @@ struct McArgs {
   eval::MonteCarloOptions o;
   std::string mode = "measurement";
   std::string distortion = "none";
-  std::string noise_model = "white";
+  std::string noise_model = "gauss-markov";
   std::string bias_correction = "none";
   std::string run_range;
   std::string out;         // the study's (and merge's) output folder
@@ -68,8 +68,8 @@ eval::MonteCarloOptions options(const McArgs& a) {
   else throw ConfigError("--mode must be measurement or image");
   if (a.distortion != "none" && a.distortion != "radtan") throw ConfigError("--distortion must be none or radtan");
   o.radtan_distortion = a.distortion == "radtan";
-  o.calibration.sigma_model = a.noise_model == "correlated" ? eval::CornerSigmaModel::Correlated
-                                                            : eval::CornerSigmaModel::White;
+  o.calibration.sigma_model =
+      a.noise_model == "white" ? eval::CornerSigmaModel::White : eval::CornerSigmaModel::GaussMarkov;
   if (a.bias_correction != "none" && a.bias_correction != "corner")
     throw ConfigError("--bias-correction must be none or corner");
   o.calibration.corner_bias_correction = a.bias_correction == "corner";
@@ -158,10 +158,9 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
                   "centred pinhole camera with this vertical field of view [deg] instead of the EuRoC cam0 intrinsics "
                   "(MuJoCo renders it directly, no resampling)")->capture_default_str();
   sub->add_option("--noise-model", a->noise_model,
-                  "image mode, calibrated filter sigma: white = the pooled rms; correlated = sqrt(bias^2 + sigma^2 "
-                  "tau) with tau the corners' integrated frame-to-frame autocorrelation time (what a filter using "
-                  "every frame must assume to average them right)")
-      ->check(CLI::IsMember({"white", "correlated"}))
+                  "image mode, the filter's corner model from the calibration: gauss-markov = the Gauss-Markov "
+                  "model of the tags' image modes (filter: corner_noise:), white = white noise at the pooled rms")
+      ->check(CLI::IsMember({"white", "gauss-markov"}))
       ->capture_default_str();
   sub->add_option("--vary-offset", o.vary_offset_s,
                   "run i starts U[0, S) seconds into the motion, drawn from its seed: runs see different geometry "

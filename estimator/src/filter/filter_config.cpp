@@ -1,7 +1,9 @@
 // Filter options: one table of keys per section, each with its range, used by the YAML parser and by validate().
 #include "tagvio/filter/filter_config.hpp"
 
+#include <array>
 #include <fstream>
+#include <map>
 #include <functional>
 #include <limits>
 #include <sstream>
@@ -74,6 +76,36 @@ Key boolean(const std::string& name, bool* f) {
           []() { return std::string(); }, printer(f)};
 }
 
+// a list of N reals within (lo, hi] when `active()` says the key is in use, all zero (not given) otherwise
+template <size_t N>
+Key reals(const std::string& name, std::array<double, N>* f, double hi, std::function<bool()> active,
+          const std::string& needs) {
+  return {name,
+          [f](const YAML::Node& n, const std::string& src, const std::string& k) {
+            if (!n.IsSequence() || n.size() != N)
+              throw InputError(src, lineOf(n), "filter key '" + k + "' must be a list of " + std::to_string(N) + " numbers");
+            for (size_t i = 0; i < N; ++i) (*f)[i] = scalarAs<double>(n[i], src, k);
+          },
+          [f, hi, active, needs]() {
+            for (double v : *f) {
+              if (!active()) {
+                if (v != 0.0) return "is only used with " + needs;
+                continue;
+              }
+              if (const std::string why = inRange(v, 0.0, hi, true); !why.empty()) return "values " + why;
+            }
+            return std::string();
+          },
+          [f]() {
+            std::ostringstream os;
+            os.precision(17);
+            os << "[";
+            for (size_t i = 0; i < N; ++i) os << (i ? ", " : "") << (*f)[i];
+            os << "]";
+            return os.str();
+          }};
+}
+
 using Sections = std::vector<std::pair<std::string, std::vector<Key>>>;
 
 // every section and key of FilterConfig, bound to the fields of c
@@ -106,6 +138,22 @@ Sections sections(FilterConfig& c) {
   auto& t = c.new_tags;
   auto& s = c.startup;
   auto& e = c.extrinsics;
+  auto& cn = c.corner_noise;
+  using Model = ekf::CornerNoiseOptions::Model;
+  Key model{"model",
+            [&cn](const YAML::Node& n, const std::string& src, const std::string& k) {
+              const std::string v = scalarAs<std::string>(n, src, k);
+              if (v == "white") {
+                cn.model = Model::White;
+              } else if (v == "gauss_markov") {
+                cn.model = Model::GaussMarkov;
+              } else {
+                throw InputError(src, lineOf(n), "filter key '" + k + "' must be white or gauss_markov (got " + v + ")");
+              }
+            },
+            []() { return std::string(); }, [&cn]() { return ekf::cornerNoiseModelName(cn.model); }};
+  const auto gm = [&cn]() { return cn.gaussMarkov(); };
+  const std::string needs = "corner_noise.model gauss_markov";
   return {
       {"tags", {reference, positive("default_size", &c.tags.default_size), sizes}},
       {"update",
@@ -124,6 +172,11 @@ Sections sections(FilterConfig& c) {
         real("window_s", &s.window_s, 0.0, 10.0)}},
       {"extrinsics",
        {boolean("estimate", &e.estimate), positive("sigma_pos", &e.sigma_pos), positive("sigma_rot", &e.sigma_rot)}},
+      {"corner_noise",
+       {model, reals("white_px", &cn.white_px, 10.0, gm, needs), reals("tag_sigma_px", &cn.tag_sigma_px, 10.0, gm, needs),
+        reals("tag_time_s", &cn.tag_time_s, 1e3, gm, needs),
+        reals("shared_sigma_px", &cn.shared_sigma_px, 10.0, gm, needs),
+        reals("shared_time_s", &cn.shared_time_s, 1e3, gm, needs)}},
   };
 }
 
@@ -162,6 +215,7 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
   if (!node.IsMap()) throw InputError(src, lineOf(node), "filter section must be a map");
 
   const Sections table = sections(c);
+  std::map<std::string, long> lines;  // qualified key -> line, for the checks after the whole section is read
   for (const auto& sec : node) {
     const std::string name = scalarAs<std::string>(sec.first, src, "<section>");
     auto it = std::find_if(table.begin(), table.end(), [&](const auto& p) { return p.first == name; });
@@ -179,10 +233,23 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
         throw InputError(src, lineOf(kv.first), "unknown filter key '" + name + "." + key + "'");
       const std::string qualified = name + "." + key;
       k->read(kv.second, src, qualified);
-      if (const std::string why = k->check(); !why.empty())
-        throw InputError(src, lineOf(kv.second), "filter key '" + qualified + "' " + why);
+      lines[qualified] = lineOf(kv.second);
     }
   }
+  // every key checked once all are read (some ranges depend on another key, e.g. corner_noise.model)
+  for (const auto& [name, keys] : table)
+    for (const Key& k : keys) {
+      const std::string qualified = name + "." + k.name;
+      if (const std::string why = k.check(); !why.empty()) {
+        auto it = lines.find(qualified);
+        if (it == lines.end()) it = lines.find(name + ".model");
+        throw InputError(src, it != lines.end() ? it->second : 0, "filter key '" + qualified + "' " + why);
+      }
+    }
+  if (c.corner_noise.gaussMarkov() && lines.count("update.sigma_px"))
+    throw InputError(src, lines["update.sigma_px"],
+                     "filter key 'update.sigma_px' is not used with corner_noise.model gauss_markov (corner_noise.white_px "
+                     "and tag_sigma_px set the corner noise)");
   return c;
 }
 

@@ -191,24 +191,12 @@ std::optional<StartResult> StartUp::singleView(int64_t t_ns, const std::vector<T
     P_ee.block<3, 3>(3, 3).diagonal().setConstant(extr_.sigma_rot * extr_.sigma_rot);
     s.addExtrinsics(T_imu_cam_, P_ee);
   }
-  const int n = s.dim();
   Eigen::MatrixXd& P = s.P;
 
-  // T_ref_imu = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1
-  const int o_tag = s.x.tagIndex(anchor->id);
-  const Pose A = o_tag >= 0 ? s.x.tag(anchor->id) : known.fixed.at(anchor->id);
-  Mat6 J_A, J_Ci, J_AC, J_Ei;
-  const Pose Ci = C.inverse();
-  const Pose ACi = compose(A, Ci, &J_A, &J_Ci);
-  const Pose X = compose(ACi, T_imu_cam_.inverse(), &J_AC, &J_Ei);
-  const Mat6 J_C = J_AC * J_Ci * jacobianInverse(C);
-  Eigen::MatrixXd Jx = Eigen::MatrixXd::Zero(6, n);
-  if (o_tag >= 0) Jx.middleCols<6>(o_tag) = J_AC * J_A;
-  if (s.x.extrinsicsIndex() >= 0) Jx.middleCols<6>(s.x.extrinsicsIndex()) = J_Ei * jacobianInverse(T_imu_cam_);
-  const Eigen::MatrixXd Cx = Jx * P;
-  P.topRows<6>() = Cx;
-  P.leftCols<6>() = Cx.transpose();
-  P.topLeftCorner<6, 6>() = Cx * Jx.transpose() + J_C * Sigma * J_C.transpose();
+  // T_ref_imu = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1, the pose rows by augmentation
+  const Pose A = s.x.hasTag(anchor->id) ? s.x.tag(anchor->id) : known.fixed.at(anchor->id);
+  seedImuPoseFromTag(s, anchor->id, A, C, Sigma);
+  const Pose X = s.x.imu.T_ref_imu;
 
   // velocity and biases
   const double sv = opt_.sigma_velocity, sa = opt_.sigma_accel_bias, sg = opt_.sigma_gyro_bias;

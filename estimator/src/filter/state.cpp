@@ -33,6 +33,13 @@ int StateMean::tagIndex(int id) const {
   return it == tag_ids_.end() ? -1 : kImuDim + 6 * static_cast<int>(it - tag_ids_.begin());
 }
 
+int StateMean::tagOffsetIndex(int id) const {
+  auto it = std::find(offset_ids_.begin(), offset_ids_.end(), id);
+  if (it == offset_ids_.end()) return -1;
+  return kImuDim + 6 * numTags() + (extrinsics_ ? 6 : 0) + (shared_offsets_ ? 3 : 0) +
+         6 * static_cast<int>(it - offset_ids_.begin());
+}
+
 int StateMean::cloneIndex(int64_t t_ns) const {
   const int c0 = dim() - 6 * static_cast<int>(clones_.size());
   for (size_t k = 0; k < clones_.size(); ++k)
@@ -54,6 +61,8 @@ StateMean StateMean::boxplus(const Eigen::VectorXd& dx) const {
     T = tagvio::boxplus(T, Vec6(dx.segment<6>(kImuDim + 6 * static_cast<int>(k))));
   }
   if (extrinsics_) y.extrinsics_ = tagvio::boxplus(*extrinsics_, Vec6(dx.segment<6>(extrinsicsIndex())));
+  if (shared_offsets_) *y.shared_offsets_ += dx.segment<3>(sharedOffsetIndex());
+  for (int id : offset_ids_) y.offsets_[id] += dx.segment<6>(tagOffsetIndex(id));
   const int c0 = dim() - 6 * static_cast<int>(clones_.size());
   for (size_t k = 0; k < clones_.size(); ++k)
     y.clones_[k].T_ref_imu = tagvio::boxplus(clones_[k].T_ref_imu, Vec6(dx.segment<6>(c0 + 6 * static_cast<int>(k))));
@@ -97,6 +106,41 @@ void EkfState::addExtrinsics(const Pose& T_imu_cam, const Mat6& P_ee) {
   P = insertBlock(P, o, 6);
   P.block<6, 6>(o, o) = P_ee;
   x.extrinsics_ = T_imu_cam;
+}
+
+void EkfState::addSharedOffsets(const Vec3& sigma) {
+  if (x.shared_offsets_) return;
+  const int o = kImuDim + 6 * x.numTags() + (x.extrinsics_ ? 6 : 0);
+  P = insertBlock(P, o, 3);
+  P.block<3, 3>(o, o) = sigma.cwiseAbs2().asDiagonal();
+  x.shared_offsets_ = Vec3::Zero();
+}
+
+void EkfState::addTagOffsets(int id, const Vec6& sigma) {
+  if (x.offsets_.count(id)) return;
+  // after the other offsets, before the clones
+  const int o = dim() - 6 * static_cast<int>(x.clones_.size());
+  P = insertBlock(P, o, 6);
+  P.block<6, 6>(o, o) = sigma.cwiseAbs2().asDiagonal();
+  x.offset_ids_.push_back(id);
+  x.offsets_[id] = Vec6::Zero();
+}
+
+void EkfState::decayOffsets(const Vec3& phi_s, const Vec3& q_s, const Vec6& phi_t, const Vec6& q_t) {
+  auto scale = [this](int row, double phi, double q) {
+    P.row(row) *= phi;
+    P.col(row) *= phi;
+    P(row, row) += q;
+  };
+  if (const int g = x.sharedOffsetIndex(); g >= 0) {
+    *x.shared_offsets_ = x.shared_offsets_->cwiseProduct(phi_s);
+    for (int j = 0; j < 3; ++j) scale(g + j, phi_s(j), q_s(j));
+  }
+  for (int id : x.offset_ids_) {
+    const int o = x.tagOffsetIndex(id);
+    x.offsets_[id] = x.offsets_[id].cwiseProduct(phi_t);
+    for (int j = 0; j < 6; ++j) scale(o + j, phi_t(j), q_t(j));
+  }
 }
 
 void EkfState::addClone(int64_t t_ns) {

@@ -37,10 +37,11 @@ const FilterConfig& validated(const FilterConfig& c) {
 TagEkf::TagEkf(const Calibration& calib, const FilterConfig& config)
     : calib_(calib),
       cfg_(validated(config)),
+      noise_(config.corner_noise, config.update.sigma_px),
       prop_(scaledNoise(calib.imu, config.imu.noise_scale), calib.gravity),
       startup_(calib.camera, calib.T_imu_cam, calib.gravity, calib.imu.rate_hz, config.startup, config.extrinsics,
-               config.update.sigma_px, config.new_tags.pnp_ambiguity_px),
-      tag_init_(calib.camera, config.new_tags, config.update.sigma_px, config.update.chi2_threshold) {
+               noise_.singleViewSigma(), config.new_tags.pnp_ambiguity_px),
+      tag_init_(calib.camera, config.new_tags, noise_, config.update.chi2_threshold) {
   s_.x.setCalibratedExtrinsics(calib.T_imu_cam);
   if (cfg_.tags.reference_id >= 0) known_.reference_id = cfg_.tags.reference_id;
 }
@@ -218,13 +219,48 @@ bool TagEkf::reinitialiseTag(const TagDetection& det) {
   s_.removeTag(det.id);
   Pose C;
   Mat6 Sigma;
-  if (!cornersUsable(det) || !ekf::tagPnpPose(det, sizeOf(det.id), calib_.camera, cfg_.update.sigma_px,
+  if (!cornersUsable(det) || !ekf::tagPnpPose(det, sizeOf(det.id), calib_.camera, noise_.singleViewSigma(),
                                               cfg_.new_tags.pnp_ambiguity_px, false, &C, &Sigma))
     return false;
-  ekf::augmentTag(s_, det.id, C, Sigma);
+  ekf::augmentTag(s_, det.id, C, Sigma, calib_.camera, sizeOf(det.id), noise_);
   tag_init_.forget(det.id);
   info_[det.id].consecutive_rejections = 0;
   return true;
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// corner offsets (Gauss-Markov corner model)
+
+void TagEkf::decayOffsets(int64_t t_ns) {
+  if (!noise_.gaussMarkov()) return;
+  const double dt = static_cast<double>(t_ns - t_offsets_ns_) * 1e-9;
+  t_offsets_ns_ = t_ns;
+  if (!(dt > 0.0)) return;
+  Vec3 phi_s, q_s;
+  Vec6 phi_t, q_t;
+  for (int j = 0; j < 3; ++j) {
+    phi_s(j) = noise_.sharedDecay(j, dt);
+    q_s(j) = (1.0 - phi_s(j) * phi_s(j)) * noise_.sharedSigma(j) * noise_.sharedSigma(j);
+  }
+  for (int j = 0; j < 6; ++j) {
+    phi_t(j) = noise_.tagDecay(j, dt);
+    q_t(j) = (1.0 - phi_t(j) * phi_t(j)) * noise_.tagSigma(j) * noise_.tagSigma(j);
+  }
+  s_.decayOffsets(phi_s, q_s, phi_t, q_t);
+}
+
+void TagEkf::addOffsets(const std::vector<TagDetection>& dets) {
+  // before any update of the frame, so the layout is fixed while its updates are stacked
+  if (!noise_.gaussMarkov()) return;
+  bool any = false;
+  for (const auto& d : dets) {
+    if (!cornersUsable(d)) continue;
+    any = true;
+    Vec6 sigma;
+    for (int j = 0; j < 6; ++j) sigma(j) = noise_.tagSigma(j);
+    s_.addTagOffsets(d.id, sigma);
+  }
+  if (any) s_.addSharedOffsets(Vec3(noise_.sharedSigma(0), noise_.sharedSigma(1), noise_.sharedSigma(2)));
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -240,6 +276,9 @@ void TagEkf::start(const ekf::StartResult& r, const std::vector<TagDetection>& d
   x_lin_ = s_.x.imu;
   prop_.reset();
   last_rate_ = r.body_rate;
+  t_offsets_ns_ = r.t_ns;
+  // (the start view's pose enters uncorrelated with its tags' offsets: docs/filter.md, "Corner noise")
+  addOffsets(dets);
   for (const auto& [id, n] : r.views) info_[id].times_seen += n;
   // the other tags of the start frame: known ones are updated, new ones initialised from the start pose
   std::map<int, int> count;
@@ -264,7 +303,7 @@ bool TagEkf::updateTag(const TagDetection& det) {
   rec.tag_id = det.id;
   TagInfo& info = info_[det.id];
   const ekf::TagMeasurement m =
-      ekf::measureTag(s_.x, calib_.camera, det, fixedPose(det.id), sizeOf(det.id), cfg_.update.sigma_px);
+      ekf::measureTag(s_.x, calib_.camera, det, fixedPose(det.id), sizeOf(det.id), noise_);
   if (!m.valid) {
     // the tag is seen but predicted behind the camera: the estimate is far off, count it as a gated update
     rec.nis = std::numeric_limits<double>::infinity();
@@ -308,7 +347,7 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   Pose C;
   Mat6 Sigma;
   if (!cornersUsable(det) ||
-      !ekf::tagPnpPose(det, sizeOf(det.id), calib_.camera, cfg_.update.sigma_px, cfg_.new_tags.pnp_ambiguity_px,
+      !ekf::tagPnpPose(det, sizeOf(det.id), calib_.camera, noise_.singleViewSigma(), cfg_.new_tags.pnp_ambiguity_px,
                        false, &C, &Sigma))
     return false;
   const bool estimated = s_.x.hasTag(det.id);
@@ -317,7 +356,7 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   // one small tag is often ambiguous (IPPE): if other known tags are in view, take the solution under which
   // they reproject best (mean squared corner error, own fit included)
   if (frame.size() > 1) {
-    const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, cfg_.update.sigma_px);
+    const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, noise_.singleViewSigma());
     double best = std::numeric_limits<double>::infinity();
     for (const auto& sol : sols) {
       const Pose X = A * sol.T_cam_tag.inverse() * E.inverse();
@@ -341,14 +380,8 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
       }
     }
   }
-  Mat6 J_A, J_Ci, J_AC, J_Ei;
-  const Pose ACi = compose(A, C.inverse(), &J_A, &J_Ci);
-  const Pose X = compose(ACi, E.inverse(), &J_AC, &J_Ei);
-  const Mat6 J_C = J_AC * J_Ci * jacobianInverse(C);
-  const int n = s_.dim();
-  Eigen::MatrixXd Jx = Eigen::MatrixXd::Zero(6, n);
-  if (estimated) Jx.middleCols<6>(s_.x.tagIndex(det.id)) = J_AC * J_A;
-  if (s_.x.extrinsicsIndex() >= 0) Jx.middleCols<6>(s_.x.extrinsicsIndex()) = J_Ei * jacobianInverse(E);
+  Mat6 Pc;
+  const Pose X = ekf::imuPoseFromTag(A, C, E, Sigma, &Pc);
   Eigen::MatrixXd& P = s_.P;
   const double sv2 = cfg_.startup.sigma_velocity * cfg_.startup.sigma_velocity;
   {
@@ -356,7 +389,6 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
     // uncertainty (chi2_6(0.999)), the view is merely worse determined than the estimate it contradicts (a small,
     // far tag): keep the mean and widen the pose by the view's uncertainty and the velocity by its prior instead
     // of replacing a good mean by a poor one. Else (e.g. an IMU glitch moved the pose) re-seed from the view.
-    const Mat6 Pc = J_C * Sigma * J_C.transpose();
     const Vec6 d = boxminus(X, s_.x.imu.T_ref_imu);
     const Mat6 S = (P.topLeftCorner<6, 6>() + Pc).eval();
     const Eigen::LDLT<Mat6> ldlt(S);
@@ -367,17 +399,12 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
       return true;
     }
   }
-  s_.x.imu.T_ref_imu = X;
   s_.x.imu.v.setZero();
   x_lin_.reset();  // a new pose, not a correction: no transition constraint from the old linearisation point
-  // forget the old pose and velocity (rows and columns), then augment with the new pose: P_x. = Jx P,
-  // P_xx = Jx P Jx^T + J_C Sigma J_C^T; Jx has no pose or velocity columns, so P stays positive definite
+  // forget the old pose and velocity (rows and columns), then seed the new pose by augmentation
   P.topRows<9>().setZero();
   P.leftCols<9>().setZero();
-  const Eigen::MatrixXd Cx = Jx * P;
-  P.topRows<6>() = Cx;
-  P.leftCols<6>() = Cx.transpose();
-  P.topLeftCorner<6, 6>() = Cx * Jx.transpose() + J_C * Sigma * J_C.transpose();
+  ekf::seedImuPoseFromTag(s_, det.id, A, C, Sigma);
   P.block<3, 3>(6, 6).diagonal().setConstant(sv2);
   s_.symmetrise();
   return true;
@@ -458,6 +485,8 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     // extrapolate from the newest sample to the frame time (zero when frames sit on IMU samples)
     if (last_imu_ && t_ns > t_ns_) prop_.propagate(s_.x.imu, t_ns_, t_ns, last_imu_->gyro, last_imu_->accel);
     flushCovariance();
+    decayOffsets(t_ns);
+    addOffsets(dets);
 
     // one detection per id: duplicates in one frame are ambiguous and dropped
     std::map<int, int> count;

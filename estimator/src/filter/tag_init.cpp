@@ -40,21 +40,68 @@ bool tagPnpPose(const TagDetection& det, double size, const CameraModel& cam, do
   return true;
 }
 
-void augmentTag(EkfState& s, int id, const Pose& C, const Mat6& Sigma) {
+void augmentTag(EkfState& s, int id, const Pose& C, const Mat6& Sigma, const CameraModel& cam, double size,
+                const CornerNoiseModel& noise) {
   // T_ref_tag = (T_ref_imu * T_imu_cam) * T_cam_tag and its Jacobians
   Mat6 J_X1, J_E1, J_XE, J_C;
   const Pose XE = compose(s.x.imu.T_ref_imu, s.x.T_imu_cam(), &J_X1, &J_E1);
   const Pose T = compose(XE, C, &J_XE, &J_C);
-  const Mat6 J_X = J_XE * J_X1;
-  const Mat6 J_E = J_XE * J_E1;
-  const int e = s.x.extrinsicsIndex();
-  // augmentation: P_tx = Jx P, P_tt = Jx P Jx^T + J_C Sigma J_C^T
-  Eigen::MatrixXd Cx = J_X * s.P.topRows<6>();
-  if (e >= 0) Cx += J_E * s.P.middleRows(e, 6);
-  Mat6 P_tt = J_C * Sigma * J_C.transpose();
-  P_tt += Cx.leftCols<6>() * J_X.transpose();
-  if (e >= 0) P_tt += Cx.middleCols(e, 6) * J_E.transpose();
+  const int n = s.dim();
+  // the new block's error as a linear function of the state's errors, e_T = A e_x + J_C e_C(noise)
+  Eigen::MatrixXd A = Eigen::MatrixXd::Zero(6, n);
+  A.leftCols<6>() = J_XE * J_X1;
+  if (const int e = s.x.extrinsicsIndex(); e >= 0) A.middleCols<6>(e) = J_XE * J_E1;
+  Mat6 Sigma_C = Sigma;
+  Vec8 z;
+  Mat8x6 J;
+  if (noise.gaussMarkov() && predictCorners(cam, Pose(), Pose(), C, size, &z, nullptr, &J)) {
+    // the view's corner error is Q c + Q_s g + n, so its PnP error is -G (Q c + Q_s g + n) with
+    // G = (J^T J)^-1 J^T (J: the corners w.r.t. T_cam_tag): the block enters correlated with the offsets, or the
+    // next views (same offsets, decayed) would read as independent confirmations of it
+    const Eigen::Matrix<double, 6, 8> G = (J.transpose() * J).ldlt().solve(J.transpose());
+    const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(z, J);
+    if (const int o = s.x.tagOffsetIndex(id); o >= 0) A.middleCols<6>(o) = -J_C * G * Q;
+    if (const int g = s.x.sharedOffsetIndex(); g >= 0) A.middleCols<3>(g) = -J_C * G * Q.leftCols<3>();
+    Sigma_C = G * noise.whiteCovariance(Q) * G.transpose();
+  }
+  // augmentation: P_tx = A P, P_tt = A P A^T + J_C Sigma_C J_C^T
+  const Eigen::MatrixXd Cx = A * s.P;
+  const Mat6 P_tt = Cx * A.transpose() + J_C * Sigma_C * J_C.transpose();
   s.addTag(id, T, Cx, P_tt);
+}
+
+namespace {
+// X = A * C^-1 * E^-1 and its Jacobians w.r.t. A (tag), C (T_cam_tag), E (T_imu_cam)
+Pose poseChain(const Pose& A, const Pose& C, const Pose& E, Mat6* J_A, Mat6* J_C, Mat6* J_E) {
+  Mat6 J_A1, J_Ci, J_AC, J_Ei;
+  const Pose ACi = compose(A, C.inverse(), &J_A1, &J_Ci);
+  const Pose X = compose(ACi, E.inverse(), &J_AC, &J_Ei);
+  if (J_A) *J_A = J_AC * J_A1;
+  if (J_C) *J_C = J_AC * J_Ci * jacobianInverse(C);
+  if (J_E) *J_E = J_Ei * jacobianInverse(E);
+  return X;
+}
+}  // namespace
+
+Pose imuPoseFromTag(const Pose& T_ref_tag, const Pose& T_cam_tag, const Pose& T_imu_cam, const Mat6& Sigma,
+                    Mat6* covariance) {
+  Mat6 J_C;
+  const Pose X = poseChain(T_ref_tag, T_cam_tag, T_imu_cam, nullptr, &J_C, nullptr);
+  if (covariance) *covariance = J_C * Sigma * J_C.transpose();
+  return X;
+}
+
+void seedImuPoseFromTag(EkfState& s, int id, const Pose& A, const Pose& C, const Mat6& Sigma) {
+  Mat6 J_A, J_C, J_E;
+  s.x.imu.T_ref_imu = poseChain(A, C, s.x.T_imu_cam(), &J_A, &J_C, &J_E);
+  Eigen::MatrixXd Jx = Eigen::MatrixXd::Zero(6, s.dim());
+  if (const int o = s.x.tagIndex(id); o >= 0) Jx.middleCols<6>(o) = J_A;
+  if (const int e = s.x.extrinsicsIndex(); e >= 0) Jx.middleCols<6>(e) = J_E;
+  // Jx has no pose columns, so P stays positive definite
+  const Eigen::MatrixXd Cx = Jx * s.P;
+  s.P.topRows<6>() = Cx;
+  s.P.leftCols<6>() = Cx.transpose();
+  s.P.topLeftCorner<6, 6>() = Cx * Jx.transpose() + J_C * Sigma * J_C.transpose();
 }
 
 void TagInitialiser::forget(int id) {
@@ -63,8 +110,9 @@ void TagInitialiser::forget(int id) {
   seeds_.erase(id);
 }
 
-bool TagInitialiser::initialise(EkfState& s, const TagDetection& det, const Pose& C, const Mat6& Sigma) {
-  augmentTag(s, det.id, C, Sigma);
+bool TagInitialiser::initialise(EkfState& s, const TagDetection& det, const Pose& C, const Mat6& Sigma,
+                                double size) {
+  augmentTag(s, det.id, C, Sigma, cam_, size, noise_);
   forget(det.id);
   return true;
 }
@@ -82,7 +130,7 @@ bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det,
   auto fitCost = [&](const PnpSolution& p) { return 4.0 * p.reprojection_rms_px * p.reprojection_rms_px / s2; };
   // this view alone tells the two IPPE solutions apart (likelihood ratio > 1000): initialise now
   if (sols.size() == 1 || fitCost(sols[1]) - fitCost(sols[0]) > kPnpDecisionChi2) {
-    return initialise(s, det, sols[0].T_cam_tag, sols[0].covariance);
+    return initialise(s, det, sols[0].T_cam_tag, sols[0].covariance, size);
   }
   // tag pose hypotheses of this view, T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag, with the covariance of that
   // chain (IMU pose and, if estimated, extrinsics; cross terms with the state are not needed for the test)
@@ -144,7 +192,7 @@ bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det,
       pick = j;
     }
   }
-  return initialise(s, det, sols[pick].T_cam_tag, sols[pick].covariance);
+  return initialise(s, det, sols[pick].T_cam_tag, sols[pick].covariance, size);
 }
 
 void TagInitialiser::dropOldViews(std::vector<View>& views, int64_t t_ns) const {
@@ -241,7 +289,8 @@ bool TagInitialiser::observeMultiView(EkfState& s, int64_t t_ns, const TagDetect
   if (best.cost > 9.0 * m) return false;
   if (fits.size() > 1 && fits[1].cost - best.cost <= kPnpDecisionChi2) return false;
 
-  // delayed initialisation against the clones: r = H_x e_x + H_t e_T + n stacked over the views; with
+  // delayed initialisation against the clones: r = H_x e_x + H_t e_T + n stacked over the views (n white at the
+  // single-view sigma: the corner offsets of the Gauss-Markov model are not carried back to the clones' frames); with
   // H_t = Q1 R1 (QR), the Q1 rows give e_T = -R1^-1 Q1^T (H_x e_x + n): P_tt = A P A^T + sigma^2 (R1^T R1)^-1,
   // P_tx = -A P, A = R1^-1 Q1^T H_x (the Q2 rows, information on the clones alone, are not used)
   Eigen::MatrixXd Hx = Eigen::MatrixXd::Zero(m, n);

@@ -1,6 +1,8 @@
 // Corner prediction and pose composition with analytic Jacobians (corner_prediction.hpp).
 #include "tagvio/frontend/corner_prediction.hpp"
 
+#include <algorithm>
+
 namespace tagvio {
 
 bool predictCorners(const CameraModel& cam, const Pose& T_ref_imu, const Pose& T_imu_cam, const Pose& T_ref_tag,
@@ -34,6 +36,28 @@ bool predictCorners(const CameraModel& cam, const Pose& T_ref_imu, const Pose& T
     }
   }
   return true;
+}
+
+Eigen::Matrix<double, 8, 6> cornerModeBasis(const Vec8& z, const Mat8x6& H_tag) {
+  Eigen::Matrix<double, 8, 6> A = Eigen::Matrix<double, 8, 6>::Zero();
+  Vec2 centre = Vec2::Zero();
+  for (int i = 0; i < 4; ++i) centre += 0.25 * z.segment<2>(2 * i);
+  for (int i = 0; i < 4; ++i) {
+    A(2 * i, 0) = 1.0;
+    A(2 * i + 1, 1) = 1.0;
+    const Vec2 d = z.segment<2>(2 * i) - centre;
+    if (d.norm() > 0.0) A.block<2, 1>(2 * i, 2) = d.normalized();
+  }
+  A.rightCols<3>() = H_tag.rightCols<3>();
+  // modified Gram-Schmidt, in column order
+  Eigen::Matrix<double, 8, 6> Q = Eigen::Matrix<double, 8, 6>::Zero();
+  for (int j = 0; j < 6; ++j) {
+    Vec8 v = A.col(j);
+    for (int k = 0; k < j; ++k) v -= Q.col(k).dot(v) * Q.col(k);
+    const double n = v.norm();
+    if (n > 1e-9 * std::max(1.0, A.col(j).norm())) Q.col(j) = v / n;
+  }
+  return Q;
 }
 
 Pose compose(const Pose& A, const Pose& B, Mat6* JA, Mat6* JB) {

@@ -14,14 +14,18 @@
 ///                  sigma_gyro_bias, sigma_gravity_min, sigma_motion_accel,
 ///                  anchor_max_rot_sigma, anchor_max_wait_s, window_s}
 ///     extrinsics: {estimate, sigma_pos, sigma_rot}                             ekf::ExtrinsicsOptions
+///     corner_noise: {model, white_px, tag_sigma_px, tag_time_s,                 ekf::CornerNoiseOptions
+///                    shared_sigma_px, shared_time_s}
 ///
 /// Every key is optional (missing keys keep their defaults); unknown sections and keys, values of the wrong type and
-/// values out of range are rejected with the file and line.
+/// values out of range are rejected with the file and line, and so are keys that the rest of the file makes unused
+/// (corner_noise arrays without `model: gauss_markov`, update.sigma_px with it).
 #include <map>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include "tagvio/filter/corner_noise_model.hpp"
 #include "tagvio/filter/propagation.hpp"
 #include "tagvio/filter/startup.hpp"
 #include "tagvio/filter/state.hpp"
@@ -53,6 +57,7 @@ struct FilterConfig {
   ekf::ImuOptions imu;
   ekf::StartupOptions startup;
   ekf::ExtrinsicsOptions extrinsics;
+  ekf::CornerNoiseOptions corner_noise;
 
   /// Throws ConfigError naming the key if a value is out of range (the checks the parser applies per key).
   void validate() const;

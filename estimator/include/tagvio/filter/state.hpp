@@ -3,11 +3,15 @@
 /// The filter's state: mean and covariance of an error-state EKF on the manifold, with named blocks that own the
 /// index bookkeeping. Layout of the error state (docs/filter.md, "State"):
 ///
-///   [ IMU 17 | tag 6 per estimated tag | extrinsics T_imu_cam 6 (optional) | clone 6 per cloned IMU pose ]
+///   [ IMU 17 | tag 6 per estimated tag | extrinsics T_imu_cam 6 (optional) | shared corner offsets 3 (optional)
+///     | corner offsets 6 per seen tag (optional) | clone 6 per cloned IMU pose ]
 ///
 /// IMU block: dp 0..2, dθ 3..5, dv 6..8, dba 9..11, dbg 12..14, dg 15..16 (ImuBlock). Tags are in slot order
-/// (tagIds()); slots are compacted when a tag is removed. Clones are cloned IMU poses of past frames, in time
-/// order, kept while a new tag waits for its multi-view initialisation.
+/// (tagIds()); slots are compacted when a tag is removed. Corner offsets exist only with the Gauss-Markov corner
+/// model (corner_noise_model.hpp): the shared block once, a tag's block from its first view on, for every seen tag
+/// (estimated, fixed or the reference), in order of first view (offsetIds()); they are plain vectors (x [+] d =
+/// x + d). Clones are cloned IMU poses of past frames, in time order, kept while a new tag waits for its
+/// multi-view initialisation.
 ///
 /// PERTURBATION CONVENTION (one for the whole filter, geometry.hpp): right perturbation on the local tangent,
 ///   pose  T [+] [dp; dθ] = (p + dp, R Exp(dθ)),   vectors x [+] d = x + d,   gravity R_g [+] dg = R_g Exp([dg; 0]).
@@ -54,7 +58,10 @@ class StateMean {
  public:
   ImuNominal imu;
 
-  int dim() const { return kImuDim + 6 * numTags() + (extrinsics_ ? 6 : 0) + 6 * static_cast<int>(clones_.size()); }
+  int dim() const {
+    return kImuDim + 6 * numTags() + (extrinsics_ ? 6 : 0) + (shared_offsets_ ? 3 : 0) +
+           6 * static_cast<int>(offset_ids_.size()) + 6 * static_cast<int>(clones_.size());
+  }
   int numTags() const { return static_cast<int>(tag_ids_.size()); }
 
   /// Ids of the estimated tags, in slot order.
@@ -69,6 +76,15 @@ class StateMean {
   void setCalibratedExtrinsics(const Pose& T_imu_cam) { T_imu_cam_calib_ = T_imu_cam; }
   /// First row of the extrinsics block, -1 if not estimated.
   int extrinsicsIndex() const { return extrinsics_ ? kImuDim + 6 * numTags() : -1; }
+
+  /// The shared corner offsets (shift u, shift v, scale [px]); first row, -1 if not in the state.
+  const Vec3& sharedOffsets() const { return shared_offsets_ ? *shared_offsets_ : kZero3; }
+  int sharedOffsetIndex() const { return shared_offsets_ ? kImuDim + 6 * numTags() + (extrinsics_ ? 6 : 0) : -1; }
+  /// Ids with corner offsets, in state order; a tag's offsets (the 6 mode coordinates [px]) and first row (-1 if
+  /// none).
+  const std::vector<int>& offsetIds() const { return offset_ids_; }
+  const Vec6& tagOffsets(int id) const { return offsets_.at(id); }
+  int tagOffsetIndex(int id) const;
 
   const std::vector<Clone>& clones() const { return clones_; }
   /// First row of the clone of frame t_ns, -1 if none.
@@ -85,6 +101,10 @@ class StateMean {
   std::vector<int> tag_ids_;
   std::optional<Pose> extrinsics_;
   Pose T_imu_cam_calib_;
+  std::optional<Vec3> shared_offsets_;
+  std::vector<int> offset_ids_;
+  std::map<int, Vec6> offsets_;
+  static inline const Vec3 kZero3 = Vec3::Zero();
   std::vector<Clone> clones_;
 };
 
@@ -105,6 +125,13 @@ class EkfState {
   bool removeTag(int id);
   /// Estimate the extrinsics from now on, uncorrelated, with covariance P_ee.
   void addExtrinsics(const Pose& T_imu_cam, const Mat6& P_ee);
+  /// Add the shared corner offsets, zero mean, uncorrelated, with stationary sigmas [px].
+  void addSharedOffsets(const Vec3& sigma);
+  /// Add tag `id`'s corner offsets (after the other offsets), zero mean, uncorrelated, sigmas [px].
+  void addTagOffsets(int id, const Vec6& sigma);
+  /// Gauss-Markov step of every offset: x <- phi x, P rows and columns scaled by phi, plus q on the diagonal (per
+  /// coordinate: shared phi_s / q_s, each tag's phi_t / q_t).
+  void decayOffsets(const Vec3& phi_s, const Vec3& q_s, const Vec6& phi_t, const Vec6& q_t);
   /// Clone the current IMU pose as the pose of frame t_ns (exactly correlated with it).
   void addClone(int64_t t_ns);
   /// Marginalise the clones for which keep(t_ns) is false.

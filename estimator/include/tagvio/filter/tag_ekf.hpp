@@ -131,6 +131,8 @@ class TagEkf {
   bool known(int id) const { return s_.x.hasTag(id) || known_.fixed.count(id) > 0; }
   const Pose& fixedPose(int id) const;
   void start(const ekf::StartResult& r, const std::vector<TagDetection>& dets);
+  void decayOffsets(int64_t t_ns);
+  void addOffsets(const std::vector<TagDetection>& dets);
   void flushCovariance();
   bool updateTag(const TagDetection& det);
   void newTag(const TagDetection& det);
@@ -141,6 +143,7 @@ class TagEkf {
 
   Calibration calib_;
   FilterConfig cfg_;
+  ekf::CornerNoiseModel noise_;
   ekf::Propagator prop_;
   ekf::StartUp startup_;
   ekf::TagInitialiser tag_init_;
@@ -150,6 +153,7 @@ class TagEkf {
   std::map<int, double> fixed_sizes_;
 
   int64_t t_ns_ = 0;   ///< time of the mean
+  int64_t t_offsets_ns_ = 0;  ///< time of the corner offsets' last decay
   ekf::EkfState s_;    ///< mean at t_ns_; covariance at the last frame (IMU block carried by prop_)
   std::map<int, TagInfo> info_;
   /// observability constraint: the IMU state at which the last frame's updates were linearised (before them)

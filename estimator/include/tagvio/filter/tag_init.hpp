@@ -9,6 +9,7 @@
 
 #include "tagvio/core/camera_model.hpp"
 #include "tagvio/core/sensor.hpp"
+#include "tagvio/filter/corner_noise_model.hpp"
 #include "tagvio/filter/state.hpp"
 #include "tagvio/frontend/pnp.hpp"
 
@@ -37,15 +38,33 @@ struct TagInitOptions {
 bool tagPnpPose(const TagDetection& det, double size, const CameraModel& cam, double sigma_px, double ambiguity_px,
                 bool unambiguous_only, Pose* T_cam_tag, Mat6* covariance);
 
-/// Put tag `id` into the state at T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag by EKF augmentation:
-///   P_tt = J_x P_xx J_x^T + J_C Sigma J_C^T,   P_tx = J_x P_x.   (x = IMU pose and, if estimated, extrinsics)
-void augmentTag(EkfState& s, int id, const Pose& T_cam_tag, const Mat6& Sigma);
+/// Put tag `id` (edge `size` [m]) into the state at T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag by EKF
+/// augmentation, e_T = A e_x + J_C e_C:
+///   P_tt = A P A^T + J_C Sigma J_C^T,   P_tx = A P.
+/// A holds the IMU pose and, if estimated, the extrinsics; with the Gauss-Markov corner model also the view's
+/// offsets (the tag's own and the shared ones: the PnP pose inherits them), and Sigma is then the PnP covariance of
+/// the model's white part.
+void augmentTag(EkfState& s, int id, const Pose& T_cam_tag, const Mat6& Sigma, const CameraModel& cam, double size,
+                const CornerNoiseModel& noise);
+
+/// Seed the IMU pose from a view of tag `id` at T_ref_tag (estimated in s or fixed):
+///   T_ref_imu = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1,
+/// with the covariance of that chain by augmentation, P_x. = Jx P, P_xx = Jx P Jx^T + J_C Sigma J_C^T (Jx: the tag
+/// block if estimated, the extrinsics if estimated). The pose rows and columns of P must be zero: the old pose is
+/// forgotten first (start-up, relocalisation).
+void seedImuPoseFromTag(EkfState& s, int id, const Pose& T_ref_tag, const Pose& T_cam_tag, const Mat6& Sigma);
+
+/// The IMU pose that view implies, and its covariance from the view alone (J_C Sigma J_C^T).
+Pose imuPoseFromTag(const Pose& T_ref_tag, const Pose& T_cam_tag, const Pose& T_imu_cam, const Mat6& Sigma,
+                    Mat6* covariance);
 
 /// Decides when and how a tag that is not in the state enters it.
 class TagInitialiser {
  public:
-  TagInitialiser(const CameraModel& cam, const TagInitOptions& options, double sigma_px, double chi2_gate)
-      : cam_(cam), opt_(options), sigma_px_(sigma_px), gate_(chi2_gate) {}
+  /// The PnP and the hypothesis tests use the single-view sigma of `noise`.
+  TagInitialiser(const CameraModel& cam, const TagInitOptions& options, const CornerNoiseModel& noise,
+                 double chi2_gate)
+      : cam_(cam), opt_(options), noise_(noise), sigma_px_(noise.singleViewSigma()), gate_(chi2_gate) {}
 
   /// A usable view of a tag that is not in the state, at frame t_ns (s is at that frame). Returns true if the tag
   /// entered the state.
@@ -65,13 +84,14 @@ class TagInitialiser {
     int64_t t_ns = 0;  ///< the frame, i.e. the clone it refers to
     std::array<Vec2, 4> corners_px;
   };
-  bool initialise(EkfState& s, const TagDetection& det, const Pose& T_cam_tag, const Mat6& Sigma);
+  bool initialise(EkfState& s, const TagDetection& det, const Pose& T_cam_tag, const Mat6& Sigma, double size);
   bool observeMultiView(EkfState& s, int64_t t_ns, const TagDetection& det, double size,
                         const std::vector<PnpSolution>& sols);
   void dropOldViews(std::vector<View>& views, int64_t t_ns) const;
 
   CameraModel cam_;
   TagInitOptions opt_;
+  CornerNoiseModel noise_;
   double sigma_px_;
   double gate_;
   std::map<int, std::vector<Hypothesis>> hypotheses_;  ///< both IPPE hypotheses of a tag not decided yet

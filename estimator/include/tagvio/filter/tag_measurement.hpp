@@ -7,6 +7,7 @@
 
 #include "tagvio/core/camera_model.hpp"
 #include "tagvio/core/sensor.hpp"
+#include "tagvio/filter/corner_noise_model.hpp"
 #include "tagvio/filter/state.hpp"
 #include "tagvio/frontend/corner_prediction.hpp"
 
@@ -24,7 +25,12 @@ struct TagMeasurement {
   Mat8x6 H_extr = Mat8x6::Zero();  ///< w.r.t. T_imu_cam, at column extr_col (unused when not estimated)
   int tag_col = -1;
   int extr_col = -1;
-  Mat8 R = Mat8::Identity();  ///< corner covariance [px^2]
+  /// Gauss-Markov corner model: the tag's mode basis Q = d z / d c_tag (at column offset_col, -1 without the
+  /// tag's offsets) and its first three columns d z / d g (at shared_col, -1 without shared offsets)
+  Eigen::Matrix<double, 8, 6> Q = Eigen::Matrix<double, 8, 6>::Zero();
+  int offset_col = -1;
+  int shared_col = -1;
+  Mat8 R = Mat8::Identity();  ///< white corner covariance [px^2]
 
   /// The Jacobian as a dense 8 x n matrix of the state's layout.
   Eigen::MatrixXd denseH(int n) const;
@@ -46,9 +52,10 @@ struct TagUpdateOptions {
   double corner_bias_px = 0.0;
 };
 
-/// Predict the corners of `det` from the mean x. The tag's pose is x's if it is estimated, else `fixed_pose`
-/// (a tag of a fixed map or the reference tag). `size`: the tag's edge [m].
+/// Predict the corners of `det` from the mean x: the projection plus, with the Gauss-Markov corner model, the
+/// offsets in x (Q c_tag + Q_s g). The tag's pose is x's if it is estimated, else `fixed_pose` (a tag of a fixed
+/// map or the reference tag). `size`: the tag's edge [m].
 TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagDetection& det, const Pose& fixed_pose,
-                          double size, double sigma_px);
+                          double size, const CornerNoiseModel& noise);
 
 }  // namespace tagvio::ekf

@@ -24,6 +24,14 @@ bool predictCorners(const CameraModel& cam, const Pose& T_ref_imu, const Pose& T
                     double size, Vec8* z, Mat8x6* H_imu = nullptr, Mat8x6* H_tag = nullptr,
                     Mat8x6* H_extr = nullptr);
 
+/// Orthonormal basis (8x6, columns) of a tag's rigid image modes at predicted corners z [px] with tag Jacobian
+/// H_tag (predictCorners): columns 0..2 the common shift in u, in v and the radial scale (each corner along the unit
+/// vector from the centroid of z to it), Gram-Schmidt in that order; columns 3..5 the rotation columns of H_tag
+/// (about the tag's own x, y, z) with those removed, Gram-Schmidt in that order. The two directions of the 8
+/// corner coordinates it leaves out are the non-rigid ones. Continuous in z and H_tag, so coordinates in it keep
+/// their meaning from frame to frame. A degenerate column (zero after the projection) is left zero.
+Eigen::Matrix<double, 8, 6> cornerModeBasis(const Vec8& z, const Mat8x6& H_tag);
+
 /// C = A * B and its Jacobians d C / d A, d C / d B (6x6, pose tangents; each may be null).
 Pose compose(const Pose& A, const Pose& B, Mat6* JA = nullptr, Mat6* JB = nullptr);
 

@@ -28,6 +28,17 @@
 /// The filter's sigma_px (FilterConfig::update) is the pooled RMS sqrt((rms_u^2 + rms_v^2) / 2): the EKF models
 /// corner errors as zero-mean white noise, so the bias must be in the variance it is told (a smaller, robust value
 /// would make it overconfident wherever the tails or the bias show up).
+///
+/// For the filter's Gauss-Markov corner model (filter/corner_noise_model.hpp) each matched tag view's 8 errors
+/// (less the bias) are split along the tag's mode basis Q at the true pose (cornerModeBasis): a = Q^T e gives the
+/// shift u, shift v, scale and three rotation coordinates, e - Q a the non-rigid rest (CornerModeFit):
+///  - per group (shift/scale, rotation, non-rigid) and per shift/scale axis: the autocovariance over frame lags of
+///    one tag's coordinate, fitted by a Gauss-Markov process A phi^k (the lag-1 value A phi and the sum over the
+///    lags up to the first non-positive one, A phi / (1 - phi), both matched; phi within [0.1, 0.99]): offset
+///    sigma sqrt(A) and time -1 / ln(phi) frames; what the lag-0 variance has beyond A is white;
+///  - shared by the tags of a frame, per shift/scale axis: the same fit on the cross-covariance of two different
+///    tags' coordinates (same frame, then the second tag k frames later);
+///  - the 99.9 % point of each view's 8-row chi-square under the per-group variances (the update gate).
 #include <array>
 #include <cstdint>
 #include <functional>
@@ -36,6 +47,7 @@
 #include <vector>
 
 #include "tagvio/core/geometry.hpp"
+#include "tagvio/filter/corner_noise_model.hpp"
 #include "tagvio/frontend/detector.hpp"
 #include "tagvio/sim/simulator.hpp"
 
@@ -50,6 +62,29 @@ struct CornerErrorSample {
   Vec2 error_px = Vec2::Zero();      ///< detected - projected [px]
   Vec2 radial = Vec2::Zero();        ///< unit vector from the projected tag centre (mean of 4 corners) to the corner
   Vec2 projected_px = Vec2::Zero();  ///< the projected ground-truth corner [px]
+  /// This corner's two rows of the tag's mode basis at the true pose (cornerModeBasis); zero if unknown.
+  Eigen::Matrix<double, 2, 6> mode_rows = Eigen::Matrix<double, 2, 6>::Zero();
+};
+
+/// The Gauss-Markov fit of the corner errors in the tags' image modes (see the file comment).
+struct CornerModeFit {
+  long views = 0;  ///< tag views with 4 matched corners and a mode basis
+  /// Per group (shift/scale, rotation, non-rigid): lag-1 correlation, white sigma, Gauss-Markov offset sigma [px]
+  /// and its time [frames].
+  Vec3 lag1 = Vec3::Zero();
+  Vec3 white_px = Vec3::Zero();
+  Vec3 offset_px = Vec3::Zero();
+  Vec3 offset_frames = Vec3::Zero();
+  /// Per shift/scale axis (u, v, scale): the offset sigma [px] and time [frames] of one tag.
+  Vec3 axis_offset_px = Vec3::Zero();
+  Vec3 axis_offset_frames = Vec3::Zero();
+  /// Per shift/scale axis: the part shared by the tags of a frame, sigma [px] and time [frames], from this many
+  /// same-frame pairs of different tags.
+  long shared_pairs = 0;
+  Vec3 shared_px = Vec3::Zero();
+  Vec3 shared_frames = Vec3::Zero();
+  /// 99.9 % point of the views' 8-row chi-square under the per-group variances.
+  double chi2_999 = 0.0;
 };
 
 /// Statistics of a set of corner errors (see the file comment for the definitions).
@@ -85,6 +120,8 @@ struct CornerNoiseStats {
   /// The white-noise sigma a filter that uses every frame must assume to average these errors correctly:
   /// sqrt(mean over axes of (bias^2 + sigma^2 tau)) [px] (the bias, fully correlated, is not inflated: remove it)
   double correlated_sigma_px = 0;
+  /// The image-mode fit (views == 0 without mode bases).
+  CornerModeFit modes;
 
   /// Detection rate: frames_with_detection / frames (NaN without frames).
   double detectionRate() const;
@@ -123,6 +160,14 @@ CornerNoiseStats combineCornerRuns(const std::vector<CornerNoiseRun>& runs);
 
 /// Subtract `bias[c]` from the error of every sample of corner index c.
 void removeCornerBias(std::vector<CornerNoiseRun>& runs, const std::array<Vec2, 4>& bias);
+
+/// The filter's Gauss-Markov corner model from the mode fit of `s` (camera at rate_hz): white per group; each tag's
+/// own shift/scale offsets per axis less the part the tags share, its rotation offsets from the rotation group;
+/// the shared offsets per axis (at least 1e-5 px, 0.1 frame). Throws ConfigError without a mode fit.
+ekf::CornerNoiseOptions fitCornerNoiseModel(const CornerNoiseStats& s, double rate_hz);
+
+/// A config file (`filter:` section) with that model and the update gate chi2_threshold, loadable by --config.
+std::string cornerNoiseModelYaml(const ekf::CornerNoiseOptions& model, double chi2_threshold);
 
 /// The statistics as one JSON object (the `corner_noise.json` format; NaN as null).
 std::string cornerNoiseJson(const CornerNoiseStats& s);

@@ -45,10 +45,10 @@ enum class SimulationLevel {
   Image,        ///< rendered, stressed images through the detector
 };
 
-/// Which calibrated value becomes the filter's (white) sigma_px.
+/// The filter's corner model made from a calibration.
 enum class CornerSigmaModel {
-  White,       ///< the pooled RMS (CornerNoiseStats::filter_sigma_px)
-  Correlated,  ///< the white-equivalent of the correlated errors sqrt(bias^2 + sigma^2 tau) (correlated_sigma_px)
+  White,        ///< white, sigma_px = the pooled RMS (CornerNoiseStats::filter_sigma_px)
+  GaussMarkov,  ///< the Gauss-Markov corner model fitted to the tags' image modes (fitCornerNoiseModel)
 };
 
 /// Corner-noise calibration on rendered frames of the study's settings, before image-level runs.
@@ -60,7 +60,7 @@ struct CalibrationOptions {
   /// occluders, drops, vary_offset_s), else 1 (noise-free images of one motion segment are the same for every seed).
   int sequences = 0;
   uint64_t seed = 1000001;  ///< seed of sequence 0 (sequence j: seed + j), apart from the runs' seeds
-  CornerSigmaModel sigma_model = CornerSigmaModel::White;
+  CornerSigmaModel sigma_model = CornerSigmaModel::GaussMarkov;
   /// Subtract the calibrated mean error of each corner index (0..3) from every image-level detection; the sigma
   /// is then calibrated on what remains (a diagnostic: the bias belongs to this renderer and view geometry).
   bool corner_bias_correction = false;
