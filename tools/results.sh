@@ -273,7 +273,7 @@ mc("Monte Carlo, measurement level, table scene", "mc_table")
 mc("Monte Carlo, measurement level, dense scene, config/far_tags.yaml", "mc_dense")
 def image_extra(j):
     cn = j.get("corner_noise", {}) or {}
-    out("Filter sigma_px %s px (%s); calibration on %s rendered frames: corner rms u/v %s / %s px, lag-1 correlation "
+    out("Filter corner model (single-view sigma %s px): %s; calibration on %s rendered frames: corner rms u/v %s / %s px, lag-1 correlation "
         "%s / %s; detection rate %s." % (
             f(j.get("filter_sigma_px"), "%.4f"), j.get("sigma_px_source", "n/a"), cn.get("frames", "n/a"),
             *(f(x, "%.4f") for x in (cn.get("rms_px") or [nan, nan])), *(f(x, "%.2f") for x in (cn.get("lag1_corr") or [nan, nan])),
