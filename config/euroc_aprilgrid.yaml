@@ -5,11 +5,14 @@
 # filter estimates all 36 tag poses from scratch; the board is only used afterwards to check the result.
 #
 # Where the values come from (measured on this data, not tuned on the targets; see eval/include/tagvio/eval/real_eval.hpp):
-#  - sigma_px: a per-frame PnP of the whole known board over every frame with >= 4 tags (1416 frames, 179524 corners,
-#    EuRoC cam0 intrinsics + radtan) leaves residuals of sqrt(sum r^2 / sum(2N - 6)) = 0.377 px per coordinate
-#    (mean per-point 2-D RMS 0.503 px). This is the corner noise as a filter that trusts the calibration sees it
-#    (detector noise plus the calibration's own model error). Printed by `tagvio validate` as "board-PnP corner noise".
-#    It is not uniform: slow frames fit to 0.3-0.4 px, frames during the fast, blurred part (36-58 s) to 1-1.5 px RMS.
+#  - sigma_px, sigma_px_per_radps: a per-frame PnP of the whole known board over every frame with >= 4 tags (1416
+#    frames, 179524 corners, EuRoC cam0 intrinsics + radtan) leaves residuals of sqrt(sum r^2 / sum(2N - 6)) =
+#    0.377 px per coordinate pooled. This is the corner noise as a filter that trusts the calibration sees it
+#    (detector noise plus the calibration's own model error). It grows with the body rate (motion blur: slow frames
+#    fit to 0.3 px, the fast part, 36-58 s, at 2-3 rad/s to 0.5-0.55 px); per frame it fits
+#    sigma^2 = 0.320^2 + (0.170 |w|)^2. `tagvio validate` prints both ("board-PnP corner noise", "... vs body rate").
+#    With the pooled 0.38 px and no rate term the blurred frames fail the gate: 2.2 % of the updates, 150
+#    re-initialisations.
 #  - corner_bias_px: the detector's corners lie ~0.2 px inside the true ones. A board PnP with each tag's corners
 #    scaled by alpha about its centre (pitch nominal), alpha fitted per frame (1392 frames with >= 12 tags), gives
 #    alpha = 1.0009 - 0.0108 Z [m]: scale 1 at zero depth (the print's tag/pitch ratio is right) and a shrink growing
@@ -27,7 +30,8 @@ filter:
     reference_id: -1            # the first tag seen defines ref (tag 0 here) [-]
     default_size: 0.088         # AprilGrid tag edge (outer black border) [m]
   update:
-    sigma_px: 0.38              # corner noise per coordinate, from the board-PnP residuals above [px]
+    sigma_px: 0.32              # corner noise per coordinate at rest, from the board-PnP residual fit above [px]
+    sigma_px_per_radps: 0.17    # its growth with the body rate (motion blur), same fit [px/(rad/s)]
     corner_bias_px: 0.22        # detector corners lie this far inside the true ones; from the board-PnP tag-scale vs depth regression above [px]
   startup:
     sigma_gyro_bias: 0.1        # initial gyro bias sigma per axis; measured bias reaches 0.078 rad/s [rad/s]

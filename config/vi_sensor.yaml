@@ -10,6 +10,7 @@ filter:
     sizes: {}                   # per-id sizes overriding the default, e.g. {3: 0.16, 7: 0.05} [m]
   update:
     sigma_px: 1.0               # corner noise per coordinate in the raw image, white [px]
+    sigma_px_per_radps: 0.0     # corner noise growth with the body rate (motion blur): sigma^2 = sigma_px^2 + (this * |w|)^2 [px/(rad/s)]; `tagvio validate` measures it
     chi2_threshold: 26.12       # gate on the NIS of one 8-row tag update; chi2_8(0.999) [-]
     max_consecutive_rejections: 3  # gated updates in a row after which a tag is re-initialised (or the pose re-seeded) [-]
     image_margin_px: 2.0        # corners closer than this to the image border are not used [px]

@@ -49,6 +49,7 @@ std::vector<TagPose> readTagsGroundTruth(const std::string& dir) {
   while (rd.next(row)) {
     TagPose t;
     t.id = static_cast<int>(rd.integer(row, 0, "id"));
+    t.family = row.fields[1];
     t.size = rd.number(row, 2, "size");
     auto n = [&](int c) { return rd.number(row, c); };
     t.T = Pose(Quat(n(6), n(7), n(8), n(9)), Vec3(n(3), n(4), n(5)));

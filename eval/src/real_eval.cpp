@@ -149,18 +149,38 @@ std::vector<BoardPnpFrame> boardPnp(const std::vector<RecordedFrame>& frames,
   return out;
 }
 
-PnpResidualStats pnpResidualStats(const std::vector<BoardPnpFrame>& pnp) {
+PnpResidualStats pnpResidualStats(const std::vector<BoardPnpFrame>& pnp, const std::vector<EstState>& states) {
   PnpResidualStats s;
   double ss = 0, dof = 0, rms = 0;
+  // weighted least squares of the frame variance y = sum r^2 / dof on [1, w^2]: normal equations
+  Eigen::Matrix2d A = Eigen::Matrix2d::Zero();
+  Eigen::Vector2d b = Eigen::Vector2d::Zero();
   for (const auto& f : pnp) {
     ++s.frames;
     s.points += f.n_points;
+    const double d = 2.0 * f.n_points - 6.0;
     ss += f.sum_sq_px;
-    dof += 2.0 * f.n_points - 6.0;
+    dof += d;
     rms += f.rms_px;
+    auto it = std::lower_bound(states.begin(), states.end(), f.t_ns,
+                               [](const EstState& a, int64_t x) { return a.t_ns < x; });
+    if (d <= 0 || it == states.end() || it->t_ns != f.t_ns) continue;
+    const Eigen::Vector2d x(1.0, it->omega_imu.squaredNorm());
+    A += d * x * x.transpose();
+    b += d * x * (f.sum_sq_px / d);
+    ++s.rate_frames;
   }
   if (dof > 0) s.sigma_px = std::sqrt(ss / dof);
   if (s.frames > 0) s.mean_rms_px = rms / s.frames;
+  if (s.rate_frames >= 10 && std::abs(A.determinant()) > 1e-12 * A.squaredNorm()) {
+    Eigen::Vector2d c = A.ldlt().solve(b);
+    if (c(1) < 0) c = Eigen::Vector2d(b(0) / A(0, 0), 0.0);  // no growth with the rate: the mean
+    if (c(0) < 0) c = Eigen::Vector2d(0.0, b(1) / A(1, 1));
+    s.sigma0_px = std::sqrt(c(0));
+    s.per_radps_px = std::sqrt(c(1));
+  } else {
+    s.rate_frames = 0;
+  }
   return s;
 }
 
@@ -233,7 +253,7 @@ RealValidation validateAgainstBoard(const RunResult& run, const std::vector<Reco
   }
   v.nis = summariseNis(run.updates);
   const auto pnp = boardPnp(frames, board_corners, calib.camera, pnp_opts);
-  v.residuals = pnpResidualStats(pnp);
+  v.residuals = pnpResidualStats(pnp, run.states);
   if (run.map.tags.size() >= 3) {
     v.map = alignMapToBoard(run.map, board_tags);
     v.trajectory = compareTrajectory(run.states, v.map.T_board_ref, calib.T_imu_cam, pnp);
@@ -284,6 +304,10 @@ std::string formatRealValidation(const RealValidation& v, const RealTargets& t) 
        t.traj_rms_m * 1e3);
   line("  board-PnP corner noise: sigma %.3f px per coordinate (pooled, %d frames, %ld corners), mean RMS %.3f px",
        v.residuals.sigma_px, v.residuals.frames, v.residuals.points, v.residuals.mean_rms_px);
+  if (v.residuals.rate_frames > 0)
+    line("  board-PnP corner noise vs body rate |w| (motion blur), %d frames: sigma^2 = %.3f^2 + (%.3f |w|)^2 px^2 "
+         "(update.sigma_px, update.sigma_px_per_radps)",
+         v.residuals.rate_frames, v.residuals.sigma0_px, v.residuals.per_radps_px);
   line("  final biases: gyro [%.5f %.5f %.5f] rad/s, accel [%.4f %.4f %.4f] m/s^2", v.final_gyro_bias.x(),
        v.final_gyro_bias.y(), v.final_gyro_bias.z(), v.final_accel_bias.x(), v.final_accel_bias.y(),
        v.final_accel_bias.z());

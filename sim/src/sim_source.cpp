@@ -63,6 +63,7 @@ std::vector<TagPose> groundTruthTags(const Simulator& sim) {
   for (const auto& t : sim.tags()) {
     TagPose tp;
     tp.id = t.id;
+    tp.family = t.family;
     tp.size = t.size;
     tp.T = t.T_world_tag;
     tags.push_back(tp);

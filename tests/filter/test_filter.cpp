@@ -634,5 +634,41 @@ TEST(TagEkf, ReferenceTagRejectedThriceReseedsImuPose) {
   EXPECT_LT(st.max_tag_pos_err, 1e-3);  // the estimated tags survived the glitch
 }
 
+// motion blur shrinks a quad: the reference tag's detections shrunk by 3 px for 1 s while the other tags of the
+// same frames are fine. The reference is gated again and again, but the other tags confirm the pose, so the pose is
+// never re-seeded from the shrunk views (which would throw it centimetres off) and stays within millimetres
+TEST(TagEkf, BadReferenceDetectionsWhileOtherTagsAgreeKeepThePose) {
+  long ref_gated = 0;
+  double worst = 0;
+  int reseeds = 0;
+  const Hook shrink = [&](int, double t, TagEkf&, std::vector<TagDetection>& dets) {
+    if (t < 10.0 || t >= 11.0) return;
+    for (auto& d : dets) {
+      if (d.id != 0) continue;
+      Vec2 c = Vec2::Zero();
+      for (const auto& p : d.corners_px) c += 0.25 * p;
+      for (auto& p : d.corners_px) p -= 3.0 * (p - c).normalized();
+    }
+  };
+  Variation var;
+  var.after_frame = [&](double t, const TagEkf& ekf, const World& w) {
+    if (t < 10.0 || t >= 11.5) return;
+    const Pose truth = w.T_w_tag.at(0).inverse() * w.T_w_imu(t);
+    worst = std::max(worst, (ekf.state().T_ref_imu.p - truth.p).norm());
+    for (const auto& u : ekf.lastUpdates())
+      if (u.tag_id == 0) {
+        ref_gated += u.accepted ? 0 : 1;
+        reseeds += u.reinitialised ? 1 : 0;
+      }
+  };
+  const RunStats st = run(14.0, 8, shrink, 5.0, {}, var);
+  std::printf("shrunk reference views: %ld gated, %d re-seeds, worst position error 10-11.5 s %.2f mm, RMSE %.2f mm\n",
+              ref_gated, reseeds, worst * 1e3, st.pos_rmse * 1e3);
+  EXPECT_GE(ref_gated, 10);  // the shrunk views really fail the gate
+  EXPECT_EQ(reseeds, 0);
+  EXPECT_LT(worst, 5e-3);
+  EXPECT_TRUE(st.spd_throughout);
+}
+
 }  // namespace
 }  // namespace tagvio

@@ -56,7 +56,8 @@ TEST(FilterConfig, OtherShippedFilesDifferOnlyWhereDocumented) {
             (std::set<std::string>{"new_tags.max_rot_sigma", "new_tags.window_s", "startup.anchor_max_rot_sigma",
                                    "startup.window_s"}));
   EXPECT_EQ(differences(loadFilterConfig(kConfigDir + "euroc_aprilgrid.yaml"), FilterConfig{}),
-            (std::set<std::string>{"update.sigma_px", "update.corner_bias_px", "startup.sigma_gyro_bias"}));
+            (std::set<std::string>{"update.sigma_px", "update.sigma_px_per_radps", "update.corner_bias_px",
+                                   "startup.sigma_gyro_bias"}));
 }
 
 TEST(FilterConfig, NestedSectionsAndPerIdSizes) {

@@ -236,6 +236,22 @@ TEST(FilterMath, TagMeasurementWithCornerOffsetsMatchesTheStateLayout) {
   EXPECT_NEAR(m.R.trace(), 3 * 0.0025 + 3 * 0.0036 + 2 * 0.0049, 1e-12);
 }
 
+// motion blur: both models add (k |w|)^2 to every corner coordinate, and the single-view sigma grows alike
+TEST(FilterMath, CornerNoiseGrowsWithTheBodyRate) {
+  const Eigen::Matrix<double, 8, 6> Q = Eigen::Matrix<double, 8, 8>::Identity().leftCols<6>();
+  const ekf::CornerNoiseModel white({}, 0.3, 0.2);
+  EXPECT_LT((white.whiteCovariance(Q, 2.0) - (0.09 + 0.16) * ekf::Mat8::Identity()).norm(), 1e-15);
+  EXPECT_NEAR(white.singleViewSigma(2.0), 0.5, 1e-15);
+  EXPECT_NEAR(white.singleViewSigma(), 0.3, 1e-15);
+  ekf::CornerNoiseOptions gm;
+  gm.model = ekf::CornerNoiseOptions::Model::GaussMarkov;
+  gm.white_px = {{0.05, 0.06, 0.07}};
+  gm.tag_sigma_px = {{0.03, 0.03, 0.03, 0.03}};
+  const ekf::CornerNoiseModel m(gm, 1.0, 0.1);
+  EXPECT_LT((m.whiteCovariance(Q, 1.5) - m.whiteCovariance(Q) - 0.0225 * ekf::Mat8::Identity()).norm(), 1e-15);
+  EXPECT_NEAR(std::pow(m.singleViewSigma(1.5), 2) - std::pow(m.singleViewSigma(), 2), 0.0225, 1e-15);
+}
+
 // the decay of the offsets: x <- phi x, their rows and columns scaled by phi, (1 - phi^2) sigma^2 added, so a
 // stationary block stays stationary
 TEST(FilterMath, CornerOffsetsDecayAsGaussMarkov) {

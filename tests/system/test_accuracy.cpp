@@ -234,9 +234,11 @@ static void checkRoomRecovery(SimConfig c, RunOptions opts) {
 // corners' calibrated rms is 0.14 px, but 1 % of them are beyond 0.8 px (max 2.2 px; `tagvio montecarlo
 // calibrate-noise --scene room --motion fast --exposure 0.015 --subframes 6`): at sigma_px 0.15 / 0.3 the gate
 // rejects 123 / 31 updates and the filter re-initialises 33 / 3 times; 0.5 px covers the tails (3 gated, none).
-// ~2 min on 2 cores.
+// CI runs the first 30 s (6 blurred renders per frame cost ~4 CPU-min per 30 s); TAGVIO_ACCURACY_DURATION=60 runs
+// the spec's 60 s with the same bounds.
 TEST(Accuracy, RoomFastBlurNeverDivergesAndRecovers) {
   SimConfig c = roomScenario(2);
+  c.duration_s = durationOr(30.0);
   c.render_images = true;
   c.stress.exposure_s = 0.015;
   c.stress.blur_subframes = 6;

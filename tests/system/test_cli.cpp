@@ -117,6 +117,21 @@ TEST(Cli, SimulationOffsetStartsLaterInTheMotion) {
   EXPECT_NE(la, lb);
 }
 
+// a rendered AprilGrid with the default configuration (family tag36h11): the detector takes the scene's family
+// (and the sizes), so every frame has detections; --no-scene-tags keeps the configuration's family: none
+TEST(Cli, RunTakesTheTagFamilyFromTheScene) {
+  const auto d = tempDir("family");
+  Result r = runCli("simulate --scene " + std::string(TAGVIO_SOURCE_DIR) +
+                    "/scenes/aprilgrid.xml --duration 1 --quiet --out " + (d / "D").string());
+  ASSERT_EQ(r.code, 0) << r.output;
+  r = runCli("run " + (d / "D").string() + " --out " + (d / "E").string());
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_NE(r.output.find("detector family aprilgrid taken from the scene description"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("frames 20, with detections 20,"), std::string::npos) << r.output;
+  r = runCli("run " + (d / "D").string() + " --no-scene-tags --out " + (d / "F").string());
+  EXPECT_NE(r.output.find("with detections 0"), std::string::npos) << r.output;
+}
+
 TEST(Cli, RunOnMeasurementLevelSimulationWritesEveryOutput) {
   const auto d = tempDir("run");
   const Result r = runCli("run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) +

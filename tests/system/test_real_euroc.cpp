@@ -54,13 +54,18 @@ TEST_F(RealEuroc, WholeSequenceWithoutDivergence) {
   EXPECT_EQ(v.map.n_tags, 36);
 }
 
-// the corner noise the config's sigma_px claims is the one a rigid board PnP measures on this data (+-10 %)
+// the corner noise the config claims (at rest and its growth with the body rate) is the one a rigid board PnP
+// measures on this data, each within 10 % of the per-frame fit
 TEST_F(RealEuroc, ConfiguredSigmaMatchesBoardPnpResiduals) {
   const RealValidation& v = *validation_;
   RunOptions opts;
   loadRunConfig(kConfig, opts);
   ASSERT_GT(v.residuals.frames, 1000);
-  EXPECT_NEAR(opts.filter.update.sigma_px, v.residuals.sigma_px, 0.1 * v.residuals.sigma_px);
+  ASSERT_GT(v.residuals.rate_frames, 1000);
+  EXPECT_NEAR(opts.filter.update.sigma_px, v.residuals.sigma0_px, 0.1 * v.residuals.sigma0_px);
+  EXPECT_NEAR(opts.filter.update.sigma_px_per_radps, v.residuals.per_radps_px, 0.1 * v.residuals.per_radps_px);
+  // and the pooled figure lies between the two ends of the fit
+  EXPECT_GT(v.residuals.sigma_px, v.residuals.sigma0_px);
 }
 
 // the gyro bias the filter converges to is the one measured independently from the board PnP (gyro vs PnP rotation
@@ -105,6 +110,18 @@ TEST_F(RealEuroc, DISABLED_TrajectoryAgreesWithBoardPnp) {
   const RealTargets t;
   EXPECT_GT(v.trajectory.n, 1300);
   EXPECT_LE(v.trajectory.pos_rms_m, t.traj_rms_m);
+}
+
+// a rigid printed board without a storm of gated updates and re-initialisations, and the camera within 8 mm RMS
+// and 30 mm at worst of the board PnP over the whole sequence, fast part included. NOT MET (59 re-initialisations,
+// 1.2 % gated, 12.9 mm RMS, 59 mm max; the rest is the blurred fast part, 36-58 s: docs/accuracy.md, real data).
+// Disabled, bounds kept.
+TEST_F(RealEuroc, DISABLED_NoReinitialisationStormAndTrajectoryWithinCentimetres) {
+  const RealValidation& v = *validation_;
+  EXPECT_LE(run_->counters.reinitialisations, 3);
+  EXPECT_LE(double(v.nis.gated), 0.005 * double(v.nis.attempts));
+  EXPECT_LE(v.trajectory.pos_rms_m, 0.008);
+  EXPECT_LE(v.trajectory.pos_max_m, 0.030);
 }
 
 // the evaluation itself: a map that IS the board (moved rigidly) aligns with zero error, and a known error shows

@@ -3,7 +3,9 @@
 #include <iostream>
 #include <memory>
 #include <optional>
+#include <set>
 #include <sstream>
+#include <string>
 
 #include "commands.hpp"
 #include "run_common.hpp"
@@ -26,8 +28,27 @@ struct RunArgs {
   bool imu_rate = false;
   int reference = -2;
   bool no_eval = false;
-  bool no_scene_sizes = false;
+  bool no_scene_tags = false;
 };
+
+// the scene's tag family (if it has one) and sizes into the run options, saying what changed
+void applySceneTags(const std::vector<TagPose>& tags, RunOptions& opts) {
+  std::set<std::string> families;
+  for (const auto& t : tags)
+    if (!t.family.empty()) families.insert(t.family);
+  if (families.size() == 1 && *families.begin() != opts.detector.family) {
+    std::cerr << "tagvio run: detector family " << *families.begin() << " taken from the scene description (the "
+              << "configuration names " << opts.detector.family << ")\n";
+    opts.detector.family = *families.begin();
+  } else if (families.size() > 1) {
+    std::cerr << "tagvio run: the scene has tags of " << families.size() << " families; the detector reads "
+              << opts.detector.family << " only\n";
+  }
+  if (opts.filter.tags.sizes.empty()) {
+    for (const auto& t : tags) opts.filter.tags.sizes[t.id] = t.size;
+    std::cerr << "tagvio run: tag sizes of " << tags.size() << " tags taken from the scene description\n";
+  }
+}
 
 int runMain(const RunArgs& a) {
   RunOptions opts;
@@ -41,12 +62,9 @@ int runMain(const RunArgs& a) {
   }
   OpenedSource src = openSource(a.source);
   std::cerr << "tagvio run: " << src.source->describe() << "\n";
-  // printed tag sizes are known to the user, like a calibration: a simulated scene states them, so use them
-  // unless the config gives per-id sizes
-  if (opts.filter.tags.sizes.empty() && !src.gt_tags.empty() && !a.no_scene_sizes) {
-    for (const auto& t : src.gt_tags) opts.filter.tags.sizes[t.id] = t.size;
-    std::cerr << "tagvio run: tag sizes of " << src.gt_tags.size() << " tags taken from the scene description\n";
-  }
+  // the printed tags (family, sizes) are known to the user, like a calibration: a simulated scene states them, so
+  // use them, the sizes unless the config gives per-id sizes
+  if (!src.gt_tags.empty() && !a.no_scene_tags) applySceneTags(src.gt_tags, opts);
   RunResult r;
   std::optional<RealValidation> real;
   if (auto* corners = dynamic_cast<CornerCsvSource*>(src.source.get()); corners && !a.no_eval) {
@@ -86,8 +104,8 @@ void addRunCommand(CLI::App& app, Action& action) {
   sub->add_flag("--map-fixed", args->map_fixed, "treat the --map poses as exact (default: use their covariance)");
   sub->add_flag("--imu-rate", args->imu_rate, "also write imu_rate.csv, the low-latency IMU-rate estimate");
   sub->add_option("--reference-tag", args->reference, "id of the tag defining the workspace frame (-1: first seen)");
-  sub->add_flag("--no-scene-sizes", args->no_scene_sizes,
-                "do not take tag sizes from a simulated scene's description (use the config's sizes only)");
+  sub->add_flag("--no-scene-tags", args->no_scene_tags,
+                "do not take the tag family and sizes from a simulated scene's description (use the config's)");
   sub->add_flag("--no-eval", args->no_eval, "do not print accuracy even when ground truth is available");
   sub->callback([&action, args] { action = [args] { return runMain(*args); }; });
 }

@@ -9,14 +9,17 @@ std::string cornerNoiseModelName(CornerNoiseOptions::Model m) {
   return m == CornerNoiseOptions::Model::GaussMarkov ? "gauss_markov" : "white";
 }
 
-Eigen::Matrix<double, 8, 8> CornerNoiseModel::whiteCovariance(const Eigen::Matrix<double, 8, 6>& Q) const {
+Eigen::Matrix<double, 8, 8> CornerNoiseModel::whiteCovariance(const Eigen::Matrix<double, 8, 6>& Q,
+                                                              double rate) const {
   using Mat8 = Eigen::Matrix<double, 8, 8>;
-  if (!gaussMarkov()) return Mat8::Identity() * (sigma_px_ * sigma_px_);
+  const double blur2 = (px_per_radps_ * rate) * (px_per_radps_ * rate);
+  if (!gaussMarkov()) return Mat8::Identity() * (sigma_px_ * sigma_px_ + blur2);
   // non-rigid sigma on all 8 directions, then the rigid groups moved to their own sigma
   const double ss = opt_.white_px[0], sr = opt_.white_px[1], sn = opt_.white_px[2];
   Mat8 R = Mat8::Identity() * (sn * sn);
   R += (ss * ss - sn * sn) * Q.leftCols<3>() * Q.leftCols<3>().transpose();
   R += (sr * sr - sn * sn) * Q.rightCols<3>() * Q.rightCols<3>().transpose();
+  R.diagonal().array() += blur2;
   return R;
 }
 
@@ -28,12 +31,13 @@ double CornerNoiseModel::sharedDecay(int j, double dt) const {
   return std::exp(-dt / opt_.shared_time_s[static_cast<size_t>(j)]);
 }
 
-double CornerNoiseModel::singleViewSigma() const {
-  if (!gaussMarkov()) return sigma_px_;
+double CornerNoiseModel::singleViewSigma(double rate) const {
+  const double blur2 = (px_per_radps_ * rate) * (px_per_radps_ * rate);
+  if (!gaussMarkov()) return std::sqrt(sigma_px_ * sigma_px_ + blur2);
   const double ss = opt_.white_px[0], sr = opt_.white_px[1], sn = opt_.white_px[2];
   double total = 3.0 * ss * ss + 3.0 * sr * sr + 2.0 * sn * sn;
   for (int j = 0; j < kTagOffsets; ++j) total += tagSigma(j) * tagSigma(j);
-  return std::sqrt(total / 8.0);
+  return std::sqrt(total / 8.0 + blur2);
 }
 
 }  // namespace tagvio::ekf

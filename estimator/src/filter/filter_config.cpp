@@ -157,7 +157,8 @@ Sections sections(FilterConfig& c) {
   return {
       {"tags", {reference, positive("default_size", &c.tags.default_size), sizes}},
       {"update",
-       {positive("sigma_px", &u.sigma_px), positive("chi2_threshold", &u.chi2_threshold),
+       {positive("sigma_px", &u.sigma_px), real("sigma_px_per_radps", &u.sigma_px_per_radps, 0.0, 10.0),
+        positive("chi2_threshold", &u.chi2_threshold),
         integer("max_consecutive_rejections", &u.max_consecutive_rejections, 1),
         real("image_margin_px", &u.image_margin_px, 0.0), real("corner_bias_px", &u.corner_bias_px, -5.0, 5.0)}},
       {"new_tags",

@@ -37,7 +37,7 @@ const FilterConfig& validated(const FilterConfig& c) {
 TagEkf::TagEkf(const Calibration& calib, const FilterConfig& config)
     : calib_(calib),
       cfg_(validated(config)),
-      noise_(config.corner_noise, config.update.sigma_px),
+      noise_(config.corner_noise, config.update.sigma_px, config.update.sigma_px_per_radps),
       prop_(scaledNoise(calib.imu, config.imu.noise_scale), calib.gravity),
       startup_(calib.camera, calib.T_imu_cam, calib.gravity, calib.imu.rate_hz, config.startup, config.extrinsics,
                noise_.singleViewSigma(), config.new_tags.pnp_ambiguity_px),
@@ -207,7 +207,7 @@ void TagEkf::setTagPrior(int id, const Pose& T_ref_tag, const Mat6& covariance) 
 
 void TagEkf::newTag(const TagDetection& det) {
   if (!cornersUsable(det)) return;
-  if (tag_init_.observe(s_, t_ns_, det, sizeOf(det.id))) {
+  if (tag_init_.observe(s_, t_ns_, det, sizeOf(det.id), last_rate_.norm())) {
     info_[det.id].consecutive_rejections = 0;
     info_[det.id].times_seen = 1;
     ++counters_.tags_initialised;
@@ -215,14 +215,29 @@ void TagEkf::newTag(const TagDetection& det) {
 }
 
 bool TagEkf::reinitialiseTag(const TagDetection& det) {
-  // marginalise the tag and re-add it from this detection's PnP
-  s_.removeTag(det.id);
+  // an estimated tag the other tags of the frame outvote: re-add it from this detection's PnP (marginalise the slot,
+  // augment again). Unless that view's tag pose agrees with the estimate within their summed covariance
+  // (chi2_6(0.999)): then the estimate is not wrong (as after a flipped IPPE start), the views are merely worse than
+  // the model says (motion blur), and they are dropped instead
   Pose C;
   Mat6 Sigma;
-  if (!cornersUsable(det) || !ekf::tagPnpPose(det, sizeOf(det.id), calib_.camera, noise_.singleViewSigma(),
+  const double rate = last_rate_.norm();
+  if (!cornersUsable(det) || !ekf::tagPnpPose(det, sizeOf(det.id), calib_.camera, noise_.singleViewSigma(rate),
                                               cfg_.new_tags.pnp_ambiguity_px, false, &C, &Sigma))
     return false;
-  ekf::augmentTag(s_, det.id, C, Sigma, calib_.camera, sizeOf(det.id), noise_);
+  if (const int o = s_.x.tagIndex(det.id); o >= 0) {
+    Mat6 J_X1, J_E1, J_XE, J_C;
+    const Pose XE = compose(s_.x.imu.T_ref_imu, s_.x.T_imu_cam(), &J_X1, &J_E1);
+    const Pose T = compose(XE, C, &J_XE, &J_C);
+    const Mat6 J_X = J_XE * J_X1;
+    const Mat6 S = s_.P.block<6, 6>(o, o) + J_X * s_.P.topLeftCorner<6, 6>() * J_X.transpose() +
+                   J_C * Sigma * J_C.transpose();
+    const Vec6 d = boxminus(T, s_.x.tag(det.id));
+    const Eigen::LDLT<Mat6> ldlt(S);
+    if (ldlt.info() == Eigen::Success && d.dot(ldlt.solve(d)) < ekf::kViewAgreesChi2) return false;
+  }
+  s_.removeTag(det.id);
+  ekf::augmentTag(s_, det.id, C, Sigma, calib_.camera, sizeOf(det.id), noise_, rate);
   tag_init_.forget(det.id);
   info_[det.id].consecutive_rejections = 0;
   return true;
@@ -303,7 +318,7 @@ bool TagEkf::updateTag(const TagDetection& det) {
   rec.tag_id = det.id;
   TagInfo& info = info_[det.id];
   const ekf::TagMeasurement m =
-      ekf::measureTag(s_.x, calib_.camera, det, fixedPose(det.id), sizeOf(det.id), noise_);
+      ekf::measureTag(s_.x, calib_.camera, det, fixedPose(det.id), sizeOf(det.id), noise_, last_rate_.norm());
   if (!m.valid) {
     // the tag is seen but predicted behind the camera: the estimate is far off, count it as a gated update
     rec.nis = std::numeric_limits<double>::infinity();
@@ -347,7 +362,8 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   Pose C;
   Mat6 Sigma;
   if (!cornersUsable(det) ||
-      !ekf::tagPnpPose(det, sizeOf(det.id), calib_.camera, noise_.singleViewSigma(), cfg_.new_tags.pnp_ambiguity_px,
+      !ekf::tagPnpPose(det, sizeOf(det.id), calib_.camera, noise_.singleViewSigma(last_rate_.norm()),
+                       cfg_.new_tags.pnp_ambiguity_px,
                        false, &C, &Sigma))
     return false;
   const bool estimated = s_.x.hasTag(det.id);
@@ -356,7 +372,7 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   // one small tag is often ambiguous (IPPE): if other known tags are in view, take the solution under which
   // they reproject best (mean squared corner error, own fit included)
   if (frame.size() > 1) {
-    const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, noise_.singleViewSigma());
+    const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, noise_.singleViewSigma(last_rate_.norm()));
     double best = std::numeric_limits<double>::infinity();
     for (const auto& sol : sols) {
       const Pose X = A * sol.T_cam_tag.inverse() * E.inverse();
@@ -392,20 +408,20 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
     const Vec6 d = boxminus(X, s_.x.imu.T_ref_imu);
     const Mat6 S = (P.topLeftCorner<6, 6>() + Pc).eval();
     const Eigen::LDLT<Mat6> ldlt(S);
-    if (ldlt.info() == Eigen::Success && d.dot(ldlt.solve(d)) < ekf::kRelocaliseAgreeChi2) {
+    if (ldlt.info() == Eigen::Success && d.dot(ldlt.solve(d)) < ekf::kViewAgreesChi2) {
       P.topLeftCorner<6, 6>() += Pc;
       P.block<3, 3>(6, 6).diagonal().array() += sv2;
       s_.symmetrise();
       return true;
     }
   }
-  s_.x.imu.v.setZero();
   x_lin_.reset();  // a new pose, not a correction: no transition constraint from the old linearisation point
-  // forget the old pose and velocity (rows and columns), then seed the new pose by augmentation
-  P.topRows<9>().setZero();
-  P.leftCols<9>().setZero();
+  // forget the old pose (rows and columns), then seed the new pose by augmentation; the velocity keeps its mean
+  // (zeroing it mid-motion puts the next frame's prediction far off) with its prior variance added
+  P.topRows<6>().setZero();
+  P.leftCols<6>().setZero();
   ekf::seedImuPoseFromTag(s_, det.id, A, C, Sigma);
-  P.block<3, 3>(6, 6).diagonal().setConstant(sv2);
+  P.block<3, 3>(6, 6).diagonal().array() += sv2;
   s_.symmetrise();
   return true;
 }
@@ -440,14 +456,19 @@ void TagEkf::handleRejections(const std::vector<const TagDetection*>& seen, bool
     for (const TagDetection* d : lost) info_[d->id].consecutive_rejections = 0;
     return;
   }
-  // other tags vouch for the pose: an estimated tag that keeps failing is wrong (e.g. the other IPPE solution):
-  // re-initialise it from this detection's PnP; a fixed tag cannot be wrong: re-seed the pose
+  // other tags vouch for the pose: an estimated tag that keeps failing is wrong (e.g. the other IPPE solution) and
+  // is re-initialised from this detection's PnP, unless that view agrees with it (reinitialiseTag). A fixed tag (the reference, a fixed map) cannot be wrong, and the
+  // pose is not either: its detections are (motion blur shrinks and smears a quad), so they are dropped. Re-seeding
+  // the pose from that one view instead would replace a pose the other tags confirm by a single blurred PnP.
   for (const TagDetection* d : lost) {
     if (s_.x.hasTag(d->id)) {
-      reinitialiseTag(*d);
-      markReinit(d->id);
-    } else if (relocalise(*d, seen)) {
-      markReinit(d->id);
+      if (reinitialiseTag(*d)) {
+        markReinit(d->id);
+      } else {
+        info_[d->id].consecutive_rejections = 0;
+      }
+    } else {
+      info_[d->id].consecutive_rejections = 0;
     }
   }
 }

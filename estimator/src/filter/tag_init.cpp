@@ -41,7 +41,7 @@ bool tagPnpPose(const TagDetection& det, double size, const CameraModel& cam, do
 }
 
 void augmentTag(EkfState& s, int id, const Pose& C, const Mat6& Sigma, const CameraModel& cam, double size,
-                const CornerNoiseModel& noise) {
+                const CornerNoiseModel& noise, double rate) {
   // T_ref_tag = (T_ref_imu * T_imu_cam) * T_cam_tag and its Jacobians
   Mat6 J_X1, J_E1, J_XE, J_C;
   const Pose XE = compose(s.x.imu.T_ref_imu, s.x.T_imu_cam(), &J_X1, &J_E1);
@@ -62,7 +62,7 @@ void augmentTag(EkfState& s, int id, const Pose& C, const Mat6& Sigma, const Cam
     const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(z, J);
     if (const int o = s.x.tagOffsetIndex(id); o >= 0) A.middleCols<6>(o) = -J_C * G * Q;
     if (const int g = s.x.sharedOffsetIndex(); g >= 0) A.middleCols<3>(g) = -J_C * G * Q.leftCols<3>();
-    Sigma_C = G * noise.whiteCovariance(Q) * G.transpose();
+    Sigma_C = G * noise.whiteCovariance(Q, rate) * G.transpose();
   }
   // augmentation: P_tx = A P, P_tt = A P A^T + J_C Sigma_C J_C^T
   const Eigen::MatrixXd Cx = A * s.P;
@@ -111,13 +111,14 @@ void TagInitialiser::forget(int id) {
 }
 
 bool TagInitialiser::initialise(EkfState& s, const TagDetection& det, const Pose& C, const Mat6& Sigma,
-                                double size) {
-  augmentTag(s, det.id, C, Sigma, cam_, size, noise_);
+                                double size, double rate) {
+  augmentTag(s, det.id, C, Sigma, cam_, size, noise_, rate);
   forget(det.id);
   return true;
 }
 
-bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size) {
+bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size, double rate) {
+  sigma_px_ = noise_.singleViewSigma(rate);
   const auto sols = solveTagPnp(det.corners_px, size, cam_, sigma_px_);
   if (sols.empty()) return false;
   // a tag whose single-view attitude is poorly determined (far, small, face-on) waits for a better view or for
@@ -130,7 +131,7 @@ bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det,
   auto fitCost = [&](const PnpSolution& p) { return 4.0 * p.reprojection_rms_px * p.reprojection_rms_px / s2; };
   // this view alone tells the two IPPE solutions apart (likelihood ratio > 1000): initialise now
   if (sols.size() == 1 || fitCost(sols[1]) - fitCost(sols[0]) > kPnpDecisionChi2) {
-    return initialise(s, det, sols[0].T_cam_tag, sols[0].covariance, size);
+    return initialise(s, det, sols[0].T_cam_tag, sols[0].covariance, size, rate);
   }
   // tag pose hypotheses of this view, T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag, with the covariance of that
   // chain (IMU pose and, if estimated, extrinsics; cross terms with the state are not needed for the test)
@@ -192,7 +193,7 @@ bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det,
       pick = j;
     }
   }
-  return initialise(s, det, sols[pick].T_cam_tag, sols[pick].covariance, size);
+  return initialise(s, det, sols[pick].T_cam_tag, sols[pick].covariance, size, rate);
 }
 
 void TagInitialiser::dropOldViews(std::vector<View>& views, int64_t t_ns) const {

@@ -14,7 +14,7 @@ Eigen::MatrixXd TagMeasurement::denseH(int n) const {
 }
 
 TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagDetection& det, const Pose& fixed_pose,
-                          double size, const CornerNoiseModel& noise) {
+                          double size, const CornerNoiseModel& noise, double rate) {
   TagMeasurement m;
   m.tag_col = x.tagIndex(det.id);
   m.extr_col = x.extrinsicsIndex();
@@ -29,7 +29,7 @@ TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagD
     if (m.shared_col >= 0) m.z += m.Q.leftCols<3>() * x.sharedOffsets();
   }
   for (int i = 0; i < 4; ++i) m.r.segment<2>(2 * i) = det.corners_px[i] - m.z.segment<2>(2 * i);
-  m.R = noise.whiteCovariance(m.Q);
+  m.R = noise.whiteCovariance(m.Q, rate);
   return m;
 }
 

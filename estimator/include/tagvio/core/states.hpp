@@ -3,6 +3,7 @@
 /// Trajectory samples shared by the estimator's outputs, the simulator's ground truth and the evaluation:
 /// a true IMU state in the simulator's `world` frame, an estimated one in the workspace frame `ref`, and a tag pose.
 #include <cstdint>
+#include <string>
 
 #include "tagvio/core/geometry.hpp"
 
@@ -32,6 +33,7 @@ struct EstState {
 /// A tag pose with covariance.
 struct TagPose {
   int id = -1;
+  std::string family;             ///< tag family of a ground-truth tag (tags_groundtruth); empty for estimates
   double size = 0;
   Pose T;                         ///< T_world_tag (ground truth) or T_ref_tag (estimate)
   Mat6 P = Mat6::Zero();          ///< tangent [dp; dtheta]; zero for ground truth

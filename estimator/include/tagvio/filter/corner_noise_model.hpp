@@ -13,6 +13,7 @@
 ///    the tag's Q), Gauss-Markov per axis; one state block;
 ///  - n: white, its covariance R = sum over the mode groups of sigma_group^2 Q_group Q_group^T (shift/scale,
 ///    rotation, non-rigid).
+/// Both models add motion blur: (k |w|)^2 per coordinate, k = `update.sigma_px_per_radps`, w the body rate.
 /// Between frames each offset decays as x <- phi x, phi = exp(-dt / T), with process noise (1 - phi^2) sigma^2, so
 /// its stationary sigma is sigma. The values come from a calibration on renders (eval::fitCornerNoiseModel).
 #include <array>
@@ -50,14 +51,15 @@ class CornerNoiseModel {
   static constexpr int kTagOffsets = 6;
   static constexpr int kSharedOffsets = 3;
 
-  /// sigma_px: the white sigma of the white model.
-  CornerNoiseModel(const CornerNoiseOptions& options, double sigma_px) : opt_(options), sigma_px_(sigma_px) {}
+  /// sigma_px: the white sigma of the white model; px_per_radps: the blur term of both.
+  CornerNoiseModel(const CornerNoiseOptions& options, double sigma_px, double px_per_radps = 0.0)
+      : opt_(options), sigma_px_(sigma_px), px_per_radps_(px_per_radps) {}
 
   bool gaussMarkov() const { return opt_.gaussMarkov(); }
   const CornerNoiseOptions& options() const { return opt_; }
 
-  /// White covariance of a view with mode basis Q (unused by the white model) [px^2].
-  Eigen::Matrix<double, 8, 8> whiteCovariance(const Eigen::Matrix<double, 8, 6>& Q) const;
+  /// White covariance of a view with mode basis Q (unused by the white model) at body rate `rate` [rad/s] [px^2].
+  Eigen::Matrix<double, 8, 8> whiteCovariance(const Eigen::Matrix<double, 8, 6>& Q, double rate = 0.0) const;
   /// Stationary sigma of tag offset j (0..5) / shared offset j (0..2) [px].
   double tagSigma(int j) const { return opt_.tag_sigma_px[static_cast<size_t>(j < 3 ? j : 3)]; }
   double sharedSigma(int j) const { return opt_.shared_sigma_px[static_cast<size_t>(j)]; }
@@ -65,12 +67,14 @@ class CornerNoiseModel {
   double tagDecay(int j, double dt) const;
   double sharedDecay(int j, double dt) const;
   /// The corner sigma one isolated view implies: the RMS over the 8 coordinates of white plus stationary tag
-  /// offset variance [px] (the white model: sigma_px). Used by PnP and the new-tag tests.
-  double singleViewSigma() const;
+  /// offset variance, with the blur term at `rate` [rad/s] [px] (the white model: sigma_px and blur). Used by PnP
+  /// and the new-tag tests.
+  double singleViewSigma(double rate = 0.0) const;
 
  private:
   CornerNoiseOptions opt_;
   double sigma_px_;
+  double px_per_radps_;
 };
 
 }  // namespace tagvio::ekf

@@ -64,9 +64,10 @@ struct FilterCounters {
 };
 
 namespace ekf {
-/// A lost-pose re-seed keeps the mean and widens the pose instead when the tag's PnP pose and the estimate agree
-/// within their combined covariance: chi2_6(0.999).
-constexpr double kRelocaliseAgreeChi2 = 22.46;
+/// A view's PnP pose agrees with the estimate when their difference is within their combined covariance,
+/// chi2_6(0.999): a lost-pose re-seed then keeps the mean and widens the pose, and an outvoted tag is not
+/// re-initialised (its views are dropped).
+constexpr double kViewAgreesChi2 = 22.46;
 }  // namespace ekf
 
 class TagEkf {

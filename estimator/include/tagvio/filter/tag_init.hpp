@@ -45,7 +45,7 @@ bool tagPnpPose(const TagDetection& det, double size, const CameraModel& cam, do
 /// offsets (the tag's own and the shared ones: the PnP pose inherits them), and Sigma is then the PnP covariance of
 /// the model's white part.
 void augmentTag(EkfState& s, int id, const Pose& T_cam_tag, const Mat6& Sigma, const CameraModel& cam, double size,
-                const CornerNoiseModel& noise);
+                const CornerNoiseModel& noise, double rate = 0.0);
 
 /// Seed the IMU pose from a view of tag `id` at T_ref_tag (estimated in s or fixed):
 ///   T_ref_imu = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1,
@@ -64,11 +64,11 @@ class TagInitialiser {
   /// The PnP and the hypothesis tests use the single-view sigma of `noise`.
   TagInitialiser(const CameraModel& cam, const TagInitOptions& options, const CornerNoiseModel& noise,
                  double chi2_gate)
-      : cam_(cam), opt_(options), noise_(noise), sigma_px_(noise.singleViewSigma()), gate_(chi2_gate) {}
+      : cam_(cam), opt_(options), noise_(noise), gate_(chi2_gate) {}
 
-  /// A usable view of a tag that is not in the state, at frame t_ns (s is at that frame). Returns true if the tag
-  /// entered the state.
-  bool observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size);
+  /// A usable view of a tag that is not in the state, at frame t_ns (s is at that frame) seen at body rate `rate`
+  /// [rad/s]. Returns true if the tag entered the state.
+  bool observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size, double rate = 0.0);
   /// Forget what is pending for tag `id` (it entered the state another way).
   void forget(int id);
   /// After a frame: drop views older than the window and the clones no view refers to.
@@ -84,7 +84,8 @@ class TagInitialiser {
     int64_t t_ns = 0;  ///< the frame, i.e. the clone it refers to
     std::array<Vec2, 4> corners_px;
   };
-  bool initialise(EkfState& s, const TagDetection& det, const Pose& T_cam_tag, const Mat6& Sigma, double size);
+  bool initialise(EkfState& s, const TagDetection& det, const Pose& T_cam_tag, const Mat6& Sigma, double size,
+                  double rate);
   bool observeMultiView(EkfState& s, int64_t t_ns, const TagDetection& det, double size,
                         const std::vector<PnpSolution>& sols);
   void dropOldViews(std::vector<View>& views, int64_t t_ns) const;
@@ -92,7 +93,7 @@ class TagInitialiser {
   CameraModel cam_;
   TagInitOptions opt_;
   CornerNoiseModel noise_;
-  double sigma_px_;
+  double sigma_px_ = 0.0;  ///< the single-view sigma of the view being observed
   double gate_;
   std::map<int, std::vector<Hypothesis>> hypotheses_;  ///< both IPPE hypotheses of a tag not decided yet
   std::map<int, std::vector<View>> views_;             ///< kept views for the multi-view initialisation

@@ -40,6 +40,10 @@ struct TagMeasurement {
 struct TagUpdateOptions {
   /// Corner noise, white, per coordinate in the raw image: R = sigma_px^2 I8 [px].
   double sigma_px = 1.0;
+  /// Growth of the corner noise with the body rate (motion blur): sigma_px^2 + (sigma_px_per_radps |w|)^2 per
+  /// coordinate, w the bias-corrected gyro at the frame [px / (rad/s)]; 0 = none. `tagvio validate` measures it on
+  /// a board recording.
+  double sigma_px_per_radps = 0.0;
   /// Chi-square gate on the NIS of one 8-row tag update (chi2_8(0.999) = 26.12) [-].
   double chi2_threshold = 26.12;
   /// Gated updates of one tag in a row after which it is re-initialised (or the pose re-seeded) [-].
@@ -55,7 +59,8 @@ struct TagUpdateOptions {
 /// Predict the corners of `det` from the mean x: the projection plus, with the Gauss-Markov corner model, the
 /// offsets in x (Q c_tag + Q_s g). The tag's pose is x's if it is estimated, else `fixed_pose` (a tag of a fixed
 /// map or the reference tag). `size`: the tag's edge [m].
+/// `rate`: the body rate at the frame [rad/s] (the blur term of the noise model).
 TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagDetection& det, const Pose& fixed_pose,
-                          double size, const CornerNoiseModel& noise);
+                          double size, const CornerNoiseModel& noise, double rate = 0.0);
 
 }  // namespace tagvio::ekf

@@ -92,8 +92,15 @@ struct PnpResidualStats {
   long points = 0;
   double sigma_px = 0;        ///< pooled per-coordinate sigma, sqrt(sum r^2 / sum (2N - 6)) [px]
   double mean_rms_px = 0;     ///< mean over frames of the per-point RMS [px]
+  /// The noise against the body rate |w| at the frame (motion blur): the per-frame sigma^2 = sum r^2 / (2N - 6)
+  /// fitted as sigma0^2 + (per_radps |w|)^2 (least squares weighted by 2N - 6; both terms >= 0). These are
+  /// update.sigma_px and update.sigma_px_per_radps for this camera. rate_frames: frames with a rate (0: no fit).
+  int rate_frames = 0;
+  double sigma0_px = 0;       ///< [px]
+  double per_radps_px = 0;    ///< [px / (rad/s)]
 };
-PnpResidualStats pnpResidualStats(const std::vector<BoardPnpFrame>& pnp);
+/// The pooled statistics; with `states` (frame-time estimates) also the fit against their body rate.
+PnpResidualStats pnpResidualStats(const std::vector<BoardPnpFrame>& pnp, const std::vector<EstState>& states = {});
 
 /// (c) estimated camera trajectory against the board PnP.
 struct TrajectoryAgreement {
