@@ -80,6 +80,12 @@ bool imagesDifferBetweenSeeds(const MonteCarloOptions& o) {
          o.vary_offset_s > 0;
 }
 
+// the calibration's sequences: as asked, else 2 when the images differ between seeds (never the thread count)
+int calibrationSequences(const MonteCarloOptions& o) {
+  if (o.calibration.sequences > 0) return o.calibration.sequences;
+  return imagesDifferBetweenSeeds(o) ? 2 : 1;
+}
+
 // the image-level configuration of calibration sequence `seed`, long enough for the frames asked for
 sim::SimConfig calibrationConfig(const MonteCarloOptions& o, uint64_t seed) {
   sim::SimConfig c = simulationConfig(o, seed, true);
@@ -95,7 +101,7 @@ CornerCalibration calibrate(const MonteCarloOptions& o, const DetectorConfig& de
   if (o.jobs <= 0) throw ConfigError("jobs must be positive");
   const sim::SimConfig first = calibrationConfig(o, o.calibration.seed);
   first.validate();
-  const int nseq = o.calibration.sequences > 0 ? o.calibration.sequences : (imagesDifferBetweenSeeds(o) ? o.jobs : 1);
+  const int nseq = calibrationSequences(o);
   CornerCalibration cal;
   cal.first_seed = o.calibration.seed;
   cal.sequences.resize(size_t(nseq));
@@ -383,8 +389,7 @@ CornerCalibration calibrateCornerNoise(const MonteCarloOptions& o) {
     detector = r.detector;
   }
   if (o.log) {
-    const uint64_t nseq = uint64_t(o.calibration.sequences > 0 ? o.calibration.sequences
-                                                               : (imagesDifferBetweenSeeds(o) ? o.jobs : 1));
+    const uint64_t nseq = uint64_t(calibrationSequences(o));
     MonteCarloOptions img = o;
     img.level = SimulationLevel::Image;
     *o.log << "scene " << resolveScene(o.scene) << ", motion " << o.motion << ", " << nseq << " sequences, seeds "

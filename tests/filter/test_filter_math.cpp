@@ -1,5 +1,7 @@
 // filter maths: Gamma functions, propagation Jacobian, the tag measurement's Jacobian over the state layout, the
 // Kalman update, each checked against an independent numerical computation.
+#include <algorithm>
+#include <cstdio>
 #include <random>
 
 #include <gtest/gtest.h>
@@ -134,7 +136,7 @@ TEST(FilterMath, RotationNullspaceIsPropagatedAndMatchesTheRotation) {
 void expectJacobianMatchesNumerical(const ekf::StateMean& x, const CameraModel& cam, const TagDetection& det,
                                     const ekf::CornerNoiseModel& noise, const ekf::TagMeasurement& m) {
   const int n = x.dim();
-  const Eigen::MatrixXd H = m.denseH(n);
+  const Eigen::MatrixXd H = ekf::denseJacobian(m.jacobian(), n);
   const double eps = 1e-6;
   for (int k = 0; k < n; ++k) {
     Eigen::VectorXd d = Eigen::VectorXd::Zero(n);
@@ -145,29 +147,43 @@ void expectJacobianMatchesNumerical(const ekf::StateMean& x, const CameraModel& 
   }
 }
 
+// the camera geometry both tag-measurement tests share: a camera 0.5 m above the reference frame looking down at a
+// tilted tag; `imuAtCamera` is the IMU part whose camera is there
+struct TagView {
+  const Pose T_imu_cam{expQuat(Vec3(0.02, -0.01, 1.57)), Vec3(-0.02, -0.06, 0.01)};
+  const Pose T_ref_tag{expQuat(Vec3(0.3, 0.1, -0.2)), Vec3(0.1, 0.05, 0.0)};
+  const Pose T_ref_cam{expQuat(Vec3(M_PI, 0.0, 0.0)) * expQuat(Vec3(0.2, -0.1, 0.05)), Vec3(0.05, 0.1, 0.5)};
+  ekf::ImuNominal imuAtCamera() const {
+    ekf::ImuNominal x0;
+    x0.T_ref_imu = T_ref_cam * T_imu_cam.inverse();
+    return x0;
+  }
+  // tag 9 detected at its predicted corners plus a fixed offset pattern
+  TagDetection detection(const CameraModel& cam, const ekf::StateMean& x) const {
+    TagDetection det;
+    det.id = 9;
+    Vec8 z;
+    EXPECT_TRUE(predictCorners(cam, x.imu.T_ref_imu, T_imu_cam, T_ref_tag, 0.12, &z));
+    for (int i = 0; i < 4; ++i) det.corners_px[i] = z.segment<2>(2 * i) + Vec2(0.3 * i, -0.2);
+    return det;
+  }
+};
+
 // the tag measurement model over a whole state (IMU, two tags, extrinsics, a clone): its dense Jacobian equals the
 // numerical derivative of the residual through StateMean::boxplus, the same perturbation the update applies
 TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
   CameraModel cam;
   cam.model = DistortionModel::RadTan;
   cam.coeffs = {-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
-  const Pose T_imu_cam(expQuat(Vec3(0.02, -0.01, 1.57)), Vec3(-0.02, -0.06, 0.01));
-  const Pose T_ref_tag(expQuat(Vec3(0.3, 0.1, -0.2)), Vec3(0.1, 0.05, 0.0));
-  const Pose T_ref_cam(expQuat(Vec3(M_PI, 0.0, 0.0)) * expQuat(Vec3(0.2, -0.1, 0.05)), Vec3(0.05, 0.1, 0.5));
+  const TagView v;
   ekf::EkfState s;
-  ekf::ImuNominal x0;
-  x0.T_ref_imu = T_ref_cam * T_imu_cam.inverse();
-  s.reset(x0, ekf::Mat17::Identity());
+  s.reset(v.imuAtCamera(), ekf::Mat17::Identity());
   s.addTag(4, Pose(Quat::Identity(), Vec3(0.3, 0, 0)), Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
-  s.addTag(9, T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
-  s.addExtrinsics(T_imu_cam, Mat6::Identity());
+  s.addTag(9, v.T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
+  s.addExtrinsics(v.T_imu_cam, Mat6::Identity());
   s.addClone(1);
   ASSERT_EQ(s.dim(), ekf::kImuDim + 6 + 6 + 6 + 6);
-  TagDetection det;
-  det.id = 9;
-  Vec8 z;
-  ASSERT_TRUE(predictCorners(cam, s.x.imu.T_ref_imu, T_imu_cam, T_ref_tag, 0.12, &z));
-  for (int i = 0; i < 4; ++i) det.corners_px[i] = z.segment<2>(2 * i) + Vec2(0.3 * i, -0.2);
+  TagDetection det = v.detection(cam, s.x);
   const ekf::CornerNoiseModel white({}, 0.5);
   const ekf::TagMeasurement m = ekf::measureTag(s.x, cam, det, Pose(), 0.12, white);
   ASSERT_TRUE(m.valid);
@@ -177,7 +193,7 @@ TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
   expectJacobianMatchesNumerical(s.x, cam, det, white, m);
   // a fixed tag (not in the state): its pose comes from the caller and it has no columns
   det.id = 77;
-  const ekf::TagMeasurement f = ekf::measureTag(s.x, cam, det, T_ref_tag, 0.12, white);
+  const ekf::TagMeasurement f = ekf::measureTag(s.x, cam, det, v.T_ref_tag, 0.12, white);
   ASSERT_TRUE(f.valid);
   EXPECT_EQ(f.tag_col, -1);
   EXPECT_LT((f.r - m.r).norm(), 1e-12);
@@ -188,15 +204,11 @@ TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
 // in them); the pose columns are checked at zero offsets, where dQ/dx c vanishes
 TEST(FilterMath, TagMeasurementWithCornerOffsetsMatchesTheStateLayout) {
   CameraModel cam;
-  const Pose T_imu_cam(expQuat(Vec3(0.02, -0.01, 1.57)), Vec3(-0.02, -0.06, 0.01));
-  const Pose T_ref_tag(expQuat(Vec3(0.3, 0.1, -0.2)), Vec3(0.1, 0.05, 0.0));
-  const Pose T_ref_cam(expQuat(Vec3(M_PI, 0.0, 0.0)) * expQuat(Vec3(0.2, -0.1, 0.05)), Vec3(0.05, 0.1, 0.5));
+  const TagView v;
   ekf::EkfState s;
-  ekf::ImuNominal x0;
-  x0.T_ref_imu = T_ref_cam * T_imu_cam.inverse();
-  s.x.setCalibratedExtrinsics(T_imu_cam);
-  s.reset(x0, ekf::Mat17::Identity());
-  s.addTag(9, T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
+  s.x.setCalibratedExtrinsics(v.T_imu_cam);
+  s.reset(v.imuAtCamera(), ekf::Mat17::Identity());
+  s.addTag(9, v.T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
   s.addSharedOffsets(Vec3::Constant(0.02));
   s.addTagOffsets(3, Vec6::Constant(0.03));
   s.addTagOffsets(9, Vec6::Constant(0.03));
@@ -209,18 +221,13 @@ TEST(FilterMath, TagMeasurementWithCornerOffsetsMatchesTheStateLayout) {
   opt.model = ekf::CornerNoiseOptions::Model::GaussMarkov;
   opt.white_px = {{0.05, 0.06, 0.07}};
   const ekf::CornerNoiseModel model(opt, 1.0);
-  TagDetection det;
-  det.id = 9;
-  Vec8 z;
-  Mat8x6 H_tag;
-  ASSERT_TRUE(predictCorners(cam, s.x.imu.T_ref_imu, T_imu_cam, T_ref_tag, 0.12, &z, nullptr, &H_tag));
-  for (int i = 0; i < 4; ++i) det.corners_px[i] = z.segment<2>(2 * i) + Vec2(0.3 * i, -0.2);
+  const TagDetection det = v.detection(cam, s.x);
   const ekf::TagMeasurement m = ekf::measureTag(s.x, cam, det, Pose(), 0.12, model);
   ASSERT_TRUE(m.valid);
   EXPECT_EQ(m.offset_col, s.x.tagOffsetIndex(9));
   EXPECT_EQ(m.shared_col, s.x.sharedOffsetIndex());
   expectJacobianMatchesNumerical(s.x, cam, det, model, m);
-  const Eigen::MatrixXd H = m.denseH(s.dim());
+  const Eigen::MatrixXd H = ekf::denseJacobian(m.jacobian(), s.dim());
   // the other tag's offsets have no column; nonzero offsets move the prediction by Q c + Q_s g
   EXPECT_LT(H.middleCols<6>(s.x.tagOffsetIndex(3)).norm(), 1e-15);
   Eigen::VectorXd dx = Eigen::VectorXd::Zero(s.dim());
@@ -298,38 +305,94 @@ TEST(FilterMath, CornerModeBasisIsOrthonormalAndSpansTheRigidModes) {
   EXPECT_LT(rest.rightCols<3>().norm(), 1e-9 * H_tag.rightCols<3>().norm());
 }
 
+// the dense update this library used before the structured one: Joseph form (I - KH) P (I - KH)^T + K R K^T
+Eigen::MatrixXd denseJosephUpdate(const Eigen::MatrixXd& P, const Eigen::MatrixXd& H, const Eigen::MatrixXd& Rm) {
+  const Eigen::MatrixXd S = H * P * H.transpose() + Rm;
+  const Eigen::MatrixXd K = P * H.transpose() * S.inverse();
+  const Eigen::MatrixXd I_KH = Eigen::MatrixXd::Identity(P.rows(), P.cols()) - K * H;
+  return I_KH * P * I_KH.transpose() + K * Rm * K.transpose();
+}
+
+// a random tag-like Jacobian: 8 rows, blocks at the IMU pose, a tag, an offset block and a 3-column shared block
+ekf::BlockJacobian randomBlocks(std::mt19937& rng, int n) {
+  std::normal_distribution<double> n01;
+  ekf::BlockJacobian H;
+  for (const auto& [col, w] : std::vector<std::pair<int, int>>{{0, 6}, {17, 6}, {n - 12, 6}, {n - 3, 3}}) {
+    Eigen::MatrixXd B(8, w);
+    for (int i = 0; i < 8; ++i)
+      for (int j = 0; j < w; ++j) B(i, j) = 50.0 * n01(rng);
+    H.push_back({col, B});
+  }
+  return H;
+}
+
+Eigen::MatrixXd randomCovariance(std::mt19937& rng, int n, double scale) {
+  std::normal_distribution<double> n01;
+  Eigen::MatrixXd L(n, n);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) L(i, j) = n01(rng);
+  return scale * (L * L.transpose() / n + 1e-3 * Eigen::MatrixXd::Identity(n, n));
+}
+
 TEST(FilterMath, KalmanUpdateMatchesTextbookAndGates) {
   std::mt19937 rng(7);
   std::normal_distribution<double> n01;
-  const int n = 12, m = 8;
-  Eigen::MatrixXd L(n, n), H(m, n), Rm = 0.25 * Eigen::MatrixXd::Identity(m, m);
+  const int n = 47, m = 8;
+  const ekf::BlockJacobian Hb = randomBlocks(rng, n);
+  const Eigen::MatrixXd H = ekf::denseJacobian(Hb, n);
+  EXPECT_EQ(H.middleCols(6, 11).norm(), 0.0);  // columns no block names
+  const Eigen::MatrixXd Rm = 0.25 * Eigen::MatrixXd::Identity(m, m);
   Eigen::VectorXd r(m);
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j) L(i, j) = n01(rng);
-  for (int i = 0; i < m; ++i) {
-    r(i) = 0.3 * n01(rng);
-    for (int j = 0; j < n; ++j) H(i, j) = n01(rng);
-  }
-  const Eigen::MatrixXd P0 = 0.01 * L * L.transpose() + 1e-3 * Eigen::MatrixXd::Identity(n, n);
+  for (int i = 0; i < m; ++i) r(i) = 0.3 * n01(rng);
+  const Eigen::MatrixXd P0 = randomCovariance(rng, n, 0.01);
+  Eigen::VectorXd x(n);
+  for (int i = 0; i < n; ++i) x(i) = n01(rng);
+  EXPECT_LT((ekf::applyJacobian(Hb, x) - H * x).norm(), 1e-12 * (H * x).norm());
   // textbook with explicit inverse, for reference only
   const Eigen::MatrixXd S = H * P0 * H.transpose() + Rm;
   const Eigen::MatrixXd K = P0 * H.transpose() * S.inverse();
-  const Eigen::MatrixXd P_ref = P0 - K * S * K.transpose();
+  const Eigen::MatrixXd P_ref = denseJosephUpdate(P0, H, Rm);
   const double nis_ref = r.dot(S.inverse() * r);
 
   Eigen::MatrixXd P = P0;
-  const auto res = ekf::kalmanUpdate(P, H, r, Rm, 1e9);
+  const auto res = ekf::kalmanUpdate(P, Hb, r, Rm, 1e9);
   ASSERT_TRUE(res.accepted);
   EXPECT_NEAR(res.nis, nis_ref, 1e-9 * nis_ref);
-  EXPECT_LT((res.dx - K * r).norm(), 1e-10);
-  EXPECT_LT((P - P_ref).norm(), 1e-10);
+  EXPECT_LT((res.dx - K * r).norm(), 1e-10 * (K * r).norm());
+  EXPECT_LT((P - P_ref).norm(), 1e-10 * P0.norm());
   EXPECT_EQ((P - P.transpose()).norm(), 0.0);
 
   Eigen::MatrixXd P2 = P0;
-  const auto rej = ekf::kalmanUpdate(P2, H, r, Rm, 0.5 * nis_ref);
+  const auto rej = ekf::kalmanUpdate(P2, Hb, r, Rm, 0.5 * nis_ref);
   EXPECT_FALSE(rej.accepted);
   EXPECT_NEAR(rej.nis, nis_ref, 1e-9 * nis_ref);
   EXPECT_EQ((P2 - P0).norm(), 0.0);
+}
+
+// 2000 updates of ever more certain measurements (0.01 px on a 1 m / 1 rad prior, Jacobians ~50 px per unit) on a
+// 59-dim state: the structured update agrees with the dense Joseph form to round-off at every step and P stays
+// symmetric positive definite, the guarantee the Joseph form is used for
+TEST(FilterMath, StructuredUpdateKeepsTheCovariancePositiveDefinite) {
+  std::mt19937 rng(11);
+  const int n = 59;
+  const Eigen::MatrixXd Rm = 1e-4 * Eigen::MatrixXd::Identity(8, 8);
+  Eigen::MatrixXd P = randomCovariance(rng, n, 1.0), P_dense = P;
+  double worst_rel = 0.0;
+  for (int k = 0; k < 2000; ++k) {
+    const ekf::BlockJacobian Hb = randomBlocks(rng, n);
+    ekf::kalmanUpdate(P, Hb, Eigen::VectorXd::Zero(8), Rm, 1e9);
+    P_dense = denseJosephUpdate(P_dense, ekf::denseJacobian(Hb, n), Rm);
+    P_dense = 0.5 * (P_dense + P_dense.transpose()).eval();
+    worst_rel = std::max(worst_rel, (P - P_dense).norm() / P_dense.norm());
+    // a little process noise between the updates, as propagation adds
+    P.diagonal().array() += 1e-8;
+    P_dense.diagonal().array() += 1e-8;
+    const Eigen::LLT<Eigen::MatrixXd> llt(P);
+    ASSERT_EQ(llt.info(), Eigen::Success) << "update " << k;
+    ASSERT_EQ((P - P.transpose()).norm(), 0.0);
+  }
+  std::printf("structured vs dense Joseph update over 2000 steps: worst relative difference %.2e\n", worst_rel);
+  EXPECT_LT(worst_rel, 1e-9);
 }
 
 // exact IMU from an analytic motion, integrated as the filter does (midpoint of sample pairs): < 1 mm in 1 s

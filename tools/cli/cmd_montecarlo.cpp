@@ -187,7 +187,7 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
                   "the config's update.sigma_px)")
       ->capture_default_str();
   sub->add_option("--calibrate-sequences", o.calibration.sequences,
-                  "calibration sequences, run in parallel (0: --jobs with read/shot noise, occluders, drops or "
+                  "calibration sequences, run in parallel (0: 2 with read/shot noise, occluders, drops or "
                   "--vary-offset, else 1: noise-free images of one motion segment are the same for every seed)")
       ->capture_default_str();
   sub->add_option("--calibrate-seed", o.calibration.seed,
@@ -210,7 +210,7 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   cal->add_option("--frames", o.calibration.frames, "frames per sequence (0: the whole --duration)")
       ->capture_default_str();
   cal->add_option("--sequences", o.calibration.sequences,
-                  "sequences (seeds --seed + j; 0: --jobs with random image stress or --vary-offset, else 1)")
+                  "sequences (seeds --seed + j; 0: 2 with random image stress or --vary-offset, else 1)")
       ->capture_default_str();
   cal->add_option("--seed", o.calibration.seed, "seed of sequence 0")->capture_default_str();
   cal->add_option("--jobs,-j", o.jobs, "parallel sequences")->capture_default_str();

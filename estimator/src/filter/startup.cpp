@@ -19,8 +19,6 @@ namespace {
 // best seen so far (doubled after every further anchor_max_wait_s)
 constexpr double kAnchorWaitFactor = 1.5;
 
-double rotSigma(const Mat6& P) { return std::sqrt(P.bottomRightCorner<3, 3>().trace() / 3.0); }
-
 /// Integrates an IMU state through buffered samples exactly as the filter does (midpoint of each interval
 /// between samples, steps of at most one IMU period); before the first and after the last sample the nearest
 /// sample is held.
@@ -102,7 +100,7 @@ const TagDetection* StartUp::chooseAnchor(int64_t t_ns, const std::vector<TagDet
     Pose Cd;
     Mat6 Sd;
     if (eligible && usable_(d) && tagPnpPose(d, size_of_(d.id), cam_, sigma_px_, ambiguity_px_, true, &Cd, &Sd)) {
-      const double rot_sigma = rotSigma(Sd);
+      const double rot_sigma = attitudeSigma(Sd);
       if (t_ns > counted_ns) {
         last_counted_ns_ = t_ns;
         ++anchor_views_;
@@ -219,7 +217,7 @@ std::optional<StartResult> StartUp::singleView(int64_t t_ns, const std::vector<T
       Cg.middleCols<3>(3) * J_gth.transpose() + s_dir * s_dir * Eigen::Matrix2d::Identity();
   s.symmetrise();
 
-  wait_expired_ = rotSigma(Sigma) >= opt_.anchor_max_rot_sigma;
+  wait_expired_ = attitudeSigma(Sigma) >= opt_.anchor_max_rot_sigma;
   if (!imu_.empty()) res.body_rate = imu_.back().gyro;
   return res;
 }

@@ -327,14 +327,14 @@ bool TagEkf::updateTag(const TagDetection& det) {
     last_updates_.push_back(rec);
     return false;
   }
-  const Eigen::MatrixXd H = m.denseH(s_.dim());
+  const ekf::BlockJacobian H = m.jacobian();
   const Eigen::MatrixXd Rm = m.R;
   const Eigen::VectorXd r = m.r;
   ekf::KalmanResult res;
   if (stacking_) {
     // linearised at the frame's prior (the mean is not moved until all known tags are done), sequential in the
     // covariance and the accumulated correction: equal to one stacked update at the prior
-    res = ekf::kalmanUpdate(s_.P, H, (r - H * stack_dx_).eval(), Rm, cfg_.update.chi2_threshold);
+    res = ekf::kalmanUpdate(s_.P, H, (r - ekf::applyJacobian(H, stack_dx_)).eval(), Rm, cfg_.update.chi2_threshold);
     if (res.accepted) stack_dx_ += res.dx;
   } else {
     // (the start frame's other tags: one at a time)

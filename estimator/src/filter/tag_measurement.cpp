@@ -3,13 +3,13 @@
 
 namespace tagvio::ekf {
 
-Eigen::MatrixXd TagMeasurement::denseH(int n) const {
-  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(8, n);
-  H.leftCols<6>() = H_imu;
-  if (tag_col >= 0) H.middleCols<6>(tag_col) = H_tag;
-  if (extr_col >= 0) H.middleCols<6>(extr_col) = H_extr;
-  if (offset_col >= 0) H.middleCols<6>(offset_col) = Q;
-  if (shared_col >= 0) H.middleCols<3>(shared_col) = Q.leftCols<3>();
+BlockJacobian TagMeasurement::jacobian() const {
+  BlockJacobian H;
+  H.push_back({0, H_imu});
+  if (tag_col >= 0) H.push_back({tag_col, H_tag});
+  if (extr_col >= 0) H.push_back({extr_col, H_extr});
+  if (offset_col >= 0) H.push_back({offset_col, Q});
+  if (shared_col >= 0) H.push_back({shared_col, Q.leftCols<3>()});
   return H;
 }
 

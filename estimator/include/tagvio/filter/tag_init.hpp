@@ -32,6 +32,9 @@ struct TagInitOptions {
   double pnp_ambiguity_px = 0.3;
 };
 
+/// RMS attitude sigma of a pose covariance (errors [dp; dθ]) over its 3 rotation axes [rad].
+double attitudeSigma(const Mat6& P);
+
 /// The PnP pose of one tag view: the lower-error IPPE solution, or within ambiguity_px the one whose face normal
 /// points more towards the camera. With unambiguous_only, fails unless the other solution is less likely by
 /// kPnpDecisionChi2 at sigma_px. Returns false if PnP fails.
@@ -86,14 +89,14 @@ class TagInitialiser {
   };
   bool initialise(EkfState& s, const TagDetection& det, const Pose& T_cam_tag, const Mat6& Sigma, double size,
                   double rate);
+  /// `sigma_px`: the single-view corner sigma of this view
   bool observeMultiView(EkfState& s, int64_t t_ns, const TagDetection& det, double size,
-                        const std::vector<PnpSolution>& sols);
+                        const std::vector<PnpSolution>& sols, double sigma_px);
   void dropOldViews(std::vector<View>& views, int64_t t_ns) const;
 
   CameraModel cam_;
   TagInitOptions opt_;
   CornerNoiseModel noise_;
-  double sigma_px_ = 0.0;  ///< the single-view sigma of the view being observed
   double gate_;
   std::map<int, std::vector<Hypothesis>> hypotheses_;  ///< both IPPE hypotheses of a tag not decided yet
   std::map<int, std::vector<View>> views_;             ///< kept views for the multi-view initialisation

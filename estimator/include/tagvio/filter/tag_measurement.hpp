@@ -9,6 +9,7 @@
 #include "tagvio/core/sensor.hpp"
 #include "tagvio/filter/corner_noise_model.hpp"
 #include "tagvio/filter/state.hpp"
+#include "tagvio/filter/update.hpp"
 #include "tagvio/frontend/corner_prediction.hpp"
 
 namespace tagvio::ekf {
@@ -32,8 +33,8 @@ struct TagMeasurement {
   int shared_col = -1;
   Mat8 R = Mat8::Identity();  ///< white corner covariance [px^2]
 
-  /// The Jacobian as a dense 8 x n matrix of the state's layout.
-  Eigen::MatrixXd denseH(int n) const;
+  /// The Jacobian by its nonzero column blocks, in the state's layout (the update's input).
+  BlockJacobian jacobian() const;
 };
 
 /// Options of the tag measurement and its update (YAML `filter: update:`).

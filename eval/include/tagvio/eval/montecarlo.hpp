@@ -56,8 +56,9 @@ struct CalibrationOptions {
   /// Delivered frames per sequence. runMonteCarlo: 0 = no calibration (the config's update.sigma_px);
   /// calibrateCornerNoise: 0 = the whole duration. The sequence is extended to cover the frames.
   long frames = 200;
-  /// Sequences rendered in parallel; 0: `jobs` when the images differ between seeds (read or shot noise,
-  /// occluders, drops, vary_offset_s), else 1 (noise-free images of one motion segment are the same for every seed).
+  /// Sequences (rendered in parallel on up to `jobs` threads); 0: 2 when the images differ between seeds (read or
+  /// shot noise, occluders, drops, vary_offset_s), else 1 (noise-free images of one motion segment are the same for
+  /// every seed). Never taken from `jobs`, so a study's figures do not depend on the machine's cores.
   int sequences = 0;
   uint64_t seed = 1000001;  ///< seed of sequence 0 (sequence j: seed + j), apart from the runs' seeds
   CornerSigmaModel sigma_model = CornerSigmaModel::GaussMarkov;
