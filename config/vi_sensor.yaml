@@ -53,3 +53,5 @@ detector:
   threads: 1                    # AprilTag worker threads inside one detector [-]
   max_hamming: 1                # reject detections that corrected more bits than this [-]
   min_decision_margin: 20.0     # reject weaker detections [-]
+  max_edge_offset_px: 1.5       # drop a detection whose quad edge is this far from the image's edge at 2 of 7 samples (0: no check) [px]
+  grid_spacing: 0.3             # aprilgrid only: gap between tags / tag size; finds tags the grid's squares merge with (0: one pass) [-]

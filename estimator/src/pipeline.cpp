@@ -159,7 +159,12 @@ DetectorConfig parseDetectorConfig(const std::string& yaml_text, const std::stri
       else if (key == "threads") d.threads = kv.second.as<int>();
       else if (key == "max_hamming") d.max_hamming = kv.second.as<int>();
       else if (key == "min_decision_margin") d.min_decision_margin = kv.second.as<double>();
+      else if (key == "max_edge_offset_px") d.max_edge_offset_px = kv.second.as<double>();
+      else if (key == "grid_spacing") d.grid_spacing = kv.second.as<double>();
       else throw InputError(source_name, line, "unknown detector key `" + key + "`");
+      validateDetectorConfig(d);
+    } catch (const ConfigError& e) {
+      throw InputError(source_name, line, e.what());
     } catch (const YAML::Exception& e) {
       throw InputError(source_name, line, "bad value for detector key `" + key + "`: " + e.msg);
     }

@@ -1,6 +1,7 @@
 // TagDetector on real images: AprilTag's own reference photos and a raw EuRoC AprilGrid image.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <limits>
@@ -10,10 +11,13 @@
 #include <thread>
 #include <vector>
 
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "tagvio/core/camera_model.hpp"
 #include "tagvio/frontend/detector.hpp"
+#include "tagvio/frontend/pnp.hpp"
 #include "tagvio/core/errors.hpp"
 #include "tagvio/frontend/tag_family.hpp"
 
@@ -125,13 +129,56 @@ TEST(TagDetector, CornersAreShiftedByHalfPixel) {
   EXPECT_NEAR(sum.y() / n, -0.5, 0.02);
 }
 
-TEST(TagDetector, AprilGridFamilyDecodesKalibrBoard) {
+namespace {
+
+// cam0 of the EuRoC VI-Sensor (../shared/data/README.md)
+tagvio::CameraModel euroc_cam0() {
+  tagvio::CameraModel cam;
+  cam.model = tagvio::DistortionModel::RadTan;
+  cam.coeffs = {-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
+  return cam;
+}
+
+// the 6 x 6 Kalibr board of ../shared/data/euroc_aprilgrid_image: tag i at column i % 6, row i / 6, board frame x
+// right, y up (origin at tag 0's bottom-left corner), corner k of the tag as in tagCornerInTag
+Vec2 gridCorner(int id, int k) {
+  const double size = 0.088, pitch = size * 1.3;
+  const tagvio::Vec3 X = tagvio::Vec3((id % 6) * pitch + 0.5 * size, (id / 6) * pitch + 0.5 * size, 0.0) +
+                         tagvio::tagCornerInTag(k, size);
+  return X.head<2>();
+}
+
+// residual [px] of each detected corner against one homography of the whole board, fitted on undistorted pixels
+std::vector<double> boardHomographyResiduals(const std::vector<TagDetection>& found, const tagvio::CameraModel& cam) {
+  std::vector<cv::Point2d> board, und;
+  std::vector<Vec2> px;
+  for (const auto& d : found)
+    for (int k = 0; k < 4; ++k) {
+      const Vec2 b = gridCorner(d.id, k), xn = cam.unprojectNormalized(d.corners_px[k]);
+      board.emplace_back(b.x(), b.y());
+      und.emplace_back(cam.fx * xn.x() + cam.cx, cam.fy * xn.y() + cam.cy);
+      px.push_back(d.corners_px[k]);
+    }
+  const cv::Matx33d H(cv::findHomography(board, und, 0));
+  std::vector<double> r;
+  for (size_t i = 0; i < board.size(); ++i) {
+    const cv::Vec3d q = H * cv::Vec3d(board[i].x, board[i].y, 1.0);
+    const Vec2 xn((q[0] / q[2] - cam.cx) / cam.fx, (q[1] / q[2] - cam.cy) / cam.fy);
+    r.push_back((cam.normalizedToPixel(xn) - px[i]).norm());
+  }
+  return r;
+}
+
+}  // namespace
+
+// The grid's black squares touch the tags' corners; a single AprilTag pass finds 30 of the 36 tags on this real
+// image. With the grid passes every tag but one is found, and every corner sits on one board homography.
+TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
   cv::Mat gray = cv::imread(kData + "/euroc_aprilgrid_image/cam0_1403709395937837056.png", cv::IMREAD_GRAYSCALE);
   ASSERT_FALSE(gray.empty());
   DetectorConfig c;
   c.family = "aprilgrid";
   const auto found = TagDetector(c).detect(gray);
-  EXPECT_GE(found.size(), 21u);
   std::set<int> ids;
   for (const auto& d : found) {
     EXPECT_GE(d.id, 0);
@@ -145,12 +192,81 @@ TEST(TagDetector, AprilGridFamilyDecodesKalibrBoard) {
     }
   }
   EXPECT_EQ(ids.size(), found.size()) << "each grid id appears once";
-  std::printf("[ detector ] aprilgrid on raw EuRoC image: %zu of 36 tags\n", found.size());
+  EXPECT_GE(found.size(), 35u);
+  const std::vector<double> r = boardHomographyResiduals(found, euroc_cam0());
+  double ss = 0, worst = 0;
+  int over = 0;
+  for (double e : r) ss += e * e, worst = std::max(worst, e), over += e > 0.5;
+  const double rms = std::sqrt(ss / double(r.size()));
+  std::printf("[ detector ] aprilgrid on raw EuRoC image: %zu of 36 tags, board homography rms %.3f px, worst %.3f "
+              "px, %d of %zu corners over 0.5 px\n", found.size(), rms, worst, over, r.size());
+  EXPECT_LT(rms, 0.25);    // measured 0.216
+  EXPECT_LE(over, 1);      // measured 1 of 140 (0.505 px)
+  EXPECT_LT(worst, 0.6);
+
+  // one pass (grid_spacing 0) finds fewer: the completion is what finds the rest
+  DetectorConfig one = c;
+  one.grid_spacing = 0.0;
+  EXPECT_LE(TagDetector(one).detect(gray).size(), 31u);
 
   // the stock family cannot see the two-cell border
   DetectorConfig stock;
   stock.family = "tag36h11";
   EXPECT_EQ(TagDetector(stock).detect(gray).size(), 0u);
+}
+
+// smallest height of a quad over one of its edges, in cells: the border's thickness across that edge [px]
+double minCellAcross(const std::array<Vec2, 4>& c, int border_cells) {
+  double m = 1e9;
+  for (int k = 0; k < 4; ++k) {
+    const Vec2 d = (c[(k + 1) % 4] - c[k]).normalized(), n(-d.y(), d.x());
+    m = std::min(m, 0.5 * (std::abs(n.dot(c[(k + 2) % 4] - c[k])) + std::abs(n.dot(c[(k + 3) % 4] - c[k]))));
+  }
+  return m / border_cells;
+}
+
+// The corner check passes AprilTag's reference detections on its real photos, and catches a corner moved 4-10 px in
+// any of 8 directions on the tags whose cells are at least 2.5 px across (smaller ones: edges under ~20 px, or seen
+// nearly edge-on, where a corner moved 4-10 px collapses the quad, which AprilTag would not decode).
+TEST(TagDetector, CornerCheckPassesRealCornersAndCatchesDisplacedOnes) {
+  const double tol = DetectorConfig{}.max_edge_offset_px;
+  int tags = 0, checked = 0, rejected_real = 0, displaced = 0, caught = 0, small_displaced = 0, small_caught = 0;
+  for (const char* stem : {"33369213973_9d9bb4cc96_c", "34085369442_304b6bafd9_c", "34139872896_defdb2f8d9_c"}) {
+    const std::string base = kData + "/apriltag_photos/" + stem;
+    cv::Mat gray = cv::imread(base + ".jpg", cv::IMREAD_GRAYSCALE);
+    ASSERT_FALSE(gray.empty()) << stem;
+    for (const Expected& e : readExpected(base + ".txt")) {
+      ++tags;
+      std::array<Vec2, 4> c;
+      for (int k = 0; k < 4; ++k) c[k] = e.p[k] - Vec2(0.5, 0.5);
+      const auto bad = tagvio::borderEdgeOutliers(gray, c, 8, tol);
+      if (!bad) continue;
+      ++checked;
+      rejected_real += *bad >= 2;
+      for (int k = 0; k < 4; ++k)
+        for (double dist : {4.0, 6.0, 8.0, 10.0})
+          for (int a = 0; a < 8; ++a) {
+            std::array<Vec2, 4> moved = c;
+            moved[k] += dist * Vec2(std::cos(a * M_PI / 4), std::sin(a * M_PI / 4));
+            const auto bm = tagvio::borderEdgeOutliers(gray, moved, 8, tol);
+            const bool hit = bm && *bm >= 2;
+            if (minCellAcross(c, 8) >= 2.5) {
+              ++displaced;
+              caught += hit;
+            } else {
+              ++small_displaced;
+              small_caught += hit;
+            }
+          }
+    }
+  }
+  std::printf("[ detector ] corner check: %d of %d real tags checkable, %d of them rejected; displaced corners "
+              "caught: %d of %d (cells >= 2.5 px), %d of %d (smaller)\n",
+              checked, tags, rejected_real, caught, displaced, small_caught, small_displaced);
+  EXPECT_EQ(tags, 47);
+  EXPECT_GE(checked, 40);
+  EXPECT_EQ(rejected_real, 0);
+  EXPECT_GE(caught, displaced - displaced / 200);  // measured: 1919 of 1920
 }
 
 TEST(TagDetector, RejectsNon8BitImages) {
@@ -174,6 +290,14 @@ TEST(TagDetector, BadConfigThrowsConfigError) {
   EXPECT_THROW(TagDetector{c}, tagvio::ConfigError);
   c = DetectorConfig{};
   c.max_hamming = 4;
+  EXPECT_THROW(TagDetector{c}, tagvio::ConfigError);
+  c = DetectorConfig{};
+  c.max_edge_offset_px = -1.0;
+  EXPECT_THROW(TagDetector{c}, tagvio::ConfigError);
+  c = DetectorConfig{};
+  c.grid_spacing = 1.5;
+  EXPECT_THROW(TagDetector{c}, tagvio::ConfigError);
+  c.grid_spacing = std::nan("");
   EXPECT_THROW(TagDetector{c}, tagvio::ConfigError);
 }
 

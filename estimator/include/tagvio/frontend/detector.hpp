@@ -13,6 +13,7 @@
 #include <opencv2/core.hpp>
 
 #include "tagvio/core/sensor.hpp"
+#include "tagvio/frontend/tag_corners.hpp"
 
 namespace tagvio {
 
@@ -27,17 +28,20 @@ struct DetectorConfig {
   int threads = 1;                  ///< AprilTag worker threads inside one detector
   int max_hamming = 1;              ///< reject detections that corrected more bits than this
   double min_decision_margin = 20.0;///< reject weaker detections
+  /// Corner outlier check (borderEdgeOutliers): a detection is dropped when, on one of its border edges, two of the
+  /// 7 samples find the image's edge further than this from the quad's edge, or no edge at all: a corner 4-10 px
+  /// off never reaches the filter. Tags with cells under 1 px across an edge, or at the image border, are not
+  /// checked. 0: no check [px].
+  double max_edge_offset_px = 1.5;
+  /// Family `aprilgrid` only: the gap between tags over the tag size (Kalibr's tagSpacing). The grid's black
+  /// squares touch the tags' corners, and where blur merges one with a tag's border AprilTag finds no quad; the
+  /// detector paints the squares at each found tag's corners white and looks again (up to 3 more passes, each
+  /// costing about one detection), taking a newly found tag's corners from its border edges. 0: one pass.
+  double grid_spacing = 0.3;
 };
 
-/// The corner re-fit behind DetectorConfig::subpixel_edges, exposed for tests. `corners` (tagvio convention, in
-/// AprilTag's order: the quad's outer black-border corners) are replaced when every edge fits and no corner moves
-/// more than `max_shift_px`; `border_cells` is the family's width at the border (8 for tag36h11). Each border edge
-/// is fitted to the pixels within +-0.45 cell of it (12-88 % of its length) as a blurred step
-/// I = a + (b - a) Phi((n . x - rho) / w) (Gauss-Newton over angle, offset, both levels and the width w >= 0.3 px);
-/// the model is symmetric about the line, so an edge sampled at every phase of the pixel grid gives an unbiased
-/// line, where per-row crossings carry a phase sawtooth of up to ~0.1 px. Corners are the adjacent lines'
-/// intersections. Assumes straight edges (no lens distortion over the tag). Returns whether it replaced them.
-bool refineTagCorners(const cv::Mat& gray, std::array<Vec2, 4>& corners, int border_cells, double max_shift_px = 1.5);
+/// Throws ConfigError naming the first bad parameter (the family is checked by TagDetector itself).
+void validateDetectorConfig(const DetectorConfig& cfg);
 
 class TagDetector {
  public:
