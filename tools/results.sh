@@ -3,7 +3,7 @@
 #
 #   bash tools/results.sh [BUILD_DIR]       run from the repository root; BUILD_DIR defaults to build
 #
-# Takes about 35 min on 2 cores (README demo ~2 min, measurement-level Monte Carlo table and dense ~1 min,
+# Takes about 40 min on 2 cores (README demo ~2 min, measurement-level Monte Carlo table and dense ~1 min,
 # image-level Monte Carlo ~18 min, real EuRoC data ~1 min, stress study ~20 min).
 # Needs a Release build of the CLI (cmake --build BUILD_DIR -j2 --target tagvio), Debian's /usr/bin/python3 with
 # numpy, matplotlib and PIL (tools/setup.sh), and for the real-data study ../shared/data/euroc_imu_april.

@@ -76,15 +76,17 @@ std::optional<GtState> interpolate(const std::vector<GtState>& gt, int64_t t) {
   return r;
 }
 
+namespace {
+Vec3 centroid(const std::vector<Vec3>& p) {
+  Vec3 c = Vec3::Zero();
+  for (const auto& x : p) c += x;
+  return c / double(p.size());
+}
+}  // namespace
+
 Pose alignSE3(const std::vector<Vec3>& a, const std::vector<Vec3>& b) {
   if (a.size() != b.size() || a.size() < 3) throw ConfigError("alignSE3 needs >= 3 matched points");
-  Vec3 ca = Vec3::Zero(), cb = Vec3::Zero();
-  for (size_t i = 0; i < a.size(); ++i) {
-    ca += a[i];
-    cb += b[i];
-  }
-  ca /= a.size();
-  cb /= b.size();
+  const Vec3 ca = centroid(a), cb = centroid(b);
   Mat3 H = Mat3::Zero();
   for (size_t i = 0; i < a.size(); ++i) H += (a[i] - ca) * (b[i] - cb).transpose();
   // Umeyama: R = V diag(1, 1, det) U^T for H = U S V^T
@@ -97,13 +99,7 @@ Pose alignSE3(const std::vector<Vec3>& a, const std::vector<Vec3>& b) {
 
 Pose alignPositionYaw(const std::vector<Vec3>& a, const std::vector<Vec3>& b) {
   if (a.size() != b.size() || a.size() < 2) throw ConfigError("alignPositionYaw needs >= 2 matched points");
-  Vec3 ca = Vec3::Zero(), cb = Vec3::Zero();
-  for (size_t i = 0; i < a.size(); ++i) {
-    ca += a[i];
-    cb += b[i];
-  }
-  ca /= a.size();
-  cb /= b.size();
+  const Vec3 ca = centroid(a), cb = centroid(b);
   // closed-form yaw maximising sum of (R a_i) . b_i in the xy-plane
   double s = 0, c = 0;
   for (size_t i = 0; i < a.size(); ++i) {

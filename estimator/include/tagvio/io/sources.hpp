@@ -76,7 +76,7 @@ struct AprilGridSpec {
 ///
 /// Pixel convention: kp_x, kp_y are taken as already in the OpenCV/Kalibr convention (pixel centres at integers),
 /// NOT AprilTag's +0.5, and pass through unchanged (`pixel_shift_px` = 0). Evidence
-/// (tests/estimator/test_sources.cpp `CornerCsvPixelConvention`): a per-frame PnP of the whole board (279 frames with
+/// (tests/io/test_sources.cpp `CornerCsvPixelConvention`): a per-frame PnP of the whole board (279 frames with
 /// >= 12 tags, EuRoC cam0 intrinsics + radtan) gives a mean reprojection RMS of 0.5023 px as given, 0.5038 px after
 /// removing a supposed +0.5 px (shift -0.5) and 0.5010 px with +0.5; the as-given corners fit better than the
 /// shifted-by-(-0.5) ones in 231 of 279 frames. A common shift is nearly absorbed by the pose, so the data alone only
