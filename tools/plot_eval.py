@@ -14,10 +14,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 
-def load(path):
+def load(path, columns=None):
+    """numeric CSV with a `#name,...` header; `columns`: the first n columns only (frames.csv ends in an id list)"""
     with open(path) as f:
-        header = f.readline().lstrip("#").strip().split(",")
-    data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2)
+        header = f.readline().lstrip("#").strip().split(",")[:columns]
+    data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2, usecols=range(len(header)))
     return {h: data[:, i] for i, h in enumerate(header)} if data.size else {h: np.array([]) for h in header}
 
 
@@ -148,7 +149,7 @@ def main():
             plt.close(fig)
     # detection-failure timeline (paper fig 11)
     if frames and os.path.exists(frames):
-        f = load(frames)
+        f = load(frames, columns=3)
         ft = (f["t_ns"] - f["t_ns"][0]) * 1e-9 + (t[0] if False else 0)
         fig, ax = plt.subplots(2, 1, figsize=(9, 3.6), sharex=True)
         ax[0].step(ft, f["detections"], where="mid", lw=0.7, label="detections")

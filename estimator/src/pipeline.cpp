@@ -203,7 +203,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     updates = std::make_unique<OutFile>(opts.out_dir + "/updates.csv");
     std::fprintf(updates->f, "#t_ns,tag_id,nis,accepted,reinitialised\n");
     frames = std::make_unique<OutFile>(opts.out_dir + "/frames.csv");
-    std::fprintf(frames->f, "#t_ns,detections,updates_accepted\n");
+    std::fprintf(frames->f, "#t_ns,detections,updates_accepted,tag_ids\n");
     tags_time = std::make_unique<OutFile>(opts.out_dir + "/tags_over_time.csv");
     std::fprintf(tags_time->f, "#t_ns,id,p_x,p_y,p_z,q_w,q_x,q_y,q_z,sigma_p,sigma_theta\n");
     if (opts.imu_rate_output) {
@@ -212,6 +212,15 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     }
   }
 
+  // one frame in RunResult::frames and frames.csv
+  auto frameRow = [&](int64_t t, const std::vector<TagDetection>& dets, int accepted) {
+    res.frames.emplace_back(t, static_cast<int>(dets.size()));
+    if (!frames) return;
+    std::fprintf(frames->f, "%lld,%zu,%d,", static_cast<long long>(t), dets.size(), accepted);
+    for (size_t i = 0; i < dets.size(); ++i) std::fprintf(frames->f, i ? " %d" : "%d", dets[i].id);
+    std::fputc('\n', frames->f);
+  };
+
   ProgressBar bar(source.sizeHint(), "run", opts.progress ? -1 : 0);
   long events = 0;
   try {
@@ -219,6 +228,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
       ++events;
       if ((events & 255) == 0) bar.update(events);
       if (const auto* imu = std::get_if<ImuSample>(&*ev)) {
+        if (opts.detect_only) continue;
         const auto t0 = Clock::now();
         ekf.addImu(*imu);
         res.time_filter_s += seconds(Clock::now() - t0);
@@ -242,6 +252,10 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
         dets = detector->detect(frame.image);
         res.time_detect_s += seconds(Clock::now() - t0);
       }
+      if (opts.detect_only) {
+        frameRow(t_imu, dets, 0);
+        continue;
+      }
       const auto t1 = Clock::now();
       ekf.addFrame(t_imu, dets);
       res.time_filter_s += seconds(Clock::now() - t1);
@@ -254,8 +268,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
           std::fprintf(updates->f, "%lld,%d,%.6g,%d,%d\n", static_cast<long long>(u.t_ns), u.tag_id, u.nis,
                        u.accepted ? 1 : 0, u.reinitialised ? 1 : 0);
       }
-      res.frames.emplace_back(t_imu, static_cast<int>(dets.size()));
-      if (frames) std::fprintf(frames->f, "%lld,%zu,%d\n", static_cast<long long>(t_imu), dets.size(), accepted);
+      frameRow(t_imu, dets, accepted);
       if (!ekf.initialised()) continue;
       const FilterState& s = ekf.stateAtLastFrame();
       const Mat6 Pp = ekf.poseCovariance();
@@ -292,6 +305,12 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   bar.update(events);
   bar.finish();
   res.counters = ekf.counters();
+  if (opts.detect_only)
+    for (const auto& [t, n] : res.frames) {
+      ++res.counters.frames;
+      res.counters.frames_with_detections += n > 0;
+      res.counters.detections += n;
+    }
   res.reference_tag = ekf.referenceTagId();
   res.map = ekf.map();
   res.time_total_s = seconds(Clock::now() - t_start);

@@ -6,7 +6,9 @@
 #include <filesystem>
 #include <fstream>
 #include <set>
+#include <sstream>
 #include <string>
+#include <vector>
 
 #include <opencv2/imgcodecs.hpp>
 
@@ -130,6 +132,43 @@ TEST(Cli, RunTakesTheTagFamilyFromTheScene) {
   EXPECT_NE(r.output.find("frames 20, with detections 20,"), std::string::npos) << r.output;
   r = runCli("run " + (d / "D").string() + " --no-scene-tags --out " + (d / "F").string());
   EXPECT_NE(r.output.find("with detections 0"), std::string::npos) << r.output;
+
+  // detection only: the same detections (frames.csv: count and ids per frame), no filter, an empty estimate
+  r = runCli("run " + (d / "D").string() + " --detect-only --out " + (d / "G").string());
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_NE(r.output.find("frames 20, with detections 20,"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("(detection only, no filter)"), std::string::npos) << r.output;
+  auto rows = [](const fs::path& p) {
+    std::vector<std::string> out;
+    std::ifstream in(p);
+    for (std::string line; std::getline(in, line);)
+      if (!line.empty() && line[0] != '#') out.push_back(line);
+    return out;
+  };
+  const auto full = rows(d / "E" / "frames.csv"), only = rows(d / "G" / "frames.csv");
+  ASSERT_EQ(full.size(), 20u);
+  ASSERT_EQ(only.size(), full.size());
+  for (size_t i = 0; i < full.size(); ++i) {
+    // t_ns, detections, accepted, ids: all but the accepted count agree
+    auto fields = [](const std::string& l) {
+      std::vector<std::string> f;
+      std::stringstream ss(l);
+      for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
+      return f;
+    };
+    const auto a = fields(full[i]), b = fields(only[i]);
+    ASSERT_EQ(a.size(), 4u) << full[i];
+    ASSERT_EQ(b.size(), 4u) << only[i];
+    EXPECT_EQ(a[0], b[0]);
+    EXPECT_EQ(a[1], b[1]);
+    EXPECT_EQ(a[3], b[3]);
+    EXPECT_EQ(b[2], "0");
+    std::stringstream ids(a[3]);
+    int n = 0;
+    for (int id; ids >> id;) ++n;
+    EXPECT_EQ(std::to_string(n), a[1]) << full[i];
+  }
+  EXPECT_TRUE(rows(d / "G" / "states.csv").empty());
 }
 
 TEST(Cli, RunOnMeasurementLevelSimulationWritesEveryOutput) {

@@ -29,6 +29,7 @@ struct RunArgs {
   int reference = -2;
   bool no_eval = false;
   bool no_scene_tags = false;
+  bool detect_only = false;
 };
 
 // the scene's tag family (if it has one) and sizes into the run options, saying what changed
@@ -56,6 +57,7 @@ int runMain(const RunArgs& a) {
   if (a.reference != -2) opts.filter.tags.reference_id = a.reference;
   opts.out_dir = a.out;
   opts.imu_rate_output = a.imu_rate;
+  opts.detect_only = a.detect_only;
   if (!a.map.empty()) {
     opts.map_prior = loadTagMap(a.map);
     opts.map_mode = a.map_fixed ? MapPriorMode::Fixed : MapPriorMode::WithCovariance;
@@ -66,6 +68,16 @@ int runMain(const RunArgs& a) {
   // use them, the sizes unless the config gives per-id sizes
   if (!src.gt_tags.empty() && !a.no_scene_tags) applySceneTags(src.gt_tags, opts);
   RunResult r;
+  if (a.detect_only) {
+    r = runEstimator(*src.source, opts);
+    const auto& c = r.counters;
+    std::cout << "frames " << c.frames << ", with detections " << c.frames_with_detections << ", detections "
+              << c.detections << " (detection only, no filter)\n";
+    std::cout << "time: detection " << r.time_detect_s << " s, total " << r.time_total_s << " s, "
+              << (r.time_total_s > 0 ? c.frames / r.time_total_s : 0.0) << " frames/s\n";
+    if (!a.out.empty()) std::cout << "outputs in " << a.out << "\n";
+    return 0;
+  }
   std::optional<RealValidation> real;
   if (auto* corners = dynamic_cast<CornerCsvSource*>(src.source.get()); corners && !a.no_eval) {
     // a recording of a known AprilGrid: run with the map unknown, then compare with the board
@@ -107,6 +119,8 @@ void addRunCommand(CLI::App& app, Action& action) {
   sub->add_flag("--no-scene-tags", args->no_scene_tags,
                 "do not take the tag family and sizes from a simulated scene's description (use the config's)");
   sub->add_flag("--no-eval", args->no_eval, "do not print accuracy even when ground truth is available");
+  sub->add_flag("--detect-only", args->detect_only,
+                "read and detect only, no filter (frames.csv, summary.json): the throughput a run can reach at most");
   sub->callback([&action, args] { action = [args] { return runMain(*args); }; });
 }
 

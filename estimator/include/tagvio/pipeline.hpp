@@ -14,7 +14,8 @@
 ///   imu_rate.csv    (optional, low latency) `#t_ns,p_x,p_y,p_z,q_w,q_x,q_y,q_z,v_x,v_y,v_z,w_x,w_y,w_z` every IMU
 ///                   sample, the mean propagated from the last update.
 ///   updates.csv     `#t_ns,tag_id,nis,accepted,reinitialised` one row per tag update attempt.
-///   frames.csv      `#t_ns,detections,updates_accepted` one row per frame (detection-failure timeline).
+///   frames.csv      `#t_ns,detections,updates_accepted,tag_ids` one row per frame (detection timeline); tag_ids:
+///                   the detected ids separated by spaces.
 ///   tags_over_time.csv `#t_ns,id,p_x,p_y,p_z,q_w,q_x,q_y,q_z,sigma_p,sigma_theta` every estimated tag (T_ref_tag)
 ///                   after every frame; sigma_p [m], sigma_theta [rad] = sqrt of the trace of its position / rotation
 ///                   covariance block.
@@ -44,6 +45,9 @@ struct RunOptions {
   std::optional<TagMap> map_prior;           ///< known map to localise against
   MapPriorMode map_mode = MapPriorMode::WithCovariance;
   bool progress = true;           ///< progress bar on a terminal
+  /// Read and detect only, the filter never runs: frames.csv and summary.json (detections, time per stage) are
+  /// written, the estimate files stay empty. The throughput a run can reach at most (`tagvio run --detect-only`).
+  bool detect_only = false;
   /// Called after every frame's update with the filter (its lastUpdates(), state and covariances are that frame's),
   /// for in-process consumers such as Monte Carlo recording.
   std::function<void(const TagEkf&)> on_frame;
