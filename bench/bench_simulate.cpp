@@ -4,7 +4,7 @@
 //                        frame poses of the same scene and motion: the floor any simulator pays per frame
 //   BM_Simulate          the full simulate loop: Simulator (IMU + noise + frames) + EurocWriter (CSV + PNG)
 //   BM_SimulateBlur      the same with 20 ms exposure and 8 blur sub-frames
-// Summary: frames/s of each, the ratio simulate / bare render (target >= 0.85), and seconds per simulated
+// Summary: frames/s of each, the ratio simulate / bare render (target >= 0.9), and seconds per simulated
 // minute with and without blur.
 //
 // Usage: bench_simulate [--scene scenes/table.xml] [google benchmark flags]
@@ -183,10 +183,10 @@ int main(int argc, char** argv) {
   const double sim_fps = sim;
   std::printf("\nscene %s, 752x480 EuRoC cam0 intrinsics\n", g_scene.c_str());
   std::printf("bare render+readPixels: %.1f frames/s\n", bare);
-  std::printf("tagvio simulate loop:   %.1f frames/s  ratio %.3f (target >= 0.85; start-up included)\n", sim_fps,
+  std::printf("tagvio simulate loop:   %.1f frames/s  ratio %.3f (target >= 0.9; start-up included)\n", sim_fps,
               bare > 0 ? sim_fps / bare : 0.0);
   const auto [ib, is] = interleaved();
-  std::printf("interleaved, steady state: bare %.1f frames/s, simulate %.1f frames/s, ratio %.3f (target >= 0.85)\n",
+  std::printf("interleaved, steady state: bare %.1f frames/s, simulate %.1f frames/s, ratio %.3f (target >= 0.9)\n",
               ib, is, is / ib);
   // a simulated minute is 1200 frames at 20 Hz
   if (sim_fps > 0) std::printf("seconds per simulated minute, no blur: %.1f s\n", 1200.0 / sim_fps);

@@ -3,8 +3,8 @@
 #
 #   bash tools/results.sh [BUILD_DIR]       run from the repository root; BUILD_DIR defaults to build
 #
-# Takes about 40 min on 2 cores (README demo ~2 min, measurement-level Monte Carlo table and dense ~1 min,
-# image-level Monte Carlo ~18 min, real EuRoC data ~1 min, stress study ~20 min).
+# Takes about 55 min on 2 cores (README demo ~2 min, measurement-level Monte Carlo table and dense ~1 min,
+# image-level Monte Carlo ~18 min, real EuRoC data ~1 min, scene x motion matrix ~15 min, stress study ~20 min).
 # Needs a Release build of the CLI (cmake --build BUILD_DIR -j2 --target tagvio), Debian's /usr/bin/python3 with
 # numpy, matplotlib and PIL (tools/setup.sh), and for the real-data study ../shared/data/euroc_imu_april.
 #
@@ -14,6 +14,7 @@
 #   RESULTS_WORK=DIR   scratch folder with every study's full outputs and logs (default out/results-work)
 #   EUROC=DIR          the EuRoC imu_april corner recording (default ../shared/data/euroc_imu_april)
 #   SKIP_STRESS=1      leave the stress study out
+#   SKIP_MATRIX=1      leave the scene x motion matrix out
 # Exit code 0 when every study ran (a Monte Carlo target that is missed is a result, not a failure), else 1.
 set -euo pipefail
 
@@ -35,9 +36,9 @@ if [ -d "$OUT" ] && [ -n "$(ls -A "$OUT")" ] && [ "$OUT" != docs/results ] && ! 
 fi
 
 if [ "$QUICK" = 1 ]; then
-  DEMO_S=20 MC_RUNS=4 MC_S=5 IMG_RUNS=2 IMG_S=4 IMG_CAL=40 STRESS_ARGS=(2 3 2 20)
+  DEMO_S=20 MC_RUNS=4 MC_S=5 IMG_RUNS=2 IMG_S=4 IMG_CAL=40 STRESS_ARGS=(2 3 2 20) MATRIX_S=3
 else
-  DEMO_S=60 MC_RUNS=50 MC_S=30 IMG_RUNS=20 IMG_S=20 IMG_CAL=400 STRESS_ARGS=(4 12 2 200)
+  DEMO_S=60 MC_RUNS=50 MC_S=30 IMG_RUNS=20 IMG_S=20 IMG_CAL=400 STRESS_ARGS=(4 12 2 200) MATRIX_S=20
 fi
 if [ -e "$WORK" ] && [ ! -f "$WORK/steps.tsv" ]; then
   echo "results.sh: $WORK exists and is not a work folder of this script; not deleting it (set RESULTS_WORK)" >&2
@@ -87,6 +88,13 @@ if [ -d "$EUROC" ]; then
   study euroc "$T" validate "$EUROC" --config config/euroc_aprilgrid.yaml --out "$WORK/euroc"
 else
   printf 'euroc\tmissing\t0\t%s\n' "tagvio validate $EUROC --config config/euroc_aprilgrid.yaml" >> "$STEPS"
+fi
+
+# every scene with every motion, the recommended config
+if [ "${SKIP_MATRIX:-0}" != 1 ]; then
+  SHOWN="sh tools/scene_matrix.sh $BUILD_SHOWN $MATRIX_S" \
+    study matrix env MATRIX_OUT="$WORK/matrix" MATRIX_TABLE="$WORK/matrix/matrix_table.md" \
+    sh tools/scene_matrix.sh "$BUILD" "$MATRIX_S"
 fi
 
 # stress study
@@ -174,7 +182,7 @@ def section(title, names):
 out("<!-- written by tools/results.sh from the outputs of the commands below; do not edit by hand -->")
 out("# Results")
 out()
-out("The current figures of tagvio. `bash tools/results.sh [BUILD_DIR]` (from the repository root; about 35 min on 2 "
+out("The current figures of tagvio. `bash tools/results.sh [BUILD_DIR]` (from the repository root; about 55 min on 2 "
     "otherwise idle cores) reran every command below and wrote every file here, this one included.")
 out("Commit %s%s, %s, %s cores; this run took %s.%s" % (
     commit, " with uncommitted changes" if dirty else "", time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), ncores,
@@ -309,6 +317,22 @@ if os.path.exists(p):
             out("| %s | %s | %s |" % r)
     out()
     out("Report: `euroc_validate.txt` (the command's output; `MISSED` marks each target it misses).")
+    out()
+
+# ---- scene x motion matrix
+if "matrix" in steps:
+    section("Every scene with every motion, rendered images, the recommended configuration", ["matrix"])
+    failed(["matrix"])
+    t = os.path.join(work, "matrix", "matrix_table.md")
+    if os.path.exists(t):
+        for l in open(t).read().splitlines():
+            out(l)
+        out()
+else:
+    out("## Every scene with every motion")
+    out()
+    out("Not regenerated in this run (`SKIP_MATRIX=1`); `sh tools/scene_matrix.sh build` runs it (about 15 min on 2 "
+        "cores).")
     out()
 
 # ---- stress study

@@ -74,6 +74,14 @@ std::string jsonEscape(const std::string& s) {
   return o;
 }
 
+// a JSON number, or null where there is none (a mean over no updates): JSON has no NaN
+std::string jsonNumber(double v) {
+  if (!std::isfinite(v)) return "null";
+  char b[32];
+  std::snprintf(b, sizeof b, "%.6g", v);
+  return b;
+}
+
 void writeSummary(const std::string& path, const RunResult& r) {
   OutFile f(path);
   const auto& c = r.counters;
@@ -81,12 +89,12 @@ void writeSummary(const std::string& path, const RunResult& r) {
                "{\n  \"source\": \"%s\",\n  \"reference_tag\": %d,\n  \"frames\": %ld,\n  \"frames_with_detections\": %ld,\n"
                "  \"detections\": %ld,\n  \"imu_samples\": %ld,\n  \"tags\": %zu,\n  \"updates_accepted\": %ld,\n"
                "  \"outliers_gated\": %ld,\n  \"reinitialisations\": %ld,\n  \"frames_skipped\": %ld,\n"
-               "  \"mean_nis\": %.6g,\n  \"states\": %zu,\n  \"start_time_s\": %.6g,\n  \"anchor_views\": %ld,\n"
+               "  \"mean_nis\": %s,\n  \"states\": %zu,\n  \"start_time_s\": %.6g,\n  \"anchor_views\": %ld,\n"
                "  \"best_anchor_rot_sigma_rad\": %.6g,\n  \"anchor_wait_expired\": %s,\n"
                "  \"time_s\": {\"detection\": %.6f, \"filter\": %.6f, \"total\": %.6f},\n  \"failure\": \"%s\"\n}\n",
                jsonEscape(r.source).c_str(), r.reference_tag, c.frames, c.frames_with_detections, c.detections,
                c.imu_samples, r.map.tags.size(), c.updates_accepted, c.outliers_gated, c.reinitialisations,
-               c.frames_skipped, r.meanNis(), r.states.size(),
+               c.frames_skipped, jsonNumber(r.meanNis()).c_str(), r.states.size(),
                c.start_t_ns < 0 || r.frames.empty() ? -1.0 : static_cast<double>(c.start_t_ns - r.frames.front().first) * 1e-9,
                c.anchor_views, c.best_anchor_rot_sigma, c.anchor_wait_expired ? "true" : "false", r.time_detect_s, r.time_filter_s, r.time_total_s,
                jsonEscape(r.failure).c_str());
@@ -96,14 +104,33 @@ void writeSummary(const std::string& path, const RunResult& r) {
 
 std::string RunResult::startupReport(const FilterConfig& cfg) const {
   const auto& c = counters;
-  char buf[512];
+  char buf[768];
   const double t0 = frames.empty() ? 0.0 : static_cast<double>(frames.front().first) * 1e-9;
   if (c.start_t_ns >= 0) {
-    std::snprintf(buf, sizeof buf, "started %.3f s after the first frame, reference tag %d%s", static_cast<double>(c.start_t_ns) * 1e-9 - t0,
-                  reference_tag,
-                  c.anchor_wait_expired ? " (no anchor view below startup.anchor_max_rot_sigma within startup.anchor_max_wait_s: "
-                                          "started from a view within 1.5x (doubled per further wait) of the best attitude sigma seen)"
-                                        : "");
+    // why it waited after the first detection, if it did (one frame period of slack)
+    double first_det = -1.0;
+    for (const auto& [t, n] : frames)
+      if (n > 0) {
+        first_det = static_cast<double>(t) * 1e-9 - t0;
+        break;
+      }
+    const double start = static_cast<double>(c.start_t_ns) * 1e-9 - t0;
+    std::string why;
+    if (c.anchor_wait_expired) {
+      why = " (no anchor view below startup.anchor_max_rot_sigma within startup.anchor_max_wait_s: started from a view "
+            "within 1.5x (doubled per further wait) of the best attitude sigma seen)";
+    } else if (first_det >= 0 && start > first_det + 0.06) {
+      char w[400];
+      std::snprintf(w, sizeof w,
+                    ": waited %.2f s after the first detection for an anchor view whose two planar-pose solutions differ "
+                    "by at least new_tags.pnp_ambiguity_px (%.2g px)%s%s",
+                    start - first_det, cfg.new_tags.pnp_ambiguity_px,
+                    cfg.startup.anchor_max_rot_sigma < 1.0 ? ", with a PnP attitude sigma below startup.anchor_max_rot_sigma" : "",
+                    cfg.startup.window_s > 0 ? ", then the startup.window_s window of views" : "");
+      why = w;
+    }
+    std::snprintf(buf, sizeof buf, "started %.3f s after the first frame, reference tag %d%s", start, reference_tag,
+                  why.c_str());
   } else if (c.anchor_views == 0) {
     std::snprintf(buf, sizeof buf,
                   "WARNING: the filter never started: no unambiguous view of an eligible anchor tag (tags.reference_id %d; "

@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <set>
 #include <sstream>
 #include <string>
@@ -169,6 +170,11 @@ TEST(Cli, RunTakesTheTagFamilyFromTheScene) {
     EXPECT_EQ(std::to_string(n), a[1]) << full[i];
   }
   EXPECT_TRUE(rows(d / "G" / "states.csv").empty());
+  // no update, so no mean NIS: JSON null, never a bare nan that no JSON reader takes
+  std::ifstream sj(d / "G" / "summary.json");
+  const std::string summary((std::istreambuf_iterator<char>(sj)), std::istreambuf_iterator<char>());
+  EXPECT_NE(summary.find("\"mean_nis\": null,"), std::string::npos) << summary;
+  EXPECT_EQ(summary.find("nan"), std::string::npos) << summary;
 }
 
 TEST(Cli, RunOnMeasurementLevelSimulationWritesEveryOutput) {
