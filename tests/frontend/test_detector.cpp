@@ -215,26 +215,21 @@ TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
   EXPECT_EQ(TagDetector(stock).detect(gray).size(), 0u);
 }
 
-// smallest height of a quad over one of its edges, in cells: the border's thickness across that edge [px]
-double minCellAcross(const std::array<Vec2, 4>& c, int border_cells) {
-  double m = 1e9;
-  for (int k = 0; k < 4; ++k) {
-    const Vec2 d = (c[(k + 1) % 4] - c[k]).normalized(), n(-d.y(), d.x());
-    m = std::min(m, 0.5 * (std::abs(n.dot(c[(k + 2) % 4] - c[k])) + std::abs(n.dot(c[(k + 3) % 4] - c[k]))));
-  }
-  return m / border_cells;
-}
-
-// The corner check passes AprilTag's reference detections on its real photos, and catches a corner moved 4-10 px in
-// any of 8 directions on the tags whose cells are at least 2.5 px across (smaller ones: edges under ~20 px, or seen
-// nearly edge-on, where a corner moved 4-10 px collapses the quad, which AprilTag would not decode).
+// The corner check passes AprilTag's reference detections on its real photos and drops none of the default
+// detector's own there; it catches a corner moved 4-10 px in any of 8 directions on every tag it checks (cells at
+// least 2.5 px across each edge: smaller tags, tag36h11 under ~20 px, are not checked).
 TEST(TagDetector, CornerCheckPassesRealCornersAndCatchesDisplacedOnes) {
   const double tol = DetectorConfig{}.max_edge_offset_px;
-  int tags = 0, checked = 0, rejected_real = 0, displaced = 0, caught = 0, small_displaced = 0, small_caught = 0;
+  int tags = 0, checked = 0, rejected_real = 0, displaced = 0, caught = 0, unchecked = 0;
+  size_t found_plain = 0, found_checked = 0;
   for (const char* stem : {"33369213973_9d9bb4cc96_c", "34085369442_304b6bafd9_c", "34139872896_defdb2f8d9_c"}) {
     const std::string base = kData + "/apriltag_photos/" + stem;
     cv::Mat gray = cv::imread(base + ".jpg", cv::IMREAD_GRAYSCALE);
     ASSERT_FALSE(gray.empty()) << stem;
+    DetectorConfig plain;
+    plain.max_edge_offset_px = 0.0;
+    found_plain += TagDetector(plain).detect(gray).size();
+    found_checked += TagDetector().detect(gray).size();
     for (const Expected& e : readExpected(base + ".txt")) {
       ++tags;
       std::array<Vec2, 4> c;
@@ -249,24 +244,21 @@ TEST(TagDetector, CornerCheckPassesRealCornersAndCatchesDisplacedOnes) {
             std::array<Vec2, 4> moved = c;
             moved[k] += dist * Vec2(std::cos(a * M_PI / 4), std::sin(a * M_PI / 4));
             const auto bm = tagvio::borderEdgeOutliers(gray, moved, 8, tol);
-            const bool hit = bm && *bm >= 2;
-            if (minCellAcross(c, 8) >= 2.5) {
-              ++displaced;
-              caught += hit;
-            } else {
-              ++small_displaced;
-              small_caught += hit;
-            }
+            ++displaced;
+            caught += bm && *bm >= 2;
+            unchecked += !bm;
           }
     }
   }
-  std::printf("[ detector ] corner check: %d of %d real tags checkable, %d of them rejected; displaced corners "
-              "caught: %d of %d (cells >= 2.5 px), %d of %d (smaller)\n",
-              checked, tags, rejected_real, caught, displaced, small_caught, small_displaced);
+  std::printf("[ detector ] corner check: %d of %d reference tags checkable, %d of them rejected; %d of %d displaced "
+              "corners caught (%d of the others too small to check once moved); default detections kept %zu of %zu\n",
+              checked, tags, rejected_real, caught, displaced, unchecked, found_checked, found_plain);
   EXPECT_EQ(tags, 47);
-  EXPECT_GE(checked, 40);
+  EXPECT_GE(checked, 15);
   EXPECT_EQ(rejected_real, 0);
-  EXPECT_GE(caught, displaced - displaced / 200);  // measured: 1919 of 1920
+  EXPECT_EQ(caught, displaced - unchecked);  // every displaced quad that can still be checked is caught
+  EXPECT_LE(unchecked, displaced / 20);       // measured 74 of 1920: moved inwards, cells under 2.5 px
+  EXPECT_EQ(found_checked, found_plain);
 }
 
 TEST(TagDetector, RejectsNon8BitImages) {

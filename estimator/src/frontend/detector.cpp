@@ -53,15 +53,60 @@ namespace {
 // a square with a tag's border, AprilTag's segmentation sees no quad. Paint a found tag, half the gap around it and
 // the squares at its corners with the gap's white level, so that the next pass sees its neighbours' borders clean.
 // Tag coordinates: the border's outer corners at (+-1, +-1), so the gap is 2 spacing wide.
-void eraseGridTag(cv::Mat& work, const cv::Mat& gray, const std::array<Vec2, 4>& c, double spacing) {
-  const std::vector<cv::Point2f> unit{{-1.f, -1.f}, {1.f, -1.f}, {1.f, 1.f}, {-1.f, 1.f}};
-  std::vector<cv::Point2f> px;
-  for (const auto& p : c) px.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()));
-  const cv::Matx33d H = cv::getPerspectiveTransform(unit, px);
-  auto at = [&](double x, double y) {
+// A tag's plane in its own coordinates (the border's outer corners at (+-1, +-1)) mapped to the image.
+struct TagPlane {
+  cv::Matx33d H;
+  explicit TagPlane(const std::array<Vec2, 4>& c) {
+    const std::vector<cv::Point2f> unit{{-1.f, -1.f}, {1.f, -1.f}, {1.f, 1.f}, {-1.f, 1.f}};
+    std::vector<cv::Point2f> px;
+    for (const auto& p : c) px.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()));
+    H = cv::getPerspectiveTransform(unit, px);
+  }
+  Vec2 operator()(double x, double y) const {
     const cv::Vec3d q = H * cv::Vec3d(x, y, 1.0);
     return Vec2(q[0] / q[2], q[1] / q[2]);
-  };
+  }
+};
+
+// mean intensity at tag-plane points, false if one is outside the image
+bool meanAt(const cv::Mat& gray, const TagPlane& at, const std::vector<Vec2>& pts, double& mean) {
+  double s = 0;
+  for (const Vec2& t : pts) {
+    const Vec2 p = at(t.x(), t.y());
+    const int u = static_cast<int>(std::lround(p.x())), v = static_cast<int>(std::lround(p.y()));
+    if (u < 0 || v < 0 || u >= gray.cols || v >= gray.rows) return false;
+    s += gray.at<uint8_t>(v, u);
+  }
+  mean = s / double(pts.size());
+  return true;
+}
+
+// Whether a grid neighbour of a found tag looks missing: its place (one tag pitch away in the found tag's plane)
+// is in the image, no found tag is there, and its border ring is dark like a tag's border rather than bright like
+// the gap. Only then is another pass worth its cost.
+bool missingNeighbour(const cv::Mat& gray, const std::array<Vec2, 4>& c, double spacing,
+                      const std::vector<Vec2>& centres) {
+  const TagPlane at(c);
+  const double pitch = 2.0 + 2.0 * spacing, mid = 1.0 + spacing;
+  double white = 0, black = 0;
+  if (!meanAt(gray, at, {Vec2(mid, 0), Vec2(-mid, 0), Vec2(0, mid), Vec2(0, -mid)}, white) ||
+      !meanAt(gray, at, {Vec2(0.9, 0), Vec2(-0.9, 0), Vec2(0, 0.9), Vec2(0, -0.9)}, black))
+    return false;
+  const double edge = (at(1, 0) - at(-1, 0)).norm();
+  for (const Vec2& n : {Vec2(pitch, 0), Vec2(-pitch, 0), Vec2(0, pitch), Vec2(0, -pitch)}) {
+    const Vec2 q = at(n.x(), n.y());
+    if (std::any_of(centres.begin(), centres.end(), [&](const Vec2& x) { return (x - q).norm() < 0.5 * edge; }))
+      continue;
+    double ring = 0;
+    if (meanAt(gray, at, {n + Vec2(0.9, 0), n + Vec2(-0.9, 0), n + Vec2(0, 0.9), n + Vec2(0, -0.9)}, ring) &&
+        ring < 0.5 * (white + black))
+      return true;
+  }
+  return false;
+}
+
+void eraseGridTag(cv::Mat& work, const cv::Mat& gray, const std::array<Vec2, 4>& c, double spacing) {
+  const TagPlane at(c);
   const double gap = 2.0 * spacing;
   // white level: the median of the gap's middle beside the four edges
   std::vector<int> white;
@@ -169,6 +214,13 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray) const {
     cv::Mat work = gray.clone();
     std::vector<TagDetection> fresh = out;
     for (int p = 1; p < kMaxGridPasses && !fresh.empty(); ++p) {
+      std::vector<Vec2> centres;
+      for (const auto& t : out)
+        centres.push_back(0.25 * (t.corners_px[0] + t.corners_px[1] + t.corners_px[2] + t.corners_px[3]));
+      if (std::none_of(out.begin(), out.end(), [&](const TagDetection& t) {
+            return missingNeighbour(gray, t.corners_px, cfg.grid_spacing, centres);
+          }))
+        break;
       for (const auto& t : fresh) eraseGridTag(work, gray, t.corners_px, cfg.grid_spacing);
       fresh.clear();
       for (auto& t : impl_->pass(work)) {

@@ -222,8 +222,8 @@ BorderEdges sampleBorderEdges(const cv::Mat& gray, const std::array<Vec2, 4>& co
     // the border's thickness across this edge: the quad's height over it, in cells
     const Vec2 C = corners[(k + 2) % 4], D = corners[(k + 3) % 4];
     const double cell = 0.5 * (std::abs(e.n[k].dot(C - e.A[k])) + std::abs(e.n[k].dot(D - e.A[k]))) / border_cells;
-    if (!(cell >= 1.0)) return e;
-    W[k] = std::max(2.0, 0.8 * cell);
+    if (!(cell >= 2.5)) return e;
+    W[k] = 0.8 * cell;
     const double reach = W[k] + 2 * kStep;
     for (const double t : {0.15, 0.85})
       for (const double o : {-reach, reach})

@@ -30,13 +30,15 @@ struct DetectorConfig {
   double min_decision_margin = 20.0;///< reject weaker detections
   /// Corner outlier check (borderEdgeOutliers): a detection is dropped when, on one of its border edges, two of the
   /// 7 samples find the image's edge further than this from the quad's edge, or no edge at all: a corner 4-10 px
-  /// off never reaches the filter. Tags with cells under 1 px across an edge, or at the image border, are not
-  /// checked. 0: no check [px].
+  /// off never reaches the filter. Tags with cells under 2.5 px across an edge (tag36h11 under ~20 px), where
+  /// AprilTag's own corners are 1-2 px off and a corner 4 px off is a quarter of the tag, and tags at the image
+  /// border are not checked. 0: no check [px].
   double max_edge_offset_px = 1.5;
   /// Family `aprilgrid` only: the gap between tags over the tag size (Kalibr's tagSpacing). The grid's black
   /// squares touch the tags' corners, and where blur merges one with a tag's border AprilTag finds no quad; the
-  /// detector paints the squares at each found tag's corners white and looks again (up to 3 more passes, each
-  /// costing about one detection), taking a newly found tag's corners from its border edges. 0: one pass.
+  /// detector paints the squares at each found tag's corners white and looks again while a found tag has a
+  /// neighbour place with a dark border ring and no tag (up to 3 more passes, each costing about one detection),
+  /// taking a newly found tag's corners from its border edges. 0: one pass.
   double grid_spacing = 0.3;
 };
 

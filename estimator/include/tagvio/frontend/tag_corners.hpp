@@ -24,12 +24,12 @@ bool refineTagCorners(const cv::Mat& gray, std::array<Vec2, 4>& corners, int bor
 
 /// Each border edge of the quad `corners` sampled at 7 points (15-85 % of its length): at each, the image's
 /// dark-to-bright step is the steepest rise of the intensity along the outward normal within +-0.8 cell (the
-/// border's thickness across the edge, at least 2 px), to about 0.2 px. A few microseconds per tag.
+/// border's thickness across the edge), to about 0.2 px. A few microseconds per tag.
 ///
 /// The corners where the border edges meet, as the image shows them: a line through each edge's steps (the step
 /// furthest off it dropped while its rms exceeds 0.5 px and more than 4 remain), intersected with its neighbours.
 struct EdgeCorners {
-  bool checkable = false;  ///< edges >= 8 px, cells >= 1 px across each, every search window inside the image
+  bool checkable = false;  ///< edges >= 8 px, cells >= 2.5 px across each, every search window inside the image
   bool found = false;      ///< every edge has >= 4 steps on a line: `corners` holds the result
   std::array<Vec2, 4> corners{};
 };
