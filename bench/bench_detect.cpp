@@ -16,6 +16,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "tagvio/frontend/detector.hpp"
+#include "bench_common.hpp"
 
 using namespace tagvio;
 
@@ -60,32 +61,17 @@ void BM_Photo(benchmark::State& state) {
 BENCHMARK(BM_AprilGrid)->DenseRange(0, 2)->Unit(benchmark::kMillisecond)->MinTime(0.5);
 BENCHMARK(BM_Photo)->DenseRange(0, 1)->Unit(benchmark::kMillisecond)->MinTime(0.5);
 
-class Collect : public benchmark::ConsoleReporter {
- public:
-  std::map<std::string, std::pair<double, double>> ms;  // name -> (ms per frame, tags)
-  void ReportRuns(const std::vector<Run>& runs) override {
-    for (const auto& r : runs)
-      if (!r.error_occurred) {
-        const std::string name = r.benchmark_name();
-        const auto it = r.counters.find("tags");
-        const double tags = it == r.counters.end() ? 0.0 : double(it->second);
-        ms[name.substr(0, name.find("/min_time"))] = {r.GetAdjustedRealTime(), tags};
-      }
-    ConsoleReporter::ReportRuns(runs);
-  }
-};
-
 }  // namespace
 
 int main(int argc, char** argv) {
   benchmark::Initialize(&argc, argv);
-  Collect rep;
+  bench::Collect rep;
   benchmark::RunSpecifiedBenchmarks(&rep);
   auto row = [&](const char* what, const std::string& name, const std::string& base) {
-    const auto it = rep.ms.find(name), b = rep.ms.find(base);
-    if (it == rep.ms.end() || b == rep.ms.end()) return;
-    std::printf("%-58s %6.2f ms per frame (%.2fx AprilTag alone), %.0f tags\n", what, it->second.first,
-                it->second.first / b->second.first, it->second.second);
+    const auto it = rep.runs.find(name), b = rep.runs.find(base);
+    if (it == rep.runs.end() || b == rep.runs.end()) return;
+    std::printf("%-58s %6.2f ms per frame (%.2fx AprilTag alone), %.0f tags\n", what, it->second.time,
+                it->second.time / b->second.time, it->second.counters["tags"]);
   };
   std::printf("\nreal EuRoC AprilGrid image (752x480, 36 tags):\n");
   row("  AprilTag alone (one pass)", "BM_AprilGrid/0", "BM_AprilGrid/0");

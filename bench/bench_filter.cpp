@@ -25,6 +25,7 @@
 
 #include "tagvio/filter/tag_ekf.hpp"
 #include "tagvio/frontend/pnp.hpp"
+#include "bench_common.hpp"
 
 using namespace tagvio;
 
@@ -172,29 +173,13 @@ BENCHMARK(BM_FilterFrame)
     ->MinTime(0.3);
 BENCHMARK(BM_PendingFrame)->Arg(0)->Arg(10)->Arg(30)->Unit(benchmark::kMillisecond)->MinTime(0.3);
 
-class Collect : public benchmark::ConsoleReporter {
- public:
-  std::map<std::string, double> ms;  // name -> real time per iteration [ms]
-  void ReportRuns(const std::vector<Run>& runs) override {
-    for (const auto& r : runs)
-      if (!r.error_occurred) {
-        const std::string name = r.benchmark_name();
-        ms[name.substr(0, name.find("/min_time"))] = r.GetAdjustedRealTime();  // in the unit set (ms)
-      }
-    ConsoleReporter::ReportRuns(runs);
-  }
-};
-
 }  // namespace
 
 int main(int argc, char** argv) {
   benchmark::Initialize(&argc, argv);
-  Collect rep;
+  bench::Collect rep;
   benchmark::RunSpecifiedBenchmarks(&rep);
-  auto get = [&](const std::string& name) {
-    const auto it = rep.ms.find(name);
-    return it == rep.ms.end() ? std::nan("") : it->second;
-  };
+  auto get = [&](const std::string& name) { return rep.time(name); };
   std::printf("\nfilter time per frame [ms] (10 IMU samples + the updates), tags in state x tags seen:\n");
   std::printf("%8s %10s %10s\n", "in state", "10 seen", "30 seen");
   std::vector<double> lx, ly;

@@ -344,11 +344,13 @@ TEST(EurocSource, ReadsSmallFolderLazily) {
   // a missing image is reported when reached, naming the file
   d.file("mav0/cam0/data.csv", "#timestamp [ns],filename\n1500,1500.png\n1600,1600.png\n");
   EurocSource src2(d.str());
+  int frames_before_error = 0;
   auto drain = [&] {
-    while (src2.next()) {
-    }
+    while (auto e = src2.next())
+      if (std::holds_alternative<CameraFrame>(*e)) ++frames_before_error;
   };
   expectInputError(drain, (m / "cam0" / "data" / "1600.png").string(), 0);
+  EXPECT_EQ(frames_before_error, 1);  // decoded ahead, but reported only when reached
 
   // out-of-order camera rows
   const std::string bad = d.file("mav0/cam0/data.csv", "#timestamp [ns],filename\n1600,1600.png\n1500,1500.png\n");

@@ -73,17 +73,25 @@ std::optional<SensorEvent> EurocSource::next() {
   if (!have_imu && !have_frame) return std::nullopt;
   // imu first at equal times
   if (have_imu && (!have_frame || imu_[i_imu_].t_ns <= frames_[i_frame_].t_ns + shift_ns)) return imu_[i_imu_++];
-  const FrameRef& f = frames_[i_frame_++];
+  const size_t i = i_frame_++;
   CameraFrame frame;
-  frame.t_ns = f.t_ns;
-  frame.source_name = f.path;
-  frame.image = cv::imread(f.path, cv::IMREAD_GRAYSCALE);
-  if (frame.image.empty()) throw InputError(f.path, 0, "cannot read image");
-  if (frame.image.cols != calib_.camera.width || frame.image.rows != calib_.camera.height)
-    throw InputError(f.path, 0, "image is " + std::to_string(frame.image.cols) + "x" + std::to_string(frame.image.rows) +
+  frame.t_ns = frames_[i].t_ns;
+  frame.source_name = frames_[i].path;
+  // this frame's image: the one decoded ahead, or now; then start on the next (a decoding error surfaces here)
+  frame.image = ahead_.valid() ? ahead_.get() : readFrame(i);
+  if (i_frame_ < frames_.size()) ahead_ = std::async(std::launch::async, &EurocSource::readFrame, this, i_frame_);
+  return frame;
+}
+
+cv::Mat EurocSource::readFrame(size_t i) const {
+  const FrameRef& f = frames_[i];
+  cv::Mat image = cv::imread(f.path, cv::IMREAD_GRAYSCALE);
+  if (image.empty()) throw InputError(f.path, 0, "cannot read image");
+  if (image.cols != calib_.camera.width || image.rows != calib_.camera.height)
+    throw InputError(f.path, 0, "image is " + std::to_string(image.cols) + "x" + std::to_string(image.rows) +
                                     ", calibration says " + std::to_string(calib_.camera.width) + "x" +
                                     std::to_string(calib_.camera.height));
-  return frame;
+  return image;
 }
 
 std::string EurocSource::describe() const {

@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <map>
 #include <optional>
+#include <future>
 #include <string>
 #include <vector>
 
@@ -31,10 +32,15 @@ struct SourceOptions {
 ///  - `cam0/data.csv`: `#timestamp [ns],filename`, images in `cam0/data/<filename>`
 ///  - `cam0/sensor.yaml`, `imu0/sensor.yaml`: calibration (see calibration_io.hpp; optional tagvio key
 ///    `timeshift_cam_imu` in the camera file).
-/// Images are read lazily, one per next() call, as CV_8UC1; an unreadable image throws InputError naming it.
+/// Images are read lazily as CV_8UC1, the next one decoded on a second thread while the caller works on the
+/// current one (reading a PNG costs about as much as detecting a few tags); an unreadable image throws InputError
+/// naming it, from the next() call that reaches it.
 class EurocSource : public SensorSource {
  public:
   explicit EurocSource(const std::string& dataset_dir, const SourceOptions& opts = {});
+  // the read-ahead holds `this`: the source stays where it was made
+  EurocSource(const EurocSource&) = delete;
+  EurocSource& operator=(const EurocSource&) = delete;
   const Calibration& calibration() const override { return calib_; }
   std::optional<SensorEvent> next() override;
   std::string describe() const override;
@@ -53,6 +59,8 @@ class EurocSource : public SensorSource {
   std::vector<ImuSample> imu_;
   std::vector<FrameRef> frames_;
   size_t i_imu_ = 0, i_frame_ = 0;
+  std::future<cv::Mat> ahead_;  ///< frames_[i_frame_] being decoded, if valid()
+  cv::Mat readFrame(size_t i) const;
 };
 
 /// The Kalibr AprilGrid a corner CSV folder was recorded with.
