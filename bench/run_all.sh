@@ -6,7 +6,7 @@
 #   needs a Release build with the benchmarks: cmake -S . -B build -DCMAKE_BUILD_TYPE=Release (Google Benchmark found)
 #   then cmake --build build -j2 --target tagvio bench_filter bench_detect bench_simulate
 #   BENCH_OUT (default out/bench): scratch folder (renders, runs, logs)
-# Cost: about 10 min on 2 cores (three 20 s renders, the EuRoC recording, the benchmark programs).
+# Cost: about 5 min on 2 cores (three 20 s renders, the EuRoC recording, the benchmark programs).
 set -eu
 BUILD=${1:-build}
 T="$BUILD/tools/cli/tagvio"
@@ -81,7 +81,7 @@ for k in 10 30; do
   p=$(sed -n "s/^budget: $k tags seen that cannot be initialised: +\([0-9.]*\) ms.*/\1/p" "$OUT/bench_filter.txt")
   row "extra filter work per frame, $k grazing tags seen (synthetic)" "+$p ms" "$p" 1 le
 done
-for scene in table aprilgrid; do
+for scene in table aprilgrid dense room; do
   echo "== bench_simulate $scene ($(date +%T))"
   "$BUILD/bench/bench_simulate" --scene "scenes/$scene.xml" --benchmark_min_time=2 > "$OUT/bench_simulate_$scene.txt" 2>&1
   r=$(sed -n 's/^interleaved, steady state: .* ratio \([0-9.]*\).*/\1/p' "$OUT/bench_simulate_$scene.txt")
