@@ -22,6 +22,9 @@
 #    interval) on the rotation rate of consecutive board-PnP poses gives b_g = [-0.0018, 0.0255, 0.0776] rad/s, a
 #    rate scale/misalignment matrix within 1 % of identity and the best time offset at 0 ms (+-2 ms). The default
 #    prior (0.01 rad/s) would put the z bias at 7.8 sigma; 0.1 rad/s covers it.
+#  - corner_noise white, scale 1, gate chi2_8(0.999): the noise above is measured with the known board, so it is not
+#    re-estimated online (the library default, a Gauss-Markov model scaled online, reaches 1.7 mm / 1.04 deg on this
+#    recording with none of the values here but the gyro bias prior).
 #  - time offset: 0 (EuRoC's hardware-synchronised VI-Sensor; confirmed by the gyro/PnP regression above).
 #  - pixel convention: the corner CSVs are in the OpenCV convention already (sources.hpp, CornerCsvSource).
 
@@ -30,11 +33,15 @@ filter:
     reference_id: -1            # the first tag seen defines ref (tag 0 here) [-]
     default_size: 0.088         # AprilGrid tag edge (outer black border) [m]
   update:
+    chi2_threshold: 26.12       # chi2_8(0.999): the white model below
     sigma_px: 0.32              # corner noise per coordinate at rest, from the board-PnP residual fit above [px]
     sigma_px_per_radps: 0.17    # its growth with the body rate (motion blur), same fit [px/(rad/s)]
     corner_bias_px: 0.22        # detector corners lie this far inside the true ones; from the board-PnP tag-scale vs depth regression above [px]
   startup:
-    sigma_gyro_bias: 0.1        # initial gyro bias sigma per axis; measured bias reaches 0.078 rad/s [rad/s]
+    sigma_gyro_bias: 0.1
+  corner_noise:
+    model: white                # the board-PnP fit above is white per coordinate, with its blur term
+    scale: 1                    # measured on this recording: not scaled online        # initial gyro bias sigma per axis; measured bias reaches 0.078 rad/s [rad/s]
 
 # detector (used only when frames carry images; the corner CSVs carry detections already)
 detector:

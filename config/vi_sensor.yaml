@@ -9,9 +9,8 @@ filter:
     default_size: 0.088         # outer edge of the black border [m]
     sizes: {}                   # per-id sizes overriding the default, e.g. {3: 0.16, 7: 0.05} [m]
   update:
-    sigma_px: 1.0               # corner noise per coordinate in the raw image, white [px]
-    sigma_px_per_radps: 0.0     # corner noise growth with the body rate (motion blur): sigma^2 = sigma_px^2 + (this * |w|)^2 [px/(rad/s)]; `tagvio validate` measures it
-    chi2_threshold: 26.12       # gate on the NIS of one 8-row tag update; chi2_8(0.999) [-]
+    sigma_px_per_radps: 0.0     # corner noise growth with the body rate (motion blur): sigma^2 += (this * |w|)^2 [px/(rad/s)]; `tagvio validate` measures it
+    chi2_threshold: 42.32       # gate on the NIS of one 8-row tag update: the 99.9 % point of the default corner model's calibrated views [-]
     max_consecutive_rejections: 3  # gated updates in a row after which a tag is re-initialised (or the pose re-seeded) [-]
     image_margin_px: 2.0        # corners closer than this to the image border are not used [px]
     corner_bias_px: 0.0         # detector's inward corner bias, undone by moving corners outward (config/euroc_aprilgrid.yaml measures it) [px]
@@ -36,13 +35,19 @@ filter:
     sigma_pos: 0.005            # initial extrinsic translation sigma per axis [m]
     sigma_rot: 0.005            # initial extrinsic rotation sigma per axis [rad]
   corner_noise:
-    model: white                # white: R = update.sigma_px^2 I8 | gauss_markov: the lists below (docs/filter.md)
-    # gauss_markov only (all zero = unused); `tagvio montecarlo calibrate-noise --out D` writes a fitted set
-    white_px: [0, 0, 0]         # white sigma of shift/scale, rotation, non-rigid modes [px]
-    tag_sigma_px: [0, 0, 0, 0]  # each tag's Gauss-Markov offsets: shift u, shift v, scale, rotation [px]
-    tag_time_s: [0, 0, 0, 0]    # and their correlation times [s]
-    shared_sigma_px: [0, 0, 0]  # offsets shared by the tags of a frame: shift u, shift v, scale [px]
-    shared_time_s: [0, 0, 0]    # and their correlation times [s]
+    # AprilTag's corner errors are not white (docs/filter.md, "Corner noise"): each tag's quad carries slowly varying
+    # shift/scale/rotation offsets, partly shared by the tags of a frame, plus the detector's mean shift. The model's
+    # shape below is `tagvio montecarlo calibrate-noise --scene table --motion handheld --frames 400` on renders of
+    # this rig; its size is measured online (scale: auto): before the start from the single-tag PnP residuals of the
+    # first views against pnp_residual_px, then from the updates' NIS. `tagvio run` prints the scale it reached.
+    model: gauss_markov         # white: R = update.sigma_px^2 I8 | gauss_markov: the lists below
+    scale: auto                 # factor on every sigma below (and on update.sigma_px): a number, or auto [-]
+    pnp_residual_px: 0.0525     # single-tag PnP residual sigma per coordinate of the calibrated views (scale 1) [px]
+    white_px: [0.047095, 0.0611248, 0.0665474]              # white sigma of shift/scale, rotation, non-rigid modes [px]
+    tag_sigma_px: [0.0285808, 0.0177637, 0.00789724, 0.0210479]  # each tag's Gauss-Markov offsets: shift u, shift v, scale, rotation [px]
+    tag_time_s: [0.360133, 0.411152, 2.1737, 0.359383]     # and their correlation times [s]
+    shared_sigma_px: [0.0639588, 0.0317367, 0.0338428]     # offsets shared by the tags of a frame (with the mean shift): shift u, shift v, scale [px]
+    shared_time_s: [20, 15.7415, 2.17747]                  # and their correlation times [s]
 
 detector:
   family: tag36h11              # tag36h11 | tag25h9 | tag16h5 | aprilgrid (Kalibr's two-cell border)

@@ -91,12 +91,13 @@ void writeSummary(const std::string& path, const RunResult& r) {
                "  \"outliers_gated\": %ld,\n  \"reinitialisations\": %ld,\n  \"frames_skipped\": %ld,\n"
                "  \"mean_nis\": %s,\n  \"states\": %zu,\n  \"start_time_s\": %.6g,\n  \"anchor_views\": %ld,\n"
                "  \"best_anchor_rot_sigma_rad\": %.6g,\n  \"anchor_wait_expired\": %s,\n"
+               "  \"corner_noise\": {\"scale\": %.6g, \"measured_px\": %.6g, \"views\": %ld},\n"
                "  \"time_s\": {\"detection\": %.6f, \"filter\": %.6f, \"total\": %.6f},\n  \"failure\": \"%s\"\n}\n",
                jsonEscape(r.source).c_str(), r.reference_tag, c.frames, c.frames_with_detections, c.detections,
                c.imu_samples, r.map.tags.size(), c.updates_accepted, c.outliers_gated, c.reinitialisations,
                c.frames_skipped, jsonNumber(r.meanNis()).c_str(), r.states.size(),
                c.start_t_ns < 0 || r.frames.empty() ? -1.0 : static_cast<double>(c.start_t_ns - r.frames.front().first) * 1e-9,
-               c.anchor_views, c.best_anchor_rot_sigma, c.anchor_wait_expired ? "true" : "false", r.time_detect_s, r.time_filter_s, r.time_total_s,
+               c.anchor_views, c.best_anchor_rot_sigma, c.anchor_wait_expired ? "true" : "false", c.corner_noise_scale, c.corner_noise_px, c.corner_noise_views, r.time_detect_s, r.time_filter_s, r.time_total_s,
                jsonEscape(r.failure).c_str());
 }
 

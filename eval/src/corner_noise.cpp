@@ -113,7 +113,7 @@ CornerModeFit fitModes(const std::vector<CornerErrorSample>& samples, const Vec2
   auto group = [](const ViewModes& x, const ViewModes& y, int g) {
     return g == 0 ? x.ss.dot(y.ss) / 3.0 : g == 1 ? x.rot.dot(y.rot) / 3.0 : x.rest.dot(y.rest) / 2.0;
   };
-  const double b2 = 0.5 * bias.squaredNorm();
+  // (the mean error is not white: fitCornerNoiseModel gives it to the offsets shared by every tag and frame)
   Vec3 var_g = Vec3::Zero();
   for (int g = 0; g < 3; ++g) {
     const auto prod = [&](const ViewModes& x, const ViewModes& y) { return group(x, y, g); };
@@ -125,7 +125,7 @@ CornerModeFit fitModes(const std::vector<CornerErrorSample>& samples, const Vec2
     const auto [A, phi] = fitGaussMarkov(var, cov);
     f.offset_px(g) = std::sqrt(A);
     f.offset_frames(g) = framesOf(phi);
-    f.white_px(g) = std::sqrt(b2 + std::max(0.0, var - A));
+    f.white_px(g) = std::sqrt(std::max(0.0, var - A));
   }
   for (int d = 0; d < 3; ++d) {
     double var = 0;
@@ -171,7 +171,7 @@ CornerModeFit fitModes(const std::vector<CornerErrorSample>& samples, const Vec2
     f.shared_frames(d) = phi > 0 ? framesOf(phi) : 1.0;
   }
   // the 8-row chi-square of each view under the per-group variances, and its 99.9 % point
-  const Vec3 v = var_g.array() + b2;
+  const Vec3 v = var_g;
   if ((v.array() > 0).all()) {
     std::vector<double> q;
     q.reserve(modes.size());
@@ -194,6 +194,9 @@ ekf::CornerNoiseOptions fitCornerNoiseModel(const CornerNoiseStats& s, double ra
   if (!(rate_hz > 0)) throw ConfigError("corner noise model: the camera rate must be > 0");
   ekf::CornerNoiseOptions o;
   o.model = ekf::CornerNoiseOptions::Model::GaussMarkov;
+  // the fit is the model of these views: its scale is 1, not measured again
+  o.scale = 1.0;
+  o.estimate_scale = false;
   auto seconds = [rate_hz](double frames) { return std::max(frames, 0.1) / rate_hz; };
   // the non-rigid directions have no offset states: their white sigma carries all of their variance
   o.white_px = {{f.white_px(0), f.white_px(1), std::hypot(f.white_px(2), f.offset_px(2))}};
@@ -207,6 +210,17 @@ ekf::CornerNoiseOptions fitCornerNoiseModel(const CornerNoiseStats& s, double ra
     o.tag_time_s[d] = seconds(f.axis_offset_frames(int(d)));
     o.shared_sigma_px[d] = std::max(f.shared_px(int(d)), 1e-5);
     o.shared_time_s[d] = seconds(f.shared_frames(int(d)));
+  }
+  // the mean error per axis is the same on every tag of every frame: a shared shift constant over the calibration
+  // (mode amplitude 2 b for a shift b of each of the 4 corners), added to the fitted shared shift with a
+  // variance-weighted correlation time; white, it would average away over the views of a tag
+  const double calib_frames = std::max(1.0, double(s.frames));
+  for (size_t d = 0; d < 2; ++d) {
+    const double a2 = 4.0 * s.bias_px(int(d)) * s.bias_px(int(d));
+    const double g2 = o.shared_sigma_px[d] * o.shared_sigma_px[d];
+    if (!(a2 > 0.0)) continue;
+    o.shared_time_s[d] = seconds((g2 * f.shared_frames(int(d)) + a2 * calib_frames) / (g2 + a2));
+    o.shared_sigma_px[d] = std::sqrt(g2 + a2);
   }
   o.tag_sigma_px[3] = std::max(f.offset_px(1), 1e-5);
   o.tag_time_s[3] = seconds(f.offset_frames(1));
@@ -225,7 +239,12 @@ std::string cornerNoiseModelYaml(const ekf::CornerNoiseOptions& m, double chi2_t
   os << "# The corner-noise model fitted to rendered corners (tagvio montecarlo calibrate-noise); docs/filter.md,\n"
      << "# \"Corner noise\". Use with --config, or copy the section into a config.\n"
      << "filter:\n  update:\n    chi2_threshold: " << chi2_threshold << "\n  corner_noise:\n    model: "
-     << ekf::cornerNoiseModelName(m.model) << "\n";
+     << ekf::cornerNoiseModelName(m.model) << "\n    scale: ";
+  if (m.estimate_scale) {
+    os << "auto\n";
+  } else {
+    os << m.scale << "\n";
+  }
   if (m.gaussMarkov()) {
     os << "    white_px: ";  // shift/scale, rotation, non-rigid
     list(m.white_px);

@@ -457,10 +457,10 @@ MonteCarloResult runMonteCarlo(const MonteCarloOptions& o) {
     cal = calibrate(o, base.detector);
   std::string source = "config";
   if (o.sigma_px > 0) {
-    base.filter.update.sigma_px = o.sigma_px;
+    base.filter.setWhiteCornerNoise(o.sigma_px);
     source = "sigma_px";
   } else if (!image) {
-    base.filter.update.sigma_px = o.noise_px;
+    base.filter.setWhiteCornerNoise(o.noise_px);
     source = "noise_px";
   } else if (cal) {
     source = cal->before_correction ? "calibrated, corner bias removed" : "calibrated";
@@ -468,7 +468,7 @@ MonteCarloResult runMonteCarlo(const MonteCarloOptions& o) {
       // the Gauss-Markov corner model, gated at the calibrated views' own 99.9 % point (heavy tails), never below
       // the Gaussian one
       base.filter.corner_noise = fitCornerNoiseModel(cal->stats, calibrationConfig(o, o.calibration.seed).camera_rate_hz);
-      base.filter.update.chi2_threshold = std::max(base.filter.update.chi2_threshold, cal->stats.modes.chi2_999);
+      base.filter.update.chi2_threshold = std::max(26.12, cal->stats.modes.chi2_999);
       const ekf::CornerNoiseOptions& m = base.filter.corner_noise;
       std::ostringstream os;
       os.precision(4);
@@ -482,7 +482,7 @@ MonteCarloResult runMonteCarlo(const MonteCarloOptions& o) {
       source += os.str();
       base.filter.update.sigma_px = ekf::CornerNoiseModel(m, 1.0).singleViewSigma();
     } else {
-      base.filter.update.sigma_px = cal->stats.filter_sigma_px;
+      base.filter.setWhiteCornerNoise(cal->stats.filter_sigma_px);
       source += ", rms";
     }
   }

@@ -42,7 +42,7 @@ BaselineRun runTableHandheld() {
   RunOptions opts;
   loadRunConfig(std::string(TAGVIO_SOURCE_DIR) + "/config/vi_sensor.yaml", opts);
   opts.progress = false;
-  opts.filter.update.sigma_px = cfg.detection_noise_px;  // the simulated corner noise is known
+  opts.filter.setWhiteCornerNoise(cfg.detection_noise_px);  // the simulated corner noise is known
   // printed tag sizes are known, as in `tagvio run` on a simulated scene
   for (const auto& t : src.simulator().tags()) opts.filter.tags.sizes[t.id] = t.size;
   RecordingSource rec(src);

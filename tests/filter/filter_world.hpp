@@ -74,7 +74,7 @@ inline FilterConfig testConfig() {
   c.tags.reference_id = 0;
   c.tags.default_size = 0.1;
   c.tags.sizes = {{17, 0.14}};
-  c.update.sigma_px = 0.5;
+  c.setWhiteCornerNoise(0.5);
   return c;
 }
 

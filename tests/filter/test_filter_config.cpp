@@ -57,7 +57,8 @@ TEST(FilterConfig, OtherShippedFilesDifferOnlyWhereDocumented) {
                                    "startup.window_s"}));
   EXPECT_EQ(differences(loadFilterConfig(kConfigDir + "euroc_aprilgrid.yaml"), FilterConfig{}),
             (std::set<std::string>{"update.sigma_px", "update.sigma_px_per_radps", "update.corner_bias_px",
-                                   "startup.sigma_gyro_bias"}));
+                                   "update.chi2_threshold", "startup.sigma_gyro_bias", "corner_noise.model",
+                                   "corner_noise.scale"}));
 }
 
 TEST(FilterConfig, NestedSectionsAndPerIdSizes) {
@@ -121,15 +122,26 @@ TEST(FilterConfig, CornerNoiseModelKeysAreCheckedTogether) {
   EXPECT_TRUE(c.corner_noise.gaussMarkov());
   EXPECT_DOUBLE_EQ(c.corner_noise.tag_sigma_px[3], 0.01);
   EXPECT_DOUBLE_EQ(c.corner_noise.shared_time_s[1], 0.35);
-  EXPECT_EQ(differences(c, FilterConfig{}).size(), 6u);
-  // arrays without the model
-  std::string w = messageOf("filter:\n  corner_noise:\n    white_px: [0.04, 0.05, 0.06]\n");
-  EXPECT_NE(w.find("cfg.yaml:3"), std::string::npos) << w;
+  // the five arrays differ from the default model (gauss_markov already)
+  EXPECT_EQ(differences(c, FilterConfig{}).size(), 5u);
+  // arrays beside the white model
+  std::string w = messageOf("filter:\n  corner_noise:\n    model: white\n    white_px: [0.04, 0.05, 0.06]\n");
+  EXPECT_NE(w.find("cfg.yaml:4"), std::string::npos) << w;
   EXPECT_NE(w.find("only used with corner_noise.model gauss_markov"), std::string::npos) << w;
-  // the model with an array missing: named at the model's line
-  w = messageOf("filter:\n  corner_noise:\n    model: gauss_markov\n    white_px: [0.04, 0.05, 0.06]\n");
-  EXPECT_NE(w.find("cfg.yaml:3"), std::string::npos) << w;
+  // a zero sigma: named at its line
+  w = messageOf("filter:\n  corner_noise:\n    model: gauss_markov\n    tag_sigma_px: [0.03, 0, 0.025, 0.01]\n");
+  EXPECT_NE(w.find("cfg.yaml:4"), std::string::npos) << w;
   EXPECT_NE(w.find("corner_noise.tag_sigma_px"), std::string::npos) << w;
+  // the scale: auto or a positive number
+  EXPECT_TRUE(parseFilterConfig("filter:\n  corner_noise:\n    scale: auto\n", "cfg.yaml").corner_noise.estimate_scale);
+  const FilterConfig fixed = parseFilterConfig("filter:\n  corner_noise:\n    scale: 2.5\n", "cfg.yaml");
+  EXPECT_FALSE(fixed.corner_noise.estimate_scale);
+  EXPECT_DOUBLE_EQ(fixed.corner_noise.scale, 2.5);
+  w = messageOf("filter:\n  corner_noise:\n    scale: -1\n");
+  EXPECT_NE(w.find("cfg.yaml:3"), std::string::npos) << w;
+  EXPECT_NE(w.find("corner_noise.scale"), std::string::npos) << w;
+  w = messageOf("filter:\n  corner_noise:\n    scale: often\n");
+  EXPECT_NE(w.find("cfg.yaml:3"), std::string::npos) << w;
   // the white sigma beside the model
   w = messageOf(gm + "  update:\n    sigma_px: 0.5\n");
   EXPECT_NE(w.find("cfg.yaml:10"), std::string::npos) << w;

@@ -184,7 +184,7 @@ TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
   s.addClone(1);
   ASSERT_EQ(s.dim(), ekf::kImuDim + 6 + 6 + 6 + 6);
   TagDetection det = v.detection(cam, s.x);
-  const ekf::CornerNoiseModel white({}, 0.5);
+  const ekf::CornerNoiseModel white(ekf::CornerNoiseOptions::white(), 0.5);
   const ekf::TagMeasurement m = ekf::measureTag(s.x, cam, det, Pose(), 0.12, white);
   ASSERT_TRUE(m.valid);
   EXPECT_EQ(m.tag_col, s.x.tagIndex(9));
@@ -246,7 +246,7 @@ TEST(FilterMath, TagMeasurementWithCornerOffsetsMatchesTheStateLayout) {
 // motion blur: both models add (k |w|)^2 to every corner coordinate, and the single-view sigma grows alike
 TEST(FilterMath, CornerNoiseGrowsWithTheBodyRate) {
   const Eigen::Matrix<double, 8, 6> Q = Eigen::Matrix<double, 8, 8>::Identity().leftCols<6>();
-  const ekf::CornerNoiseModel white({}, 0.3, 0.2);
+  const ekf::CornerNoiseModel white(ekf::CornerNoiseOptions::white(), 0.3, 0.2);
   EXPECT_LT((white.whiteCovariance(Q, 2.0) - (0.09 + 0.16) * ekf::Mat8::Identity()).norm(), 1e-15);
   EXPECT_NEAR(white.singleViewSigma(2.0), 0.5, 1e-15);
   EXPECT_NEAR(white.singleViewSigma(), 0.3, 1e-15);

@@ -136,7 +136,7 @@ TEST(TagEkf, NewTagAugmentationMatchesNumericalChain) {
   Mat6 Sigma = Mat6::Zero();
   for (const auto& sol : solveTagPnp(d.corners_px, 0.14, calib.camera, cfg.update.sigma_px))
     if (boxminus(sol.T_cam_tag, C0).norm() < 1e-12) Sigma = sol.covariance;
-  ekf::augmentTag(s, 17, C0, Sigma, calib.camera, 0.14, ekf::CornerNoiseModel({}, cfg.update.sigma_px));
+  ekf::augmentTag(s, 17, C0, Sigma, calib.camera, 0.14, ekf::CornerNoiseModel(ekf::CornerNoiseOptions::white(), cfg.update.sigma_px));
   ASSERT_EQ(s.x.tagIds().size(), 2u);
   ASSERT_EQ(s.x.tagIds()[1], 17);
   const Eigen::MatrixXd& P1 = s.P;

@@ -243,7 +243,7 @@ TEST(Accuracy, RoomFastBlurNeverDivergesAndRecovers) {
   c.stress.exposure_s = 0.015;
   c.stress.blur_subframes = 6;
   RunOptions opts;
-  opts.filter.update.sigma_px = 0.5;
+  opts.filter.setWhiteCornerNoise(0.5);
   checkRoomRecovery(c, opts);
 }
 
@@ -251,7 +251,7 @@ TEST(Accuracy, RoomFastBlurNeverDivergesAndRecovers) {
 TEST(Accuracy, RoomFastGapsRecoverMeasurementLevel) {
   SimConfig c = roomScenario(2);
   RunOptions opts;
-  opts.filter.update.sigma_px = c.detection_noise_px;
+  opts.filter.setWhiteCornerNoise(c.detection_noise_px);
   checkRoomRecovery(c, opts);
 }
 

@@ -46,7 +46,7 @@ Outcome runDense(uint64_t seed, const FilterConfig& f, double noise_px) {
 FilterConfig denseConfig(double sigma_px) {
   // the gates of config/vi_sensor.yaml (its multi-view window is switched on by the tests that need it)
   FilterConfig f;
-  f.update.sigma_px = sigma_px;
+  f.setWhiteCornerNoise(sigma_px);
   f.new_tags.max_rot_sigma = 0.01;
   f.startup.anchor_max_rot_sigma = 0.02;
   f.startup.window_s = 1.0;

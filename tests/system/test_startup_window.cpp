@@ -3,12 +3,15 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
+#include <cmath>
 #include <memory>
+#include <random>
 #include <string>
 #include <vector>
 
 #include "tagvio/eval/consistency.hpp"
 #include "tagvio/eval/evaluation.hpp"
+#include "tagvio/filter/corner_noise_model.hpp"
 #include "tagvio/pipeline.hpp"
 #include "tagvio/sim/sim_source.hpp"
 #include "tagvio/sim/simulator.hpp"
@@ -30,7 +33,7 @@ Start firstState(uint64_t seed, double window_s) {
   SimSource src(c, groundTruthRecorder(gt));
   RunOptions o;
   o.progress = false;
-  o.filter.update.sigma_px = 0.5;
+  o.filter.setWhiteCornerNoise(0.5);
   o.filter.startup.window_s = window_s;
   std::vector<TagPose> gt_tags = groundTruthTags(src.simulator());
   for (const auto& t : gt_tags) o.filter.tags.sizes[t.id] = t.size;
@@ -80,4 +83,63 @@ TEST(StartupWindow, StartStateIsConsistentAcrossSeeds) {
               b6.hi, b3.lo, b3.hi);
   EXPECT_TRUE(b6.contains(sum_pose / n));
   EXPECT_TRUE(b3.contains(sum_vel / n));
+}
+
+// `corner_noise.scale: auto`: white 0.5 px corners, the filter's white model told 0.1 px. Before the start the
+// single-tag PnP residuals measure 0.5 px (scale ~5); once running the updates' NIS keep it there, and the NIS and
+// pose NEES come out consistent although the configured sigma is 5x too small.
+TEST(CornerNoiseScale, AutoScaleRecoversAFiveTimesTooSmallSigma) {
+  const SimConfig c = test::measurementSim("table", "handheld", 20.0, 3, 0.5);
+  auto gt = std::make_shared<std::vector<GtState>>();
+  SimSource src(c, groundTruthRecorder(gt));
+  RunOptions o;
+  o.progress = false;
+  o.filter.setWhiteCornerNoise(0.1);
+  o.filter.corner_noise.estimate_scale = true;
+  std::vector<TagPose> gt_tags = groundTruthTags(src.simulator());
+  for (const auto& t : gt_tags) o.filter.tags.sizes[t.id] = t.size;
+  const RunResult r = runEstimator(src, o);
+  const auto& k = r.counters;
+  // the start-up measurement: 0.5 px from the first frame's PnP residuals (2 dof per view, the median of 3 views:
+  // within a factor 2)
+  EXPECT_GE(k.corner_noise_views, 3);
+  EXPECT_GT(k.corner_noise_px, 0.25);
+  EXPECT_LT(k.corner_noise_px, 1.0);
+  // running: the NIS-driven scale within 15 % of the truth, the NIS per 8 rows near 8, few gated updates
+  EXPECT_NEAR(k.corner_noise_scale, 5.0, 0.75);
+  EXPECT_GT(r.meanNis(), 6.0);
+  EXPECT_LT(r.meanNis(), 10.0);
+  EXPECT_LT(k.outliers_gated, k.updates_accepted / 100);
+  EXPECT_EQ(k.reinitialisations, 0);
+  // the pose is consistent with it (mean NEES, d = 6)
+  const TagPose* ref = nullptr;
+  for (const auto& t : gt_tags)
+    if (t.id == r.reference_tag) ref = &t;
+  ASSERT_NE(ref, nullptr);
+  const eval::Metrics m = eval::evaluate(r.states, eval::toReferenceFrame(*gt, ref->T));
+  ASSERT_FALSE(m.rows.empty());
+  double nees = 0;
+  for (const auto& e : m.rows) nees += e.nees_pose;
+  nees /= static_cast<double>(m.rows.size());
+  std::printf("auto scale: start %.3f px over %ld views, final scale %.3f, mean NIS %.2f, gated %ld of %ld, pose NEES %.2f\n",
+              k.corner_noise_px, k.corner_noise_views, k.corner_noise_scale, r.meanNis(), k.outliers_gated,
+              k.updates_accepted + k.outliers_gated, nees);
+  EXPECT_GT(nees, 3.0) << "underconfident";
+  EXPECT_LT(nees, 12.0) << "overconfident";
+}
+
+// the meter: the median of chi2_2 residuals over the window, robust to misdetections
+TEST(CornerNoiseScale, MeterRecoversSigmaFromPnpResidualsAndIgnoresOutliers) {
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> n01;
+  ekf::CornerNoiseMeter meter(200);
+  for (int i = 0; i < 400; ++i) {
+    const double a = 0.3 * n01(rng), b = 0.3 * n01(rng);
+    // every tenth view a misdetection 30 px off
+    meter.add(i % 10 == 0 ? 900.0 : a * a + b * b);
+  }
+  EXPECT_EQ(meter.views(), 400);
+  EXPECT_NEAR(meter.sigmaPx(), 0.3, 0.05);
+  ekf::CornerNoiseMeter empty;
+  EXPECT_EQ(empty.sigmaPx(), 0.0);
 }

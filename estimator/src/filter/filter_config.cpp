@@ -76,24 +76,19 @@ Key boolean(const std::string& name, bool* f) {
           []() { return std::string(); }, printer(f)};
 }
 
-// a list of N reals within (lo, hi] when `active()` says the key is in use, all zero (not given) otherwise
+// a list of N reals within (0, hi] when `active()` says the key is in use
 template <size_t N>
-Key reals(const std::string& name, std::array<double, N>* f, double hi, std::function<bool()> active,
-          const std::string& needs) {
+Key reals(const std::string& name, std::array<double, N>* f, double hi, std::function<bool()> active) {
   return {name,
           [f](const YAML::Node& n, const std::string& src, const std::string& k) {
             if (!n.IsSequence() || n.size() != N)
               throw InputError(src, lineOf(n), "filter key '" + k + "' must be a list of " + std::to_string(N) + " numbers");
             for (size_t i = 0; i < N; ++i) (*f)[i] = scalarAs<double>(n[i], src, k);
           },
-          [f, hi, active, needs]() {
-            for (double v : *f) {
-              if (!active()) {
-                if (v != 0.0) return "is only used with " + needs;
-                continue;
-              }
+          [f, hi, active]() {
+            if (!active()) return std::string();  // unused (a file that sets it anyway is refused by the parser)
+            for (double v : *f)
               if (const std::string why = inRange(v, 0.0, hi, true); !why.empty()) return "values " + why;
-            }
             return std::string();
           },
           [f]() {
@@ -152,8 +147,25 @@ Sections sections(FilterConfig& c) {
               }
             },
             []() { return std::string(); }, [&cn]() { return ekf::cornerNoiseModelName(cn.model); }};
+  Key scale{"scale",
+            [&cn](const YAML::Node& n, const std::string& src, const std::string& k) {
+              if (n.IsScalar() && n.Scalar() == "auto") {
+                cn.estimate_scale = true;
+                cn.scale = 1.0;
+              } else {
+                cn.estimate_scale = false;
+                cn.scale = scalarAs<double>(n, src, k);
+              }
+            },
+            [&cn]() { return inRange(cn.scale, 0.0, kInf, true); },
+            [&cn]() {
+              if (cn.estimate_scale) return std::string("auto");
+              std::ostringstream os;
+              os.precision(17);
+              os << cn.scale;
+              return os.str();
+            }};
   const auto gm = [&cn]() { return cn.gaussMarkov(); };
-  const std::string needs = "corner_noise.model gauss_markov";
   return {
       {"tags", {reference, positive("default_size", &c.tags.default_size), sizes}},
       {"update",
@@ -174,10 +186,10 @@ Sections sections(FilterConfig& c) {
       {"extrinsics",
        {boolean("estimate", &e.estimate), positive("sigma_pos", &e.sigma_pos), positive("sigma_rot", &e.sigma_rot)}},
       {"corner_noise",
-       {model, reals("white_px", &cn.white_px, 10.0, gm, needs), reals("tag_sigma_px", &cn.tag_sigma_px, 10.0, gm, needs),
-        reals("tag_time_s", &cn.tag_time_s, 1e3, gm, needs),
-        reals("shared_sigma_px", &cn.shared_sigma_px, 10.0, gm, needs),
-        reals("shared_time_s", &cn.shared_time_s, 1e3, gm, needs)}},
+       {model, scale, reals("white_px", &cn.white_px, 10.0, gm), reals("tag_sigma_px", &cn.tag_sigma_px, 10.0, gm),
+        reals("tag_time_s", &cn.tag_time_s, 1e3, gm), reals("shared_sigma_px", &cn.shared_sigma_px, 10.0, gm),
+        reals("shared_time_s", &cn.shared_time_s, 1e3, gm),
+        real("pnp_residual_px", &cn.pnp_residual_px, 0.0, 10.0)}},
   };
 }
 
@@ -189,6 +201,12 @@ void FilterConfig::validate() const {
     for (const Key& k : keys)
       if (const std::string why = k.check(); !why.empty())
         throw ConfigError("filter config: " + section + "." + k.name + " " + why);
+}
+
+void FilterConfig::setWhiteCornerNoise(double sigma_px) {
+  corner_noise = ekf::CornerNoiseOptions::white();
+  update.sigma_px = sigma_px;
+  update.chi2_threshold = 26.12;
 }
 
 std::vector<std::pair<std::string, std::string>> filterConfigValues(const FilterConfig& config) {
@@ -247,6 +265,11 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
         throw InputError(src, it != lines.end() ? it->second : 0, "filter key '" + qualified + "' " + why);
       }
     }
+  if (!c.corner_noise.gaussMarkov())
+    for (const char* k : {"white_px", "tag_sigma_px", "tag_time_s", "shared_sigma_px", "shared_time_s", "pnp_residual_px"})
+      if (const auto it = lines.find(std::string("corner_noise.") + k); it != lines.end())
+        throw InputError(src, it->second,
+                         std::string("filter key 'corner_noise.") + k + "' is only used with corner_noise.model gauss_markov");
   if (c.corner_noise.gaussMarkov() && lines.count("update.sigma_px"))
     throw InputError(src, lines["update.sigma_px"],
                      "filter key 'update.sigma_px' is not used with corner_noise.model gauss_markov (corner_noise.white_px "

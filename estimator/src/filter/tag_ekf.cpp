@@ -150,6 +150,7 @@ std::optional<Pose> TagEkf::tagPose(int id) const {
 const FilterCounters& TagEkf::counters() const {
   counters_.anchor_views = startup_.anchorViews();
   counters_.best_anchor_rot_sigma = startup_.bestAnchorRotSigma();
+  counters_.corner_noise_scale = noise_.scale();
   return counters_;
 }
 
@@ -473,6 +474,62 @@ void TagEkf::handleRejections(const std::vector<const TagDetection*>& seen, bool
   }
 }
 
+void TagEkf::measureCornerNoise(const std::vector<TagDetection>& dets) {
+  // with `corner_noise.scale: auto`: the PnP residual of a few views per frame (taken in turn, so every tag of a
+  // large board is sampled), their median over the meter's window against the model's non-rigid sigma
+  if (!cfg_.corner_noise.estimate_scale || initialised_ || dets.empty()) return;
+  constexpr size_t kViewsPerFrame = 4;
+  const double sigma = noise_.singleViewSigma(last_rate_.norm());
+  const size_t n = dets.size(), first = static_cast<size_t>(counters_.frames) % n;
+  size_t measured = 0;
+  for (size_t i = 0; i < n && measured < kViewsPerFrame; ++i) {
+    const TagDetection& d = dets[(first + i) % n];
+    if (!cornersUsable(d)) continue;
+    double best = std::numeric_limits<double>::infinity();
+    for (const PnpSolution& p : solveTagPnp(d.corners_px, sizeOf(d.id), calib_.camera, sigma))
+      best = std::min(best, p.reprojection_rms_px);
+    if (!std::isfinite(best)) continue;
+    meter_.add(4.0 * best * best);  // rms over the 4 corners -> sum of squares
+    ++measured;
+  }
+  if (meter_.views() == 0 || !(noise_.pnpResidualSigma() > 0.0)) return;
+  const double measured_px = meter_.sigmaPx();
+  if (!(measured_px > 0.0)) return;
+  setNoiseScale(measured_px / noise_.pnpResidualSigma());
+  counters_.corner_noise_px = measured_px;
+  counters_.corner_noise_views = meter_.views();
+  // the start value weighs as much as as many updates as views were measured
+  scale_updates_ = meter_.views();
+}
+
+void TagEkf::setNoiseScale(double k) {
+  noise_.setScale(k);
+  log_k2_ = 2.0 * std::log(k);
+  startup_.setSigmaPx(noise_.singleViewSigma());
+  tag_init_.setNoise(noise_);
+}
+
+void TagEkf::adaptNoiseScale() {
+  // once running: the scale that makes the updates' NIS chi2_8 distributed, by a running mean of
+  // ln(NIS / 8) - E[ln(chi2_8 / 8)] over the updates (gated ones too: a model too confident gates most of them);
+  // the logarithm keeps a single outlier's pull small
+  if (!cfg_.corner_noise.estimate_scale) return;
+  constexpr double kMeanLogChi2Over8 = -0.130234;  // digamma(4) - ln 4
+  constexpr double kWindow = 300.0;                // updates
+  bool any = false;
+  for (const UpdateRecord& u : last_updates_) {
+    if (!std::isfinite(u.nis) || !(u.nis > 0.0) || u.reinitialised) continue;
+    ++scale_updates_;
+    const double a = 1.0 / std::min(kWindow, static_cast<double>(scale_updates_));
+    log_k2_ += a * (std::log(u.nis / 8.0) - kMeanLogChi2Over8);
+    any = true;
+  }
+  if (!any) return;
+  noise_.setScale(std::exp(0.5 * log_k2_));
+  startup_.setSigmaPx(noise_.singleViewSigma());
+  tag_init_.setNoise(noise_);
+}
+
 void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
   // undo the detector's systematic inward corner bias (corner_bias_px, outward from the corner centroid)
   std::vector<TagDetection> dets = raw_dets;
@@ -489,6 +546,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
   last_updates_.clear();
   if (!dets.empty()) ++counters_.frames_with_detections;
   counters_.detections += static_cast<long>(dets.size());
+  measureCornerNoise(dets);
   if (!initialised_) {
     const std::optional<ekf::StartResult> r =
         startup_.addFrame(t_ns, dets, known_, [this](int id) { return sizeOf(id); },
@@ -531,6 +589,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     for (const auto& d : dets)
       if (count[d.id] == 1 && !known(d.id)) newTag(d);
     tag_init_.prune(s_, t_ns_);
+    adaptNoiseScale();
   }
   // the covariance must stay positive definite: the caller decides what to do if not
   // (a clone of this frame equals the current pose, exactly correlated with it until the next propagation: left out)

@@ -18,6 +18,7 @@
 /// its stationary sigma is sigma. The values come from a calibration on renders (eval::fitCornerNoiseModel).
 #include <array>
 #include <string>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -27,18 +28,36 @@ namespace tagvio::ekf {
 
 /// Options of the corner-noise model (YAML `filter: corner_noise:`).
 struct CornerNoiseOptions {
+  // The defaults are the model `tagvio montecarlo calibrate-noise --scene table --motion handheld --frames 400`
+  // fits to AprilTag's corners on renders of the VI-Sensor rig (docs/filter.md, "Corner noise"), with the scale
+  // measured online: its shape is the detector's, its size the camera's.
   enum class Model { White, GaussMarkov };
-  Model model = Model::White;
+  Model model = Model::GaussMarkov;
   /// White part per mode group [px, per mode coordinate]: shift/scale, rotation, non-rigid.
-  std::array<double, 3> white_px{{0.0, 0.0, 0.0}};
+  std::array<double, 3> white_px{{0.047095, 0.0611248, 0.0665474}};
   /// Each tag's own offsets: stationary sigma [px] and correlation time [s] of shift u, shift v, scale, rotation.
-  std::array<double, 4> tag_sigma_px{{0.0, 0.0, 0.0, 0.0}};
-  std::array<double, 4> tag_time_s{{0.0, 0.0, 0.0, 0.0}};
+  std::array<double, 4> tag_sigma_px{{0.0285808, 0.0177637, 0.00789724, 0.0210479}};
+  std::array<double, 4> tag_time_s{{0.360133, 0.411152, 2.1737, 0.359383}};
   /// The offsets shared by the tags of a frame: sigma [px] and time [s] of shift u, shift v, scale.
-  std::array<double, 3> shared_sigma_px{{0.0, 0.0, 0.0}};
-  std::array<double, 3> shared_time_s{{0.0, 0.0, 0.0}};
+  std::array<double, 3> shared_sigma_px{{0.0639588, 0.0317367, 0.0338428}};
+  std::array<double, 3> shared_time_s{{20.0, 15.7415, 2.17747}};
+  /// Factor on every sigma of the model (not on the blur term) [-]; with `estimate_scale` only its start value.
+  double scale = 1.0;
+  /// Measure the scale online (YAML `scale: auto`): before the start from the views' single-tag PnP residuals
+  /// against `pnp_residual_px` (CornerNoiseMeter), once running from the updates' NIS (TagEkf).
+  bool estimate_scale = true;
+  /// gauss_markov: the per-coordinate sigma a single-tag PnP leaves in the views the model was fitted to (the
+  /// CornerNoiseMeter figure at scale 1) [px]; the white model's is update.sigma_px.
+  double pnp_residual_px = 0.0525;
 
   bool gaussMarkov() const { return model == Model::GaussMarkov; }
+  /// The white model at its configured sigma, scale fixed at 1.
+  static CornerNoiseOptions white() {
+    CornerNoiseOptions o;
+    o.model = Model::White;
+    o.estimate_scale = false;
+    return o;
+  }
 };
 
 /// "white" / "gauss_markov".
@@ -53,16 +72,22 @@ class CornerNoiseModel {
 
   /// sigma_px: the white sigma of the white model; px_per_radps: the blur term of both.
   CornerNoiseModel(const CornerNoiseOptions& options, double sigma_px, double px_per_radps = 0.0)
-      : opt_(options), sigma_px_(sigma_px), px_per_radps_(px_per_radps) {}
+      : opt_(options), sigma_px_(sigma_px), px_per_radps_(px_per_radps), scale_(options.scale) {}
 
   bool gaussMarkov() const { return opt_.gaussMarkov(); }
   const CornerNoiseOptions& options() const { return opt_; }
+  /// The factor on every sigma of the model (CornerNoiseOptions::scale, or its online measurement).
+  double scale() const { return scale_; }
+  void setScale(double scale) { scale_ = scale; }
+  /// What a single-tag PnP leaves as residual sigma per coordinate at scale 1, without blur (white: sigma_px;
+  /// gauss_markov: pnp_residual_px) [px].
+  double pnpResidualSigma() const { return gaussMarkov() ? opt_.pnp_residual_px : sigma_px_; }
 
   /// White covariance of a view with mode basis Q (unused by the white model) at body rate `rate` [rad/s] [px^2].
   Eigen::Matrix<double, 8, 8> whiteCovariance(const Eigen::Matrix<double, 8, 6>& Q, double rate = 0.0) const;
   /// Stationary sigma of tag offset j (0..5) / shared offset j (0..2) [px].
-  double tagSigma(int j) const { return opt_.tag_sigma_px[static_cast<size_t>(j < 3 ? j : 3)]; }
-  double sharedSigma(int j) const { return opt_.shared_sigma_px[static_cast<size_t>(j)]; }
+  double tagSigma(int j) const { return scale_ * opt_.tag_sigma_px[static_cast<size_t>(j < 3 ? j : 3)]; }
+  double sharedSigma(int j) const { return scale_ * opt_.shared_sigma_px[static_cast<size_t>(j)]; }
   /// Decay of tag offset j / shared offset j over dt [s]: phi = exp(-dt / T).
   double tagDecay(int j, double dt) const;
   double sharedDecay(int j, double dt) const;
@@ -75,6 +100,29 @@ class CornerNoiseModel {
   CornerNoiseOptions opt_;
   double sigma_px_;
   double px_per_radps_;
+  double scale_;
+};
+
+/// The corner noise the detector delivers, measured online without the filter's state. A single tag's PnP fits 6
+/// pose parameters to 8 corner coordinates and leaves 2 degrees of freedom: its residual sum of squares is
+/// sigma^2 chi2_2 for corners with white per-coordinate noise sigma in the two non-rigid modes. The estimate is the
+/// median over the last `window` views divided by the median of chi2_2 (2 ln 2), so a misdetected quad moves it
+/// little.
+class CornerNoiseMeter {
+ public:
+  explicit CornerNoiseMeter(size_t window = 200) : window_(window) {}
+  /// One view's PnP residual sum of squares over its 4 corners [px^2].
+  void add(double rss_px2);
+  /// Views measured so far (all of them, not only the window's).
+  long views() const { return views_; }
+  /// The per-coordinate sigma of the window's views [px]; 0 before the first view.
+  double sigmaPx() const;
+
+ private:
+  size_t window_;
+  std::vector<double> rss_;  ///< ring buffer of the last window_ views
+  size_t next_ = 0;
+  long views_ = 0;
 };
 
 }  // namespace tagvio::ekf

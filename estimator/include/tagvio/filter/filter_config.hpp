@@ -15,8 +15,8 @@
 ///                  sigma_gyro_bias, sigma_gravity_min, sigma_motion_accel,
 ///                  anchor_max_rot_sigma, anchor_max_wait_s, window_s}
 ///     extrinsics: {estimate, sigma_pos, sigma_rot}                             ekf::ExtrinsicsOptions
-///     corner_noise: {model, white_px, tag_sigma_px, tag_time_s,                 ekf::CornerNoiseOptions
-///                    shared_sigma_px, shared_time_s}
+///     corner_noise: {model, scale, pnp_residual_px, white_px, tag_sigma_px,    ekf::CornerNoiseOptions
+///                    tag_time_s, shared_sigma_px, shared_time_s}
 ///
 /// Every key is optional (missing keys keep their defaults); unknown sections and keys, values of the wrong type and
 /// values out of range are rejected with the file and line, and so are keys that the rest of the file makes unused
@@ -62,6 +62,9 @@ struct FilterConfig {
 
   /// Throws ConfigError naming the key if a value is out of range (the checks the parser applies per key).
   void validate() const;
+  /// White Gaussian corners of a known sigma (measurement-level simulation): the white model at that sigma, its
+  /// scale fixed, the gate chi2_8(0.999).
+  void setWhiteCornerNoise(double sigma_px);
 };
 
 /// Parse a FilterConfig from YAML text. If the document has a top-level `filter:` map it is read from there

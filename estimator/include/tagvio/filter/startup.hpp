@@ -74,6 +74,8 @@ class StartUp {
         extr_(extrinsics), sigma_px_(sigma_px), ambiguity_px_(pnp_ambiguity_px) {}
 
   void addImu(const ImuSample& s);
+  /// The single-view corner sigma in force (the corner-noise scale is measured online) [px].
+  void setSigmaPx(double sigma_px) { sigma_px_ = sigma_px; }
   /// A frame before the start. Returns the start when this frame starts the filter. size_of: a tag's edge [m];
   /// usable: whether a detection's corners may be used.
   std::optional<StartResult> addFrame(int64_t t_ns, const std::vector<TagDetection>& dets, KnownTags& known,

@@ -61,6 +61,9 @@ struct FilterCounters {
   double best_anchor_rot_sigma = -1.0;  ///< smallest PnP attitude sigma of those views [rad]; -1 if none
   int64_t start_t_ns = -1;      ///< time of the frame at which the filter started; -1 if it has not
   bool anchor_wait_expired = false;  ///< started from a view above the anchor limit (after the anchor wait)
+  double corner_noise_scale = 1.0;   ///< factor on the corner-noise model in force (measured with `scale: auto`) [-]
+  double corner_noise_px = 0.0;      ///< measured non-rigid corner sigma per coordinate, 0 if not measured [px]
+  long corner_noise_views = 0;       ///< views whose PnP residual was measured for it
 };
 
 namespace ekf {
@@ -135,6 +138,9 @@ class TagEkf {
   void decayOffsets(int64_t t_ns);
   void addOffsets(const std::vector<TagDetection>& dets);
   void flushCovariance();
+  void measureCornerNoise(const std::vector<TagDetection>& dets);
+  void setNoiseScale(double k);
+  void adaptNoiseScale();
   bool updateTag(const TagDetection& det);
   void newTag(const TagDetection& det);
   bool reinitialiseTag(const TagDetection& det);
@@ -145,6 +151,9 @@ class TagEkf {
   Calibration calib_;
   FilterConfig cfg_;
   ekf::CornerNoiseModel noise_;
+  ekf::CornerNoiseMeter meter_;
+  double log_k2_ = 0.0;       ///< ln of the squared corner-noise scale (`scale: auto`)
+  long scale_updates_ = 0;    ///< updates that adapted it
   ekf::Propagator prop_;
   ekf::StartUp startup_;
   ekf::TagInitialiser tag_init_;

@@ -68,6 +68,8 @@ class TagInitialiser {
   TagInitialiser(const CameraModel& cam, const TagInitOptions& options, const CornerNoiseModel& noise,
                  double chi2_gate)
       : cam_(cam), opt_(options), noise_(noise), gate_(chi2_gate) {}
+  /// The corner-noise model in force (its scale is measured online).
+  void setNoise(const CornerNoiseModel& noise) { noise_ = noise; }
 
   /// A usable view of a tag that is not in the state, at frame t_ns (s is at that frame) seen at body rate `rate`
   /// [rad/s]. Returns true if the tag entered the state.

@@ -45,8 +45,9 @@ struct TagUpdateOptions {
   /// coordinate, w the bias-corrected gyro at the frame [px / (rad/s)]; 0 = none. `tagvio validate` measures it on
   /// a board recording.
   double sigma_px_per_radps = 0.0;
-  /// Chi-square gate on the NIS of one 8-row tag update (chi2_8(0.999) = 26.12) [-].
-  double chi2_threshold = 26.12;
+  /// Chi-square gate on the NIS of one 8-row tag update [-]: the 99.9 % point of the calibrated views of the default
+  /// corner model (heavier-tailed than chi2_8, whose 99.9 % point, 26.12, fits white Gaussian corners).
+  double chi2_threshold = 42.32;
   /// Gated updates of one tag in a row after which it is re-initialised (or the pose re-seeded) [-].
   int max_consecutive_rejections = 3;
   /// Corners must lie at least this far inside the image to be used [px].
