@@ -510,18 +510,19 @@ void TagEkf::setNoiseScale(double k) {
 }
 
 void TagEkf::adaptNoiseScale() {
-  // once running: the scale that makes the updates' NIS chi2_8 distributed, by a running mean of
-  // ln(NIS / 8) - E[ln(chi2_8 / 8)] over the updates (gated ones too: a model too confident gates most of them);
-  // the logarithm keeps a single outlier's pull small
+  // once running: the scale at which the updates' NIS, each clipped at the gate, average 8 (chi2_8's mean; the
+  // clipping moves it by < 0.1 % at the default gate). A stochastic approximation over the last updates, gated
+  // ones included (a model too confident gates most of them): ln k^2 += a (min(NIS, gate) / 8 - 1), so one
+  // outlier pulls by at most a (gate / 8 - 1). A mean of ln NIS instead follows the bulk of a heavy-tailed NIS and
+  // ends too confident (the aprilgrid orbit render: scale 0.59, 1320 gated, against 0.96 and 720).
   if (!cfg_.corner_noise.estimate_scale) return;
-  constexpr double kMeanLogChi2Over8 = -0.130234;  // digamma(4) - ln 4
-  constexpr double kWindow = 300.0;                // updates
+  constexpr double kWindow = 300.0;  // updates
   bool any = false;
   for (const UpdateRecord& u : last_updates_) {
     if (!std::isfinite(u.nis) || !(u.nis > 0.0) || u.reinitialised) continue;
     ++scale_updates_;
     const double a = 1.0 / std::min(kWindow, static_cast<double>(scale_updates_));
-    log_k2_ += a * (std::log(u.nis / 8.0) - kMeanLogChi2Over8);
+    log_k2_ += a * (std::min(u.nis, cfg_.update.chi2_threshold) / 8.0 - 1.0);
     any = true;
   }
   if (!any) return;
