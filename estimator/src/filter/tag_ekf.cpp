@@ -216,31 +216,34 @@ void TagEkf::newTag(const TagDetection& det) {
 }
 
 bool TagEkf::reinitialiseTag(const TagDetection& det) {
-  // an estimated tag the other tags of the frame outvote: re-add it from this detection's PnP (marginalise the slot,
-  // augment again). Unless that view's tag pose agrees with the estimate within their summed covariance
-  // (chi2_6(0.999)): then the estimate is not wrong (as after a flipped IPPE start), the views are merely worse than
-  // the model says (motion blur), and they are dropped instead
-  Pose C;
-  Mat6 Sigma;
+  // an estimated tag the other tags of the frame outvote: take it out of the state and let it enter again as a
+  // new tag, from this view if it tells its two IPPE solutions apart, else from the later views that do
+  // (TagInitialiser: the same evidence a new tag needs; a far or face-on view re-added from a guessed solution
+  // would be outvoted again at once). Unless one of this view's two solutions agrees with the estimate within
+  // their summed covariance (chi2_6(0.999)): then the estimate is not wrong (as after a flipped IPPE start), the
+  // views are merely worse than the model says (motion blur), and they are dropped instead
+  if (!cornersUsable(det)) return false;
   const double rate = last_rate_.norm();
-  if (!cornersUsable(det) || !ekf::tagPnpPose(det, sizeOf(det.id), calib_.camera, noise_.singleViewSigma(rate),
-                                              cfg_.new_tags.pnp_ambiguity_px, false, &C, &Sigma))
-    return false;
+  const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, noise_.singleViewSigma(rate));
+  if (sols.empty()) return false;
   if (const int o = s_.x.tagIndex(det.id); o >= 0) {
-    Mat6 J_X1, J_E1, J_XE, J_C;
+    Mat6 J_X1, J_E1;
     const Pose XE = compose(s_.x.imu.T_ref_imu, s_.x.T_imu_cam(), &J_X1, &J_E1);
-    const Pose T = compose(XE, C, &J_XE, &J_C);
-    const Mat6 J_X = J_XE * J_X1;
-    const Mat6 S = s_.P.block<6, 6>(o, o) + J_X * s_.P.topLeftCorner<6, 6>() * J_X.transpose() +
-                   J_C * Sigma * J_C.transpose();
-    const Vec6 d = boxminus(T, s_.x.tag(det.id));
-    const Eigen::LDLT<Mat6> ldlt(S);
-    if (ldlt.info() == Eigen::Success && d.dot(ldlt.solve(d)) < ekf::kViewAgreesChi2) return false;
+    for (const PnpSolution& p : sols) {
+      Mat6 J_XE, J_C;
+      const Pose T = compose(XE, p.T_cam_tag, &J_XE, &J_C);
+      const Mat6 J_X = J_XE * J_X1;
+      const Mat6 S = s_.P.block<6, 6>(o, o) + J_X * s_.P.topLeftCorner<6, 6>() * J_X.transpose() +
+                     J_C * p.covariance * J_C.transpose();
+      const Vec6 d = boxminus(T, s_.x.tag(det.id));
+      const Eigen::LDLT<Mat6> ldlt(S);
+      if (ldlt.info() == Eigen::Success && d.dot(ldlt.solve(d)) < ekf::kViewAgreesChi2) return false;
+    }
   }
   s_.removeTag(det.id);
-  ekf::augmentTag(s_, det.id, C, Sigma, calib_.camera, sizeOf(det.id), noise_, rate);
   tag_init_.forget(det.id);
   info_[det.id].consecutive_rejections = 0;
+  if (tag_init_.observe(s_, t_ns_, det, sizeOf(det.id), rate)) info_[det.id].times_seen = 1;
   return true;
 }
 
