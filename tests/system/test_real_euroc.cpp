@@ -1,6 +1,7 @@
 // Real data: the EuRoC imu_april recording, real VI-Sensor IMU and real AprilGrid corners, with the tag map unknown
 // at the start, checked against the known 6x6 grid with config/euroc_aprilgrid.yaml (the targets of
-// RealTargets; `tagvio validate` prints the same figures).
+// RealTargets; `tagvio validate` prints the same figures), and once more with the library defaults and no
+// configuration (RealEurocDefaults).
 // The estimator runs ONCE per test program over the whole 72 s (~35 s, in SetUpTestSuite); every RealEuroc test
 // reads that shared result. It is its own program, test_real_euroc, registered as one ctest test (RealEuroc), since
 // ctest would run each discovered test in a process of its own.
@@ -102,7 +103,7 @@ TEST_F(RealEuroc, MeanNisConsistent) {
   EXPECT_LE(v.nis.mean_accepted, t.nis_max);
 }
 
-// camera trajectory within 1 cm RMS of a per-frame PnP over every visible corner of the grid. NOT MET (about 17 mm;
+// camera trajectory within 1 cm RMS of a per-frame PnP over every visible corner of the grid. NOT MET (12.3 mm;
 // largest in the first seconds while the map forms and in the blurred fast part, 36-58 s). Disabled, bound unchanged;
 // the run itself is checked by WholeSequenceWithoutDivergence.
 TEST_F(RealEuroc, DISABLED_TrajectoryAgreesWithBoardPnp) {
@@ -113,10 +114,66 @@ TEST_F(RealEuroc, DISABLED_TrajectoryAgreesWithBoardPnp) {
 }
 
 // a rigid printed board without a storm of gated updates and re-initialisations, and the camera within 8 mm RMS
-// and 30 mm at worst of the board PnP over the whole sequence, fast part included. NOT MET (59 re-initialisations,
-// 1.2 % gated, 12.9 mm RMS, 59 mm max; the rest is the blurred fast part, 36-58 s: docs/accuracy.md, real data).
+// and 30 mm at worst of the board PnP over the whole sequence, fast part included. NOT MET (65 re-initialisations,
+// 1.1 % gated, 12.3 mm RMS, 63 mm max; the rest is the blurred fast part, 36-58 s: docs/accuracy.md, real data).
 // Disabled, bounds kept.
 TEST_F(RealEuroc, DISABLED_NoReinitialisationStormAndTrajectoryWithinCentimetres) {
+  const RealValidation& v = *validation_;
+  EXPECT_LE(run_->counters.reinitialisations, 3);
+  EXPECT_LE(double(v.nis.gated), 0.005 * double(v.nis.attempts));
+  EXPECT_LE(v.trajectory.pos_rms_m, 0.008);
+  EXPECT_LE(v.trajectory.pos_max_m, 0.030);
+}
+
+// The same recording with the library defaults and no configuration at all (the recommended settings out of the
+// box: the default corner model with its online scale, no dataset-fitted corner bias, sigma or gyro prior).
+class RealEurocDefaults : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    RunOptions opts;
+    opts.progress = false;
+    source_ = std::make_unique<CornerCsvSource>(kApril);
+    run_ = std::make_unique<RunResult>();
+    validation_ = std::make_unique<RealValidation>(runRealValidation(*source_, opts, {}, run_.get()));
+    std::printf("library defaults:\n%s", formatRealValidation(*validation_).c_str());
+    std::printf("corner-noise scale %.3f (start %.4f px over %ld views), %ld re-initialisations\n",
+                run_->counters.corner_noise_scale, run_->counters.corner_noise_px, run_->counters.corner_noise_views,
+                run_->counters.reinitialisations);
+  }
+  static void TearDownTestSuite() {
+    validation_.reset();
+    run_.reset();
+    source_.reset();
+  }
+  static std::unique_ptr<CornerCsvSource> source_;
+  static std::unique_ptr<RunResult> run_;
+  static std::unique_ptr<RealValidation> validation_;
+};
+std::unique_ptr<CornerCsvSource> RealEurocDefaults::source_;
+std::unique_ptr<RunResult> RealEurocDefaults::run_;
+std::unique_ptr<RealValidation> RealEurocDefaults::validation_;
+
+// the map without a fitted corner bias: tag positions within 1.5 mm RMS of the board, rotations within 1.2x the
+// 0.698 deg RMS of a free-map bundle adjustment of the same corners (tools/analysis/euroc_ba_study, Q1, with the
+// 0.22 px corner correction; 0.747 deg without it); the NIS consistent, every tag mapped, no divergence
+TEST_F(RealEurocDefaults, MapWithinBundleAdjustmentBoundsWithoutTuning) {
+  const RealValidation& v = *validation_;
+  EXPECT_FALSE(v.diverged()) << v.failure;
+  EXPECT_EQ(v.map.n_tags, 36);
+  EXPECT_LE(v.map.pos_rms_m, 0.0015);
+  EXPECT_LE(v.map.rot_rms_deg, 1.2 * 0.698);
+  EXPECT_GE(v.nis.mean_accepted, 4.0);
+  EXPECT_LE(v.nis.mean_accepted, 16.0);
+  // the scale the corner noise reached: the single-tag PnP residual of the start (0.09 px) grows to what the
+  // updates see, about 3x the renders' model
+  EXPECT_GT(run_->counters.corner_noise_scale, 2.0);
+  EXPECT_LT(run_->counters.corner_noise_scale, 5.0);
+}
+
+// a rigid printed board without a storm of re-initialisations and gated updates, and the camera within 8 mm RMS and
+// 30 mm at worst of the board PnP. NOT MET with the defaults either (55 re-initialisations, 1.2 % gated, 12.1 mm RMS,
+// 62 mm max). Disabled, bounds kept.
+TEST_F(RealEurocDefaults, DISABLED_NoReinitialisationStormAndTrajectoryWithinCentimetres) {
   const RealValidation& v = *validation_;
   EXPECT_LE(run_->counters.reinitialisations, 3);
   EXPECT_LE(double(v.nis.gated), 0.005 * double(v.nis.attempts));
