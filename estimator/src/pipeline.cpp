@@ -1,5 +1,6 @@
 #include "tagvio/pipeline.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -103,12 +104,23 @@ void writeSummary(const std::string& path, const RunResult& r) {
 
 }  // namespace
 
+namespace {
+// the median interval between frames [s] (0 with fewer than two frames)
+double framePeriod(const std::vector<std::pair<int64_t, int>>& frames) {
+  std::vector<int64_t> dt;
+  for (size_t i = 1; i < frames.size(); ++i) dt.push_back(frames[i].first - frames[i - 1].first);
+  if (dt.empty()) return 0.0;
+  std::nth_element(dt.begin(), dt.begin() + static_cast<long>(dt.size() / 2), dt.end());
+  return static_cast<double>(dt[dt.size() / 2]) * 1e-9;
+}
+}  // namespace
+
 std::string RunResult::startupReport(const FilterConfig& cfg) const {
   const auto& c = counters;
   char buf[768];
   const double t0 = frames.empty() ? 0.0 : static_cast<double>(frames.front().first) * 1e-9;
   if (c.start_t_ns >= 0) {
-    // why it waited after the first detection, if it did (one frame period of slack)
+    // why it waited after the first detection, if it did (more than a frame period later)
     double first_det = -1.0;
     for (const auto& [t, n] : frames)
       if (n > 0) {
@@ -120,7 +132,7 @@ std::string RunResult::startupReport(const FilterConfig& cfg) const {
     if (c.anchor_wait_expired) {
       why = " (no anchor view below startup.anchor_max_rot_sigma within startup.anchor_max_wait_s: started from a view "
             "within 1.5x (doubled per further wait) of the best attitude sigma seen)";
-    } else if (first_det >= 0 && start > first_det + 0.06) {
+    } else if (first_det >= 0 && start > first_det + 1.5 * framePeriod(frames)) {
       char w[400];
       std::snprintf(w, sizeof w,
                     ": waited %.2f s after the first detection for an anchor view whose two planar-pose solutions differ "
