@@ -21,29 +21,46 @@ namespace {
 const std::string kApril = std::string(TAGVIO_SHARED_DATA_DIR) + "/euroc_imu_april";
 const std::string kConfig = std::string(TAGVIO_SOURCE_DIR) + "/config/euroc_aprilgrid.yaml";
 
-class RealEuroc : public ::testing::Test {
+// one run of the whole recording, shared by the tests of a fixture; Options names the run's configuration
+template <class Options>
+class SharedRealRun : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    RunOptions opts;
-    loadRunConfig(kConfig, opts);
+    RunOptions opts = Options::make();
     opts.progress = false;
     source_ = std::make_unique<CornerCsvSource>(kApril);
     run_ = std::make_unique<RunResult>();
     validation_ = std::make_unique<RealValidation>(runRealValidation(*source_, opts, {}, run_.get()));
-    std::printf("%s", formatRealValidation(*validation_).c_str());
+    const FilterCounters& c = run_->counters;
+    std::printf("%s:\n%scorner-noise scale %.3f (start %.4f px over %ld views), %ld re-initialisations\n", Options::kName,
+                formatRealValidation(*validation_).c_str(), c.corner_noise_scale, c.corner_noise_px,
+                c.corner_noise_views, c.reinitialisations);
   }
   static void TearDownTestSuite() {
     validation_.reset();
     run_.reset();
     source_.reset();
   }
-  static std::unique_ptr<CornerCsvSource> source_;
-  static std::unique_ptr<RunResult> run_;
-  static std::unique_ptr<RealValidation> validation_;
+  static inline std::unique_ptr<CornerCsvSource> source_;
+  static inline std::unique_ptr<RunResult> run_;
+  static inline std::unique_ptr<RealValidation> validation_;
 };
-std::unique_ptr<CornerCsvSource> RealEuroc::source_;
-std::unique_ptr<RunResult> RealEuroc::run_;
-std::unique_ptr<RealValidation> RealEuroc::validation_;
+
+struct EurocConfig {
+  static constexpr const char* kName = "config/euroc_aprilgrid.yaml";
+  static RunOptions make() {
+    RunOptions o;
+    loadRunConfig(kConfig, o);
+    return o;
+  }
+};
+// the recommended settings out of the box: no configuration at all
+struct LibraryDefaults {
+  static constexpr const char* kName = "library defaults, no configuration";
+  static RunOptions make() { return {}; }
+};
+
+class RealEuroc : public SharedRealRun<EurocConfig> {};
 
 // the whole sequence runs: an estimate at every frame after start-up, all 36 tags mapped, no NaN, pose covariance PD
 TEST_F(RealEuroc, WholeSequenceWithoutDivergence) {
@@ -127,31 +144,7 @@ TEST_F(RealEuroc, DISABLED_NoReinitialisationStormAndTrajectoryWithinCentimetres
 
 // The same recording with the library defaults and no configuration at all (the recommended settings out of the
 // box: the default corner model with its online scale, no dataset-fitted corner bias, sigma or gyro prior).
-class RealEurocDefaults : public ::testing::Test {
- protected:
-  static void SetUpTestSuite() {
-    RunOptions opts;
-    opts.progress = false;
-    source_ = std::make_unique<CornerCsvSource>(kApril);
-    run_ = std::make_unique<RunResult>();
-    validation_ = std::make_unique<RealValidation>(runRealValidation(*source_, opts, {}, run_.get()));
-    std::printf("library defaults:\n%s", formatRealValidation(*validation_).c_str());
-    std::printf("corner-noise scale %.3f (start %.4f px over %ld views), %ld re-initialisations\n",
-                run_->counters.corner_noise_scale, run_->counters.corner_noise_px, run_->counters.corner_noise_views,
-                run_->counters.reinitialisations);
-  }
-  static void TearDownTestSuite() {
-    validation_.reset();
-    run_.reset();
-    source_.reset();
-  }
-  static std::unique_ptr<CornerCsvSource> source_;
-  static std::unique_ptr<RunResult> run_;
-  static std::unique_ptr<RealValidation> validation_;
-};
-std::unique_ptr<CornerCsvSource> RealEurocDefaults::source_;
-std::unique_ptr<RunResult> RealEurocDefaults::run_;
-std::unique_ptr<RealValidation> RealEurocDefaults::validation_;
+class RealEurocDefaults : public SharedRealRun<LibraryDefaults> {};
 
 // the map without a fitted corner bias: tag positions within 1.5 mm RMS of the board, rotations within 1.2x the
 // 0.698 deg RMS of a free-map bundle adjustment of the same corners (tools/analysis/euroc_ba_study, Q1, with the

@@ -27,27 +27,37 @@ struct Start {
   double nees_pose = 0, nees_vel = 0, err_p = 0, err_deg = 0;
 };
 
-Start firstState(uint64_t seed, double window_s) {
-  const SimConfig c = test::measurementSim("table", "handheld", 3.0, seed, 0.5);
+// a measurement-level run of the table scene (0.5 px corners) with the printed tag sizes, and its errors against
+// ground truth in the reference tag's frame (no rows if it never started)
+struct TableRun {
+  RunResult r;
+  eval::Metrics m;
+};
+
+TableRun runTable(double duration_s, uint64_t seed, RunOptions o) {
+  const SimConfig c = test::measurementSim("table", "handheld", duration_s, seed, 0.5);
   auto gt = std::make_shared<std::vector<GtState>>();
   SimSource src(c, groundTruthRecorder(gt));
-  RunOptions o;
   o.progress = false;
+  const std::vector<TagPose> gt_tags = groundTruthTags(src.simulator());
+  for (const auto& t : gt_tags) o.filter.tags.sizes[t.id] = t.size;
+  TableRun out;
+  out.r = runEstimator(src, o);
+  for (const auto& t : gt_tags)
+    if (t.id == out.r.reference_tag && !out.r.states.empty())
+      out.m = eval::evaluate(out.r.states, eval::toReferenceFrame(*gt, t.T));
+  return out;
+}
+
+Start firstState(uint64_t seed, double window_s) {
+  RunOptions o;
   o.filter.setWhiteCornerNoise(0.5);
   o.filter.startup.window_s = window_s;
-  std::vector<TagPose> gt_tags = groundTruthTags(src.simulator());
-  for (const auto& t : gt_tags) o.filter.tags.sizes[t.id] = t.size;
-  const RunResult r = runEstimator(src, o);
+  const TableRun run = runTable(3.0, seed, o);
   Start s;
-  if (r.states.empty() || r.frames.empty()) return s;
-  const TagPose* ref = nullptr;
-  for (const auto& t : gt_tags)
-    if (t.id == r.reference_tag) ref = &t;
-  if (!ref) return s;
-  const eval::Metrics m = eval::evaluate(r.states, eval::toReferenceFrame(*gt, ref->T));
-  if (m.rows.empty()) return s;
-  const eval::ErrorRow& e = m.rows.front();
-  s.t_first_frame_s = r.frames.front().first * 1e-9;
+  if (run.m.rows.empty() || run.r.frames.empty()) return s;
+  const eval::ErrorRow& e = run.m.rows.front();
+  s.t_first_frame_s = run.r.frames.front().first * 1e-9;
   s.t_start_s = e.t_ns * 1e-9;
   s.nees_pose = e.nees_pose;
   s.nees_vel = e.nees_vel;
@@ -89,16 +99,11 @@ TEST(StartupWindow, StartStateIsConsistentAcrossSeeds) {
 // single-tag PnP residuals measure 0.5 px (scale ~5); once running the updates' NIS keep it there, and the NIS and
 // pose NEES come out consistent although the configured sigma is 5x too small.
 TEST(CornerNoiseScale, AutoScaleRecoversAFiveTimesTooSmallSigma) {
-  const SimConfig c = test::measurementSim("table", "handheld", 20.0, 3, 0.5);
-  auto gt = std::make_shared<std::vector<GtState>>();
-  SimSource src(c, groundTruthRecorder(gt));
   RunOptions o;
-  o.progress = false;
   o.filter.setWhiteCornerNoise(0.1);
   o.filter.corner_noise.estimate_scale = true;
-  std::vector<TagPose> gt_tags = groundTruthTags(src.simulator());
-  for (const auto& t : gt_tags) o.filter.tags.sizes[t.id] = t.size;
-  const RunResult r = runEstimator(src, o);
+  const TableRun run = runTable(20.0, 3, o);
+  const RunResult& r = run.r;
   const auto& k = r.counters;
   // the start-up measurement: 0.5 px from the first frame's PnP residuals (2 dof per view, the median of 3 views:
   // within a factor 2)
@@ -112,11 +117,7 @@ TEST(CornerNoiseScale, AutoScaleRecoversAFiveTimesTooSmallSigma) {
   EXPECT_LT(k.outliers_gated, k.updates_accepted / 100);
   EXPECT_EQ(k.reinitialisations, 0);
   // the pose is consistent with it (mean NEES, d = 6)
-  const TagPose* ref = nullptr;
-  for (const auto& t : gt_tags)
-    if (t.id == r.reference_tag) ref = &t;
-  ASSERT_NE(ref, nullptr);
-  const eval::Metrics m = eval::evaluate(r.states, eval::toReferenceFrame(*gt, ref->T));
+  const eval::Metrics& m = run.m;
   ASSERT_FALSE(m.rows.empty());
   double nees = 0;
   for (const auto& e : m.rows) nees += e.nees_pose;
