@@ -338,7 +338,9 @@ bool TagEkf::updateTag(const TagDetection& det) {
   if (stacking_) {
     // linearised at the frame's prior (the mean is not moved until all known tags are done), sequential in the
     // covariance and the accumulated correction: equal to one stacked update at the prior
-    res = ekf::kalmanUpdate(s_.P, H, (r - ekf::applyJacobian(H, stack_dx_)).eval(), Rm, cfg_.update.chi2_threshold);
+    // (P's upper triangle is mirrored once after the frame's last update)
+    res = ekf::kalmanUpdate(s_.P, H, (r - ekf::applyJacobian(H, stack_dx_)).eval(), Rm, cfg_.update.chi2_threshold,
+                            false);
     if (res.accepted) stack_dx_ += res.dx;
   } else {
     // (the start frame's other tags: one at a time)
@@ -588,6 +590,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
       }
     }
     stacking_ = false;
+    ekf::mirrorLower(s_.P);
     s_.correct(stack_dx_);
     handleRejections(seen, any_accepted);
     for (const auto& d : dets)

@@ -33,9 +33,14 @@ struct KalmanResult {
 /// Gated Kalman update of the symmetric P (n x n) with H (m x n, by blocks), innovation r (m), noise Rm (m x m):
 /// S = H P H^T + Rm = L L^T (Cholesky). If NIS = |L^-1 r|^2 > gate, P is not touched and accepted = false.
 /// Else, with W = P H^T L^-T: dx = K r = W L^-1 r and P <- P - W W^T (= P - K S K^T, the Joseph form's value at
-/// the optimal gain), applied to the lower triangle and mirrored, so P stays exactly symmetric.
+/// the optimal gain). Only P's lower triangle is read and written; with `mirror` it is then copied to the upper
+/// one, so P stays exactly symmetric. A sequence of updates may pass mirror = false and call mirrorLower once
+/// after the last (one pass over P instead of one per update).
 /// Throws RuntimeFailure if S is not positive definite or the NIS is not finite.
 KalmanResult kalmanUpdate(Eigen::MatrixXd& P, const BlockJacobian& H, const Eigen::VectorXd& r,
-                          const Eigen::MatrixXd& Rm, double gate);
+                          const Eigen::MatrixXd& Rm, double gate, bool mirror = true);
+
+/// Copy P's lower triangle to its upper one.
+void mirrorLower(Eigen::MatrixXd& P);
 
 }  // namespace tagvio::ekf
