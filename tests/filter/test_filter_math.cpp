@@ -395,6 +395,31 @@ TEST(FilterMath, StructuredUpdateKeepsTheCovariancePositiveDefinite) {
   EXPECT_LT(worst_rel, 1e-9);
 }
 
+// a frame's updates with the mirror deferred (only the lower triangle kept) and one mirrorLower after the last give
+// the same P and corrections, bit for bit, as mirroring after each update; the upper triangle is never read
+TEST(FilterMath, DeferredMirrorEqualsMirroringEveryUpdate) {
+  std::mt19937 rng(12);
+  const int n = 59;
+  const Eigen::MatrixXd Rm = 1e-2 * Eigen::MatrixXd::Identity(8, 8);
+  std::normal_distribution<double> n01;
+  for (int frame = 0; frame < 50; ++frame) {
+    Eigen::MatrixXd P = randomCovariance(rng, n, 1.0), Q = P;
+    Q.triangularView<Eigen::StrictlyUpper>().setConstant(std::nan(""));  // poison: must never be read
+    for (int k = 0; k < 10; ++k) {
+      const ekf::BlockJacobian Hb = randomBlocks(rng, n);
+      Eigen::VectorXd r(8);
+      for (int i = 0; i < 8; ++i) r(i) = n01(rng);
+      const ekf::KalmanResult a = ekf::kalmanUpdate(P, Hb, r, Rm, 1e9);
+      const ekf::KalmanResult b = ekf::kalmanUpdate(Q, Hb, r, Rm, 1e9, false);
+      ASSERT_EQ(a.nis, b.nis);
+      ASSERT_EQ((a.dx - b.dx).norm(), 0.0);
+    }
+    ekf::mirrorLower(Q);
+    ASSERT_TRUE(Q.allFinite());
+    EXPECT_EQ((P - Q).norm(), 0.0) << "frame " << frame;
+  }
+}
+
 // exact IMU from an analytic motion, integrated as the filter does (midpoint of sample pairs): < 1 mm in 1 s
 TEST(FilterMath, PropagationOfAnalyticMotionDriftsLessThanOneMillimetre) {
   const double g = 9.81;
