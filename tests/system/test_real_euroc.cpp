@@ -62,6 +62,15 @@ struct LibraryDefaults {
 
 class RealEuroc : public SharedRealRun<EurocConfig> {};
 
+// a rigid printed board without a storm of re-initialisations and gated updates, and the camera within 8 mm RMS and
+// 30 mm at worst of the board PnP over the whole sequence
+void expectNoStormAndTrajectoryWithinCentimetres(const RunResult& run, const RealValidation& v) {
+  EXPECT_LE(run.counters.reinitialisations, 3);
+  EXPECT_LE(double(v.nis.gated), 0.005 * double(v.nis.attempts));
+  EXPECT_LE(v.trajectory.pos_rms_m, 0.008);
+  EXPECT_LE(v.trajectory.pos_max_m, 0.030);
+}
+
 // the whole sequence runs: an estimate at every frame after start-up, all 36 tags mapped, no NaN, pose covariance PD
 TEST_F(RealEuroc, WholeSequenceWithoutDivergence) {
   const RealValidation& v = *validation_;
@@ -132,14 +141,11 @@ TEST_F(RealEuroc, DISABLED_TrajectoryAgreesWithBoardPnp) {
 
 // a rigid printed board without a storm of gated updates and re-initialisations, and the camera within 8 mm RMS
 // and 30 mm at worst of the board PnP over the whole sequence, fast part included. NOT MET (65 re-initialisations,
-// 1.1 % gated, 12.3 mm RMS, 63 mm max; the rest is the blurred fast part, 36-58 s: docs/accuracy.md, real data).
+// 1.1 % gated, 12.3 mm RMS, 63 mm max; the gated updates sit at the image edge, where the two-term distortion
+// model fails, and the excursions in the blurred fast part, 36-58 s: docs/accuracy.md, real data).
 // Disabled, bounds kept.
 TEST_F(RealEuroc, DISABLED_NoReinitialisationStormAndTrajectoryWithinCentimetres) {
-  const RealValidation& v = *validation_;
-  EXPECT_LE(run_->counters.reinitialisations, 3);
-  EXPECT_LE(double(v.nis.gated), 0.005 * double(v.nis.attempts));
-  EXPECT_LE(v.trajectory.pos_rms_m, 0.008);
-  EXPECT_LE(v.trajectory.pos_max_m, 0.030);
+  expectNoStormAndTrajectoryWithinCentimetres(*run_, *validation_);
 }
 
 // The same recording with the library defaults and no configuration at all (the recommended settings out of the
@@ -167,11 +173,7 @@ TEST_F(RealEurocDefaults, MapWithinBundleAdjustmentBoundsWithoutTuning) {
 // 30 mm at worst of the board PnP. NOT MET with the defaults either (55 re-initialisations, 1.2 % gated, 12.1 mm RMS,
 // 62 mm max). Disabled, bounds kept.
 TEST_F(RealEurocDefaults, DISABLED_NoReinitialisationStormAndTrajectoryWithinCentimetres) {
-  const RealValidation& v = *validation_;
-  EXPECT_LE(run_->counters.reinitialisations, 3);
-  EXPECT_LE(double(v.nis.gated), 0.005 * double(v.nis.attempts));
-  EXPECT_LE(v.trajectory.pos_rms_m, 0.008);
-  EXPECT_LE(v.trajectory.pos_max_m, 0.030);
+  expectNoStormAndTrajectoryWithinCentimetres(*run_, *validation_);
 }
 
 // the evaluation itself: a map that IS the board (moved rigidly) aligns with zero error, and a known error shows

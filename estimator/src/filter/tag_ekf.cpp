@@ -480,8 +480,9 @@ void TagEkf::handleRejections(const std::vector<const TagDetection*>& seen, bool
 }
 
 void TagEkf::measureCornerNoise(const std::vector<TagDetection>& dets) {
-  // with `corner_noise.scale: auto`: the PnP residual of a few views per frame (taken in turn, so every tag of a
-  // large board is sampled), their median over the meter's window against the model's non-rigid sigma
+  // with `corner_noise.scale: auto`, before the start: the PnP residual of a few views per frame (taken in turn, so
+  // every tag of a large board is sampled), their median over the meter's window against the model's
+  // pnp_residual_px
   if (!cfg_.corner_noise.estimate_scale || initialised_ || dets.empty()) return;
   constexpr size_t kViewsPerFrame = 4;
   const double sigma = noise_.singleViewSigma(last_rate_.norm());
@@ -508,9 +509,13 @@ void TagEkf::measureCornerNoise(const std::vector<TagDetection>& dets) {
 }
 
 void TagEkf::setNoiseScale(double k) {
-  noise_.setScale(k);
   log_k2_ = 2.0 * std::log(k);
-  startup_.setSigmaPx(noise_.singleViewSigma());
+  applyNoiseScale(k);
+}
+
+void TagEkf::applyNoiseScale(double k) {
+  noise_.setScale(k);
+  if (!initialised_) startup_.setSigmaPx(noise_.singleViewSigma());
   tag_init_.setNoise(noise_);
 }
 
@@ -530,10 +535,7 @@ void TagEkf::adaptNoiseScale() {
     log_k2_ += a * (std::min(u.nis, cfg_.update.chi2_threshold) / 8.0 - 1.0);
     any = true;
   }
-  if (!any) return;
-  noise_.setScale(std::exp(0.5 * log_k2_));
-  startup_.setSigmaPx(noise_.singleViewSigma());
-  tag_init_.setNoise(noise_);
+  if (any) applyNoiseScale(std::exp(0.5 * log_k2_));
 }
 
 void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {

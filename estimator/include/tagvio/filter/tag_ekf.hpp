@@ -139,7 +139,8 @@ class TagEkf {
   void addOffsets(const std::vector<TagDetection>& dets);
   void flushCovariance();
   void measureCornerNoise(const std::vector<TagDetection>& dets);
-  void setNoiseScale(double k);
+  void setNoiseScale(double k);    ///< the scale and its running log
+  void applyNoiseScale(double k);  ///< the scale into the noise model, the start-up and the new-tag tests
   void adaptNoiseScale();
   bool updateTag(const TagDetection& det);
   void newTag(const TagDetection& det);
