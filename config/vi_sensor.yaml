@@ -34,6 +34,14 @@ filter:
     estimate: false             # estimate T_imu_cam online (6 more error-state dimensions) [-]
     sigma_pos: 0.005            # initial extrinsic translation sigma per axis [m]
     sigma_rot: 0.005            # initial extrinsic rotation sigma per axis [rad]
+  intrinsics:
+    estimate: false             # estimate [fx fy cx cy distortion...] online (4 + coefficients more dimensions) [-]
+    sigma_focal_px: 5.0         # initial sigma of fx and fy [px]
+    sigma_center_px: 5.0        # initial sigma of cx and cy [px]
+    sigma_distortion: 0.01      # initial sigma of each distortion coefficient [-]
+  time_offset:
+    estimate: false             # estimate a correction to timeshift_cam_imu online (1 more dimension) [-]
+    sigma_s: 0.01               # its initial sigma [s]
   corner_noise:
     # AprilTag's corner errors are not white (docs/filter.md, "Corner noise"): each tag's quad carries slowly varying
     # shift/scale/rotation offsets, partly shared by the tags of a frame, plus the detector's mean shift. The model's

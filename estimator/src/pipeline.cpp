@@ -50,15 +50,34 @@ void writeStateRow(std::FILE* f, const FilterState& s, const Mat6& Pp, const Mat
     for (int j = 0; j < 6; ++j) std::fprintf(f, ",%.9g", Pp(i, j));
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j) std::fprintf(f, ",%.9g", Pv(i, j));
+  // online calibration, when estimated: the intrinsics and their sigmas, the time shift and its sigma
+  if (s.intrinsics_sigma.size() > 0) {
+    const Eigen::VectorXd k = s.camera.intrinsics();
+    for (int i = 0; i < k.size(); ++i) std::fprintf(f, ",%.12g", k(i));
+    for (int i = 0; i < k.size(); ++i) std::fprintf(f, ",%.6g", s.intrinsics_sigma(i));
+  }
+  if (s.time_offset_sigma_s >= 0.0) std::fprintf(f, ",%.9g,%.6g", s.time_offset_s, s.time_offset_sigma_s);
   std::fputc('\n', f);
 }
 
-std::string statesHeader() {
+// names of the intrinsics vector (CameraModel::intrinsics())
+std::vector<std::string> intrinsicNames(const CameraModel& cam) {
+  std::vector<std::string> n = {"fx", "fy", "cx", "cy"};
+  for (size_t i = 0; i < cam.coeffs.size(); ++i) n.push_back("dist_" + std::to_string(i));
+  return n;
+}
+
+std::string statesHeader(const FilterConfig& cfg, const CameraModel& cam) {
   std::string h = "#t_ns,p_x,p_y,p_z,q_w,q_x,q_y,q_z,v_x,v_y,v_z,w_x,w_y,w_z,bg_x,bg_y,bg_z,ba_x,ba_y,ba_z,g_x,g_y,g_z";
   for (int i = 0; i < 6; ++i)
     for (int j = 0; j < 6; ++j) h += ",Ppose_" + std::to_string(i) + std::to_string(j);
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j) h += ",Pvel_" + std::to_string(i) + std::to_string(j);
+  if (cfg.intrinsics.estimate) {
+    for (const auto& n : intrinsicNames(cam)) h += "," + n;
+    for (const auto& n : intrinsicNames(cam)) h += ",sigma_" + n;
+  }
+  if (cfg.time_offset.estimate) h += ",timeshift_cam_imu,sigma_timeshift_cam_imu";
   return h;
 }
 
@@ -83,6 +102,28 @@ std::string jsonNumber(double v) {
   return b;
 }
 
+// the online calibration's final values and sigmas, when estimated (else nothing)
+std::string calibrationJson(const RunResult& r) {
+  if (!r.final_state) return "";
+  const FilterState& s = *r.final_state;
+  std::string j;
+  auto list = [](const Eigen::VectorXd& v) {
+    std::string o = "[";
+    for (int i = 0; i < v.size(); ++i) o += (i ? ", " : "") + jsonNumber(v(i));
+    return o + "]";
+  };
+  if (s.intrinsics_sigma.size() > 0) {
+    std::string names = "[";
+    for (const auto& n : intrinsicNames(s.camera)) names += (names.size() > 1 ? ", \"" : "\"") + n + "\"";
+    j += "  \"intrinsics\": {\"names\": " + names + "], \"values\": " + list(s.camera.intrinsics()) +
+         ", \"sigma\": " + list(s.intrinsics_sigma) + "},\n";
+  }
+  if (s.time_offset_sigma_s >= 0.0)
+    j += "  \"timeshift_cam_imu\": {\"value_s\": " + jsonNumber(s.time_offset_s) +
+         ", \"sigma_s\": " + jsonNumber(s.time_offset_sigma_s) + "},\n";
+  return j;
+}
+
 void writeSummary(const std::string& path, const RunResult& r) {
   OutFile f(path);
   const auto& c = r.counters;
@@ -93,12 +134,13 @@ void writeSummary(const std::string& path, const RunResult& r) {
                "  \"mean_nis\": %s,\n  \"states\": %zu,\n  \"start_time_s\": %.6g,\n  \"anchor_views\": %ld,\n"
                "  \"best_anchor_rot_sigma_rad\": %.6g,\n  \"anchor_wait_expired\": %s,\n"
                "  \"corner_noise\": {\"scale\": %.6g, \"measured_px\": %.6g, \"views\": %ld},\n"
+               "%s"
                "  \"time_s\": {\"detection\": %.6f, \"filter\": %.6f, \"total\": %.6f},\n  \"failure\": \"%s\"\n}\n",
                jsonEscape(r.source).c_str(), r.reference_tag, c.frames, c.frames_with_detections, c.detections,
                c.imu_samples, r.map.tags.size(), c.updates_accepted, c.outliers_gated, c.reinitialisations,
                c.frames_skipped, jsonNumber(r.meanNis()).c_str(), r.states.size(),
                c.start_t_ns < 0 || r.frames.empty() ? -1.0 : static_cast<double>(c.start_t_ns - r.frames.front().first) * 1e-9,
-               c.anchor_views, c.best_anchor_rot_sigma, c.anchor_wait_expired ? "true" : "false", c.corner_noise_scale, c.corner_noise_px, c.corner_noise_views, r.time_detect_s, r.time_filter_s, r.time_total_s,
+               c.anchor_views, c.best_anchor_rot_sigma, c.anchor_wait_expired ? "true" : "false", c.corner_noise_scale, c.corner_noise_px, c.corner_noise_views, calibrationJson(r).c_str(), r.time_detect_s, r.time_filter_s, r.time_total_s,
                jsonEscape(r.failure).c_str());
 }
 
@@ -239,7 +281,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     tum = std::make_unique<OutFile>(opts.out_dir + "/trajectory.tum");
     std::fprintf(tum->f, "# timestamp tx ty tz qx qy qz qw  (IMU pose in the reference-tag frame)\n");
     states = std::make_unique<OutFile>(opts.out_dir + "/states.csv");
-    std::fprintf(states->f, "%s\n", statesHeader().c_str());
+    std::fprintf(states->f, "%s\n", statesHeader(opts.filter, calib.camera).c_str());
     updates = std::make_unique<OutFile>(opts.out_dir + "/updates.csv");
     std::fprintf(updates->f, "#t_ns,tag_id,nis,accepted,reinitialised\n");
     frames = std::make_unique<OutFile>(opts.out_dir + "/frames.csv");
@@ -353,6 +395,8 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     }
   res.reference_tag = ekf.referenceTagId();
   res.map = ekf.map();
+  if (ekf.initialised() && (opts.filter.intrinsics.estimate || opts.filter.time_offset.estimate))
+    res.final_state = ekf.stateAtLastFrame();
   res.time_total_s = seconds(Clock::now() - t_start);
   if (!opts.out_dir.empty()) {
     saveTagMap(res.map, opts.out_dir + "/tags.yaml");
@@ -363,10 +407,18 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
 }
 
 std::vector<EstState> readStatesCsv(const std::string& path) {
-  CsvReader rd(path, 23 + 36 + 9);
+  // 68 columns, more with an online calibration (ignored here); every row as many as the first
+  CsvReader rd(path);
   std::vector<EstState> out;
   CsvRow row;
+  size_t columns = 0;
   while (rd.next(row)) {
+    if (columns == 0) columns = row.fields.size();
+    if (row.fields.size() < 23 + 36 + 9)
+      rd.fail(row, "expected 68 columns, found " + std::to_string(row.fields.size()));
+    if (row.fields.size() != columns)
+      rd.fail(row, "expected " + std::to_string(columns) + " columns (as the first row), found " +
+                       std::to_string(row.fields.size()));
     EstState e;
     e.t_ns = rd.integer(row, 0, "t_ns");
     auto num = [&](int c) { return rd.number(row, c); };

@@ -322,6 +322,7 @@ RunRecord recordRun(SensorSource& source, const RunOptions& opts) {
       step.nis.push_back(u.nis);
     }
     const FilterState& s = ekf.stateAtLastFrame();
+    rec.last = s;
     step.est.t_ns = s.t_ns;
     step.est.T_ref_imu = s.T_ref_imu;
     step.est.v_ref = s.v_ref;

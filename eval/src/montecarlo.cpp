@@ -201,6 +201,12 @@ RunSummary runOne(const MonteCarloOptions& o, const RunOptions& base, const std:
   s.failure = rec.failure;
   s.frames_delivered = det_src.frames;
   s.frames_detected = det_src.detected;
+  if (rec.last) {
+    const sim::SimConfig truth = simulationConfig(o, s.seed);
+    if (rec.last->intrinsics_sigma.size() > 0) s.fx_error = rec.last->camera.fx / truth.camera.fx - 1.0;
+    if (rec.last->time_offset_sigma_s >= 0.0)
+      s.time_offset_error_s = rec.last->time_offset_s - (truth.timeshift_cam_imu_s + truth.camera_time_offset_s);
+  }
   if (!rec.steps.empty() && rec.reference_tag >= 0) {
     const auto ref =
         std::find_if(gt_tags.begin(), gt_tags.end(), [&](const TagPose& t) { return t.id == rec.reference_tag; });
@@ -324,6 +330,8 @@ sim::SimConfig simulationConfig(const MonteCarloOptions& o, uint64_t seed, bool 
   c.render = o.render;
   if (o.fovy_deg > 0) c.camera = sim::SimConfig::pinholeFromFovy(c.camera.width, c.camera.height, o.fovy_deg);
   else if (o.radtan_distortion) c.camera = sim::SimConfig::eurocCam0Camera(true);
+  c.calib_focal_error = o.focal_error;
+  c.camera_time_offset_s = o.time_offset_s;
   return c;
 }
 
@@ -348,6 +356,8 @@ std::string simulationSpec(const MonteCarloOptions& o, uint64_t seed) {
   if (c.render.optics_blur_px > 0) s << ",optics_blur=" << c.render.optics_blur_px;
   if (o.fovy_deg > 0) s << ",fovy=" << o.fovy_deg;
   if (o.radtan_distortion) s << ",distortion=radtan";
+  if (o.focal_error != 0) s << ",focal_error=" << o.focal_error;
+  if (o.time_offset_s != 0) s << ",time_offset=" << o.time_offset_s;
   return s.str();
 }
 
@@ -615,6 +625,23 @@ std::string formatMonteCarloResult(const MonteCarloResult& r) {
     os << "mean position ATE over runs " << r.mean_ate_pos_m << " m\n";
     os << "detection rate (delivered frames with >= 1 detection) " << 100 * r.detection_rate << " % (lowest run "
        << 100 * r.detection_rate_min_run << " %)\n";
+    // the online calibration's final errors, when estimated: worst run and RMS over runs
+    auto report = [&](const char* what, double scale, const char* unit, double RunSummary::*field) {
+      double worst = 0, ss = 0;
+      int n = 0;
+      for (const auto& run : r.runs) {
+        const double e = run.*field;
+        if (!std::isfinite(e)) continue;
+        worst = std::max(worst, std::abs(e));
+        ss += e * e;
+        ++n;
+      }
+      if (n > 0)
+        os << "online calibration, final " << what << " error: RMS " << scale * std::sqrt(ss / n) << " " << unit
+           << ", worst run " << scale * worst << " " << unit << " (" << n << " runs)\n";
+    };
+    report("fx", 100.0, "%", &RunSummary::fx_error);
+    report("time offset", 1e3, "ms", &RunSummary::time_offset_error_s);
   }
   const ConsistencyAccumulator& acc = r.consistency;
   const TargetOptions& t = r.target;

@@ -129,6 +129,9 @@ void SimConfig::validate() const {
   if (!(imu.rate_hz > 0 && finite(imu.rate_hz))) fail("IMU rate must be > 0 Hz");
   if (!finite(timeshift_cam_imu_s) || std::abs(timeshift_cam_imu_s) > 1.0)
     fail("timeshift_cam_imu must be within +-1 s");
+  if (!finite(calib_focal_error) || std::abs(calib_focal_error) > 0.5) fail("calib_focal_error must be within +-0.5");
+  if (!finite(camera_time_offset_s) || std::abs(camera_time_offset_s) > 0.1)
+    fail("camera_time_offset_s must be within +-0.1 s");
   for (double x : {imu.gyro_noise, imu.gyro_walk, imu.accel_noise, imu.accel_walk, initial_gyro_bias_sigma,
                    initial_accel_bias_sigma})
     if (!(x >= 0 && finite(x))) fail("IMU noise densities and bias sigmas must be >= 0");
@@ -243,7 +246,8 @@ SimFrame Simulator::Impl::makeFrame(int64_t k) {
   f.index = k;
   f.t_imu_ns = frameTimeNs(k);
   f.t_cam_ns = f.t_imu_ns - std::llround(cfg.timeshift_cam_imu_s * 1e9);
-  const double t_mid = trajTime(f.t_imu_ns);
+  // the image is taken camera_time_offset_s after its stamp says
+  const double t_mid = trajTime(f.t_imu_ns + std::llround(cfg.camera_time_offset_s * 1e9));
   f.T_world_imu = traj->sample(t_mid).T_world_imu;
   f.T_world_cam = f.T_world_imu * cfg.T_imu_cam;
   f.dropped = dropped[size_t(k)] != 0;
@@ -325,11 +329,15 @@ Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
   // keep every sample (and every exposure window) inside the trajectory
   while (m.n_imu > 0 && double(m.imuTimeNs(m.n_imu - 1) - c.start_time_ns) * 1e-9 > m.duration + 1e-12) --m.n_imu;
   while (m.n_cam > 0 &&
-         double(m.frameTimeNs(m.n_cam - 1) - c.start_time_ns) * 1e-9 + c.stress.exposure_s / 2 > m.duration + 1e-9)
+         double(m.frameTimeNs(m.n_cam - 1) - c.start_time_ns) * 1e-9 + c.stress.exposure_s / 2 +
+                 std::max(0.0, c.camera_time_offset_s) >
+             m.duration + 1e-9)
     --m.n_cam;
 
   // calibration the estimator may know
   m.calib.camera = c.camera;
+  m.calib.camera.fx *= 1.0 + c.calib_focal_error;
+  m.calib.camera.fy *= 1.0 + c.calib_focal_error;
   m.calib.T_imu_cam = c.T_imu_cam;
   m.calib.timeshift_cam_imu = c.timeshift_cam_imu_s;
   m.calib.camera_rate_hz = c.camera_rate_hz;

@@ -143,6 +143,31 @@ TEST(CameraModel, ProjectJacobianMatchesFiniteDifferences) {
   }
 }
 
+// the Jacobian w.r.t. [fx fy cx cy coeffs...] (the filter's online intrinsics) against central differences
+// through setIntrinsics, for every model (radtan with 4 and 5 coefficients, equidistant, none)
+TEST(CameraModel, IntrinsicsJacobianMatchesFiniteDifferences) {
+  for (const CameraModel& cam : allCams()) {
+    const Eigen::VectorXd k0 = cam.intrinsics();
+    ASSERT_EQ(k0.size(), 4 + static_cast<int>(cam.coeffs.size()));
+    for (const Vec3& p : randomPoints(50, 9)) {
+      Eigen::Matrix<double, 2, Eigen::Dynamic> J;
+      cam.project(p, nullptr, &J);
+      ASSERT_EQ(J.cols(), k0.size());
+      for (int j = 0; j < k0.size(); ++j) {
+        const double h = j < 4 ? 1e-4 : 1e-7;
+        CameraModel a = cam, b = cam;
+        a.setIntrinsics(k0 + h * Eigen::VectorXd::Unit(k0.size(), j));
+        b.setIntrinsics(k0 - h * Eigen::VectorXd::Unit(k0.size(), j));
+        const Vec2 num = (a.project(p) - b.project(p)) / (2 * h);
+        EXPECT_LT((J.col(j) - num).norm(), 1e-6 * std::max(1.0, J.col(j).norm()))
+            << toString(cam.model) << " intrinsic " << j << " p " << p.transpose();
+      }
+    }
+  }
+  CameraModel c;
+  EXPECT_THROW(c.setIntrinsics(Eigen::VectorXd::Zero(3)), ConfigError);
+}
+
 TEST(CameraModel, RoundTripOverWholeImage) {
   // every pixel of the image: pixel -> undistorted ray -> pixel
   int idx = 0;

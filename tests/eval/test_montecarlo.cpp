@@ -96,6 +96,33 @@ TEST(MonteCarlo, MeasurementLevelTableIsConsistent) {
   EXPECT_EQ(r.filter_sigma_px, 0.5);  // the noise added
 }
 
+// online calibration (config/online_calibration.yaml), 50 runs x 30 s: handed a calibration whose focal length is
+// 1 % off and a camera whose images are 5 ms late, the filter stays consistent (every quantity meets the target,
+// the pose inside its band at >= 90 % of the steps) and ends with fx within 0.1 % in RMS over the runs. At 0.5 px
+// corners the time offset's own sigma after 30 s is 0.24 ms: its RMS error is bounded at 1.5 sigma (0.36 ms); at
+// the detector's ~0.07 px it is ~0.07 ms (docs/filter.md, "Online calibration")
+TEST(MonteCarlo, OnlineCalibrationRecoversFocalLengthAndTimeOffsetConsistently) {
+  constexpr int kRuns = 50;
+  eval::MonteCarloOptions o = study("table", kRuns, 30.0);
+  o.config_path = std::string(TAGVIO_SOURCE_DIR) + "/config/online_calibration.yaml";
+  o.focal_error = 0.01;
+  o.time_offset_s = 0.005;
+  const eval::MonteCarloResult r = eval::runMonteCarlo(o);
+  expectTarget(r, kRuns);
+  for (const auto& v : r.quantities)
+    if (v.report.name == "pose") EXPECT_GE(v.report.fraction_inside, 0.90);
+  double fx2 = 0, dt2 = 0;
+  for (const auto& run : r.runs) {
+    ASSERT_TRUE(std::isfinite(run.fx_error) && std::isfinite(run.time_offset_error_s)) << run.index;
+    fx2 += run.fx_error * run.fx_error / kRuns;
+    dt2 += run.time_offset_error_s * run.time_offset_error_s / kRuns;
+  }
+  std::printf("online calibration: fx RMS error %.4f %%, time offset RMS error %.3f ms\n", 100 * std::sqrt(fx2),
+              1e3 * std::sqrt(dt2));
+  EXPECT_LT(std::sqrt(fx2), 0.001);
+  EXPECT_LT(std::sqrt(dt2), 0.00036);
+}
+
 // dense, 50 runs x 30 s (about 45 s on 2 cores), with config/far_tags.yaml (far, small tags: the gates it documents)
 TEST(MonteCarlo, MeasurementLevelDenseIsConsistent) {
   constexpr int kRuns = 50;

@@ -59,6 +59,22 @@ TEST(FilterConfig, OtherShippedFilesDifferOnlyWhereDocumented) {
             (std::set<std::string>{"update.sigma_px", "update.sigma_px_per_radps", "update.corner_bias_px",
                                    "update.chi2_threshold", "startup.sigma_gyro_bias", "corner_noise.model",
                                    "corner_noise.scale"}));
+  EXPECT_EQ(differences(loadFilterConfig(kConfigDir + "online_calibration.yaml"), FilterConfig{}),
+            (std::set<std::string>{"startup.window_s", "intrinsics.estimate", "time_offset.estimate"}));
+}
+
+// the time offset needs the start-up window (the velocity at the start): refused without it, at its line
+TEST(FilterConfig, TimeOffsetNeedsTheStartUpWindow) {
+  const std::string w = messageOf("filter:\n  intrinsics:\n    estimate: true\n  time_offset:\n    estimate: true\n");
+  EXPECT_NE(w.find("cfg.yaml:5"), std::string::npos) << w;
+  EXPECT_NE(w.find("startup.window_s"), std::string::npos) << w;
+  const FilterConfig c = parseFilterConfig(
+      "filter:\n  startup:\n    window_s: 0.5\n  time_offset:\n    estimate: true\n    sigma_s: 0.02\n", "cfg.yaml");
+  EXPECT_TRUE(c.time_offset.estimate);
+  EXPECT_DOUBLE_EQ(c.time_offset.sigma_s, 0.02);
+  FilterConfig bad;
+  bad.time_offset.estimate = true;
+  EXPECT_THROW(bad.validate(), ConfigError);
 }
 
 TEST(FilterConfig, NestedSectionsAndPerIdSizes) {

@@ -134,15 +134,16 @@ TEST(FilterMath, RotationNullspaceIsPropagatedAndMatchesTheRotation) {
 // the dense Jacobian of m (measureTag at x) against the numerical derivative of the residual through
 // StateMean::boxplus, the perturbation the update applies (r = z_measured - h(x): dr/dx = -H)
 void expectJacobianMatchesNumerical(const ekf::StateMean& x, const CameraModel& cam, const TagDetection& det,
-                                    const ekf::CornerNoiseModel& noise, const ekf::TagMeasurement& m) {
+                                    const ekf::CornerNoiseModel& noise, const ekf::TagMeasurement& m,
+                                    const Vec3& gyro = Vec3::Zero()) {
   const int n = x.dim();
   const Eigen::MatrixXd H = ekf::denseJacobian(m.jacobian(), n);
   const double eps = 1e-6;
   for (int k = 0; k < n; ++k) {
     Eigen::VectorXd d = Eigen::VectorXd::Zero(n);
     d(k) = eps;
-    const Vec8 rp = ekf::measureTag(x.boxplus(d), cam, det, Pose(), 0.12, noise).r;
-    const Vec8 rm = ekf::measureTag(x.boxplus(-d), cam, det, Pose(), 0.12, noise).r;
+    const Vec8 rp = ekf::measureTag(x.boxplus(d), cam, det, Pose(), 0.12, noise, gyro).r;
+    const Vec8 rm = ekf::measureTag(x.boxplus(-d), cam, det, Pose(), 0.12, noise, gyro).r;
     EXPECT_LT(((rm - rp) / (2 * eps) - H.col(k)).norm(), 1e-4 * (1 + H.col(k).norm())) << "column " << k;
   }
 }
@@ -197,6 +198,55 @@ TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
   ASSERT_TRUE(f.valid);
   EXPECT_EQ(f.tag_col, -1);
   EXPECT_LT((f.r - m.r).norm(), 1e-12);
+}
+
+// online calibration: with the intrinsics (radtan, 8 values) and the time offset in the state, the prediction is
+// made with the estimated camera from the IMU pose extrapolated to the frame's true time t + dt; its Jacobian (pose,
+// velocity, gyro bias, tag, extrinsics, intrinsics, dt columns) equals the numerical one through boxplus, at a
+// nonzero dt, velocity and body rate so that every column is exercised
+TEST(FilterMath, TagMeasurementWithOnlineCalibrationMatchesTheStateLayout) {
+  CameraModel cam;
+  cam.model = DistortionModel::RadTan;
+  cam.coeffs = {-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
+  const TagView v;
+  ekf::EkfState s;
+  s.x.setCalibratedCamera(cam);
+  ekf::ImuNominal x0 = v.imuAtCamera();
+  x0.v = Vec3(0.3, -0.2, 0.4);
+  x0.bg = Vec3(0.01, -0.02, 0.005);
+  s.reset(x0, ekf::Mat17::Identity());
+  s.addTag(9, v.T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
+  s.addExtrinsics(v.T_imu_cam, Mat6::Identity());
+  s.addIntrinsics(Eigen::MatrixXd::Identity(8, 8));
+  s.addTimeOffset(0.01);
+  s.addClone(1);
+  ASSERT_EQ(s.x.intrinsicsIndex(), ekf::kImuDim + 12);
+  ASSERT_EQ(s.x.timeOffsetIndex(), ekf::kImuDim + 20);
+  ASSERT_EQ(s.dim(), ekf::kImuDim + 6 + 6 + 8 + 1 + 6);
+  // a time offset of 4 ms and a focal length 1 % off
+  Eigen::VectorXd dx = Eigen::VectorXd::Zero(s.dim());
+  dx(s.x.timeOffsetIndex()) = 0.004;
+  dx(s.x.intrinsicsIndex()) = 0.01 * cam.fx;
+  s.correct(dx);
+  EXPECT_DOUBLE_EQ(s.x.timeOffset(), 0.004);
+  EXPECT_DOUBLE_EQ(s.x.camera().fx, 1.01 * cam.fx);
+  const Vec3 gyro(0.5, -0.8, 1.1);
+  const TagDetection det = v.detection(cam, s.x);
+  const ekf::CornerNoiseModel white(ekf::CornerNoiseOptions::white(), 0.5);
+  const ekf::TagMeasurement m = ekf::measureTag(s.x, cam, det, Pose(), 0.12, white, gyro);
+  ASSERT_TRUE(m.valid);
+  EXPECT_EQ(m.intr_col, s.x.intrinsicsIndex());
+  EXPECT_EQ(m.td_col, s.x.timeOffsetIndex());
+  expectJacobianMatchesNumerical(s.x, cam, det, white, m, gyro);
+  const Eigen::MatrixXd H = ekf::denseJacobian(m.jacobian(), s.dim());
+  EXPECT_GT(H.col(s.x.timeOffsetIndex()).norm(), 1.0);
+  EXPECT_GT(H.middleCols<3>(ekf::ImuBlock::kGyroBias).norm(), 1e-3);
+  // the prediction is that of the estimated camera at the extrapolated pose
+  CameraModel c1 = cam;
+  c1.fx *= 1.01;
+  Vec8 z;
+  ASSERT_TRUE(predictCorners(c1, ekf::poseAtFrame(s.x, gyro), v.T_imu_cam, v.T_ref_tag, 0.12, &z));
+  EXPECT_LT((m.z - z).norm(), 1e-12);
 }
 
 // with the Gauss-Markov corner model the prediction carries the tag's own and the shared offsets: z = h(x) + Q c +

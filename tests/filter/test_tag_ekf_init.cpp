@@ -171,6 +171,74 @@ TEST(TagEkf, NewTagAugmentationMatchesNumericalChain) {
   EXPECT_LT(boxminus(s.x.tag(17), Pose(X * E * C0)).norm(), 1e-9);
 }
 
+// with the online calibration in the state (intrinsics, time offset): the new tag's pose is
+// poseAtFrame(x) * T_imu_cam * PnP(corners, x's camera); its cross-covariance with every block equals the one from
+// the numerical derivative of that whole chain through StateMean::boxplus (the intrinsics columns re-solve the PnP
+// with the perturbed camera), at a nonzero time offset, velocity and body rate
+TEST(TagEkf, NewTagAugmentationWithOnlineCalibrationMatchesNumericalChain) {
+  const Calibration calib = viSensor();
+  const World w = makeWorld(calib);
+  FilterConfig cfg = testConfig();
+  double t = 3.0;
+  TagDetection d;
+  while (t < 20.0 && !project(w, calib.camera, t, 17, &d)) t += 0.05;
+  ASSERT_LT(t, 20.0);
+  TagEkf ekf(calib, cfg);
+  feedWorld(ekf, w, calib.camera, 0.0, t, {0, 5});
+  ASSERT_TRUE(ekf.initialised());
+  ekf::EkfState s = ekf.ekfState();
+  s.x.setCalibratedCamera(calib.camera);
+  const int nk = calib.camera.numIntrinsics();
+  s.addIntrinsics(Eigen::MatrixXd::Identity(nk, nk) * 4.0);
+  s.addTimeOffset(0.01);
+  // correlate the new blocks with the pose, as updates do, and move dt off zero
+  const int k = s.x.intrinsicsIndex(), td = s.x.timeOffsetIndex();
+  s.P(0, k) = s.P(k, 0) = 0.3 * std::sqrt(s.P(0, 0) * s.P(k, k));
+  s.P(4, td) = s.P(td, 4) = -0.2 * std::sqrt(s.P(4, 4) * s.P(td, td));
+  Eigen::VectorXd dx = Eigen::VectorXd::Zero(s.dim());
+  dx(td) = 0.004;
+  s.correct(dx);
+  s.x.imu.v = Vec3(0.3, -0.2, 0.25);
+  const Vec3 gyro(0.6, -0.4, 0.9);
+  const Eigen::MatrixXd P0 = s.P;
+  const int n0 = static_cast<int>(P0.rows());
+  const CameraModel& cam = s.x.camera();
+  const Pose C0 = pnpNear(d, 0.14, cam, nullptr);
+  const ekf::CornerNoiseModel white(ekf::CornerNoiseOptions::white(), cfg.update.sigma_px);
+  const ekf::StateMean x0 = s.x;
+  ekf::augmentTag(s, 17, C0, Mat6::Identity(), cam, 0.14, white, gyro);
+  const int o = s.x.tagIndex(17);
+  ASSERT_EQ(o, ekf::kImuDim + 6);
+  EXPECT_LT(boxminus(s.x.tag(17), Pose(ekf::poseAtFrame(x0, gyro) * x0.T_imu_cam() * C0)).norm(), 1e-12);
+
+  // A: d T_ref_tag / d(old state), numerically through boxplus
+  auto chain = [&](const ekf::StateMean& x) {
+    return Pose(ekf::poseAtFrame(x, gyro) * x.T_imu_cam() * pnpNear(d, 0.14, x.camera(), &C0));
+  };
+  const Pose T0 = chain(x0);
+  Eigen::MatrixXd A(6, n0);
+  for (int c = 0; c < n0; ++c) {
+    const double h = c >= k && c < k + nk ? 1e-4 : 1e-6;
+    Eigen::VectorXd e = Eigen::VectorXd::Zero(n0);
+    e(c) = h;
+    A.col(c) = (boxminus(chain(x0.boxplus(e)), T0) - boxminus(chain(x0.boxplus(-e)), T0)) / (2 * h);
+  }
+  const Eigen::MatrixXd P_tx = A * P0;
+  Eigen::MatrixXd P_tx_filter(6, n0);
+  P_tx_filter << s.P.block(o, 0, 6, o), s.P.block(o, o + 6, 6, n0 - o);
+  const double e_tx = relErr(P_tx_filter, P_tx);
+  // the intrinsics and time-offset columns alone
+  const double e_k = relErr(s.P.block(o, k + 6, 6, nk), P_tx.middleCols(k, nk));
+  const double e_td = relErr(s.P.block(o, td + 6, 6, 1), P_tx.col(td));
+  std::printf("new-tag chain with online calibration: relative error cross block %.2e (intrinsics %.2e, time "
+              "offset %.2e)\n", e_tx, e_k, e_td);
+  EXPECT_LT(e_tx, 1e-4);
+  EXPECT_LT(e_k, 1e-4);
+  EXPECT_LT(e_td, 1e-4);
+  EXPECT_GT(A.col(td).norm(), 0.1);
+  EXPECT_GT(A.middleCols(k, nk).norm(), 1e-4);
+}
+
 // the same augmentation under the Gauss-Markov corner model: the view's corners carry the tag's own offsets and
 // the shared ones, so the new block is correlated with both through the PnP's numerical corner Jacobian J_z
 // (corner error Q c + Q_s g + n: tag error -J_z (Q c + Q_s g) - J_z n), and its white part is the model's

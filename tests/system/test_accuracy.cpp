@@ -96,6 +96,34 @@ TEST(Accuracy, TableHandheldImageLevel) {
   EXPECT_LE(m.tag_rotation_max_deg, 0.1);
 }
 
+// online calibration on rendered images (config/online_calibration.yaml): the calibration handed to the filter has
+// fx, fy 1 % too large and the images are 5 ms late; after 30 s of handheld on the table both are recovered to
+// 0.1 % and 0.2 ms, and the trajectory keeps the table's accuracy
+TEST(Accuracy, TableHandheldOnlineCalibrationRecoversFocalLengthAndTimeOffset) {
+  SimConfig c;
+  c.scene_path = scenePath("table");
+  c.motion = "handheld";
+  c.duration_s = 30.0;
+  c.seed = 1;
+  c.calib_focal_error = 0.01;
+  c.camera_time_offset_s = 0.005;
+  RunOptions opts;
+  loadRunConfig(std::string(TAGVIO_SOURCE_DIR) + "/config/online_calibration.yaml", opts);
+  const Outcome o = runScenario(c, opts);
+  ASSERT_TRUE(o.run.final_state);
+  const FilterState& s = *o.run.final_state;
+  const double fx = s.camera.fx / c.camera.fx - 1.0, fy = s.camera.fy / c.camera.fy - 1.0;
+  const double dt = s.time_offset_s - c.camera_time_offset_s;
+  std::printf("online calibration, table/handheld 30 s image level: fx %+.4f %% (sigma %.4f %%), fy %+.4f %%, "
+              "time offset %+.3f ms (sigma %.3f ms); pos RMSE %.2f mm, mean NEES pose %.2f\n",
+              100 * fx, 100 * s.intrinsics_sigma(0) / c.camera.fx, 100 * fy, 1e3 * dt, 1e3 * s.time_offset_sigma_s,
+              o.m.ate_pos_rmse * 1e3, o.m.mean_nees_pose);
+  EXPECT_LT(std::abs(fx), 0.001);
+  EXPECT_LT(std::abs(fy), 0.001);
+  EXPECT_LT(std::abs(dt), 0.0002);
+  EXPECT_LE(o.m.ate_pos_rmse, 5e-3);
+}
+
 // room + fast with detection gaps: sparse 16 cm tags at non-ideal angles in a 4 m room, 2-3 rad/s, many frames
 // without any detection. Measurement level (exact projection + corner noise) so the spec's full 60 s fits CI; the
 // gaps come from occluders (10 % of frames lose one tag in view) and 5 % dropped frames, which gives ~19 % frames

@@ -148,6 +148,12 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   sub->add_option("--shot-gain", o.stress.shot_noise_gain, "image shot-noise gain [DN^2/DN] (image mode)")
       ->capture_default_str();
   sub->add_option("--distortion", a->distortion, "none or radtan (EuRoC cam0 coefficients)")->capture_default_str();
+  sub->add_option("--focal-error", a->o.focal_error,
+                  "the calibration handed to the filter has fx, fy (1 + this) times the true ones (online intrinsics)")
+      ->capture_default_str();
+  sub->add_option("--time-offset", a->o.time_offset_s,
+                  "images are taken this long after their stamps say [s] (online time offset)")
+      ->capture_default_str();
   sub->add_option("--supersample", o.render.supersample,
                   "render supersampling factor: S times larger, pixel footprint and optics blur applied there (image "
                   "mode)")

@@ -94,6 +94,23 @@ int runMain(const RunArgs& a) {
   if (opts.filter.corner_noise.estimate_scale)
     std::cout << "corner noise (scale auto): the model scaled by " << c.corner_noise_scale << " at the end; at the start "
               << c.corner_noise_px << " px single-tag PnP residual over " << c.corner_noise_views << " views\n";
+  if (r.final_state) {
+    // the online calibration at the end, against the calibration it started from
+    const FilterState& f = *r.final_state;
+    const Calibration& cal = src.source->calibration();
+    if (f.intrinsics_sigma.size() > 0) {
+      const Eigen::VectorXd k = f.camera.intrinsics(), k0 = cal.camera.intrinsics();
+      const char* names[] = {"fx", "fy", "cx", "cy"};
+      std::cout << "online intrinsics (estimate +- sigma, calibration):";
+      for (int i = 0; i < k.size(); ++i)
+        std::cout << (i ? ", " : " ") << (i < 4 ? std::string(names[i]) : "d" + std::to_string(i - 4)) << " " << k(i)
+                  << " +- " << f.intrinsics_sigma(i) << " (" << k0(i) << ")";
+      std::cout << "\n";
+    }
+    if (f.time_offset_sigma_s >= 0.0)
+      std::cout << "online time shift: " << f.time_offset_s * 1e3 << " +- " << f.time_offset_sigma_s * 1e3
+                << " ms (calibration " << cal.timeshift_cam_imu * 1e3 << " ms)\n";
+  }
   std::cout << "time: detection " << r.time_detect_s << " s, filter " << r.time_filter_s << " s, total "
             << r.time_total_s << " s\n";
   if (real) std::cout << formatRealValidation(*real);
@@ -111,7 +128,9 @@ void addRunCommand(CLI::App& app, Action& action) {
                   "EuRoC/ASL folder (with mav0/), corner-CSV folder (imu0.csv + cam0/<ts>.csv), or an in-process "
                   "simulation 'sim:scene=scenes/table.xml,motion=handheld,duration=60,seed=1[,measurement=1,"
                   "noise_px=0.5,exposure=0.01,subframes=8,occluded=0.2,dropped=0.05,read_noise=2,offset=12.5,supersample=2,"
-                  "msaa=4,optics_blur=0.8,fovy=55.4]' (fovy: centred pinhole instead of the EuRoC cam0 intrinsics)")
+                  "msaa=4,optics_blur=0.8,fovy=55.4,focal_error=0.01,time_offset=0.005]' (fovy: centred pinhole instead of the "
+                  "EuRoC cam0 intrinsics; focal_error: the calibration handed to the estimator has fx, fy that much "
+                  "too large; time_offset: images are taken that long after their stamps [s])")
       ->required();
   sub->add_option("--config", args->config, "YAML config with `filter:` and `detector:` sections (config/vi_sensor.yaml)");
   sub->add_option("--out", args->out, "output folder (trajectory.tum, states.csv, tags.yaml, summary.json, ...)");

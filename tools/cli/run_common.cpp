@@ -41,6 +41,8 @@ sim::SimConfig parseSimSpec(const std::string& spec) {
       else if (k == "optics_blur") c.render.optics_blur_px = std::stod(v);
       else if (k == "fovy") c.camera = sim::SimConfig::pinholeFromFovy(c.camera.width, c.camera.height, std::stod(v));
       else if (k == "distortion") c.camera = sim::SimConfig::eurocCam0Camera(v == "radtan");
+      else if (k == "focal_error") c.calib_focal_error = std::stod(v);
+      else if (k == "time_offset") c.camera_time_offset_s = std::stod(v);
       else throw ConfigError("simulation spec: unknown key '" + k + "'");
     } catch (const std::logic_error&) {
       throw ConfigError("simulation spec: bad value '" + v + "' for '" + k + "'");

@@ -10,7 +10,10 @@
 ///   states.csv      `#t_ns,p_x,p_y,p_z,q_w,q_x,q_y,q_z,v_x,v_y,v_z,w_x,w_y,w_z,bg_x,bg_y,bg_z,ba_x,ba_y,ba_z,
 ///                   g_x,g_y,g_z,Ppose_00..Ppose_55 (36, row-major, tangent [dp; dtheta]),Pvel_00..Pvel_22 (9)`
 ///                   one row per frame after its update; p [m], q Hamilton wxyz (R_ref_imu), v [m/s] in ref,
-///                   w body rate [rad/s] in imu, biases [rad/s], [m/s^2], g gravity in ref [m/s^2].
+///                   w body rate [rad/s] in imu, biases [rad/s], [m/s^2], g gravity in ref [m/s^2]. With online
+///                   intrinsics (filter.intrinsics.estimate) then `fx,fy,cx,cy,dist_0..` and their sigmas
+///                   `sigma_fx,..` [px, -]; with the online time offset (filter.time_offset.estimate) then
+///                   `timeshift_cam_imu,sigma_timeshift_cam_imu` [s] (t_imu = t_cam + shift, calibration + estimate).
 ///   imu_rate.csv    (optional, low latency) `#t_ns,p_x,p_y,p_z,q_w,q_x,q_y,q_z,v_x,v_y,v_z,w_x,w_y,w_z` every IMU
 ///                   sample, the mean propagated from the last update.
 ///   updates.csv     `#t_ns,tag_id,nis,accepted,reinitialised` one row per tag update attempt.
@@ -21,7 +24,8 @@
 ///                   covariance block.
 ///   tags.yaml       the estimated map (tag_map.hpp format).
 ///   summary.json    counts (frames, detections, tags, gated outliers, re-initialisations), mean NIS, time per
-///                   stage [s], the source description.
+///                   stage [s], the source description; with an online calibration its final values and sigmas
+///                   (`intrinsics: {names, values, sigma}`, `timeshift_cam_imu: {value_s, sigma_s}`).
 #include <cstdint>
 #include <functional>
 #include <optional>
@@ -64,6 +68,8 @@ struct RunResult {
   double time_detect_s = 0, time_filter_s = 0, time_total_s = 0;  ///< wall time per stage [s]
   std::string source;
   std::string failure;                 ///< non-empty if the filter failed (covariance lost) mid-run
+  /// the estimate after the last frame, when the filter estimated intrinsics or the time offset (summary.json)
+  std::optional<FilterState> final_state;
   double meanNis() const;              ///< mean NIS of accepted updates
   /// One line on the start-up: when (seconds after the first frame) and from what the filter started, or why it
   /// never did (no eligible anchor view, or none below init_anchor_max_rot_sigma; the knobs to change).

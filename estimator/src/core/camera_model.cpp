@@ -130,12 +130,69 @@ Vec2 CameraModel::undistort(const Vec2& xd) const {
   return x;
 }
 
-Vec2 CameraModel::project(const Vec3& p_cam, Eigen::Matrix<double, 2, 3>* J) const {
+namespace {
+
+// d(distorted normalised coordinates) / d(coefficients), 2 x coeffs.size()
+Eigen::Matrix<double, 2, Eigen::Dynamic> distortionCoeffJacobian(DistortionModel m, const std::vector<double>& c,
+                                                                 const Vec2& xn) {
+  Eigen::Matrix<double, 2, Eigen::Dynamic> J = Eigen::Matrix<double, 2, Eigen::Dynamic>::Zero(2, static_cast<int>(c.size()));
+  const double x = xn.x(), y = xn.y(), r2 = xn.squaredNorm();
+  if (m == DistortionModel::RadTan) {
+    J.col(0) = r2 * xn;
+    J.col(1) = r2 * r2 * xn;
+    J.col(2) = Vec2(2.0 * x * y, r2 + 2.0 * y * y);
+    J.col(3) = Vec2(r2 + 2.0 * x * x, 2.0 * x * y);
+    if (c.size() > 4) J.col(4) = r2 * r2 * r2 * xn;
+  } else if (m == DistortionModel::Equidistant) {
+    // xd = theta (1 + k1 theta^2 + ...) / r xn: d xd / d k_i = theta^(2i+1) / r xn
+    const double r = std::sqrt(r2);
+    const double th = r < 1e-5 ? r : std::atan(r);
+    const double ratio = r < 1e-5 ? 1.0 : th / r;
+    double t = th * th;
+    for (int i = 0; i < 4; ++i, t *= th * th) J.col(i) = ratio * t * xn;
+  }
+  return J;
+}
+
+}  // namespace
+
+Eigen::VectorXd CameraModel::intrinsics() const {
+  Eigen::VectorXd v(numIntrinsics());
+  v.head<4>() << fx, fy, cx, cy;
+  for (size_t i = 0; i < coeffs.size(); ++i) v(4 + static_cast<int>(i)) = coeffs[i];
+  return v;
+}
+
+void CameraModel::setIntrinsics(const Eigen::VectorXd& v) {
+  if (v.size() != numIntrinsics())
+    throw ConfigError("CameraModel::setIntrinsics: " + std::to_string(v.size()) + " values for " +
+                      std::to_string(numIntrinsics()) + " intrinsics");
+  fx = v(0);
+  fy = v(1);
+  cx = v(2);
+  cy = v(3);
+  for (size_t i = 0; i < coeffs.size(); ++i) coeffs[i] = v(4 + static_cast<int>(i));
+}
+
+Vec2 CameraModel::project(const Vec3& p_cam, Eigen::Matrix<double, 2, 3>* J,
+                          Eigen::Matrix<double, 2, Eigen::Dynamic>* J_intr) const {
   // pixel = K distort(x/z, y/z)
   const double iz = 1.0 / p_cam.z();
   const Vec2 xn(p_cam.x() * iz, p_cam.y() * iz);
   Mat2 Jd;
   const Vec2 xd = distort(xn, J ? &Jd : nullptr);
+  if (J_intr) {
+    J_intr->setZero(2, numIntrinsics());
+    (*J_intr)(0, 0) = xd.x();
+    (*J_intr)(1, 1) = xd.y();
+    (*J_intr)(0, 2) = 1.0;
+    (*J_intr)(1, 3) = 1.0;
+    if (!coeffs.empty()) {
+      const Eigen::Matrix<double, 2, Eigen::Dynamic> Jc = distortionCoeffJacobian(model, coeffs, xn);
+      J_intr->block(0, 4, 1, Jc.cols()) = fx * Jc.row(0);
+      J_intr->block(1, 4, 1, Jc.cols()) = fy * Jc.row(1);
+    }
+  }
   if (J) {
     Eigen::Matrix<double, 2, 3> Jn;
     Jn << iz, 0.0, -xn.x() * iz,

@@ -5,6 +5,7 @@
 
 #include <Eigen/Cholesky>
 
+#include "tagvio/filter/tag_measurement.hpp"
 #include "tagvio/frontend/corner_prediction.hpp"
 
 namespace tagvio::ekf {
@@ -33,17 +34,41 @@ bool tagPnpPose(const TagDetection& det, double size, const CameraModel& cam, do
   return true;
 }
 
+Eigen::MatrixXd pnpIntrinsicsJacobian(const CameraModel& cam, const Pose& C, double size) {
+  Vec8 z;
+  Mat8x6 J;
+  Eigen::Matrix<double, 8, Eigen::Dynamic> H_k;
+  if (!predictCorners(cam, Pose(), Pose(), C, size, &z, nullptr, &J, nullptr, &H_k)) return Eigen::MatrixXd();
+  return -(J.transpose() * J).ldlt().solve(J.transpose() * H_k);
+}
+
 void augmentTag(EkfState& s, int id, const Pose& C, const Mat6& Sigma, const CameraModel& cam, double size,
-                const CornerNoiseModel& noise, double rate) {
-  // T_ref_tag = (T_ref_imu * T_imu_cam) * T_cam_tag and its Jacobians
-  Mat6 J_X1, J_E1, J_XE, J_C;
-  const Pose XE = compose(s.x.imu.T_ref_imu, s.x.T_imu_cam(), &J_X1, &J_E1);
-  const Pose T = compose(XE, C, &J_XE, &J_C);
+                const CornerNoiseModel& noise, const Vec3& gyro) {
+  // T_ref_tag = (X * T_imu_cam) * T_cam_tag and its Jacobians, X the IMU pose at the frame (poseAtFrame)
   const int n = s.dim();
+  const int td = s.x.timeOffsetIndex();
+  Mat6 J_X0 = Mat6::Identity();
+  Eigen::Matrix<double, 6, 3> J_vel, J_bg;
+  Vec6 J_td;
+  const Pose X = td >= 0 ? poseAtFrame(s.x, gyro, &J_X0, &J_vel, &J_bg, &J_td) : s.x.imu.T_ref_imu;
+  Mat6 J_X1, J_E1, J_XE, J_C;
+  const Pose XE = compose(X, s.x.T_imu_cam(), &J_X1, &J_E1);
+  const Pose T = compose(XE, C, &J_XE, &J_C);
   // the new block's error as a linear function of the state's errors, e_T = A e_x + J_C e_C(noise)
   Eigen::MatrixXd A = Eigen::MatrixXd::Zero(6, n);
-  A.leftCols<6>() = J_XE * J_X1;
+  const Mat6 J_X = J_XE * J_X1;
+  A.leftCols<6>() = J_X * J_X0;
+  if (td >= 0) {
+    A.middleCols<3>(ImuBlock::kVelocity) = J_X * J_vel;
+    A.middleCols<3>(ImuBlock::kGyroBias) = J_X * J_bg;
+    A.col(td) = J_X * J_td;
+  }
   if (const int e = s.x.extrinsicsIndex(); e >= 0) A.middleCols<6>(e) = J_XE * J_E1;
+  if (const int k = s.x.intrinsicsIndex(); k >= 0) {
+    // the PnP pose moves with the intrinsics it was made with: e_C = E_k e_k + ...
+    const Eigen::MatrixXd E_k = pnpIntrinsicsJacobian(cam, C, size);
+    if (E_k.size() > 0) A.middleCols(k, E_k.cols()) = J_C * E_k;
+  }
   Mat6 Sigma_C = Sigma;
   Vec8 z;
   Mat8x6 J;
@@ -55,7 +80,7 @@ void augmentTag(EkfState& s, int id, const Pose& C, const Mat6& Sigma, const Cam
     const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(z, J);
     if (const int o = s.x.tagOffsetIndex(id); o >= 0) A.middleCols<6>(o) = -J_C * G * Q;
     if (const int g = s.x.sharedOffsetIndex(); g >= 0) A.middleCols<3>(g) = -J_C * G * Q.leftCols<3>();
-    Sigma_C = G * noise.whiteCovariance(Q, rate) * G.transpose();
+    Sigma_C = G * noise.whiteCovariance(Q, (gyro - s.x.imu.bg).norm()) * G.transpose();
   }
   // augmentation: P_tx = A P, P_tt = A P A^T + J_C Sigma_C J_C^T
   const Eigen::MatrixXd Cx = A * s.P;
@@ -84,12 +109,14 @@ Pose imuPoseFromTag(const Pose& T_ref_tag, const Pose& T_cam_tag, const Pose& T_
   return X;
 }
 
-void seedImuPoseFromTag(EkfState& s, int id, const Pose& A, const Pose& C, const Mat6& Sigma) {
+void seedImuPoseFromTag(EkfState& s, int id, const Pose& A, const Pose& C, const Mat6& Sigma,
+                        const Eigen::MatrixXd& E_k) {
   Mat6 J_A, J_C, J_E;
   s.x.imu.T_ref_imu = poseChain(A, C, s.x.T_imu_cam(), &J_A, &J_C, &J_E);
   Eigen::MatrixXd Jx = Eigen::MatrixXd::Zero(6, s.dim());
   if (const int o = s.x.tagIndex(id); o >= 0) Jx.middleCols<6>(o) = J_A;
   if (const int e = s.x.extrinsicsIndex(); e >= 0) Jx.middleCols<6>(e) = J_E;
+  if (const int k = s.x.intrinsicsIndex(); k >= 0 && E_k.size() > 0) Jx.middleCols(k, E_k.cols()) = J_C * E_k;
   // Jx has no pose columns, so P stays positive definite
   const Eigen::MatrixXd Cx = Jx * s.P;
   s.P.topRows<6>() = Cx;

@@ -185,6 +185,11 @@ Sections sections(FilterConfig& c) {
         real("window_s", &s.window_s, 0.0, 10.0)}},
       {"extrinsics",
        {boolean("estimate", &e.estimate), positive("sigma_pos", &e.sigma_pos), positive("sigma_rot", &e.sigma_rot)}},
+      {"intrinsics",
+       {boolean("estimate", &c.intrinsics.estimate), positive("sigma_focal_px", &c.intrinsics.sigma_focal_px),
+        positive("sigma_center_px", &c.intrinsics.sigma_center_px),
+        positive("sigma_distortion", &c.intrinsics.sigma_distortion)}},
+      {"time_offset", {boolean("estimate", &c.time_offset.estimate), positive("sigma_s", &c.time_offset.sigma_s)}},
       {"corner_noise",
        {model, scale, reals("white_px", &cn.white_px, 10.0, gm), reals("tag_sigma_px", &cn.tag_sigma_px, 10.0, gm),
         reals("tag_time_s", &cn.tag_time_s, 1e3, gm), reals("shared_sigma_px", &cn.shared_sigma_px, 10.0, gm),
@@ -192,6 +197,14 @@ Sections sections(FilterConfig& c) {
         real("pnp_residual_px", &cn.pnp_residual_px, 0.0, 10.0)}},
   };
 }
+
+// a time offset moves the pose by v dt, and a start from one view has no velocity (0 +- startup.sigma_velocity):
+// the filter would take the first second's v dt for the pose's and the tags' own error, and learn dt late and
+// overconfident (table handheld, measurement level: 6 % short of a 5 ms offset after 30 s, against 1 % with the
+// window, which estimates the velocity)
+constexpr const char* kTimeOffsetNeedsWindow =
+    "needs the start-up window (startup.window_s > 0, e.g. 0.5): the time offset is only observable with the "
+    "velocity, which a start from one view does not have";
 
 }  // namespace
 
@@ -201,6 +214,8 @@ void FilterConfig::validate() const {
     for (const Key& k : keys)
       if (const std::string why = k.check(); !why.empty())
         throw ConfigError("filter config: " + section + "." + k.name + " " + why);
+  if (time_offset.estimate && !(startup.window_s > 0.0))
+    throw ConfigError(std::string("filter config: time_offset.estimate ") + kTimeOffsetNeedsWindow);
 }
 
 void FilterConfig::setWhiteCornerNoise(double sigma_px) {
@@ -274,6 +289,9 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
     throw InputError(src, lines["update.sigma_px"],
                      "filter key 'update.sigma_px' is not used with corner_noise.model gauss_markov (corner_noise.white_px "
                      "and tag_sigma_px set the corner noise)");
+  if (c.time_offset.estimate && !(c.startup.window_s > 0.0))
+    throw InputError(src, lines.count("time_offset.estimate") ? lines["time_offset.estimate"] : 0,
+                     std::string("filter key 'time_offset.estimate' ") + kTimeOffsetNeedsWindow);
   return c;
 }
 

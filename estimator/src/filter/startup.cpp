@@ -178,8 +178,9 @@ std::optional<StartResult> StartUp::singleView(int64_t t_ns, const std::vector<T
   res.used_ids.insert(anchor->id);
   EkfState& s = res.state;
   s.x.setCalibratedExtrinsics(T_imu_cam_);
+  s.x.setCalibratedCamera(cam_);
 
-  // layout: IMU | map priors | extrinsics; the IMU pose rows filled by augmentation below
+  // layout: IMU | map priors | extrinsics | intrinsics | time offset; the IMU pose rows filled by augmentation below
   s.reset(ImuNominal(), Mat17::Zero());
   for (const auto& e : known.priors) s.addTag(e.id, e.T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), e.covariance);
   known.priors.clear();
@@ -189,11 +190,22 @@ std::optional<StartResult> StartUp::singleView(int64_t t_ns, const std::vector<T
     P_ee.block<3, 3>(3, 3).diagonal().setConstant(extr_.sigma_rot * extr_.sigma_rot);
     s.addExtrinsics(T_imu_cam_, P_ee);
   }
+  Eigen::MatrixXd E_k;
+  if (intr_.estimate) {
+    const int k = cam_.numIntrinsics();
+    Eigen::VectorXd sigma(k);
+    sigma.setConstant(intr_.sigma_distortion);
+    sigma.head<4>() << intr_.sigma_focal_px, intr_.sigma_focal_px, intr_.sigma_center_px, intr_.sigma_center_px;
+    s.addIntrinsics(sigma.cwiseAbs2().asDiagonal());
+    // the anchor's PnP was made with the calibrated intrinsics: the start pose is correlated with their error
+    E_k = pnpIntrinsicsJacobian(cam_, C, size_of_(anchor->id));
+  }
+  if (td_.estimate) s.addTimeOffset(td_.sigma_s);
   Eigen::MatrixXd& P = s.P;
 
   // T_ref_imu = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1, the pose rows by augmentation
   const Pose A = s.x.hasTag(anchor->id) ? s.x.tag(anchor->id) : known.fixed.at(anchor->id);
-  seedImuPoseFromTag(s, anchor->id, A, C, Sigma);
+  seedImuPoseFromTag(s, anchor->id, A, C, Sigma, E_k);
   const Pose X = s.x.imu.T_ref_imu;
 
   // velocity and biases
@@ -273,7 +285,7 @@ std::optional<StartResult> StartUp::window(int64_t t_ns, const std::vector<TagDe
   if (!accelWindow(first.t_ns, &a_mean, &spread2)) return restart();
   // both planar-pose solutions of the first anchor view seed the batch: a far tag's view may have looked
   // unambiguous alone, the window tells (the worse basin must lose by a likelihood ratio of 1000, else wait)
-  ImuNominal x_end;
+  ImuNominal x_end, best_guess;
   Mat17 P_end;
   double best_cost = std::numeric_limits<double>::infinity(), other_cost = best_cost;
   std::vector<Pose> seeds{C};
@@ -284,11 +296,10 @@ std::optional<StartResult> StartUp::window(int64_t t_ns, const std::vector<TagDe
     ImuNominal xe;
     Mat17 Pe;
     double cost = 0.0;
-    if (!solveWindow(fixed, startGuess(fixed.at(anchor->id), Cs, a_mean), gravitySigma(a_mean, spread2), &xe, &Pe,
-                     &cost)) {
-      continue;
-    }
+    const ImuNominal guess = startGuess(fixed.at(anchor->id), Cs, a_mean);
+    if (!solveWindow(fixed, guess, gravitySigma(a_mean, spread2), &xe, &Pe, &cost)) continue;
     if (cost < best_cost) {
+      best_guess = guess;
       other_cost = best_cost;
       best_cost = cost;
       x_end = xe;
@@ -310,6 +321,43 @@ std::optional<StartResult> StartUp::window(int64_t t_ns, const std::vector<TagDe
   s.P.topRows<kImuDim>().setZero();
   s.P.leftCols<kImuDim>().setZero();
   s.P.topLeftCorner<kImuDim, kImuDim>() = 0.5 * (P_end + P_end.transpose());
+  if (const int k = s.x.intrinsicsIndex(); k >= 0) {
+    // the batch took the calibrated intrinsics as exact: its solution moves with their error, e_x = J_k e_k
+    // (central differences of the batch over each intrinsic, at half its prior sigma)
+    const int nk = cam_.numIntrinsics();
+    Eigen::Matrix<double, kImuDim, Eigen::Dynamic> J_k(kImuDim, nk);
+    const Eigen::VectorXd k0 = cam_.intrinsics();
+    const double gs = gravitySigma(a_mean, spread2);
+    for (int j = 0; j < nk; ++j) {
+      const double h = 0.5 * std::sqrt(s.P(k + j, k + j));
+      StartUp plus = *this, minus = *this;
+      plus.cam_.setIntrinsics(k0 + h * Eigen::VectorXd::Unit(nk, j));
+      minus.cam_.setIntrinsics(k0 - h * Eigen::VectorXd::Unit(nk, j));
+      ImuNominal xp, xm;
+      Mat17 Pp;
+      double c;
+      if (!plus.solveWindow(fixed, best_guess, gs, &xp, &Pp, &c) || !minus.solveWindow(fixed, best_guess, gs, &xm, &Pp, &c))
+        return restart();
+      J_k.col(j) = boxminus(xp, xm) / (2.0 * h);
+    }
+    const Eigen::MatrixXd P_kk = s.P.block(k, k, nk, nk);
+    const Eigen::MatrixXd C = J_k * P_kk;
+    s.P.topLeftCorner<kImuDim, kImuDim>() += C * J_k.transpose();
+    s.P.block(0, k, kImuDim, nk) = C;
+    s.P.block(k, 0, nk, kImuDim) = C.transpose();
+  }
+  if (const int d = s.x.timeOffsetIndex(); d >= 0) {
+    // the batch put the frames at their stamps: its trajectory is the true one shifted by dt, x(t) = x_b(t - dt),
+    // so e_p = -v e_dt, e_θ = -w e_dt, e_v = -a e_dt (v, w, a of the solution at its last frame)
+    const Vec3 w = (imu_.empty() ? Vec3::Zero() : imu_.back().gyro) - x_end.bg;
+    const Vec3 a = x_end.T_ref_imu.q * ((imu_.empty() ? Vec3::Zero() : imu_.back().accel) - x_end.ba) +
+                   gravityRef(x_end.R_g, gravity_);
+    Eigen::MatrixXd T = Eigen::MatrixXd::Identity(s.dim(), s.dim());
+    T.block<3, 1>(ImuBlock::kPosition, d) = -x_end.v;
+    T.block<3, 1>(ImuBlock::kAttitude, d) = -w;
+    T.block<3, 1>(ImuBlock::kVelocity, d) = -a;
+    s.P = T * s.P * T.transpose();
+  }
   res->t_ns = t_ns;
   res->from_window = true;
   res->body_rate = (imu_.empty() ? Vec3::Zero() : imu_.back().gyro) - x_end.bg;

@@ -36,8 +36,7 @@ int StateMean::tagIndex(int id) const {
 int StateMean::tagOffsetIndex(int id) const {
   auto it = std::find(offset_ids_.begin(), offset_ids_.end(), id);
   if (it == offset_ids_.end()) return -1;
-  return kImuDim + 6 * numTags() + (extrinsics_ ? 6 : 0) + (shared_offsets_ ? 3 : 0) +
-         6 * static_cast<int>(it - offset_ids_.begin());
+  return calibrationEnd() + (shared_offsets_ ? 3 : 0) + 6 * static_cast<int>(it - offset_ids_.begin());
 }
 
 int StateMean::cloneIndex(int64_t t_ns) const {
@@ -61,6 +60,11 @@ StateMean StateMean::boxplus(const Eigen::VectorXd& dx) const {
     T = tagvio::boxplus(T, Vec6(dx.segment<6>(kImuDim + 6 * static_cast<int>(k))));
   }
   if (extrinsics_) y.extrinsics_ = tagvio::boxplus(*extrinsics_, Vec6(dx.segment<6>(extrinsicsIndex())));
+  if (intrinsics_) {
+    const int k = intrinsics_->numIntrinsics();
+    y.intrinsics_->setIntrinsics(intrinsics_->intrinsics() + dx.segment(intrinsicsIndex(), k));
+  }
+  if (time_offset_) *y.time_offset_ += dx(timeOffsetIndex());
   if (shared_offsets_) *y.shared_offsets_ += dx.segment<3>(sharedOffsetIndex());
   for (int id : offset_ids_) y.offsets_[id] += dx.segment<6>(tagOffsetIndex(id));
   const int c0 = dim() - 6 * static_cast<int>(clones_.size());
@@ -71,8 +75,10 @@ StateMean StateMean::boxplus(const Eigen::VectorXd& dx) const {
 
 void EkfState::reset(const ImuNominal& imu, const Mat17& P_imu) {
   const Pose calib = x.T_imu_cam_calib_;
+  const CameraModel cam = x.camera_calib_;
   x = StateMean();
   x.T_imu_cam_calib_ = calib;
+  x.camera_calib_ = cam;
   x.imu = imu;
   P = P_imu;
 }
@@ -108,9 +114,26 @@ void EkfState::addExtrinsics(const Pose& T_imu_cam, const Mat6& P_ee) {
   x.extrinsics_ = T_imu_cam;
 }
 
+void EkfState::addIntrinsics(const Eigen::MatrixXd& P_kk) {
+  // after the extrinsics, before the time offset
+  const int o = kImuDim + 6 * x.numTags() + (x.extrinsics_ ? 6 : 0);
+  const int k = x.camera_calib_.numIntrinsics();
+  if (P_kk.rows() != k || P_kk.cols() != k) throw std::invalid_argument("EkfState::addIntrinsics: wrong P_kk size");
+  P = insertBlock(P, o, k);
+  P.block(o, o, k, k) = P_kk;
+  x.intrinsics_ = x.camera_calib_;
+}
+
+void EkfState::addTimeOffset(double sigma_s) {
+  const int o = x.calibrationEnd();
+  P = insertBlock(P, o, 1);
+  P(o, o) = sigma_s * sigma_s;
+  x.time_offset_ = 0.0;
+}
+
 void EkfState::addSharedOffsets(const Vec3& sigma) {
   if (x.shared_offsets_) return;
-  const int o = kImuDim + 6 * x.numTags() + (x.extrinsics_ ? 6 : 0);
+  const int o = x.calibrationEnd();
   P = insertBlock(P, o, 3);
   P.block<3, 3>(o, o) = sigma.cwiseAbs2().asDiagonal();
   x.shared_offsets_ = Vec3::Zero();

@@ -40,9 +40,10 @@ TagEkf::TagEkf(const Calibration& calib, const FilterConfig& config)
       noise_(config.corner_noise, config.update.sigma_px, config.update.sigma_px_per_radps),
       prop_(scaledNoise(calib.imu, config.imu.noise_scale), calib.gravity),
       startup_(calib.camera, calib.T_imu_cam, calib.gravity, calib.imu.rate_hz, config.startup, config.extrinsics,
-               noise_.singleViewSigma(), config.new_tags.pnp_ambiguity_px),
+               noise_.singleViewSigma(), config.new_tags.pnp_ambiguity_px, config.intrinsics, config.time_offset),
       tag_init_(calib.camera, config.new_tags, noise_, config.update.chi2_threshold) {
   s_.x.setCalibratedExtrinsics(calib.T_imu_cam);
+  s_.x.setCalibratedCamera(calib.camera);
   if (cfg_.tags.reference_id >= 0) known_.reference_id = cfg_.tags.reference_id;
 }
 
@@ -164,6 +165,11 @@ FilterState TagEkf::makeState() const {
   st.gyro_bias = s_.x.imu.bg;
   st.g_ref = ekf::gravityRef(s_.x.imu.R_g, calib_.gravity);
   st.T_imu_cam = s_.x.T_imu_cam();
+  st.camera = s_.x.camera();
+  st.time_offset_s = calib_.timeshift_cam_imu + s_.x.timeOffset();
+  if (const int k = s_.x.intrinsicsIndex(); k >= 0)
+    st.intrinsics_sigma = s_.P.block(k, k, st.camera.numIntrinsics(), st.camera.numIntrinsics()).diagonal().cwiseSqrt();
+  if (const int d = s_.x.timeOffsetIndex(); d >= 0) st.time_offset_sigma_s = std::sqrt(s_.P(d, d));
   return st;
 }
 FilterState TagEkf::state() const { return makeState(); }
@@ -208,7 +214,7 @@ void TagEkf::setTagPrior(int id, const Pose& T_ref_tag, const Mat6& covariance) 
 
 void TagEkf::newTag(const TagDetection& det) {
   if (!cornersUsable(det)) return;
-  if (tag_init_.observe(s_, t_ns_, det, sizeOf(det.id), last_rate_.norm())) {
+  if (tag_init_.observe(s_, t_ns_, det, sizeOf(det.id), lastGyro())) {
     info_[det.id].consecutive_rejections = 0;
     info_[det.id].times_seen = 1;
     ++counters_.tags_initialised;
@@ -224,7 +230,7 @@ bool TagEkf::reinitialiseTag(const TagDetection& det) {
   // views are merely worse than the model says (motion blur), and they are dropped instead
   if (!cornersUsable(det)) return false;
   const double rate = last_rate_.norm();
-  const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, noise_.singleViewSigma(rate));
+  const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), s_.x.camera(), noise_.singleViewSigma(rate));
   if (sols.empty()) return false;
   if (const int o = s_.x.tagIndex(det.id); o >= 0) {
     Mat6 J_X1, J_E1;
@@ -243,7 +249,7 @@ bool TagEkf::reinitialiseTag(const TagDetection& det) {
   s_.removeTag(det.id);
   tag_init_.forget(det.id);
   info_[det.id].consecutive_rejections = 0;
-  if (tag_init_.observe(s_, t_ns_, det, sizeOf(det.id), rate)) info_[det.id].times_seen = 1;
+  if (tag_init_.observe(s_, t_ns_, det, sizeOf(det.id), lastGyro())) info_[det.id].times_seen = 1;
   return true;
 }
 
@@ -322,7 +328,7 @@ bool TagEkf::updateTag(const TagDetection& det) {
   rec.tag_id = det.id;
   TagInfo& info = info_[det.id];
   const ekf::TagMeasurement m =
-      ekf::measureTag(s_.x, calib_.camera, det, fixedPose(det.id), sizeOf(det.id), noise_, last_rate_.norm());
+      ekf::measureTag(s_.x, calib_.camera, det, fixedPose(det.id), sizeOf(det.id), noise_, lastGyro());
   if (!m.valid) {
     // the tag is seen but predicted behind the camera: the estimate is far off, count it as a gated update
     rec.nis = std::numeric_limits<double>::infinity();
@@ -368,7 +374,7 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   Pose C;
   Mat6 Sigma;
   if (!cornersUsable(det) ||
-      !ekf::tagPnpPose(det, sizeOf(det.id), calib_.camera, noise_.singleViewSigma(last_rate_.norm()),
+      !ekf::tagPnpPose(det, sizeOf(det.id), s_.x.camera(), noise_.singleViewSigma(last_rate_.norm()),
                        cfg_.new_tags.pnp_ambiguity_px,
                        false, &C, &Sigma))
     return false;
@@ -378,7 +384,7 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   // one small tag is often ambiguous (IPPE): if other known tags are in view, take the solution under which
   // they reproject best (mean squared corner error, own fit included)
   if (frame.size() > 1) {
-    const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), calib_.camera, noise_.singleViewSigma(last_rate_.norm()));
+    const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), s_.x.camera(), noise_.singleViewSigma(last_rate_.norm()));
     double best = std::numeric_limits<double>::infinity();
     for (const auto& sol : sols) {
       const Pose X = A * sol.T_cam_tag.inverse() * E.inverse();
@@ -388,7 +394,7 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
         if (o->id == det.id) continue;
         const Pose T_o = s_.x.hasTag(o->id) ? s_.x.tag(o->id) : known_.fixed.at(o->id);
         Vec8 z;
-        if (!predictCorners(calib_.camera, X, E, T_o, sizeOf(o->id), &z)) {
+        if (!predictCorners(s_.x.camera(), X, E, T_o, sizeOf(o->id), &z)) {
           se += 1e12;
           continue;
         }
@@ -426,7 +432,9 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   // (zeroing it mid-motion puts the next frame's prediction far off) with its prior variance added
   P.topRows<6>().setZero();
   P.leftCols<6>().setZero();
-  ekf::seedImuPoseFromTag(s_, det.id, A, C, Sigma);
+  ekf::seedImuPoseFromTag(s_, det.id, A, C, Sigma,
+                          s_.x.intrinsicsIndex() >= 0 ? ekf::pnpIntrinsicsJacobian(s_.x.camera(), C, sizeOf(det.id))
+                                                      : Eigen::MatrixXd());
   P.block<3, 3>(6, 6).diagonal().array() += sv2;
   s_.symmetrise();
   return true;

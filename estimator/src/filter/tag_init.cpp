@@ -20,15 +20,17 @@ void TagInitialiser::forget(int id) {
 }
 
 bool TagInitialiser::initialise(EkfState& s, const TagDetection& det, const Pose& C, const Mat6& Sigma,
-                                double size, double rate) {
-  augmentTag(s, det.id, C, Sigma, cam_, size, noise_, rate);
+                                double size, const Vec3& gyro) {
+  augmentTag(s, det.id, C, Sigma, camera(s), size, noise_, gyro);
   forget(det.id);
   return true;
 }
 
-bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size, double rate) {
-  const double sigma_px = noise_.singleViewSigma(rate);
-  const auto sols = solveTagPnp(det.corners_px, size, cam_, sigma_px);
+bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size,
+                             const Vec3& gyro) {
+  const double sigma_px = noise_.singleViewSigma((gyro - s.x.imu.bg).norm());
+  const CameraModel& cam = camera(s);
+  const auto sols = solveTagPnp(det.corners_px, size, cam, sigma_px);
   if (sols.empty()) return false;
   // a tag whose single-view attitude is poorly determined (far, small, face-on) waits for a better view or for
   // the multi-view fit: its single-view PnP is far from Gaussian there
@@ -40,7 +42,7 @@ bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det,
   auto fitCost = [&](const PnpSolution& p) { return 4.0 * p.reprojection_rms_px * p.reprojection_rms_px / s2; };
   // this view alone tells the two IPPE solutions apart (likelihood ratio > 1000): initialise now
   if (sols.size() == 1 || fitCost(sols[1]) - fitCost(sols[0]) > kPnpDecisionChi2) {
-    return initialise(s, det, sols[0].T_cam_tag, sols[0].covariance, size, rate);
+    return initialise(s, det, sols[0].T_cam_tag, sols[0].covariance, size, gyro);
   }
   // tag pose hypotheses of this view, T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag, with the covariance of that
   // chain (IMU pose and, if estimated, extrinsics; cross terms with the state are not needed for the test)
@@ -71,7 +73,7 @@ bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det,
   for (Hypothesis& h : hyps) {
     Vec8 z;
     Mat8x6 H_x, H_t, H_e;
-    if (!predictCorners(cam_, s.x.imu.T_ref_imu, s.x.T_imu_cam(), h.T_ref_tag, size, &z, &H_x, &H_t, &H_e)) {
+    if (!predictCorners(cam, s.x.imu.T_ref_imu, s.x.T_imu_cam(), h.T_ref_tag, size, &z, &H_x, &H_t, &H_e)) {
       h.cost += 1e6;
       continue;
     }
@@ -102,7 +104,7 @@ bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det,
       pick = j;
     }
   }
-  return initialise(s, det, sols[pick].T_cam_tag, sols[pick].covariance, size, rate);
+  return initialise(s, det, sols[pick].T_cam_tag, sols[pick].covariance, size, gyro);
 }
 
 void TagInitialiser::dropOldViews(std::vector<View>& views, int64_t t_ns) const {

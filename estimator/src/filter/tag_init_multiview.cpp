@@ -39,7 +39,7 @@ bool TagInitialiser::observeMultiView(EkfState& s, int64_t t_ns, const TagDetect
       for (const View& v : views) {
         Vec8 z;
         Mat8x6 H_x, H_t;
-        if (!predictCorners(cam_, s.x.clone(v.t_ns).T_ref_imu, T_imu_cam, T, size, &z, &H_x, &H_t)) return Fit{};
+        if (!predictCorners(camera(s), s.x.clone(v.t_ns).T_ref_imu, T_imu_cam, T, size, &z, &H_x, &H_t)) return Fit{};
         Vec8 r;
         for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = v.corners_px[i] - z.segment<2>(2 * i);
         const int c = s.x.cloneIndex(v.t_ns);
@@ -120,7 +120,7 @@ bool TagInitialiser::observeMultiView(EkfState& s, int64_t t_ns, const TagDetect
     const View& v = views[j];
     Vec8 z;
     Mat8x6 H_x, H_t, H_e;
-    if (!predictCorners(cam_, s.x.clone(v.t_ns).T_ref_imu, T_imu_cam, best.T, size, &z, &H_x, &H_t, &H_e))
+    if (!predictCorners(camera(s), s.x.clone(v.t_ns).T_ref_imu, T_imu_cam, best.T, size, &z, &H_x, &H_t, &H_e))
       return false;
     const int row = 8 * static_cast<int>(j);
     Hx.block<8, 6>(row, block(s.x.cloneIndex(v.t_ns))) = H_x;

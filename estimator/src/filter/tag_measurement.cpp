@@ -6,21 +6,72 @@ namespace tagvio::ekf {
 BlockJacobian TagMeasurement::jacobian() const {
   BlockJacobian H;
   H.push_back({0, H_imu});
+  if (td_col >= 0) {
+    H.push_back({ImuBlock::kVelocity, H_vel});
+    H.push_back({ImuBlock::kGyroBias, H_gyro_bias});
+  }
   if (tag_col >= 0) H.push_back({tag_col, H_tag});
   if (extr_col >= 0) H.push_back({extr_col, H_extr});
+  if (intr_col >= 0) H.push_back({intr_col, H_intr});
+  if (td_col >= 0) H.push_back({td_col, H_td});
   if (offset_col >= 0) H.push_back({offset_col, Q});
   if (shared_col >= 0) H.push_back({shared_col, Q.leftCols<3>()});
   return H;
 }
 
+Pose poseAtFrame(const StateMean& x, const Vec3& gyro, Mat6* J_pose, Eigen::Matrix<double, 6, 3>* J_vel,
+                 Eigen::Matrix<double, 6, 3>* J_gyro_bias, Vec6* J_td) {
+  // X' = (p + v dt, R Exp(w dt)), w = gyro - bg. With the right perturbations:
+  //   dp' = dp + dt dv + v d(dt),   dθ' = Exp(w dt)^T dθ - Jr(w dt) dt dbg + w d(dt)   (Jr(w dt) w = w)
+  const double dt = x.timeOffset();
+  const Vec3 w = gyro - x.imu.bg;
+  const Pose& X = x.imu.T_ref_imu;
+  const Vec3 phi = w * dt;
+  Pose Y;
+  Y.p = X.p + x.imu.v * dt;
+  Y.q = tagvio::boxplus(X.q, phi);
+  if (J_pose) {
+    J_pose->setIdentity();
+    J_pose->bottomRightCorner<3, 3>() = expSO3(phi).transpose();
+  }
+  if (J_vel) {
+    J_vel->setZero();
+    J_vel->topRows<3>() = dt * Mat3::Identity();
+  }
+  if (J_gyro_bias) {
+    J_gyro_bias->setZero();
+    J_gyro_bias->bottomRows<3>() = -dt * rightJacobianSO3(phi);
+  }
+  if (J_td) *J_td << x.imu.v, w;
+  return Y;
+}
+
 TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagDetection& det, const Pose& fixed_pose,
-                          double size, const CornerNoiseModel& noise, double rate) {
+                          double size, const CornerNoiseModel& noise, const Vec3& gyro) {
   TagMeasurement m;
   m.tag_col = x.tagIndex(det.id);
   m.extr_col = x.extrinsicsIndex();
+  m.intr_col = x.intrinsicsIndex();
+  m.td_col = x.timeOffsetIndex();
+  const CameraModel& c = m.intr_col >= 0 ? x.camera() : cam;
   const Pose& T_tag = m.tag_col >= 0 ? x.tag(det.id) : fixed_pose;
-  m.valid = predictCorners(cam, x.imu.T_ref_imu, x.T_imu_cam(), T_tag, size, &m.z, &m.H_imu, &m.H_tag, &m.H_extr);
+  Mat6 J_pose;
+  Eigen::Matrix<double, 6, 3> J_vel, J_bg;
+  Vec6 J_td;
+  const bool shifted = m.td_col >= 0;
+  const Pose X = shifted ? poseAtFrame(x, gyro, &J_pose, &J_vel, &J_bg, &J_td) : x.imu.T_ref_imu;
+  Mat8x6 H_x;
+  m.valid = predictCorners(c, X, x.T_imu_cam(), T_tag, size, &m.z, &H_x, &m.H_tag, &m.H_extr,
+                           m.intr_col >= 0 ? &m.H_intr : nullptr);
   if (!m.valid) return m;
+  if (shifted) {
+    m.H_imu = H_x * J_pose;
+    m.H_vel = H_x * J_vel;
+    m.H_gyro_bias = H_x * J_bg;
+    m.H_td = H_x * J_td;
+  } else {
+    m.H_imu = H_x;
+  }
   if (noise.gaussMarkov()) {
     m.Q = cornerModeBasis(m.z, m.H_tag);
     m.offset_col = x.tagOffsetIndex(det.id);
@@ -29,7 +80,7 @@ TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagD
     if (m.shared_col >= 0) m.z += m.Q.leftCols<3>() * x.sharedOffsets();
   }
   for (int i = 0; i < 4; ++i) m.r.segment<2>(2 * i) = det.corners_px[i] - m.z.segment<2>(2 * i);
-  m.R = noise.whiteCovariance(m.Q, rate);
+  m.R = noise.whiteCovariance(m.Q, (gyro - x.imu.bg).norm());
   return m;
 }
 

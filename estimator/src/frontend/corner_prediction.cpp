@@ -6,7 +6,10 @@
 namespace tagvio {
 
 bool predictCorners(const CameraModel& cam, const Pose& T_ref_imu, const Pose& T_imu_cam, const Pose& T_ref_tag,
-                    double size, Vec8* z, Mat8x6* H_imu, Mat8x6* H_tag, Mat8x6* H_extr) {
+                    double size, Vec8* z, Mat8x6* H_imu, Mat8x6* H_tag, Mat8x6* H_extr,
+                    Eigen::Matrix<double, 8, Eigen::Dynamic>* H_intr) {
+  if (H_intr) H_intr->resize(8, cam.numIntrinsics());
+  Eigen::Matrix<double, 2, Eigen::Dynamic> Jk;
   const Mat3 R = T_ref_imu.R();
   const Mat3 Rc = T_imu_cam.R();
   const Mat3 Rt = T_ref_tag.R();
@@ -18,7 +21,8 @@ bool predictCorners(const CameraModel& cam, const Pose& T_ref_imu, const Pose& T
     const Vec3 p_cam = Rc.transpose() * (p_imu - T_imu_cam.p);
     if (!(p_cam.z() > 0.01)) return false;
     Eigen::Matrix<double, 2, 3> Jp;
-    z->segment<2>(2 * i) = cam.project(p_cam, &Jp);
+    z->segment<2>(2 * i) = cam.project(p_cam, &Jp, H_intr ? &Jk : nullptr);
+    if (H_intr) H_intr->middleRows<2>(2 * i) = Jk;
     // d p_cam / d(imu [dp; dth]) = Rc^T [ -R^T, hat(p_imu) ]
     if (H_imu) {
       H_imu->block<2, 3>(2 * i, 0) = Jp * (-RcT_RT);

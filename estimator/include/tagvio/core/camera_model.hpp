@@ -35,8 +35,15 @@ struct CameraModel {
   Vec2 distort(const Vec2& xn, Mat2* J = nullptr) const;
   /// Inverse of distort() by Gauss-Newton; throws nothing, returns best estimate.
   Vec2 undistort(const Vec2& xd) const;
-  /// Project a point in the camera frame to pixels; J = d(pixel)/d(p_cam) (2x3). Requires z > 0.
-  Vec2 project(const Vec3& p_cam, Eigen::Matrix<double, 2, 3>* J = nullptr) const;
+  /// Project a point in the camera frame to pixels; J = d(pixel)/d(p_cam) (2x3), J_intr = d(pixel)/d(intrinsics())
+  /// (2 x numIntrinsics()). Requires z > 0.
+  Vec2 project(const Vec3& p_cam, Eigen::Matrix<double, 2, 3>* J = nullptr,
+               Eigen::Matrix<double, 2, Eigen::Dynamic>* J_intr = nullptr) const;
+  /// The intrinsics as one vector [fx fy cx cy coeffs...] (the online-calibration state, filter/state.hpp).
+  int numIntrinsics() const { return 4 + static_cast<int>(coeffs.size()); }
+  Eigen::VectorXd intrinsics() const;
+  /// Set them from such a vector (of numIntrinsics() entries).
+  void setIntrinsics(const Eigen::VectorXd& v);
   /// Undistorted normalised coordinates of a pixel (ray direction (x, y, 1)).
   Vec2 unprojectNormalized(const Vec2& px) const;
   /// Pixel of undistorted normalised coordinates (distortion applied).

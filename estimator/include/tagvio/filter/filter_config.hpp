@@ -15,6 +15,8 @@
 ///                  sigma_gyro_bias, sigma_gravity_min, sigma_motion_accel,
 ///                  anchor_max_rot_sigma, anchor_max_wait_s, window_s}
 ///     extrinsics: {estimate, sigma_pos, sigma_rot}                             ekf::ExtrinsicsOptions
+///     intrinsics: {estimate, sigma_focal_px, sigma_center_px, sigma_distortion} ekf::IntrinsicsOptions
+///     time_offset: {estimate, sigma_s}                                         ekf::TimeOffsetOptions
 ///     corner_noise: {model, scale, pnp_residual_px, white_px, tag_sigma_px,    ekf::CornerNoiseOptions
 ///                    tag_time_s, shared_sigma_px, shared_time_s}
 ///
@@ -58,6 +60,8 @@ struct FilterConfig {
   ekf::ImuOptions imu;
   ekf::StartupOptions startup;
   ekf::ExtrinsicsOptions extrinsics;
+  ekf::IntrinsicsOptions intrinsics;
+  ekf::TimeOffsetOptions time_offset;
   ekf::CornerNoiseOptions corner_noise;
 
   /// Throws ConfigError naming the key if a value is out of range (the checks the parser applies per key).

@@ -67,11 +67,13 @@ class StartUp {
   using SizeOf = std::function<double(int)>;
   using Usable = std::function<bool(const TagDetection&)>;
   /// gravity [m/s^2]; imu_rate_hz: nominal IMU rate (integration steps of at most one period)
+  /// extrinsics, intrinsics, time_offset: which calibration blocks the started state estimates
   StartUp(const CameraModel& cam, const Pose& T_imu_cam, double gravity, double imu_rate_hz,
           const StartupOptions& options, const ExtrinsicsOptions& extrinsics, double sigma_px,
-          double pnp_ambiguity_px)
+          double pnp_ambiguity_px, const IntrinsicsOptions& intrinsics = {}, const TimeOffsetOptions& time_offset = {})
       : cam_(cam), T_imu_cam_(T_imu_cam), gravity_(gravity), imu_rate_hz_(imu_rate_hz), opt_(options),
-        extr_(extrinsics), sigma_px_(sigma_px), ambiguity_px_(pnp_ambiguity_px) {}
+        extr_(extrinsics), intr_(intrinsics), td_(time_offset), sigma_px_(sigma_px),
+        ambiguity_px_(pnp_ambiguity_px) {}
 
   void addImu(const ImuSample& s);
   /// The single-view corner sigma in force (the corner-noise scale is measured online) [px].
@@ -108,6 +110,8 @@ class StartUp {
   double imu_rate_hz_;
   StartupOptions opt_;
   ExtrinsicsOptions extr_;
+  IntrinsicsOptions intr_;
+  TimeOffsetOptions td_;
   double sigma_px_;
   double ambiguity_px_;
   SizeOf size_of_;  ///< set by each addFrame call

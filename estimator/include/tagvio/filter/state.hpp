@@ -3,8 +3,9 @@
 /// The filter's state: mean and covariance of an error-state EKF on the manifold, with named blocks that own the
 /// index bookkeeping. Layout of the error state (docs/filter.md, "State"):
 ///
-///   [ IMU 17 | tag 6 per estimated tag | extrinsics T_imu_cam 6 (optional) | shared corner offsets 3 (optional)
-///     | corner offsets 6 per seen tag (optional) | clone 6 per cloned IMU pose ]
+///   [ IMU 17 | tag 6 per estimated tag | extrinsics T_imu_cam 6 (optional) | intrinsics 4 + distortion (optional)
+///     | camera time offset 1 (optional) | shared corner offsets 3 (optional) | corner offsets 6 per seen tag
+///     (optional) | clone 6 per cloned IMU pose ]
 ///
 /// IMU block: dp 0..2, dθ 3..5, dv 6..8, dba 9..11, dbg 12..14, dg 15..16 (ImuBlock). Tags are in slot order
 /// (tagIds()); slots are compacted when a tag is removed. Corner offsets exist only with the Gauss-Markov corner
@@ -23,6 +24,7 @@
 
 #include <Eigen/Core>
 
+#include "tagvio/core/camera_model.hpp"
 #include "tagvio/core/geometry.hpp"
 #include "tagvio/filter/propagation.hpp"
 
@@ -47,6 +49,22 @@ struct ExtrinsicsOptions {
   double sigma_rot = 0.005;  ///< [rad]
 };
 
+/// Online camera intrinsics (YAML `filter: intrinsics:`): whether [fx fy cx cy distortion...]
+/// (CameraModel::intrinsics()) is a state block, its initial sigmas. No process noise: they are constants.
+struct IntrinsicsOptions {
+  bool estimate = false;
+  double sigma_focal_px = 5.0;     ///< fx, fy [px]
+  double sigma_center_px = 5.0;    ///< cx, cy [px]
+  double sigma_distortion = 0.01;  ///< each distortion coefficient [-]
+};
+
+/// Online camera-IMU time offset (YAML `filter: time_offset:`): whether the correction `dt` to the calibration's
+/// timeshift_cam_imu is a state (a frame stamped t on the IMU clock was taken at t + dt), its initial sigma.
+struct TimeOffsetOptions {
+  bool estimate = false;
+  double sigma_s = 0.01;  ///< [s]
+};
+
 /// A cloned IMU pose: T_ref_imu at the frame t_ns.
 struct Clone {
   int64_t t_ns = 0;
@@ -59,8 +77,8 @@ class StateMean {
   ImuNominal imu;
 
   int dim() const {
-    return kImuDim + 6 * numTags() + (extrinsics_ ? 6 : 0) + (shared_offsets_ ? 3 : 0) +
-           6 * static_cast<int>(offset_ids_.size()) + 6 * static_cast<int>(clones_.size());
+    return calibrationEnd() + (shared_offsets_ ? 3 : 0) + 6 * static_cast<int>(offset_ids_.size()) +
+           6 * static_cast<int>(clones_.size());
   }
   int numTags() const { return static_cast<int>(tag_ids_.size()); }
 
@@ -77,9 +95,22 @@ class StateMean {
   /// First row of the extrinsics block, -1 if not estimated.
   int extrinsicsIndex() const { return extrinsics_ ? kImuDim + 6 * numTags() : -1; }
 
+  /// The camera: with estimated intrinsics (intrinsicsIndex() >= 0) the calibration's model with the estimated
+  /// [fx fy cx cy distortion...], else the calibration.
+  const CameraModel& camera() const { return intrinsics_ ? *intrinsics_ : camera_calib_; }
+  void setCalibratedCamera(const CameraModel& cam) { camera_calib_ = cam; }
+  /// First row of the intrinsics block (camera().numIntrinsics() rows), -1 if not estimated.
+  int intrinsicsIndex() const { return intrinsics_ ? kImuDim + 6 * numTags() + (extrinsics_ ? 6 : 0) : -1; }
+
+  /// Correction to the calibration's camera-IMU time shift [s]: a frame stamped t (IMU clock) was taken at t + dt.
+  /// 0 when not estimated.
+  double timeOffset() const { return time_offset_ ? *time_offset_ : 0.0; }
+  /// Row of the time offset, -1 if not estimated.
+  int timeOffsetIndex() const { return time_offset_ ? calibrationEnd() - 1 : -1; }
+
   /// The shared corner offsets (shift u, shift v, scale [px]); first row, -1 if not in the state.
   const Vec3& sharedOffsets() const { return shared_offsets_ ? *shared_offsets_ : kZero3; }
-  int sharedOffsetIndex() const { return shared_offsets_ ? kImuDim + 6 * numTags() + (extrinsics_ ? 6 : 0) : -1; }
+  int sharedOffsetIndex() const { return shared_offsets_ ? calibrationEnd() : -1; }
   /// Ids with corner offsets, in state order; a tag's offsets (the 6 mode coordinates [px]) and first row (-1 if
   /// none).
   const std::vector<int>& offsetIds() const { return offset_ids_; }
@@ -97,10 +128,18 @@ class StateMean {
 
  private:
   friend class EkfState;
+  /// One past the last row of the calibration blocks (extrinsics, intrinsics, time offset).
+  int calibrationEnd() const {
+    return kImuDim + 6 * numTags() + (extrinsics_ ? 6 : 0) + (intrinsics_ ? intrinsics_->numIntrinsics() : 0) +
+           (time_offset_ ? 1 : 0);
+  }
   std::map<int, Pose> tags_;
   std::vector<int> tag_ids_;
   std::optional<Pose> extrinsics_;
   Pose T_imu_cam_calib_;
+  std::optional<CameraModel> intrinsics_;
+  CameraModel camera_calib_;
+  std::optional<double> time_offset_;
   std::optional<Vec3> shared_offsets_;
   std::vector<int> offset_ids_;
   std::map<int, Vec6> offsets_;
@@ -125,6 +164,11 @@ class EkfState {
   bool removeTag(int id);
   /// Estimate the extrinsics from now on, uncorrelated, with covariance P_ee.
   void addExtrinsics(const Pose& T_imu_cam, const Mat6& P_ee);
+  /// Estimate the intrinsics of the calibrated camera from now on, uncorrelated, with covariance P_kk
+  /// (numIntrinsics() square).
+  void addIntrinsics(const Eigen::MatrixXd& P_kk);
+  /// Estimate the time offset from now on, zero mean, uncorrelated, with sigma [s].
+  void addTimeOffset(double sigma_s);
   /// Add the shared corner offsets, zero mean, uncorrelated, with stationary sigmas [px].
   void addSharedOffsets(const Vec3& sigma);
   /// Add tag `id`'s corner offsets (after the other offsets), zero mean, uncorrelated, sigmas [px].

@@ -35,6 +35,10 @@ struct FilterState {
   Vec3 gyro_bias = Vec3::Zero();  ///< [rad/s]
   Vec3 g_ref = Vec3::Zero();      ///< gravity in ref [m/s^2]
   Pose T_imu_cam;                 ///< camera in imu (estimated or calibrated) [m]
+  CameraModel camera;             ///< intrinsics (estimated or calibrated)
+  Eigen::VectorXd intrinsics_sigma;  ///< sigmas of camera.intrinsics() when estimated, else empty
+  double time_offset_s = 0.0;     ///< camera-IMU time shift, t_imu = t_cam + shift (calibration + estimate) [s]
+  double time_offset_sigma_s = -1.0;  ///< its sigma when estimated, else -1 [s]
 };
 
 /// One tag update attempt.
@@ -148,6 +152,8 @@ class TagEkf {
   bool relocalise(const TagDetection& det, const std::vector<const TagDetection*>& frame);
   void handleRejections(const std::vector<const TagDetection*>& seen, bool any_accepted);
   FilterState makeState() const;
+  /// The measured rate at the mean's time (the last sample; at the start, the start's body rate plus the bias).
+  Vec3 lastGyro() const { return last_imu_ ? last_imu_->gyro : Vec3(last_rate_ + s_.x.imu.bg); }
 
   Calibration calib_;
   FilterConfig cfg_;

@@ -46,16 +46,26 @@ bool tagPnpPose(const TagDetection& det, double size, const CameraModel& cam, do
 ///   P_tt = A P A^T + J_C Sigma J_C^T,   P_tx = A P.
 /// A holds the IMU pose and, if estimated, the extrinsics; with the Gauss-Markov corner model also the view's
 /// offsets (the tag's own and the shared ones: the PnP pose inherits them), and Sigma is then the PnP covariance of
-/// the model's white part.
+/// the model's white part. With estimated intrinsics the PnP (made with `cam` = s.x.camera()) depends on them
+/// (pnpIntrinsicsJacobian); with an estimated time offset the view is of the IMU pose at the frame's true time
+/// (poseAtFrame; `gyro`: the measured rate at the frame, whose bias-corrected norm also sets the blur term).
 void augmentTag(EkfState& s, int id, const Pose& T_cam_tag, const Mat6& Sigma, const CameraModel& cam, double size,
-                const CornerNoiseModel& noise, double rate = 0.0);
+                const CornerNoiseModel& noise, const Vec3& gyro = Vec3::Zero());
+
+/// How a single-view PnP pose T_cam_tag (made with intrinsics cam) moves with an error of those intrinsics: e_C =
+/// E e_k + (corner-noise terms), E = -G H_k with H_k the corners w.r.t. the intrinsics and G = (J^T J)^-1 J^T
+/// (J: the corners w.r.t. T_cam_tag). 6 x cam.numIntrinsics(); empty if the tag is behind the camera.
+Eigen::MatrixXd pnpIntrinsicsJacobian(const CameraModel& cam, const Pose& T_cam_tag, double size);
 
 /// Seed the IMU pose from a view of tag `id` at T_ref_tag (estimated in s or fixed):
 ///   T_ref_imu = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1,
 /// with the covariance of that chain by augmentation, P_x. = Jx P, P_xx = Jx P Jx^T + J_C Sigma J_C^T (Jx: the tag
 /// block if estimated, the extrinsics if estimated). The pose rows and columns of P must be zero: the old pose is
-/// forgotten first (start-up, relocalisation).
-void seedImuPoseFromTag(EkfState& s, int id, const Pose& T_ref_tag, const Pose& T_cam_tag, const Mat6& Sigma);
+/// forgotten first (start-up, relocalisation). With estimated intrinsics, `E_k` (pnpIntrinsicsJacobian, empty:
+/// none) correlates the pose with them. The time offset is not applied: the seeded pose is the camera's (its
+/// error is v dt, a few mm at most, which the seeding's sigma covers).
+void seedImuPoseFromTag(EkfState& s, int id, const Pose& T_ref_tag, const Pose& T_cam_tag, const Mat6& Sigma,
+                        const Eigen::MatrixXd& E_k = Eigen::MatrixXd());
 
 /// The IMU pose that view implies, and its covariance from the view alone (J_C Sigma J_C^T).
 Pose imuPoseFromTag(const Pose& T_ref_tag, const Pose& T_cam_tag, const Pose& T_imu_cam, const Mat6& Sigma,
@@ -71,9 +81,9 @@ class TagInitialiser {
   /// The corner-noise model in force (its scale is measured online).
   void setNoise(const CornerNoiseModel& noise) { noise_ = noise; }
 
-  /// A usable view of a tag that is not in the state, at frame t_ns (s is at that frame) seen at body rate `rate`
-  /// [rad/s]. Returns true if the tag entered the state.
-  bool observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size, double rate = 0.0);
+  /// A usable view of a tag that is not in the state, at frame t_ns (s is at that frame), `gyro` the measured rate
+  /// there [rad/s]. Returns true if the tag entered the state.
+  bool observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size, const Vec3& gyro = Vec3::Zero());
   /// Forget what is pending for tag `id` (it entered the state another way).
   void forget(int id);
   /// After a frame: drop views older than the window and the clones no view refers to.
@@ -90,7 +100,9 @@ class TagInitialiser {
     std::array<Vec2, 4> corners_px;
   };
   bool initialise(EkfState& s, const TagDetection& det, const Pose& T_cam_tag, const Mat6& Sigma, double size,
-                  double rate);
+                  const Vec3& gyro);
+  /// The camera: the state's estimate when it estimates the intrinsics, else the calibration's.
+  const CameraModel& camera(const EkfState& s) const { return s.x.intrinsicsIndex() >= 0 ? s.x.camera() : cam_; }
   /// `sigma_px`: the single-view corner sigma of this view
   bool observeMultiView(EkfState& s, int64_t t_ns, const TagDetection& det, double size,
                         const std::vector<PnpSolution>& sols, double sigma_px);

@@ -26,6 +26,15 @@ struct TagMeasurement {
   Mat8x6 H_extr = Mat8x6::Zero();  ///< w.r.t. T_imu_cam, at column extr_col (unused when not estimated)
   int tag_col = -1;
   int extr_col = -1;
+  /// w.r.t. the intrinsics [fx fy cx cy distortion...] at intr_col (-1 when not estimated)
+  Eigen::Matrix<double, 8, Eigen::Dynamic> H_intr;
+  int intr_col = -1;
+  /// With an estimated time offset dt (td_col >= 0): the corners are those of the IMU pose extrapolated to the
+  /// frame's true time t + dt, so they also depend on the velocity, the gyro bias and dt
+  Eigen::Matrix<double, 8, 3> H_vel = Eigen::Matrix<double, 8, 3>::Zero();
+  Eigen::Matrix<double, 8, 3> H_gyro_bias = Eigen::Matrix<double, 8, 3>::Zero();
+  Vec8 H_td = Vec8::Zero();
+  int td_col = -1;
   /// Gauss-Markov corner model: the tag's mode basis Q = d z / d c_tag (at column offset_col, -1 without the
   /// tag's offsets) and its first three columns d z / d g (at shared_col, -1 without shared offsets)
   Eigen::Matrix<double, 8, 6> Q = Eigen::Matrix<double, 8, 6>::Zero();
@@ -58,11 +67,21 @@ struct TagUpdateOptions {
   double corner_bias_px = 0.0;
 };
 
+/// The IMU pose at the frame's true time t + dt (dt = x.timeOffset()), extrapolated from the mean's pose at t with
+/// the velocity and the body rate w = gyro - b_g (`gyro`: the measured rate at the frame): (p + v dt, R Exp(w dt)).
+/// J: its tangent w.r.t. the error state's pose (6x6), velocity (6x3), gyro bias (6x3) and dt (6x1) blocks (each
+/// may be null).
+Pose poseAtFrame(const StateMean& x, const Vec3& gyro, Mat6* J_pose = nullptr,
+                 Eigen::Matrix<double, 6, 3>* J_vel = nullptr, Eigen::Matrix<double, 6, 3>* J_gyro_bias = nullptr,
+                 Vec6* J_td = nullptr);
+
 /// Predict the corners of `det` from the mean x: the projection plus, with the Gauss-Markov corner model, the
 /// offsets in x (Q c_tag + Q_s g). The tag's pose is x's if it is estimated, else `fixed_pose` (a tag of a fixed
-/// map or the reference tag). `size`: the tag's edge [m].
-/// `rate`: the body rate at the frame [rad/s] (the blur term of the noise model).
+/// map or the reference tag). `size`: the tag's edge [m]. The camera is x.camera() when x estimates the intrinsics,
+/// else `cam`; with an estimated time offset the IMU pose is poseAtFrame().
+/// `gyro`: the measured rate at the frame [rad/s]; the body rate gyro - b_g drives the time offset's extrapolation
+/// and, at its norm, the blur term of the noise model.
 TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagDetection& det, const Pose& fixed_pose,
-                          double size, const CornerNoiseModel& noise, double rate = 0.0);
+                          double size, const CornerNoiseModel& noise, const Vec3& gyro = Vec3::Zero());
 
 }  // namespace tagvio::ekf

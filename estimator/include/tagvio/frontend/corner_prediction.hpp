@@ -18,11 +18,12 @@ using Mat8x6 = Eigen::Matrix<double, 8, 6>;
 
 /// Corners of a tag of edge `size` [m] at T_ref_tag seen from an IMU at T_ref_imu with camera T_imu_cam:
 ///   p_cam = T_imu_cam^-1 * T_ref_imu^-1 * T_ref_tag * tagCornerInTag(i, size),  z_i = cam.project(p_cam)
-/// (distortion included: raw image pixels), and the Jacobians w.r.t. the three poses (each may be null).
+/// (distortion included: raw image pixels), and the Jacobians w.r.t. the three poses and the camera's intrinsics
+/// vector (CameraModel::intrinsics(), 8 x numIntrinsics()) (each may be null).
 /// Returns false if a corner is not in front of the camera (z < 1 cm).
 bool predictCorners(const CameraModel& cam, const Pose& T_ref_imu, const Pose& T_imu_cam, const Pose& T_ref_tag,
                     double size, Vec8* z, Mat8x6* H_imu = nullptr, Mat8x6* H_tag = nullptr,
-                    Mat8x6* H_extr = nullptr);
+                    Mat8x6* H_extr = nullptr, Eigen::Matrix<double, 8, Eigen::Dynamic>* H_intr = nullptr);
 
 /// Orthonormal basis (8x6, columns) of a tag's rigid image modes at predicted corners z [px] with tag Jacobian
 /// H_tag (predictCorners): columns 0..2 the common shift in u, in v and the radial scale (each corner along the unit

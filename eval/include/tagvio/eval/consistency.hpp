@@ -18,6 +18,7 @@
 #include <cstdint>
 #include <map>
 #include <string>
+#include <optional>
 #include <vector>
 
 #include "tagvio/eval/evaluation.hpp"
@@ -129,6 +130,7 @@ struct RunRecord {
   int reference_tag = -1;
   long frames = 0, gated = 0, reinitialisations = 0;
   std::string failure;            ///< non-empty if the filter failed (the steps before it are kept)
+  std::optional<FilterState> last;  ///< the estimate after the last frame (once initialised)
 };
 
 /// Run the estimator over a source like runEstimator (detector on images, provided detections otherwise; no

@@ -28,6 +28,7 @@
 #include <cstdint>
 #include <iosfwd>
 #include <optional>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -89,6 +90,10 @@ struct MonteCarloOptions {
   sim::RenderOptions render;     ///< supersample, optics_blur_px, ...
   double fovy_deg = 0.0;         ///< > 0: a centred pinhole with this vertical field of view instead of EuRoC cam0
   bool radtan_distortion = false;  ///< EuRoC cam0 with its radial-tangential distortion (not with fovy_deg)
+  /// A wrong calibration (sim::SimConfig): fx, fy handed to the estimator (1 + focal_error) times the true ones [-];
+  /// images taken time_offset_s after their stamps [s].
+  double focal_error = 0.0;
+  double time_offset_s = 0.0;
   /// Run i starts U[0, vary_offset_s) seconds into the motion, drawn from its seed (sim::SeedStream::MotionOffset).
   double vary_offset_s = 0.0;
 
@@ -133,6 +138,10 @@ struct RunSummary {
   long frames_delivered = 0, frames_detected = 0;  ///< delivered frames, and those with >= 1 detection
   int reference_tag = -1;
   double ate_pos_m = 0, ate_rot_deg = 0;  ///< absolute trajectory error against ground truth (no alignment)
+  /// online calibration at the end (NaN when not estimated): (fx - true fx) / true fx [-], and the time shift's
+  /// estimate minus the true one [s]
+  double fx_error = std::numeric_limits<double>::quiet_NaN();
+  double time_offset_error_s = std::numeric_limits<double>::quiet_NaN();
   std::string failure;                    ///< non-empty if the filter failed
 };
 

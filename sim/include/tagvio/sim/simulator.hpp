@@ -90,6 +90,12 @@ struct SimConfig {
   double camera_rate_hz = 20.0;                 ///< frame rate [Hz]
   Pose T_imu_cam = eurocCam0Extrinsics();       ///< camera in IMU frame (default EuRoC cam0 T_BS)
   double timeshift_cam_imu_s = 0.0;             ///< t_imu = t_cam + shift [s] (Kalibr)
+  /// A calibration that is wrong where a real one can be (online-calibration studies): the calibration handed to
+  /// the estimator has fx and fy (1 + calib_focal_error) times the camera's true ones [-], and each image is taken
+  /// camera_time_offset_s after the instant its stamp says (a camera-IMU time offset the calibration's
+  /// timeshift_cam_imu misses; the estimator's time-offset state converges to it) [s]. Ground truth is the truth.
+  double calib_focal_error = 0.0;
+  double camera_time_offset_s = 0.0;
 
   ImuNoise imu;                                 ///< densities and rate (default ADIS16448 at 200 Hz)
   bool imu_noise = true;                        ///< add white noise and bias random walks
