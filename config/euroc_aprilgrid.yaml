@@ -37,11 +37,12 @@ filter:
     sigma_px: 0.32              # corner noise per coordinate at rest, from the board-PnP residual fit above [px]
     sigma_px_per_radps: 0.17    # its growth with the body rate (motion blur), same fit [px/(rad/s)]
     corner_bias_px: 0.22        # detector corners lie this far inside the true ones; from the board-PnP tag-scale vs depth regression above [px]
+    rejections_per_view: 0      # the fixed limit of 3: this fixed white model gates bursts at the image's edge and in blur, and without re-initialising those tags 2.7 % of the updates were gated and the trajectory 21 mm RMS from the board PnP (12 mm with it) [-]
   startup:
-    sigma_gyro_bias: 0.1
+    sigma_gyro_bias: 0.1        # initial gyro bias sigma per axis; measured bias reaches 0.078 rad/s [rad/s]
   corner_noise:
     model: white                # the board-PnP fit above is white per coordinate, with its blur term
-    scale: 1                    # measured on this recording: not scaled online        # initial gyro bias sigma per axis; measured bias reaches 0.078 rad/s [rad/s]
+    scale: 1                    # measured on this recording: not scaled online
 
 # detector (used only when frames carry images; the corner CSVs carry detections already)
 detector:

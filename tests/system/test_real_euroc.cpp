@@ -62,11 +62,15 @@ struct LibraryDefaults {
 
 class RealEuroc : public SharedRealRun<EurocConfig> {};
 
-// a rigid printed board without a storm of re-initialisations and gated updates, and the camera within 8 mm RMS and
-// 30 mm at worst of the board PnP over the whole sequence
-void expectNoStormAndTrajectoryWithinCentimetres(const RunResult& run, const RealValidation& v) {
+// a rigid printed board without a storm of re-initialisations and gated updates
+void expectNoStorm(const RunResult& run, const RealValidation& v) {
+  std::printf("re-initialisations %ld, gated %ld of %ld updates (%.2f %%)\n", run.counters.reinitialisations,
+              long(v.nis.gated), long(v.nis.attempts), 100.0 * double(v.nis.gated) / double(v.nis.attempts));
   EXPECT_LE(run.counters.reinitialisations, 3);
   EXPECT_LE(double(v.nis.gated), 0.005 * double(v.nis.attempts));
+}
+// the camera within 8 mm RMS and 30 mm at worst of the board PnP over the whole sequence
+void expectTrajectoryWithinCentimetres(const RealValidation& v) {
   EXPECT_LE(v.trajectory.pos_rms_m, 0.008);
   EXPECT_LE(v.trajectory.pos_max_m, 0.030);
 }
@@ -145,7 +149,8 @@ TEST_F(RealEuroc, DISABLED_TrajectoryAgreesWithBoardPnp) {
 // model fails, and the excursions in the blurred fast part, 36-58 s: docs/accuracy.md, real data).
 // Disabled, bounds kept.
 TEST_F(RealEuroc, DISABLED_NoReinitialisationStormAndTrajectoryWithinCentimetres) {
-  expectNoStormAndTrajectoryWithinCentimetres(*run_, *validation_);
+  expectNoStorm(*run_, *validation_);
+  expectTrajectoryWithinCentimetres(*validation_);
 }
 
 // The same recording with the library defaults and no configuration at all (the recommended settings out of the
@@ -169,12 +174,13 @@ TEST_F(RealEurocDefaults, MapWithinBundleAdjustmentBoundsWithoutTuning) {
   EXPECT_LT(run_->counters.corner_noise_scale, 5.0);
 }
 
-// a rigid printed board without a storm of re-initialisations and gated updates, and the camera within 8 mm RMS and
-// 30 mm at worst of the board PnP. NOT MET with the defaults either (55 re-initialisations, 1.2 % gated, 12.1 mm RMS,
-// 62 mm max). Disabled, bounds kept.
-TEST_F(RealEurocDefaults, DISABLED_NoReinitialisationStormAndTrajectoryWithinCentimetres) {
-  expectNoStormAndTrajectoryWithinCentimetres(*run_, *validation_);
-}
+// a rigid printed board without a storm: at most 3 re-initialisations and 0.5 % gated updates (2 and 0.49 %: the
+// outer image rings' own noise factor and an estimated tag's rejection limit growing with its accepted views)
+TEST_F(RealEurocDefaults, NoReinitialisationStorm) { expectNoStorm(*run_, *validation_); }
+
+// the camera within 8 mm RMS and 30 mm at worst of the board PnP. NOT MET with the defaults (11.4 mm RMS, 59 mm
+// max, in the fast part; the board PnP's own error at 1.2 m is part of it). Disabled, bounds kept.
+TEST_F(RealEurocDefaults, DISABLED_TrajectoryWithinCentimetresOfBoardPnp) { expectTrajectoryWithinCentimetres(*validation_); }
 
 // the evaluation itself: a map that IS the board (moved rigidly) aligns with zero error, and a known error shows
 TEST(RealEval, AlignmentOfExactAndPerturbedBoard) {

@@ -338,7 +338,8 @@ bool TagEkf::updateTag(const TagDetection& det) {
     return false;
   }
   const ekf::BlockJacobian H = m.jacobian();
-  const Eigen::MatrixXd Rm = m.R;
+  rec.image_zone = imageZone(det);
+  const Eigen::MatrixXd Rm = m.R * std::exp(log_zone_f2_[static_cast<size_t>(rec.image_zone)]);
   const Eigen::VectorXd r = m.r;
   ekf::KalmanResult res;
   if (stacking_) {
@@ -444,7 +445,7 @@ void TagEkf::handleRejections(const std::vector<const TagDetection*>& seen, bool
   // tags gated max_consecutive_rejections times in a row
   std::vector<const TagDetection*> lost;
   for (const TagDetection* d : seen)
-    if (info_[d->id].consecutive_rejections >= cfg_.update.max_consecutive_rejections) lost.push_back(d);
+    if (info_[d->id].consecutive_rejections >= rejectionLimit(d->id)) lost.push_back(d);
   if (lost.empty()) return;
   auto markReinit = [&](int id) {
     for (auto& u : last_updates_)
@@ -544,6 +545,37 @@ void TagEkf::adaptNoiseScale() {
     any = true;
   }
   if (any) applyNoiseScale(std::exp(0.5 * log_k2_));
+  // the outer rings: the same approximation on their own updates, for the factor over the scale their white noise
+  // needs. A calibration's distortion model fits the periphery least (the real EuRoC recording: 27 % of the gated
+  // updates have a corner beyond 330 px from the principal point, against 1.3 % of the accepted ones); there the
+  // detector's corners carry a model error the centre's scale does not cover
+  for (const UpdateRecord& u : last_updates_) {
+    if (!std::isfinite(u.nis) || !(u.nis > 0.0) || u.reinitialised || u.image_zone == 0) continue;
+    const size_t z = static_cast<size_t>(u.image_zone);
+    const double a = 1.0 / std::min(kWindow, static_cast<double>(++zone_updates_[z]));
+    log_zone_f2_[z] = std::max(0.0, log_zone_f2_[z] + a * (std::min(u.nis, cfg_.update.chi2_threshold) / 8.0 - 1.0));
+  }
+}
+
+int TagEkf::rejectionLimit(int id) const {
+  // an estimated tag's evidence grows with its accepted views: a few gated views in a row (blur, the image's
+  // periphery) then say more about the views than about the tag, and replacing it by one such view's PnP put it
+  // centimetres off (the real EuRoC recording: 40 re-initialisations with a fixed limit of 3, 2 with this)
+  auto it = info_.find(id);
+  const int seen = it == info_.end() ? 0 : it->second.times_seen;
+  const int limit = cfg_.update.max_consecutive_rejections;
+  if (!s_.x.hasTag(id)) return limit;
+  return std::max(limit, static_cast<int>(cfg_.update.rejections_per_view * seen));
+}
+
+int TagEkf::imageZone(const TagDetection& det) const {
+  const CameraModel& c = calib_.camera;
+  const double dx = std::max(c.cx + 0.5, c.width - 0.5 - c.cx), dy = std::max(c.cy + 0.5, c.height - 0.5 - c.cy);
+  const double r_max = std::hypot(dx, dy);
+  double r = 0.0;
+  for (const Vec2& p : det.corners_px) r = std::max(r, std::hypot(p.x() - c.cx, p.y() - c.cy));
+  const double rho = r / r_max;
+  return rho < 0.5 ? 0 : rho < 0.65 ? 1 : rho < 0.8 ? 2 : 3;
 }
 
 void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {

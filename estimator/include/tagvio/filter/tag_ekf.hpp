@@ -7,6 +7,7 @@
 ///
 /// The workspace frame `ref` is the frame of the reference tag (or of a loaded map); the reference tag is not in
 /// the state (it is the identity by definition), which removes the gauge freedom of EKF-SLAM.
+#include <array>
 #include <cstdint>
 #include <map>
 #include <optional>
@@ -49,6 +50,7 @@ struct UpdateRecord {
   bool accepted = false;       ///< passed the chi-square gate
   bool reinitialised = false;  ///< this detection re-initialised the tag
   Eigen::Matrix<double, 8, 1> innovation = Eigen::Matrix<double, 8, 1>::Zero();  ///< measured - predicted [px]
+  int image_zone = 0;          ///< ring of the image its farthest corner lies in (TagEkf::imageZone)
 };
 
 struct FilterCounters {
@@ -146,6 +148,12 @@ class TagEkf {
   void setNoiseScale(double k);    ///< the scale and its running log
   void applyNoiseScale(double k);  ///< the scale into the noise model, the start-up and the new-tag tests
   void adaptNoiseScale();
+  /// The ring of the image a detection's farthest corner lies in, by its distance from the principal point over
+  /// the image corner's farthest from it: 0 below 0.5, 1 below 0.65, 2 below 0.8, 3 beyond (where a calibration's
+  /// distortion model is least exact).
+  int imageZone(const TagDetection& det) const;
+  /// Gated updates in a row after which tag `id` is handled as lost (handleRejections).
+  int rejectionLimit(int id) const;
   bool updateTag(const TagDetection& det);
   void newTag(const TagDetection& det);
   bool reinitialiseTag(const TagDetection& det);
@@ -161,6 +169,10 @@ class TagEkf {
   ekf::CornerNoiseMeter meter_;
   double log_k2_ = 0.0;       ///< ln of the squared corner-noise scale (`scale: auto`)
   long scale_updates_ = 0;    ///< updates that adapted it
+  /// `scale: auto`, once running: ln of the squared factor on the white corner noise of each outer image ring over
+  /// the scale's (ring 0, the centre, keeps 1), and the updates that adapted it
+  std::array<double, 4> log_zone_f2_{};
+  std::array<long, 4> zone_updates_{};
   ekf::Propagator prop_;
   ekf::StartUp startup_;
   ekf::TagInitialiser tag_init_;

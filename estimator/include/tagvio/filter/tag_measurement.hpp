@@ -57,8 +57,11 @@ struct TagUpdateOptions {
   /// Chi-square gate on the NIS of one 8-row tag update [-]: the 99.9 % point of the calibrated views of the default
   /// corner model (heavier-tailed than chi2_8, whose 99.9 % point, 26.12, fits white Gaussian corners).
   double chi2_threshold = 42.32;
-  /// Gated updates of one tag in a row after which it is re-initialised (or the pose re-seeded) [-].
+  /// Gated updates of one tag in a row after which it is re-initialised (or the pose re-seeded) [-]: at least this
+  /// many, and for an estimated tag rejections_per_view times its accepted updates.
   int max_consecutive_rejections = 3;
+  /// [-] (0: the fixed limit alone)
+  double rejections_per_view = 0.1;
   /// Corners must lie at least this far inside the image to be used [px].
   double image_margin_px = 2.0;
   /// Systematic inward bias of the detector's corners [px], within [-5, 5]: every corner is moved this far
