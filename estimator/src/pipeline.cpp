@@ -174,14 +174,19 @@ std::string RunResult::startupReport(const FilterConfig& cfg) const {
     if (c.anchor_wait_expired) {
       why = " (no anchor view below startup.anchor_max_rot_sigma within startup.anchor_max_wait_s: started from a view "
             "within 1.5x (doubled per further wait) of the best attitude sigma seen)";
-    } else if (first_det >= 0 && start > first_det + 1.5 * framePeriod(frames)) {
+    } else if (first_det >= 0 && start > first_det + cfg.startup.window_s + 1.5 * framePeriod(frames)) {
+      // (the batch window, if any, is expected: a wait beyond it is for the anchor view)
       char w[400];
       std::snprintf(w, sizeof w,
                     ": waited %.2f s after the first detection for an anchor view whose two planar-pose solutions differ "
                     "by at least new_tags.pnp_ambiguity_px (%.2g px)%s%s",
-                    start - first_det, cfg.new_tags.pnp_ambiguity_px,
+                    start - first_det - cfg.startup.window_s, cfg.new_tags.pnp_ambiguity_px,
                     cfg.startup.anchor_max_rot_sigma < 1.0 ? ", with a PnP attitude sigma below startup.anchor_max_rot_sigma" : "",
                     cfg.startup.window_s > 0 ? ", then the startup.window_s window of views" : "");
+      why = w;
+    } else if (cfg.startup.window_s > 0 && first_det >= 0) {
+      char w[200];
+      std::snprintf(w, sizeof w, ", after the startup.window_s batch window of views (%.2g s)", cfg.startup.window_s);
       why = w;
     }
     std::snprintf(buf, sizeof buf, "started %.3f s after the first frame, reference tag %d%s", start, reference_tag,
