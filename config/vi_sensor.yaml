@@ -59,7 +59,7 @@ filter:
     shared_time_s: [20, 15.7415, 2.17747]                  # and their correlation times [s]
 
 detector:
-  family: tag36h11              # tag36h11 | tag25h9 | tag16h5 | aprilgrid (Kalibr's two-cell border)
+  family: tag36h11              # tag36h11 | tag25h9 | tag16h5 | aprilgrid (Kalibr's two-cell border), or a list such as [tag36h11, tag25h9]: the k-th family's ids are offset by k * 1000
   quad_decimate: 2.0            # AprilTag quad_decimate (2 is more robust under blur than 1) [-]
   quad_sigma: 0.0               # Gaussian blur before quad detection [px]
   refine_edges: true            # AprilTag refine_edges [-]

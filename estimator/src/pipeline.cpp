@@ -232,9 +232,17 @@ DetectorConfig parseDetectorConfig(const std::string& yaml_text, const std::stri
     const long line = kv.second.Mark().line + 1;
     try {
       if (key == "family") {
-        d.family = kv.second.as<std::string>();
+        // one family, or a list of them (detector.hpp: ids of the k-th offset by kFamilyIdStride)
+        if (kv.second.IsSequence()) {
+          d.family.clear();
+          for (const auto& f : kv.second) d.family += (d.family.empty() ? "" : ",") + f.as<std::string>();
+        } else {
+          d.family = kv.second.as<std::string>();
+        }
         try {
-          TagFamily check(d.family);
+          DetectorConfig check;
+          check.family = d.family;
+          validateDetectorConfig(check);
         } catch (const ConfigError& e) {
           throw InputError(source_name, line, e.what());
         }

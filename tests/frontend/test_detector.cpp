@@ -335,10 +335,11 @@ struct SyntheticTag {
   std::array<Vec2, 4> corners;
 };
 
-SyntheticTag renderSyntheticTag(const std::array<Vec2, 4>& quad_px, double blur_sigma_px) {
-  const tagvio::TagFamily fam("tag36h11");
+SyntheticTag renderSyntheticTag(const std::array<Vec2, 4>& quad_px, double blur_sigma_px,
+                                const std::string& family = "tag36h11", int id = 0) {
+  const tagvio::TagFamily fam(family);
   const int W = fam.totalWidth(), B = fam.widthAtBorder(), m = (W - B) / 2;
-  const cv::Mat cells = fam.render(0, 1);
+  const cv::Mat cells = fam.render(id, 1);
   // homography from cell coordinates (x right, y down, 0..W) to pixels, fixed by the border's outer corners
   std::vector<cv::Point2f> src{{float(m), float(m)}, {float(m + B), float(m)}, {float(m + B), float(m + B)},
                                {float(m), float(m + B)}};
@@ -381,6 +382,30 @@ double maxErrorToTruth(const std::vector<TagDetection>& dets, const std::array<V
 }
 
 }  // namespace
+
+// several families in one detector: each tag is found with its own family, the k-th family's ids offset by
+// kFamilyIdStride; the order of the list decides the offsets; bad lists are refused
+TEST(TagDetector, SeveralFamiliesAtOnceKeepTheirIdsApart) {
+  const std::array<Vec2, 4> quad{Vec2(100.0, 60.0), Vec2(210.0, 62.0), Vec2(212.0, 170.0), Vec2(98.0, 168.0)};
+  cv::Mat img;
+  cv::hconcat(renderSyntheticTag(quad, 0.6, "tag36h11", 3).gray, renderSyntheticTag(quad, 0.6, "tag25h9", 7).gray, img);
+  auto ids = [&](const std::string& family) {
+    DetectorConfig c;
+    c.family = family;
+    std::vector<int> out;
+    for (const auto& d : TagDetector(c).detect(img)) out.push_back(d.id);
+    return out;
+  };
+  EXPECT_EQ(ids("tag36h11"), (std::vector<int>{3}));
+  EXPECT_EQ(ids("tag25h9"), (std::vector<int>{7}));
+  EXPECT_EQ(ids("tag36h11,tag25h9"), (std::vector<int>{3, tagvio::kFamilyIdStride + 7}));
+  EXPECT_EQ(ids("tag25h9, tag36h11"), (std::vector<int>{7, tagvio::kFamilyIdStride + 3}));
+  for (const char* bad : {"tag36h11,tag36h11", "aprilgrid,tag36h11", "tag36h11,nope", ""}) {
+    DetectorConfig c;
+    c.family = bad;
+    EXPECT_THROW(TagDetector{c}, tagvio::ConfigError) << bad;
+  }
+}
 
 // the edge re-fit finds the corners of an area-integrated, blurred, perspective tag to a few hundredths of a pixel,
 // over sub-pixel placements and blur widths where AprilTag's own corners are off by up to a tenth or more

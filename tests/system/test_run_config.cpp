@@ -54,5 +54,14 @@ TEST(RunConfig, BadDetectorKeysNameTheFileAndLine) {
   EXPECT_NE(parseError("detector:\n  max_edge_offset_px: -1\n").find("cfg.yaml:2"), std::string::npos);
 }
 
+// several families: a YAML list (or a comma-separated string); a family twice or aprilgrid among others refused
+TEST(RunConfig, DetectorFamilyListIsRead) {
+  EXPECT_EQ(parseDetectorConfig("detector:\n  family: [tag36h11, tag25h9]\n", "cfg.yaml").family, "tag36h11,tag25h9");
+  EXPECT_EQ(parseDetectorConfig("detector:\n  family: tag16h5\n", "cfg.yaml").family, "tag16h5");
+  EXPECT_NE(parseError("detector:\n  family: [tag36h11, tag36h11]\n").find("cfg.yaml:2"), std::string::npos);
+  EXPECT_NE(parseError("detector:\n  threads: 1\n  family: [aprilgrid, tag25h9]\n").find("cfg.yaml:3"),
+            std::string::npos);
+}
+
 }  // namespace
 }  // namespace tagvio

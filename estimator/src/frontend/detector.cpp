@@ -32,7 +32,31 @@ using DetectionsPtr = std::unique_ptr<zarray_t, DetectionsDeleter>;
 
 }  // namespace
 
+std::vector<std::string> detectorFamilies(const DetectorConfig& cfg) {
+  std::vector<std::string> out;
+  std::string cur;
+  for (char ch : cfg.family + ",") {
+    if (ch == ',') {
+      if (!cur.empty()) out.push_back(cur);
+      cur.clear();
+    } else if (ch != ' ') {
+      cur += ch;
+    }
+  }
+  return out;
+}
+
 void validateDetectorConfig(const DetectorConfig& cfg) {
+  const std::vector<std::string> fams = detectorFamilies(cfg);
+  if (fams.empty()) throw ConfigError("detector family is empty");
+  for (size_t i = 0; i < fams.size(); ++i) {
+    TagFamily check(fams[i]);  // throws for an unknown family
+    for (size_t j = 0; j < i; ++j)
+      if (fams[j] == fams[i]) throw ConfigError("detector family " + fams[i] + " is listed twice");
+  }
+  if (fams.size() > 1 && std::count(fams.begin(), fams.end(), "aprilgrid"))
+    throw ConfigError("detector family aprilgrid cannot be combined with other families (its grid completion "
+                      "assumes one board)");
   if (!(cfg.quad_decimate >= 1.0) || !std::isfinite(cfg.quad_decimate))
     throw ConfigError("detector quad_decimate must be >= 1 (got " + std::to_string(cfg.quad_decimate) + ")");
   if (!(cfg.quad_sigma >= 0.0) || !std::isfinite(cfg.quad_sigma))
@@ -140,16 +164,22 @@ constexpr int kMaxGridPasses = 4;
 
 struct TagDetector::Impl {
   DetectorConfig cfg;
-  // the family must outlive the detector that references it: declared first, destroyed last
-  TagFamily family;
+  // the families must outlive the detector that references them: declared first, destroyed last
+  std::vector<TagFamily> families;
   DetectorPtr td;
 
-  explicit Impl(const DetectorConfig& c) : cfg(c), family(c.family) {
-    validateDetectorConfig(cfg);
+  static std::vector<TagFamily> makeFamilies(const DetectorConfig& c) {
+    validateDetectorConfig(c);
+    std::vector<TagFamily> f;
+    for (const auto& name : detectorFamilies(c)) f.emplace_back(name);
+    return f;
+  }
+
+  explicit Impl(const DetectorConfig& c) : cfg(c), families(makeFamilies(c)) {
     td.reset(apriltag_detector_create());
     if (!td) throw RuntimeFailure("apriltag_detector_create failed");
     // bits_corrected sets the size of the decode table; never correct more than the filter keeps
-    apriltag_detector_add_family_bits(td.get(), family.raw(), cfg.max_hamming);
+    for (const TagFamily& f : families) apriltag_detector_add_family_bits(td.get(), f.raw(), cfg.max_hamming);
     td->quad_decimate = static_cast<float>(cfg.quad_decimate);
     td->quad_sigma = static_cast<float>(cfg.quad_sigma);
     td->refine_edges = cfg.refine_edges;
@@ -176,6 +206,8 @@ struct TagDetector::Impl {
       if (d->decision_margin < cfg.min_decision_margin) continue;
       TagDetection t;
       t.id = d->id;
+      for (size_t k = 1; k < families.size(); ++k)
+        if (d->family == families[k].raw()) t.id += static_cast<int>(k) * kFamilyIdStride;
       t.hamming = d->hamming;
       t.decision_margin = d->decision_margin;
       // AprilTag puts pixel centres at +0.5; tagvio (OpenCV) at integers
@@ -199,16 +231,22 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray) const {
     throw InputError("TagDetector::detect: expected an 8-bit single-channel image (CV_8UC1), got type " +
                      std::to_string(gray.type()) + " with " + std::to_string(gray.channels()) + " channel(s)");
   const DetectorConfig& cfg = impl_->cfg;
-  const int border = impl_->family.widthAtBorder();
+  const auto& fams = impl_->families;
+  // a detection's family from its id (kFamilyIdStride), and the cells across its border
+  auto borderOf = [&](const TagDetection& t) {
+    const size_t k = fams.size() > 1 ? std::min(fams.size() - 1, static_cast<size_t>(t.id / kFamilyIdStride)) : 0;
+    return fams[k].widthAtBorder();
+  };
+  const int border = fams.front().widthAtBorder();
 
   std::vector<TagDetection> out = impl_->pass(gray);
   if (cfg.subpixel_edges)
-    for (auto& t : out) refineTagCorners(gray, t.corners_px, border);
+    for (auto& t : out) refineTagCorners(gray, t.corners_px, borderOf(t));
 
   // AprilGrid: erase what was found and look again; a tag found on the painted image takes its corners from its
   // edges in the original (the paint touches its corners, not the middle of its edges): the blurred-step fit, or
   // where that fails the edge steps (checked below like every other)
-  if (impl_->family.name() == "aprilgrid" && cfg.grid_spacing > 0.0 && !out.empty()) {
+  if (fams.front().name() == "aprilgrid" && cfg.grid_spacing > 0.0 && !out.empty()) {
     std::set<int> found;
     for (const auto& t : out) found.insert(t.id);
     cv::Mat work = gray.clone();
@@ -240,7 +278,7 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray) const {
   if (cfg.max_edge_offset_px > 0.0)
     out.erase(std::remove_if(out.begin(), out.end(),
                              [&](const TagDetection& t) {
-                               const auto bad = borderEdgeOutliers(gray, t.corners_px, border, cfg.max_edge_offset_px);
+                               const auto bad = borderEdgeOutliers(gray, t.corners_px, borderOf(t), cfg.max_edge_offset_px);
                                return bad && *bad >= 2;
                              }),
               out.end());

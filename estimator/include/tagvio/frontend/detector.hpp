@@ -17,8 +17,14 @@
 
 namespace tagvio {
 
+/// Several families in one detector: the k-th (0-based) reports its tag `i` as id `k * kFamilyIdStride + i`, so
+/// the ids stay unique in the filter and in every output (tags.yaml, states, sizes in the config).
+constexpr int kFamilyIdStride = 1000;
+
 struct DetectorConfig {
-  std::string family = "tag36h11";  ///< tag36h11 | tag25h9 | tag16h5 | aprilgrid
+  /// tag36h11 | tag25h9 | tag16h5 | aprilgrid, or several separated by commas (YAML: a list), e.g.
+  /// "tag36h11,tag25h9" (ids: kFamilyIdStride; aprilgrid only alone)
+  std::string family = "tag36h11";
   double quad_decimate = 2.0;       ///< AprilTag quad_decimate (2.0 is more robust under blur)
   double quad_sigma = 0.0;          ///< Gaussian blur before quad detection [px]
   bool refine_edges = true;         ///< AprilTag refine_edges
@@ -42,8 +48,10 @@ struct DetectorConfig {
   double grid_spacing = 0.3;
 };
 
-/// Throws ConfigError naming the first bad parameter (the family is checked by TagDetector itself).
+/// Throws ConfigError naming the first bad parameter (an unknown family, a family twice, aprilgrid with others).
 void validateDetectorConfig(const DetectorConfig& cfg);
+/// The families of `cfg.family`, in order.
+std::vector<std::string> detectorFamilies(const DetectorConfig& cfg);
 
 class TagDetector {
  public:
