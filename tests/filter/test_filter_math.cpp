@@ -170,12 +170,18 @@ struct TagView {
   }
 };
 
-// the tag measurement model over a whole state (IMU, two tags, extrinsics, a clone): its dense Jacobian equals the
-// numerical derivative of the residual through StateMean::boxplus, the same perturbation the update applies
-TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
+// the EuRoC cam0 intrinsics with its radial-tangential coefficients
+CameraModel eurocRadtan() {
   CameraModel cam;
   cam.model = DistortionModel::RadTan;
   cam.coeffs = {-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
+  return cam;
+}
+
+// the tag measurement model over a whole state (IMU, two tags, extrinsics, a clone): its dense Jacobian equals the
+// numerical derivative of the residual through StateMean::boxplus, the same perturbation the update applies
+TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
+  const CameraModel cam = eurocRadtan();
   const TagView v;
   ekf::EkfState s;
   s.reset(v.imuAtCamera(), ekf::Mat17::Identity());
@@ -205,9 +211,7 @@ TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
 // velocity, gyro bias, tag, extrinsics, intrinsics, dt columns) equals the numerical one through boxplus, at a
 // nonzero dt, velocity and body rate so that every column is exercised
 TEST(FilterMath, TagMeasurementWithOnlineCalibrationMatchesTheStateLayout) {
-  CameraModel cam;
-  cam.model = DistortionModel::RadTan;
-  cam.coeffs = {-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
+  const CameraModel cam = eurocRadtan();
   const TagView v;
   ekf::EkfState s;
   s.x.setCalibratedCamera(cam);

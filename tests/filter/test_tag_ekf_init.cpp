@@ -171,22 +171,30 @@ TEST(TagEkf, NewTagAugmentationMatchesNumericalChain) {
   EXPECT_LT(boxminus(s.x.tag(17), Pose(X * E * C0)).norm(), 1e-9);
 }
 
+// the state of a filter that has converged on tags 0 and 5 of the analytic world until the first frame after 3 s
+// that sees tag 17, and that view of tag 17
+bool stateBeforeTag17(const Calibration& calib, const FilterConfig& cfg, ekf::EkfState* s, TagDetection* d) {
+  const World w = makeWorld(calib);
+  double t = 3.0;
+  while (t < 20.0 && !project(w, calib.camera, t, 17, d)) t += 0.05;
+  if (t >= 20.0) return false;
+  TagEkf ekf(calib, cfg);
+  feedWorld(ekf, w, calib.camera, 0.0, t, {0, 5});
+  if (!ekf.initialised()) return false;
+  *s = ekf.ekfState();
+  return true;
+}
+
 // with the online calibration in the state (intrinsics, time offset): the new tag's pose is
 // poseAtFrame(x) * T_imu_cam * PnP(corners, x's camera); its cross-covariance with every block equals the one from
 // the numerical derivative of that whole chain through StateMean::boxplus (the intrinsics columns re-solve the PnP
 // with the perturbed camera), at a nonzero time offset, velocity and body rate
 TEST(TagEkf, NewTagAugmentationWithOnlineCalibrationMatchesNumericalChain) {
   const Calibration calib = viSensor();
-  const World w = makeWorld(calib);
-  FilterConfig cfg = testConfig();
-  double t = 3.0;
+  const FilterConfig cfg = testConfig();
   TagDetection d;
-  while (t < 20.0 && !project(w, calib.camera, t, 17, &d)) t += 0.05;
-  ASSERT_LT(t, 20.0);
-  TagEkf ekf(calib, cfg);
-  feedWorld(ekf, w, calib.camera, 0.0, t, {0, 5});
-  ASSERT_TRUE(ekf.initialised());
-  ekf::EkfState s = ekf.ekfState();
+  ekf::EkfState s;
+  ASSERT_TRUE(stateBeforeTag17(calib, cfg, &s, &d));
   s.x.setCalibratedCamera(calib.camera);
   const int nk = calib.camera.numIntrinsics();
   s.addIntrinsics(Eigen::MatrixXd::Identity(nk, nk) * 4.0);
@@ -244,15 +252,10 @@ TEST(TagEkf, NewTagAugmentationWithOnlineCalibrationMatchesNumericalChain) {
 // (corner error Q c + Q_s g + n: tag error -J_z (Q c + Q_s g) - J_z n), and its white part is the model's
 TEST(TagEkf, NewTagAugmentationWithCornerOffsetsMatchesNumericalChain) {
   const Calibration calib = viSensor();
-  const World w = makeWorld(calib);
-  FilterConfig cfg = testConfig();
-  double t = 3.0;
+  const FilterConfig cfg = testConfig();
   TagDetection d;
-  while (t < 20.0 && !project(w, calib.camera, t, 17, &d)) t += 0.05;
-  ASSERT_LT(t, 20.0);
-  TagEkf ekf(calib, cfg);
-  feedWorld(ekf, w, calib.camera, 0.0, t, {0, 5});
-  ASSERT_TRUE(ekf.initialised());
+  ekf::EkfState s0;
+  ASSERT_TRUE(stateBeforeTag17(calib, cfg, &s0, &d));
   ekf::CornerNoiseOptions opt;
   opt.model = ekf::CornerNoiseOptions::Model::GaussMarkov;
   opt.white_px = {{0.05, 0.06, 0.07}};
@@ -261,7 +264,7 @@ TEST(TagEkf, NewTagAugmentationWithCornerOffsetsMatchesNumericalChain) {
   opt.shared_sigma_px = {{0.01, 0.02, 0.015}};
   opt.shared_time_s = {{0.4, 0.4, 0.4}};
   const ekf::CornerNoiseModel model(opt, 1.0);
-  ekf::EkfState s = ekf.ekfState();
+  ekf::EkfState s = s0;
   s.addSharedOffsets(Vec3(0.01, 0.02, 0.015));
   Vec6 sig;
   for (int j = 0; j < 6; ++j) sig(j) = model.tagSigma(j);
