@@ -109,8 +109,11 @@ TEST(MonteCarlo, OnlineCalibrationRecoversFocalLengthAndTimeOffsetConsistently) 
   o.time_offset_s = 0.005;
   const eval::MonteCarloResult r = eval::runMonteCarlo(o);
   expectTarget(r, kRuns);
-  for (const auto& v : r.quantities)
-    if (v.report.name == "pose") EXPECT_GE(v.report.fraction_inside, 0.90);
+  for (const auto& v : r.quantities) {
+    if (v.report.name == "pose") {
+      EXPECT_GE(v.report.fraction_inside, 0.90);
+    }
+  }
   double fx2 = 0, dt2 = 0;
   for (const auto& run : r.runs) {
     ASSERT_TRUE(std::isfinite(run.fx_error) && std::isfinite(run.time_offset_error_s)) << run.index;
