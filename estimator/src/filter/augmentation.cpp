@@ -34,12 +34,28 @@ bool tagPnpPose(const TagDetection& det, double size, const CameraModel& cam, do
   return true;
 }
 
-Eigen::MatrixXd pnpIntrinsicsJacobian(const CameraModel& cam, const Pose& C, double size) {
+namespace {
+// A single view's PnP linearised at its solution C: the corners z, their Jacobian J w.r.t. T_cam_tag, the PnP's
+// corner sensitivity G = (J^T J)^-1 J^T (e_C = -G e_z), and with `intrinsics` the corners w.r.t. them
+struct PnpLinearisation {
+  bool valid = false;
   Vec8 z;
   Mat8x6 J;
+  Eigen::Matrix<double, 6, 8> G;
   Eigen::Matrix<double, 8, Eigen::Dynamic> H_k;
-  if (!predictCorners(cam, Pose(), Pose(), C, size, &z, nullptr, &J, nullptr, &H_k)) return Eigen::MatrixXd();
-  return -(J.transpose() * J).ldlt().solve(J.transpose() * H_k);
+};
+PnpLinearisation linearisePnp(const CameraModel& cam, const Pose& C, double size, bool intrinsics) {
+  PnpLinearisation l;
+  l.valid = predictCorners(cam, Pose(), Pose(), C, size, &l.z, nullptr, &l.J, nullptr, intrinsics ? &l.H_k : nullptr);
+  if (l.valid) l.G = (l.J.transpose() * l.J).ldlt().solve(l.J.transpose());
+  return l;
+}
+}  // namespace
+
+Eigen::MatrixXd pnpIntrinsicsJacobian(const CameraModel& cam, const Pose& C, double size) {
+  const PnpLinearisation l = linearisePnp(cam, C, size, true);
+  if (!l.valid) return Eigen::MatrixXd();
+  return -l.G * l.H_k;
 }
 
 void augmentTag(EkfState& s, int id, const Pose& C, const Mat6& Sigma, const CameraModel& cam, double size,
@@ -64,20 +80,18 @@ void augmentTag(EkfState& s, int id, const Pose& C, const Mat6& Sigma, const Cam
     A.col(td) = J_X * J_td;
   }
   if (const int e = s.x.extrinsicsIndex(); e >= 0) A.middleCols<6>(e) = J_XE * J_E1;
-  if (const int k = s.x.intrinsicsIndex(); k >= 0) {
-    // the PnP pose moves with the intrinsics it was made with: e_C = E_k e_k + ...
-    const Eigen::MatrixXd E_k = pnpIntrinsicsJacobian(cam, C, size);
-    if (E_k.size() > 0) A.middleCols(k, E_k.cols()) = J_C * E_k;
-  }
+  const int k = s.x.intrinsicsIndex();
   Mat6 Sigma_C = Sigma;
-  Vec8 z;
-  Mat8x6 J;
-  if (noise.gaussMarkov() && predictCorners(cam, Pose(), Pose(), C, size, &z, nullptr, &J)) {
+  const PnpLinearisation l =
+      k >= 0 || noise.gaussMarkov() ? linearisePnp(cam, C, size, k >= 0) : PnpLinearisation{};
+  // the PnP pose moves with the intrinsics it was made with: e_C = -G H_k e_k + ...
+  if (l.valid && k >= 0) A.middleCols(k, l.H_k.cols()) = -J_C * l.G * l.H_k;
+  if (l.valid && noise.gaussMarkov()) {
     // the view's corner error is Q c + Q_s g + n, so its PnP error is -G (Q c + Q_s g + n) with
     // G = (J^T J)^-1 J^T (J: the corners w.r.t. T_cam_tag): the block enters correlated with the offsets, or the
     // next views (same offsets, decayed) would read as independent confirmations of it
-    const Eigen::Matrix<double, 6, 8> G = (J.transpose() * J).ldlt().solve(J.transpose());
-    const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(z, J);
+    const Eigen::Matrix<double, 6, 8>& G = l.G;
+    const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(l.z, l.J);
     if (const int o = s.x.tagOffsetIndex(id); o >= 0) A.middleCols<6>(o) = -J_C * G * Q;
     if (const int g = s.x.sharedOffsetIndex(); g >= 0) A.middleCols<3>(g) = -J_C * G * Q.leftCols<3>();
     Sigma_C = G * noise.whiteCovariance(Q, (gyro - s.x.imu.bg).norm()) * G.transpose();

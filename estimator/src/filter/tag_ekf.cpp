@@ -44,6 +44,8 @@ TagEkf::TagEkf(const Calibration& calib, const FilterConfig& config)
       tag_init_(calib.camera, config.new_tags, noise_, config.update.chi2_threshold) {
   s_.x.setCalibratedExtrinsics(calib.T_imu_cam);
   s_.x.setCalibratedCamera(calib.camera);
+  const CameraModel& c = calib.camera;
+  zone_radius_px_ = std::hypot(std::max(c.cx + 0.5, c.width - 0.5 - c.cx), std::max(c.cy + 0.5, c.height - 0.5 - c.cy));
   if (cfg_.tags.reference_id >= 0) known_.reference_id = cfg_.tags.reference_id;
 }
 
@@ -534,27 +536,27 @@ void TagEkf::adaptNoiseScale() {
   // ones included (a model too confident gates most of them): ln k^2 += a (min(NIS, gate) / 8 - 1), so one
   // outlier pulls by at most a (gate / 8 - 1). A mean of ln NIS instead follows the bulk of a heavy-tailed NIS and
   // ends too confident (the aprilgrid orbit render: scale 0.59, 1320 gated, against 0.96 and 720).
+  // The outer image rings: the same approximation on their own updates, for the factor over the scale their white
+  // noise needs (never below 1). A calibration's distortion model fits the periphery least (the real EuRoC
+  // recording: 27 % of the gated updates have a corner beyond 330 px from the principal point, against 1.3 % of the
+  // accepted ones); there the detector's corners carry a model error the centre's scale does not cover
   if (!cfg_.corner_noise.estimate_scale) return;
   constexpr double kWindow = 300.0;  // updates
+  auto step = [&](double& log_f2, long& n, double nis) {
+    const double a = 1.0 / std::min(kWindow, static_cast<double>(++n));
+    log_f2 += a * (std::min(nis, cfg_.update.chi2_threshold) / 8.0 - 1.0);
+  };
   bool any = false;
   for (const UpdateRecord& u : last_updates_) {
     if (!std::isfinite(u.nis) || !(u.nis > 0.0) || u.reinitialised) continue;
-    ++scale_updates_;
-    const double a = 1.0 / std::min(kWindow, static_cast<double>(scale_updates_));
-    log_k2_ += a * (std::min(u.nis, cfg_.update.chi2_threshold) / 8.0 - 1.0);
+    step(log_k2_, scale_updates_, u.nis);
     any = true;
+    if (const size_t z = static_cast<size_t>(u.image_zone); z > 0) {
+      step(log_zone_f2_[z], zone_updates_[z], u.nis);
+      log_zone_f2_[z] = std::max(0.0, log_zone_f2_[z]);
+    }
   }
   if (any) applyNoiseScale(std::exp(0.5 * log_k2_));
-  // the outer rings: the same approximation on their own updates, for the factor over the scale their white noise
-  // needs. A calibration's distortion model fits the periphery least (the real EuRoC recording: 27 % of the gated
-  // updates have a corner beyond 330 px from the principal point, against 1.3 % of the accepted ones); there the
-  // detector's corners carry a model error the centre's scale does not cover
-  for (const UpdateRecord& u : last_updates_) {
-    if (!std::isfinite(u.nis) || !(u.nis > 0.0) || u.reinitialised || u.image_zone == 0) continue;
-    const size_t z = static_cast<size_t>(u.image_zone);
-    const double a = 1.0 / std::min(kWindow, static_cast<double>(++zone_updates_[z]));
-    log_zone_f2_[z] = std::max(0.0, log_zone_f2_[z] + a * (std::min(u.nis, cfg_.update.chi2_threshold) / 8.0 - 1.0));
-  }
 }
 
 int TagEkf::rejectionLimit(int id) const {
@@ -570,11 +572,9 @@ int TagEkf::rejectionLimit(int id) const {
 
 int TagEkf::imageZone(const TagDetection& det) const {
   const CameraModel& c = calib_.camera;
-  const double dx = std::max(c.cx + 0.5, c.width - 0.5 - c.cx), dy = std::max(c.cy + 0.5, c.height - 0.5 - c.cy);
-  const double r_max = std::hypot(dx, dy);
   double r = 0.0;
   for (const Vec2& p : det.corners_px) r = std::max(r, std::hypot(p.x() - c.cx, p.y() - c.cy));
-  const double rho = r / r_max;
+  const double rho = r / zone_radius_px_;
   return rho < 0.5 ? 0 : rho < 0.65 ? 1 : rho < 0.8 ? 2 : 3;
 }
 

@@ -173,6 +173,7 @@ class TagEkf {
   /// the scale's (ring 0, the centre, keeps 1), and the updates that adapted it
   std::array<double, 4> log_zone_f2_{};
   std::array<long, 4> zone_updates_{};
+  double zone_radius_px_ = 1.0;  ///< distance from the principal point to the farthest image corner (imageZone)
   ekf::Propagator prop_;
   ekf::StartUp startup_;
   ekf::TagInitialiser tag_init_;
