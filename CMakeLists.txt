@@ -10,9 +10,11 @@ endif()
 
 option(TAGVIO_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(TAGVIO_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
+option(TAGVIO_NATIVE_ARCH "Compile for this machine's CPU (-march=native); OFF for binaries that run elsewhere" ON)
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(TagvioWarnings)
+include(TagvioArch)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)

@@ -37,9 +37,11 @@ for scene in aprilgrid dense table; do
   det_fps=$(json "$G" "d['frames'] / d['time_s']['total']")
   row "tagvio run throughput vs detector only, $scene" "$(printf '%.1f vs %.1f frames/s' "$run_fps" "$det_fps")" \
     "$(json "$S" "$run_fps / $det_fps")" 0.9 ge
+  # what reading (decoding) and writing add to the run: the time the busiest stage (the detection thread, or the
+  # filter) is not at work; the filter thread's wait for the decoder and its writing are shown beside it
   row "image decoding and output writing, share of run time, $scene" \
-    "$(json "$S" "'%.1f of %.1f s' % (d['time_s']['total'] - d['time_s']['detection'] - d['time_s']['filter'], d['time_s']['total'])")" \
-    "$(json "$S" "(d['time_s']['total'] - d['time_s']['detection'] - d['time_s']['filter']) / d['time_s']['total']")" 0.15 le
+    "$(json "$S" "'%.2f of %.2f s (the filter thread reads %.2f s, writes %.2f s)' % (d['time_s']['total'] - max(d['time_s']['detection'], d['time_s']['filter']), d['time_s']['total'], d['time_s']['read'], d['time_s']['total'] - d['time_s']['filter'] - d['time_s']['wait_detection'] - d['time_s']['read'])")" \
+    "$(json "$S" "(d['time_s']['total'] - max(d['time_s']['detection'], d['time_s']['filter'])) / d['time_s']['total']")" 0.15 le
   if [ "$scene" = aprilgrid ]; then
     row "filter time / detection time per frame, aprilgrid ($(json "$S" "d['tags']") tags in state, $(json "$S" "'%.0f' % (d['detections'] / max(d['frames'], 1))") seen)" \
       "$(json "$S" "'%.2f vs %.2f ms' % (1e3 * d['time_s']['filter'] / d['frames'], 1e3 * d['time_s']['detection'] / d['frames'])")" \
@@ -59,16 +61,28 @@ fi
 
 # image-level Monte Carlo on one and on two workers: runs per wall minute
 echo "== image-level Monte Carlo, 1 and 2 workers ($(date +%T))"
+# (wall time and the CPU time of the process: the cores it keeps busy)
 for j in 1 2; do
-  s0=$(date +%s.%N)
-  "$T" montecarlo --scene table --motion handheld --mode image --runs 4 --jobs "$j" --duration 5 --skip 1 \
-    --calibrate-frames 40 --out "$OUT/mc_j$j" > "$OUT/mc_j$j.log" 2>&1 || true
-  s1=$(date +%s.%N)
-  eval "wall_$j=$(/usr/bin/python3 -c "print($s1 - $s0)")"
+  set -- $(/usr/bin/python3 - "$T" "$OUT" "$j" <<'PY'
+import resource, subprocess, sys, time
+t, out, j = sys.argv[1:4]
+t0 = time.time()
+with open("%s/mc_j%s.log" % (out, j), "w") as log:
+    subprocess.run([t, "montecarlo", "--scene", "table", "--motion", "handheld", "--mode", "image", "--runs", "4",
+                    "--jobs", j, "--duration", "5", "--skip", "1", "--calibrate-frames", "40",
+                    "--out", "%s/mc_j%s" % (out, j)], stdout=log, stderr=log)
+wall = time.time() - t0
+ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(wall, (ru.ru_utime + ru.ru_stime) / wall)
+PY
+)
+  eval "wall_$j=$1 cores_$j=$2"
 done
 row "image-level Monte Carlo, 2 workers vs 1 (4 runs x 5 s)" \
   "$(/usr/bin/python3 -c "print('%.1f vs %.1f runs per wall minute' % (240 / $wall_2, 240 / $wall_1))")" \
   "$(/usr/bin/python3 -c "print($wall_1 / $wall_2)")" 1.6 ge
+row "image-level Monte Carlo, cores kept busy (CPU time / wall time), 1 / 2 workers" \
+  "$(/usr/bin/python3 -c "print('%.2f / %.2f of $(nproc)' % ($cores_1, $cores_2))")" "$cores_2" 1.6 ge
 
 # benchmark programs
 echo "== bench_filter ($(date +%T))"

@@ -17,6 +17,7 @@ endfunction()
 
 tagvio_library(core core)
 target_link_libraries(tagvio_core PUBLIC Eigen3::Eigen opencv_core PRIVATE yaml-cpp)
+target_compile_options(tagvio_core PUBLIC ${TAGVIO_ARCH_FLAGS})  # cmake/TagvioArch.cmake
 
 tagvio_library(frontend frontend)
 target_link_libraries(tagvio_frontend PUBLIC tagvio_core opencv_imgproc

@@ -3,11 +3,16 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
+#include <deque>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <memory>
+#include <mutex>
 #include <sstream>
+#include <thread>
 
 #include <yaml-cpp/yaml.h>
 
@@ -21,6 +26,83 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 double seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
+
+// Detection on its own thread, in the order frames are submitted: while the filter takes frame k, the detector works
+// on frame k+1 (what the detector finds does not depend on the filter). One TagDetector, made on the first image and
+// used only by this thread (it is not thread-safe); its errors reach the caller through the future.
+class DetectionWorker {
+ public:
+  explicit DetectionWorker(DetectorConfig cfg) : cfg_(std::move(cfg)) {}
+  ~DetectionWorker() {
+    if (!thread_.joinable()) return;
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      stop_ = true;
+    }
+    cv_.notify_one();
+    thread_.join();
+  }
+  DetectionWorker(const DetectionWorker&) = delete;
+  DetectionWorker& operator=(const DetectionWorker&) = delete;
+
+  std::future<std::vector<TagDetection>> submit(cv::Mat image) {
+    Job job{std::move(image), {}};
+    auto fut = job.done.get_future();
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      jobs_.push_back(std::move(job));
+    }
+    if (!thread_.joinable()) thread_ = std::thread([this] { work(); });
+    cv_.notify_one();
+    return fut;
+  }
+  /// time spent detecting [s]; read once the last future has been waited for
+  double busySeconds() const {
+    std::lock_guard<std::mutex> lock(m_);
+    return busy_s_;
+  }
+
+ private:
+  struct Job {
+    cv::Mat image;
+    std::promise<std::vector<TagDetection>> done;
+  };
+  void work() {
+    for (;;) {
+      Job job;
+      {
+        std::unique_lock<std::mutex> lock(m_);
+        cv_.wait(lock, [this] { return stop_ || !jobs_.empty(); });
+        if (stop_) return;  // jobs left behind are abandoned with the run
+        job = std::move(jobs_.front());
+        jobs_.pop_front();
+      }
+      const auto t0 = Clock::now();
+      try {
+        if (!detector_) detector_ = std::make_unique<TagDetector>(cfg_);
+        auto dets = detector_->detect(job.image);
+        addBusy(seconds(Clock::now() - t0));
+        job.done.set_value(std::move(dets));
+      } catch (...) {
+        addBusy(seconds(Clock::now() - t0));
+        job.done.set_exception(std::current_exception());
+      }
+    }
+  }
+  void addBusy(double s) {
+    std::lock_guard<std::mutex> lock(m_);
+    busy_s_ += s;
+  }
+
+  DetectorConfig cfg_;
+  std::unique_ptr<TagDetector> detector_;
+  mutable std::mutex m_;
+  std::condition_variable cv_;
+  std::deque<Job> jobs_;
+  bool stop_ = false;
+  double busy_s_ = 0;
+  std::thread thread_;  // last: started after everything it uses exists, joined first
+};
 
 // an output file that throws on failure to open
 struct OutFile {
@@ -135,12 +217,12 @@ void writeSummary(const std::string& path, const RunResult& r) {
                "  \"best_anchor_rot_sigma_rad\": %.6g,\n  \"anchor_wait_expired\": %s,\n"
                "  \"corner_noise\": {\"scale\": %.6g, \"measured_px\": %.6g, \"views\": %ld},\n"
                "%s"
-               "  \"time_s\": {\"detection\": %.6f, \"filter\": %.6f, \"total\": %.6f},\n  \"failure\": \"%s\"\n}\n",
+               "  \"time_s\": {\"detection\": %.6f, \"filter\": %.6f, \"wait_detection\": %.6f, \"read\": %.6f, \"total\": %.6f},\n  \"failure\": \"%s\"\n}\n",
                jsonEscape(r.source).c_str(), r.reference_tag, c.frames, c.frames_with_detections, c.detections,
                c.imu_samples, r.map.tags.size(), c.updates_accepted, c.outliers_gated, c.reinitialisations,
                c.frames_skipped, jsonNumber(r.meanNis()).c_str(), r.states.size(),
                c.start_t_ns < 0 || r.frames.empty() ? -1.0 : static_cast<double>(c.start_t_ns - r.frames.front().first) * 1e-9,
-               c.anchor_views, c.best_anchor_rot_sigma, c.anchor_wait_expired ? "true" : "false", c.corner_noise_scale, c.corner_noise_px, c.corner_noise_views, calibrationJson(r).c_str(), r.time_detect_s, r.time_filter_s, r.time_total_s,
+               c.anchor_views, c.best_anchor_rot_sigma, c.anchor_wait_expired ? "true" : "false", c.corner_noise_scale, c.corner_noise_px, c.corner_noise_views, calibrationJson(r).c_str(), r.time_detect_s, r.time_filter_s, r.time_wait_detection_s, r.time_read_s, r.time_total_s,
                jsonEscape(r.failure).c_str());
 }
 
@@ -283,7 +365,6 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   const Calibration& calib = source.calibration();
   TagEkf ekf(calib, opts.filter);
   if (opts.map_prior) ekf.loadMap(*opts.map_prior, opts.map_mode);
-  std::unique_ptr<TagDetector> detector;  // made on the first image (replayed corners need none)
 
   // outputs
   std::unique_ptr<OutFile> tum, states, imu_rate, updates, frames, tags_time;
@@ -316,83 +397,120 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     std::fputc('\n', frames->f);
   };
 
+  // events in the source's order, each frame with its detections (given, or coming from the detection thread)
+  struct Pending {
+    SensorEvent ev;
+    std::optional<std::future<std::vector<TagDetection>>> dets;
+  };
+  DetectionWorker detection(opts.detector);
+  std::deque<Pending> pending;
+  int frames_pending = 0;
+  bool exhausted = false;
+
+  // one event through the filter and into the outputs
+  auto process = [&](Pending& p) {
+    if (const auto* imu = std::get_if<ImuSample>(&p.ev)) {
+      if (opts.detect_only) return;
+      const auto t0 = Clock::now();
+      ekf.addImu(*imu);
+      res.time_filter_s += seconds(Clock::now() - t0);
+      if (imu_rate && ekf.initialised()) {
+        const FilterState s = ekf.state();
+        const Pose& T = s.T_ref_imu;
+        std::fprintf(imu_rate->f, "%lld,%.9f,%.9f,%.9f,%.12f,%.12f,%.12f,%.12f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f\n",
+                     static_cast<long long>(s.t_ns), T.p.x(), T.p.y(), T.p.z(), T.q.w(), T.q.x(), T.q.y(), T.q.z(),
+                     s.v_ref.x(), s.v_ref.y(), s.v_ref.z(), s.body_rate.x(), s.body_rate.y(), s.body_rate.z());
+      }
+      return;
+    }
+    const auto& frame = std::get<CameraFrame>(p.ev);
+    const int64_t t_imu = eventTimeNs(p.ev, calib);
+    std::vector<TagDetection> dets;
+    if (frame.detections) {
+      dets = *frame.detections;
+    } else if (p.dets) {
+      const auto t0 = Clock::now();
+      dets = p.dets->get();
+      res.time_wait_detection_s += seconds(Clock::now() - t0);
+    }
+    if (opts.detect_only) {
+      frameRow(t_imu, dets, 0);
+      return;
+    }
+    const auto t1 = Clock::now();
+    ekf.addFrame(t_imu, dets);
+    res.time_filter_s += seconds(Clock::now() - t1);
+    if (opts.on_frame) opts.on_frame(ekf);
+    int accepted = 0;
+    for (const auto& u : ekf.lastUpdates()) {
+      res.updates.push_back(u);
+      accepted += u.accepted ? 1 : 0;
+      if (updates)
+        std::fprintf(updates->f, "%lld,%d,%.6g,%d,%d\n", static_cast<long long>(u.t_ns), u.tag_id, u.nis,
+                     u.accepted ? 1 : 0, u.reinitialised ? 1 : 0);
+    }
+    frameRow(t_imu, dets, accepted);
+    if (!ekf.initialised()) return;
+    const FilterState& s = ekf.stateAtLastFrame();
+    const Mat6 Pp = ekf.poseCovariance();
+    const Mat3 Pv = ekf.velocityCovariance();
+    EstState e;
+    e.t_ns = s.t_ns;
+    e.T_ref_imu = s.T_ref_imu;
+    e.v_ref = s.v_ref;
+    e.omega_imu = s.body_rate;
+    e.bg = s.gyro_bias;
+    e.ba = s.accel_bias;
+    e.P_pose = Pp;
+    e.P_vel = Pv;
+    res.states.push_back(e);
+    if (tum) {
+      const Pose& T = s.T_ref_imu;
+      std::fprintf(tum->f, "%.9f %.9f %.9f %.9f %.12f %.12f %.12f %.12f\n", s.t_ns * 1e-9, T.p.x(), T.p.y(), T.p.z(),
+                   T.q.x(), T.q.y(), T.q.z(), T.q.w());
+      writeStateRow(states->f, s, Pp, Pv);
+      // every estimated tag after this frame (the paper's tag-convergence figures)
+      for (int id : ekf.tagIds()) {
+        const auto T = ekf.tagPose(id);
+        const auto P = ekf.tagCovariance(id);
+        if (!T || !P) continue;
+        std::fprintf(tags_time->f, "%lld,%d,%.9f,%.9f,%.9f,%.12f,%.12f,%.12f,%.12f,%.6g,%.6g\n",
+                     static_cast<long long>(s.t_ns), id, T->p.x(), T->p.y(), T->p.z(), T->q.w(), T->q.x(), T->q.y(),
+                     T->q.z(), std::sqrt(P->topLeftCorner<3, 3>().trace()), std::sqrt(P->bottomRightCorner<3, 3>().trace()));
+      }
+    }
+  };
+
   ProgressBar bar(source.sizeHint(), "run", opts.progress ? -1 : 0);
   long events = 0;
   try {
-    while (auto ev = source.next()) {
-      ++events;
-      if ((events & 255) == 0) bar.update(events);
-      if (const auto* imu = std::get_if<ImuSample>(&*ev)) {
-        if (opts.detect_only) continue;
+    for (;;) {
+      if (!exhausted) {
         const auto t0 = Clock::now();
-        ekf.addImu(*imu);
-        res.time_filter_s += seconds(Clock::now() - t0);
-        if (imu_rate && ekf.initialised()) {
-          const FilterState s = ekf.state();
-          const Pose& T = s.T_ref_imu;
-          std::fprintf(imu_rate->f, "%lld,%.9f,%.9f,%.9f,%.12f,%.12f,%.12f,%.12f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f\n",
-                       static_cast<long long>(s.t_ns), T.p.x(), T.p.y(), T.p.z(), T.q.w(), T.q.x(), T.q.y(), T.q.z(),
-                       s.v_ref.x(), s.v_ref.y(), s.v_ref.z(), s.body_rate.x(), s.body_rate.y(), s.body_rate.z());
-        }
-        continue;
-      }
-      const auto& frame = std::get<CameraFrame>(*ev);
-      const int64_t t_imu = eventTimeNs(*ev, calib);
-      std::vector<TagDetection> dets;
-      if (frame.detections) {
-        dets = *frame.detections;
-      } else if (!frame.image.empty()) {
-        const auto t0 = Clock::now();
-        if (!detector) detector = std::make_unique<TagDetector>(opts.detector);
-        dets = detector->detect(frame.image);
-        res.time_detect_s += seconds(Clock::now() - t0);
-      }
-      if (opts.detect_only) {
-        frameRow(t_imu, dets, 0);
-        continue;
-      }
-      const auto t1 = Clock::now();
-      ekf.addFrame(t_imu, dets);
-      res.time_filter_s += seconds(Clock::now() - t1);
-      if (opts.on_frame) opts.on_frame(ekf);
-      int accepted = 0;
-      for (const auto& u : ekf.lastUpdates()) {
-        res.updates.push_back(u);
-        accepted += u.accepted ? 1 : 0;
-        if (updates)
-          std::fprintf(updates->f, "%lld,%d,%.6g,%d,%d\n", static_cast<long long>(u.t_ns), u.tag_id, u.nis,
-                       u.accepted ? 1 : 0, u.reinitialised ? 1 : 0);
-      }
-      frameRow(t_imu, dets, accepted);
-      if (!ekf.initialised()) continue;
-      const FilterState& s = ekf.stateAtLastFrame();
-      const Mat6 Pp = ekf.poseCovariance();
-      const Mat3 Pv = ekf.velocityCovariance();
-      EstState e;
-      e.t_ns = s.t_ns;
-      e.T_ref_imu = s.T_ref_imu;
-      e.v_ref = s.v_ref;
-      e.omega_imu = s.body_rate;
-      e.bg = s.gyro_bias;
-      e.ba = s.accel_bias;
-      e.P_pose = Pp;
-      e.P_vel = Pv;
-      res.states.push_back(e);
-      if (tum) {
-        const Pose& T = s.T_ref_imu;
-        std::fprintf(tum->f, "%.9f %.9f %.9f %.9f %.12f %.12f %.12f %.12f\n", s.t_ns * 1e-9, T.p.x(), T.p.y(), T.p.z(),
-                     T.q.x(), T.q.y(), T.q.z(), T.q.w());
-        writeStateRow(states->f, s, Pp, Pv);
-        // every estimated tag after this frame (the paper's tag-convergence figures)
-        for (int id : ekf.tagIds()) {
-          const auto T = ekf.tagPose(id);
-          const auto P = ekf.tagCovariance(id);
-          if (!T || !P) continue;
-          std::fprintf(tags_time->f, "%lld,%d,%.9f,%.9f,%.9f,%.12f,%.12f,%.12f,%.12f,%.6g,%.6g\n",
-                       static_cast<long long>(s.t_ns), id, T->p.x(), T->p.y(), T->p.z(), T->q.w(), T->q.x(), T->q.y(),
-                       T->q.z(), std::sqrt(P->topLeftCorner<3, 3>().trace()), std::sqrt(P->bottomRightCorner<3, 3>().trace()));
+        auto ev = source.next();
+        res.time_read_s += seconds(Clock::now() - t0);
+        if (ev) {
+          ++events;
+          if ((events & 255) == 0) bar.update(events);
+          Pending p{std::move(*ev), std::nullopt};
+          if (const auto* frame = std::get_if<CameraFrame>(&p.ev)) {
+            ++frames_pending;
+            if (!frame->detections && !frame->image.empty()) p.dets = detection.submit(frame->image);
+          }
+          pending.push_back(std::move(p));
+        } else {
+          exhausted = true;
         }
       }
+      // a frame goes to the filter once the next frame is with the detector (or the source has ended): the two
+      // overlap, and the events between them follow in order
+      while (!pending.empty() &&
+             (!std::holds_alternative<CameraFrame>(pending.front().ev) || frames_pending >= 2 || exhausted)) {
+        if (std::holds_alternative<CameraFrame>(pending.front().ev)) --frames_pending;
+        process(pending.front());
+        pending.pop_front();
+      }
+      if (exhausted && pending.empty()) break;
     }
   } catch (const RuntimeFailure& e) {
     res.failure = e.what();
@@ -410,6 +528,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   res.map = ekf.map();
   if (ekf.initialised() && (opts.filter.intrinsics.estimate || opts.filter.time_offset.estimate))
     res.final_state = ekf.stateAtLastFrame();
+  res.time_detect_s = detection.busySeconds();
   res.time_total_s = seconds(Clock::now() - t_start);
   if (!opts.out_dir.empty()) {
     saveTagMap(res.map, opts.out_dir + "/tags.yaml");

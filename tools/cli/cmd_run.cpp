@@ -111,8 +111,9 @@ int runMain(const RunArgs& a) {
       std::cout << "online time shift: " << f.time_offset_s * 1e3 << " +- " << f.time_offset_sigma_s * 1e3
                 << " ms (calibration " << cal.timeshift_cam_imu * 1e3 << " ms)\n";
   }
-  std::cout << "time: detection " << r.time_detect_s << " s, filter " << r.time_filter_s << " s, total "
-            << r.time_total_s << " s\n";
+  std::cout << "time: detection " << r.time_detect_s << " s (its own thread, a frame ahead), filter "
+            << r.time_filter_s << " s, waiting for detections " << r.time_wait_detection_s << " s, total "
+            << r.time_total_s << " s, " << (r.time_total_s > 0 ? c.frames / r.time_total_s : 0.0) << " frames/s\n";
   if (real) std::cout << formatRealValidation(*real);
   else if (!a.no_eval) printAccuracy(src, r, std::cout);
   if (!a.out.empty()) std::cout << "outputs in " << a.out << "\n";

@@ -65,7 +65,10 @@ struct RunResult {
   TagMap map;
   FilterCounters counters;
   int reference_tag = -1;
-  double time_detect_s = 0, time_filter_s = 0, time_total_s = 0;  ///< wall time per stage [s]
+  /// Time [s]: detecting (on the detection thread, which runs one frame ahead of the filter); on the calling
+  /// thread filtering, waiting for a frame's detections, reading the source (a decoding source: waiting for its
+  /// decoder thread); the whole run. The rest of the total is mostly writing the outputs.
+  double time_detect_s = 0, time_filter_s = 0, time_wait_detection_s = 0, time_read_s = 0, time_total_s = 0;
   std::string source;
   std::string failure;                 ///< non-empty if the filter failed (covariance lost) mid-run
   /// the estimate after the last frame, when the filter estimated intrinsics or the time offset (summary.json)

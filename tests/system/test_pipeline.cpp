@@ -1,0 +1,91 @@
+// runEstimator's detection thread: frames reach the filter in the source's order with the detections the detector
+// gives on its own, and a detector error reaches the caller.
+#include <gtest/gtest.h>
+
+#include <string>
+#include <vector>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "tagvio/core/errors.hpp"
+#include "tagvio/frontend/detector.hpp"
+#include "tagvio/pipeline.hpp"
+
+using namespace tagvio;
+
+namespace {
+
+const std::string kGridImage =
+    std::string(TAGVIO_SHARED_DATA_DIR) + "/euroc_aprilgrid_image/cam0_1403709395937837056.png";
+
+// a scripted source: frame k is images[k % size] at 20 Hz, 10 IMU samples at rest between frames
+class ScriptedSource : public SensorSource {
+ public:
+  ScriptedSource(std::vector<cv::Mat> images, int frames) : images_(std::move(images)), frames_(frames) {
+    calib_.camera.width = 752;
+    calib_.camera.height = 480;
+  }
+  const Calibration& calibration() const override { return calib_; }
+  std::string describe() const override { return "scripted"; }
+  std::optional<SensorEvent> next() override {
+    if (k_ >= 11 * frames_) return std::nullopt;
+    const int frame = k_ / 11, sub = k_ % 11;
+    ++k_;
+    const int64_t t = 1'000'000'000 + frame * 50'000'000LL + sub * 5'000'000LL;
+    if (sub == 10) {
+      CameraFrame f;
+      f.t_ns = t;
+      f.image = images_[static_cast<size_t>(frame) % images_.size()];
+      return SensorEvent(f);
+    }
+    ImuSample s;
+    s.t_ns = t;
+    s.accel = Vec3(0, 0, 9.81);
+    return SensorEvent(s);
+  }
+
+ private:
+  Calibration calib_;
+  std::vector<cv::Mat> images_;
+  int frames_;
+  int k_ = 0;
+};
+
+}  // namespace
+
+// The real AprilGrid image alternating with an empty one: every frame is in RunResult::frames, in time order,
+// with as many detections as the detector finds on that image by itself.
+TEST(Pipeline, FramesReachTheFilterInOrderWithTheirOwnDetections) {
+  const cv::Mat grid = cv::imread(kGridImage, cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(grid.empty()) << kGridImage;
+  const cv::Mat blank(grid.size(), CV_8UC1, cv::Scalar(128));
+  RunOptions o;
+  o.progress = false;
+  o.detector.family = "aprilgrid";
+  const size_t on_grid = TagDetector(o.detector).detect(grid).size();
+  ASSERT_GE(on_grid, 30u);
+  ScriptedSource src({grid, blank, blank}, 12);
+  const RunResult r = runEstimator(src, o);
+  ASSERT_EQ(r.frames.size(), 12u);
+  for (size_t k = 0; k < r.frames.size(); ++k) {
+    EXPECT_EQ(r.frames[k].first, 1'000'000'000 + static_cast<int64_t>(k) * 50'000'000LL + 50'000'000LL) << k;
+    EXPECT_EQ(static_cast<size_t>(r.frames[k].second), k % 3 == 0 ? on_grid : 0u) << k;
+  }
+  EXPECT_GT(r.time_detect_s, 0.0);
+  EXPECT_LE(r.time_wait_detection_s, r.time_total_s);
+}
+
+// A colour image is refused by the detector on its thread; the error names the cause in the caller's thread.
+TEST(Pipeline, ADetectorErrorReachesTheCaller) {
+  cv::Mat colour(480, 752, CV_8UC3, cv::Scalar(10, 20, 30));
+  ScriptedSource src({colour}, 3);
+  RunOptions o;
+  o.progress = false;
+  try {
+    runEstimator(src, o);
+    FAIL() << "expected an InputError";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("8-bit single-channel"), std::string::npos) << e.what();
+  }
+}
