@@ -8,6 +8,6 @@ target_include_directories(tagvio_sim PUBLIC
 target_include_directories(tagvio_sim PRIVATE ${OSMESA_INCLUDE_DIR})
 target_link_libraries(tagvio_sim
   PUBLIC tagvio_core tagvio_frontend tagvio_io
-  PRIVATE mujoco::mujoco ${OSMESA_LIBRARY} opencv_imgcodecs yaml-cpp Threads::Threads)
+  PRIVATE mujoco::mujoco ${OSMESA_LIBRARY} opencv_imgcodecs yaml-cpp Threads::Threads ZLIB::ZLIB)
 target_compile_definitions(tagvio_sim PRIVATE TAGVIO_VERSION_STRING="${PROJECT_VERSION}")
 tagvio_warnings(tagvio_sim)

@@ -14,6 +14,7 @@
 
 #include "tagvio/io/calibration_io.hpp"
 #include "tagvio/core/errors.hpp"
+#include "tagvio/sim/png_gray.hpp"
 
 #ifndef TAGVIO_VERSION_STRING
 #define TAGVIO_VERSION_STRING "0.1.0"
@@ -179,9 +180,21 @@ std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, con
 
 const char* tagvioVersion() { return TAGVIO_VERSION_STRING; }
 
+namespace {
+
+// one frame to disk: tagvio's grey PNG encoder (png_gray.hpp), OpenCV's for any other image type
+void writeFramePng(const std::string& path, const cv::Mat& img, const EurocWriterOptions& opts) {
+  if (img.type() == CV_8UC1) return writePngGray(path, img, opts.png_compression, opts.png_huffman_only);
+  std::vector<int> params{cv::IMWRITE_PNG_COMPRESSION, opts.png_compression};
+  if (opts.png_huffman_only) params.insert(params.end(), {cv::IMWRITE_PNG_STRATEGY, cv::IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY});
+  if (!cv::imwrite(path, img, params)) throw RuntimeFailure("cannot write " + path);
+}
+
+}  // namespace
+
 // bounded queue of (path, image) encoded and written by worker threads; the first error is kept and rethrown
 struct EurocWriter::PngQueue {
-  std::vector<int> params;
+  EurocWriterOptions opts;
   std::mutex mu;
   std::condition_variable cv_push, cv_pop;
   std::deque<std::pair<std::string, cv::Mat>> q;
@@ -190,7 +203,7 @@ struct EurocWriter::PngQueue {
   std::string error;
   static constexpr size_t kMaxQueued = 8;
 
-  PngQueue(std::vector<int> p, int threads) : params(std::move(p)) {
+  PngQueue(const EurocWriterOptions& o, int threads) : opts(o) {
     for (int i = 0; i < threads; ++i) workers.emplace_back([this] { work(); });
   }
   ~PngQueue() { close(); }
@@ -212,15 +225,11 @@ struct EurocWriter::PngQueue {
         q.pop_front();
         cv_push.notify_one();
       }
-      bool ok = false;
       try {
-        ok = cv::imwrite(job.first, job.second, params);
-      } catch (const std::exception&) {
-        ok = false;
-      }
-      if (!ok) {
+        writeFramePng(job.first, job.second, opts);
+      } catch (const std::exception& e) {
         std::lock_guard<std::mutex> lk(mu);
-        if (error.empty()) error = "cannot write " + job.first;
+        if (error.empty()) error = e.what();
         cv_push.notify_all();
       }
     }
@@ -262,9 +271,7 @@ EurocWriter::EurocWriter(const std::string& out_dir, const Simulator& sim, const
   }
   files_ = std::make_unique<Files>();
   if (opts.png_threads < 0 || opts.png_threads > 16) throw ConfigError("png threads must be in [0, 16]");
-  std::vector<int> params{cv::IMWRITE_PNG_COMPRESSION, opts.png_compression};
-  if (opts.png_huffman_only) params.insert(params.end(), {cv::IMWRITE_PNG_STRATEGY, cv::IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY});
-  png_ = std::make_unique<PngQueue>(std::move(params), opts.png_threads);
+  png_ = std::make_unique<PngQueue>(opts, opts.png_threads);
   files_->cam_data_dir = (m / "cam0" / "data").string();
 
   // calibration files through the shared EuRoC yaml writer (the reader is its inverse)
@@ -358,8 +365,8 @@ void EurocWriter::write(const SimEvent& e) {
   const std::string path = (fs::path(files_->cam_data_dir) / name).string();
   if (opts_.png_threads > 0) {
     png_->push(path, f.image.clone());  // own copy: the caller may reuse its buffer
-  } else if (!cv::imwrite(path, f.image, png_->params)) {
-    throw RuntimeFailure("cannot write " + path);
+  } else {
+    writeFramePng(path, f.image, opts_);
   }
   files_->cam_csv.puts(i64(f.t_cam_ns) + "," + name + "\n");
   std::string row = i64(f.t_cam_ns) + "," + i64(f.t_imu_ns);
