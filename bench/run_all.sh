@@ -30,8 +30,8 @@ for scene in aprilgrid dense table; do
   echo "== $scene: simulate, run, run --detect-only ($(date +%T))"
   "$T" simulate --scene "scenes/$scene.xml" --motion handheld --duration 20 --seed 1 --optics-blur 0.4 \
     --out "$OUT/$scene/D" --force --quiet > "$OUT/$scene.log" 2>&1
-  "$T" run "$OUT/$scene/D" --config config/vi_sensor.yaml --out "$OUT/$scene/E" --no-eval >> "$OUT/$scene.log" 2>&1
-  "$T" run "$OUT/$scene/D" --config config/vi_sensor.yaml --out "$OUT/$scene/G" --detect-only >> "$OUT/$scene.log" 2>&1
+  "$T" run "$OUT/$scene/D" --config config/vi_sensor.yaml --out "$OUT/$scene/E" --force --no-eval >> "$OUT/$scene.log" 2>&1
+  "$T" run "$OUT/$scene/D" --config config/vi_sensor.yaml --out "$OUT/$scene/G" --force --detect-only >> "$OUT/$scene.log" 2>&1
   S="$OUT/$scene/E/summary.json" G="$OUT/$scene/G/summary.json"
   run_fps=$(json "$S" "d['frames'] / d['time_s']['total']")
   det_fps=$(json "$G" "d['frames'] / d['time_s']['total']")
@@ -52,7 +52,7 @@ done
 # the real recording: filter time per frame
 if [ -d "$EUROC" ]; then
   echo "== real EuRoC recording ($(date +%T))"
-  "$T" run "$EUROC" --config config/euroc_aprilgrid.yaml --out "$OUT/euroc" --no-eval > "$OUT/euroc.log" 2>&1
+  "$T" run "$EUROC" --config config/euroc_aprilgrid.yaml --out "$OUT/euroc" --force --no-eval > "$OUT/euroc.log" 2>&1
   S="$OUT/euroc/summary.json"
   row "filter per frame, real EuRoC recording ($(json "$S" "d['tags']") tags)" \
     "$(json "$S" "'%.2f ms (%.1fx real time on one core)' % (1e3 * d['time_s']['filter'] / d['frames'], d['frames'] / 20.0 / d['time_s']['filter'])")" \

@@ -20,7 +20,7 @@ echo "== 1/3 simulate $SCENE, $MOTION, ${DURATION} s, seed $SEED -> $OUT/dataset
 "$TAGVIO" simulate --scene "$SCENE" --motion "$MOTION" --duration "$DURATION" --seed "$SEED" --out "$OUT/dataset" --force
 
 echo "== 2/3 estimate (images -> AprilTag -> EKF) -> $OUT/estimate"
-"$TAGVIO" run "$OUT/dataset" --config config/vi_sensor.yaml --out "$OUT/estimate"
+"$TAGVIO" run "$OUT/dataset" --config config/vi_sensor.yaml --out "$OUT/estimate" --force
 
 if "$TAGVIO" eval --help > /dev/null 2>&1; then
   echo "== 3/3 evaluate and plot -> $OUT/eval"

@@ -68,7 +68,7 @@ study() {
 # README demo
 study demo_simulate "$T" simulate --scene scenes/table.xml --motion handheld --duration "$DEMO_S" --seed 1 \
   --out "$WORK/demo/D" --force
-study demo_run "$T" run "$WORK/demo/D" --config config/vi_sensor.yaml --out "$WORK/demo/E"
+study demo_run "$T" run "$WORK/demo/D" --config config/vi_sensor.yaml --out "$WORK/demo/E" --force
 study demo_eval "$T" eval --gt "$WORK/demo/D" --est "$WORK/demo/E" --out "$WORK/demo/F"
 
 # Monte Carlo, measurement level

@@ -33,7 +33,7 @@ for scene in table room dense aprilgrid; do
     # shellcheck disable=SC2086
     if "$TAGVIO" simulate --scene "scenes/$scene.xml" --motion "$motion" --duration "$DUR" --seed 1 \
          --optics-blur 0.4 $blur --out "$cell/D" --force > "$cell/log.txt" 2>&1 &&
-       "$TAGVIO" run "$cell/D" --config config/vi_sensor.yaml --out "$cell/E" >> "$cell/log.txt" 2>&1; then
+       "$TAGVIO" run "$cell/D" --config config/vi_sensor.yaml --out "$cell/E" --force >> "$cell/log.txt" 2>&1; then
       "$TAGVIO" eval --gt "$cell/D" --est "$cell/E" --out "$cell/F" --no-plot >> "$cell/log.txt" 2>&1 ||
         echo "   eval failed (see $cell/log.txt)"
     else

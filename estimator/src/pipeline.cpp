@@ -2,7 +2,10 @@
 
 #include <algorithm>
 #include <chrono>
+#include <atomic>
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <condition_variable>
 #include <cstdio>
 #include <deque>
@@ -18,6 +21,7 @@
 
 #include "tagvio/core/csv.hpp"
 #include "tagvio/core/errors.hpp"
+#include "tagvio/core/yaml_check.hpp"
 #include "tagvio/core/progress.hpp"
 #include "tagvio/frontend/tag_family.hpp"
 
@@ -104,14 +108,24 @@ class DetectionWorker {
   std::thread thread_;  // last: started after everything it uses exists, joined first
 };
 
-// an output file that throws on failure to open
+// an output file: cannot be opened -> InputError (a bad output path); close() checks that every byte reached the
+// file (a full disk, an I/O error) -> RuntimeFailure naming it
 struct OutFile {
   std::FILE* f = nullptr;
   std::string path;
   OutFile() = default;
   explicit OutFile(const std::string& p) : path(p) {
     f = std::fopen(p.c_str(), "w");
-    if (!f) throw InputError(p, 0, "cannot open for writing");
+    if (!f) throw InputError(p, 0, std::string("cannot open for writing: ") + std::strerror(errno));
+  }
+  void close() {
+    if (!f) return;
+    const bool bad = std::ferror(f) != 0;
+    const int err = errno;
+    const bool close_failed = std::fclose(f) != 0;
+    f = nullptr;
+    if (bad || close_failed)
+      throw RuntimeFailure("cannot write " + path + ": " + std::strerror(close_failed ? errno : err));
   }
   ~OutFile() {
     if (f) std::fclose(f);
@@ -213,17 +227,25 @@ void writeSummary(const std::string& path, const RunResult& r) {
                "{\n  \"source\": \"%s\",\n  \"reference_tag\": %d,\n  \"frames\": %ld,\n  \"frames_with_detections\": %ld,\n"
                "  \"detections\": %ld,\n  \"imu_samples\": %ld,\n  \"tags\": %zu,\n  \"updates_accepted\": %ld,\n"
                "  \"outliers_gated\": %ld,\n  \"reinitialisations\": %ld,\n  \"frames_skipped\": %ld,\n"
-               "  \"mean_nis\": %s,\n  \"states\": %zu,\n  \"start_time_s\": %.6g,\n  \"anchor_views\": %ld,\n"
-               "  \"best_anchor_rot_sigma_rad\": %.6g,\n  \"anchor_wait_expired\": %s,\n"
-               "  \"corner_noise\": {\"scale\": %.6g, \"measured_px\": %.6g, \"views\": %ld},\n"
+               "  \"mean_nis\": %s,\n  \"states\": %zu,\n  \"start_time_s\": %s,\n  \"anchor_views\": %ld,\n"
+               "  \"best_anchor_rot_sigma_rad\": %s,\n  \"anchor_wait_expired\": %s,\n"
+               "  \"corner_noise\": {\"scale\": %s, \"measured_px\": %s, \"views\": %ld},\n"
                "%s"
-               "  \"time_s\": {\"detection\": %.6f, \"filter\": %.6f, \"wait_detection\": %.6f, \"read\": %.6f, \"total\": %.6f},\n  \"failure\": \"%s\"\n}\n",
+               "  \"time_s\": {\"detection\": %.6f, \"filter\": %.6f, \"wait_detection\": %.6f, \"read\": %.6f, \"total\": %.6f},\n  \"failure\": \"%s\",\n"
+               "  \"complete\": %s,\n  \"end\": \"%s\"\n}\n",
                jsonEscape(r.source).c_str(), r.reference_tag, c.frames, c.frames_with_detections, c.detections,
                c.imu_samples, r.map.tags.size(), c.updates_accepted, c.outliers_gated, c.reinitialisations,
                c.frames_skipped, jsonNumber(r.meanNis()).c_str(), r.states.size(),
-               c.start_t_ns < 0 || r.frames.empty() ? -1.0 : static_cast<double>(c.start_t_ns - r.frames.front().first) * 1e-9,
-               c.anchor_views, c.best_anchor_rot_sigma, c.anchor_wait_expired ? "true" : "false", c.corner_noise_scale, c.corner_noise_px, c.corner_noise_views, calibrationJson(r).c_str(), r.time_detect_s, r.time_filter_s, r.time_wait_detection_s, r.time_read_s, r.time_total_s,
-               jsonEscape(r.failure).c_str());
+               jsonNumber(c.start_t_ns < 0 || r.frames.empty()
+                              ? -1.0
+                              : static_cast<double>(c.start_t_ns - r.frames.front().first) * 1e-9)
+                   .c_str(),
+               c.anchor_views, jsonNumber(c.best_anchor_rot_sigma).c_str(), c.anchor_wait_expired ? "true" : "false",
+               jsonNumber(c.corner_noise_scale).c_str(), jsonNumber(c.corner_noise_px).c_str(), c.corner_noise_views,
+               calibrationJson(r).c_str(), r.time_detect_s, r.time_filter_s, r.time_wait_detection_s, r.time_read_s,
+               r.time_total_s, jsonEscape(r.failure).c_str(), r.complete ? "true" : "false",
+               jsonEscape(r.complete ? "end of the source" : r.end_reason).c_str());
+  f.close();
 }
 
 }  // namespace
@@ -306,6 +328,7 @@ DetectorConfig parseDetectorConfig(const std::string& yaml_text, const std::stri
   } catch (const YAML::Exception& e) {
     throw InputError(source_name, e.mark.line + 1, std::string("malformed YAML: ") + e.msg);
   }
+  rejectDuplicateKeys(root, source_name);
   if (!root.IsMap() || !root["detector"]) return d;
   const YAML::Node n = root["detector"];
   if (!n.IsMap()) throw InputError(source_name, n.Mark().line + 1, "`detector` must be a map");
@@ -356,6 +379,14 @@ void loadRunConfig(const std::string& path, RunOptions& opts) {
   ss << in.rdbuf();
   opts.filter = parseFilterConfig(ss.str(), path);
   opts.detector = parseDetectorConfig(ss.str(), path);
+  // a sectioned file has only the two sections a run reads (a misspelt one would be ignored silently)
+  const YAML::Node root = YAML::Load(ss.str());
+  if (root.IsMap() && (root["filter"] || root["detector"]))
+    for (const auto& kv : root) {
+      const std::string name = kv.first.as<std::string>();
+      if (name != "filter" && name != "detector")
+        throw InputError(path, kv.first.Mark().line + 1, "unknown section `" + name + "` (sections: filter, detector)");
+    }
 }
 
 RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
@@ -483,8 +514,14 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
 
   ProgressBar bar(source.sizeHint(), "run", opts.progress ? -1 : 0);
   long events = 0;
+  std::exception_ptr input_error;
   try {
     for (;;) {
+      if (opts.stop && opts.stop->load()) {
+        res.complete = false;
+        res.end_reason = "interrupted";
+        break;
+      }
       if (!exhausted) {
         const auto t0 = Clock::now();
         auto ev = source.next();
@@ -514,6 +551,14 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     }
   } catch (const RuntimeFailure& e) {
     res.failure = e.what();
+    res.complete = false;
+    res.end_reason = std::string("estimator failed: ") + e.what();
+  } catch (const InputError& e) {
+    // bad input mid-run (an unreadable image, a malformed row): the outputs so far are written and marked, then
+    // the error goes on to the caller
+    input_error = std::current_exception();
+    res.complete = false;
+    res.end_reason = std::string("input error: ") + e.what();
   }
   bar.update(events);
   bar.finish();
@@ -531,9 +576,12 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   res.time_detect_s = detection.busySeconds();
   res.time_total_s = seconds(Clock::now() - t_start);
   if (!opts.out_dir.empty()) {
+    for (auto* f : {&tum, &states, &imu_rate, &updates, &frames, &tags_time})
+      if (*f) (*f)->close();
     saveTagMap(res.map, opts.out_dir + "/tags.yaml");
     writeSummary(opts.out_dir + "/summary.json", res);
   }
+  if (input_error) std::rethrow_exception(input_error);
   if (!res.failure.empty()) throw RuntimeFailure("estimator failed: " + res.failure);
   return res;
 }

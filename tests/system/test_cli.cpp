@@ -1,7 +1,9 @@
 // The tagvio program as a user runs it: printed tag sheets decode back, bad input exits 2 naming the file.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <array>
+#include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -10,6 +12,9 @@
 #include <sstream>
 #include <string>
 #include <vector>
+
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <opencv2/imgcodecs.hpp>
 
@@ -191,4 +196,99 @@ TEST(Cli, RunOnMeasurementLevelSimulationWritesEveryOutput) {
   EXPECT_GE(rows, 55);
   EXPECT_LE(rows, 60);
   EXPECT_NE(r.output.find("position RMSE"), std::string::npos) << r.output;
+}
+
+// One exit-code contract: 0 success, 2 bad input (command-line errors included), 3 runtime failure.
+TEST(Cli, CommandLineErrorsExitTwo) {
+  Result r = runCli("refine --help");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("unknown command `refine`"), std::string::npos) << r.output;
+  r = runCli("run --no-such-option x");
+  EXPECT_EQ(r.code, 2) << r.output;
+  r = runCli("run");  // the source is required
+  EXPECT_EQ(r.code, 2) << r.output;
+  r = runCli("simulate --duration abc");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_EQ(runCli("--help").code, 0);
+  EXPECT_EQ(runCli("run --help").code, 0);
+}
+
+// A config with a key given twice, or a misspelt section, is refused with its line (yaml-cpp would keep the first
+// value of a duplicate and ignore an unknown section).
+TEST(Cli, DuplicateKeysAndUnknownSectionsAreRefused) {
+  const auto d = tempDir("dup");
+  const auto cfg = (d / "c.yaml").string();
+  const std::string src = "run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml,duration=1,measurement=1 --config " + cfg;
+  std::ofstream(cfg) << "filter:\n  update:\n    chi2_threshold: 30\n    chi2_threshold: 40\n";
+  Result r = runCli(src);
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("c.yaml:4"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("chi2_threshold"), std::string::npos) << r.output;
+  std::ofstream(cfg) << "filter:\n  update:\n    chi2_threshold: 30\ndetecter:\n  threads: 2\n";
+  r = runCli(src);
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("c.yaml:4"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("detecter"), std::string::npos) << r.output;
+}
+
+// `run --out` into an earlier run's folder needs --force, which removes the earlier outputs (an imu_rate.csv of a
+// run with --imu-rate does not survive a run without it).
+TEST(Cli, RunOutNeedsForceOverAnEarlierRun) {
+  const auto d = tempDir("force");
+  const std::string src = "run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) +
+                          "/scenes/table.xml,motion=handheld,duration=2,seed=2,measurement=1 --no-eval --out " + d.string();
+  ASSERT_EQ(runCli(src + " --imu-rate").code, 0);
+  ASSERT_TRUE(fs::exists(d / "imu_rate.csv"));
+  Result r = runCli(src);
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("--force"), std::string::npos) << r.output;
+  r = runCli(src + " --force");
+  EXPECT_EQ(r.code, 0) << r.output;
+  EXPECT_FALSE(fs::exists(d / "imu_rate.csv"));
+  EXPECT_TRUE(fs::exists(d / "summary.json"));
+}
+
+// SIGINT mid-run: exit 3, every CSV row complete, summary.json valid and marked incomplete.
+TEST(Cli, InterruptedRunLeavesMarkedOutputs) {
+  const auto base = tempDir("sigint"), d = base / "E";
+  const std::string cmd = std::string(TAGVIO_BINARY) + " run sim:scene=" + std::string(TAGVIO_SOURCE_DIR) +
+                          "/scenes/table.xml,motion=handheld,duration=600,seed=3,measurement=1 --no-eval --out " +
+                          d.string() + " > " + (base / "log.txt").string() + " 2>&1";
+  // the shell's exec replaces it by tagvio, so the pid is tagvio's
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  // wait until the run has written some rows, then interrupt it
+  for (int i = 0; i < 200 && !(fs::exists(d / "states.csv") && fs::file_size(d / "states.csv") > 100000); ++i)
+    usleep(50000);
+  kill(pid, SIGINT);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  ASSERT_TRUE(WIFEXITED(status));
+  std::ifstream log(base / "log.txt");
+  const std::string out((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+  EXPECT_EQ(WEXITSTATUS(status), 3) << out;
+  EXPECT_NE(out.find("interrupted"), std::string::npos) << out;
+  std::ifstream sj(d / "summary.json");
+  const std::string summary((std::istreambuf_iterator<char>(sj)), std::istreambuf_iterator<char>());
+  EXPECT_NE(summary.find("\"complete\": false"), std::string::npos) << summary;
+  EXPECT_NE(summary.find("\"end\": \"interrupted\""), std::string::npos) << summary;
+  ASSERT_FALSE(summary.empty());
+  EXPECT_EQ(summary.back(), '\n');
+  std::ifstream st(d / "states.csv");
+  std::string line;
+  size_t columns = 0, rows = 0;
+  while (std::getline(st, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    const size_t c = static_cast<size_t>(std::count(line.begin(), line.end(), ',')) + 1;
+    if (columns == 0) columns = c;
+    EXPECT_EQ(c, columns) << "row " << rows;
+    ++rows;
+  }
+  EXPECT_EQ(columns, 68u);
+  EXPECT_GT(rows, 100u);
+  EXPECT_LT(rows, 600u * 20u);  // it did stop early
 }

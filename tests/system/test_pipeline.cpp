@@ -2,8 +2,11 @@
 // gives on its own, and a detector error reaches the caller.
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <string>
 #include <vector>
+
+#include <unistd.h>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -88,4 +91,27 @@ TEST(Pipeline, ADetectorErrorReachesTheCaller) {
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("8-bit single-channel"), std::string::npos) << e.what();
   }
+}
+
+// A write that cannot complete (here every output goes to /dev/full, as on a full disk) is a RuntimeFailure that
+// names the file, never a silent success with empty files.
+TEST(Pipeline, AFullDiskIsAFailureNamingTheFile) {
+  namespace fs = std::filesystem;
+  const fs::path d = fs::temp_directory_path() / ("tagvio_full_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  for (const char* f : {"trajectory.tum", "states.csv", "updates.csv", "frames.csv", "tags_over_time.csv"})
+    fs::create_symlink("/dev/full", d / f);
+  const cv::Mat blank(480, 752, CV_8UC1, cv::Scalar(128));
+  ScriptedSource src({blank}, 3);
+  RunOptions o;
+  o.progress = false;
+  o.out_dir = d.string();
+  try {
+    runEstimator(src, o);
+    FAIL() << "expected a RuntimeFailure";
+  } catch (const RuntimeFailure& e) {
+    EXPECT_NE(std::string(e.what()).find(d.string()), std::string::npos) << e.what();
+  }
+  fs::remove_all(d);
 }

@@ -1,4 +1,6 @@
 // tagvio run: the estimator over any source (in-process simulation, EuRoC folder, corner CSVs).
+#include <atomic>
+#include <csignal>
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -30,7 +32,38 @@ struct RunArgs {
   bool no_eval = false;
   bool no_scene_tags = false;
   bool detect_only = false;
+  bool force = false;
 };
+
+// SIGINT / SIGTERM: the run stops after the current event and writes what it has, marked incomplete
+std::atomic<bool> g_stop{false};
+extern "C" void onStopSignal(int) { g_stop.store(true); }
+
+// the files `tagvio run` writes into --out (removed first with --force, so no earlier run's file stays behind)
+const char* const kRunOutputs[] = {"trajectory.tum", "states.csv", "updates.csv", "frames.csv", "tags_over_time.csv",
+                                   "imu_rate.csv", "tags.yaml", "summary.json"};
+
+// --out: a new or empty folder, or with --force one whose earlier outputs are removed
+void prepareOutDir(const std::string& out, bool force) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (!fs::exists(out, ec)) return;
+  if (!fs::is_directory(out, ec)) throw InputError(out, 0, "--out exists and is not a folder");
+  if (fs::directory_iterator(out, ec) == fs::directory_iterator()) return;
+  if (!force) throw InputError(out, 0, "--out is not empty (use --force to replace the outputs of an earlier run)");
+  for (const char* name : kRunOutputs) {
+    fs::remove(fs::path(out) / name, ec);
+    if (ec) throw RuntimeFailure("cannot remove " + (fs::path(out) / name).string() + ": " + ec.message());
+  }
+}
+
+// after the run: an interrupted one is exit 3 (its outputs are written and marked)
+int finish(const RunResult& r, const std::string& out) {
+  if (r.complete) return 0;
+  std::cerr << "tagvio run: " << r.end_reason << " before the end of the source"
+            << (out.empty() ? "" : "; the outputs in " + out + " stop there (summary.json: \"complete\": false)") << "\n";
+  return 3;
+}
 
 // the scene's tag family (if it has one) and sizes into the run options, saying what changed
 void applySceneTags(const std::vector<TagPose>& tags, RunOptions& opts) {
@@ -52,7 +85,11 @@ void applySceneTags(const std::vector<TagPose>& tags, RunOptions& opts) {
 }
 
 int runMain(const RunArgs& a) {
+  if (!a.out.empty()) prepareOutDir(a.out, a.force);
+  std::signal(SIGINT, onStopSignal);
+  std::signal(SIGTERM, onStopSignal);
   RunOptions opts;
+  opts.stop = &g_stop;
   if (!a.config.empty()) loadRunConfig(a.config, opts);
   if (a.reference != -2) opts.filter.tags.reference_id = a.reference;
   opts.out_dir = a.out;
@@ -76,7 +113,7 @@ int runMain(const RunArgs& a) {
     std::cout << "time: detection " << r.time_detect_s << " s, total " << r.time_total_s << " s, "
               << (r.time_total_s > 0 ? c.frames / r.time_total_s : 0.0) << " frames/s\n";
     if (!a.out.empty()) std::cout << "outputs in " << a.out << "\n";
-    return 0;
+    return finish(r, a.out);
   }
   std::optional<RealValidation> real;
   if (auto* corners = dynamic_cast<CornerCsvSource*>(src.source.get()); corners && !a.no_eval) {
@@ -117,7 +154,7 @@ int runMain(const RunArgs& a) {
   if (real) std::cout << formatRealValidation(*real);
   else if (!a.no_eval) printAccuracy(src, r, std::cout);
   if (!a.out.empty()) std::cout << "outputs in " << a.out << "\n";
-  return 0;
+  return finish(r, a.out);
 }
 
 }  // namespace
@@ -135,6 +172,7 @@ void addRunCommand(CLI::App& app, Action& action) {
       ->required();
   sub->add_option("--config", args->config, "YAML config with `filter:` and `detector:` sections (config/vi_sensor.yaml)");
   sub->add_option("--out", args->out, "output folder (trajectory.tum, states.csv, tags.yaml, summary.json, ...)");
+  sub->add_flag("--force", args->force, "write into a non-empty --out, removing an earlier run's outputs first");
   sub->add_option("--map", args->map, "known tag map (tags.yaml) to localise against");
   sub->add_flag("--map-fixed", args->map_fixed, "treat the --map poses as exact (default: use their covariance)");
   sub->add_flag("--imu-rate", args->imu_rate, "also write imu_rate.csv, the low-latency IMU-rate estimate");

@@ -1,5 +1,6 @@
 // tagvio: fiducial visual-inertial state estimation and its simulation harness.
 #include <iostream>
+#include <string>
 
 #include "commands.hpp"
 #include "tagvio/core/errors.hpp"
@@ -14,10 +15,26 @@ int main(int argc, char** argv) {
   tagvio::cli::addEvalCommand(app, action);
   tagvio::cli::addMonteCarloCommand(app, action);
   tagvio::cli::addValidateCommand(app, action);
+  // a first word that is not an option must be a command (CLI11 would print the main help for `tagvio refine
+  // --help` and exit 0)
+  if (argc > 1 && argv[1][0] != '-') {
+    const std::string cmd = argv[1];
+    std::string known;
+    bool found = false;
+    for (const CLI::App* sub : app.get_subcommands({})) {
+      known += (known.empty() ? "" : ", ") + sub->get_name();
+      found = found || sub->get_name() == cmd;
+    }
+    if (!found) {
+      std::cerr << "tagvio: error: unknown command `" << cmd << "` (commands: " << known << "; tagvio --help)\n";
+      return 2;
+    }
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // --help and --version exit 0; every parse error is bad input: exit 2 (CLI11's own codes are 100+)
+    return app.exit(e) == 0 ? 0 : 2;
   }
   // map library exceptions to a message and an exit code: 2 bad input/config, 3 runtime failure
   try {

@@ -26,6 +26,7 @@
 ///   summary.json    counts (frames, detections, tags, gated outliers, re-initialisations), mean NIS, time per
 ///                   stage [s], the source description; with an online calibration its final values and sigmas
 ///                   (`intrinsics: {names, values, sigma}`, `timeshift_cam_imu: {value_s, sigma_s}`).
+#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <optional>
@@ -55,6 +56,9 @@ struct RunOptions {
   /// Called after every frame's update with the filter (its lastUpdates(), state and covariances are that frame's),
   /// for in-process consumers such as Monte Carlo recording.
   std::function<void(const TagEkf&)> on_frame;
+  /// When set and it becomes true (e.g. from a SIGINT handler), the run stops after the current event and writes
+  /// its outputs so far, marked incomplete.
+  const std::atomic<bool>* stop = nullptr;
 };
 
 /// What a run produced, in memory.
@@ -71,6 +75,8 @@ struct RunResult {
   double time_detect_s = 0, time_filter_s = 0, time_wait_detection_s = 0, time_read_s = 0, time_total_s = 0;
   std::string source;
   std::string failure;                 ///< non-empty if the filter failed (covariance lost) mid-run
+  bool complete = true;                ///< false when the run ended before the source did (summary.json)
+  std::string end_reason;              ///< why it ended early: "interrupted", "input error: ...", "estimator failed: ..."
   /// the estimate after the last frame, when the filter estimated intrinsics or the time offset (summary.json)
   std::optional<FilterState> final_state;
   double meanNis() const;              ///< mean NIS of accepted updates

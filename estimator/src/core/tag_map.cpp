@@ -7,6 +7,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include "tagvio/core/errors.hpp"
+#include "tagvio/core/yaml_check.hpp"
 
 namespace tagvio {
 namespace {
@@ -60,7 +61,8 @@ void saveTagMap(const TagMap& map, const std::string& path) {
     for (int i = 0; i < 36; ++i) out << (i ? ", " : "") << t.covariance(i / 6, i % 6);
     out << "]\n    times_seen: " << t.times_seen << "\n";
   }
-  if (!out) throw InputError(path, 0, "error while writing tag map");
+  out.close();
+  if (!out) throw RuntimeFailure("cannot write " + path + " (the tag map): the write failed (disk full?)");
 }
 
 TagMap parseTagMap(const std::string& text, const std::string& src) {
@@ -70,6 +72,7 @@ TagMap parseTagMap(const std::string& text, const std::string& src) {
   } catch (const YAML::ParserException& e) {
     throw InputError(src, e.mark.line + 1, std::string("malformed YAML: ") + e.msg);
   }
+  rejectDuplicateKeys(root, src);
   if (!root.IsMap()) throw InputError(src, lineOf(root), "tag map: top level must be a map");
   TagMap map;
   if (root["frame"]) map.frame = as<std::string>(root["frame"], src, "frame");

@@ -12,6 +12,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include "tagvio/core/errors.hpp"
+#include "tagvio/core/yaml_check.hpp"
 
 namespace tagvio {
 namespace {
@@ -240,6 +241,7 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
   } catch (const YAML::ParserException& e) {
     throw InputError(src, e.mark.line + 1, std::string("malformed YAML: ") + e.msg);
   }
+  rejectDuplicateKeys(root, src);
   FilterConfig c;
   if (!root || root.IsNull()) return c;
   // a sectioned config file (filter:, detector:, ...) or a bare filter map

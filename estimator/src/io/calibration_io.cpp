@@ -8,6 +8,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include "tagvio/core/errors.hpp"
+#include "tagvio/core/yaml_check.hpp"
 
 namespace tagvio {
 namespace {
@@ -20,7 +21,9 @@ long lineOf(const YAML::Node& n) {
 
 YAML::Node loadYaml(const std::string& path) {
   try {
-    return YAML::LoadFile(path);
+    const YAML::Node root = YAML::LoadFile(path);
+    rejectDuplicateKeys(root, path);
+    return root;
   } catch (const YAML::BadFile&) {
     throw InputError(path, 0, "cannot open YAML file");
   } catch (const YAML::Exception& e) {
