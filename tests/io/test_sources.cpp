@@ -265,7 +265,7 @@ namespace {
 std::string writeCornerFolder(const TempDir& d, const std::string& frame_rows) {
   fs::copy_file(kApril + "/cam0_sensor.yaml", d.path() / "cam0_sensor.yaml");
   fs::copy_file(kApril + "/imu0_sensor.yaml", d.path() / "imu0_sensor.yaml");
-  d.file("imu0.csv", std::string(kImuHeader) + "1000,0,0,0,0,0,9.8\n6000,0,0,0,0,0,9.8\n");
+  d.file("imu0.csv", std::string(kImuHeader) + "1000,0,0,0,0,0,9.8\n5001000,0,0,0,0,0,9.8\n");  // 200 Hz
   return d.file("cam0/5000.csv",
                 "#ts,tag_rows,tag_cols,tag_size,tag_spacing,kp_x,kp_y,p_x,p_y,p_z,tag_id,corner_idx\n" + frame_rows);
 }
@@ -288,7 +288,7 @@ TEST(CornerCsvSource, SmallFolderMergesInTimeOrder) {
   EXPECT_EQ(f.t_ns, 5000);
   ASSERT_EQ(f.detections->size(), 1u);
   EXPECT_EQ((*f.detections)[0].corners_px[1], Vec2(30, 20));  // passed through unchanged
-  EXPECT_EQ(std::get<ImuSample>(*e3).t_ns, 6000);
+  EXPECT_EQ(std::get<ImuSample>(*e3).t_ns, 5001000);
 }
 
 TEST(CornerCsvSource, BrokenFrameFileNamesFileAndLine) {
@@ -322,7 +322,7 @@ TEST(EurocSource, ReadsSmallFolderLazily) {
   fs::copy_file(kApril + "/imu0_sensor.yaml", m / "imu0" / "sensor.yaml");
   d.file("mav0/imu0/data.csv",
          "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],a_RS_S_x [m s^-2],"
-         "a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n1000,0,0,0,0,0,9.8\n2000,0,0,0,0,0,9.8\n3000,0,0,0,0,0,9.8\n");
+         "a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n1000,0,0,0,0,0,9.8\n5001000,0,0,0,0,0,9.8\n10001000,0,0,0,0,0,9.8\n");
   d.file("mav0/cam0/data.csv", "#timestamp [ns],filename\n1500,1500.png\n");
   cv::Mat img(480, 752, CV_8UC1, cv::Scalar(77));
   ASSERT_TRUE(cv::imwrite((m / "cam0" / "data" / "1500.png").string(), img));
@@ -339,7 +339,7 @@ TEST(EurocSource, ReadsSmallFolderLazily) {
       EXPECT_EQ(f->t_ns, 1500);
     }
   }
-  EXPECT_EQ(t, (std::vector<int64_t>{1000, 2000, 2500, 3000}));
+  EXPECT_EQ(t, (std::vector<int64_t>{1000, 2500, 5001000, 10001000}));
 
   // a missing image is reported when reached, naming the file
   d.file("mav0/cam0/data.csv", "#timestamp [ns],filename\n1500,1500.png\n1600,1600.png\n");
@@ -355,6 +355,78 @@ TEST(EurocSource, ReadsSmallFolderLazily) {
   // out-of-order camera rows
   const std::string bad = d.file("mav0/cam0/data.csv", "#timestamp [ns],filename\n1600,1600.png\n1500,1500.png\n");
   expectInputError([&] { EurocSource s(d.str()); }, bad, 3);
+}
+
+// The streams are checked against each other before the first event: each wrong recording is refused naming the
+// file, with the line of the sample where there is one, and the likely cause.
+TEST(Sources, StreamsThatDoNotFitTogetherAreRefused) {
+  auto imuRows = [](int64_t t0, int64_t step, int n) {
+    std::string rows;
+    for (int i = 0; i < n; ++i) rows += std::to_string(t0 + i * step) + ",0,0,0,0,0,9.8\n";
+    return rows;
+  };
+  auto expectMessage = [](const auto& make, const std::string& file, long line, const std::string& words) {
+    try {
+      make();
+      FAIL() << "no InputError (" << words << ")";
+    } catch (const InputError& e) {
+      const std::string msg = e.what();
+      EXPECT_NE(msg.find(fs::path(file).filename().string()), std::string::npos) << msg;
+      if (line > 0) EXPECT_NE(msg.find(":" + std::to_string(line) + ":"), std::string::npos) << msg;
+      EXPECT_NE(msg.find(words), std::string::npos) << msg;
+    }
+  };
+  TempDir d;
+  writeCornerFolder(d, kGoodTag);  // one frame at 5000 ns; imu0_sensor.yaml states 200 Hz
+  const std::string imu = (d.path() / "imu0.csv").string();
+  auto open = [&] { CornerCsvSource s(d.str()); };
+  // timestamps in microseconds (5000 per 5 ms sample) and in milliseconds (5 per sample)
+  d.file("imu0.csv", std::string(kImuHeader) + imuRows(0, 5000, 20));
+  expectMessage(open, imu, 3, "microseconds");
+  d.file("imu0.csv", std::string(kImuHeader) + imuRows(0, 5, 20));
+  expectMessage(open, imu, 3, "milliseconds");
+  // a 100 Hz IMU stated as 200 Hz
+  d.file("imu0.csv", std::string(kImuHeader) + imuRows(0, 10'000'000, 20));
+  expectMessage(open, imu, 3, "rate_hz");
+  // a 0.2 s gap after the 5th sample (line 7 is the sample after it)
+  d.file("imu0.csv", std::string(kImuHeader) + imuRows(0, 5'000'000, 5) + imuRows(220'000'000, 5'000'000, 10));
+  expectMessage(open, imu, 7, "gap");
+  // header only
+  d.file("imu0.csv", std::string(kImuHeader));
+  expectMessage(open, imu, 0, "IMU samples");
+  // an IMU that ends 2 s before the frame
+  fs::remove(d.path() / "cam0" / "5000.csv");
+  d.file("cam0/3000000000.csv", "#ts,tag_rows,tag_cols,tag_size,tag_spacing,kp_x,kp_y,p_x,p_y,p_z,tag_id,corner_idx\n"
+                                "3000000000,6,6,0.088,0.3,10,20,0,0,0,0,0\n");
+  d.file("imu0.csv", std::string(kImuHeader) + imuRows(0, 5'000'000, 100));
+  expectMessage(open, (d.path() / "cam0").string(), 0, "overlap");
+}
+
+// Values no real rig has are refused with the file and line of the key: gravity not ~9.81, a principal point
+// outside the image, a time shift of more than a second.
+TEST(CalibrationIo, ImpossibleValuesAreRefused) {
+  TempDir d;
+  std::ifstream ci(kApril + "/cam0_sensor.yaml"), ii(kApril + "/imu0_sensor.yaml");
+  const std::string cam((std::istreambuf_iterator<char>(ci)), std::istreambuf_iterator<char>());
+  const std::string imu((std::istreambuf_iterator<char>(ii)), std::istreambuf_iterator<char>());
+  const std::string cam_path = d.file("cam.yaml", cam), imu_path = d.file("imu.yaml", imu);
+  ASSERT_NO_THROW(readEurocCalibration(cam_path, imu_path));
+  d.file("imu.yaml", imu + "gravity: 1.0\n");
+  expectInputError([&] { readEurocCalibration(cam_path, imu_path); }, imu_path, 0);
+  d.file("imu.yaml", imu);
+  d.file("cam.yaml", cam + "timeshift_cam_imu: 1.0e10\n");
+  expectInputError([&] { readEurocCalibration(cam_path, imu_path); }, cam_path, 0);
+  std::string moved = cam;
+  const size_t k = moved.find("intrinsics:");
+  ASSERT_NE(k, std::string::npos);
+  moved.replace(k, moved.find('\n', k) - k, "intrinsics: [458.654, 457.296, 1.0e9, 248.375]");
+  d.file("cam.yaml", moved);
+  try {
+    readEurocCalibration(cam_path, imu_path);
+    FAIL() << "no InputError for cx = 1e9";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("principal point"), std::string::npos) << e.what();
+  }
 }
 
 // ---------------------------------------------------------------- calibration YAML

@@ -63,6 +63,19 @@ struct Doc {
     if (!(v > 0)) throw InputError(path, lineOf(parent[key]), "key '" + key + "' must be > 0");
     return v;
   }
+  // a number in [lo, hi]: outside it the value is not physical for this key (a unit slip, a typo)
+  double within(const YAML::Node& parent, const std::string& key, double lo, double hi, const std::string& why) const {
+    const double v = number(parent, key);
+    if (!(v >= lo && v <= hi))
+      throw InputError(path, lineOf(parent[key]), "key '" + key + "' = " + fmt(v) + " is outside [" + fmt(lo) + ", " +
+                                                      fmt(hi) + "] (" + why + ")");
+    return v;
+  }
+  static std::string fmt(double v) {
+    std::ostringstream s;
+    s << v;
+    return s.str();
+  }
   std::vector<double> numbers(const YAML::Node& parent, const std::string& key, int n_expected = -1) const {
     const YAML::Node n = need(parent, key);
     if (!n.IsSequence()) throw InputError(path, lineOf(n), "key '" + key + "' must be a sequence");
@@ -118,6 +131,10 @@ struct Doc {
     cam.cx = k[2];
     cam.cy = k[3];
     if (!(cam.fx > 0 && cam.fy > 0)) throw InputError(path, lineOf(node["intrinsics"]), "focal lengths must be > 0");
+    if (!(cam.cx >= 0 && cam.cx <= cam.width && cam.cy >= 0 && cam.cy <= cam.height))
+      throw InputError(path, lineOf(node["intrinsics"]),
+                       "principal point (" + fmt(cam.cx) + ", " + fmt(cam.cy) + ") lies outside the " +
+                           std::to_string(cam.width) + " x " + std::to_string(cam.height) + " image");
     const std::string model = as<std::string>(need(node, "distortion_model"), "distortion_model");
     try {
       cam.model = parseDistortionModel(model);
@@ -188,13 +205,17 @@ std::string matrixRows(const Pose& T, const std::string& indent) {
 
 std::vector<double> cameraIntrinsics(const CameraModel& c) { return {c.fx, c.fy, c.cx, c.cy}; }
 
+// the physical ranges the readers hold values to
+constexpr const char* kGravityWhy = "the magnitude of gravity on Earth's surface in m/s^2 is 9.78-9.83";
+constexpr const char* kTimeShiftWhy = "Kalibr's camera-IMU time shift in seconds; real rigs are off by milliseconds";
+
 ImuNoise readNoise(const Doc& d, const YAML::Node& n, const char* rate_key) {
   ImuNoise imu;
   imu.gyro_noise = d.positive(n, "gyroscope_noise_density");
   imu.gyro_walk = d.positive(n, "gyroscope_random_walk");
   imu.accel_noise = d.positive(n, "accelerometer_noise_density");
   imu.accel_walk = d.positive(n, "accelerometer_random_walk");
-  imu.rate_hz = d.positive(n, rate_key);
+  imu.rate_hz = d.within(n, rate_key, 1.0, 1e5, "an IMU rate in Hz");
   return imu;
 }
 
@@ -207,11 +228,11 @@ Calibration readCalibrationYaml(const std::string& path) {
   Calibration c;
   const YAML::Node cam = d.need(d.root, "camera");
   c.camera = d.camera(cam, "distortion_coefficients");
-  c.camera_rate_hz = d.positive(cam, "rate_hz");
+  c.camera_rate_hz = d.within(cam, "rate_hz", 0.1, 1e4, "a frame rate in Hz");
   c.T_imu_cam = d.transform(d.root, "T_imu_cam");
-  c.timeshift_cam_imu = d.number(d.root, "timeshift_cam_imu");
+  c.timeshift_cam_imu = d.within(d.root, "timeshift_cam_imu", -1.0, 1.0, kTimeShiftWhy);
   c.imu = readNoise(d, d.need(d.root, "imu"), "rate_hz");
-  c.gravity = d.positive(d.root, "gravity");
+  c.gravity = d.within(d.root, "gravity", 9.7, 9.9, kGravityWhy);
   return c;
 }
 
@@ -245,14 +266,15 @@ Calibration readEurocCalibration(const std::string& cam_yaml, const std::string&
   const Doc di = open(imu_yaml);
   Calibration c;
   c.camera = dc.camera(dc.root, "distortion_coefficients");
-  c.camera_rate_hz = dc.positive(dc.root, "rate_hz");
+  c.camera_rate_hz = dc.within(dc.root, "rate_hz", 0.1, 1e4, "a frame rate in Hz");
   const Pose T_body_cam = dc.transform(dc.root, "T_BS");
-  if (dc.has(dc.root, "timeshift_cam_imu")) c.timeshift_cam_imu = dc.number(dc.root, "timeshift_cam_imu");
+  if (dc.has(dc.root, "timeshift_cam_imu"))
+    c.timeshift_cam_imu = dc.within(dc.root, "timeshift_cam_imu", -1.0, 1.0, kTimeShiftWhy);
   c.imu = readNoise(di, di.root, "rate_hz");
   const Pose T_body_imu = di.has(di.root, "T_BS") ? di.transform(di.root, "T_BS") : Pose::Identity();
   // T_imu_cam = T_imu_body * T_body_cam
   c.T_imu_cam = T_body_imu.inverse() * T_body_cam;
-  if (di.has(di.root, "gravity")) c.gravity = di.positive(di.root, "gravity");
+  if (di.has(di.root, "gravity")) c.gravity = di.within(di.root, "gravity", 9.7, 9.9, kGravityWhy);
   return c;
 }
 

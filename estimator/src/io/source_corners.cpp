@@ -24,8 +24,14 @@ CornerCsvSource::CornerCsvSource(const std::string& dir, const SourceOptions& op
                                                    (root / "imu0_sensor.yaml").string());
   const int64_t shift_ns = static_cast<int64_t>(std::llround(calib_.timeshift_cam_imu * 1e9));
 
-  for (const auto& s : readImuCsv((root / "imu0.csv").string()))
-    if (s.t_ns >= opts.t_begin_ns && s.t_ns <= opts.t_end_ns) imu_.push_back(s);
+  const std::string imu_csv = (root / "imu0.csv").string();
+  std::vector<long> all_lines, lines;
+  const std::vector<ImuSample> all = readImuCsv(imu_csv, &all_lines);
+  for (size_t i = 0; i < all.size(); ++i)
+    if (all[i].t_ns >= opts.t_begin_ns && all[i].t_ns <= opts.t_end_ns) {
+      imu_.push_back(all[i]);
+      lines.push_back(all_lines[i]);
+    }
 
   // frame files named <ts>.csv, in time order
   std::vector<std::pair<int64_t, std::string>> files;
@@ -92,6 +98,9 @@ CornerCsvSource::CornerCsvSource(const std::string& dir, const SourceOptions& op
     }
     frames_.push_back(std::move(frame));
   }
+  std::vector<int64_t> frame_times;
+  for (const auto& f : frames_) frame_times.push_back(f.t_ns + shift_ns);
+  checkStreams(imu_, lines, imu_csv, frame_times, (root / "cam0").string(), calib_, opts);
   // drop board entries with unseen corners (never complete)
   for (auto it = board_.begin(); it != board_.end();) {
     bool ok = true;

@@ -1,4 +1,6 @@
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 
 #include <opencv2/imgcodecs.hpp>
@@ -12,7 +14,7 @@ namespace fs = std::filesystem;
 
 namespace tagvio {
 
-std::vector<ImuSample> readImuCsv(const std::string& path) {
+std::vector<ImuSample> readImuCsv(const std::string& path, std::vector<long>* lines) {
   CsvReader r(path, 7);
   std::vector<ImuSample> out;
   CsvRow row;
@@ -26,8 +28,64 @@ std::vector<ImuSample> readImuCsv(const std::string& path) {
       r.fail(row, "timestamp " + std::to_string(s.t_ns) + " does not increase (previous " +
                       std::to_string(out.back().t_ns) + ")");
     out.push_back(s);
+    if (lines) lines->push_back(row.line);
   }
   return out;
+}
+
+namespace {
+std::string seconds3(int64_t t_ns) {
+  char b[48];
+  std::snprintf(b, sizeof b, "%.3f", static_cast<double>(t_ns) * 1e-9);
+  return b;
+}
+}  // namespace
+
+void checkStreams(const std::vector<ImuSample>& imu, const std::vector<long>& imu_lines, const std::string& imu_file,
+                  const std::vector<int64_t>& frames_imu_ns, const std::string& cam_file, const Calibration& calib,
+                  const SourceOptions& opts) {
+  auto lineOf = [&](size_t i) { return i < imu_lines.size() ? imu_lines[i] : 0L; };
+  if (imu.size() < 2) throw InputError(imu_file, 0, "fewer than two IMU samples (in the time window)");
+  if (frames_imu_ns.empty()) throw InputError(cam_file, 0, "no camera frames (in the time window)");
+  std::vector<int64_t> dt(imu.size() - 1);
+  for (size_t i = 1; i < imu.size(); ++i) dt[i - 1] = imu[i].t_ns - imu[i - 1].t_ns;
+  std::vector<int64_t> sorted = dt;
+  std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(sorted.size() / 2), sorted.end());
+  const double rate = 1e9 / static_cast<double>(sorted[sorted.size() / 2]);
+  const double stated = calib.imu.rate_hz, ratio = rate / stated;
+  char msg[256];
+  if (std::abs(std::log10(ratio) - 3.0) < 0.3 || std::abs(std::log10(ratio) - 6.0) < 0.3) {
+    std::snprintf(msg, sizeof msg,
+                  "IMU timestamps step by %.4g ns, a %.4g Hz rate against the stated %.4g Hz: the timestamps look like "
+                  "%s, not nanoseconds",
+                  1e9 / rate, rate, stated, std::abs(std::log10(ratio) - 3.0) < 0.3 ? "microseconds" : "milliseconds");
+    throw InputError(imu_file, lineOf(1), msg);
+  }
+  if (std::abs(ratio - 1.0) > 0.25) {
+    std::snprintf(msg, sizeof msg,
+                  "the IMU rate measured from the timestamps is %.4g Hz, the calibration states rate_hz %.4g Hz (the "
+                  "noise densities are scaled with it: correct the one that is wrong)",
+                  rate, stated);
+    throw InputError(imu_file, lineOf(1), msg);
+  }
+  const int64_t max_gap = static_cast<int64_t>(std::llround(opts.max_imu_gap_s * 1e9));
+  for (size_t i = 0; i < dt.size(); ++i)
+    if (dt[i] > max_gap) {
+      std::snprintf(msg, sizeof msg, "a %.3f s gap in the IMU samples before this one (the limit is %.3f s)",
+                    static_cast<double>(dt[i]) * 1e-9, opts.max_imu_gap_s);
+      throw InputError(imu_file, lineOf(i + 1), msg);
+    }
+  const int64_t slack = 500'000'000;
+  const int64_t a = imu.front().t_ns - slack, b = imu.back().t_ns + slack;
+  const auto outside = std::count_if(frames_imu_ns.begin(), frames_imu_ns.end(),
+                                     [&](int64_t t) { return t < a || t > b; });
+  if (outside > 0)
+    throw InputError(cam_file, 0,
+                     std::to_string(outside) + " of " + std::to_string(frames_imu_ns.size()) +
+                         " camera frames lie outside the IMU's time span: IMU " + seconds3(imu.front().t_ns) + " to " +
+                         seconds3(imu.back().t_ns) + " s, frames " + seconds3(frames_imu_ns.front()) + " to " +
+                         seconds3(frames_imu_ns.back()) + " s on the IMU clock (timeshift_cam_imu " +
+                         std::to_string(calib.timeshift_cam_imu) + " s); the streams must overlap");
 }
 
 EurocSource::EurocSource(const std::string& dataset_dir, const SourceOptions& opts) {
@@ -44,8 +102,14 @@ EurocSource::EurocSource(const std::string& dataset_dir, const SourceOptions& op
   const int64_t shift_ns = static_cast<int64_t>(std::llround(calib_.timeshift_cam_imu * 1e9));
 
   // imu samples inside the time window
-  for (const auto& s : readImuCsv((root / "imu0" / "data.csv").string()))
-    if (s.t_ns >= opts.t_begin_ns && s.t_ns <= opts.t_end_ns) imu_.push_back(s);
+  const std::string imu_csv = (root / "imu0" / "data.csv").string();
+  std::vector<long> all_lines, lines;
+  const std::vector<ImuSample> all = readImuCsv(imu_csv, &all_lines);
+  for (size_t i = 0; i < all.size(); ++i)
+    if (all[i].t_ns >= opts.t_begin_ns && all[i].t_ns <= opts.t_end_ns) {
+      imu_.push_back(all[i]);
+      lines.push_back(all_lines[i]);
+    }
 
   // frame list; images stay on disk until next() reaches them
   const std::string cam_csv = (root / "cam0" / "data.csv").string();
@@ -64,6 +128,9 @@ EurocSource::EurocSource(const std::string& dataset_dir, const SourceOptions& op
     if (t_imu >= opts.t_begin_ns && t_imu <= opts.t_end_ns)
       frames_.push_back({t, (root / "cam0" / "data" / row.fields[1]).string()});
   }
+  std::vector<int64_t> frame_times;
+  for (const auto& f : frames_) frame_times.push_back(f.t_ns + shift_ns);
+  checkStreams(imu_, lines, imu_csv, frame_times, cam_csv, calib_, opts);
 }
 
 std::optional<SensorEvent> EurocSource::next() {

@@ -25,7 +25,19 @@ struct SourceOptions {
   /// Emit only events with IMU-clock time in [t_begin_ns, t_end_ns] [ns].
   int64_t t_begin_ns = INT64_MIN;
   int64_t t_end_ns = INT64_MAX;
+  /// The longest interval between IMU samples a recording may have [s]; a longer gap is refused (checkStreams).
+  double max_imu_gap_s = 0.05;
 };
+
+/// The checks every recorded source makes on its streams before the first event, each an InputError naming the
+/// file (and the line of the offending sample): IMU samples exist; their rate measured from the timestamps agrees
+/// with the stated `rate_hz` within 25 % (a factor ~1e3 or ~1e6 is reported as timestamps in microseconds or
+/// milliseconds instead of nanoseconds); no gap between samples is longer than max_imu_gap_s; camera frames exist
+/// and lie within the IMU's time span (0.5 s of slack at either end, on the IMU clock).
+/// imu_lines[i] is the file line of imu[i]; frames_imu_ns are the frame times on the IMU clock.
+void checkStreams(const std::vector<ImuSample>& imu, const std::vector<long>& imu_lines, const std::string& imu_file,
+                  const std::vector<int64_t>& frames_imu_ns, const std::string& cam_file, const Calibration& calib,
+                  const SourceOptions& opts);
 
 /// EuRoC / ASL folder: `<dir>/mav0/{imu0,cam0}/...` (or `dir` being `mav0` itself).
 ///  - `imu0/data.csv`: `#timestamp [ns],w_x,w_y,w_z [rad/s],a_x,a_y,a_z [m/s^2]`
@@ -127,6 +139,6 @@ class CornerCsvSource : public SensorSource {
 };
 
 /// Reads an IMU CSV with 7 columns (t [ns], gyro xyz [rad/s], accel xyz [m/s^2]); strictly increasing times.
-std::vector<ImuSample> readImuCsv(const std::string& path);
+std::vector<ImuSample> readImuCsv(const std::string& path, std::vector<long>* lines = nullptr);
 
 }  // namespace tagvio
