@@ -3,7 +3,8 @@
 # With TAGVIO_NATIVE_ARCH (the default) every target is compiled with -march=native: Eigen then uses the CPU's
 # widest vectors (AVX2/FMA, AVX-512 where present) for the filter's covariance updates, which dominate its cost
 # (docs/performance.md: 2.4x faster at 100 tags in the state on an AVX-512 machine). The binaries then run only on
-# CPUs with the build machine's instruction set; turn the option off to build for any x86-64.
+# CPUs with the build machine's instruction set; turn the option off to build for any x86-64, and to run valgrind
+# (it does not execute AVX-512 instructions).
 #
 # The flags are PUBLIC on tagvio_core, so every target and every installed consumer compiles Eigen with the same
 # vector width: Eigen's fixed-size types are aligned to it, and mixing widths across a library boundary breaks them.

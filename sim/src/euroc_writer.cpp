@@ -267,7 +267,7 @@ EurocWriter::EurocWriter(const std::string& out_dir, const Simulator& sim, const
   const fs::path m(mav0_);
   for (const char* d : {"cam0/data", "imu0", "state_groundtruth_estimate0", "tags_groundtruth"}) {
     fs::create_directories(m / d, ec);
-    if (ec) throw RuntimeFailure("cannot create " + (m / d).string() + ": " + ec.message());
+    if (ec) throw InputError((m / d).string(), 0, "cannot create the output folder: " + ec.message());  // a bad --out
   }
   files_ = std::make_unique<Files>();
   if (opts.png_threads < 0 || opts.png_threads > 16) throw ConfigError("png threads must be in [0, 16]");

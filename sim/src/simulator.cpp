@@ -110,6 +110,9 @@ CameraModel SimConfig::pinholeFromFovy(int width, int height, double fovy_deg) {
   return c;
 }
 
+// the longest simulation (a day): what a run precomputes grows with it, and is checked before anything is allocated
+constexpr double kMaxDurationS = 86400.0;
+
 void SimConfig::validate() const {
   auto fail = [](const std::string& m) { throw ConfigError(m); };
   auto finite = [](double x) { return std::isfinite(x); };
@@ -118,15 +121,16 @@ void SimConfig::validate() const {
   if (!finite(motion_offset_s) || motion_offset_s < 0.0 || motion_offset_s > 3600.0)
     fail("motion offset must be in [0, 3600] s, got " + std::to_string(motion_offset_s));
   if (motion_offset_s > 0.0 && !tum_path.empty()) fail("a motion offset applies to presets, not to TUM files");
-  if (!finite(duration_s) || (tum_path.empty() && duration_s <= 0.0))
-    fail("duration must be > 0 s, got " + std::to_string(duration_s));
+  if (!finite(duration_s) || (tum_path.empty() && duration_s <= 0.0) || duration_s > kMaxDurationS)
+    fail("duration must be in (0, " + std::to_string(static_cast<int>(kMaxDurationS)) + "] s, got " +
+         std::to_string(duration_s));
   if (camera.width <= 0 || camera.height <= 0) fail("camera resolution must be positive");
   if (!(camera.fx > 0 && camera.fy > 0 && finite(camera.cx) && finite(camera.cy)))
     fail("camera focal lengths must be > 0 and the principal point finite");
   if (camera.model != DistortionModel::None && camera.coeffs.size() < 4)
     fail("distortion model " + toString(camera.model) + " needs 4 coefficients");
-  if (!(camera_rate_hz > 0 && finite(camera_rate_hz))) fail("camera rate must be > 0 Hz");
-  if (!(imu.rate_hz > 0 && finite(imu.rate_hz))) fail("IMU rate must be > 0 Hz");
+  if (!(camera_rate_hz > 0 && camera_rate_hz <= 1000.0)) fail("camera rate must be in (0, 1000] Hz");
+  if (!(imu.rate_hz > 0 && imu.rate_hz <= 10000.0)) fail("IMU rate must be in (0, 10000] Hz");
   if (!finite(timeshift_cam_imu_s) || std::abs(timeshift_cam_imu_s) > 1.0)
     fail("timeshift_cam_imu must be within +-1 s");
   if (!finite(calib_focal_error) || std::abs(calib_focal_error) > 0.5) fail("calib_focal_error must be within +-0.5");

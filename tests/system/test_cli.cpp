@@ -292,3 +292,25 @@ TEST(Cli, InterruptedRunLeavesMarkedOutputs) {
   EXPECT_GT(rows, 100u);
   EXPECT_LT(rows, 600u * 20u);  // it did stop early
 }
+
+// Values out of any sensible range are refused before anything is computed or allocated (exit 2, naming the key).
+TEST(Cli, ImpossibleValuesExitTwoBeforeAnyWork) {
+  const std::string scene = "sim:scene=" + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml,measurement=1";
+  Result r = runCli("run " + scene + ",duration=1,seed=-1");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("seed"), std::string::npos) << r.output;
+  r = runCli("run " + scene + ",duration=1e7");  // refused at once, not after minutes of precomputation
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("duration"), std::string::npos) << r.output;
+  const auto d = tempDir("range");
+  const auto cfg = (d / "c.yaml").string();
+  std::ofstream(cfg) << "filter:\n  tags:\n    default_size: .inf\n";
+  r = runCli("run " + scene + ",duration=1 --config " + cfg);
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("c.yaml:3"), std::string::npos) << r.output;
+  // an --out below a file: bad input for both commands that write folders
+  std::ofstream(d / "file") << "x";
+  EXPECT_EQ(runCli("run " + scene + ",duration=1 --out " + (d / "file" / "E").string()).code, 2);
+  EXPECT_EQ(runCli("simulate --scene " + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml --duration 1 --out " +
+                   (d / "file" / "D").string()).code, 2);
+}

@@ -27,7 +27,12 @@ sim::SimConfig parseSimSpec(const std::string& spec) {
       else if (k == "tum") c.tum_path = v;
       else if (k == "duration") c.duration_s = std::stod(v);
       else if (k == "offset") c.motion_offset_s = std::stod(v);
-      else if (k == "seed") c.seed = std::stoull(v);
+      else if (k == "seed") {
+        // stoull takes "-1" as 2^64 - 1
+        if (v.empty() || v.find_first_not_of("0123456789") != std::string::npos)
+          throw ConfigError("simulation spec: seed must be a non-negative integer, got '" + v + "'");
+        c.seed = std::stoull(v);
+      }
       else if (k == "measurement") c.render_images = !(v == "1" || v == "true");
       else if (k == "noise_px") c.detection_noise_px = std::stod(v);
       else if (k == "exposure") c.stress.exposure_s = std::stod(v);

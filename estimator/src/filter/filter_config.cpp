@@ -4,6 +4,7 @@
 #include <array>
 #include <fstream>
 #include <map>
+#include <cmath>
 #include <functional>
 #include <limits>
 #include <sstream>
@@ -50,6 +51,11 @@ std::function<std::string()> printer(const T* f) {
 }
 
 std::string inRange(double v, double lo, double hi, bool lo_open) {
+  if (!std::isfinite(v)) {
+    std::ostringstream os;
+    os << "must be a finite number (got " << v << ")";
+    return os.str();
+  }
   const bool ok = (lo_open ? v > lo : v >= lo) && v <= hi;
   if (ok) return "";
   std::ostringstream os;
@@ -114,7 +120,7 @@ Sections sections(FilterConfig& c) {
             },
             [&c]() {
               for (const auto& [id, s] : c.tags.sizes)
-                if (!(s > 0.0)) return "of tag " + std::to_string(id) + " must be > 0";
+                if (!(s > 0.0 && std::isfinite(s))) return "of tag " + std::to_string(id) + " must be finite and > 0";
               return std::string();
             },
             [&c]() {

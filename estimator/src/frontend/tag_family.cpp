@@ -15,20 +15,6 @@ extern "C" {
 #include "tagvio/core/errors.hpp"
 
 namespace tagvio {
-namespace {
-
-// the aprilgrid variant: a private copy of tag36h11's bit positions moved in by one cell,
-// freed together with the stock family it was made from.
-void destroyAprilGrid(apriltag_family* f) {
-  free(f->bit_x);
-  free(f->bit_y);
-  f->bit_x = nullptr;
-  f->bit_y = nullptr;
-  tag36h11_destroy(f);
-}
-
-}  // namespace
-
 std::vector<std::string> TagFamily::knownNames() { return {"tag36h11", "tag25h9", "tag16h5", "aprilgrid"}; }
 
 TagFamily::TagFamily(const std::string& name) {
@@ -42,20 +28,16 @@ TagFamily::TagFamily(const std::string& name) {
     fam_ = tag16h5_create();
     destroy_ = tag16h5_destroy;
   } else if (name == "aprilgrid" || name == "aprilgrid36h11") {
+    // tag36h11 with a two-cell border: its bit positions moved in by one cell. tag36h11_create allocates the bit
+    // tables per family (tag36h11_destroy frees them), so they are shifted in place
     fam_ = tag36h11_create();
-    destroy_ = destroyAprilGrid;
-    // copy the bit tables so the stock arrays (static in libapriltag) stay untouched
-    auto* bx = static_cast<uint32_t*>(malloc(sizeof(uint32_t) * fam_->nbits));
-    auto* by = static_cast<uint32_t*>(malloc(sizeof(uint32_t) * fam_->nbits));
+    destroy_ = tag36h11_destroy;
     for (uint32_t i = 0; i < fam_->nbits; ++i) {
-      bx[i] = fam_->bit_x[i] + 1;
-      by[i] = fam_->bit_y[i] + 1;
+      fam_->bit_x[i] += 1;
+      fam_->bit_y[i] += 1;
     }
-    fam_->bit_x = bx;
-    fam_->bit_y = by;
     fam_->width_at_border = 10;
     fam_->total_width = 12;
-    owns_bits_ = true;
   } else {
     std::string known;
     for (const auto& n : knownNames()) known += (known.empty() ? "" : ", ") + n;
@@ -69,7 +51,7 @@ TagFamily::~TagFamily() {
 }
 
 TagFamily::TagFamily(TagFamily&& o) noexcept
-    : name_(std::move(o.name_)), fam_(o.fam_), destroy_(o.destroy_), owns_bits_(o.owns_bits_) {
+    : name_(std::move(o.name_)), fam_(o.fam_), destroy_(o.destroy_) {
   o.fam_ = nullptr;
   o.destroy_ = nullptr;
 }
@@ -80,7 +62,6 @@ TagFamily& TagFamily::operator=(TagFamily&& o) noexcept {
     name_ = std::move(o.name_);
     fam_ = o.fam_;
     destroy_ = o.destroy_;
-    owns_bits_ = o.owns_bits_;
     o.fam_ = nullptr;
     o.destroy_ = nullptr;
   }

@@ -51,7 +51,6 @@ class TagFamily {
   std::string name_;
   apriltag_family* fam_ = nullptr;
   void (*destroy_)(apriltag_family*) = nullptr;
-  bool owns_bits_ = false;  // the aprilgrid variant owns copied bit arrays
 };
 
 }  // namespace tagvio

@@ -79,7 +79,7 @@ struct SimConfig {
   std::string scene_path = "scenes/table.xml";  ///< MJCF scene (see scene.hpp)
   std::string motion = "handheld";              ///< motion preset (presetTrajectoryNames()), used when tum_path is empty
   std::string tum_path;                         ///< TUM waypoint file; when set it replaces the preset
-  double duration_s = 60.0;                     ///< simulated time [s]; <= 0 with a TUM file: the whole file
+  double duration_s = 60.0;                     ///< simulated time [s], at most a day; <= 0 with a TUM file: the whole file
   /// Start this far into the preset motion [s]: the run sees the motion of [offset, offset + duration]
   /// (Monte Carlo runs with different offsets see different geometry; presets only, not TUM files).
   double motion_offset_s = 0.0;
