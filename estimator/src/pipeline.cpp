@@ -220,7 +220,27 @@ std::string calibrationJson(const RunResult& r) {
   return j;
 }
 
+void writeSummaryTo(const std::string& path, const RunResult& r);
+
+// summary.json of a run that has not ended: written first, so that a run that cannot write its final summary (a full
+// disk) still leaves its outputs marked
+void writeRunningSummary(const std::string& path, const std::string& source) {
+  OutFile f(path);
+  std::fprintf(f.f, "{\n  \"source\": \"%s\",\n  \"complete\": false,\n  \"end\": \"%s\"\n}\n",
+               jsonEscape(source).c_str(), "running, or ended before it could write its summary");
+  f.close();
+}
+
+// the final summary.json, written next to it and renamed over it when complete (the running one stays otherwise)
 void writeSummary(const std::string& path, const RunResult& r) {
+  const std::string tmp = path + ".tmp";
+  writeSummaryTo(tmp, r);
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) throw RuntimeFailure("cannot write " + path + ": " + ec.message());
+}
+
+void writeSummaryTo(const std::string& path, const RunResult& r) {
   OutFile f(path);
   const auto& c = r.counters;
   std::fprintf(f.f,
@@ -411,6 +431,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     std::fprintf(updates->f, "#t_ns,tag_id,nis,accepted,reinitialised\n");
     frames = std::make_unique<OutFile>(opts.out_dir + "/frames.csv");
     std::fprintf(frames->f, "#t_ns,detections,updates_accepted,tag_ids\n");
+    writeRunningSummary(opts.out_dir + "/summary.json", res.source);
     tags_time = std::make_unique<OutFile>(opts.out_dir + "/tags_over_time.csv");
     std::fprintf(tags_time->f, "#t_ns,id,p_x,p_y,p_z,q_w,q_x,q_y,q_z,sigma_p,sigma_theta\n");
     if (opts.imu_rate_output) {
@@ -576,10 +597,29 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   res.time_detect_s = detection.busySeconds();
   res.time_total_s = seconds(Clock::now() - t_start);
   if (!opts.out_dir.empty()) {
+    // every file is closed and checked; the first write that failed marks the run incomplete and ends it with
+    // exit 3 after the summary (if the disk takes even that: else the running summary stays, marked incomplete)
+    std::string write_error;
+    auto checked = [&](const auto& write) {
+      try {
+        write();
+      } catch (const RuntimeFailure& e) {
+        if (write_error.empty()) write_error = e.what();
+      }
+    };
     for (auto* f : {&tum, &states, &imu_rate, &updates, &frames, &tags_time})
-      if (*f) (*f)->close();
-    saveTagMap(res.map, opts.out_dir + "/tags.yaml");
-    writeSummary(opts.out_dir + "/summary.json", res);
+      if (*f) checked([&] { (*f)->close(); });
+    checked([&] { saveTagMap(res.map, opts.out_dir + "/tags.yaml"); });
+    if (!write_error.empty() && res.complete) {
+      res.complete = false;
+      res.end_reason = write_error;
+    }
+    checked([&] { writeSummary(opts.out_dir + "/summary.json", res); });
+    if (!write_error.empty()) {
+      std::error_code ec;
+      std::filesystem::remove(opts.out_dir + "/summary.json.tmp", ec);
+      if (!input_error && res.failure.empty()) throw RuntimeFailure(write_error);
+    }
   }
   if (input_error) std::rethrow_exception(input_error);
   if (!res.failure.empty()) throw RuntimeFailure("estimator failed: " + res.failure);

@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <string>
 #include <vector>
 
@@ -113,5 +115,11 @@ TEST(Pipeline, AFullDiskIsAFailureNamingTheFile) {
   } catch (const RuntimeFailure& e) {
     EXPECT_NE(std::string(e.what()).find(d.string()), std::string::npos) << e.what();
   }
+  // the summary, which has room here, says that the run is not complete and why
+  std::ifstream sj(d / "summary.json");
+  const std::string summary((std::istreambuf_iterator<char>(sj)), std::istreambuf_iterator<char>());
+  EXPECT_NE(summary.find("\"complete\": false"), std::string::npos) << summary;
+  EXPECT_NE(summary.find("No space left on device"), std::string::npos) << summary;
+  EXPECT_FALSE(fs::exists(d / "summary.json.tmp"));
   fs::remove_all(d);
 }
