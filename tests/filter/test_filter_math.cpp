@@ -122,7 +122,7 @@ TEST(FilterMath, RotationNullspaceIsPropagatedAndMatchesTheRotation) {
       r.R_g = Quat(Q) * x.R_g;  // the gravity direction rotates; its rotation about itself is not a state
       return r;
     };
-    const auto d = (ekf::boxminus(rotated(eps), x) - ekf::boxminus(rotated(-eps), x)) / (2 * eps);
+    const Eigen::VectorXd d = (ekf::boxminus(rotated(eps), x) - ekf::boxminus(rotated(-eps), x)) / (2 * eps);
     // the 2-dim gravity error: compare the resulting gravity vectors, not the (gauge-dependent) R_g tangent
     const Vec3 dg_num = ekf::gravityJacobian(x.R_g, g) * d.segment<2>(15);
     const Vec3 dg_N = ekf::gravityJacobian(x.R_g, g) * N0.col(k).segment<2>(15);

@@ -372,7 +372,9 @@ TEST(Sources, StreamsThatDoNotFitTogetherAreRefused) {
     } catch (const InputError& e) {
       const std::string msg = e.what();
       EXPECT_NE(msg.find(fs::path(file).filename().string()), std::string::npos) << msg;
-      if (line > 0) EXPECT_NE(msg.find(":" + std::to_string(line) + ":"), std::string::npos) << msg;
+      if (line > 0) {
+        EXPECT_NE(msg.find(":" + std::to_string(line) + ":"), std::string::npos) << msg;
+      }
       EXPECT_NE(msg.find(words), std::string::npos) << msg;
     }
   };
