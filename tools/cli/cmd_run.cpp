@@ -9,6 +9,8 @@
 #include <sstream>
 #include <string>
 
+#include <yaml-cpp/yaml.h>
+
 #include "commands.hpp"
 #include "run_common.hpp"
 #include "tagvio/core/errors.hpp"
@@ -33,6 +35,7 @@ struct RunArgs {
   bool no_scene_tags = false;
   bool detect_only = false;
   bool force = false;
+  double max_imu_gap_s = SourceOptions{}.max_imu_gap_s;
 };
 
 // SIGINT / SIGTERM: the run stops after the current event and writes what it has, marked incomplete
@@ -99,8 +102,19 @@ int runMain(const RunArgs& a) {
     opts.map_prior = loadTagMap(a.map);
     opts.map_mode = a.map_fixed ? MapPriorMode::Fixed : MapPriorMode::WithCovariance;
   }
-  OpenedSource src = openSource(a.source);
+  if (!(a.max_imu_gap_s > 0.0 && a.max_imu_gap_s <= 10.0))
+    throw ConfigError("--max-imu-gap must be in (0, 10] s, got " + std::to_string(a.max_imu_gap_s));
+  SourceOptions so;
+  so.max_imu_gap_s = a.max_imu_gap_s;
+  OpenedSource src = openSource(a.source, so);
   std::cerr << "tagvio run: " << src.source->describe() << "\n";
+  // replayed corners need no detector: say so when the config sets one up
+  if (dynamic_cast<CornerCsvSource*>(src.source.get()) && !a.config.empty()) {
+    const YAML::Node root = YAML::LoadFile(a.config);
+    if (root.IsMap() && root["detector"])
+      std::cerr << "tagvio run: " << a.config << ":" << root["detector"].Mark().line
+                << ": the detector section is not used: this recording gives the tag corners\n";
+  }
   // the printed tags (family, sizes) are known to the user, like a calibration: a simulated scene states them, so
   // use them, the sizes unless the config gives per-id sizes
   if (!src.gt_tags.empty() && !a.no_scene_tags) applySceneTags(src.gt_tags, opts);
@@ -173,6 +187,8 @@ void addRunCommand(CLI::App& app, Action& action) {
   sub->add_option("--config", args->config, "YAML config with `filter:` and `detector:` sections (config/vi_sensor.yaml)");
   sub->add_option("--out", args->out, "output folder (trajectory.tum, states.csv, tags.yaml, summary.json, ...)");
   sub->add_flag("--force", args->force, "write into a non-empty --out, removing an earlier run's outputs first");
+  sub->add_option("--max-imu-gap", args->max_imu_gap_s,
+                  "longest interval between IMU samples a recording may have [s]; a longer gap is refused");
   sub->add_option("--map", args->map, "known tag map (tags.yaml) to localise against");
   sub->add_flag("--map-fixed", args->map_fixed, "treat the --map poses as exact (default: use their covariance)");
   sub->add_flag("--imu-rate", args->imu_rate, "also write imu_rate.csv, the low-latency IMU-rate estimate");

@@ -58,7 +58,7 @@ sim::SimConfig parseSimSpec(const std::string& spec) {
   return c;
 }
 
-OpenedSource openSource(const std::string& spec) {
+OpenedSource openSource(const std::string& spec, const SourceOptions& source_opts) {
   OpenedSource o;
   if (spec.rfind("sim:", 0) == 0) {
     o.kind = "sim";
@@ -72,14 +72,14 @@ OpenedSource openSource(const std::string& spec) {
   o.path = spec;
   if (fs::is_directory(spec + "/mav0")) {
     o.kind = "euroc";
-    o.source = std::make_unique<EurocSource>(spec);
+    o.source = std::make_unique<EurocSource>(spec, source_opts);
     if (fs::exists(spec + "/mav0/state_groundtruth_estimate0/data.csv")) *o.gt = eval::readEurocGroundTruth(spec);
     if (fs::exists(spec + "/mav0/tags_groundtruth/data.csv")) o.gt_tags = eval::readTagsGroundTruth(spec);
     return o;
   }
   if (fs::exists(spec + "/imu0.csv") && fs::is_directory(spec + "/cam0")) {
     o.kind = "corners";
-    o.source = std::make_unique<CornerCsvSource>(spec);
+    o.source = std::make_unique<CornerCsvSource>(spec, source_opts);
     return o;
   }
   throw InputError(spec, 0, "folder is not an EuRoC dataset (no mav0/) nor a corner-CSV recording (imu0.csv + cam0/)");

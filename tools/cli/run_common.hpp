@@ -9,6 +9,7 @@
 #include "tagvio/eval/evaluation.hpp"
 #include "tagvio/pipeline.hpp"
 #include "tagvio/core/sensor.hpp"
+#include "tagvio/io/sources.hpp"
 #include "tagvio/sim/simulator.hpp"
 
 namespace tagvio::cli {
@@ -25,7 +26,7 @@ struct OpenedSource {
 /// Parse `sim:key=value,...` into a SimConfig (throws ConfigError naming a bad key or value).
 sim::SimConfig parseSimSpec(const std::string& spec);
 /// Open "sim:...", an EuRoC folder or a corner-CSV folder. Throws InputError for anything else.
-OpenedSource openSource(const std::string& spec);
+OpenedSource openSource(const std::string& spec, const SourceOptions& source_opts = {});
 /// Print position/orientation/velocity and tag-map accuracy if ground truth is available; returns false if not.
 bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os, eval::Metrics* out = nullptr);
 
