@@ -21,6 +21,7 @@
 
 #include "tagvio/core/csv.hpp"
 #include "tagvio/core/errors.hpp"
+#include "tagvio/core/out_file.hpp"
 #include "tagvio/core/yaml_check.hpp"
 #include "tagvio/core/progress.hpp"
 #include "tagvio/frontend/tag_family.hpp"
@@ -106,32 +107,6 @@ class DetectionWorker {
   bool stop_ = false;
   double busy_s_ = 0;
   std::thread thread_;  // last: started after everything it uses exists, joined first
-};
-
-// an output file: cannot be opened -> InputError (a bad output path); close() checks that every byte reached the
-// file (a full disk, an I/O error) -> RuntimeFailure naming it
-struct OutFile {
-  std::FILE* f = nullptr;
-  std::string path;
-  OutFile() = default;
-  explicit OutFile(const std::string& p) : path(p) {
-    f = std::fopen(p.c_str(), "w");
-    if (!f) throw InputError(p, 0, std::string("cannot open for writing: ") + std::strerror(errno));
-  }
-  void close() {
-    if (!f) return;
-    const bool bad = std::ferror(f) != 0;
-    const int err = errno;
-    const bool close_failed = std::fclose(f) != 0;
-    f = nullptr;
-    if (bad || close_failed)
-      throw RuntimeFailure("cannot write " + path + ": " + std::strerror(close_failed ? errno : err));
-  }
-  ~OutFile() {
-    if (f) std::fclose(f);
-  }
-  OutFile(const OutFile&) = delete;
-  OutFile& operator=(const OutFile&) = delete;
 };
 
 void writeStateRow(std::FILE* f, const FilterState& s, const Mat6& Pp, const Mat3& Pv) {

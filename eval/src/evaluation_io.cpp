@@ -5,6 +5,7 @@
 
 #include "tagvio/core/csv.hpp"
 #include "tagvio/core/errors.hpp"
+#include "tagvio/core/out_file.hpp"
 #include "tagvio/eval/evaluation.hpp"
 
 namespace tagvio::eval {
@@ -91,20 +92,6 @@ std::string formatMetrics(const Metrics& m) {
 namespace tagvio::eval {
 namespace {
 
-// an output file that closes itself and reports write errors
-struct OutFile {
-  std::FILE* f = nullptr;
-  std::string path;
-  explicit OutFile(const std::string& p) : f(std::fopen(p.c_str(), "w")), path(p) {
-    if (!f) throw InputError(p, 0, "cannot open for writing");
-  }
-  ~OutFile() {
-    if (f) std::fclose(f);
-  }
-  OutFile(const OutFile&) = delete;
-  OutFile& operator=(const OutFile&) = delete;
-};
-
 std::string num(double v) {
   if (!std::isfinite(v)) return "null";
   char b[40];
@@ -161,6 +148,7 @@ void writeMetricsJson(const Metrics& m, const std::string& path, const std::stri
     first = false;
   }
   std::fprintf(f.f, "\n    ]\n  }\n}\n");
+  f.close();
 }
 
 void writeErrorTable(const Metrics& m, const std::vector<GtState>& gt_ref, const std::string& path) {
@@ -190,6 +178,7 @@ void writeErrorTable(const Metrics& m, const std::vector<GtState>& gt_ref, const
     put3(r.e_w);
     std::fprintf(f.f, ",%.9g,%.9g,%.9g,%.9g\n", r.nees_pose, r.nees_pos, r.nees_rot, r.nees_vel);
   }
+  f.close();
 }
 
 void writeTagTables(const Metrics& m, const std::string& tags_path, const std::string& pairs_path) {
@@ -199,11 +188,13 @@ void writeTagTables(const Metrics& m, const std::string& tags_path, const std::s
     for (const auto& t : m.tags)
       std::fprintf(f.f, "%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g\n", t.id, t.e[0], t.e[1], t.e[2], t.e[3], t.e[4], t.e[5],
                    t.nees);
+    f.close();
   }
   OutFile f(pairs_path);
   std::fprintf(f.f, "#a,b,distance_gt,distance_error,rotation_error_deg\n");
   for (const auto& p : m.tag_pairs)
     std::fprintf(f.f, "%d,%d,%.9g,%.9g,%.9g\n", p.a, p.b, p.distance_gt, p.distance_error, p.rotation_error_deg);
+  f.close();
 }
 
 }  // namespace tagvio::eval
@@ -217,8 +208,8 @@ long writeTagPairsOverTime(const std::string& path, const std::vector<TagPose>& 
   if (!gt.count(ref_id)) throw InputError("reference tag " + std::to_string(ref_id) + " is not in the ground truth");
   const Pose T_ref_world = gt[ref_id].inverse();
   CsvReader rd(path, 11);
-  std::FILE* f = std::fopen(out_csv.c_str(), "w");
-  if (!f) throw InputError(out_csv, 0, "cannot open for writing");
+  OutFile out(out_csv);
+  std::FILE* f = out.f;
   std::fprintf(f, "#t_ns,a,b,distance_gt,distance_error,rotation_error_deg\n");
   long rows = 0;
   // one frame's tags at a time; the reference tag is the identity in every frame
@@ -252,7 +243,7 @@ long writeTagPairsOverTime(const std::string& path, const std::vector<TagPose>& 
     frame[static_cast<int>(rd.integer(row, 1, "id"))] = Pose(Quat(n(5), n(6), n(7), n(8)), Vec3(n(2), n(3), n(4)));
   }
   if (!frame.empty()) flush(t_frame, frame);
-  std::fclose(f);
+  out.close();
   return rows;
 }
 

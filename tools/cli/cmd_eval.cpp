@@ -58,7 +58,9 @@ int runEval(const EvalArgs& a) {
   const std::vector<TagPose> est_tags = eval::tagPoses(map);
   eval::evaluateTags(est_tags, gt_tags, map.reference_tag, m);
 
-  fs::create_directories(out);
+  std::error_code ec;
+  fs::create_directories(out, ec);
+  if (ec) throw InputError(out, 0, "cannot create the output folder: " + ec.message());
   eval::writeMetricsJson(m, out + "/metrics.json",
                          "\"alignment\": \"" + a.align + "\", \"reference_tag\": " + std::to_string(map.reference_tag));
   eval::writeErrorTable(m, gt_ref, out + "/errors.csv");

@@ -1,0 +1,38 @@
+#pragma once
+// An output file whose every byte is checked: it cannot be opened -> InputError (a bad output path); close()
+// checks that everything written reached the file (a full disk, an I/O error) -> RuntimeFailure naming it. The
+// destructor closes without checking (the path an exception takes).
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <string>
+
+#include "tagvio/core/errors.hpp"
+
+namespace tagvio {
+
+struct OutFile {
+  std::FILE* f = nullptr;
+  std::string path;
+  OutFile() = default;
+  explicit OutFile(const std::string& p) : path(p) {
+    f = std::fopen(p.c_str(), "w");
+    if (!f) throw InputError(p, 0, std::string("cannot open for writing: ") + std::strerror(errno));
+  }
+  void close() {
+    if (!f) return;
+    const bool bad = std::ferror(f) != 0;
+    const int err = errno;
+    const bool close_failed = std::fclose(f) != 0;
+    f = nullptr;
+    if (bad || close_failed)
+      throw RuntimeFailure("cannot write " + path + ": " + std::strerror(close_failed ? errno : err));
+  }
+  ~OutFile() {
+    if (f) std::fclose(f);
+  }
+  OutFile(const OutFile&) = delete;
+  OutFile& operator=(const OutFile&) = delete;
+};
+
+}  // namespace tagvio
