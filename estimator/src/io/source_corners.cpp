@@ -25,13 +25,8 @@ CornerCsvSource::CornerCsvSource(const std::string& dir, const SourceOptions& op
   const int64_t shift_ns = static_cast<int64_t>(std::llround(calib_.timeshift_cam_imu * 1e9));
 
   const std::string imu_csv = (root / "imu0.csv").string();
-  std::vector<long> all_lines, lines;
-  const std::vector<ImuSample> all = readImuCsv(imu_csv, &all_lines);
-  for (size_t i = 0; i < all.size(); ++i)
-    if (all[i].t_ns >= opts.t_begin_ns && all[i].t_ns <= opts.t_end_ns) {
-      imu_.push_back(all[i]);
-      lines.push_back(all_lines[i]);
-    }
+  std::vector<long> lines;
+  imu_ = readImuWindow(imu_csv, opts, lines);
 
   // frame files named <ts>.csv, in time order
   std::vector<std::pair<int64_t, std::string>> files;

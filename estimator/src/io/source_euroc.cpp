@@ -33,6 +33,19 @@ std::vector<ImuSample> readImuCsv(const std::string& path, std::vector<long>* li
   return out;
 }
 
+std::vector<ImuSample> readImuWindow(const std::string& path, const SourceOptions& opts, std::vector<long>& lines) {
+  std::vector<long> all_lines;
+  const std::vector<ImuSample> all = readImuCsv(path, &all_lines);
+  std::vector<ImuSample> out;
+  lines.clear();
+  for (size_t i = 0; i < all.size(); ++i)
+    if (all[i].t_ns >= opts.t_begin_ns && all[i].t_ns <= opts.t_end_ns) {
+      out.push_back(all[i]);
+      lines.push_back(all_lines[i]);
+    }
+  return out;
+}
+
 namespace {
 std::string seconds3(int64_t t_ns) {
   char b[48];
@@ -103,13 +116,8 @@ EurocSource::EurocSource(const std::string& dataset_dir, const SourceOptions& op
 
   // imu samples inside the time window
   const std::string imu_csv = (root / "imu0" / "data.csv").string();
-  std::vector<long> all_lines, lines;
-  const std::vector<ImuSample> all = readImuCsv(imu_csv, &all_lines);
-  for (size_t i = 0; i < all.size(); ++i)
-    if (all[i].t_ns >= opts.t_begin_ns && all[i].t_ns <= opts.t_end_ns) {
-      imu_.push_back(all[i]);
-      lines.push_back(all_lines[i]);
-    }
+  std::vector<long> lines;
+  imu_ = readImuWindow(imu_csv, opts, lines);
 
   // frame list; images stay on disk until next() reaches them
   const std::string cam_csv = (root / "cam0" / "data.csv").string();

@@ -140,5 +140,7 @@ class CornerCsvSource : public SensorSource {
 
 /// Reads an IMU CSV with 7 columns (t [ns], gyro xyz [rad/s], accel xyz [m/s^2]); strictly increasing times.
 std::vector<ImuSample> readImuCsv(const std::string& path, std::vector<long>* lines = nullptr);
+/// readImuCsv keeping the samples inside the options' time window; lines[i] is the file line of sample i.
+std::vector<ImuSample> readImuWindow(const std::string& path, const SourceOptions& opts, std::vector<long>& lines);
 
 }  // namespace tagvio
