@@ -230,10 +230,10 @@ void writeSummaryTo(const std::string& path, const RunResult& r) {
                "  \"complete\": %s,\n  \"end\": \"%s\"\n}\n",
                jsonEscape(r.source).c_str(), r.reference_tag, c.frames, c.frames_with_detections, c.detections,
                c.imu_samples, r.map.tags.size(), c.updates_accepted, c.outliers_gated, c.reinitialisations,
-               c.frames_skipped, jsonNumber(r.meanNis()).c_str(), r.states.size(),
-               jsonNumber(c.start_t_ns < 0 || r.frames.empty()
+               c.frames_skipped, jsonNumber(r.meanNis()).c_str(), static_cast<size_t>(r.n_states),
+               jsonNumber(c.start_t_ns < 0 || r.first_frame_t_ns < 0
                               ? -1.0
-                              : static_cast<double>(c.start_t_ns - r.frames.front().first) * 1e-9)
+                              : static_cast<double>(c.start_t_ns - r.first_frame_t_ns) * 1e-9)
                    .c_str(),
                c.anchor_views, jsonNumber(c.best_anchor_rot_sigma).c_str(), c.anchor_wait_expired ? "true" : "false",
                jsonNumber(c.corner_noise_scale).c_str(), jsonNumber(c.corner_noise_px).c_str(), c.corner_noise_views,
@@ -246,10 +246,8 @@ void writeSummaryTo(const std::string& path, const RunResult& r) {
 }  // namespace
 
 namespace {
-// the median interval between frames [s] (0 with fewer than two frames)
-double framePeriod(const std::vector<std::pair<int64_t, int>>& frames) {
-  std::vector<int64_t> dt;
-  for (size_t i = 1; i < frames.size(); ++i) dt.push_back(frames[i].first - frames[i - 1].first);
+// the median of the first intervals between frames [s] (0 with fewer than two frames)
+double medianPeriod(std::vector<int64_t> dt) {
   if (dt.empty()) return 0.0;
   std::nth_element(dt.begin(), dt.begin() + static_cast<long>(dt.size() / 2), dt.end());
   return static_cast<double>(dt[dt.size() / 2]) * 1e-9;
@@ -259,21 +257,16 @@ double framePeriod(const std::vector<std::pair<int64_t, int>>& frames) {
 std::string RunResult::startupReport(const FilterConfig& cfg) const {
   const auto& c = counters;
   char buf[768];
-  const double t0 = frames.empty() ? 0.0 : static_cast<double>(frames.front().first) * 1e-9;
+  const double t0 = first_frame_t_ns < 0 ? 0.0 : static_cast<double>(first_frame_t_ns) * 1e-9;
   if (c.start_t_ns >= 0) {
     // why it waited after the first detection, if it did (more than a frame period later)
-    double first_det = -1.0;
-    for (const auto& [t, n] : frames)
-      if (n > 0) {
-        first_det = static_cast<double>(t) * 1e-9 - t0;
-        break;
-      }
+    const double first_det = first_detection_t_ns < 0 ? -1.0 : static_cast<double>(first_detection_t_ns) * 1e-9 - t0;
     const double start = static_cast<double>(c.start_t_ns) * 1e-9 - t0;
     std::string why;
     if (c.anchor_wait_expired) {
       why = " (no anchor view below startup.anchor_max_rot_sigma within startup.anchor_max_wait_s: started from a view "
             "within 1.5x (doubled per further wait) of the best attitude sigma seen)";
-    } else if (first_det >= 0 && start > first_det + cfg.startup.window_s + 1.5 * framePeriod(frames)) {
+    } else if (first_det >= 0 && start > first_det + cfg.startup.window_s + 1.5 * frame_period_s) {
       // (the batch window, if any, is expected: a wait beyond it is for the anchor view)
       char w[400];
       std::snprintf(w, sizeof w,
@@ -304,16 +297,7 @@ std::string RunResult::startupReport(const FilterConfig& cfg) const {
   return buf;
 }
 
-double RunResult::meanNis() const {
-  double s = 0;
-  long n = 0;
-  for (const auto& u : updates)
-    if (u.accepted) {
-      s += u.nis;
-      ++n;
-    }
-  return n ? s / n : std::nan("");
-}
+double RunResult::meanNis() const { return nis_count ? nis_sum / static_cast<double>(nis_count) : std::nan(""); }
 
 DetectorConfig parseDetectorConfig(const std::string& yaml_text, const std::string& source_name) {
   DetectorConfig d;
@@ -415,9 +399,21 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     }
   }
 
-  // one frame in RunResult::frames and frames.csv
+  // one frame in RunResult (its times, and with keep_history its row) and in frames.csv
+  std::vector<int64_t> first_intervals;  // for RunResult::frame_period_s
+  FilterCounters detected;               // the frame counts of a detection-only run
+  int64_t last_frame_t = -1;
   auto frameRow = [&](int64_t t, const std::vector<TagDetection>& dets, int accepted) {
-    res.frames.emplace_back(t, static_cast<int>(dets.size()));
+    if (opts.keep_history) res.frames.emplace_back(t, static_cast<int>(dets.size()));
+    if (res.first_frame_t_ns < 0) res.first_frame_t_ns = t;
+    if (res.first_detection_t_ns < 0 && !dets.empty()) res.first_detection_t_ns = t;
+    if (last_frame_t >= 0 && first_intervals.size() < 256) first_intervals.push_back(t - last_frame_t);
+    last_frame_t = t;
+    if (opts.detect_only) {
+      ++detected.frames;
+      detected.frames_with_detections += dets.empty() ? 0 : 1;
+      detected.detections += static_cast<long>(dets.size());
+    }
     if (!frames) return;
     std::fprintf(frames->f, "%lld,%zu,%d,", static_cast<long long>(t), dets.size(), accepted);
     for (size_t i = 0; i < dets.size(); ++i) std::fprintf(frames->f, i ? " %d" : "%d", dets[i].id);
@@ -467,11 +463,15 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     const auto t1 = Clock::now();
     ekf.addFrame(t_imu, dets);
     res.time_filter_s += seconds(Clock::now() - t1);
-    if (opts.on_frame) opts.on_frame(ekf);
+    if (opts.on_frame) opts.on_frame(ekf, t_imu);
     int accepted = 0;
     for (const auto& u : ekf.lastUpdates()) {
-      res.updates.push_back(u);
+      if (opts.keep_history) res.updates.push_back(u);
       accepted += u.accepted ? 1 : 0;
+      if (u.accepted) {
+        res.nis_sum += u.nis;
+        ++res.nis_count;
+      }
       if (updates)
         std::fprintf(updates->f, "%lld,%d,%.6g,%d,%d\n", static_cast<long long>(u.t_ns), u.tag_id, u.nis,
                      u.accepted ? 1 : 0, u.reinitialised ? 1 : 0);
@@ -490,7 +490,9 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     e.ba = s.accel_bias;
     e.P_pose = Pp;
     e.P_vel = Pv;
-    res.states.push_back(e);
+    ++res.n_states;
+    if (opts.on_state) opts.on_state(e, ekf.referenceTagId());
+    if (opts.keep_history) res.states.push_back(e);
     if (tum) {
       const Pose& T = s.T_ref_imu;
       std::fprintf(tum->f, "%.9f %.9f %.9f %.9f %.12f %.12f %.12f %.12f\n", s.t_ns * 1e-9, T.p.x(), T.p.y(), T.p.z(),
@@ -559,12 +561,12 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   bar.update(events);
   bar.finish();
   res.counters = ekf.counters();
-  if (opts.detect_only)
-    for (const auto& [t, n] : res.frames) {
-      ++res.counters.frames;
-      res.counters.frames_with_detections += n > 0;
-      res.counters.detections += n;
-    }
+  if (opts.detect_only) {
+    res.counters.frames = detected.frames;
+    res.counters.frames_with_detections = detected.frames_with_detections;
+    res.counters.detections = detected.detections;
+  }
+  res.frame_period_s = medianPeriod(first_intervals);
   res.reference_tag = ekf.referenceTagId();
   res.map = ekf.map();
   if (ekf.initialised() && (opts.filter.intrinsics.estimate || opts.filter.time_offset.estimate))

@@ -309,7 +309,7 @@ RunRecord recordRun(SensorSource& source, const RunOptions& opts) {
   RunOptions o = opts;
   o.out_dir.clear();
   o.progress = false;
-  o.on_frame = [&rec](const TagEkf& ekf) {
+  o.on_frame = [&rec](const TagEkf& ekf, int64_t) {
     ++rec.frames;
     if (!ekf.initialised()) return;
     RecordedStep step;

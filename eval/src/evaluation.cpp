@@ -4,40 +4,22 @@
 #include <cmath>
 #include <limits>
 
-#include <Eigen/Cholesky>
 #include <Eigen/SVD>
 
+#include "nees.hpp"
 #include "tagvio/core/errors.hpp"
+#include "tagvio/eval/online_metrics.hpp"
 
 namespace tagvio::eval {
 namespace {
 
 constexpr double kRadToDeg = 180.0 / M_PI;
 
-// quadratic form e^T P^-1 e by Cholesky; NaN if P is not positive definite
-template <int D>
-double nees(const Eigen::Matrix<double, D, 1>& e, const Eigen::Matrix<double, D, D>& P) {
-  Eigen::LLT<Eigen::Matrix<double, D, D>> llt(P);
-  if (llt.info() != Eigen::Success) return std::numeric_limits<double>::quiet_NaN();
-  return e.dot(llt.solve(e));
-}
-
 double rms(const std::vector<double>& sq) {
   if (sq.empty()) return 0.0;
   double s = 0;
   for (double x : sq) s += x;
   return std::sqrt(s / sq.size());
-}
-
-double meanFinite(const std::vector<ErrorRow>& rows, double ErrorRow::*field) {
-  double s = 0;
-  int n = 0;
-  for (const auto& r : rows)
-    if (std::isfinite(r.*field)) {
-      s += r.*field;
-      ++n;
-    }
-  return n ? s / n : std::numeric_limits<double>::quiet_NaN();
 }
 
 }  // namespace
@@ -49,13 +31,17 @@ Alignment parseAlignment(const std::string& s) {
   throw ConfigError("unknown alignment '" + s + "' (known: none, se3, posyaw)");
 }
 
-std::vector<GtState> toReferenceFrame(const std::vector<GtState>& gt, const Pose& T_world_ref) {
+GtState toReferenceFrame(GtState s, const Pose& T_world_ref) {
   const Pose T_ref_world = T_world_ref.inverse();
-  std::vector<GtState> out = gt;
-  for (auto& s : out) {
-    s.T_world_imu = T_ref_world * s.T_world_imu;  // now T_ref_imu
-    s.v_world = T_ref_world.q * s.v_world;        // now v_ref
-  }
+  s.T_world_imu = T_ref_world * s.T_world_imu;  // now T_ref_imu
+  s.v_world = T_ref_world.q * s.v_world;        // now v_ref
+  return s;
+}
+
+std::vector<GtState> toReferenceFrame(const std::vector<GtState>& gt, const Pose& T_world_ref) {
+  std::vector<GtState> out;
+  out.reserve(gt.size());
+  for (const auto& s : gt) out.push_back(toReferenceFrame(s, T_world_ref));
   return out;
 }
 
@@ -63,8 +49,10 @@ std::optional<GtState> interpolate(const std::vector<GtState>& gt, int64_t t) {
   if (gt.empty() || t < gt.front().t_ns || t > gt.back().t_ns) return std::nullopt;
   auto it = std::lower_bound(gt.begin(), gt.end(), t, [](const GtState& s, int64_t tt) { return s.t_ns < tt; });
   if (it->t_ns == t) return *it;
-  const GtState& b = *it;
-  const GtState& a = *(it - 1);
+  return interpolateBetween(*(it - 1), *it, t);
+}
+
+GtState interpolateBetween(const GtState& a, const GtState& b, int64_t t) {
   const double u = double(t - a.t_ns) / double(b.t_ns - a.t_ns);
   GtState r;
   r.t_ns = t;
@@ -147,65 +135,10 @@ Metrics evaluate(const std::vector<EstState>& est_in, const std::vector<GtState>
     }
   }
 
-  // per-step errors and NEES
-  std::vector<double> sp, sr, sv, sw;
-  for (size_t i = 0; i < est.size(); ++i) {
-    const EstState& e = est[i];
-    const GtState& g = match[i];
-    ErrorRow r;
-    r.t_ns = e.t_ns;
-    const Vec6 d = boxminus(g.T_world_imu, e.T_ref_imu);
-    r.e_p = d.head<3>();
-    r.e_theta = d.tail<3>();
-    r.e_v = g.v_world - e.v_ref;
-    r.e_w = g.omega_imu - e.omega_imu;
-    r.nees_pose = nees<6>(d, e.P_pose);
-    r.nees_pos = nees<3>(r.e_p, Mat3(e.P_pose.topLeftCorner<3, 3>()));
-    r.nees_rot = nees<3>(r.e_theta, Mat3(e.P_pose.bottomRightCorner<3, 3>()));
-    r.nees_vel = nees<3>(r.e_v, e.P_vel);
-    for (int k = 0; k < 3; ++k) {
-      r.sigma_p[k] = std::sqrt(std::max(0.0, e.P_pose(k, k)));
-      r.sigma_theta[k] = std::sqrt(std::max(0.0, e.P_pose(3 + k, 3 + k)));
-      r.sigma_v[k] = std::sqrt(std::max(0.0, e.P_vel(k, k)));
-    }
-    sp.push_back(r.e_p.squaredNorm());
-    sr.push_back(r.e_theta.squaredNorm());
-    sv.push_back(r.e_v.squaredNorm());
-    if (r.e_w.allFinite()) sw.push_back(r.e_w.squaredNorm());
-    m.pos_max = std::max(m.pos_max, r.e_p.norm());
-    m.rows.push_back(r);
-  }
-  m.ate_pos_rmse = rms(sp);
-  m.ate_rot_rmse_deg = rms(sr) * kRadToDeg;
-  m.vel_rmse = rms(sv);
-  m.rate_rmse = rms(sw);
-  m.mean_nees_pose = meanFinite(m.rows, &ErrorRow::nees_pose);
-  m.mean_nees_pos = meanFinite(m.rows, &ErrorRow::nees_pos);
-  m.mean_nees_rot = meanFinite(m.rows, &ErrorRow::nees_rot);
-  m.mean_nees_vel = meanFinite(m.rows, &ErrorRow::nees_vel);
-
-  // relative pose error by travelled distance (true path length)
-  std::vector<double> travelled(est.size(), 0.0);
-  for (size_t i = 1; i < est.size(); ++i)
-    travelled[i] = travelled[i - 1] + (match[i].T_world_imu.p - match[i - 1].T_world_imu.p).norm();
-  for (double dist : rpe_distances) {
-    std::vector<double> ep, er;
-    size_t j = 0;
-    for (size_t i = 0; i < est.size(); ++i) {
-      while (j < est.size() && travelled[j] - travelled[i] < dist) ++j;
-      if (j >= est.size()) break;
-      const Pose dgt = match[i].T_world_imu.inverse() * match[j].T_world_imu;
-      const Pose dest = est[i].T_ref_imu.inverse() * est[j].T_ref_imu;
-      const Pose err = dest.inverse() * dgt;
-      ep.push_back(err.p.squaredNorm());
-      er.push_back(logQuat(err.q).squaredNorm());
-    }
-    if (!ep.empty()) {
-      m.rpe_pos_rmse[dist] = rms(ep);
-      m.rpe_rot_rmse_deg[dist] = rms(er) * kRadToDeg;
-    }
-  }
-  return m;
+  // per-step errors, NEES and the relative pose error
+  OnlineMetrics acc(rpe_distances, /*keep_rows=*/true);
+  for (size_t i = 0; i < est.size(); ++i) acc.add(est[i], match[i]);
+  return acc.metrics();
 }
 
 void evaluateTags(const std::vector<TagPose>& est_ref, const std::vector<TagPose>& gt_world, int ref_id, Metrics& m) {

@@ -327,12 +327,14 @@ EurocWriter::~EurocWriter() {
 void EurocWriter::write(const SimEvent& e) {
   if (finished_) throw RuntimeFailure("EurocWriter::write after finish()");
   if (const auto* imu = std::get_if<SimImu>(&e)) {
-    // measured IMU row
+    // measured IMU row (unless the sample was lost)
     std::string row = i64(imu->measured.t_ns);
     appendVec(row, imu->measured.gyro);
     appendVec(row, imu->measured.accel);
-    files_->imu_csv.puts(row + "\n");
-    ++summary_.imu_rows;
+    if (!imu->dropped) {
+      files_->imu_csv.puts(row + "\n");
+      ++summary_.imu_rows;
+    }
     // ground truth row: pose, velocity, true biases
     const GroundTruthSample& g = imu->truth;
     row = i64(g.t_ns);

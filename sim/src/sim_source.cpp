@@ -7,7 +7,10 @@
 namespace tagvio::sim {
 
 std::optional<SensorEvent> toSensorEvent(const SimEvent& e) {
-  if (const auto* imu = std::get_if<SimImu>(&e)) return SensorEvent(imu->measured);
+  if (const auto* imu = std::get_if<SimImu>(&e)) {
+    if (imu->dropped) return std::nullopt;
+    return SensorEvent(imu->measured);
+  }
   const auto& f = std::get<SimFrame>(e);
   if (f.dropped) return std::nullopt;
   // only what a camera delivers: stamp, image or detections; no pose
@@ -31,7 +34,7 @@ SimSource::~SimSource() = default;
 const Calibration& SimSource::calibration() const { return sim_->calibration(); }
 
 std::optional<SensorEvent> SimSource::next() {
-  // skip dropped frames: a real camera never delivers them
+  // skip dropped frames and samples: a real sensor never delivers them
   while (auto e = sim_->next()) {
     if (truth_) truth_(*e);
     if (auto s = toSensorEvent(*e)) return s;
@@ -44,7 +47,11 @@ std::string SimSource::describe() const { return "simulation " + sim_->describe(
 long SimSource::sizeHint() const { return static_cast<long>(sim_->numImuSamples() + sim_->numDeliveredFrames()); }
 
 SimSource::TruthSink groundTruthRecorder(std::shared_ptr<std::vector<GtState>> out) {
-  return [out](const SimEvent& e) {
+  return groundTruthRecorder([out](const GtState& g) { out->push_back(g); });
+}
+
+SimSource::TruthSink groundTruthRecorder(std::function<void(const GtState&)> sink) {
+  return [sink = std::move(sink)](const SimEvent& e) {
     if (const auto* imu = std::get_if<SimImu>(&e)) {
       GtState g;
       g.t_ns = imu->truth.t_ns;
@@ -53,7 +60,7 @@ SimSource::TruthSink groundTruthRecorder(std::shared_ptr<std::vector<GtState>> o
       g.omega_imu = imu->truth.state.omega_imu;
       g.bg = imu->truth.gyro_bias;
       g.ba = imu->truth.accel_bias;
-      out->push_back(g);
+      sink(g);
     }
   };
 }

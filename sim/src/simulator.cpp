@@ -152,6 +152,20 @@ void SimConfig::validate() const {
   if (!(s.dropped_fraction >= 0 && s.dropped_fraction <= 1)) fail("dropped fraction must be in [0, 1]");
   if (!(detection_noise_px >= 0 && finite(detection_noise_px))) fail("detection noise must be >= 0 px");
   if (render.supersample < 1) fail("supersample must be >= 1");
+  if (!calib_extrinsic_rotation_error.allFinite() || calib_extrinsic_rotation_error.norm() > 0.5)
+    fail("extrinsic rotation error must be at most 0.5 rad");
+  const FaultConfig& f = faults;
+  if (!(finite(f.imu_spike_s) && f.imu_spike_s > 0 && f.imu_spike_s <= 10)) fail("IMU spike length must be in (0, 10] s");
+  if (!(finite(f.imu_spike_accel) && std::abs(f.imu_spike_accel) <= 1e4)) fail("IMU spike must be at most 1e4 m/s^2");
+  if (!(finite(f.imu_dropout_s) && f.imu_dropout_s > 0 && f.imu_dropout_s <= 60)) fail("IMU dropout must be in (0, 60] s");
+  if (!f.moved_tag_offset.allFinite() || f.moved_tag_offset.norm() > 10) fail("tag move must be at most 10 m");
+  if ((f.duplicate_of >= 0) != (f.duplicate_as >= 0)) fail("a duplicated tag id needs both duplicate_of and duplicate_as");
+  if (!(finite(f.bad_stamp_error_s) && std::abs(f.bad_stamp_error_s) < 1.0 / camera_rate_hz))
+    fail("a bad frame stamp must be off by less than a frame period");
+  if ((f.moved_tag_id >= 0 || f.duplicate_of >= 0) && render_images)
+    fail("a moved or duplicated tag is a measurement-level fault (measurement=1)");
+  for (double at : {f.imu_spike_at_s, f.imu_dropout_at_s, f.moved_tag_at_s, f.bad_stamp_at_s})
+    if (!finite(at)) fail("fault times must be finite");
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -170,9 +184,18 @@ struct Simulator::Impl {
   std::vector<char> dropped;     // per frame
   int64_t n_delivered = 0;
   uint64_t seed_pixel = 0, seed_occ = 0, seed_det = 0, seed_exp = 0;
+  int64_t bad_stamp_frame = -1;  // FaultConfig::bad_stamp_at_s
   int64_t imuTimeNs(int64_t k) const { return cfg.start_time_ns + std::llround(double(k) * 1e9 / cfg.imu.rate_hz); }
   int64_t frameTimeNs(int64_t k) const {
     return cfg.start_time_ns + std::llround((double(k) + 0.5) * 1e9 / cfg.camera_rate_hz);
+  }
+  // the IMU-clock time a frame is stamped with (its true time, but for a frame given a bad stamp)
+  int64_t frameStampNs(int64_t k) const {
+    return frameTimeNs(k) + (k == bad_stamp_frame ? std::llround(cfg.faults.bad_stamp_error_s * 1e9) : 0);
+  }
+  bool within(double at_s, double length_s, int64_t t_ns) const {
+    const double t = double(t_ns - cfg.start_time_ns) * 1e-9;
+    return at_s >= 0.0 && t >= at_s && t < at_s + length_s;
   }
   double trajTime(int64_t t_ns) const {
     // clamp the last ulp so round-off never leaves the trajectory's domain
@@ -182,7 +205,7 @@ struct Simulator::Impl {
   SimImu makeImu(int64_t k);
   SimFrame makeFrame(int64_t k);
   cv::Mat renderExposure(double t_mid);
-  std::vector<TagDetection> project(const Pose& T_world_imu) const;
+  std::vector<TagDetection> project(const Pose& T_world_imu, int64_t t_ns) const;  // at IMU-clock time t_ns
 };
 
 SimImu Simulator::Impl::makeImu(int64_t k) {
@@ -204,6 +227,9 @@ SimImu Simulator::Impl::makeImu(int64_t k) {
     out.truth.gyro_bias = noise->gyroBias();
     out.truth.accel_bias = noise->accelBias();
   }
+  const FaultConfig& fc = cfg.faults;
+  if (within(fc.imu_spike_at_s, fc.imu_spike_s, t_ns)) out.measured.accel.x() += fc.imu_spike_accel;
+  out.dropped = within(fc.imu_dropout_at_s, fc.imu_dropout_s, t_ns);
   return out;
 }
 
@@ -216,11 +242,15 @@ cv::Mat Simulator::Impl::renderExposure(double t_mid) {
   return motionBlur(render_at, t_mid, s.exposure_s, s.exposure_s > 0.0 ? s.blur_subframes : 1);
 }
 
-std::vector<TagDetection> Simulator::Impl::project(const Pose& T_world_imu) const {
+std::vector<TagDetection> Simulator::Impl::project(const Pose& T_world_imu, int64_t t_ns) const {
   std::vector<TagDetection> dets;
   const Pose T_world_cam = T_world_imu * cfg.T_imu_cam;
   const Pose T_cam_world = T_world_cam.inverse();
-  for (const TagInfo& tag : scene->tags()) {
+  const FaultConfig& fc = cfg.faults;
+  const bool moved = fc.moved_tag_id >= 0 && within(fc.moved_tag_at_s, 1e18, t_ns);
+  for (TagInfo tag : scene->tags()) {
+    if (moved && tag.id == fc.moved_tag_id) tag.T_world_tag.p += fc.moved_tag_offset;
+    if (tag.id == fc.duplicate_of) tag.id = fc.duplicate_as;
     // facing: the camera centre lies on the +z side of the tag face
     const Vec3 n_world = tag.T_world_tag.q * Vec3::UnitZ();
     if (n_world.dot(T_world_cam.p - tag.T_world_tag.p) <= 0.0) continue;
@@ -249,7 +279,7 @@ SimFrame Simulator::Impl::makeFrame(int64_t k) {
   SimFrame f;
   f.index = k;
   f.t_imu_ns = frameTimeNs(k);
-  f.t_cam_ns = f.t_imu_ns - std::llround(cfg.timeshift_cam_imu_s * 1e9);
+  f.t_cam_ns = frameStampNs(k) - std::llround(cfg.timeshift_cam_imu_s * 1e9);
   // the image is taken camera_time_offset_s after its stamp says
   const double t_mid = trajTime(f.t_imu_ns + std::llround(cfg.camera_time_offset_s * 1e9));
   f.T_world_imu = traj->sample(t_mid).T_world_imu;
@@ -267,7 +297,7 @@ SimFrame Simulator::Impl::makeFrame(int64_t k) {
   if (!cfg.render_images) {
     // measurement level: projected ground-truth corners + Gaussian pixel noise
     SplitMix det_rng(frameSeed(seed_det, k));
-    std::vector<TagDetection> dets = project(f.T_world_imu);
+    std::vector<TagDetection> dets = project(f.T_world_imu, f.t_imu_ns);
     for (TagDetection& d : dets)
       for (Vec2& c : d.corners_px) {
         const double nx = det_rng.normal(), ny = det_rng.normal();
@@ -287,7 +317,7 @@ SimFrame Simulator::Impl::makeFrame(int64_t k) {
   if (f.exposure_scale != 1.0) img = scaleExposure(img, f.exposure_scale);
   if (f.occluded) {
     // cover one tag in view (chosen by the occluder stream) over 30..100 % of its extent
-    std::vector<TagDetection> in_view = project(f.T_world_imu);
+    std::vector<TagDetection> in_view = project(f.T_world_imu, f.t_imu_ns);
     f.occluded = !in_view.empty();
     if (f.occluded) {
       std::mt19937_64 rng(occ_rng.next());
@@ -342,7 +372,7 @@ Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
   m.calib.camera = c.camera;
   m.calib.camera.fx *= 1.0 + c.calib_focal_error;
   m.calib.camera.fy *= 1.0 + c.calib_focal_error;
-  m.calib.T_imu_cam = c.T_imu_cam;
+  m.calib.T_imu_cam = Pose(c.T_imu_cam.q * expQuat(c.calib_extrinsic_rotation_error), c.T_imu_cam.p);
   m.calib.timeshift_cam_imu = c.timeshift_cam_imu_s;
   m.calib.camera_rate_hz = c.camera_rate_hz;
   m.calib.imu = c.imu;
@@ -368,6 +398,10 @@ Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
     m.n_delivered += m.dropped[size_t(k)] ? 0 : 1;
   }
 
+  if (c.faults.bad_stamp_at_s >= 0.0)
+    for (int64_t k = 0; k < m.n_cam && m.bad_stamp_frame < 0; ++k)
+      if (double(m.frameTimeNs(k) - c.start_time_ns) * 1e-9 >= c.faults.bad_stamp_at_s) m.bad_stamp_frame = k;
+
   // renderer last (the expensive part), only when images are wanted
   if (c.render_images) m.renderer = std::make_unique<Renderer>(*m.scene, c.camera, c.render);
 }
@@ -381,7 +415,7 @@ std::optional<SimEvent> Simulator::next() {
   const bool imu_left = m.k_imu < m.n_imu, cam_left = m.k_cam < m.n_cam;
   if (!imu_left && !cam_left) return std::nullopt;
   // merge by IMU-clock time; the IMU sample first at equal times
-  if (imu_left && (!cam_left || m.imuTimeNs(m.k_imu) <= m.frameTimeNs(m.k_cam))) return SimEvent(m.makeImu(m.k_imu++));
+  if (imu_left && (!cam_left || m.imuTimeNs(m.k_imu) <= m.frameStampNs(m.k_cam))) return SimEvent(m.makeImu(m.k_imu++));
   return SimEvent(m.makeFrame(m.k_cam++));
 }
 
@@ -394,7 +428,9 @@ int64_t Simulator::numImuSamples() const { return impl_->n_imu; }
 int64_t Simulator::numFrames() const { return impl_->n_cam; }
 int64_t Simulator::numDeliveredFrames() const { return impl_->n_delivered; }
 int64_t Simulator::eventsDone() const { return impl_->k_imu + impl_->k_cam; }
-std::vector<TagDetection> Simulator::projectTags(const Pose& T_world_imu) const { return impl_->project(T_world_imu); }
+std::vector<TagDetection> Simulator::projectTags(const Pose& T_world_imu) const {
+  return impl_->project(T_world_imu, impl_->cfg.start_time_ns - 1);  // before any fault
+}
 
 std::string Simulator::describe() const {
   const SimConfig& c = impl_->cfg;

@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include "tagvio/eval/evaluation.hpp"
+#include "tagvio/eval/online_metrics.hpp"
 
 using namespace tagvio;
 using namespace tagvio::eval;
@@ -51,6 +52,99 @@ TEST(Evaluation, KnownConstantOffsetGivesItsRmse) {
   // e = [p_gt - p_est; Log(R_est^T R_gt)]: nees_pos = (0.003^2+0.004^2)/1e-4
   EXPECT_NEAR(m.rows[0].nees_pos, 0.25, 1e-9);
   EXPECT_NEAR(m.rows[0].e_theta.z(), -0.01, 1e-12);
+}
+
+// A straight path at 1.25 m/s along x, estimated 1 % too long: every 0.5 m segment is estimated 5 mm too long and
+// every 1 m one 10 mm; the segments start at every estimate that still has one ahead of it.
+TEST(Evaluation, RelativePoseErrorOfAScaleErrorIsItsShareOfTheDistance) {
+  std::vector<GtState> gt;
+  std::vector<EstState> est;
+  for (int i = 0; i <= 40; ++i) {
+    GtState g;
+    g.t_ns = int64_t(i) * 100'000'000;
+    g.T_world_imu.p = Vec3(0.125 * i, 0, 0);  // exact in binary: the path lengths add up without round-off
+    gt.push_back(g);
+    EstState e;
+    e.t_ns = g.t_ns;
+    e.T_ref_imu.p = 1.01 * g.T_world_imu.p;
+    e.P_pose = Mat6::Identity();
+    e.P_vel = Mat3::Identity();
+    est.push_back(e);
+  }
+  const Metrics m = evaluate(est, gt, Alignment::None, {0.5, 1.0, 10.0});
+  ASSERT_EQ(m.rpe_pos_rmse.count(0.5), 1u);
+  EXPECT_NEAR(m.rpe_pos_rmse.at(0.5), 0.005, 1e-12);
+  EXPECT_NEAR(m.rpe_pos_rmse.at(1.0), 0.010, 1e-12);
+  EXPECT_NEAR(m.rpe_rot_rmse_deg.at(0.5), 0.0, 1e-12);
+  EXPECT_EQ(m.rpe_pos_rmse.count(10.0), 0u) << "the 5 m path has no 10 m segment";
+}
+
+// Ground truth and estimates arriving interleaved as in a run (an estimate before the truth sample after it):
+// LiveEvaluation gives evaluate()'s numbers exactly, while holding a few samples instead of the whole run.
+TEST(Evaluation, LiveEvaluationGivesTheBatchNumbersInBoundedMemory) {
+  const std::vector<GtState> gt = circleGt(4000);  // 20 s at 200 Hz
+  TagPose ref;
+  ref.id = 7;
+  ref.T = Pose(expQuat(Vec3(0.1, -0.2, 0.3)), Vec3(0.5, -1.0, 0.2));
+  const std::vector<GtState> gt_ref = toReferenceFrame(gt, ref.T);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> n(0.0, 1.0);
+  auto truth = std::make_shared<GroundTruthStream>();
+  LiveEvaluation live(truth, {ref});
+  std::vector<EstState> est;
+  size_t most_held = 0;
+  for (size_t i = 0; i < gt.size(); ++i) {
+    if (i % 10 == 3 && i + 1 < gt.size()) {
+      // a frame between samples i - 1 and i: its estimate comes before sample i
+      const int64_t t = gt[i].t_ns - 2'000'000;
+      const GtState g = *interpolate(gt_ref, t);
+      EstState e;
+      e.t_ns = t;
+      e.T_ref_imu = Pose(g.T_world_imu.q * expQuat(Vec3(n(rng), n(rng), n(rng)) * 1e-3),
+                         g.T_world_imu.p + Vec3(n(rng), n(rng), n(rng)) * 2e-3);
+      e.v_ref = g.v_world + Vec3(n(rng), n(rng), n(rng)) * 1e-2;
+      e.omega_imu = g.omega_imu;
+      e.P_pose = Mat6::Identity() * 4e-6;
+      e.P_vel = Mat3::Identity() * 1e-4;
+      est.push_back(e);
+      live.addEstimate(e, ref.id);
+      live.advance(t);
+    }
+    truth->push(gt[i]);
+    most_held = std::max(most_held, truth->size());
+  }
+  const Metrics batch = evaluate(est, gt_ref);
+  const Metrics online = live.finish();
+  ASSERT_EQ(online.n, batch.n);
+  EXPECT_EQ(online.n, 400);
+  // the same up to round-off (the live path interpolates before it moves the truth into ref, evaluate() after)
+  const auto same = [](double a, double b) { EXPECT_NEAR(a, b, 1e-12 * std::max(1.0, std::abs(b))); };
+  same(online.ate_pos_rmse, batch.ate_pos_rmse);
+  same(online.ate_rot_rmse_deg, batch.ate_rot_rmse_deg);
+  same(online.vel_rmse, batch.vel_rmse);
+  same(online.pos_max, batch.pos_max);
+  same(online.mean_nees_pose, batch.mean_nees_pose);
+  same(online.mean_nees_vel, batch.mean_nees_vel);
+  EXPECT_GT(batch.ate_pos_rmse, 1e-3);
+  ASSERT_EQ(online.rpe_pos_rmse.size(), batch.rpe_pos_rmse.size());
+  EXPECT_FALSE(batch.rpe_pos_rmse.empty());
+  for (const auto& [d, v] : batch.rpe_pos_rmse) same(online.rpe_pos_rmse.at(d), v);
+  EXPECT_TRUE(online.rows.empty());
+  EXPECT_LE(most_held, 22u) << "two frame intervals of samples (an estimate is matched at the next frame), not the run";
+
+  // no estimate for a long time (a filter that has not started): the truth of the horizon (5 s) before the latest
+  // frame is held, no more
+  auto idle_truth = std::make_shared<GroundTruthStream>();
+  LiveEvaluation idle(idle_truth, {ref});
+  size_t idle_most = 0;
+  for (size_t i = 0; i < gt.size(); ++i) {
+    idle_truth->push(gt[i]);
+    if (i % 10 == 0) idle.advance(gt[i].t_ns);
+    idle_most = std::max(idle_most, idle_truth->size());
+  }
+  EXPECT_LE(idle_most, 1012u);
+  EXPECT_GE(idle_most, 1000u);
+  EXPECT_EQ(idle.finish().n, 0);
 }
 
 TEST(Evaluation, InterpolationIsExactOnSamplesAndBetweenForLinearMotion) {

@@ -1,5 +1,6 @@
-// runEstimator's detection thread: frames reach the filter in the source's order with the detections the detector
-// gives on its own, and a detector error reaches the caller.
+// runEstimator: its detection thread (frames reach the filter in the source's order with the detections the
+// detector gives on its own, a detector error reaches the caller), its checked outputs, and a run that keeps no
+// history.
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -15,7 +16,10 @@
 
 #include "tagvio/core/errors.hpp"
 #include "tagvio/frontend/detector.hpp"
+#include "tagvio/eval/online_metrics.hpp"
 #include "tagvio/pipeline.hpp"
+#include "tagvio/sim/sim_source.hpp"
+#include "test_paths.hpp"
 
 using namespace tagvio;
 
@@ -122,4 +126,53 @@ TEST(Pipeline, AFullDiskIsAFailureNamingTheFile) {
   EXPECT_NE(summary.find("No space left on device"), std::string::npos) << summary;
   EXPECT_FALSE(fs::exists(d / "summary.json.tmp"));
   fs::remove_all(d);
+}
+
+// Without keep_history a run holds no states, updates or frames, yet its counts, mean NIS and start-up report are
+// those of a run that keeps them, and evaluated as it goes (as `tagvio run` does) it gives the batch accuracy
+// while the ground truth held stays at a few frames' worth instead of the run's 6,000 samples.
+TEST(Pipeline, ARunThatKeepsNoHistoryCountsAndEvaluatesTheSame) {
+  const sim::SimConfig c = test::measurementSim("table", "handheld", 30.0, 4, 0.3);
+  RunOptions kept;
+  kept.progress = false;
+  auto gt = std::make_shared<std::vector<GtState>>();
+  sim::SimSource src_kept(c, sim::groundTruthRecorder(gt));
+  const std::vector<TagPose> gt_tags = sim::groundTruthTags(src_kept.simulator());
+  for (const auto& t : gt_tags) kept.filter.tags.sizes[t.id] = t.size;
+  const RunResult a = runEstimator(src_kept, kept);
+
+  RunOptions flat = kept;
+  flat.keep_history = false;
+  auto truth = std::make_shared<eval::GroundTruthStream>();
+  sim::SimSource src_flat(c, sim::groundTruthRecorder([truth](const GtState& g) { truth->push(g); }));
+  eval::LiveEvaluation live(truth, gt_tags);
+  size_t most_held = 0;
+  flat.on_state = [&](const EstState& e, int ref) { live.addEstimate(e, ref); };
+  flat.on_frame = [&](const TagEkf&, int64_t t) {
+    live.advance(t);
+    most_held = std::max(most_held, truth->size());
+  };
+  const RunResult b = runEstimator(src_flat, flat);
+
+  EXPECT_TRUE(b.states.empty() && b.updates.empty() && b.frames.empty());
+  ASSERT_GT(a.states.size(), 500u);
+  EXPECT_EQ(b.n_states, static_cast<long>(a.states.size()));
+  EXPECT_EQ(a.n_states, b.n_states);
+  EXPECT_EQ(b.counters.frames, static_cast<long>(a.frames.size()));
+  EXPECT_DOUBLE_EQ(b.meanNis(), a.meanNis());
+  EXPECT_EQ(b.startupReport(kept.filter), a.startupReport(kept.filter));
+  EXPECT_EQ(b.first_frame_t_ns, a.frames.front().first);
+
+  const TagPose* ref = nullptr;
+  for (const auto& t : gt_tags)
+    if (t.id == a.reference_tag) ref = &t;
+  ASSERT_NE(ref, nullptr);
+  const eval::Metrics batch = eval::evaluate(a.states, eval::toReferenceFrame(*gt, ref->T));
+  const eval::Metrics online = live.finish();
+  EXPECT_EQ(online.n, batch.n);
+  EXPECT_GT(batch.n, 500);
+  EXPECT_NEAR(online.ate_pos_rmse, batch.ate_pos_rmse, 1e-12);
+  EXPECT_NEAR(online.mean_nees_pose, batch.mean_nees_pose, 1e-9);
+  EXPECT_GT(gt->size(), 5000u);
+  EXPECT_LE(most_held, 60u) << "ground truth held while running (200 Hz IMU, 20 Hz frames)";
 }

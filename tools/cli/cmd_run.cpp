@@ -120,6 +120,8 @@ int runMain(const RunArgs& a) {
   if (!src.gt_tags.empty() && !a.no_scene_tags) applySceneTags(src.gt_tags, opts);
   RunResult r;
   if (a.detect_only) {
+    opts.keep_history = false;
+    src.dropTruth();
     r = runEstimator(*src.source, opts);
     const auto& c = r.counters;
     std::cout << "frames " << c.frames << ", with detections " << c.frames_with_detections << ", detections "
@@ -130,11 +132,20 @@ int runMain(const RunArgs& a) {
     return finish(r, a.out);
   }
   std::optional<RealValidation> real;
+  std::optional<eval::LiveEvaluation> live;
   if (auto* corners = dynamic_cast<CornerCsvSource*>(src.source.get()); corners && !a.no_eval) {
     // a recording of a known AprilGrid: run with the map unknown, then compare with the board
     real = runRealValidation(*corners, opts, {}, &r);
     if (real->diverged()) throw RuntimeFailure("estimator failed: " + real->failure);
   } else {
+    // evaluated while it runs, keeping nothing it has passed: memory stays flat over a run of any length
+    opts.keep_history = false;
+    if (a.no_eval || src.gt_tags.empty()) src.dropTruth();
+    else {
+      live.emplace(src.truth, src.gt_tags);
+      opts.on_state = [&live](const EstState& e, int reference_tag) { live->addEstimate(e, reference_tag); };
+      opts.on_frame = [&live](const TagEkf&, int64_t t_ns) { live->advance(t_ns); };
+    }
     r = runEstimator(*src.source, opts);
   }
   const auto& c = r.counters;
@@ -166,7 +177,7 @@ int runMain(const RunArgs& a) {
             << r.time_filter_s << " s, waiting for detections " << r.time_wait_detection_s << " s, total "
             << r.time_total_s << " s, " << (r.time_total_s > 0 ? c.frames / r.time_total_s : 0.0) << " frames/s\n";
   if (real) std::cout << formatRealValidation(*real);
-  else if (!a.no_eval) printAccuracy(src, r, std::cout);
+  else if (live) printAccuracy(src, r, live->finish(), std::cout);
   if (!a.out.empty()) std::cout << "outputs in " << a.out << "\n";
   return finish(r, a.out);
 }
@@ -182,7 +193,11 @@ void addRunCommand(CLI::App& app, Action& action) {
                   "noise_px=0.5,exposure=0.01,subframes=8,occluded=0.2,dropped=0.05,read_noise=2,offset=12.5,supersample=2,"
                   "msaa=4,optics_blur=0.8,fovy=55.4,focal_error=0.01,time_offset=0.005]' (fovy: centred pinhole instead of the "
                   "EuRoC cam0 intrinsics; focal_error: the calibration handed to the estimator has fx, fy that much "
-                  "too large; time_offset: images are taken that long after their stamps [s])")
+                  "too large; time_offset: images are taken that long after their stamps [s]; faults: extrinsic_error_deg=2 (the calibration's "
+                  "camera turned about its y axis), spike_at=10 (50 g for 5 ms on IMU x), dropout_at=10 (0.5 s without "
+                  "IMU), bad_stamp_at=10 (one frame stamped 30 ms late), moved_tag=ID,moved_at=10 (moved 5 cm), "
+                  "duplicate_of=ID,duplicate_as=ID2 (one id at two places); times in s from the start, tag faults with "
+                  "measurement=1)")
       ->required();
   sub->add_option("--config", args->config, "YAML config with `filter:` and `detector:` sections (config/vi_sensor.yaml)");
   sub->add_option("--out", args->out, "output folder (trajectory.tum, states.csv, tags.yaml, summary.json, ...)");

@@ -69,7 +69,7 @@ int validateSim(const ValidateArgs& a, RunOptions& opts) {
   po.default_tag_size = opts.filter.tags.default_size;
   po.tag_sizes = opts.filter.tags.sizes;
   for (const auto& t : src.gt_tags) T_ref_tag[t.id] = ref->T.inverse() * t.T;
-  const auto gt_ref = eval::toReferenceFrame(*src.gt, ref->T);
+  const auto gt_ref = eval::toReferenceFrame(src.truth->samples(), ref->T);
   const int64_t t_from = r.states.empty() ? 0 : r.states.front().t_ns + static_cast<int64_t>(a.skip_s * 1e9);
   for (auto mode : {PnpBaselineMode::AllCorners, PnpBaselineMode::PerTagMean}) {
     po.mode = mode;

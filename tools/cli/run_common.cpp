@@ -48,6 +48,14 @@ sim::SimConfig parseSimSpec(const std::string& spec) {
       else if (k == "distortion") c.camera = sim::SimConfig::eurocCam0Camera(v == "radtan");
       else if (k == "focal_error") c.calib_focal_error = std::stod(v);
       else if (k == "time_offset") c.camera_time_offset_s = std::stod(v);
+      else if (k == "extrinsic_error_deg") c.calib_extrinsic_rotation_error = Vec3(0, std::stod(v) * M_PI / 180, 0);
+      else if (k == "spike_at") c.faults.imu_spike_at_s = std::stod(v);
+      else if (k == "dropout_at") c.faults.imu_dropout_at_s = std::stod(v);
+      else if (k == "moved_tag") c.faults.moved_tag_id = std::stoi(v);
+      else if (k == "moved_at") c.faults.moved_tag_at_s = std::stod(v);
+      else if (k == "duplicate_of") c.faults.duplicate_of = std::stoi(v);
+      else if (k == "duplicate_as") c.faults.duplicate_as = std::stoi(v);
+      else if (k == "bad_stamp_at") c.faults.bad_stamp_at_s = std::stod(v);
       else throw ConfigError("simulation spec: unknown key '" + k + "'");
     } catch (const std::logic_error&) {
       throw ConfigError("simulation spec: bad value '" + v + "' for '" + k + "'");
@@ -62,8 +70,9 @@ OpenedSource openSource(const std::string& spec, const SourceOptions& source_opt
   OpenedSource o;
   if (spec.rfind("sim:", 0) == 0) {
     o.kind = "sim";
-    auto gt = o.gt;
-    auto src = std::make_unique<sim::SimSource>(parseSimSpec(spec), sim::groundTruthRecorder(gt));
+    auto truth = o.truth;
+    auto src = std::make_unique<sim::SimSource>(parseSimSpec(spec),
+                                                sim::groundTruthRecorder([truth](const GtState& g) { truth->push(g); }));
     o.gt_tags = sim::groundTruthTags(src->simulator());
     o.source = std::move(src);
     return o;
@@ -73,7 +82,8 @@ OpenedSource openSource(const std::string& spec, const SourceOptions& source_opt
   if (fs::is_directory(spec + "/mav0")) {
     o.kind = "euroc";
     o.source = std::make_unique<EurocSource>(spec, source_opts);
-    if (fs::exists(spec + "/mav0/state_groundtruth_estimate0/data.csv")) *o.gt = eval::readEurocGroundTruth(spec);
+    if (fs::exists(spec + "/mav0/state_groundtruth_estimate0/data.csv"))
+      for (const GtState& g : eval::readEurocGroundTruth(spec)) o.truth->push(g);
     if (fs::exists(spec + "/mav0/tags_groundtruth/data.csv")) o.gt_tags = eval::readTagsGroundTruth(spec);
     return o;
   }
@@ -85,19 +95,25 @@ OpenedSource openSource(const std::string& spec, const SourceOptions& source_opt
   throw InputError(spec, 0, "folder is not an EuRoC dataset (no mav0/) nor a corner-CSV recording (imu0.csv + cam0/)");
 }
 
-bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os, eval::Metrics* out) {
-  if (src.gt->empty() || src.gt_tags.empty() || r.reference_tag < 0) return false;
+void OpenedSource::dropTruth() {
+  if (auto* sim = dynamic_cast<sim::SimSource*>(source.get())) sim->setTruthSink({});
+  truth = std::make_shared<eval::GroundTruthStream>();
+}
+
+bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os) {
+  if (src.truth->empty() || src.gt_tags.empty() || r.reference_tag < 0) return false;
   const TagPose* ref = nullptr;
   for (const auto& t : src.gt_tags)
     if (t.id == r.reference_tag) ref = &t;
   if (!ref) return false;
-  const auto gt_ref = eval::toReferenceFrame(*src.gt, ref->T);
-  eval::Metrics m = eval::evaluate(r.states, gt_ref);
-  const std::vector<TagPose> est_tags = eval::tagPoses(r.map);
-  eval::evaluateTags(est_tags, src.gt_tags, r.reference_tag, m);
+  return printAccuracy(src, r, eval::evaluate(r.states, eval::toReferenceFrame(src.truth->samples(), ref->T)), os);
+}
+
+bool printAccuracy(const OpenedSource& src, const RunResult& r, eval::Metrics m, std::ostream& os) {
+  if (m.n == 0 || src.gt_tags.empty() || r.reference_tag < 0) return false;
+  eval::evaluateTags(eval::tagPoses(r.map), src.gt_tags, r.reference_tag, m);
   os << "accuracy against ground truth (reference tag " << r.reference_tag << ", no alignment):\n"
      << eval::formatMetrics(m);
-  if (out) *out = m;
   return true;
 }
 

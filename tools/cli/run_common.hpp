@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "tagvio/eval/evaluation.hpp"
+#include "tagvio/eval/online_metrics.hpp"
 #include "tagvio/pipeline.hpp"
 #include "tagvio/core/sensor.hpp"
 #include "tagvio/io/sources.hpp"
@@ -14,20 +15,26 @@
 
 namespace tagvio::cli {
 
-/// A source and, if the source is simulated, the ground truth it yields (filled while it runs).
+/// A source and its ground truth, if it has one: a simulation fills `truth` while it runs, an EuRoC folder with a
+/// state_groundtruth_estimate0 has it all from the start.
 struct OpenedSource {
   std::unique_ptr<SensorSource> source;
   std::string kind;                         ///< "sim", "euroc", "corners"
   std::string path;                         ///< folder for file sources
-  std::shared_ptr<std::vector<GtState>> gt = std::make_shared<std::vector<GtState>>();
+  std::shared_ptr<eval::GroundTruthStream> truth = std::make_shared<eval::GroundTruthStream>();
   std::vector<TagPose> gt_tags;       ///< world frame
+  /// The simulation stops giving its ground truth (nothing accumulates in `truth`).
+  void dropTruth();
 };
 
 /// Parse `sim:key=value,...` into a SimConfig (throws ConfigError naming a bad key or value).
 sim::SimConfig parseSimSpec(const std::string& spec);
 /// Open "sim:...", an EuRoC folder or a corner-CSV folder. Throws InputError for anything else.
 OpenedSource openSource(const std::string& spec, const SourceOptions& source_opts = {});
-/// Print position/orientation/velocity and tag-map accuracy if ground truth is available; returns false if not.
-bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os, eval::Metrics* out = nullptr);
+/// Print position/orientation/velocity and tag-map accuracy of a run that kept its history (RunOptions::keep_history)
+/// if ground truth is available; returns false if not.
+bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os);
+/// The same from trajectory metrics accumulated while the run went (eval::LiveEvaluation) and the run's map.
+bool printAccuracy(const OpenedSource& src, const RunResult& r, eval::Metrics trajectory, std::ostream& os);
 
 }  // namespace tagvio::cli

@@ -53,9 +53,15 @@ struct RunOptions {
   /// Read and detect only, the filter never runs: frames.csv and summary.json (detections, time per stage) are
   /// written, the estimate files stay empty. The throughput a run can reach at most (`tagvio run --detect-only`).
   bool detect_only = false;
-  /// Called after every frame's update with the filter (its lastUpdates(), state and covariances are that frame's),
-  /// for in-process consumers such as Monte Carlo recording.
-  std::function<void(const TagEkf&)> on_frame;
+  /// Keep every state, update and frame in RunResult (states, updates, frames) for in-process consumers. Off, a run
+  /// of any length holds only the filter and its counters: the outputs still stream to out_dir, and on_state gives
+  /// every estimate as it is made (`tagvio run` evaluates that way, so its memory stays flat over hours).
+  bool keep_history = true;
+  /// Called after every frame's update with the filter (its lastUpdates(), state and covariances are that frame's)
+  /// and the frame's IMU-clock time, for in-process consumers such as Monte Carlo recording.
+  std::function<void(const TagEkf&, int64_t t_imu_ns)> on_frame;
+  /// Called with every estimate (the row of states.csv) and the reference tag it is expressed in.
+  std::function<void(const EstState&, int reference_tag)> on_state;
   /// When set and it becomes true (e.g. from a SIGINT handler), the run stops after the current event and writes
   /// its outputs so far, marked incomplete.
   const std::atomic<bool>* stop = nullptr;
@@ -63,9 +69,14 @@ struct RunOptions {
 
 /// What a run produced, in memory.
 struct RunResult {
-  std::vector<EstState> states;  ///< one per frame after its update (once initialised)
-  std::vector<UpdateRecord> updates;   ///< every tag update attempt
-  std::vector<std::pair<int64_t, int>> frames;  ///< (t_ns, detections) for every frame
+  std::vector<EstState> states;  ///< one per frame after its update (once initialised); with keep_history
+  std::vector<UpdateRecord> updates;   ///< every tag update attempt; with keep_history
+  std::vector<std::pair<int64_t, int>> frames;  ///< (t_ns, detections) for every frame; with keep_history
+  long n_states = 0;                   ///< estimates made (rows of states.csv), kept or not
+  double nis_sum = 0;                  ///< sum and count of the NIS of accepted updates
+  long nis_count = 0;
+  int64_t first_frame_t_ns = -1, first_detection_t_ns = -1;  ///< IMU-clock times; -1: none
+  double frame_period_s = 0;           ///< median interval of the first frames [s]
   TagMap map;
   FilterCounters counters;
   int reference_tag = -1;

@@ -66,9 +66,12 @@ struct Metrics {
 
 /// Move ground truth into `ref` using the reference tag's true pose.
 std::vector<GtState> toReferenceFrame(const std::vector<GtState>& gt, const Pose& T_world_ref);
+GtState toReferenceFrame(GtState gt, const Pose& T_world_ref);
 
 /// Ground truth at time t by linear / slerp interpolation; std::nullopt outside its span.
 std::optional<GtState> interpolate(const std::vector<GtState>& gt_sorted, int64_t t_ns);
+/// Between two samples a.t_ns < t_ns < b.t_ns (position, velocity, rate and biases linear, rotation slerp).
+GtState interpolateBetween(const GtState& a, const GtState& b, int64_t t_ns);
 
 /// Compare estimates with ground truth already in `ref` (see toReferenceFrame).
 /// `alignment` other than None first aligns the estimated positions to the true ones (reported errors and NEES

@@ -46,7 +46,9 @@ class SimSource : public SensorSource {
   TruthSink truth_;
 };
 
-/// A truth sink that appends every IMU sample's ground truth (world frame) to `out`, for evaluation.
+/// A truth sink that gives every IMU sample's ground truth (world frame) to `sink`, for evaluation.
+SimSource::TruthSink groundTruthRecorder(std::function<void(const GtState&)> sink);
+/// A truth sink that appends every IMU sample's ground truth (world frame) to `out`.
 SimSource::TruthSink groundTruthRecorder(std::shared_ptr<std::vector<GtState>> out);
 
 /// The scene's tags as ground-truth tag poses (T_world_tag) for evaluation.

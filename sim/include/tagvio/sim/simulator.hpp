@@ -74,6 +74,28 @@ struct StressConfig {
   double dropped_fraction = 0.0; ///< fraction of frames dropped (not delivered, not written) [0..1]
 };
 
+/// Faults in the sensor data, for reliability tests (docs/reliability.md). All off by default; times are seconds
+/// from the start of the simulation, on the IMU clock.
+struct FaultConfig {
+  /// An accelerometer spike: samples in [imu_spike_at_s, + imu_spike_s) read imu_spike_accel more along IMU x
+  /// [s, s, m/s^2] (a knock, or a glitch of the sensor bus).
+  double imu_spike_at_s = -1.0, imu_spike_s = 0.005, imu_spike_accel = 50.0 * 9.81;
+  /// An IMU dropout: samples in [imu_dropout_at_s, + imu_dropout_s) are not delivered (their truth still is) [s].
+  double imu_dropout_at_s = -1.0, imu_dropout_s = 0.5;
+  /// Tag moved_tag_id is moved by moved_tag_offset (world frame) [m] at moved_tag_at_s (bumped). Measurement level.
+  int moved_tag_id = -1;
+  double moved_tag_at_s = 0.0;
+  Vec3 moved_tag_offset = Vec3(0.05, 0.0, 0.0);
+  /// Tag duplicate_of is detected with the id duplicate_as: one id printed twice, at two places. Measurement level.
+  int duplicate_of = -1, duplicate_as = -1;
+  /// The first frame at or after bad_stamp_at_s is stamped bad_stamp_error_s late [s] (and delivered in stamp
+  /// order, as a driver would).
+  double bad_stamp_at_s = -1.0, bad_stamp_error_s = 0.03;
+  bool any() const {
+    return imu_spike_at_s >= 0 || imu_dropout_at_s >= 0 || moved_tag_id >= 0 || duplicate_of >= 0 || bad_stamp_at_s >= 0;
+  }
+};
+
 /// Every parameter of a simulation, with units and defaults (the default is a clean EuRoC-like VI-Sensor).
 struct SimConfig {
   std::string scene_path = "scenes/table.xml";  ///< MJCF scene (see scene.hpp)
@@ -96,6 +118,10 @@ struct SimConfig {
   /// timeshift_cam_imu misses; the estimator's time-offset state converges to it) [s]. Ground truth is the truth.
   double calib_focal_error = 0.0;
   double camera_time_offset_s = 0.0;
+  /// The calibration handed to the estimator has R_imu_cam turned by this rotation vector (applied on the camera
+  /// side: R_imu_cam Exp(e)) [rad]: a wrong extrinsic.
+  Vec3 calib_extrinsic_rotation_error = Vec3::Zero();
+  FaultConfig faults;                           ///< sensor faults (reliability tests); none by default
 
   ImuNoise imu;                                 ///< densities and rate (default ADIS16448 at 200 Hz)
   bool imu_noise = true;                        ///< add white noise and bias random walks
@@ -137,6 +163,7 @@ struct SimImu {
   ImuSample measured;      ///< what the sensor reports (exact + bias + white noise)
   ImuSample exact;         ///< exact specific force and angular rate
   GroundTruthSample truth;
+  bool dropped = false;    ///< lost (FaultConfig::imu_dropout_at_s): its truth is emitted, the sample not delivered
 };
 
 /// One camera frame.
