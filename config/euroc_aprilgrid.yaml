@@ -38,6 +38,7 @@ filter:
     sigma_px_per_radps: 0.17    # its growth with the body rate (motion blur), same fit [px/(rad/s)]
     corner_bias_px: 0.22        # detector corners lie this far inside the true ones; from the board-PnP tag-scale vs depth regression above [px]
     rejections_per_view: 0      # the fixed limit of 3: this fixed white model gates bursts at the image's edge and in blur, and without re-initialising those tags 2.7 % of the updates were gated and the trajectory 21 mm RMS from the board PnP (12 mm with it) [-]
+    max_tag_reinitialisations: 1000  # no limit: those re-initialisations (65 on the real recording) are this white model's over-confidence, not tags that do not fit; taking a tag out after 3 loses 2 of the 36 [-]
   startup:
     sigma_gyro_bias: 0.1        # initial gyro bias sigma per axis; measured bias reaches 0.078 rad/s [rad/s]
   corner_noise:

@@ -13,6 +13,7 @@ filter:
     chi2_threshold: 42.32       # gate on the NIS of one 8-row tag update: the 99.9 % point of the default corner model's calibrated views [-]
     max_consecutive_rejections: 3  # gated updates in a row after which a tag is re-initialised (or the pose re-seeded), at least [-]
     rejections_per_view: 0.1    # an estimated tag's limit: this times its accepted updates, if more [-]
+    max_tag_reinitialisations: 3  # a tag re-initialised this often is inconsistent (wrong size, loose, id printed twice): out for good [-]
     image_margin_px: 2.0        # corners closer than this to the image border are not used [px]
     corner_bias_px: 0.0         # detector's inward corner bias, undone by moving corners outward (config/euroc_aprilgrid.yaml measures it) [px]
   new_tags:

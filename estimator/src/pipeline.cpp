@@ -215,6 +215,12 @@ void writeSummary(const std::string& path, const RunResult& r) {
   if (ec) throw RuntimeFailure("cannot write " + path + ": " + ec.message());
 }
 
+std::string jsonIds(const std::vector<int>& ids) {
+  std::string s;
+  for (int id : ids) s += (s.empty() ? "" : ", ") + std::to_string(id);
+  return s;
+}
+
 void writeSummaryTo(const std::string& path, const RunResult& r) {
   OutFile f(path);
   const auto& c = r.counters;
@@ -222,6 +228,7 @@ void writeSummaryTo(const std::string& path, const RunResult& r) {
                "{\n  \"source\": \"%s\",\n  \"reference_tag\": %d,\n  \"frames\": %ld,\n  \"frames_with_detections\": %ld,\n"
                "  \"detections\": %ld,\n  \"imu_samples\": %ld,\n  \"tags\": %zu,\n  \"updates_accepted\": %ld,\n"
                "  \"outliers_gated\": %ld,\n  \"reinitialisations\": %ld,\n  \"frames_skipped\": %ld,\n"
+               "  \"disabled_tags\": [%s],\n  \"duplicated_ids\": [%s],\n"
                "  \"mean_nis\": %s,\n  \"states\": %zu,\n  \"start_time_s\": %s,\n  \"anchor_views\": %ld,\n"
                "  \"best_anchor_rot_sigma_rad\": %s,\n  \"anchor_wait_expired\": %s,\n"
                "  \"corner_noise\": {\"scale\": %s, \"measured_px\": %s, \"views\": %ld},\n"
@@ -230,7 +237,7 @@ void writeSummaryTo(const std::string& path, const RunResult& r) {
                "  \"complete\": %s,\n  \"end\": \"%s\"\n}\n",
                jsonEscape(r.source).c_str(), r.reference_tag, c.frames, c.frames_with_detections, c.detections,
                c.imu_samples, r.map.tags.size(), c.updates_accepted, c.outliers_gated, c.reinitialisations,
-               c.frames_skipped, jsonNumber(r.meanNis()).c_str(), static_cast<size_t>(r.n_states),
+               c.frames_skipped, jsonIds(r.disabled_tags).c_str(), jsonIds(r.duplicated_ids).c_str(), jsonNumber(r.meanNis()).c_str(), static_cast<size_t>(r.n_states),
                jsonNumber(c.start_t_ns < 0 || r.first_frame_t_ns < 0
                               ? -1.0
                               : static_cast<double>(c.start_t_ns - r.first_frame_t_ns) * 1e-9)
@@ -295,6 +302,19 @@ std::string RunResult::startupReport(const FilterConfig& cfg) const {
                   c.anchor_views, c.best_anchor_rot_sigma, cfg.startup.anchor_max_rot_sigma, cfg.startup.anchor_max_wait_s);
   }
   return buf;
+}
+
+std::vector<std::string> RunResult::warnings() const {
+  std::vector<std::string> w;
+  const auto list = jsonIds;
+  if (!disabled_tags.empty())
+    w.push_back("WARNING: tag(s) " + list(disabled_tags) +
+                " taken out of the map: the other tags outvoted them again and again (update.max_tag_reinitialisations)"
+                "; check their configured size, that they are fixed, and that no id is printed twice");
+  if (!duplicated_ids.empty())
+    w.push_back("WARNING: id(s) " + list(duplicated_ids) +
+                " detected twice in one frame: two printed tags share an id, and those detections were not used");
+  return w;
 }
 
 double RunResult::meanNis() const { return nis_count ? nis_sum / static_cast<double>(nis_count) : std::nan(""); }
@@ -569,6 +589,8 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   res.frame_period_s = medianPeriod(first_intervals);
   res.reference_tag = ekf.referenceTagId();
   res.map = ekf.map();
+  res.disabled_tags = ekf.disabledTags();
+  res.duplicated_ids.assign(ekf.duplicatedIds().begin(), ekf.duplicatedIds().end());
   if (ekf.initialised() && (opts.filter.intrinsics.estimate || opts.filter.time_offset.estimate))
     res.final_state = ekf.stateAtLastFrame();
   res.time_detect_s = detection.busySeconds();

@@ -153,6 +153,7 @@ int runMain(const RunArgs& a) {
             << c.detections << ", tags " << r.map.tags.size() << ", gated outliers " << c.outliers_gated
             << ", re-initialisations " << c.reinitialisations << ", mean NIS " << r.meanNis() << " (8 rows)\n";
   std::cout << r.startupReport(opts.filter) << "\n";
+  for (const std::string& w : r.warnings()) std::cout << w << "\n";
   if (opts.filter.corner_noise.estimate_scale)
     std::cout << "corner noise (scale auto): the model scaled by " << c.corner_noise_scale << " at the end; at the start "
               << c.corner_noise_px << " px single-tag PnP residual over " << c.corner_noise_views << " views\n";

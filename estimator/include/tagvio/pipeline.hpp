@@ -23,7 +23,8 @@
 ///                   after every frame; sigma_p [m], sigma_theta [rad] = sqrt of the trace of its position / rotation
 ///                   covariance block.
 ///   tags.yaml       the estimated map (tag_map.hpp format).
-///   summary.json    counts (frames, detections, tags, gated outliers, re-initialisations), mean NIS, time per
+///   summary.json    counts (frames, detections, tags, gated outliers, re-initialisations), `disabled_tags` and
+///                   `duplicated_ids` (inconsistent input, see RunResult::warnings), mean NIS, time per
 ///                   stage [s], the source description; with an online calibration its final values and sigmas
 ///                   (`intrinsics: {names, values, sigma}`, `timeshift_cam_imu: {value_s, sigma_s}`).
 #include <atomic>
@@ -80,6 +81,10 @@ struct RunResult {
   TagMap map;
   FilterCounters counters;
   int reference_tag = -1;
+  std::vector<int> disabled_tags;      ///< taken out of the state as inconsistent (TagEkf::disabledTags)
+  std::vector<int> duplicated_ids;     ///< detected twice in one frame (TagEkf::duplicatedIds)
+  /// Warnings on the input the run found (tags disabled, duplicated ids), one line each, empty if none.
+  std::vector<std::string> warnings() const;
   /// Time [s]: detecting (on the detection thread, which runs one frame ahead of the filter); on the calling
   /// thread filtering, waiting for a frame's detections, reading the source (a decoding source: waiting for its
   /// decoder thread); the whole run. The rest of the total is mostly writing the outputs.

@@ -180,6 +180,7 @@ Sections sections(FilterConfig& c) {
         positive("chi2_threshold", &u.chi2_threshold),
         integer("max_consecutive_rejections", &u.max_consecutive_rejections, 1),
         real("rejections_per_view", &u.rejections_per_view, 0.0, 1.0),
+        integer("max_tag_reinitialisations", &u.max_tag_reinitialisations, 1),
         real("image_margin_px", &u.image_margin_px, 0.0), real("corner_bias_px", &u.corner_bias_px, -5.0, 5.0)}},
       {"new_tags",
        {positive("max_rot_sigma", &t.max_rot_sigma), real("window_s", &t.window_s, 0.0, 10.0),

@@ -479,9 +479,16 @@ void TagEkf::handleRejections(const std::vector<const TagDetection*>& seen, bool
   // the pose from that one view instead would replace a pose the other tags confirm by a single blurred PnP.
   for (const TagDetection* d : lost) {
     if (s_.x.hasTag(d->id)) {
-      if (reinitialiseTag(*d)) {
+      if (++info_[d->id].reinitialisations >= cfg_.update.max_tag_reinitialisations) {
+        // outvoted again and again: inconsistent with the other tags, not merely re-seeded badly
+        s_.removeTag(d->id);
+        tag_init_.forget(d->id);
+        disabled_.push_back(d->id);
+        markReinit(d->id);
+      } else if (reinitialiseTag(*d)) {
         markReinit(d->id);
       } else {
+        --info_[d->id].reinitialisations;
         info_[d->id].consecutive_rejections = 0;
       }
     } else {
@@ -615,9 +622,12 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     decayOffsets(t_ns);
     addOffsets(dets);
 
-    // one detection per id: duplicates in one frame are ambiguous and dropped
+    // one detection per id: duplicates in one frame are ambiguous and dropped; a disabled tag is not used
     std::map<int, int> count;
     for (const auto& d : dets) ++count[d.id];
+    for (const auto& [id, n] : count)
+      if (n > 1) duplicated_.insert(id);
+    for (int id : disabled_) count[id] = 0;
     // updates of known tags first, then new tags from the updated pose
     std::vector<const TagDetection*> seen;
     bool any_accepted = false;

@@ -7,7 +7,7 @@
 ///   filter:
 ///     tags:       {reference_id, default_size, sizes}                          TagOptions
 ///     update:     {sigma_px, sigma_px_per_radps, chi2_threshold,               ekf::TagUpdateOptions
-///                  max_consecutive_rejections,
+///                  max_consecutive_rejections, max_tag_reinitialisations,
 ///                  image_margin_px, corner_bias_px}
 ///     new_tags:   {max_rot_sigma, window_s, pnp_ambiguity_px}                  ekf::TagInitOptions
 ///     imu:        {noise_scale}                                                ekf::ImuOptions

@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <map>
 #include <optional>
+#include <set>
 #include <vector>
 
 #include <Eigen/Core>
@@ -127,6 +128,11 @@ class TagEkf {
   const std::vector<UpdateRecord>& lastUpdates() const { return last_updates_; }
   const FilterCounters& counters() const;
   const FilterConfig& config() const { return cfg_; }
+  /// Tags taken out of the state for good after update.max_tag_reinitialisations re-initialisations (their
+  /// detections are ignored), in the order it happened.
+  const std::vector<int>& disabledTags() const { return disabled_; }
+  /// Ids detected twice or more in one frame (two printed tags share an id: those detections are not used).
+  const std::set<int>& duplicatedIds() const { return duplicated_; }
 
   /// The map: reference tag (identity, zero covariance), fixed tags and estimated tags with covariances.
   TagMap map() const;
@@ -135,6 +141,7 @@ class TagEkf {
   struct TagInfo {
     int consecutive_rejections = 0;
     int times_seen = 0;
+    int reinitialisations = 0;
   };
   double sizeOf(int id) const;
   bool cornersUsable(const TagDetection& det) const;
@@ -194,6 +201,8 @@ class TagEkf {
 
   std::optional<ImuSample> last_imu_;
   Vec3 last_rate_ = Vec3::Zero();
+  std::vector<int> disabled_;
+  std::set<int> duplicated_;
   FilterState last_frame_state_;
   std::vector<UpdateRecord> last_updates_;
   mutable FilterCounters counters_;
