@@ -126,6 +126,14 @@ echo "| SIGINT after 1 s | $(cat "$W/sigint.rc") | $(grep -m1 interrupted "$W/si
 # a full disk: a 64 KiB tmpfs (root only)
 if [ "$(id -u)" = 0 ] && mkdir -p "$W/full" && mount -t tmpfs -o size=64k tmpfs "$W/full" 2> /dev/null; then
   row "full disk (64 KiB tmpfs)" "$W/full/E" "$T" run "sim:scene=$SCENE,motion=handheld,duration=20,seed=1,measurement=1" --no-eval --out "$W/full/E"
+  rm -rf "${W:?}/full/"*
+  row "simulate, full disk" - "$T" simulate --scene "$SCENE" --duration 2 --out "$W/full/D"
+  echo "| (simulate, full disk: what it left) | | $(ls "$W/full/D") | |"
+  rm -rf "${W:?}/full/"*
+  "$T" run "sim:scene=$SCENE,motion=handheld,duration=2,seed=1" --out "$W/est" --no-eval > /dev/null 2>&1
+  row "eval, full disk (plots)" - "$T" eval --gt "$W/base" --est "$W/est" --out "$W/full/V"
+  rm -rf "${W:?}/full/"*
+  row "montecarlo, full disk" - "$T" montecarlo --runs 2 --duration 3 --out "$W/full/M"
   umount "$W/full"
 else
   echo "| full disk (64 KiB tmpfs) | - | not run (needs root to mount a tmpfs) | - |"

@@ -11,6 +11,7 @@
 
 #include "tagvio/frontend/detector.hpp"
 #include "tagvio/core/errors.hpp"
+#include "tagvio/core/out_file.hpp"
 #include "tagvio/filter/tag_ekf.hpp"
 
 namespace tagvio::eval {
@@ -161,16 +162,14 @@ void ConsistencyAccumulator::merge(const ConsistencyAccumulator& other) {
 }
 
 void ConsistencyAccumulator::write(const std::string& path) const {
-  std::FILE* f = std::fopen(path.c_str(), "w");
-  if (!f) throw InputError(path, 0, "cannot open for writing");
+  OutFile out(path);
+  std::FILE* f = out.f;
   std::fprintf(f, "# runs %ld failed %ld\n#quantity,dim,t_ns,sum,count,invalid\n", runs, failed_runs);
   for (const auto& [name, s] : series_)
     for (const auto& [t, st] : s.steps)
       std::fprintf(f, "%s,%d,%lld,%.17g,%ld,%ld\n", name.c_str(), s.dim, static_cast<long long>(t), st.sum, st.count,
                    st.invalid);
-  const bool ok = std::ferror(f) == 0;
-  std::fclose(f);
-  if (!ok) throw InputError(path, 0, "write failed");
+  out.close();
 }
 
 ConsistencyAccumulator ConsistencyAccumulator::read(const std::string& path) {

@@ -12,6 +12,7 @@
 #include <variant>
 
 #include "tagvio/core/errors.hpp"
+#include "tagvio/core/out_file.hpp"
 #include "tagvio/frontend/corner_prediction.hpp"
 
 namespace tagvio::eval {
@@ -583,8 +584,7 @@ std::string formatCornerNoise(const CornerNoiseStats& s) {
 }
 
 void writeCornerErrorsCsv(const std::vector<CornerNoiseRun>& runs, const std::string& path) {
-  std::ofstream f(path);
-  if (!f) throw InputError(path, 0, "cannot open for writing");
+  std::ostringstream f;
   f << "#sequence,frame,tag_id,corner,error_u_px,error_v_px,radial_u,radial_v,u_px,v_px\n";
   char b[200];
   for (const auto& r : runs)
@@ -594,6 +594,7 @@ void writeCornerErrorsCsv(const std::vector<CornerNoiseRun>& runs, const std::st
                     c.projected_px.y());
       f << b;
     }
+  writeTextFile(path, f.str());
 }
 
 }  // namespace tagvio::eval

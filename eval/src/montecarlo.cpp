@@ -17,6 +17,7 @@
 #include <variant>
 
 #include "tagvio/core/errors.hpp"
+#include "tagvio/core/out_file.hpp"
 #include "tagvio/core/progress.hpp"
 #include "tagvio/eval/evaluation.hpp"
 #include "tagvio/pipeline.hpp"
@@ -223,8 +224,7 @@ RunSummary runOne(const MonteCarloOptions& o, const RunOptions& base, const std:
 }
 
 void writeAnees(const ConsistencyAccumulator& acc, const std::vector<QuantityVerdict>& q, const std::string& path) {
-  std::ofstream f(path);
-  if (!f) throw InputError(path, 0, "cannot open for writing");
+  std::ostringstream f;
   f << "#quantity,dim,t_s,anees,count,band_lo,band_hi\n";
   char buf[256];
   for (const auto& v : q) {
@@ -235,6 +235,7 @@ void writeAnees(const ConsistencyAccumulator& acc, const std::vector<QuantityVer
       f << buf;
     }
   }
+  writeTextFile(path, f.str());
 }
 
 // summary.json; `extra` holds complete `  "key": value,\n` lines placed after failed_runs
@@ -260,14 +261,11 @@ void writeSummary(const MonteCarloResult& r, const std::string& extra, const std
   }
   js << "  ],\n  \"anees_only\": " << (t.anees_only ? "true" : "false")
      << ",\n  \"all_meet_target\": " << (r.all_meet_target ? "true" : "false") << "\n}\n";
-  std::ofstream f(path);
-  if (!f) throw InputError(path, 0, "cannot open for writing");
-  f << js.str();
+  writeTextFile(path, js.str());
 }
 
 void writeRunsCsv(const std::vector<RunSummary>& runs, const std::string& path) {
-  std::ofstream f(path);
-  if (!f) throw InputError(path, 0, "cannot open for writing");
+  std::ostringstream f;
   f << "#run,seed,steps,frames,gated,reinitialisations,reference_tag,ate_pos_m,ate_rot_deg,frames_detected,"
        "detection_rate,failure\n";
   for (const auto& s : runs)
@@ -275,13 +273,13 @@ void writeRunsCsv(const std::vector<RunSummary>& runs, const std::string& path) 
       << "," << s.reference_tag << "," << s.ate_pos_m << "," << s.ate_rot_deg << "," << s.frames_detected << ","
       << (s.frames_delivered > 0 ? double(s.frames_detected) / double(s.frames_delivered) : 0.0) << ",\"" << s.failure
       << "\"\n";
+  writeTextFile(path, f.str());
 }
 
 // per run and quantity: which runs drive an ANEES out of its band
 void writeRunNees(const std::vector<RunSummary>& runs, const std::vector<ConsistencyAccumulator>& per_run,
                   const std::string& path) {
-  std::ofstream f(path);
-  if (!f) throw InputError(path, 0, "cannot open for writing");
+  std::ostringstream f;
   f << "#run,seed,quantity,dim,steps,mean_nees,max_nees,max_at_s\n";
   for (size_t k = 0; k < runs.size(); ++k)
     for (const auto& [name, series] : per_run[k].series()) {
@@ -302,6 +300,7 @@ void writeRunNees(const std::vector<RunSummary>& runs, const std::vector<Consist
       f << runs[k].index << "," << runs[k].seed << "," << name << "," << series.dim << "," << cnt << ","
         << sum / double(cnt) << "," << mx << "," << double(t_max) * 1e-9 << "\n";
     }
+  writeTextFile(path, f.str());
 }
 
 }  // namespace
@@ -409,13 +408,13 @@ CornerCalibration calibrateCornerNoise(const MonteCarloOptions& o) {
   CornerCalibration cal = calibrate(o, detector);
   if (!o.out_dir.empty()) {
     fs::create_directories(o.out_dir);
-    std::ofstream(o.out_dir + "/corner_noise.json") << cornerNoiseJson(cal.stats) << "\n";
+    writeTextFile(o.out_dir + "/corner_noise.json", cornerNoiseJson(cal.stats) + "\n");
     writeCornerErrorsCsv(cal.sequences, o.out_dir + "/corner_errors.csv");
     if (cal.stats.modes.views > 0) {
       const double rate = calibrationConfig(o, o.calibration.seed).camera_rate_hz;
-      std::ofstream(o.out_dir + "/corner_noise_model.yaml")
-          << cornerNoiseModelYaml(fitCornerNoiseModel(cal.stats, rate),
-                                  std::max(ekf::TagUpdateOptions().chi2_threshold, cal.stats.modes.chi2_999));
+      writeTextFile(o.out_dir + "/corner_noise_model.yaml",
+                    cornerNoiseModelYaml(fitCornerNoiseModel(cal.stats, rate),
+                                         std::max(ekf::TagUpdateOptions().chi2_threshold, cal.stats.modes.chi2_999)));
     }
   }
   return cal;
@@ -496,7 +495,7 @@ MonteCarloResult runMonteCarlo(const MonteCarloOptions& o) {
       source += ", rms";
     }
   }
-  if (cal && !o.out_dir.empty()) std::ofstream(o.out_dir + "/corner_noise.json") << cornerNoiseJson(cal->stats) << "\n";
+  if (cal && !o.out_dir.empty()) writeTextFile(o.out_dir + "/corner_noise.json", cornerNoiseJson(cal->stats) + "\n");
   if (o.log) *o.log << "filter sigma_px " << base.filter.update.sigma_px << " px (" << source << ")" << std::endl;
   const std::array<Vec2, 4> bias = cal ? cal->corner_bias_px : std::array<Vec2, 4>{};
 
@@ -559,10 +558,11 @@ MonteCarloResult runMonteCarlo(const MonteCarloOptions& o) {
         per_run[size_t(k)].write(out + "/runs/run_" + std::to_string(sums[size_t(k)].index) + ".csv");
     }
     writeRunNees(sums, per_run, out + "/run_nees.csv");
-    std::ofstream(out + "/command.txt") << "runs " << r0 << ":" << r1 << " of " << o.runs << ", seeds "
-                                        << o.seed + uint64_t(r0) << ".." << o.seed + uint64_t(r1) - 1 << ", spec "
-                                        << simulationSpec(o, o.seed) << ", filter sigma_px " << r.filter_sigma_px
-                                        << " (" << source << ")\n";
+    std::ostringstream command;
+    command << "runs " << r0 << ":" << r1 << " of " << o.runs << ", seeds " << o.seed + uint64_t(r0) << ".."
+            << o.seed + uint64_t(r1) - 1 << ", spec " << simulationSpec(o, o.seed) << ", filter sigma_px "
+            << r.filter_sigma_px << " (" << source << ")\n";
+    writeTextFile(out + "/command.txt", command.str());
     writeAnees(acc, r.quantities, out + "/anees.csv");
     std::string extra = "  \"filter_sigma_px\": " + jsonNum(r.filter_sigma_px) + ",\n  \"sigma_px_source\": " +
                         jsonString(source) + ",\n  \"detection_rate\": " + jsonNum(r.detection_rate) +
@@ -612,7 +612,7 @@ MonteCarloResult mergeShards(const std::vector<std::string>& dirs, const std::st
   if (!out.empty()) {
     fs::create_directories(out);
     acc.write(out + "/consistency.csv");
-    std::ofstream(out + "/runs.csv") << runs.str();
+    writeTextFile(out + "/runs.csv", runs.str());
     writeAnees(acc, r.quantities, out + "/anees.csv");
     writeSummary(r, fr > 0 ? "  \"detection_rate\": " + jsonNum(r.detection_rate) + ",\n" : "", out + "/summary.json");
   }

@@ -254,17 +254,21 @@ struct EurocWriter::Files {
 };
 
 EurocWriter::EurocWriter(const std::string& out_dir, const Simulator& sim, const EurocWriterOptions& opts)
-    : sim_(sim), opts_(opts), mav0_((fs::path(out_dir) / "mav0").string()) {
+    : sim_(sim), opts_(opts), mav0_((fs::path(out_dir) / "mav0").string()), work_(mav0_ + ".partial") {
   if (opts.png_compression < 0 || opts.png_compression > 9)
     throw ConfigError("png compression must be in [0, 9], got " + std::to_string(opts.png_compression));
   // folder layout; refuse to mix with an earlier run's files
   std::error_code ec;
-  if (fs::exists(mav0_)) {
-    if (!opts.overwrite) throw ConfigError(mav0_ + " already exists (use --force to replace it)");
-    fs::remove_all(mav0_, ec);
-    if (ec) throw RuntimeFailure("cannot remove " + mav0_ + ": " + ec.message());
-  }
-  const fs::path m(mav0_);
+  for (const std::string& d : {mav0_, work_})
+    if (fs::exists(d)) {
+      if (!opts.overwrite)
+        throw ConfigError(d + " already exists" + (d == work_ ? " (an earlier simulation that did not finish)" : "") +
+                          " (use --force to replace it)");
+      fs::remove_all(d, ec);
+      if (ec) throw RuntimeFailure("cannot remove " + d + ": " + ec.message());
+    }
+  // written as mav0.partial, renamed to mav0 by finish(): a folder named mav0 is always complete
+  const fs::path m(work_);
   for (const char* d : {"cam0/data", "imu0", "state_groundtruth_estimate0", "tags_groundtruth"}) {
     fs::create_directories(m / d, ec);
     if (ec) throw InputError((m / d).string(), 0, "cannot create the output folder: " + ec.message());  // a bad --out
@@ -316,13 +320,8 @@ EurocWriter::EurocWriter(const std::string& out_dir, const Simulator& sim, const
       "f_exact_x [m s^-2],f_exact_y [m s^-2],f_exact_z [m s^-2]\n");
 }
 
-EurocWriter::~EurocWriter() {
-  try {
-    finish();
-  } catch (...) {
-    // a destructor must not throw; call finish() explicitly to see I/O errors
-  }
-}
+// without finish() (an error, an interrupted run) the files are closed and the folder stays mav0.partial
+EurocWriter::~EurocWriter() = default;
 
 void EurocWriter::write(const SimEvent& e) {
   if (finished_) throw RuntimeFailure("EurocWriter::write after finish()");
@@ -390,9 +389,12 @@ void EurocWriter::finish() {
   files_->imu_csv.close();
   files_->gt_csv.close();
   files_->rates_csv.close();
-  File meta((fs::path(mav0_) / "sim_metadata.yaml").string());
+  File meta((fs::path(work_) / "sim_metadata.yaml").string());
   meta.puts(metadataYaml(sim_, summary_, opts_));
   meta.close();
+  std::error_code ec;
+  fs::rename(work_, mav0_, ec);
+  if (ec) throw RuntimeFailure("cannot rename " + work_ + " to " + mav0_ + ": " + ec.message());
 }
 
 EurocWriteSummary writeEurocDataset(Simulator& sim, const std::string& out_dir, const EurocWriterOptions& opts,

@@ -57,7 +57,8 @@ TEST(FilterConfig, OtherShippedFilesDifferOnlyWhereDocumented) {
                                    "startup.window_s"}));
   EXPECT_EQ(differences(loadFilterConfig(kConfigDir + "euroc_aprilgrid.yaml"), FilterConfig{}),
             (std::set<std::string>{"update.sigma_px", "update.sigma_px_per_radps", "update.corner_bias_px",
-                                   "update.chi2_threshold", "update.rejections_per_view", "startup.sigma_gyro_bias", "corner_noise.model",
+                                   "update.chi2_threshold", "update.rejections_per_view", "update.max_tag_reinitialisations",
+                                   "startup.sigma_gyro_bias", "corner_noise.model",
                                    "corner_noise.scale"}));
   EXPECT_EQ(differences(loadFilterConfig(kConfigDir + "online_calibration.yaml"), FilterConfig{}),
             (std::set<std::string>{"startup.window_s", "intrinsics.estimate", "time_offset.estimate"}));

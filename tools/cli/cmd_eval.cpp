@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "plot.hpp"
 #include "tagvio/core/errors.hpp"
 #include "tagvio/eval/evaluation.hpp"
 #include "tagvio/pipeline.hpp"
@@ -23,18 +24,6 @@ struct EvalArgs {
 };
 
 // tools/<name> from the current folder or above the executable (build-*/tools/cli/tagvio)
-std::string findPlotScript(const std::string& name) {
-  std::vector<fs::path> cands = {fs::path("tools") / name};
-  std::error_code ec;
-  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  if (!ec)
-    for (fs::path d = exe.parent_path(); !d.empty() && d != d.root_path(); d = d.parent_path())
-      cands.push_back(d / "tools" / name);
-  for (const auto& c : cands)
-    if (fs::exists(c)) return c.string();
-  return {};
-}
-
 int runEval(const EvalArgs& a) {
   const eval::Alignment al = eval::parseAlignment(a.align);
   const std::string out = a.out.empty() ? a.est + "/eval" : a.out;
@@ -71,16 +60,8 @@ int runEval(const EvalArgs& a) {
   std::cout << "accuracy of " << a.est << " against " << a.gt << " (reference tag " << map.reference_tag
             << ", alignment " << a.align << "):\n"
             << eval::formatMetrics(m);
-  if (!a.no_plot) {
-    const std::string s = findPlotScript("plot_eval.py");
-    if (s.empty()) {
-      std::cerr << "tagvio eval: tools/plot_eval.py not found; no plots\n";
-    } else {
-      const std::string frames = fs::exists(a.est + "/frames.csv") ? a.est + "/frames.csv" : "";
-      const std::string cmd = "/usr/bin/python3 '" + s + "' '" + out + "' '" + frames + "'";
-      if (std::system(cmd.c_str()) != 0) std::cerr << "tagvio eval: plotting failed (" << cmd << ")\n";
-    }
-  }
+  if (!a.no_plot)
+    runPlotScript("plot_eval.py", {out, fs::exists(a.est + "/frames.csv") ? a.est + "/frames.csv" : ""});
   std::cout << "metrics.json, errors.csv, tag_errors.csv, tag_pairs.csv and plots in " << out << "\n";
   return 0;
 }

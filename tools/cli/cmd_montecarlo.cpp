@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "plot.hpp"
 #include "tagvio/core/errors.hpp"
 #include "tagvio/eval/montecarlo.hpp"
 
@@ -30,34 +31,8 @@ struct McArgs {
 };
 
 // locate tools/<name> from the current folder or next to the executable (build-*/tools/cli/tagvio)
-std::string findScript(const std::string& name) {
-  std::vector<fs::path> cands = {fs::path("tools") / name};
-  std::error_code ec;
-  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  if (!ec)
-    for (fs::path d = exe.parent_path(); !d.empty() && d != d.root_path(); d = d.parent_path())
-      cands.push_back(d / "tools" / name);
-  for (const auto& c : cands)
-    if (fs::exists(c)) return c.string();
-  return {};
-}
-
-// Debian's python (with matplotlib and numpy), not whatever python3 is first on PATH
 void plotAnees(const std::string& out, const std::string& title) {
-  const std::string s = findScript("plot_montecarlo.py");
-  if (s.empty()) {
-    std::cerr << "tagvio: plot script tools/plot_montecarlo.py not found; skipping plots\n";
-    return;
-  }
-  // each argument single-quoted for the shell, its own single quotes as '\''
-  auto quoted = [](const std::string& a) {
-    std::string q = "'";
-    for (char ch : a) q += ch == '\'' ? std::string("'\\''") : std::string(1, ch);
-    return q + "'";
-  };
-  const std::string cmd = "/usr/bin/python3 " + quoted(s) + " " + quoted(out + "/anees.csv") + " " +
-                          quoted(out + "/anees.png") + " " + quoted(title);
-  if (std::system(cmd.c_str()) != 0) std::cerr << "tagvio: plotting failed (" << cmd << ")\n";
+  runPlotScript("plot_montecarlo.py", {out + "/anees.csv", out + "/anees.png", title});
 }
 
 // the string options into the struct

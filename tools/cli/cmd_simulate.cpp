@@ -108,7 +108,8 @@ void addSimulateCommand(CLI::App& app, Action& action) {
   sub->footer(
       "Output: mav0/cam0/{data.csv,data/<ns>.png,sensor.yaml,groundtruth.csv}, mav0/imu0/{data.csv,sensor.yaml},\n"
       "mav0/state_groundtruth_estimate0/{data.csv,body_rates.csv}, mav0/tags_groundtruth/data.csv, "
-      "mav0/sim_metadata.yaml.\nSame arguments -> byte-identical files.");
+      "mav0/sim_metadata.yaml.\nWritten as DIR/mav0.partial and renamed to DIR/mav0 when complete (an interrupted or "
+      "failed simulation leaves mav0.partial).\nSame arguments -> byte-identical files.");
 
   // scene and motion
   sub->add_option("--scene", c.scene_path, "MJCF scene file")->check(CLI::ExistingFile)->capture_default_str();
@@ -119,7 +120,7 @@ void addSimulateCommand(CLI::App& app, Action& action) {
       ->capture_default_str();
   sub->add_option("--seed", c.seed, "master seed of every noise stream")->capture_default_str();
   sub->add_option("--out", args->out, "output folder DIR (DIR/mav0 is created)")->required();
-  sub->add_flag("--force", args->force, "replace an existing DIR/mav0");
+  sub->add_flag("--force", args->force, "replace an existing DIR/mav0 (and DIR/mav0.partial)");
   sub->add_flag("--quiet", args->quiet, "no progress bar and no summary");
   sub->add_option("--start-ns", c.start_time_ns, "IMU-clock time of the first sample [ns]")->capture_default_str();
   sub->add_option("--png-compression", args->png_compression, "PNG zlib level [0..9]")

@@ -92,6 +92,8 @@ OpenedSource openSource(const std::string& spec, const SourceOptions& source_opt
     o.source = std::make_unique<CornerCsvSource>(spec, source_opts);
     return o;
   }
+  if (fs::is_directory(spec + "/mav0.partial"))
+    throw InputError(spec, 0, "the simulation writing this folder did not finish (mav0.partial, no mav0/); simulate it again");
   throw InputError(spec, 0, "folder is not an EuRoC dataset (no mav0/) nor a corner-CSV recording (imu0.csv + cam0/)");
 }
 

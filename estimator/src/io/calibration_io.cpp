@@ -178,8 +178,8 @@ std::ofstream create(const std::string& path) {
 }
 
 void finish(std::ofstream& out, const std::string& path) {
-  out.flush();
-  if (!out) throw InputError(path, 0, "write failed");
+  out.close();
+  if (!out) throw RuntimeFailure("cannot write " + path + ": the write failed (disk full?)");
 }
 
 template <typename V>

@@ -28,11 +28,19 @@ struct OutFile {
     if (bad || close_failed)
       throw RuntimeFailure("cannot write " + path + ": " + std::strerror(close_failed ? errno : err));
   }
+  void write(const std::string& text) { std::fwrite(text.data(), 1, text.size(), f); }
   ~OutFile() {
     if (f) std::fclose(f);
   }
   OutFile(const OutFile&) = delete;
   OutFile& operator=(const OutFile&) = delete;
 };
+
+/// Write a whole file, checked (OutFile's errors).
+inline void writeTextFile(const std::string& path, const std::string& text) {
+  OutFile f(path);
+  f.write(text);
+  f.close();
+}
 
 }  // namespace tagvio

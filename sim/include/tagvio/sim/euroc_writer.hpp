@@ -67,11 +67,14 @@ struct EurocWriteSummary {
   int64_t frames_occluded = 0;  ///< delivered frames with an occluder
 };
 
-/// Streaming writer: open the folder, feed every event in order, finish() (or let the destructor do it).
+/// Streaming writer: open the folder, feed every event in order, finish(). The dataset is written as
+/// DIR/mav0.partial and renamed to DIR/mav0 by finish(): without it (an error, an interrupted run) it stays
+/// mav0.partial, so a folder named mav0 is always complete.
 class EurocWriter {
  public:
-  /// Creates DIR/mav0/... and writes sensor.yaml files and tags ground truth. Throws ConfigError if DIR/mav0
-  /// exists and !opts.overwrite, RuntimeFailure if a file cannot be created.
+  /// Creates DIR/mav0.partial/... and writes sensor.yaml files and tags ground truth. Throws ConfigError if DIR/mav0
+  /// or DIR/mav0.partial exists and !opts.overwrite (with it both are removed), RuntimeFailure if a file cannot be
+  /// created.
   EurocWriter(const std::string& out_dir, const Simulator& sim, const EurocWriterOptions& opts = {});
   ~EurocWriter();
   EurocWriter(const EurocWriter&) = delete;
@@ -79,7 +82,8 @@ class EurocWriter {
 
   /// Append one event (IMU row + ground truth row, or a frame). Throws RuntimeFailure on I/O errors.
   void write(const SimEvent& e);
-  /// Flush and close the CSVs and write sim_metadata.yaml (idempotent). Throws RuntimeFailure on I/O errors.
+  /// Flush and close the CSVs, write sim_metadata.yaml and rename mav0.partial to mav0 (idempotent). Throws
+  /// RuntimeFailure on I/O errors.
   void finish();
   const EurocWriteSummary& summary() const { return summary_; }
   /// DIR/mav0
@@ -90,7 +94,7 @@ class EurocWriter {
   struct PngQueue;
   const Simulator& sim_;
   EurocWriterOptions opts_;
-  std::string mav0_;
+  std::string mav0_, work_;
   std::unique_ptr<Files> files_;
   std::unique_ptr<PngQueue> png_;
   EurocWriteSummary summary_;
