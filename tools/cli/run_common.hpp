@@ -27,8 +27,6 @@ struct OpenedSource {
   void dropTruth();
 };
 
-/// Parse `sim:key=value,...` into a SimConfig (throws ConfigError naming a bad key or value).
-sim::SimConfig parseSimSpec(const std::string& spec);
 /// Open "sim:...", an EuRoC folder or a corner-CSV folder. Throws InputError for anything else.
 OpenedSource openSource(const std::string& spec, const SourceOptions& source_opts = {});
 /// Print position/orientation/velocity and tag-map accuracy of a run that kept its history (RunOptions::keep_history)
