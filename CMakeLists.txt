@@ -22,6 +22,7 @@ find_package(apriltag REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(Threads REQUIRED)
 find_package(ZLIB REQUIRED)
+include(TagvioRosbag)
 find_package(mujoco REQUIRED)
 # Debian 12's mujoco::mujoco names /usr/include/libqhull_r/, which no package installs: keep only existing dirs
 get_target_property(_mj_inc mujoco::mujoco INTERFACE_INCLUDE_DIRECTORIES)

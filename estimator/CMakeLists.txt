@@ -1,7 +1,7 @@
 # The estimator, one library per concern; each may use only the ones listed before it:
 #   core      geometry, camera models, sensor types, errors, CSV, progress, tag maps
 #   frontend  tag families, AprilTag detection, PnP, corner prediction, tag sheets (core)
-#   io        sensor sources (EuRoC/ASL, corner CSV), calibration readers/writers  (core)
+#   io        sensor sources (EuRoC/ASL, corner CSV, ROS 1 bag), calibration readers/writers  (core)
 #   filter    the tag EKF: options, state, propagation, tag measurement, tag initialisation, start-up (core, frontend)
 #   estimator the pipeline: a source through the detector into the filter, and its outputs (all of the above)
 # None of them links MuJoCo or OSMesa: simulation reaches the estimator only through the sensor interface.
@@ -24,7 +24,8 @@ target_link_libraries(tagvio_frontend PUBLIC tagvio_core opencv_imgproc
   PRIVATE opencv_calib3d apriltag::apriltag)
 
 tagvio_library(io io)
-target_link_libraries(tagvio_io PUBLIC tagvio_core PRIVATE opencv_imgcodecs yaml-cpp)
+target_link_libraries(tagvio_io PUBLIC tagvio_core PRIVATE opencv_imgcodecs yaml-cpp ${TAGVIO_ROSBAG_LIBRARIES})
+target_include_directories(tagvio_io SYSTEM PRIVATE ${TAGVIO_ROSBAG_INCLUDE_DIRS})
 
 tagvio_library(filter filter)
 target_link_libraries(tagvio_filter PUBLIC tagvio_core tagvio_frontend PRIVATE yaml-cpp)

@@ -36,6 +36,8 @@ struct RunArgs {
   bool detect_only = false;
   bool force = false;
   double max_imu_gap_s = SourceOptions{}.max_imu_gap_s;
+  std::string calib, imu_calib;
+  BagTopics topics;
 };
 
 // SIGINT / SIGTERM: the run stops after the current event and writes what it has, marked incomplete
@@ -106,7 +108,8 @@ int runMain(const RunArgs& a) {
     throw ConfigError("--max-imu-gap must be in (0, 10] s, got " + std::to_string(a.max_imu_gap_s));
   SourceOptions so;
   so.max_imu_gap_s = a.max_imu_gap_s;
-  OpenedSource src = openSource(a.source, so);
+  so.calibration = commandLineCalibration(a.calib, a.imu_calib, a.source);
+  OpenedSource src = openSource(a.source, so, a.topics);
   std::cerr << "tagvio run: " << src.source->describe() << "\n";
   // replayed corners need no detector: say so when the config sets one up
   if (dynamic_cast<CornerCsvSource*>(src.source.get()) && !a.config.empty()) {
@@ -189,7 +192,7 @@ void addRunCommand(CLI::App& app, Action& action) {
   auto args = std::make_shared<RunArgs>();
   auto* sub = app.add_subcommand("run", "Run the estimator on a source and write its outputs");
   sub->add_option("source", args->source,
-                  "EuRoC/ASL folder (with mav0/), corner-CSV folder (imu0.csv + cam0/<ts>.csv), or an in-process "
+                  "EuRoC/ASL folder (with mav0/), ROS 1 bag (.bag), corner-CSV folder (imu0.csv + cam0/<ts>.csv), or an in-process "
                   "simulation 'sim:scene=scenes/table.xml,motion=handheld,duration=60,seed=1[,measurement=1,"
                   "noise_px=0.5,exposure=0.01,subframes=8,occluded=0.2,dropped=0.05,read_noise=2,offset=12.5,supersample=2,"
                   "msaa=4,optics_blur=0.8,fovy=55.4,focal_error=0.01,time_offset=0.005]' (fovy: centred pinhole instead of the "
@@ -200,6 +203,13 @@ void addRunCommand(CLI::App& app, Action& action) {
                   "duplicate_of=ID,duplicate_as=ID2 (one id at two places); times in s from the start, tag faults with "
                   "measurement=1)")
       ->required();
+  sub->add_option("--calib", args->calib,
+                  "Kalibr camchain-imucam.yaml (cam0) to use instead of the recording's own calibration (a ROS bag has "
+                  "none: without --calib it is read from mav0/cam0/sensor.yaml and mav0/imu0/sensor.yaml beside the bag)");
+  sub->add_option("--imu", args->imu_calib, "Kalibr imu.yaml with the IMU noise and rate, with --calib");
+  sub->add_option("--image-topic", args->topics.image, "ROS bag: the sensor_msgs/Image (or CompressedImage) topic")
+      ->capture_default_str();
+  sub->add_option("--imu-topic", args->topics.imu, "ROS bag: the sensor_msgs/Imu topic")->capture_default_str();
   sub->add_option("--config", args->config, "YAML config with `filter:` and `detector:` sections (config/vi_sensor.yaml)");
   sub->add_option("--out", args->out, "output folder (trajectory.tum, states.csv, tags.yaml, summary.json, ...)");
   sub->add_flag("--force", args->force, "write into a non-empty --out, removing an earlier run's outputs first");

@@ -1,12 +1,14 @@
 // tagvio simulate: render a scene along a motion and write an EuRoC/ASL folder (see sim/euroc_writer.hpp).
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "commands.hpp"
 #include "tagvio/core/errors.hpp"
 #include "tagvio/core/progress.hpp"
+#include "tagvio/sim/bag_writer.hpp"
 #include "tagvio/sim/euroc_writer.hpp"
 #include "tagvio/sim/simulator.hpp"
 
@@ -28,6 +30,7 @@ struct SimulateArgs {
   int width = 752, height = 480;
   std::vector<double> T_imu_cam;      // 16 values row-major
   bool no_imu_noise = false;
+  bool bag = false;
 };
 
 int runSimulate(SimulateArgs& a) {
@@ -81,18 +84,22 @@ int runSimulate(SimulateArgs& a) {
   // the bar counts frames (the expensive events), dropped ones included
   ProgressBar bar(simulator.numFrames(), "simulate frames", a.quiet ? 0 : -1);
   sim::EurocWriter writer(a.out, simulator, wopts);
+  std::optional<sim::BagWriter> bag;
+  if (a.bag) bag.emplace(a.out + "/data.bag", a.force);
   int64_t frames = 0;
   while (auto e = simulator.next()) {
     writer.write(*e);
+    if (bag) bag->write(*e);
     if (std::holds_alternative<sim::SimFrame>(*e)) bar.update(++frames);
   }
   writer.finish();
+  if (bag) bag->finish();
   const sim::EurocWriteSummary& sum = writer.summary();
   bar.finish();
   if (!a.quiet)
     std::cerr << "tagvio simulate: " << simulator.describe() << ": " << sum.frames_written << " images ("
               << sum.frames_dropped << " dropped, " << sum.frames_occluded << " occluded), " << sum.imu_rows
-              << " IMU rows -> " << a.out << "/mav0\n";
+              << " IMU rows -> " << a.out << "/mav0" << (a.bag ? " and " + a.out + "/data.bag" : std::string()) << "\n";
   return 0;
 }
 
@@ -122,6 +129,9 @@ void addSimulateCommand(CLI::App& app, Action& action) {
   sub->add_option("--out", args->out, "output folder DIR (DIR/mav0 is created)")->required();
   sub->add_flag("--force", args->force, "replace an existing DIR/mav0 (and DIR/mav0.partial)");
   sub->add_flag("--quiet", args->quiet, "no progress bar and no summary");
+  sub->add_flag("--bag", args->bag,
+                "also write the images and IMU as a ROS 1 bag, DIR/data.bag (/cam0/image_raw mono8, /imu0; "
+                "`tagvio run DIR/data.bag` takes the calibration and ground truth from DIR/mav0)");
   sub->add_option("--start-ns", c.start_time_ns, "IMU-clock time of the first sample [ns]")->capture_default_str();
   sub->add_option("--png-compression", args->png_compression, "PNG zlib level [0..9]")
       ->check(CLI::Range(0, 9))->capture_default_str();

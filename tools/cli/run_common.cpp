@@ -1,18 +1,57 @@
 #include "run_common.hpp"
 
 #include <filesystem>
+#include <iostream>
 #include <sstream>
 #include <vector>
 
 #include "tagvio/core/errors.hpp"
 #include "tagvio/sim/sim_source.hpp"
 #include "tagvio/sim/sim_spec.hpp"
+#include "tagvio/io/calibration_io.hpp"
+#include "tagvio/io/rosbag_source.hpp"
 #include "tagvio/io/sources.hpp"
 
 namespace tagvio::cli {
 namespace fs = std::filesystem;
 
-OpenedSource openSource(const std::string& spec, const SourceOptions& source_opts) {
+namespace {
+// the EuRoC folder that holds a bag's calibration and ground truth: the bag's own folder, if it has mav0/
+std::string bagDataset(const std::string& bag) {
+  const fs::path dir = fs::path(bag).parent_path();
+  return fs::is_directory(dir / "mav0") ? (dir.empty() ? std::string(".") : dir.string()) : std::string();
+}
+
+// ground truth and true tags of an EuRoC folder, where it has them
+void readDatasetTruth(const std::string& dir, OpenedSource& o) {
+  if (fs::exists(dir + "/mav0/state_groundtruth_estimate0/data.csv"))
+    for (const GtState& g : eval::readEurocGroundTruth(dir)) o.truth->push(g);
+  if (fs::exists(dir + "/mav0/tags_groundtruth/data.csv")) o.gt_tags = eval::readTagsGroundTruth(dir);
+}
+}  // namespace
+
+std::optional<Calibration> commandLineCalibration(const std::string& camchain, const std::string& imu_yaml,
+                                                  const std::string& source) {
+  if (camchain.empty()) {
+    if (!imu_yaml.empty()) throw ConfigError("--imu needs --calib (the camera-IMU calibration it completes)");
+    return std::nullopt;
+  }
+  ImuNoise imu;
+  if (!imu_yaml.empty()) {
+    imu = readKalibrImuYaml(imu_yaml);
+  } else {
+    // the IMU noise of the recording's own files, if it has them
+    const std::string dir = isRosbag(source) ? bagDataset(source) : source;
+    const fs::path cam = fs::path(dir) / "mav0" / "cam0" / "sensor.yaml", imu0 = fs::path(dir) / "mav0" / "imu0" / "sensor.yaml";
+    if (!dir.empty() && fs::exists(cam) && fs::exists(imu0)) imu = readEurocCalibration(cam.string(), imu0.string()).imu;
+    else
+      std::cerr << "tagvio: IMU noise and rate: the defaults (ADIS16448 at " << imu.rate_hz
+                << " Hz); give the Kalibr imu.yaml with --imu\n";
+  }
+  return readKalibrCamchain(camchain, imu);
+}
+
+OpenedSource openSource(const std::string& spec, const SourceOptions& source_opts, const BagTopics& topics) {
   OpenedSource o;
   if (spec.rfind("sim:", 0) == 0) {
     o.kind = "sim";
@@ -23,14 +62,25 @@ OpenedSource openSource(const std::string& spec, const SourceOptions& source_opt
     o.source = std::move(src);
     return o;
   }
-  if (!fs::is_directory(spec)) throw InputError(spec, 0, "source is neither 'sim:...' nor a folder");
+  if (isRosbag(spec)) {
+    // calibration (and ground truth) from the EuRoC folder the bag sits in, unless --calib gives it
+    if (!fs::is_regular_file(spec)) throw InputError(spec, 0, "no such ROS bag");
+    o.kind = "bag";
+    o.path = spec;
+    SourceOptions so = source_opts;
+    const std::string dir = bagDataset(spec);
+    if (!so.calibration && !dir.empty() && fs::exists(dir + "/mav0/cam0/sensor.yaml"))
+      so.calibration = readEurocCalibration(dir + "/mav0/cam0/sensor.yaml", dir + "/mav0/imu0/sensor.yaml");
+    o.source = std::make_unique<RosbagSource>(spec, so, topics);
+    if (!dir.empty()) readDatasetTruth(dir, o);
+    return o;
+  }
+  if (!fs::is_directory(spec)) throw InputError(spec, 0, "source is neither 'sim:...', a ROS bag (.bag) nor a folder");
   o.path = spec;
   if (fs::is_directory(spec + "/mav0")) {
     o.kind = "euroc";
     o.source = std::make_unique<EurocSource>(spec, source_opts);
-    if (fs::exists(spec + "/mav0/state_groundtruth_estimate0/data.csv"))
-      for (const GtState& g : eval::readEurocGroundTruth(spec)) o.truth->push(g);
-    if (fs::exists(spec + "/mav0/tags_groundtruth/data.csv")) o.gt_tags = eval::readTagsGroundTruth(spec);
+    readDatasetTruth(spec, o);
     return o;
   }
   if (fs::exists(spec + "/imu0.csv") && fs::is_directory(spec + "/cam0")) {

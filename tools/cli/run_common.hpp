@@ -2,6 +2,7 @@
 /// @file run_common.hpp
 /// Opening a source from a command-line spec, and printing accuracy when ground truth is at hand.
 #include <memory>
+#include <optional>
 #include <ostream>
 #include <string>
 #include <vector>
@@ -10,6 +11,7 @@
 #include "tagvio/eval/online_metrics.hpp"
 #include "tagvio/pipeline.hpp"
 #include "tagvio/core/sensor.hpp"
+#include "tagvio/io/rosbag_source.hpp"
 #include "tagvio/io/sources.hpp"
 #include "tagvio/sim/simulator.hpp"
 
@@ -27,8 +29,13 @@ struct OpenedSource {
   void dropTruth();
 };
 
-/// Open "sim:...", an EuRoC folder or a corner-CSV folder. Throws InputError for anything else.
-OpenedSource openSource(const std::string& spec, const SourceOptions& source_opts = {});
+/// Open "sim:...", a ROS 1 bag (`.bag`; its calibration, unless source_opts has one, and its ground truth from the
+/// EuRoC folder it sits in), an EuRoC folder or a corner-CSV folder. Throws InputError for anything else.
+OpenedSource openSource(const std::string& spec, const SourceOptions& source_opts = {}, const BagTopics& topics = {});
+/// The calibration `--calib camchain-imucam.yaml [--imu imu.yaml]` gives (Kalibr), or none without --calib. Without
+/// --imu the IMU noise comes from the recording's EuRoC imu0/sensor.yaml if it has one, else the defaults (a note).
+std::optional<Calibration> commandLineCalibration(const std::string& camchain, const std::string& imu_yaml,
+                                                  const std::string& source);
 /// Print position/orientation/velocity and tag-map accuracy of a run that kept its history (RunOptions::keep_history)
 /// if ground truth is available; returns false if not.
 bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os);

@@ -1,0 +1,150 @@
+// ROS 1 bags and Kalibr calibration files as a user meets them: `tagvio simulate --bag` writes the dataset as a
+// bag, and `tagvio run` on it gives the estimates of the folder (byte for byte); `--calib` with a Kalibr camchain
+// written by hand from the EuRoC calibration gives the folder's estimates too; a bag without the topics lists the
+// ones it has.
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <sys/wait.h>
+#include <unistd.h>
+
+namespace {
+namespace fs = std::filesystem;
+
+struct Result {
+  int code = -1;
+  std::string output;
+};
+
+Result runCli(const std::string& args) {
+  Result r;
+  FILE* p = popen((std::string(TAGVIO_BINARY) + " " + args + " 2>&1").c_str(), "r");
+  if (!p) return r;
+  std::array<char, 512> buf{};
+  while (fgets(buf.data(), buf.size(), p)) r.output += buf.data();
+  const int status = pclose(p);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// the numeric rows of a states.csv
+std::vector<std::vector<double>> rows(const fs::path& p) {
+  std::vector<std::vector<double>> out;
+  std::ifstream in(p);
+  for (std::string line; std::getline(in, line);) {
+    if (line.empty() || line[0] == '#') continue;
+    std::vector<double> r;
+    std::stringstream ss(line);
+    for (std::string f; std::getline(ss, f, ',');) r.push_back(std::stod(f));
+    out.push_back(r);
+  }
+  return out;
+}
+
+// a 3 s rendered table dataset, written as a folder and as a bag (once per test program)
+const fs::path& dataset() {
+  static const fs::path d = [] {
+    const fs::path dir = fs::temp_directory_path() / ("tagvio_bag_" + std::to_string(::getpid()));
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    const Result r = runCli("simulate --scene " + std::string(TAGVIO_SOURCE_DIR) +
+                            "/scenes/table.xml --duration 3 --seed 5 --quiet --bag --out " + (dir / "D").string());
+    EXPECT_EQ(r.code, 0) << r.output;
+    return dir;
+  }();
+  return d;
+}
+
+}  // namespace
+
+TEST(Rosbag, SimulatedBagRunsLikeItsFolder) {
+  const fs::path& d = dataset();
+  ASSERT_TRUE(fs::exists(d / "D" / "data.bag"));
+  EXPECT_FALSE(fs::exists(d / "D" / "data.bag.partial"));
+  Result folder = runCli("run " + (d / "D").string() + " --out " + (d / "EF").string());
+  ASSERT_EQ(folder.code, 0) << folder.output;
+  Result bag = runCli("run " + (d / "D" / "data.bag").string() + " --out " + (d / "EB").string());
+  ASSERT_EQ(bag.code, 0) << bag.output;
+  EXPECT_NE(bag.output.find("ROS bag"), std::string::npos) << bag.output;
+  EXPECT_NE(bag.output.find("60 frames on /cam0/image_raw"), std::string::npos) << bag.output;
+  EXPECT_NE(bag.output.find("position RMSE"), std::string::npos) << "ground truth from the folder beside the bag";
+  const std::string a = slurp(d / "EF" / "states.csv"), b = slurp(d / "EB" / "states.csv");
+  EXPECT_GT(rows(d / "EF" / "states.csv").size(), 50u);
+  EXPECT_EQ(a, b) << "the bag and the folder give the same estimates";
+  EXPECT_EQ(slurp(d / "EF" / "frames.csv"), slurp(d / "EB" / "frames.csv"));
+}
+
+TEST(Rosbag, MissingTopicsAreListed) {
+  const fs::path& d = dataset();
+  const Result r = runCli("run " + (d / "D" / "data.bag").string() + " --image-topic /camera/image");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("no sensor_msgs/Image or CompressedImage on topic /camera/image"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("/cam0/image_raw (sensor_msgs/Image), /imu0 (sensor_msgs/Imu)"), std::string::npos) << r.output;
+  // a bag on its own carries no calibration
+  fs::create_directories(d / "alone");
+  fs::copy_file(d / "D" / "data.bag", d / "alone" / "x.bag", fs::copy_options::overwrite_existing);
+  const Result c = runCli("run " + (d / "alone" / "x.bag").string());
+  EXPECT_EQ(c.code, 2) << c.output;
+  EXPECT_NE(c.output.find("carries no calibration"), std::string::npos) << c.output;
+}
+
+// EuRoC's cam0 calibration as Kalibr writes it (T_cam_imu, the inverse of the folder's T_BS), typed in by hand with
+// the simulator's undistorted camera, and the ADIS16448 imu.yaml
+TEST(Rosbag, KalibrCalibrationGivesTheFolderEstimates) {
+  const fs::path& d = dataset();
+  std::ofstream(d / "camchain-imucam.yaml") << R"(cam0:
+  T_cam_imu:
+  - [0.0148655429818, 0.999557249008, -0.0257744366974, 0.0652229868414]
+  - [-0.999880929698, 0.0149672133247, 0.00375618835797, -0.0207063833142]
+  - [0.00414029679422, 0.025715529948, 0.999660727178, -0.00805460815252]
+  - [0.0, 0.0, 0.0, 1.0]
+  cam_overlaps: []
+  camera_model: pinhole
+  distortion_coeffs: []
+  distortion_model: none
+  intrinsics: [458.654, 457.296, 367.215, 248.375]
+  resolution: [752, 480]
+  rostopic: /cam0/image_raw
+  timeshift_cam_imu: 0.0
+)";
+  std::ofstream(d / "imu.yaml") << R"(imu0:
+  accelerometer_noise_density: 2.0e-3
+  accelerometer_random_walk: 3.0e-3
+  gyroscope_noise_density: 1.6968e-04
+  gyroscope_random_walk: 1.9393e-05
+  rostopic: /imu0
+  update_rate: 200.0
+)";
+  Result folder = runCli("run " + (d / "D").string() + " --out " + (d / "KF").string());
+  ASSERT_EQ(folder.code, 0) << folder.output;
+  for (const std::string& src : {(d / "D").string(), (d / "D" / "data.bag").string()}) {
+    const fs::path out = d / ("K" + std::to_string(src.size()));
+    const Result k = runCli("run " + src + " --calib " + (d / "camchain-imucam.yaml").string() + " --imu " +
+                            (d / "imu.yaml").string() + " --out " + out.string());
+    ASSERT_EQ(k.code, 0) << k.output;
+    const auto a = rows(d / "KF" / "states.csv"), b = rows(out / "states.csv");
+    ASSERT_EQ(a.size(), b.size()) << src;
+    ASSERT_GT(a.size(), 50u);
+    double worst = 0;
+    for (size_t i = 0; i < a.size(); ++i)
+      for (size_t j = 1; j < 4; ++j) worst = std::max(worst, std::abs(a[i][j] - b[i][j]));
+    EXPECT_LT(worst, 1e-6) << src << ": position differs by " << worst << " m (the typed T_cam_imu has 12 digits)";
+  }
+  const Result no_calib = runCli("run " + (d / "D").string() + " --imu " + (d / "imu.yaml").string());
+  EXPECT_EQ(no_calib.code, 2) << no_calib.output;
+  EXPECT_NE(no_calib.output.find("--imu needs --calib"), std::string::npos) << no_calib.output;
+}
