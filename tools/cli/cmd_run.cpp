@@ -70,25 +70,6 @@ int finish(const RunResult& r, const std::string& out) {
   return 3;
 }
 
-// the scene's tag family (if it has one) and sizes into the run options, saying what changed
-void applySceneTags(const std::vector<TagPose>& tags, RunOptions& opts) {
-  std::set<std::string> families;
-  for (const auto& t : tags)
-    if (!t.family.empty()) families.insert(t.family);
-  if (families.size() == 1 && *families.begin() != opts.detector.family) {
-    std::cerr << "tagvio run: detector family " << *families.begin() << " taken from the scene description (the "
-              << "configuration names " << opts.detector.family << ")\n";
-    opts.detector.family = *families.begin();
-  } else if (families.size() > 1) {
-    std::cerr << "tagvio run: the scene has tags of " << families.size() << " families; the detector reads "
-              << opts.detector.family << " only\n";
-  }
-  if (opts.filter.tags.sizes.empty()) {
-    for (const auto& t : tags) opts.filter.tags.sizes[t.id] = t.size;
-    std::cerr << "tagvio run: tag sizes of " << tags.size() << " tags taken from the scene description\n";
-  }
-}
-
 int runMain(const RunArgs& a) {
   if (!a.out.empty()) prepareOutDir(a.out, a.force);
   std::signal(SIGINT, onStopSignal);
@@ -120,7 +101,7 @@ int runMain(const RunArgs& a) {
   }
   // the printed tags (family, sizes) are known to the user, like a calibration: a simulated scene states them, so
   // use them, the sizes unless the config gives per-id sizes
-  if (!src.gt_tags.empty() && !a.no_scene_tags) applySceneTags(src.gt_tags, opts);
+  if (!src.gt_tags.empty() && !a.no_scene_tags) applySceneTags(src.gt_tags, opts, "run");
   RunResult r;
   if (a.detect_only) {
     opts.keep_history = false;
@@ -136,7 +117,13 @@ int runMain(const RunArgs& a) {
   }
   std::optional<RealValidation> real;
   std::optional<eval::LiveEvaluation> live;
-  if (auto* corners = dynamic_cast<CornerCsvSource*>(src.source.get()); corners && !a.no_eval) {
+  auto* corners = dynamic_cast<CornerCsvSource*>(src.source.get());
+  if (corners && !corners->hasBoard() && opts.filter.tags.sizes.empty()) {
+    // corners from `tagvio detect`: their rows carry the printed sizes
+    opts.filter.tags.sizes = corners->tagSizes();
+    std::cerr << "tagvio run: tag sizes of " << opts.filter.tags.sizes.size() << " tags taken from the corner files\n";
+  }
+  if (corners && corners->hasBoard() && !a.no_eval) {
     // a recording of a known AprilGrid: run with the map unknown, then compare with the board
     real = runRealValidation(*corners, opts, {}, &r);
     if (real->diverged()) throw RuntimeFailure("estimator failed: " + real->failure);

@@ -16,5 +16,6 @@ void addRunCommand(CLI::App& app, Action& action);
 void addEvalCommand(CLI::App& app, Action& action);
 void addMonteCarloCommand(CLI::App& app, Action& action);
 void addValidateCommand(CLI::App& app, Action& action);
+void addDetectCommand(CLI::App& app, Action& action);
 
 }  // namespace tagvio::cli

@@ -2,6 +2,7 @@
 
 #include <filesystem>
 #include <iostream>
+#include <set>
 #include <sstream>
 #include <vector>
 
@@ -96,6 +97,24 @@ OpenedSource openSource(const std::string& spec, const SourceOptions& source_opt
 void OpenedSource::dropTruth() {
   if (auto* sim = dynamic_cast<sim::SimSource*>(source.get())) sim->setTruthSink({});
   truth = std::make_shared<eval::GroundTruthStream>();
+}
+
+void applySceneTags(const std::vector<TagPose>& tags, RunOptions& opts, const std::string& command) {
+  std::set<std::string> families;
+  for (const auto& t : tags)
+    if (!t.family.empty()) families.insert(t.family);
+  if (families.size() == 1 && *families.begin() != opts.detector.family) {
+    std::cerr << "tagvio " << command << ": detector family " << *families.begin() << " taken from the scene description (the "
+              << "configuration names " << opts.detector.family << ")\n";
+    opts.detector.family = *families.begin();
+  } else if (families.size() > 1) {
+    std::cerr << "tagvio " << command << ": the scene has tags of " << families.size() << " families; the detector reads "
+              << opts.detector.family << " only\n";
+  }
+  if (opts.filter.tags.sizes.empty()) {
+    for (const auto& t : tags) opts.filter.tags.sizes[t.id] = t.size;
+    std::cerr << "tagvio " << command << ": tag sizes of " << tags.size() << " tags taken from the scene description\n";
+  }
 }
 
 bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os) {

@@ -36,6 +36,9 @@ OpenedSource openSource(const std::string& spec, const SourceOptions& source_opt
 /// --imu the IMU noise comes from the recording's EuRoC imu0/sensor.yaml if it has one, else the defaults (a note).
 std::optional<Calibration> commandLineCalibration(const std::string& camchain, const std::string& imu_yaml,
                                                   const std::string& source);
+/// The scene's tag family (if it has one) and sizes (unless the config gives per-id sizes) into the options,
+/// saying on stderr what changed (`tagvio <command>: ...`).
+void applySceneTags(const std::vector<TagPose>& tags, RunOptions& opts, const std::string& command);
 /// Print position/orientation/velocity and tag-map accuracy of a run that kept its history (RunOptions::keep_history)
 /// if ground truth is available; returns false if not.
 bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os);

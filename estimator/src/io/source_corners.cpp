@@ -1,10 +1,12 @@
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 
 #include "tagvio/io/calibration_io.hpp"
 #include "tagvio/core/csv.hpp"
 #include "tagvio/core/errors.hpp"
+#include "tagvio/core/out_file.hpp"
 #include "tagvio/io/sources.hpp"
 
 namespace fs = std::filesystem;
@@ -55,12 +57,15 @@ CornerCsvSource::CornerCsvSource(const std::string& dir, const SourceOptions& op
       g.cols = static_cast<int>(r.integer(row, 2, "tag_cols"));
       g.tag_size = r.number(row, 3, "tag_size");
       g.spacing = r.number(row, 4, "tag_spacing");
-      if (g.rows < 1 || g.cols < 1 || !(g.tag_size > 0) || !(g.spacing >= 0)) r.fail(row, "invalid grid parameters");
+      // tag_rows = tag_cols = 0: no board (tagvio detect), the size column is that tag's printed size
+      const bool board = !(g.rows == 0 && g.cols == 0);
+      if ((board && (g.rows < 1 || g.cols < 1 || !(g.spacing >= 0))) || !(g.tag_size > 0) || !std::isfinite(g.tag_size))
+        r.fail(row, "invalid grid parameters");
       if (!have_grid) {
         grid_ = g;
         have_grid = true;
-      } else if (g.rows != grid_.rows || g.cols != grid_.cols || std::abs(g.tag_size - grid_.tag_size) > 1e-9 ||
-                 std::abs(g.spacing - grid_.spacing) > 1e-9) {
+      } else if (g.rows != grid_.rows || g.cols != grid_.cols ||
+                 (board && (std::abs(g.tag_size - grid_.tag_size) > 1e-9 || std::abs(g.spacing - grid_.spacing) > 1e-9))) {
         r.fail(row, "grid parameters differ from earlier frames");
       }
       // pixels pass through: they are already in the OpenCV convention (see sources.hpp)
@@ -68,11 +73,17 @@ CornerCsvSource::CornerCsvSource(const std::string& dir, const SourceOptions& op
       const Vec3 p(r.number(row, 7, "p_x"), r.number(row, 8, "p_y"), r.number(row, 9, "p_z"));
       const int64_t id = r.integer(row, 10, "tag_id");
       const int64_t ci = r.integer(row, 11, "corner_idx");
-      if (id < 0 || id >= int64_t(grid_.rows) * grid_.cols) r.fail(row, "tag_id outside the grid");
+      if (id < 0 || (board && id >= int64_t(grid_.rows) * grid_.cols) || id > 1'000'000)
+        r.fail(row, board ? "tag_id outside the grid" : "tag_id must be in [0, 1e6]");
       if (ci < 0 || ci > 3) r.fail(row, "corner_idx must be 0..3");
       auto& slot = seen[int(id)][size_t(ci)];
       if (slot) r.fail(row, "duplicate corner for tag " + std::to_string(id));
       slot = kp;
+      if (!board) {
+        auto [it, fresh] = sizes_.emplace(int(id), g.tag_size);
+        if (!fresh && std::abs(it->second - g.tag_size) > 1e-9) r.fail(row, "tag size differs from earlier rows");
+        continue;
+      }
       // the board is rigid: one position per corner over the whole recording
       auto it = board_.find(int(id));
       if (it == board_.end()) {
@@ -102,6 +113,28 @@ CornerCsvSource::CornerCsvSource(const std::string& dir, const SourceOptions& op
     for (const auto& c : it->second) ok = ok && !std::isnan(c.x());
     it = ok ? std::next(it) : board_.erase(it);
   }
+}
+
+void writeCornerCsvFrame(const std::string& path, int64_t t_ns, const std::vector<TagDetection>& dets,
+                         const std::function<double(int)>& sizeOf) {
+  OutFile f(path);
+  std::fprintf(f.f, "#ts,tag_rows,tag_cols,tag_size,tag_spacing,kp_x,kp_y,p_x,p_y,p_z,tag_id,corner_idx\n");
+  for (const TagDetection& d : dets)
+    for (int k = 0; k < 4; ++k)
+      std::fprintf(f.f, "%lld,0,0,%.17g,0,%.17g,%.17g,0,0,0,%d,%d\n", static_cast<long long>(t_ns), sizeOf(d.id),
+                   d.corners_px[k].x() - CornerCsvSource::pixel_shift_px,
+                   d.corners_px[k].y() - CornerCsvSource::pixel_shift_px, d.id, k);
+  f.close();
+}
+
+void writeImuCsv(const std::string& path, const std::vector<ImuSample>& imu) {
+  OutFile f(path);
+  std::fprintf(f.f, "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],a_RS_S_x [m s^-2],"
+                    "a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n");
+  for (const ImuSample& s : imu)
+    std::fprintf(f.f, "%lld,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", static_cast<long long>(s.t_ns), s.gyro.x(),
+                 s.gyro.y(), s.gyro.z(), s.accel.x(), s.accel.y(), s.accel.z());
+  f.close();
 }
 
 std::map<int, Pose> CornerCsvSource::boardTagPoses() const {

@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <map>
 #include <optional>
+#include <functional>
 #include <future>
 #include <string>
 #include <vector>
@@ -86,7 +87,8 @@ struct AprilGridSpec {
 /// Per-frame AprilGrid corner CSVs (the layout of `shared/data/euroc_imu_april`):
 ///  - `imu0.csv`: `#ts,wx,wy,wz,ax,ay,az` [ns, rad/s, m/s^2]
 ///  - `cam0/<ts>.csv`, one per frame: `ts,tag_rows,tag_cols,tag_size,tag_spacing,kp_x,kp_y,p_x,p_y,p_z,tag_id,corner_idx`
-///    (a frame without detections has only the header line)
+///    (a frame without detections has only the header line). Without a board (`tagvio detect`): tag_rows =
+///    tag_cols = 0, tag_size the tag's printed size [m], spacing and p zero, any tag id.
 ///  - `cam0_sensor.yaml`, `imu0_sensor.yaml`: EuRoC sensor.yaml calibration.
 ///
 /// Frames carry precomputed detections (CameraFrame::detections, no image), tags with all four corners only.
@@ -116,8 +118,11 @@ class CornerCsvSource : public SensorSource {
 
   size_t numImu() const { return imu_.size(); }
   size_t numFrames() const { return frames_.size(); }
-  /// Grid parameters found in the files (InputError at load if files disagree).
+  /// Grid parameters found in the files (InputError at load if files disagree); rows = cols = 0 without a board.
   const AprilGridSpec& grid() const { return grid_; }
+  bool hasBoard() const { return grid_.rows > 0; }
+  /// Without a board: the printed size of every tag seen [m].
+  const std::map<int, double>& tagSizes() const { return sizes_; }
   /// Board position of every tag corner seen in any frame [m], board frame (corner order as in TagDetection).
   const std::map<int, std::array<Vec3, 4>>& boardCorners() const { return board_; }
   /// Pose of each seen tag in the board frame (identity rotation, origin at the tag centre) [m].
@@ -133,6 +138,7 @@ class CornerCsvSource : public SensorSource {
   Calibration calib_;
   AprilGridSpec grid_;
   std::map<int, std::array<Vec3, 4>> board_;
+  std::map<int, double> sizes_;
   std::vector<ImuSample> imu_;
   std::vector<Frame> frames_;
   size_t i_imu_ = 0, i_frame_ = 0;
@@ -141,6 +147,14 @@ class CornerCsvSource : public SensorSource {
 /// Reads an IMU CSV with 7 columns (t [ns], gyro xyz [rad/s], accel xyz [m/s^2]); strictly increasing times.
 std::vector<ImuSample> readImuCsv(const std::string& path, std::vector<long>* lines = nullptr);
 /// readImuCsv keeping the samples inside the options' time window; lines[i] is the file line of sample i.
+/// One frame of a board-less corner-CSV recording (the CornerCsvSource format, tag_rows = tag_cols = 0): every
+/// corner of `dets` at full precision, with its tag's size from `sizeOf(id)` [m]. Throws RuntimeFailure if the file
+/// cannot be written.
+void writeCornerCsvFrame(const std::string& path, int64_t t_ns, const std::vector<TagDetection>& dets,
+                         const std::function<double(int)>& sizeOf);
+/// An IMU CSV as the corner-CSV recordings and EuRoC folders have it (`#timestamp [ns],w xyz,a xyz`), full precision.
+void writeImuCsv(const std::string& path, const std::vector<ImuSample>& imu);
+
 std::vector<ImuSample> readImuWindow(const std::string& path, const SourceOptions& opts, std::vector<long>& lines);
 
 }  // namespace tagvio

@@ -1,7 +1,7 @@
-// ROS 1 bags and Kalibr calibration files as a user meets them: `tagvio simulate --bag` writes the dataset as a
-// bag, and `tagvio run` on it gives the estimates of the folder (byte for byte); `--calib` with a Kalibr camchain
-// written by hand from the EuRoC calibration gives the folder's estimates too; a bag without the topics lists the
-// ones it has.
+// Recordings in the forms users have them: `tagvio simulate --bag` writes the dataset as a ROS 1 bag, and
+// `tagvio run` on it gives the estimates of the folder (byte for byte); `--calib` with a Kalibr camchain written by
+// hand from the EuRoC calibration gives the folder's estimates too; a bag without the topics lists the ones it has;
+// `tagvio detect` turns images into corner files that replay like the images.
 #include <gtest/gtest.h>
 
 #include <array>
@@ -11,6 +11,8 @@
 #include <sstream>
 #include <string>
 #include <vector>
+
+#include <opencv2/imgcodecs.hpp>
 
 #include <sys/wait.h>
 #include <unistd.h>
@@ -147,4 +149,49 @@ TEST(Rosbag, KalibrCalibrationGivesTheFolderEstimates) {
   const Result no_calib = runCli("run " + (d / "D").string() + " --imu " + (d / "imu.yaml").string());
   EXPECT_EQ(no_calib.code, 2) << no_calib.output;
   EXPECT_NE(no_calib.output.find("--imu needs --calib"), std::string::npos) << no_calib.output;
+}
+
+// the detector alone, then the filter on its corner files: the folder's estimates (to round-off: the calibration
+// goes through sensor.yaml files)
+TEST(Detect, CornerFilesReplayLikeTheImages) {
+  const fs::path& d = dataset();
+  const Result det = runCli("detect " + (d / "D").string() + " --quiet --out " + (d / "C").string());
+  ASSERT_EQ(det.code, 0) << det.output;
+  EXPECT_NE(det.output.find("detect: 60 images, 60 with tags, 180 detections (family tag36h11)"), std::string::npos)
+      << det.output;
+  for (const char* f : {"imu0.csv", "cam0_sensor.yaml", "imu0_sensor.yaml", "detections.csv"}) EXPECT_TRUE(fs::exists(d / "C" / f)) << f;
+  const Result folder = runCli("run " + (d / "D").string() + " --out " + (d / "CF").string());
+  ASSERT_EQ(folder.code, 0) << folder.output;
+  const Result replay = runCli("run " + (d / "C").string() + " --out " + (d / "CR").string());
+  ASSERT_EQ(replay.code, 0) << replay.output;
+  EXPECT_NE(replay.output.find("tag sizes of 3 tags taken from the corner files"), std::string::npos) << replay.output;
+  EXPECT_EQ(slurp(d / "CF" / "frames.csv"), slurp(d / "CR" / "frames.csv")) << "the same detections, frame by frame";
+  const auto a = rows(d / "CF" / "states.csv"), b = rows(d / "CR" / "states.csv");
+  ASSERT_EQ(a.size(), b.size());
+  ASSERT_GT(a.size(), 50u);
+  double worst = 0;
+  for (size_t i = 0; i < a.size(); ++i)
+    for (size_t j = 1; j < 4; ++j) worst = std::max(worst, std::abs(a[i][j] - b[i][j]));
+  EXPECT_LT(worst, 1e-9) << "position differs by " << worst << " m";
+}
+
+// the real AprilGrid photo: 35 of its 36 tags, each image counted, an overlay of the photo's size
+TEST(Detect, RealAprilGridImageWithOverlay) {
+  const fs::path& d = dataset();
+  std::ofstream(d / "grid.yaml") << "detector:\n  family: aprilgrid\n";
+  const Result r = runCli("detect " + std::string(TAGVIO_SHARED_DATA_DIR) + "/euroc_aprilgrid_image --config " +
+                          (d / "grid.yaml").string() + " --overlay --out " + (d / "G").string());
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_NE(r.output.find("cam0_1403709395937837056.png: 35 tags"), std::string::npos) << r.output;
+  const cv::Mat overlay = cv::imread((d / "G" / "overlay" / "1403709395937837056.png").string(), cv::IMREAD_COLOR);
+  ASSERT_FALSE(overlay.empty());
+  EXPECT_EQ(overlay.cols, 752);
+  EXPECT_EQ(overlay.rows, 480);
+  std::ifstream csv(d / "G" / "cam0" / "1403709395937837056.csv");
+  long corners = 0;
+  for (std::string line; std::getline(csv, line);) corners += (!line.empty() && line[0] != '#');
+  EXPECT_EQ(corners, 35 * 4);
+  const Result empty = runCli("detect " + (d / "G" / "cam0").string() + " --out " + (d / "H").string());
+  EXPECT_EQ(empty.code, 2) << empty.output;
+  EXPECT_NE(empty.output.find("no images"), std::string::npos) << empty.output;
 }
