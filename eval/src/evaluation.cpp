@@ -138,7 +138,14 @@ Metrics evaluate(const std::vector<EstState>& est_in, const std::vector<GtState>
   // per-step errors, NEES and the relative pose error
   OnlineMetrics acc(rpe_distances, /*keep_rows=*/true);
   for (size_t i = 0; i < est.size(); ++i) acc.add(est[i], match[i]);
-  return acc.metrics();
+  Metrics out = acc.metrics();
+  if (alignment != Alignment::None) {
+    // the alignment was fitted to these very errors: their NEES says nothing about the filter's covariance
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    out.mean_nees_pose = out.mean_nees_pos = out.mean_nees_rot = out.mean_nees_vel = nan;
+    for (ErrorRow& r : out.rows) r.nees_pose = r.nees_pos = r.nees_rot = r.nees_vel = nan;
+  }
+  return out;
 }
 
 void evaluateTags(const std::vector<TagPose>& est_ref, const std::vector<TagPose>& gt_world, int ref_id, Metrics& m) {

@@ -62,15 +62,23 @@ std::vector<TagPose> readTagsGroundTruth(const std::string& dir) {
 std::string formatMetrics(const Metrics& m) {
   char buf[2048];
   std::string s;
+  // a value the comparison does not have (no velocity in the truth, NEES after an alignment): n/a
+  const auto f = [](double v, const char* fmt) {
+    if (!std::isfinite(v)) return std::string("n/a");
+    char b[64];
+    std::snprintf(b, sizeof b, fmt, v);
+    return std::string(b);
+  };
   std::snprintf(buf, sizeof buf,
                 "  compared states        %d\n"
                 "  position RMSE          %.2f mm   (max %.2f mm)\n"
                 "  orientation RMSE       %.3f deg\n"
-                "  velocity RMSE          %.2f cm/s\n"
-                "  body-rate RMSE         %.4f rad/s\n"
-                "  mean NEES pose/pos/rot/vel  %.2f / %.2f / %.2f / %.2f   (d = 6 / 3 / 3 / 3)\n",
-                m.n, m.ate_pos_rmse * 1e3, m.pos_max * 1e3, m.ate_rot_rmse_deg, m.vel_rmse * 1e2, m.rate_rmse,
-                m.mean_nees_pose, m.mean_nees_pos, m.mean_nees_rot, m.mean_nees_vel);
+                "  velocity RMSE          %s cm/s\n"
+                "  body-rate RMSE         %s rad/s\n"
+                "  mean NEES pose/pos/rot/vel  %s / %s / %s / %s   (d = 6 / 3 / 3 / 3)\n",
+                m.n, m.ate_pos_rmse * 1e3, m.pos_max * 1e3, m.ate_rot_rmse_deg, f(m.vel_rmse * 1e2, "%.2f").c_str(),
+                f(m.rate_rmse, "%.4f").c_str(), f(m.mean_nees_pose, "%.2f").c_str(), f(m.mean_nees_pos, "%.2f").c_str(),
+                f(m.mean_nees_rot, "%.2f").c_str(), f(m.mean_nees_vel, "%.2f").c_str());
   s += buf;
   for (const auto& [d, v] : m.rpe_pos_rmse) {
     std::snprintf(buf, sizeof buf, "  RPE over %.1f m         %.2f mm, %.3f deg\n", d, v * 1e3, m.rpe_rot_rmse_deg.at(d));

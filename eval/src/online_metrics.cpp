@@ -10,7 +10,10 @@
 namespace tagvio::eval {
 namespace {
 constexpr double kRadToDeg = 180.0 / M_PI;
-double rms(double sum, long n) { return n ? std::sqrt(sum / static_cast<double>(n)) : 0.0; }
+// NaN without samples (a truth without velocities or body rates)
+double rms(double sum, long n) {
+  return n ? std::sqrt(sum / static_cast<double>(n)) : std::numeric_limits<double>::quiet_NaN();
+}
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -59,7 +62,10 @@ void OnlineMetrics::add(const EstState& e, const GtState& g) {
   ++n_;
   sp_ += r.e_p.squaredNorm();
   sr_ += r.e_theta.squaredNorm();
-  sv_ += r.e_v.squaredNorm();
+  if (r.e_v.allFinite()) {
+    sv_ += r.e_v.squaredNorm();
+    ++n_vel_;
+  }
   if (r.e_w.allFinite()) {
     sw_ += r.e_w.squaredNorm();
     ++n_rate_;
@@ -94,7 +100,7 @@ Metrics OnlineMetrics::metrics() const {
   if (n_ == 0) return m;
   m.ate_pos_rmse = rms(sp_, n_);
   m.ate_rot_rmse_deg = rms(sr_, n_) * kRadToDeg;
-  m.vel_rmse = rms(sv_, n_);
+  m.vel_rmse = rms(sv_, n_vel_);
   m.rate_rmse = rms(sw_, n_rate_);
   m.pos_max = pos_max_;
   const auto mean = [](const Mean& x) {

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -194,4 +195,83 @@ TEST(Detect, RealAprilGridImageWithOverlay) {
   const Result empty = runCli("detect " + (d / "G" / "cam0").string() + " --out " + (d / "H").string());
   EXPECT_EQ(empty.code, 2) << empty.output;
   EXPECT_NE(empty.output.find("no images"), std::string::npos) << empty.output;
+}
+
+namespace {
+// a field of metrics.json (a number)
+double jsonField(const fs::path& p, const std::string& key) {
+  const std::string s = slurp(p);
+  const auto at = s.find("\"" + key + "\": ");
+  return at == std::string::npos ? std::nan("") : std::stod(s.substr(at + key.size() + 4));
+}
+}  // namespace
+
+// `tagvio eval` against a truth that knows no tags (a TUM trajectory, a pose-only motion-capture CSV): aligned with
+// SE(3), its position RMSE is the one an independent script (tools/ape.py, numpy) computes; without an alignment it
+// refuses; a known time shift of the estimate is found by --time-offset auto
+TEST(Eval, AnyTrajectoryAsGroundTruth) {
+  const fs::path& d = dataset();
+  const Result run = runCli("run " + (d / "D").string() + " --out " + (d / "T").string());
+  ASSERT_EQ(run.code, 0) << run.output;
+  const std::string gt_csv = (d / "D" / "mav0" / "state_groundtruth_estimate0" / "data.csv").string();
+  // a pose-only motion-capture file: the first 8 columns
+  {
+    std::ifstream in(gt_csv);
+    std::ofstream out(d / "mocap.csv");
+    for (std::string line; std::getline(in, line);) {
+      std::stringstream ss(line);
+      std::string f, row;
+      for (int k = 0; k < 8 && std::getline(ss, f, ','); ++k) row += (k ? "," : "") + f;
+      out << row << "\n";
+    }
+  }
+  const std::string est = (d / "T" / "trajectory.tum").string();
+  const Result ev = runCli("eval --gt " + (d / "mocap.csv").string() + " --est " + est + " --align se3 --no-plot --out " +
+                           (d / "V").string());
+  ASSERT_EQ(ev.code, 0) << ev.output;
+  EXPECT_NE(ev.output.find("velocity RMSE          n/a"), std::string::npos) << ev.output;
+  EXPECT_NE(ev.output.find("mean NEES pose/pos/rot/vel  n/a"), std::string::npos) << "no NEES after an alignment";
+  const double ours = jsonField(d / "V" / "metrics.json", "ate_position_rmse_m");
+  Result py;
+  {
+    FILE* p = popen(("/usr/bin/python3 " + std::string(TAGVIO_SOURCE_DIR) + "/tools/ape.py " + (d / "mocap.csv").string() +
+                     " " + est + " 2>&1").c_str(), "r");
+    ASSERT_NE(p, nullptr);
+    std::array<char, 512> buf{};
+    while (fgets(buf.data(), buf.size(), p)) py.output += buf.data();
+    py.code = pclose(p);
+  }
+  std::stringstream ps(py.output);
+  long n = 0;
+  double rmse = 0, mx = 0;
+  ps >> n >> rmse >> mx;
+  ASSERT_GT(n, 50) << py.output;
+  EXPECT_NEAR(ours, rmse, 1e-9) << py.output;
+  EXPECT_GT(ours, 1e-5);
+
+  const Result unaligned = runCli("eval --gt " + (d / "mocap.csv").string() + " --est " + est + " --no-plot");
+  EXPECT_EQ(unaligned.code, 2) << unaligned.output;
+  EXPECT_NE(unaligned.output.find("use --align se3"), std::string::npos) << unaligned.output;
+
+  // the estimate's stamps 23 ms late: auto finds -23 ms
+  {
+    std::ifstream in(est);
+    std::ofstream out(d / "late.tum");
+    out.precision(17);
+    for (std::string line; std::getline(in, line);) {
+      if (line.empty() || line[0] == '#') continue;
+      std::stringstream ss(line);
+      double v[8];
+      for (double& x : v) ss >> x;
+      out << v[0] + 0.023;
+      for (int k = 1; k < 8; ++k) out << " " << v[k];
+      out << "\n";
+    }
+  }
+  const Result late = runCli("eval --gt " + gt_csv + " --est " + (d / "late.tum").string() +
+                             " --align se3 --time-offset auto --no-plot --out " + (d / "L").string());
+  ASSERT_EQ(late.code, 0) << late.output;
+  // within 1 ms: at ~0.3 m/s a millisecond moves the positions 0.3 mm, below this 3 s run's 0.6 mm error
+  EXPECT_NEAR(jsonField(d / "L" / "metrics.json", "time_offset_s"), -0.023, 1e-3) << late.output;
+  EXPECT_NEAR(jsonField(d / "L" / "metrics.json", "ate_position_rmse_m"), ours, 0.2 * ours) << late.output;
 }

@@ -74,8 +74,9 @@ std::optional<GtState> interpolate(const std::vector<GtState>& gt_sorted, int64_
 GtState interpolateBetween(const GtState& a, const GtState& b, int64_t t_ns);
 
 /// Compare estimates with ground truth already in `ref` (see toReferenceFrame).
-/// `alignment` other than None first aligns the estimated positions to the true ones (reported errors and NEES
-/// then use the aligned trajectory). `rpe_distances` [m] for the relative pose error.
+/// `alignment` other than None first aligns the estimated positions to the true ones (reported errors then use the
+/// aligned trajectory, and NEES is NaN: a fitted alignment absorbs part of the error). `rpe_distances` [m] for the
+/// relative pose error. Velocity and body-rate RMSE are NaN when the truth has none (a pose-only trajectory).
 Metrics evaluate(const std::vector<EstState>& est, const std::vector<GtState>& gt_ref, Alignment alignment = Alignment::None,
                  const std::vector<double>& rpe_distances = {0.5, 1.0, 2.0});
 

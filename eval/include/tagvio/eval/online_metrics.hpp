@@ -64,7 +64,7 @@ class OnlineMetrics {
   };
   bool keep_rows_;
   std::vector<Rpe> rpe_;
-  long n_ = 0, n_rate_ = 0;
+  long n_ = 0, n_vel_ = 0, n_rate_ = 0;
   double sp_ = 0, sr_ = 0, sv_ = 0, sw_ = 0, pos_max_ = 0, travelled_ = 0;
   Mean nees_pose_, nees_pos_, nees_rot_, nees_vel_;
   std::optional<Vec3> last_gt_p_;
