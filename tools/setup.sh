@@ -7,7 +7,7 @@ PKGS=(
   libeigen3-dev libopencv-dev libapriltag-dev
   libmujoco-dev libosmesa6-dev
   libyaml-cpp-dev libcli11-dev libspdlog-dev libfmt-dev zlib1g-dev
-  librosbag-storage-dev libsensor-msgs-dev
+  librosbag-storage-dev libsensor-msgs-dev libroscpp-dev libnav-msgs-dev libtf2-msgs-dev python3-rosmaster
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3-matplotlib python3-numpy
 )

@@ -457,6 +457,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
       const auto t0 = Clock::now();
       ekf.addImu(*imu);
       res.time_filter_s += seconds(Clock::now() - t0);
+      if (opts.on_imu && ekf.initialised()) opts.on_imu(ekf);
       if (imu_rate && ekf.initialised()) {
         const FilterState s = ekf.state();
         const Pose& T = s.T_ref_imu;
@@ -557,10 +558,14 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
           exhausted = true;
         }
       }
-      // a frame goes to the filter once the next frame is with the detector (or the source has ended): the two
-      // overlap, and the events between them follow in order
-      while (!pending.empty() &&
-             (!std::holds_alternative<CameraFrame>(pending.front().ev) || frames_pending >= 2 || exhausted)) {
+      // a frame goes to the filter once its detections are done, or the next frame is with the detector (then
+      // waiting for them), or the source has ended: detection and filter overlap, a live source's frame does not
+      // wait for the next one, and the events between frames follow in order
+      const auto ready = [&](const Pending& p) {
+        return !std::holds_alternative<CameraFrame>(p.ev) || frames_pending >= 2 || exhausted || !p.dets ||
+               p.dets->wait_for(std::chrono::seconds(0)) == std::future_status::ready;
+      };
+      while (!pending.empty() && ready(pending.front())) {
         if (std::holds_alternative<CameraFrame>(pending.front().ev)) --frames_pending;
         process(pending.front());
         pending.pop_front();

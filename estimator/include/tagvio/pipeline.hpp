@@ -63,6 +63,8 @@ struct RunOptions {
   std::function<void(const TagEkf&, int64_t t_imu_ns)> on_frame;
   /// Called with every estimate (the row of states.csv) and the reference tag it is expressed in.
   std::function<void(const EstState&, int reference_tag)> on_state;
+  /// Called after every IMU sample once the filter has started (ekf.state() is the low-latency estimate).
+  std::function<void(const TagEkf&)> on_imu;
   /// When set and it becomes true (e.g. from a SIGINT handler), the run stops after the current event and writes
   /// its outputs so far, marked incomplete.
   const std::atomic<bool>* stop = nullptr;
