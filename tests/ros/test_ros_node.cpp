@@ -143,7 +143,9 @@ TEST(RosNode, PublishesTheEstimatesOfTagvioRun) {
   while (!portOpen(port) && Clock::now() - t0 < std::chrono::seconds(20)) std::this_thread::sleep_for(std::chrono::milliseconds(100));
   ASSERT_TRUE(portOpen(port)) << slurp(d / "master.log");
 
-  const pid_t node = spawn({TAGVIO_ROS_BINARY, "--calib", (d / "D").string(), "--config", config, "--out", (d / "N").string()},
+  // a generous image delay: a loaded CI machine must not drop a frame the recording has
+  const pid_t node = spawn({TAGVIO_ROS_BINARY, "--calib", (d / "D").string(), "--config", config, "--out", (d / "N").string(),
+                            "--max-image-delay", "2"},
                            (d / "node.log").string());
 
   // the test's own node: replays the bag, listens to the odometry
@@ -169,6 +171,8 @@ TEST(RosNode, PublishesTheEstimatesOfTagvioRun) {
       std::this_thread::sleep_for(std::chrono::milliseconds(50));
     ASSERT_GT(pub_imu.getNumSubscribers(), 0u) << slurp(d / "node.log");
     ASSERT_GT(pub_img.getNumSubscribers(), 0u);
+    // a connection counts on the publisher's side before the subscriber's side has finished it: give it time
+    std::this_thread::sleep_for(std::chrono::seconds(1));
 
     // every message in record order, in real time (as a sensor, or `rosbag play`, sends them)
     rosbag::Bag bag((d / "D" / "data.bag").string(), rosbag::bagmode::Read);

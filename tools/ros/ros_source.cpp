@@ -12,8 +12,9 @@ double wallNow() {
 }  // namespace
 
 RosTopicSource::RosTopicSource(ros::NodeHandle& nh, const std::string& image_topic, const std::string& imu_topic,
-                               Calibration calib)
-    : calib_(std::move(calib)), image_topic_(image_topic), imu_topic_(imu_topic) {
+                               Calibration calib, double max_image_delay_s)
+    : calib_(std::move(calib)), max_delay_ns_(static_cast<int64_t>(max_image_delay_s * 1e9)), image_topic_(image_topic),
+      imu_topic_(imu_topic) {
   // queues deep enough for a bag played faster than real time: nothing may be lost between the two topics
   imu_sub_ = nh.subscribe(imu_topic, 100000, &RosTopicSource::onImu, this, ros::TransportHints().tcpNoDelay());
   image_sub_ = nh.subscribe(image_topic, 1000, &RosTopicSource::onImage, this, ros::TransportHints().tcpNoDelay());
@@ -59,6 +60,12 @@ void RosTopicSource::onImage(const sensor_msgs::Image::ConstPtr& m) {
     ++dropped_;
     return;
   }
+  const int64_t shift_ns = static_cast<int64_t>(std::llround(calib_.timeshift_cam_imu * 1e9));
+  if (f.t_ns + shift_ns < last_emitted_imu_ns_) {
+    ++late_;  // the filter has gone past it
+    return;
+  }
+  if (last_frame_ns_ != INT64_MIN) frame_interval_ns_ = f.t_ns - last_frame_ns_;
   last_frame_ns_ = f.t_ns;
   arrivals_.emplace_back(f.t_ns, wallNow());
   while (arrivals_.size() > 256) arrivals_.pop_front();
@@ -78,9 +85,15 @@ std::optional<SensorEvent> RosTopicSource::next() {
       frames_.pop_front();
       return SensorEvent(std::move(f));
     }
-    if (!imu_.empty() && (frames_.empty() || imu_.front().t_ns <= frames_.front().t_ns + shift_ns)) {
+    // an IMU sample before the next queued frame; with none queued, one in the first half of the interval after
+    // the newest frame, or one the IMU is max_image_delay ahead of
+    const bool before_next_frame = last_frame_ns_ != INT64_MIN && frame_interval_ns_ > 0 && !imu_.empty() &&
+                                   imu_.front().t_ns < last_frame_ns_ + shift_ns + frame_interval_ns_ / 2;
+    if (!imu_.empty() && ((!frames_.empty() && imu_.front().t_ns <= frames_.front().t_ns + shift_ns) ||
+                          (frames_.empty() && (before_next_frame || imu_.front().t_ns + max_delay_ns_ <= last_imu_ns_)))) {
       const ImuSample s = imu_.front();
       imu_.pop_front();
+      last_emitted_imu_ns_ = s.t_ns;
       return SensorEvent(s);
     }
     if (!ros::ok()) return std::nullopt;
@@ -98,6 +111,11 @@ double RosTopicSource::arrival(int64_t t_cam_ns) const {
 long RosTopicSource::framesReceived() const {
   std::lock_guard<std::mutex> lock(mutex_);
   return n_frames_;
+}
+
+long RosTopicSource::framesLate() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return late_;
 }
 
 long RosTopicSource::imuReceived() const {

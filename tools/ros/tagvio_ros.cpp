@@ -72,6 +72,7 @@ int runNode(int argc, char** argv) {
   CLI::App app{"tagvio_ros: the tagvio estimator as a ROS 1 node"};
   std::string calib, imu_yaml, config, out, image_topic = "/cam0/image_raw", imu_topic = "/imu0", frame = "tagvio_ref";
   int reference = -2;
+  double max_image_delay = 0.25;
   app.add_option("--calib", calib,
                  "Kalibr camchain-imucam.yaml (cam0), or an EuRoC folder whose mav0/cam0 and mav0/imu0 sensor.yaml "
                  "files hold the calibration")
@@ -83,6 +84,9 @@ int runNode(int argc, char** argv) {
   app.add_option("--frame", frame, "frame id of the workspace frame (the reference tag's)")->capture_default_str();
   app.add_option("--reference-tag", reference, "id of the tag defining the workspace frame (-1: first seen)");
   app.add_option("--out", out, "also write the `tagvio run` outputs into this folder when the node stops");
+  app.add_option("--max-image-delay", max_image_delay,
+                 "how long an image may arrive after the IMU samples of its time [s]; a later one is dropped")
+      ->capture_default_str();
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -108,7 +112,8 @@ int runNode(int argc, char** argv) {
   ros::Publisher pub_imu = nh.advertise<nav_msgs::Odometry>("/tagvio/odometry_imu", 1000);
   ros::Publisher pub_tf = nh.advertise<tf2_msgs::TFMessage>("/tf", 1000);
   ros::Publisher pub_tags = nh.advertise<nav_msgs::Odometry>("/tagvio/tags", 1000);
-  ros_node::RosTopicSource source(nh, image_topic, imu_topic, cal);
+  if (!(max_image_delay > 0.0 && max_image_delay <= 10.0)) throw ConfigError("--max-image-delay must be in (0, 10] s");
+  ros_node::RosTopicSource source(nh, image_topic, imu_topic, cal, max_image_delay);
   ros::AsyncSpinner spinner(1);
   spinner.start();
   const double var_w = cal.imu.gyro_noise * cal.imu.gyro_noise * cal.imu.rate_hz;
@@ -154,10 +159,10 @@ int runNode(int argc, char** argv) {
   spinner.stop();
   std::sort(latency.begin(), latency.end());
   const auto pct = [&](double q) { return latency.empty() ? 0.0 : latency[size_t(q * double(latency.size() - 1))]; };
-  std::printf("tagvio_ros: %ld frames and %ld IMU samples received, %ld estimates; latency from image arrival to "
-              "its odometry: median %.2f ms, 95 %% %.2f ms, max %.2f ms\n",
-              source.framesReceived(), source.imuReceived(), r.n_states, pct(0.5) * 1e3, pct(0.95) * 1e3,
-              pct(1.0) * 1e3);
+  std::printf("tagvio_ros: %ld frames (%ld late, dropped) and %ld IMU samples received, %ld estimates; latency from "
+              "image arrival to its odometry: median %.2f ms, 95 %% %.2f ms, max %.2f ms\n",
+              source.framesReceived(), source.framesLate(), source.imuReceived(), r.n_states, pct(0.5) * 1e3,
+              pct(0.95) * 1e3, pct(1.0) * 1e3);
   for (const std::string& w : r.warnings()) std::printf("%s\n", w.c_str());
   return 0;
 }
