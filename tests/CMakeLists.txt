@@ -41,6 +41,7 @@ set_tests_properties(RealEuroc PROPERTIES LABELS system COST 100)
 # the ROS node against `tagvio run`, through a rosmaster the test starts on loopback
 add_executable(test_ros ${CMAKE_CURRENT_SOURCE_DIR}/ros/test_ros_node.cpp)
 target_include_directories(test_ros SYSTEM PRIVATE ${TAGVIO_ROS_INCLUDE_DIRS})
+target_include_directories(test_ros PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/common)
 target_link_libraries(test_ros PRIVATE GTest::gtest_main ${TAGVIO_ROS_LIBRARIES} ${TAGVIO_ROSBAG_LIBRARIES})
 target_compile_definitions(test_ros PRIVATE ${TAGVIO_TEST_DEFS} TAGVIO_BINARY="$<TARGET_FILE:tagvio>"
   TAGVIO_ROS_BINARY="$<TARGET_FILE:tagvio_ros>")

@@ -30,6 +30,8 @@
 #include <sensor_msgs/Image.h>
 #include <sensor_msgs/Imu.h>
 
+#include "cli_helpers.hpp"
+
 namespace {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
@@ -80,25 +82,8 @@ int waitExit(pid_t pid, double timeout_s) {
   return -2;
 }
 
-std::vector<std::vector<double>> csvRows(const fs::path& p) {
-  std::vector<std::vector<double>> out;
-  std::ifstream in(p);
-  for (std::string line; std::getline(in, line);) {
-    if (line.empty() || line[0] == '#') continue;
-    std::vector<double> r;
-    std::stringstream ss(line);
-    for (std::string f; std::getline(ss, f, ',');) r.push_back(std::stod(f));
-    out.push_back(r);
-  }
-  return out;
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
+using tagvio::test::csvRows;
+using tagvio::test::slurp;
 
 }  // namespace
 

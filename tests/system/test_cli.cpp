@@ -18,29 +18,15 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "cli_helpers.hpp"
 #include "tagvio/frontend/detector.hpp"
 
 namespace {
 
 namespace fs = std::filesystem;
 
-struct Result {
-  int code = -1;
-  std::string output;
-};
-
-// run the CLI through the shell, capturing stdout+stderr and the exit code
-Result runCli(const std::string& args) {
-  Result r;
-  const std::string cmd = std::string(TAGVIO_BINARY) + " " + args + " 2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  std::array<char, 512> buf{};
-  while (fgets(buf.data(), buf.size(), p)) r.output += buf.data();
-  const int status = pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
-}
+using Result = tagvio::test::CliResult;
+using tagvio::test::runCli;
 
 fs::path tempDir(const std::string& name) {
   fs::path d = fs::temp_directory_path() / ("tagvio_cli_" + name + "_" + std::to_string(::getpid()));

@@ -15,48 +15,18 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "cli_helpers.hpp"
+
 #include <sys/wait.h>
 #include <unistd.h>
 
 namespace {
 namespace fs = std::filesystem;
 
-struct Result {
-  int code = -1;
-  std::string output;
-};
-
-Result runCli(const std::string& args) {
-  Result r;
-  FILE* p = popen((std::string(TAGVIO_BINARY) + " " + args + " 2>&1").c_str(), "r");
-  if (!p) return r;
-  std::array<char, 512> buf{};
-  while (fgets(buf.data(), buf.size(), p)) r.output += buf.data();
-  const int status = pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-// the numeric rows of a states.csv
-std::vector<std::vector<double>> rows(const fs::path& p) {
-  std::vector<std::vector<double>> out;
-  std::ifstream in(p);
-  for (std::string line; std::getline(in, line);) {
-    if (line.empty() || line[0] == '#') continue;
-    std::vector<double> r;
-    std::stringstream ss(line);
-    for (std::string f; std::getline(ss, f, ',');) r.push_back(std::stod(f));
-    out.push_back(r);
-  }
-  return out;
-}
+using Result = tagvio::test::CliResult;
+using tagvio::test::runCli;
+using tagvio::test::slurp;
+std::vector<std::vector<double>> rows(const fs::path& p) { return tagvio::test::csvRows(p); }
 
 // a 3 s rendered table dataset, written as a folder and as a bag (once per test program)
 const fs::path& dataset() {
