@@ -30,6 +30,11 @@ namespace tagvio {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+
+// the extrinsics check: the checking filter's prior on T_imu_cam [rad, m] (a calibration a few degrees or
+// centimetres off is within it), and the rotation error it warns about [deg] (three of its sigmas too)
+constexpr double kExtrinsicCheckSigmaRot = 0.05, kExtrinsicCheckSigmaPos = 0.01;
+constexpr double kExtrinsicWarnDeg = 1.0;
 double seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
 
 // Detection on its own thread, in the order frames are submitted: while the filter takes frame k, the detector works
@@ -228,7 +233,7 @@ void writeSummaryTo(const std::string& path, const RunResult& r) {
                "{\n  \"source\": \"%s\",\n  \"reference_tag\": %d,\n  \"frames\": %ld,\n  \"frames_with_detections\": %ld,\n"
                "  \"detections\": %ld,\n  \"imu_samples\": %ld,\n  \"tags\": %zu,\n  \"updates_accepted\": %ld,\n"
                "  \"outliers_gated\": %ld,\n  \"reinitialisations\": %ld,\n  \"frames_skipped\": %ld,\n"
-               "  \"disabled_tags\": [%s],\n  \"duplicated_ids\": [%s],\n"
+               "  \"disabled_tags\": [%s],\n  \"duplicated_ids\": [%s],\n  \"extrinsic_rotation_check\": %s,\n"
                "  \"mean_nis\": %s,\n  \"states\": %zu,\n  \"start_time_s\": %s,\n  \"anchor_views\": %ld,\n"
                "  \"best_anchor_rot_sigma_rad\": %s,\n  \"anchor_wait_expired\": %s,\n"
                "  \"corner_noise\": {\"scale\": %s, \"measured_px\": %s, \"views\": %ld},\n"
@@ -237,7 +242,11 @@ void writeSummaryTo(const std::string& path, const RunResult& r) {
                "  \"complete\": %s,\n  \"end\": \"%s\"\n}\n",
                jsonEscape(r.source).c_str(), r.reference_tag, c.frames, c.frames_with_detections, c.detections,
                c.imu_samples, r.map.tags.size(), c.updates_accepted, c.outliers_gated, c.reinitialisations,
-               c.frames_skipped, jsonIds(r.disabled_tags).c_str(), jsonIds(r.duplicated_ids).c_str(), jsonNumber(r.meanNis()).c_str(), static_cast<size_t>(r.n_states),
+               c.frames_skipped, jsonIds(r.disabled_tags).c_str(), jsonIds(r.duplicated_ids).c_str(),
+               r.extrinsic_rotation_deg < 0 ? "null"
+                                            : ("{\"deg\": " + jsonNumber(r.extrinsic_rotation_deg) + ", \"sigma_deg\": " +
+                                               jsonNumber(r.extrinsic_rotation_sigma_deg) + "}").c_str(),
+               jsonNumber(r.meanNis()).c_str(), static_cast<size_t>(r.n_states),
                jsonNumber(c.start_t_ns < 0 || r.first_frame_t_ns < 0
                               ? -1.0
                               : static_cast<double>(c.start_t_ns - r.first_frame_t_ns) * 1e-9)
@@ -311,6 +320,14 @@ std::vector<std::string> RunResult::warnings() const {
     w.push_back("WARNING: tag(s) " + list(disabled_tags) +
                 " taken out of the map: the other tags outvoted them again and again (update.max_tag_reinitialisations)"
                 "; check their configured size, that they are fixed, and that no id is printed twice");
+  if (extrinsic_rotation_deg > kExtrinsicWarnDeg && extrinsic_rotation_deg > 3.0 * extrinsic_rotation_sigma_deg) {
+    char b[320];
+    std::snprintf(b, sizeof b,
+                  "WARNING: the data put the camera-IMU rotation %.2f +- %.2f deg from the calibration's (T_imu_cam): "
+                  "check the calibration, or estimate it online (filter extrinsics.estimate: true)",
+                  extrinsic_rotation_deg, extrinsic_rotation_sigma_deg);
+    w.push_back(b);
+  }
   if (!duplicated_ids.empty())
     w.push_back("WARNING: id(s) " + list(duplicated_ids) +
                 " detected twice in one frame: two printed tags share an id, and those detections were not used");
@@ -395,6 +412,25 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   const Calibration& calib = source.calibration();
   TagEkf ekf(calib, opts.filter);
   if (opts.map_prior) ekf.loadMap(*opts.map_prior, opts.map_mode);
+  // the extrinsics check: the same filter with the camera-IMU transform in its state
+  std::optional<TagEkf> checker;
+  if (opts.check_extrinsics && !opts.detect_only && !opts.filter.extrinsics.estimate) {
+    FilterConfig c = opts.filter;
+    c.extrinsics.estimate = true;
+    c.extrinsics.sigma_rot = kExtrinsicCheckSigmaRot;
+    c.extrinsics.sigma_pos = kExtrinsicCheckSigmaPos;
+    checker.emplace(calib, c);
+    if (opts.map_prior) checker->loadMap(*opts.map_prior, opts.map_mode);
+  }
+  // a failure of the checking filter ends the check, not the run
+  auto check = [&](const auto& feed) {
+    if (!checker) return;
+    try {
+      feed(*checker);
+    } catch (const RuntimeFailure&) {
+      checker.reset();
+    }
+  };
 
   // outputs
   std::unique_ptr<OutFile> tum, states, imu_rate, updates, frames, tags_time;
@@ -456,6 +492,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
       if (opts.detect_only) return;
       const auto t0 = Clock::now();
       ekf.addImu(*imu);
+      check([&](TagEkf& k) { k.addImu(*imu); });
       res.time_filter_s += seconds(Clock::now() - t0);
       if (opts.on_imu && ekf.initialised()) opts.on_imu(ekf);
       if (imu_rate && ekf.initialised()) {
@@ -483,6 +520,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     }
     const auto t1 = Clock::now();
     ekf.addFrame(t_imu, dets);
+    check([&](TagEkf& k) { k.addFrame(t_imu, dets); });
     res.time_filter_s += seconds(Clock::now() - t1);
     if (opts.on_frame) opts.on_frame(ekf, t_imu);
     int accepted = 0;
@@ -595,6 +633,19 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   res.reference_tag = ekf.referenceTagId();
   res.map = ekf.map();
   res.disabled_tags = ekf.disabledTags();
+  if (checker && checker->initialised()) {
+    const ekf::EkfState& s = checker->ekfState();
+    const int o = s.x.extrinsicsIndex();
+    if (o >= 0) {
+      // right perturbation, as every block: R_est = R_calib Exp(d)
+      const Vec3 d = logQuat(calib.T_imu_cam.q.conjugate() * s.x.T_imu_cam().q);
+      const Mat3 P = s.P.block<3, 3>(o + 3, o + 3);
+      const double angle = d.norm();
+      const double var = angle > 1e-12 ? d.dot(P * d) / (angle * angle) : P.trace() / 3.0;
+      res.extrinsic_rotation_deg = angle * 180.0 / M_PI;
+      res.extrinsic_rotation_sigma_deg = std::sqrt(std::max(0.0, var)) * 180.0 / M_PI;
+    }
+  }
   res.duplicated_ids.assign(ekf.duplicatedIds().begin(), ekf.duplicatedIds().end());
   if (ekf.initialised() && (opts.filter.intrinsics.estimate || opts.filter.time_offset.estimate))
     res.final_state = ekf.stateAtLastFrame();

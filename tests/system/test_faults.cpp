@@ -203,15 +203,22 @@ TEST(Faults, TagSizeConfigured10PercentLarge) {
   EXPECT_EQ(o.run.counters.reinitialisations, 3) << "no storm: out after update.max_tag_reinitialisations";
 }
 
-// Not caught by the recommended configuration: the IMU attitude is off by the extrinsic's error, and nothing says
-// so. Estimating the extrinsic online (extrinsics.estimate) keeps the filter consistent and halves the error.
+// The filter cannot tell a wrong extrinsic from motion: the IMU attitude is off by the error. The run's extrinsics
+// check (a filter that estimates them beside it, as `tagvio run` has it) measures the error and reports it;
+// estimating the extrinsics online instead keeps the filter consistent and halves the error.
 TEST(Faults, ExtrinsicRotated2deg) {
   sim::SimConfig c = baseline();
   c.calib_extrinsic_rotation_error = Vec3(0, 2.0 * M_PI / 180, 0);
-  const FaultOutcome clean = runFault(baseline(), RunOptions{}, 0.0);
-  const FaultOutcome o = runFault(c, RunOptions{}, 0.0, &clean);
+  RunOptions checked;
+  checked.check_extrinsics = true;
+  const FaultOutcome clean = runFault(baseline(), checked, 0.0);
+  const FaultOutcome o = runFault(c, checked, 0.0, &clean);
   print("extrinsic rotated by 2 deg", o);
   EXPECT_LT(o.peak_p, 0.03) << "diverged";
+  EXPECT_NEAR(o.run.extrinsic_rotation_deg, 2.0, 0.1) << "the check measures the error";
+  EXPECT_TRUE(warned(o.run, "camera-IMU rotation")) << "and reports it";
+  EXPECT_LT(clean.run.extrinsic_rotation_deg, 0.2);
+  EXPECT_FALSE(warned(clean.run, "camera-IMU rotation")) << "a right calibration raises no warning";
   RunOptions online;
   online.filter.extrinsics.estimate = true;
   online.filter.extrinsics.sigma_rot = 0.05;

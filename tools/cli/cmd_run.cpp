@@ -1,6 +1,7 @@
 // tagvio run: the estimator over any source (in-process simulation, EuRoC folder, corner CSVs).
 #include <atomic>
 #include <csignal>
+#include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -38,6 +39,7 @@ struct RunArgs {
   double max_imu_gap_s = SourceOptions{}.max_imu_gap_s;
   std::string calib, imu_calib;
   BagTopics topics;
+  bool no_extrinsic_check = false;
 };
 
 // SIGINT / SIGTERM: the run stops after the current event and writes what it has, marked incomplete
@@ -80,6 +82,7 @@ int runMain(const RunArgs& a) {
   if (a.reference != -2) opts.filter.tags.reference_id = a.reference;
   opts.out_dir = a.out;
   opts.imu_rate_output = a.imu_rate;
+  opts.check_extrinsics = !a.no_extrinsic_check;
   opts.detect_only = a.detect_only;
   if (!a.map.empty()) {
     opts.map_prior = loadTagMap(a.map);
@@ -143,6 +146,9 @@ int runMain(const RunArgs& a) {
             << c.detections << ", tags " << r.map.tags.size() << ", gated outliers " << c.outliers_gated
             << ", re-initialisations " << c.reinitialisations << ", mean NIS " << r.meanNis() << " (8 rows)\n";
   std::cout << r.startupReport(opts.filter) << "\n";
+  if (r.extrinsic_rotation_deg >= 0)
+    std::printf("camera-IMU rotation check: the data put it %.2f +- %.2f deg from the calibration's\n",
+                r.extrinsic_rotation_deg, r.extrinsic_rotation_sigma_deg);
   for (const std::string& w : r.warnings()) std::cout << w << "\n";
   if (opts.filter.corner_noise.estimate_scale)
     std::cout << "corner noise (scale auto): the model scaled by " << c.corner_noise_scale << " at the end; at the start "
@@ -209,6 +215,9 @@ void addRunCommand(CLI::App& app, Action& action) {
   sub->add_flag("--no-scene-tags", args->no_scene_tags,
                 "do not take the tag family and sizes from a simulated scene's description (use the config's)");
   sub->add_flag("--no-eval", args->no_eval, "do not print accuracy even when ground truth is available");
+  sub->add_flag("--no-extrinsic-check", args->no_extrinsic_check,
+                "skip the camera-IMU rotation check (a second filter that estimates the extrinsics beside the first: "
+                "it doubles the filter's cost, which shows on corner-file replays of large boards)");
   sub->add_flag("--detect-only", args->detect_only,
                 "read and detect only, no filter (frames.csv, summary.json): the throughput a run can reach at most");
   sub->callback([&action, args] { action = [args] { return runMain(*args); }; });

@@ -24,7 +24,8 @@
 ///                   covariance block.
 ///   tags.yaml       the estimated map (tag_map.hpp format).
 ///   summary.json    counts (frames, detections, tags, gated outliers, re-initialisations), `disabled_tags` and
-///                   `duplicated_ids` (inconsistent input, see RunResult::warnings), mean NIS, time per
+///                   `duplicated_ids` (inconsistent input, see RunResult::warnings), `extrinsic_rotation_check`
+///                   (RunOptions::check_extrinsics: `{deg, sigma_deg}`, null without it), mean NIS, time per
 ///                   stage [s], the source description; with an online calibration its final values and sigmas
 ///                   (`intrinsics: {names, values, sigma}`, `timeshift_cam_imu: {value_s, sigma_s}`).
 #include <atomic>
@@ -65,6 +66,10 @@ struct RunOptions {
   std::function<void(const EstState&, int reference_tag)> on_state;
   /// Called after every IMU sample once the filter has started (ekf.state() is the low-latency estimate).
   std::function<void(const TagEkf&)> on_imu;
+  /// Check the calibration's camera-IMU rotation: a second filter that estimates the extrinsics runs beside the
+  /// first on the same data (its estimate is not used) and RunResult::extrinsic_check says how far from the
+  /// calibration the data put them. It doubles the filter's cost (a few per cent of a run on images).
+  bool check_extrinsics = false;
   /// When set and it becomes true (e.g. from a SIGINT handler), the run stops after the current event and writes
   /// its outputs so far, marked incomplete.
   const std::atomic<bool>* stop = nullptr;
@@ -83,6 +88,9 @@ struct RunResult {
   TagMap map;
   FilterCounters counters;
   int reference_tag = -1;
+  /// The camera-IMU rotation the data prefer against the calibration's (RunOptions::check_extrinsics): the angle of
+  /// R_calib^T R_estimated and its 1-sigma [deg]; negative when not checked (or the checking filter failed).
+  double extrinsic_rotation_deg = -1.0, extrinsic_rotation_sigma_deg = -1.0;
   std::vector<int> disabled_tags;      ///< taken out of the state as inconsistent (TagEkf::disabledTags)
   std::vector<int> duplicated_ids;     ///< detected twice in one frame (TagEkf::duplicatedIds)
   /// Warnings on the input the run found (tags disabled, duplicated ids), one line each, empty if none.
