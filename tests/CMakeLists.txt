@@ -39,13 +39,16 @@ add_test(NAME RealEuroc COMMAND test_real_euroc)
 set_tests_properties(RealEuroc PROPERTIES LABELS system COST 100)
 
 # the ROS node against `tagvio run`, through a rosmaster the test starts on loopback
-add_executable(test_ros ${CMAKE_CURRENT_SOURCE_DIR}/ros/test_ros_node.cpp)
+# (and the bag source on colour and compressed images, which only ROS code can write)
+file(GLOB _ros_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/ros/*.cpp)
+add_executable(test_ros ${_ros_tests})
 target_include_directories(test_ros SYSTEM PRIVATE ${TAGVIO_ROS_INCLUDE_DIRS})
 target_include_directories(test_ros PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/common)
-target_link_libraries(test_ros PRIVATE GTest::gtest_main ${TAGVIO_ROS_LIBRARIES} ${TAGVIO_ROSBAG_LIBRARIES})
+target_link_libraries(test_ros PRIVATE GTest::gtest_main opencv_imgcodecs opencv_imgproc ${TAGVIO_ROS_LIBRARIES}
+  ${TAGVIO_ROSBAG_LIBRARIES})
 target_compile_definitions(test_ros PRIVATE ${TAGVIO_TEST_DEFS} TAGVIO_BINARY="$<TARGET_FILE:tagvio>"
   TAGVIO_ROS_BINARY="$<TARGET_FILE:tagvio_ros>")
 tagvio_warnings(test_ros)
 add_dependencies(test_ros tagvio tagvio_ros)
-add_test(NAME RosNode COMMAND test_ros)
-set_tests_properties(RosNode PROPERTIES LABELS ros COST 50 TIMEOUT 180)
+add_test(NAME RosNodeAndBags COMMAND test_ros)
+set_tests_properties(RosNodeAndBags PROPERTIES LABELS ros COST 50 TIMEOUT 240)
