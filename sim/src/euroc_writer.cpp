@@ -14,6 +14,7 @@
 
 #include "tagvio/io/calibration_io.hpp"
 #include "tagvio/core/errors.hpp"
+#include "tagvio/core/out_file.hpp"
 #include "tagvio/sim/png_gray.hpp"
 
 #ifndef TAGVIO_VERSION_STRING
@@ -25,35 +26,6 @@ namespace fs = std::filesystem;
 namespace tagvio::sim {
 namespace {
 
-// RAII FILE* with checked writes
-struct File {
-  std::FILE* f = nullptr;
-  std::string path;
-  File() = default;
-  explicit File(const std::string& p) : path(p) {
-    f = std::fopen(p.c_str(), "wb");
-    if (!f) throw RuntimeFailure("cannot create " + p + ": " + std::strerror(errno));
-  }
-  File(File&& o) noexcept : f(o.f), path(std::move(o.path)) { o.f = nullptr; }
-  File& operator=(File&& o) noexcept {
-    std::swap(f, o.f);
-    std::swap(path, o.path);
-    return *this;
-  }
-  ~File() {
-    if (f) std::fclose(f);
-  }
-  void close() {
-    if (!f) return;
-    const bool bad = std::ferror(f) != 0;
-    const int rc = std::fclose(f);
-    f = nullptr;
-    if (bad || rc != 0) throw RuntimeFailure("write error on " + path);
-  }
-  void puts(const std::string& s) {
-    if (std::fwrite(s.data(), 1, s.size(), f) != s.size()) throw RuntimeFailure("write error on " + path);
-  }
-};
 
 // %.17g: shortest fixed-width-free exact double round trip
 std::string num(double x) {
@@ -249,7 +221,7 @@ struct EurocWriter::PngQueue {
 };
 
 struct EurocWriter::Files {
-  File cam_csv, imu_csv, gt_csv, rates_csv, cam_gt_csv;
+  OutFile cam_csv, imu_csv, gt_csv, rates_csv, cam_gt_csv;
   std::string cam_data_dir;
 };
 
@@ -284,35 +256,35 @@ EurocWriter::EurocWriter(const std::string& out_dir, const Simulator& sim, const
 
   // tags ground truth, written once
   {
-    File t((m / "tags_groundtruth" / "data.csv").string());
-    t.puts("#id,family,size [m],p_WT_x [m],p_WT_y [m],p_WT_z [m],q_WT_w [],q_WT_x [],q_WT_y [],q_WT_z []\n");
+    OutFile t((m / "tags_groundtruth" / "data.csv").string());
+    t.write("#id,family,size [m],p_WT_x [m],p_WT_y [m],p_WT_z [m],q_WT_w [],q_WT_x [],q_WT_y [],q_WT_z []\n");
     for (const TagInfo& tag : sim.tags()) {
       std::string row = std::to_string(tag.id) + "," + tag.family + "," + num(tag.size);
       appendVec(row, tag.T_world_tag.p);
       appendQuatWxyz(row, tag.T_world_tag.q);
-      t.puts(row + "\n");
+      t.write(row + "\n");
     }
     t.close();
   }
 
   // streamed CSVs with their headers
-  files_->cam_csv = File((m / "cam0" / "data.csv").string());
-  files_->cam_csv.puts("#timestamp [ns],filename\n");
-  files_->cam_gt_csv = File((m / "cam0" / "groundtruth.csv").string());
-  files_->cam_gt_csv.puts(
+  files_->cam_csv = OutFile((m / "cam0" / "data.csv").string());
+  files_->cam_csv.write("#timestamp [ns],filename\n");
+  files_->cam_gt_csv = OutFile((m / "cam0" / "groundtruth.csv").string());
+  files_->cam_gt_csv.write(
       "#timestamp [ns],t_imu [ns],p_WC_x [m],p_WC_y [m],p_WC_z [m],q_WC_w [],q_WC_x [],q_WC_y [],q_WC_z [],"
       "occluded,exposure_scale\n");
-  files_->imu_csv = File((m / "imu0" / "data.csv").string());
-  files_->imu_csv.puts(
+  files_->imu_csv = OutFile((m / "imu0" / "data.csv").string());
+  files_->imu_csv.write(
       "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
       "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n");
-  files_->gt_csv = File((m / "state_groundtruth_estimate0" / "data.csv").string());
-  files_->gt_csv.puts(
+  files_->gt_csv = OutFile((m / "state_groundtruth_estimate0" / "data.csv").string());
+  files_->gt_csv.write(
       "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], "
       "v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], "
       "b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]\n");
-  files_->rates_csv = File((m / "state_groundtruth_estimate0" / "body_rates.csv").string());
-  files_->rates_csv.puts(
+  files_->rates_csv = OutFile((m / "state_groundtruth_estimate0" / "body_rates.csv").string());
+  files_->rates_csv.write(
       "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
       "alpha_RS_S_x [rad s^-2],alpha_RS_S_y [rad s^-2],alpha_RS_S_z [rad s^-2],"
       "a_RS_R_x [m s^-2],a_RS_R_y [m s^-2],a_RS_R_z [m s^-2],"
@@ -331,7 +303,7 @@ void EurocWriter::write(const SimEvent& e) {
     appendVec(row, imu->measured.gyro);
     appendVec(row, imu->measured.accel);
     if (!imu->dropped) {
-      files_->imu_csv.puts(row + "\n");
+      files_->imu_csv.write(row + "\n");
       ++summary_.imu_rows;
     }
     // ground truth row: pose, velocity, true biases
@@ -342,7 +314,7 @@ void EurocWriter::write(const SimEvent& e) {
     appendVec(row, g.state.v_world);
     appendVec(row, g.gyro_bias);
     appendVec(row, g.accel_bias);
-    files_->gt_csv.puts(row + "\n");
+    files_->gt_csv.write(row + "\n");
     ++summary_.gt_rows;
     // body rates and the noise-free IMU
     row = i64(g.t_ns);
@@ -351,7 +323,7 @@ void EurocWriter::write(const SimEvent& e) {
     appendVec(row, g.state.a_world);
     appendVec(row, imu->exact.gyro);
     appendVec(row, imu->exact.accel);
-    files_->rates_csv.puts(row + "\n");
+    files_->rates_csv.write(row + "\n");
     return;
   }
   const auto& f = std::get<SimFrame>(e);
@@ -369,12 +341,12 @@ void EurocWriter::write(const SimEvent& e) {
   } else {
     writeFramePng(path, f.image, opts_);
   }
-  files_->cam_csv.puts(i64(f.t_cam_ns) + "," + name + "\n");
+  files_->cam_csv.write(i64(f.t_cam_ns) + "," + name + "\n");
   std::string row = i64(f.t_cam_ns) + "," + i64(f.t_imu_ns);
   appendVec(row, f.T_world_cam.p);
   appendQuatWxyz(row, f.T_world_cam.q);
   row += std::string(",") + (f.occluded ? "1" : "0") + "," + num(f.exposure_scale);
-  files_->cam_gt_csv.puts(row + "\n");
+  files_->cam_gt_csv.write(row + "\n");
   ++summary_.frames_written;
   if (f.occluded) ++summary_.frames_occluded;
 }
@@ -389,8 +361,8 @@ void EurocWriter::finish() {
   files_->imu_csv.close();
   files_->gt_csv.close();
   files_->rates_csv.close();
-  File meta((fs::path(work_) / "sim_metadata.yaml").string());
-  meta.puts(metadataYaml(sim_, summary_, opts_));
+  OutFile meta((fs::path(work_) / "sim_metadata.yaml").string());
+  meta.write(metadataYaml(sim_, summary_, opts_));
   meta.close();
   std::error_code ec;
   fs::rename(work_, mav0_, ec);

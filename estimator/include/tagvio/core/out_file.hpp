@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <cstring>
 #include <string>
+#include <utility>
 
 #include "tagvio/core/errors.hpp"
 
@@ -28,12 +29,22 @@ struct OutFile {
     if (bad || close_failed)
       throw RuntimeFailure("cannot write " + path + ": " + std::strerror(close_failed ? errno : err));
   }
-  void write(const std::string& text) { std::fwrite(text.data(), 1, text.size(), f); }
+  /// Append text; a short write (a full disk) is a RuntimeFailure at once.
+  void write(const std::string& text) {
+    if (std::fwrite(text.data(), 1, text.size(), f) != text.size())
+      throw RuntimeFailure("cannot write " + path + ": " + std::strerror(errno));
+  }
   ~OutFile() {
     if (f) std::fclose(f);
   }
   OutFile(const OutFile&) = delete;
   OutFile& operator=(const OutFile&) = delete;
+  OutFile(OutFile&& o) noexcept : f(o.f), path(std::move(o.path)) { o.f = nullptr; }
+  OutFile& operator=(OutFile&& o) noexcept {
+    std::swap(f, o.f);
+    std::swap(path, o.path);
+    return *this;
+  }
 };
 
 /// Write a whole file, checked (OutFile's errors).
