@@ -11,6 +11,7 @@
 #include <deque>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <future>
 #include <memory>
 #include <mutex>
@@ -487,7 +488,12 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   bool exhausted = false;
 
   // one event through the filter and into the outputs
-  auto process = [&](Pending& p) {
+  std::function<void(Pending&)> process;
+  std::function<void()> flushGroup;
+  std::vector<TagDetection> group_dets;  // the frame set being gathered
+  int64_t group_t = 0;
+  int group_frames = 0;
+  auto processImu = [&](Pending& p) {
     if (const auto* imu = std::get_if<ImuSample>(&p.ev)) {
       if (opts.detect_only) return;
       const auto t0 = Clock::now();
@@ -502,8 +508,9 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
                      static_cast<long long>(s.t_ns), T.p.x(), T.p.y(), T.p.z(), T.q.w(), T.q.x(), T.q.y(), T.q.z(),
                      s.v_ref.x(), s.v_ref.y(), s.v_ref.z(), s.body_rate.x(), s.body_rate.y(), s.body_rate.z());
       }
-      return;
     }
+  };
+  auto processFrame = [&](Pending& p) {
     const auto& frame = std::get<CameraFrame>(p.ev);
     const int64_t t_imu = eventTimeNs(p.ev, calib);
     std::vector<TagDetection> dets;
@@ -514,6 +521,29 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
       dets = p.dets->get();
       res.time_wait_detection_s += seconds(Clock::now() - t0);
     }
+    for (TagDetection& d : dets) d.camera = frame.camera;
+    // the frames of the rig's cameras taken at one time go to the filter together
+    if (group_frames > 0 && t_imu != group_t) flushGroup();
+    group_t = t_imu;
+    group_dets.insert(group_dets.end(), dets.begin(), dets.end());
+    if (++group_frames >= calib.numCameras()) flushGroup();
+  };
+  process = [&](Pending& p) {
+    if (std::holds_alternative<ImuSample>(p.ev)) {
+      flushGroup();
+      processImu(p);
+    } else {
+      processFrame(p);
+    }
+  };
+
+  // one frame set (every camera's frame of one time) through the filter and into the outputs
+  flushGroup = [&]() {
+    if (group_frames == 0) return;
+    const int64_t t_imu = group_t;
+    const std::vector<TagDetection> dets = std::move(group_dets);
+    group_dets.clear();
+    group_frames = 0;
     if (opts.detect_only) {
       frameRow(t_imu, dets, 0);
       return;
@@ -608,7 +638,10 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
         process(pending.front());
         pending.pop_front();
       }
-      if (exhausted && pending.empty()) break;
+      if (exhausted && pending.empty()) {
+        flushGroup();
+        break;
+      }
     }
   } catch (const RuntimeFailure& e) {
     res.failure = e.what();

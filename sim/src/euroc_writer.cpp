@@ -99,6 +99,9 @@ std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, con
   for (int r = 0; r < 4; ++r)
     for (int k = 0; k < 4; ++k) Td.push_back(T(r, k));
   y += "  T_imu_cam: " + yamlList(Td) + "  # row-major 4x4, p_imu = T * p_cam\n";
+  // the further cameras of the rig (true calibration, as in their camN/sensor.yaml)
+  y += "extra_cameras: " + std::to_string(c.extra_cameras.size()) + "  # cam1.. (pixel and occluder draws: seed "
+       "mix64(stream seed + camera index))\n";
   y += "imu:\n";
   y += "  rate_hz: " + num(c.imu.rate_hz) + "  # [Hz]\n";
   y += "  noise_enabled: " + std::string(c.imu_noise ? "true" : "false") + "\n";
@@ -221,8 +224,9 @@ struct EurocWriter::PngQueue {
 };
 
 struct EurocWriter::Files {
-  OutFile cam_csv, imu_csv, gt_csv, rates_csv, cam_gt_csv;
-  std::string cam_data_dir;
+  OutFile imu_csv, gt_csv, rates_csv;
+  std::vector<OutFile> cam_csv, cam_gt_csv;  // per camera
+  std::vector<std::string> cam_data_dir;
 };
 
 EurocWriter::EurocWriter(const std::string& out_dir, const Simulator& sim, const EurocWriterOptions& opts)
@@ -241,17 +245,19 @@ EurocWriter::EurocWriter(const std::string& out_dir, const Simulator& sim, const
     }
   // written as mav0.partial, renamed to mav0 by finish(): a folder named mav0 is always complete
   const fs::path m(work_);
-  for (const char* d : {"cam0/data", "imu0", "state_groundtruth_estimate0", "tags_groundtruth"}) {
+  std::vector<std::string> dirs{"imu0", "state_groundtruth_estimate0", "tags_groundtruth"};
+  for (int k = 0; k < sim.numCameras(); ++k) dirs.push_back("cam" + std::to_string(k) + "/data");
+  for (const std::string& d : dirs) {
     fs::create_directories(m / d, ec);
     if (ec) throw InputError((m / d).string(), 0, "cannot create the output folder: " + ec.message());  // a bad --out
   }
   files_ = std::make_unique<Files>();
   if (opts.png_threads < 0 || opts.png_threads > 16) throw ConfigError("png threads must be in [0, 16]");
   png_ = std::make_unique<PngQueue>(opts, opts.png_threads);
-  files_->cam_data_dir = (m / "cam0" / "data").string();
 
   // calibration files through the shared EuRoC yaml writer (the reader is its inverse)
-  writeEurocCameraYaml((m / "cam0" / "sensor.yaml").string(), sim.calibration());
+  for (int k = 0; k < sim.numCameras(); ++k)
+    writeEurocCameraYaml((m / ("cam" + std::to_string(k)) / "sensor.yaml").string(), sim.calibration(), k);
   writeEurocImuYaml((m / "imu0" / "sensor.yaml").string(), sim.calibration());
 
   // tags ground truth, written once
@@ -268,12 +274,16 @@ EurocWriter::EurocWriter(const std::string& out_dir, const Simulator& sim, const
   }
 
   // streamed CSVs with their headers
-  files_->cam_csv = OutFile((m / "cam0" / "data.csv").string());
-  files_->cam_csv.write("#timestamp [ns],filename\n");
-  files_->cam_gt_csv = OutFile((m / "cam0" / "groundtruth.csv").string());
-  files_->cam_gt_csv.write(
-      "#timestamp [ns],t_imu [ns],p_WC_x [m],p_WC_y [m],p_WC_z [m],q_WC_w [],q_WC_x [],q_WC_y [],q_WC_z [],"
-      "occluded,exposure_scale\n");
+  for (int k = 0; k < sim.numCameras(); ++k) {
+    const fs::path cam = m / ("cam" + std::to_string(k));
+    files_->cam_data_dir.push_back((cam / "data").string());
+    files_->cam_csv.emplace_back((cam / "data.csv").string());
+    files_->cam_csv.back().write("#timestamp [ns],filename\n");
+    files_->cam_gt_csv.emplace_back((cam / "groundtruth.csv").string());
+    files_->cam_gt_csv.back().write(
+        "#timestamp [ns],t_imu [ns],p_WC_x [m],p_WC_y [m],p_WC_z [m],q_WC_w [],q_WC_x [],q_WC_y [],q_WC_z [],"
+        "occluded,exposure_scale\n");
+  }
   files_->imu_csv = OutFile((m / "imu0" / "data.csv").string());
   files_->imu_csv.write(
       "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
@@ -328,25 +338,26 @@ void EurocWriter::write(const SimEvent& e) {
   }
   const auto& f = std::get<SimFrame>(e);
   if (f.dropped) {
-    ++summary_.frames_dropped;
+    if (f.camera == 0) ++summary_.frames_dropped;
     return;
   }
+  const size_t cam = static_cast<size_t>(f.camera);
   if (f.image.empty())
     throw RuntimeFailure("EurocWriter: frame " + std::to_string(f.index) +
                          " has no image (measurement-level simulations cannot be written as EuRoC folders)");
   const std::string name = i64(f.t_cam_ns) + ".png";
-  const std::string path = (fs::path(files_->cam_data_dir) / name).string();
+  const std::string path = (fs::path(files_->cam_data_dir[cam]) / name).string();
   if (opts_.png_threads > 0) {
     png_->push(path, f.image.clone());  // own copy: the caller may reuse its buffer
   } else {
     writeFramePng(path, f.image, opts_);
   }
-  files_->cam_csv.write(i64(f.t_cam_ns) + "," + name + "\n");
+  files_->cam_csv[cam].write(i64(f.t_cam_ns) + "," + name + "\n");
   std::string row = i64(f.t_cam_ns) + "," + i64(f.t_imu_ns);
   appendVec(row, f.T_world_cam.p);
   appendQuatWxyz(row, f.T_world_cam.q);
   row += std::string(",") + (f.occluded ? "1" : "0") + "," + num(f.exposure_scale);
-  files_->cam_gt_csv.write(row + "\n");
+  files_->cam_gt_csv[cam].write(row + "\n");
   ++summary_.frames_written;
   if (f.occluded) ++summary_.frames_occluded;
 }
@@ -356,8 +367,8 @@ void EurocWriter::finish() {
   finished_ = true;
   const std::string png_error = png_->close();
   if (!png_error.empty()) throw RuntimeFailure(png_error);
-  files_->cam_csv.close();
-  files_->cam_gt_csv.close();
+  for (auto& f : files_->cam_csv) f.close();
+  for (auto& f : files_->cam_gt_csv) f.close();
   files_->imu_csv.close();
   files_->gt_csv.close();
   files_->rates_csv.close();

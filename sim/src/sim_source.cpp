@@ -18,7 +18,8 @@ std::optional<SensorEvent> toSensorEvent(const SimEvent& e) {
   c.t_ns = f.t_cam_ns;
   c.image = f.image;
   c.detections = f.detections;
-  c.source_name = "sim frame " + std::to_string(f.index);
+  c.camera = f.camera;
+  c.source_name = "sim frame " + std::to_string(f.index) + (f.camera > 0 ? " cam" + std::to_string(f.camera) : "");
   return SensorEvent(std::move(c));
 }
 
@@ -44,7 +45,9 @@ std::optional<SensorEvent> SimSource::next() {
 
 std::string SimSource::describe() const { return "simulation " + sim_->describe(); }
 
-long SimSource::sizeHint() const { return static_cast<long>(sim_->numImuSamples() + sim_->numDeliveredFrames()); }
+long SimSource::sizeHint() const {
+  return static_cast<long>(sim_->numImuSamples() + sim_->numDeliveredFrames() * sim_->numCameras());
+}
 
 SimSource::TruthSink groundTruthRecorder(std::shared_ptr<std::vector<GtState>> out) {
   return groundTruthRecorder([out](const GtState& g) { out->push_back(g); });

@@ -13,6 +13,7 @@ SimConfig parseSimSpec(const std::string& spec) {
   std::string body = spec.substr(spec.find(':') + 1);
   std::stringstream ss(body);
   std::string kv;
+  bool stereo = false;  // after the loop: cam1 is distorted when cam0 is
   while (std::getline(ss, kv, ',')) {
     if (kv.empty()) continue;
     const auto eq = kv.find('=');
@@ -43,6 +44,7 @@ SimConfig parseSimSpec(const std::string& spec) {
       else if (k == "optics_blur") c.render.optics_blur_px = std::stod(v);
       else if (k == "fovy") c.camera = SimConfig::pinholeFromFovy(c.camera.width, c.camera.height, std::stod(v));
       else if (k == "distortion") c.camera = SimConfig::eurocCam0Camera(v == "radtan");
+      else if (k == "stereo") stereo = v == "1" || v == "true";
       else if (k == "focal_error") c.calib_focal_error = std::stod(v);
       else if (k == "time_offset") c.camera_time_offset_s = std::stod(v);
       else if (k == "extrinsic_error_deg") c.calib_extrinsic_rotation_error = Vec3(0, std::stod(v) * M_PI / 180, 0);
@@ -59,6 +61,7 @@ SimConfig parseSimSpec(const std::string& spec) {
     }
   }
   if (c.stress.exposure_s > 0 && c.stress.blur_subframes == 1) c.stress.blur_subframes = 8;
+  if (stereo) c.addEurocCam1();
   c.validate();
   return c;
 }

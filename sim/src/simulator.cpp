@@ -96,6 +96,29 @@ Pose SimConfig::eurocCam0Extrinsics() {
   return Pose::fromMatrix(T);
 }
 
+CameraCalibration SimConfig::eurocCam1(bool radtan) {
+  CameraCalibration c;
+  c.camera.width = 752;
+  c.camera.height = 480;
+  c.camera.fx = 457.587;
+  c.camera.fy = 456.134;
+  c.camera.cx = 379.999;
+  c.camera.cy = 255.238;
+  if (radtan) {
+    c.camera.model = DistortionModel::RadTan;
+    c.camera.coeffs = {-0.28368365, 0.07451284, -0.00010473, -3.55590700e-05};
+  }
+  Eigen::Matrix4d T;
+  T << 0.0125552670891, -0.999755099723, 0.0182237714554, -0.0198435579556,  //
+      0.999598781151, 0.0130119051815, 0.0251588363115, 0.0453689425024,      //
+      -0.0253898008918, 0.0179005838253, 0.999517347078, 0.00786212447038,    //
+      0.0, 0.0, 0.0, 1.0;
+  c.T_imu_cam = Pose::fromMatrix(T);
+  return c;
+}
+
+void SimConfig::addEurocCam1() { extra_cameras.push_back(eurocCam1(camera.model == DistortionModel::RadTan)); }
+
 CameraModel SimConfig::pinholeFromFovy(int width, int height, double fovy_deg) {
   if (width <= 0 || height <= 0) throw ConfigError("camera size must be positive");
   if (!(fovy_deg > 0.0 && fovy_deg < 180.0)) throw ConfigError("fovy must be in (0, 180) deg");
@@ -129,6 +152,18 @@ void SimConfig::validate() const {
     fail("camera focal lengths must be > 0 and the principal point finite");
   if (camera.model != DistortionModel::None && camera.coeffs.size() < 4)
     fail("distortion model " + toString(camera.model) + " needs 4 coefficients");
+  if (extra_cameras.size() > 7) fail("at most 8 cameras");
+  for (size_t k = 0; k < extra_cameras.size(); ++k) {
+    const CameraCalibration& e = extra_cameras[k];
+    const std::string name = "cam" + std::to_string(k + 1);
+    if (e.camera.width <= 0 || e.camera.height <= 0) fail(name + ": resolution must be positive");
+    if (!(e.camera.fx > 0 && e.camera.fy > 0 && finite(e.camera.cx) && finite(e.camera.cy)))
+      fail(name + ": focal lengths must be > 0 and the principal point finite");
+    if (e.camera.model != DistortionModel::None && e.camera.coeffs.size() < 4)
+      fail(name + ": distortion model " + toString(e.camera.model) + " needs 4 coefficients");
+    if (!finite(e.timeshift_cam_imu) || std::abs(e.timeshift_cam_imu) > 1.0)
+      fail(name + ": timeshift_cam_imu must be within +-1 s");
+  }
   if (!(camera_rate_hz > 0 && camera_rate_hz <= 1000.0)) fail("camera rate must be in (0, 1000] Hz");
   if (!(imu.rate_hz > 0 && imu.rate_hz <= 10000.0)) fail("IMU rate must be in (0, 10000] Hz");
   if (!finite(timeshift_cam_imu_s) || std::abs(timeshift_cam_imu_s) > 1.0)
@@ -175,12 +210,16 @@ struct Simulator::Impl {
   SimConfig cfg;
   std::optional<Scene> scene;
   std::unique_ptr<Trajectory> traj;
-  std::unique_ptr<Renderer> renderer;
+  // per camera: its true calibration, and (when rendering) a scene whose camera sits where it does, and a renderer
+  std::vector<CameraCalibration> cams;
+  std::vector<std::unique_ptr<Scene>> cam_scenes;  // cameras 1.. (camera 0 renders `scene`)
+  std::vector<std::unique_ptr<Renderer>> renderers;
   std::optional<ImuNoiseGenerator> noise;
   Calibration calib;
   double duration = 0;           // [s]
   int64_t n_imu = 0, n_cam = 0;  // counts
   int64_t k_imu = 0, k_cam = 0;  // next indices
+  int k_sub = 0;                 // next camera of frame instant k_cam
   std::vector<char> dropped;     // per frame
   int64_t n_delivered = 0;
   uint64_t seed_pixel = 0, seed_occ = 0, seed_det = 0, seed_exp = 0;
@@ -203,9 +242,14 @@ struct Simulator::Impl {
   }
 
   SimImu makeImu(int64_t k);
-  SimFrame makeFrame(int64_t k);
-  cv::Mat renderExposure(double t_mid);
-  std::vector<TagDetection> project(const Pose& T_world_imu, int64_t t_ns) const;  // at IMU-clock time t_ns
+  SimFrame makeFrame(int64_t k, int cam);
+  cv::Mat renderExposure(double t_mid, int cam);
+  // of camera `cam` at IMU-clock time t_ns
+  std::vector<TagDetection> project(const Pose& T_world_imu, int64_t t_ns, int cam) const;
+  // the seed of camera `cam`'s draws in a per-camera stream (camera 0: the stream's own)
+  static uint64_t cameraSeed(uint64_t stream_seed, int cam) {
+    return cam == 0 ? stream_seed : mix64(stream_seed + static_cast<uint64_t>(cam));
+  }
 };
 
 SimImu Simulator::Impl::makeImu(int64_t k) {
@@ -233,18 +277,20 @@ SimImu Simulator::Impl::makeImu(int64_t k) {
   return out;
 }
 
-cv::Mat Simulator::Impl::renderExposure(double t_mid) {
+cv::Mat Simulator::Impl::renderExposure(double t_mid, int cam) {
   const StressConfig& s = cfg.stress;
   // box-filter the motion over the exposure: renders at the centres of n equal sub-intervals (image_stress.hpp)
-  const auto render_at = [this](double t) {
-    return renderer->render(traj->sample(std::min(std::max(t, 0.0), duration)).T_world_imu);
+  Renderer& renderer = *renderers[static_cast<size_t>(cam)];
+  const auto render_at = [this, &renderer](double t) {
+    return renderer.render(traj->sample(std::min(std::max(t, 0.0), duration)).T_world_imu);
   };
   return motionBlur(render_at, t_mid, s.exposure_s, s.exposure_s > 0.0 ? s.blur_subframes : 1);
 }
 
-std::vector<TagDetection> Simulator::Impl::project(const Pose& T_world_imu, int64_t t_ns) const {
+std::vector<TagDetection> Simulator::Impl::project(const Pose& T_world_imu, int64_t t_ns, int cam) const {
   std::vector<TagDetection> dets;
-  const Pose T_world_cam = T_world_imu * cfg.T_imu_cam;
+  const CameraModel& camera = cams[static_cast<size_t>(cam)].camera;
+  const Pose T_world_cam = T_world_imu * cams[static_cast<size_t>(cam)].T_imu_cam;
   const Pose T_cam_world = T_world_cam.inverse();
   const FaultConfig& fc = cfg.faults;
   const bool moved = fc.moved_tag_id >= 0 && within(fc.moved_tag_at_s, 1e18, t_ns);
@@ -256,6 +302,7 @@ std::vector<TagDetection> Simulator::Impl::project(const Pose& T_world_imu, int6
     if (n_world.dot(T_world_cam.p - tag.T_world_tag.p) <= 0.0) continue;
     TagDetection d;
     d.id = tag.id;
+    d.camera = cam;
     bool ok = true;
     for (int i = 0; i < 4 && ok; ++i) {
       const Vec3 pc = T_cam_world * tag.corner(i);
@@ -264,10 +311,10 @@ std::vector<TagDetection> Simulator::Impl::project(const Pose& T_world_imu, int6
         break;
       }
       const Vec2 xn(pc.x() / pc.z(), pc.y() / pc.z());
-      const Vec2 px = cfg.camera.project(pc);
+      const Vec2 px = camera.project(pc);
       // inside the image, and not a fold-back of the distortion polynomial (it must invert to the same ray)
-      ok = cfg.camera.inImage(px, cfg.detection_margin_px) &&
-           (cfg.camera.unprojectNormalized(px) - xn).norm() < 1e-6 * (1.0 + xn.norm());
+      ok = camera.inImage(px, cfg.detection_margin_px) &&
+           (camera.unprojectNormalized(px) - xn).norm() < 1e-6 * (1.0 + xn.norm());
       d.corners_px[i] = px;
     }
     if (ok) dets.push_back(d);
@@ -275,29 +322,31 @@ std::vector<TagDetection> Simulator::Impl::project(const Pose& T_world_imu, int6
   return dets;
 }
 
-SimFrame Simulator::Impl::makeFrame(int64_t k) {
+SimFrame Simulator::Impl::makeFrame(int64_t k, int cam) {
   SimFrame f;
   f.index = k;
+  f.camera = cam;
+  const CameraCalibration& cc = cams[static_cast<size_t>(cam)];
   f.t_imu_ns = frameTimeNs(k);
-  f.t_cam_ns = frameStampNs(k) - std::llround(cfg.timeshift_cam_imu_s * 1e9);
+  f.t_cam_ns = frameStampNs(k) - std::llround(cc.timeshift_cam_imu * 1e9);
   // the image is taken camera_time_offset_s after its stamp says
   const double t_mid = trajTime(f.t_imu_ns + std::llround(cfg.camera_time_offset_s * 1e9));
   f.T_world_imu = traj->sample(t_mid).T_world_imu;
-  f.T_world_cam = f.T_world_imu * cfg.T_imu_cam;
+  f.T_world_cam = f.T_world_imu * cc.T_imu_cam;
   f.dropped = dropped[size_t(k)] != 0;
   if (f.dropped) return f;
 
   // per-frame decisions from their own streams
   const StressConfig& s = cfg.stress;
-  SplitMix occ_rng(frameSeed(seed_occ, k));
+  SplitMix occ_rng(frameSeed(cameraSeed(seed_occ, cam), k));
   f.occluded = s.occluded_fraction > 0.0 && occ_rng.uniform() < s.occluded_fraction;
   SplitMix exp_rng(frameSeed(seed_exp, k));
   f.exposure_scale = s.exposure_scale * (s.exposure_jitter > 0.0 ? std::exp(s.exposure_jitter * exp_rng.normal()) : 1.0);
 
   if (!cfg.render_images) {
     // measurement level: projected ground-truth corners + Gaussian pixel noise
-    SplitMix det_rng(frameSeed(seed_det, k));
-    std::vector<TagDetection> dets = project(f.T_world_imu, f.t_imu_ns);
+    SplitMix det_rng(frameSeed(cameraSeed(seed_det, cam), k));
+    std::vector<TagDetection> dets = project(f.T_world_imu, f.t_imu_ns, cam);
     for (TagDetection& d : dets)
       for (Vec2& c : d.corners_px) {
         const double nx = det_rng.normal(), ny = det_rng.normal();
@@ -313,11 +362,11 @@ SimFrame Simulator::Impl::makeFrame(int64_t k) {
   }
 
   // render (with blur), then photometric stress, occluder and pixel noise
-  cv::Mat img = renderExposure(t_mid);
+  cv::Mat img = renderExposure(t_mid, cam);
   if (f.exposure_scale != 1.0) img = scaleExposure(img, f.exposure_scale);
   if (f.occluded) {
     // cover one tag in view (chosen by the occluder stream) over 30..100 % of its extent
-    std::vector<TagDetection> in_view = project(f.T_world_imu, f.t_imu_ns);
+    std::vector<TagDetection> in_view = project(f.T_world_imu, f.t_imu_ns, cam);
     f.occluded = !in_view.empty();
     if (f.occluded) {
       std::mt19937_64 rng(occ_rng.next());
@@ -326,7 +375,7 @@ SimFrame Simulator::Impl::makeFrame(int64_t k) {
     }
   }
   if (s.read_noise_dn > 0.0 || s.shot_noise_gain > 0.0) {
-    std::mt19937_64 rng(frameSeed(seed_pixel, k));
+    std::mt19937_64 rng(frameSeed(cameraSeed(seed_pixel, cam), k));
     PixelNoise pn;
     pn.gain_dn_per_e = s.shot_noise_gain;
     pn.read_noise_dn = s.read_noise_dn;
@@ -375,6 +424,9 @@ Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
   m.calib.T_imu_cam = Pose(c.T_imu_cam.q * expQuat(c.calib_extrinsic_rotation_error), c.T_imu_cam.p);
   m.calib.timeshift_cam_imu = c.timeshift_cam_imu_s;
   m.calib.camera_rate_hz = c.camera_rate_hz;
+  m.calib.extra_cameras = c.extra_cameras;
+  m.cams.push_back(CameraCalibration{c.camera, c.T_imu_cam, c.timeshift_cam_imu_s});
+  m.cams.insert(m.cams.end(), c.extra_cameras.begin(), c.extra_cameras.end());
   m.calib.imu = c.imu;
   m.calib.gravity = c.gravity;
 
@@ -403,7 +455,14 @@ Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
       if (double(m.frameTimeNs(k) - c.start_time_ns) * 1e-9 >= c.faults.bad_stamp_at_s) m.bad_stamp_frame = k;
 
   // renderer last (the expensive part), only when images are wanted
-  if (c.render_images) m.renderer = std::make_unique<Renderer>(*m.scene, c.camera, c.render);
+  if (c.render_images) {
+    m.renderers.push_back(std::make_unique<Renderer>(*m.scene, c.camera, c.render));
+    for (const CameraCalibration& e : c.extra_cameras) {
+      m.cam_scenes.push_back(std::make_unique<Scene>(Scene::fromFile(c.scene_path)));
+      m.cam_scenes.back()->setCameraExtrinsics(e.T_imu_cam);
+      m.renderers.push_back(std::make_unique<Renderer>(*m.cam_scenes.back(), e.camera, c.render));
+    }
+  }
 }
 
 Simulator::~Simulator() = default;
@@ -414,9 +473,15 @@ std::optional<SimEvent> Simulator::next() {
   Impl& m = *impl_;
   const bool imu_left = m.k_imu < m.n_imu, cam_left = m.k_cam < m.n_cam;
   if (!imu_left && !cam_left) return std::nullopt;
-  // merge by IMU-clock time; the IMU sample first at equal times
-  if (imu_left && (!cam_left || m.imuTimeNs(m.k_imu) <= m.frameStampNs(m.k_cam))) return SimEvent(m.makeImu(m.k_imu++));
-  return SimEvent(m.makeFrame(m.k_cam++));
+  // merge by IMU-clock time; the IMU sample first at equal times, then every camera's frame of one instant
+  if (imu_left && m.k_sub == 0 && (!cam_left || m.imuTimeNs(m.k_imu) <= m.frameStampNs(m.k_cam)))
+    return SimEvent(m.makeImu(m.k_imu++));
+  SimEvent e(m.makeFrame(m.k_cam, m.k_sub));
+  if (++m.k_sub == static_cast<int>(m.cams.size())) {
+    m.k_sub = 0;
+    ++m.k_cam;
+  }
+  return e;
 }
 
 const SimConfig& Simulator::config() const { return impl_->cfg; }
@@ -427,9 +492,12 @@ const std::vector<TagInfo>& Simulator::tags() const { return impl_->scene->tags(
 int64_t Simulator::numImuSamples() const { return impl_->n_imu; }
 int64_t Simulator::numFrames() const { return impl_->n_cam; }
 int64_t Simulator::numDeliveredFrames() const { return impl_->n_delivered; }
-int64_t Simulator::eventsDone() const { return impl_->k_imu + impl_->k_cam; }
-std::vector<TagDetection> Simulator::projectTags(const Pose& T_world_imu) const {
-  return impl_->project(T_world_imu, impl_->cfg.start_time_ns - 1);  // before any fault
+int64_t Simulator::eventsDone() const {
+  return impl_->k_imu + impl_->k_cam * static_cast<int64_t>(impl_->cams.size()) + impl_->k_sub;
+}
+std::vector<TagDetection> Simulator::projectTags(const Pose& T_world_imu, int camera) const {
+  if (camera < 0 || camera >= numCameras()) throw ConfigError("no camera " + std::to_string(camera) + " in the rig");
+  return impl_->project(T_world_imu, impl_->cfg.start_time_ns - 1, camera);  // before any fault
 }
 
 std::string Simulator::describe() const {

@@ -4,6 +4,8 @@
 #include <cstdio>
 #include <random>
 
+#include <Eigen/Eigenvalues>
+
 #include <gtest/gtest.h>
 
 #include "tagvio/filter/tag_ekf.hpp"
@@ -135,15 +137,15 @@ TEST(FilterMath, RotationNullspaceIsPropagatedAndMatchesTheRotation) {
 // StateMean::boxplus, the perturbation the update applies (r = z_measured - h(x): dr/dx = -H)
 void expectJacobianMatchesNumerical(const ekf::StateMean& x, const CameraModel& cam, const TagDetection& det,
                                     const ekf::CornerNoiseModel& noise, const ekf::TagMeasurement& m,
-                                    const Vec3& gyro = Vec3::Zero()) {
+                                    const Vec3& gyro = Vec3::Zero(), const ekf::SecondaryCamera* other = nullptr) {
   const int n = x.dim();
   const Eigen::MatrixXd H = ekf::denseJacobian(m.jacobian(), n);
   const double eps = 1e-6;
   for (int k = 0; k < n; ++k) {
     Eigen::VectorXd d = Eigen::VectorXd::Zero(n);
     d(k) = eps;
-    const Vec8 rp = ekf::measureTag(x.boxplus(d), cam, det, Pose(), 0.12, noise, gyro).r;
-    const Vec8 rm = ekf::measureTag(x.boxplus(-d), cam, det, Pose(), 0.12, noise, gyro).r;
+    const Vec8 rp = ekf::measureTag(x.boxplus(d), cam, det, Pose(), 0.12, noise, gyro, other).r;
+    const Vec8 rm = ekf::measureTag(x.boxplus(-d), cam, det, Pose(), 0.12, noise, gyro, other).r;
     EXPECT_LT(((rm - rp) / (2 * eps) - H.col(k)).norm(), 1e-4 * (1 + H.col(k).norm())) << "column " << k;
   }
 }
@@ -204,6 +206,59 @@ TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
   ASSERT_TRUE(f.valid);
   EXPECT_EQ(f.tag_col, -1);
   EXPECT_LT((f.r - m.r).norm(), 1e-12);
+}
+
+// a view of a second camera of the rig (cam1 of the EuRoC VI-Sensor, 11 cm to the side): predicted through
+// T_imu_cam0 * T_cam0_cam1 with cam1's own intrinsics, the extrinsics columns chained to cam0's estimate, no
+// intrinsics columns; with the Gauss-Markov model no offset columns, their stationary covariance in R instead
+TEST(FilterMath, SecondCameraMeasurementMatchesTheStateLayout) {
+  const CameraModel cam = eurocRadtan();
+  const TagView v;
+  ekf::EkfState s;
+  s.x.setCalibratedCamera(cam);
+  ekf::ImuNominal x0 = v.imuAtCamera();
+  x0.v = Vec3(0.3, -0.2, 0.4);
+  s.reset(x0, ekf::Mat17::Identity());
+  s.addTag(9, v.T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
+  s.addExtrinsics(v.T_imu_cam, Mat6::Identity());
+  s.addIntrinsics(Eigen::MatrixXd::Identity(8, 8));
+  s.addTimeOffset(0.004);
+  ekf::SecondaryCamera cam1;
+  cam1.camera = cam;
+  cam1.camera.fx = 457.587;
+  cam1.camera.cx = 379.999;
+  cam1.T_cam0_cam = Pose(expQuat(Vec3(0.003, -0.002, 0.001)), Vec3(0.110, 0.0004, -0.0009));
+  const Vec3 gyro(0.5, -0.8, 1.1);
+  TagDetection det = v.detection(cam, s.x);
+  det.camera = 1;
+  const ekf::CornerNoiseModel white(ekf::CornerNoiseOptions::white(), 0.5);
+  const ekf::TagMeasurement m = ekf::measureTag(s.x, cam, det, Pose(), 0.12, white, gyro, &cam1);
+  ASSERT_TRUE(m.valid);
+  EXPECT_EQ(m.intr_col, -1);
+  EXPECT_EQ(m.extr_col, s.x.extrinsicsIndex());
+  expectJacobianMatchesNumerical(s.x, cam, det, white, m, gyro, &cam1);
+  // the prediction is cam1's projection from where cam1 is
+  Vec8 z;
+  ASSERT_TRUE(predictCorners(cam1.camera, ekf::poseAtFrame(s.x, gyro), v.T_imu_cam * cam1.T_cam0_cam, v.T_ref_tag,
+                             0.12, &z));
+  EXPECT_LT((m.z - z).norm(), 1e-9);
+  // Gauss-Markov: no offset columns even with offsets in the state; R = white + the offsets' stationary part
+  ekf::CornerNoiseOptions gm;
+  const ekf::CornerNoiseModel gauss(gm, 0.5);
+  s.addTagOffsets(9, Vec6::Constant(0.02));
+  s.addSharedOffsets(Vec3::Constant(0.03));
+  const ekf::TagMeasurement g = ekf::measureTag(s.x, cam, det, Pose(), 0.12, gauss, gyro, &cam1);
+  ASSERT_TRUE(g.valid);
+  EXPECT_EQ(g.offset_col, -1);
+  EXPECT_EQ(g.shared_col, -1);
+  expectJacobianMatchesNumerical(s.x, cam, det, gauss, g, gyro, &cam1);
+  const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(g.z, g.H_tag);
+  const ekf::Mat8 W = gauss.whiteCovariance(Q, (gyro - s.x.imu.bg).norm());
+  // the added part is positive semi-definite of rank <= 6 and holds the shift-u variance of both offset processes
+  const ekf::Mat8 A = g.R - W;
+  const double shift_u = Q.col(0).dot(A * Q.col(0));
+  EXPECT_NEAR(shift_u, gauss.tagSigma(0) * gauss.tagSigma(0) + gauss.sharedSigma(0) * gauss.sharedSigma(0), 1e-12);
+  EXPECT_GT(Eigen::SelfAdjointEigenSolver<ekf::Mat8>(A).eigenvalues().minCoeff(), -1e-12);
 }
 
 // online calibration: with the intrinsics (radtan, 8 values) and the time offset in the state, the prediction is

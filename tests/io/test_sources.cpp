@@ -532,6 +532,40 @@ TEST(CalibrationIo, EurocPairRoundTrip) {
   expectSame(readEurocCalibration(d.str() + "/cam0.yaml", d.str() + "/imu0.yaml"), c);
 }
 
+// a stereo rig (cam1 from another random draw, its own time shift) through each format that holds several cameras:
+// the rig file, a Kalibr camchain-imucam.yaml, and EuRoC camN/sensor.yaml files
+TEST(CalibrationIo, SeveralCamerasRoundTrip) {
+  TempDir d;
+  Calibration c = randomCalibration(13);
+  const Calibration other = randomCalibration(17);
+  c.extra_cameras.push_back({other.camera, other.T_imu_cam, 0.0031});
+  auto expectSameCameras = [](const Calibration& a, const Calibration& b) {
+    ASSERT_EQ(a.numCameras(), b.numCameras());
+    for (int k = 1; k < a.numCameras(); ++k) {
+      Calibration x = a, y = b;  // camera k in the cam0 slot, to compare it with expectSame
+      const CameraCalibration ca = a.cameraCalibration(k), cb = b.cameraCalibration(k);
+      x.camera = ca.camera, x.T_imu_cam = ca.T_imu_cam, x.timeshift_cam_imu = ca.timeshift_cam_imu;
+      y.camera = cb.camera, y.T_imu_cam = cb.T_imu_cam, y.timeshift_cam_imu = cb.timeshift_cam_imu;
+      expectSame(x, y, false);
+    }
+  };
+  writeCalibrationYaml(d.str() + "/rig.yaml", c);
+  const Calibration rig = readCalibrationYaml(d.str() + "/rig.yaml");
+  expectSame(rig, c);
+  expectSameCameras(rig, c);
+  writeKalibrCamchain(d.str() + "/camchain.yaml", c);
+  const Calibration kalibr = readKalibrCamchain(d.str() + "/camchain.yaml");
+  expectSame(kalibr, c, false);
+  expectSameCameras(kalibr, c);
+  writeEurocCameraYaml(d.str() + "/cam1.yaml", c, 1);
+  writeEurocImuYaml(d.str() + "/imu0.yaml", c);
+  const CameraCalibration e = readEurocCameraYaml(d.str() + "/cam1.yaml", d.str() + "/imu0.yaml");
+  EXPECT_LT((e.T_imu_cam.matrix() - other.T_imu_cam.matrix()).norm(), 1e-12);
+  EXPECT_DOUBLE_EQ(e.camera.fx, other.camera.fx);
+  EXPECT_DOUBLE_EQ(e.timeshift_cam_imu, 0.0031);
+  EXPECT_THROW(c.cameraCalibration(2), ConfigError);
+}
+
 // Kalibr stores T_cam_imu: a hand-written file with a known pure translation checks the inversion by value
 TEST(CalibrationIo, KalibrCamchainIsInverted) {
   TempDir d;

@@ -102,7 +102,7 @@ int runDetect(const DetectArgs& a) {
   double detect_s = 0;
   std::unique_ptr<TagDetector> detector;
   // one image: detect, write its corner CSV, its table row and its overlay
-  auto one = [&](int64_t t_ns, const cv::Mat& gray, const std::string& name, bool print) {
+  auto one = [&](int64_t t_ns, const cv::Mat& gray, const std::string& name, bool print, int camera) {
     if (!detector) detector = std::make_unique<TagDetector>(opts.detector);
     const auto t0 = std::chrono::steady_clock::now();
     const std::vector<TagDetection> dets = detector->detect(gray);
@@ -110,15 +110,16 @@ int runDetect(const DetectArgs& a) {
     ++frames;
     with += dets.empty() ? 0 : 1;
     total += static_cast<long>(dets.size());
-    const std::string stem = std::to_string(t_ns);
-    writeCornerCsvFrame(a.out + "/cam0/" + stem + ".csv", t_ns, dets,
+    const std::string stem = std::to_string(t_ns), cam = "cam" + std::to_string(camera);
+    if (camera > 0) fs::create_directories(fs::path(a.out) / cam, ec);
+    writeCornerCsvFrame(a.out + "/" + cam + "/" + stem + ".csv", t_ns, dets,
                         [&](int id) { return opts.filter.tags.sizeOf(id); });
     std::string ids;
     for (const auto& d : dets) ids += (ids.empty() ? "" : " ") + std::to_string(d.id);
     std::fprintf(table.f, "%lld,%s,%zu,%s\n", static_cast<long long>(t_ns), name.c_str(), dets.size(), ids.c_str());
+    const std::string overlay = a.out + "/overlay/" + (camera > 0 ? cam + "_" : std::string()) + stem + ".png";
     if (print) std::cout << name << ": " << dets.size() << " tags" << (ids.empty() ? "" : " (" + ids + ")") << "\n";
-    if (a.overlay && !cv::imwrite(a.out + "/overlay/" + stem + ".png", overlayImage(gray, dets)))
-      throw RuntimeFailure("cannot write " + a.out + "/overlay/" + stem + ".png");
+    if (a.overlay && !cv::imwrite(overlay, overlayImage(gray, dets))) throw RuntimeFailure("cannot write " + overlay);
   };
 
   if (fs::is_directory(a.input) && !fs::is_directory(a.input + "/mav0") && !fs::exists(a.input + "/imu0.csv")) {
@@ -128,7 +129,7 @@ int runDetect(const DetectArgs& a) {
     for (const auto& [t, path] : files) {
       const cv::Mat gray = cv::imread(path.string(), cv::IMREAD_GRAYSCALE);
       if (gray.empty()) throw InputError(path.string(), 0, "cannot read image");
-      one(t, gray, path.filename().string(), !a.quiet);
+      one(t, gray, path.filename().string(), !a.quiet, 0);
     }
   } else {
     // a recording: its frames through the detector, its IMU and calibration copied, so that `tagvio run OUT` replays it
@@ -140,7 +141,8 @@ int runDetect(const DetectArgs& a) {
     if (!src.gt_tags.empty()) applySceneTags(src.gt_tags, opts, "detect");
     src.dropTruth();
     const Calibration& calib = src.source->calibration();
-    writeEurocCameraYaml(a.out + "/cam0_sensor.yaml", calib);
+    for (int k = 0; k < calib.numCameras(); ++k)
+      writeEurocCameraYaml(a.out + "/cam" + std::to_string(k) + "_sensor.yaml", calib, k);
     writeEurocImuYaml(a.out + "/imu0_sensor.yaml", calib);
     std::vector<ImuSample> imu;
     ProgressBar bar(src.source->sizeHint(), "detect", a.quiet ? 0 : -1);
@@ -152,7 +154,7 @@ int runDetect(const DetectArgs& a) {
         continue;
       }
       const auto& f = std::get<CameraFrame>(*e);
-      one(f.t_ns, f.image, f.source_name, false);
+      one(f.t_ns, f.image, f.source_name, false, f.camera);
     }
     bar.finish();
     writeImuCsv(a.out + "/imu0.csv", imu);
@@ -177,7 +179,8 @@ void addDetectCommand(CLI::App& app, Action& action) {
       "ROS bag. Output: OUT/cam0/<t_ns>.csv (ts,tag_rows,tag_cols,tag_size,tag_spacing,kp_x,kp_y,p_x,p_y,p_z,tag_id,\n"
       "corner_idx with tag_rows = tag_cols = 0: no board), OUT/detections.csv (count and ids per image), with --overlay\n"
       "OUT/overlay/<t_ns>.png; from a recording also imu0.csv, cam0_sensor.yaml and imu0_sensor.yaml, so that\n"
-      "`tagvio run OUT` runs the filter on these corners.");
+      "`tagvio run OUT` runs the filter on these corners. A rig's further cameras go to OUT/cam1/, cam1_sensor.yaml,\n"
+      "OUT/overlay/cam1_<t_ns>.png, ...");
   sub->add_option("input", args->input, "a folder of images, an EuRoC folder (with mav0/) or a ROS bag (.bag)")->required();
   sub->add_option("--out", args->out, "output folder")->required();
   sub->add_flag("--force", args->force, "replace a non-empty --out");

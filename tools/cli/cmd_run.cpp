@@ -40,6 +40,7 @@ struct RunArgs {
   std::string calib, imu_calib;
   BagTopics topics;
   bool no_extrinsic_check = false;
+  bool mono = false;
 };
 
 // SIGINT / SIGTERM: the run stops after the current event and writes what it has, marked incomplete
@@ -93,6 +94,7 @@ int runMain(const RunArgs& a) {
   SourceOptions so;
   so.max_imu_gap_s = a.max_imu_gap_s;
   so.calibration = commandLineCalibration(a.calib, a.imu_calib, a.source);
+  if (a.mono) so.max_cameras = 1;
   OpenedSource src = openSource(a.source, so, a.topics);
   std::cerr << "tagvio run: " << src.source->describe() << "\n";
   // replayed corners need no detector: say so when the config sets one up
@@ -190,16 +192,18 @@ void addRunCommand(CLI::App& app, Action& action) {
                   "noise_px=0.5,exposure=0.01,subframes=8,occluded=0.2,dropped=0.05,read_noise=2,offset=12.5,supersample=2,"
                   "msaa=4,optics_blur=0.8,fovy=55.4,focal_error=0.01,time_offset=0.005]' (fovy: centred pinhole instead of the "
                   "EuRoC cam0 intrinsics; focal_error: the calibration handed to the estimator has fx, fy that much "
-                  "too large; time_offset: images are taken that long after their stamps [s]; faults: extrinsic_error_deg=2 (the calibration's "
+                  "too large; time_offset: images are taken that long after their stamps [s]; stereo=1: EuRoC's cam1 beside cam0, both feeding the filter; faults: extrinsic_error_deg=2 (the calibration's "
                   "camera turned about its y axis), spike_at=10 (50 g for 5 ms on IMU x), dropout_at=10 (0.5 s without "
                   "IMU), bad_stamp_at=10 (one frame stamped 30 ms late), moved_tag=ID,moved_at=10 (moved 5 cm), "
                   "duplicate_of=ID,duplicate_as=ID2 (one id at two places); times in s from the start, tag faults with "
                   "measurement=1)")
       ->required();
   sub->add_option("--calib", args->calib,
-                  "Kalibr camchain-imucam.yaml (cam0) to use instead of the recording's own calibration (a ROS bag has "
+                  "Kalibr camchain-imucam.yaml (cam0, cam1, ...) to use instead of the recording's own calibration (a ROS bag has "
                   "none: without --calib it is read from mav0/cam0/sensor.yaml and mav0/imu0/sensor.yaml beside the bag)");
   sub->add_option("--imu", args->imu_calib, "Kalibr imu.yaml with the IMU noise and rate, with --calib");
+  sub->add_flag("--mono", args->mono,
+                "cam0 only (default: every camera the recording has, cam0, cam1, ..., feeding one filter)");
   sub->add_option("--image-topic", args->topics.image, "ROS bag: the sensor_msgs/Image (or CompressedImage) topic")
       ->capture_default_str();
   sub->add_option("--imu-topic", args->topics.imu, "ROS bag: the sensor_msgs/Imu topic")->capture_default_str();

@@ -31,6 +31,7 @@ struct SimulateArgs {
   std::vector<double> T_imu_cam;      // 16 values row-major
   bool no_imu_noise = false;
   bool bag = false;
+  bool stereo = false;
 };
 
 int runSimulate(SimulateArgs& a) {
@@ -74,6 +75,12 @@ int runSimulate(SimulateArgs& a) {
     c.T_imu_cam = Pose::fromMatrix(T);
   }
   c.imu_noise = !a.no_imu_noise;
+  if (a.stereo) {
+    if (c.camera.width != 752 || c.camera.height != 480 || a.fovy_deg > 0 || !a.intrinsics.empty())
+      throw ConfigError("--stereo adds EuRoC's cam1 (752x480): give it with EuRoC's cam0 (no --fovy, --intrinsics, "
+                        "--width or --height)");
+    c.addEurocCam1();
+  }
 
   // build, then stream events into the writer with a progress bar on a terminal
   sim::Simulator simulator(c);
@@ -113,7 +120,8 @@ void addSimulateCommand(CLI::App& app, Action& action) {
       "Simulate a MuJoCo AprilTag scene seen by a VI-Sensor-like rig (cam0 752x480 @ 20 Hz, ADIS16448 IMU @ 200 Hz) "
       "and write an EuRoC/ASL folder DIR/mav0 with images, IMU, calibration, ground truth and metadata.");
   sub->footer(
-      "Output: mav0/cam0/{data.csv,data/<ns>.png,sensor.yaml,groundtruth.csv}, mav0/imu0/{data.csv,sensor.yaml},\n"
+      "Output: mav0/cam0/{data.csv,data/<ns>.png,sensor.yaml,groundtruth.csv} (and mav0/cam1/ with --stereo), "
+      "mav0/imu0/{data.csv,sensor.yaml},\n"
       "mav0/state_groundtruth_estimate0/{data.csv,body_rates.csv}, mav0/tags_groundtruth/data.csv, "
       "mav0/sim_metadata.yaml.\nWritten as DIR/mav0.partial and renamed to DIR/mav0 when complete (an interrupted or "
       "failed simulation leaves mav0.partial).\nSame arguments -> byte-identical files.");
@@ -132,6 +140,9 @@ void addSimulateCommand(CLI::App& app, Action& action) {
   sub->add_flag("--bag", args->bag,
                 "also write the images and IMU as a ROS 1 bag, DIR/data.bag (/cam0/image_raw mono8, /imu0; "
                 "`tagvio run DIR/data.bag` takes the calibration and ground truth from DIR/mav0)");
+  sub->add_flag("--stereo", args->stereo,
+                "a stereo rig: EuRoC's cam1 beside cam0 (its intrinsics, distorted when cam0 is, and its T_BS), "
+                "rendered at cam0's instants into mav0/cam1");
   sub->add_option("--start-ns", c.start_time_ns, "IMU-clock time of the first sample [ns]")->capture_default_str();
   sub->add_option("--png-compression", args->png_compression, "PNG zlib level [0..9]")
       ->check(CLI::Range(0, 9))->capture_default_str();

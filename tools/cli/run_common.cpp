@@ -57,7 +57,10 @@ OpenedSource openSource(const std::string& spec, const SourceOptions& source_opt
   if (spec.rfind("sim:", 0) == 0) {
     o.kind = "sim";
     auto truth = o.truth;
-    auto src = std::make_unique<sim::SimSource>(sim::parseSimSpec(spec),
+    sim::SimConfig cfg = sim::parseSimSpec(spec);
+    if (source_opts.max_cameras > 0 && cfg.extra_cameras.size() + 1 > static_cast<size_t>(source_opts.max_cameras))
+      cfg.extra_cameras.resize(static_cast<size_t>(source_opts.max_cameras - 1));
+    auto src = std::make_unique<sim::SimSource>(cfg,
                                                 sim::groundTruthRecorder([truth](const GtState& g) { truth->push(g); }));
     o.gt_tags = sim::groundTruthTags(src->simulator());
     o.source = std::move(src);

@@ -44,8 +44,13 @@ TagEkf::TagEkf(const Calibration& calib, const FilterConfig& config)
       tag_init_(calib.camera, config.new_tags, noise_, config.update.chi2_threshold) {
   s_.x.setCalibratedExtrinsics(calib.T_imu_cam);
   s_.x.setCalibratedCamera(calib.camera);
-  const CameraModel& c = calib.camera;
-  zone_radius_px_ = std::hypot(std::max(c.cx + 0.5, c.width - 0.5 - c.cx), std::max(c.cy + 0.5, c.height - 0.5 - c.cy));
+  for (int k = 0; k < calib.numCameras(); ++k) {
+    const CameraCalibration cc = calib.cameraCalibration(k);
+    const CameraModel& c = cc.camera;
+    zone_radius_px_.push_back(
+        std::hypot(std::max(c.cx + 0.5, c.width - 0.5 - c.cx), std::max(c.cy + 0.5, c.height - 0.5 - c.cy)));
+    if (k > 0) others_.push_back({c, calib.T_imu_cam.inverse() * cc.T_imu_cam});
+  }
   if (cfg_.tags.reference_id >= 0) known_.reference_id = cfg_.tags.reference_id;
 }
 
@@ -70,7 +75,7 @@ double TagEkf::sizeOf(int id) const {
 
 bool TagEkf::cornersUsable(const TagDetection& det) const {
   for (const auto& c : det.corners_px) {
-    if (!std::isfinite(c.x()) || !std::isfinite(c.y()) || !calib_.camera.inImage(c, cfg_.update.image_margin_px))
+    if (!std::isfinite(c.x()) || !std::isfinite(c.y()) || !cameraOf(det).inImage(c, cfg_.update.image_margin_px))
       return false;
   }
   return true;
@@ -329,13 +334,16 @@ bool TagEkf::updateTag(const TagDetection& det) {
   rec.t_ns = t_ns_;
   rec.tag_id = det.id;
   TagInfo& info = info_[det.id];
+  // the views of cam1, cam2, ... update, but only cam0's count towards a re-initialisation (handleRejections)
+  const bool primary = det.camera == 0;
   const ekf::TagMeasurement m =
-      ekf::measureTag(s_.x, calib_.camera, det, fixedPose(det.id), sizeOf(det.id), noise_, lastGyro());
+      ekf::measureTag(s_.x, calib_.camera, det, fixedPose(det.id), sizeOf(det.id), noise_, lastGyro(),
+                      primary ? nullptr : &others_[static_cast<size_t>(det.camera - 1)]);
   if (!m.valid) {
     // the tag is seen but predicted behind the camera: the estimate is far off, count it as a gated update
     rec.nis = std::numeric_limits<double>::infinity();
     ++counters_.outliers_gated;
-    ++info.consecutive_rejections;
+    if (primary) ++info.consecutive_rejections;
     last_updates_.push_back(rec);
     return false;
   }
@@ -360,12 +368,12 @@ bool TagEkf::updateTag(const TagDetection& det) {
   rec.accepted = res.accepted;
   rec.innovation = m.r;
   if (res.accepted) {
-    info.consecutive_rejections = 0;
+    if (primary) info.consecutive_rejections = 0;
     ++info.times_seen;
     ++counters_.updates_accepted;
   } else {
     ++counters_.outliers_gated;
-    ++info.consecutive_rejections;
+    if (primary) ++info.consecutive_rejections;
   }
   last_updates_.push_back(rec);
   return res.accepted;
@@ -384,8 +392,8 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   const bool estimated = s_.x.hasTag(det.id);
   const Pose A = estimated ? s_.x.tag(det.id) : known_.fixed.at(det.id);
   const Pose& E = s_.x.T_imu_cam();
-  // one small tag is often ambiguous (IPPE): if other known tags are in view, take the solution under which
-  // they reproject best (mean squared corner error, own fit included)
+  // one small tag is often ambiguous (IPPE): if other known tags are in view, or this tag in another camera, take
+  // the solution under which they reproject best (mean squared corner error, own fit included)
   if (frame.size() > 1) {
     const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), s_.x.camera(), noise_.singleViewSigma(last_rate_.norm()));
     double best = std::numeric_limits<double>::infinity();
@@ -394,10 +402,13 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
       double se = 4.0 * sol.reprojection_rms_px * sol.reprojection_rms_px;
       int n = 4;
       for (const TagDetection* o : frame) {
-        if (o->id == det.id) continue;
+        if (o->id == det.id && o->camera == det.camera) continue;
         const Pose T_o = s_.x.hasTag(o->id) ? s_.x.tag(o->id) : known_.fixed.at(o->id);
+        const bool other = o->camera > 0;
+        const ekf::SecondaryCamera* k = other ? &others_[static_cast<size_t>(o->camera - 1)] : nullptr;
         Vec8 z;
-        if (!predictCorners(s_.x.camera(), X, E, T_o, sizeOf(o->id), &z)) {
+        if (!predictCorners(other ? k->camera : s_.x.camera(), X, other ? E * k->T_cam0_cam : E, T_o, sizeOf(o->id),
+                            &z)) {
           se += 1e12;
           continue;
         }
@@ -443,7 +454,8 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   return true;
 }
 
-void TagEkf::handleRejections(const std::vector<const TagDetection*>& seen, bool any_accepted) {
+void TagEkf::handleRejections(const std::vector<const TagDetection*>& seen, bool any_accepted,
+                              const std::vector<const TagDetection*>& others) {
   // tags gated max_consecutive_rejections times in a row
   std::vector<const TagDetection*> lost;
   for (const TagDetection* d : seen)
@@ -469,7 +481,9 @@ void TagEkf::handleRejections(const std::vector<const TagDetection*>& seen, bool
         best = d;
       }
     }
-    if (relocalise(*best, seen)) markReinit(best->id);
+    std::vector<const TagDetection*> frame = seen;
+    frame.insert(frame.end(), others.begin(), others.end());
+    if (relocalise(*best, frame)) markReinit(best->id);
     for (const TagDetection* d : lost) info_[d->id].consecutive_rejections = 0;
     return;
   }
@@ -578,29 +592,49 @@ int TagEkf::rejectionLimit(int id) const {
 }
 
 int TagEkf::imageZone(const TagDetection& det) const {
-  const CameraModel& c = calib_.camera;
+  const CameraModel& c = cameraOf(det);
   double r = 0.0;
   for (const Vec2& p : det.corners_px) r = std::max(r, std::hypot(p.x() - c.cx, p.y() - c.cy));
-  const double rho = r / zone_radius_px_;
+  const double rho = r / zone_radius_px_[static_cast<size_t>(det.camera)];
   return rho < 0.5 ? 0 : rho < 0.65 ? 1 : rho < 0.8 ? 2 : 3;
 }
 
+std::vector<const TagDetection*> TagEkf::usableOthers(const std::vector<TagDetection>& dets) {
+  // the known tags the other cameras see once each (an id twice in one camera's image is printed twice)
+  std::map<std::pair<int, int>, int> count;
+  for (const auto& d : dets) ++count[{d.camera, d.id}];
+  std::vector<const TagDetection*> out;
+  for (const auto& d : dets) {
+    if (count[{d.camera, d.id}] > 1) {
+      duplicated_.insert(d.id);
+      continue;
+    }
+    if (known(d.id) && std::find(disabled_.begin(), disabled_.end(), d.id) == disabled_.end()) out.push_back(&d);
+  }
+  return out;
+}
+
 void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
-  // undo the detector's systematic inward corner bias (corner_bias_px, outward from the corner centroid)
-  std::vector<TagDetection> dets = raw_dets;
-  if (cfg_.update.corner_bias_px != 0.0) {
-    for (auto& d : dets) {
+  // undo the detector's systematic inward corner bias (corner_bias_px, outward from the corner centroid), and
+  // split cam0's detections (the primary camera) from those of the other cameras
+  std::vector<TagDetection> dets, other_dets;
+  for (TagDetection d : raw_dets) {
+    if (d.camera < 0 || d.camera >= calib_.numCameras())
+      throw ConfigError("a detection of camera " + std::to_string(d.camera) + ", but the calibration has " +
+                        std::to_string(calib_.numCameras()) + (calib_.numCameras() == 1 ? " camera" : " cameras"));
+    if (cfg_.update.corner_bias_px != 0.0) {
       const Vec2 c = 0.25 * (d.corners_px[0] + d.corners_px[1] + d.corners_px[2] + d.corners_px[3]);
       for (auto& p : d.corners_px) {
         const double r = (p - c).norm();
         if (r > 0.0) p += (cfg_.update.corner_bias_px / r) * (p - c);
       }
     }
+    (d.camera == 0 ? dets : other_dets).push_back(d);
   }
   ++counters_.frames;
   last_updates_.clear();
-  if (!dets.empty()) ++counters_.frames_with_detections;
-  counters_.detections += static_cast<long>(dets.size());
+  if (!raw_dets.empty()) ++counters_.frames_with_detections;
+  counters_.detections += static_cast<long>(raw_dets.size());
   measureCornerNoise(dets);
   if (!initialised_) {
     const std::optional<ekf::StartResult> r =
@@ -611,6 +645,8 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
       return;
     }
     start(*r, dets);
+    // the other cameras' views of the tags known now, one at a time (as the start frame's other tags)
+    for (const auto& d : usableOthers(other_dets)) updateTag(*d);
   } else {
     if (t_ns < t_ns_) {
       ++counters_.frames_skipped;
@@ -641,10 +677,17 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
         any_accepted = updateTag(d) || any_accepted;
       }
     }
+    const std::vector<const TagDetection*> others = usableOthers(other_dets);
+    for (const TagDetection* d : others) any_accepted = updateTag(*d) || any_accepted;
     stacking_ = false;
     ekf::mirrorLower(s_.P);
     s_.correct(stack_dx_);
-    handleRejections(seen, any_accepted);
+    handleRejections(seen, any_accepted, others);
+    // the other cameras' views of tags not yet in the state help decide their pose hypotheses, then cam0's views
+    // bring them in
+    for (const auto& d : other_dets)
+      if (!known(d.id) && cornersUsable(d))
+        tag_init_.observeOtherCamera(s_, d, sizeOf(d.id), others_[static_cast<size_t>(d.camera - 1)], lastGyro());
     for (const auto& d : dets)
       if (count[d.id] == 1 && !known(d.id)) newTag(d);
     tag_init_.prune(s_, t_ns_);

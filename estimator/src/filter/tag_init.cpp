@@ -107,6 +107,42 @@ bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det,
   return initialise(s, det, sols[pick].T_cam_tag, sols[pick].covariance, size, gyro);
 }
 
+void TagInitialiser::observeOtherCamera(const EkfState& s, const TagDetection& det, double size,
+                                        const SecondaryCamera& other, const Vec3& gyro) {
+  // a tag still between its two IPPE hypotheses: this camera's view of it scores them like a view of cam0 (the
+  // decision comes in cam0's next view); a view neither explains is left out
+  auto it = hypotheses_.find(det.id);
+  if (it == hypotheses_.end()) return;
+  const double sigma_px = noise_.singleViewSigma((gyro - s.x.imu.bg).norm());
+  const double s2 = sigma_px * sigma_px;
+  Mat6 J_E0;
+  const Pose E = compose(s.x.T_imu_cam(), other.T_cam0_cam, &J_E0);
+  const Mat6 P_xx = s.P.topLeftCorner<6, 6>();
+  const int e = s.x.extrinsicsIndex();
+  const Mat6 P_ee = e >= 0 ? Mat6(s.P.block<6, 6>(e, e)) : Mat6::Zero();
+  std::vector<double> cost;
+  bool any_plausible = false;
+  for (const Hypothesis& h : it->second) {
+    Vec8 z;
+    Mat8x6 H_x, H_t, H_e;
+    if (!predictCorners(other.camera, s.x.imu.T_ref_imu, E, h.T_ref_tag, size, &z, &H_x, &H_t, &H_e)) {
+      cost.push_back(1e6);
+      continue;
+    }
+    H_e = H_e * J_E0;
+    Vec8 r;
+    for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = det.corners_px[i] - z.segment<2>(2 * i);
+    const Eigen::Matrix<double, 8, 8> S = H_x * P_xx * H_x.transpose() + H_t * h.cov * H_t.transpose() +
+                                          H_e * P_ee * H_e.transpose() + s2 * Eigen::Matrix<double, 8, 8>::Identity();
+    const Eigen::LLT<Eigen::Matrix<double, 8, 8>> llt(S);
+    const double nis = r.dot(llt.solve(r));
+    cost.push_back(nis + 2.0 * Eigen::Matrix<double, 8, 8>(llt.matrixL()).diagonal().array().log().sum());
+    if (nis < gate_) any_plausible = true;
+  }
+  if (!any_plausible) return;
+  for (size_t j = 0; j < cost.size(); ++j) it->second[j].cost += cost[j];
+}
+
 void TagInitialiser::dropOldViews(std::vector<View>& views, int64_t t_ns) const {
   const int64_t window_ns = static_cast<int64_t>(opt_.window_s * 1e9);
   views.erase(std::remove_if(views.begin(), views.end(), [&](const View& v) { return t_ns - v.t_ns > window_ns; }),

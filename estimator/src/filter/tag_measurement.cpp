@@ -47,13 +47,16 @@ Pose poseAtFrame(const StateMean& x, const Vec3& gyro, Mat6* J_pose, Eigen::Matr
 }
 
 TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagDetection& det, const Pose& fixed_pose,
-                          double size, const CornerNoiseModel& noise, const Vec3& gyro) {
+                          double size, const CornerNoiseModel& noise, const Vec3& gyro, const SecondaryCamera* other) {
   TagMeasurement m;
   m.tag_col = x.tagIndex(det.id);
   m.extr_col = x.extrinsicsIndex();
-  m.intr_col = x.intrinsicsIndex();
+  m.intr_col = other ? -1 : x.intrinsicsIndex();
   m.td_col = x.timeOffsetIndex();
-  const CameraModel& c = m.intr_col >= 0 ? x.camera() : cam;
+  const CameraModel& c = other ? other->camera : m.intr_col >= 0 ? x.camera() : cam;
+  // the camera's pose in the IMU frame, and d(it)/d(T_imu_cam0) for the extrinsics columns
+  Mat6 J_E = Mat6::Identity();
+  const Pose E = other ? compose(x.T_imu_cam(), other->T_cam0_cam, &J_E) : x.T_imu_cam();
   const Pose& T_tag = m.tag_col >= 0 ? x.tag(det.id) : fixed_pose;
   Mat6 J_pose;
   Eigen::Matrix<double, 6, 3> J_vel, J_bg;
@@ -61,9 +64,10 @@ TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagD
   const bool shifted = m.td_col >= 0;
   const Pose X = shifted ? poseAtFrame(x, gyro, &J_pose, &J_vel, &J_bg, &J_td) : x.imu.T_ref_imu;
   Mat8x6 H_x;
-  m.valid = predictCorners(c, X, x.T_imu_cam(), T_tag, size, &m.z, &H_x, &m.H_tag, &m.H_extr,
+  m.valid = predictCorners(c, X, E, T_tag, size, &m.z, &H_x, &m.H_tag, &m.H_extr,
                            m.intr_col >= 0 ? &m.H_intr : nullptr);
   if (!m.valid) return m;
+  if (other) m.H_extr = (m.H_extr * J_E).eval();
   if (shifted) {
     m.H_imu = H_x * J_pose;
     m.H_vel = H_x * J_vel;
@@ -71,6 +75,18 @@ TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagD
     m.H_td = H_x * J_td;
   } else {
     m.H_imu = H_x;
+  }
+  if (noise.gaussMarkov() && other) {
+    // no offset states for this camera's views (a detector's slow errors follow the pixel grid, the lighting and
+    // the view of each camera): their stationary covariance joins the white part
+    const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(m.z, m.H_tag);
+    for (int i = 0; i < 4; ++i) m.r.segment<2>(2 * i) = det.corners_px[i] - m.z.segment<2>(2 * i);
+    m.R = noise.whiteCovariance(Q, (gyro - x.imu.bg).norm());
+    for (int j = 0; j < CornerNoiseModel::kTagOffsets; ++j)
+      m.R += noise.tagSigma(j) * noise.tagSigma(j) * Q.col(j) * Q.col(j).transpose();
+    for (int j = 0; j < CornerNoiseModel::kSharedOffsets; ++j)
+      m.R += noise.sharedSigma(j) * noise.sharedSigma(j) * Q.col(j) * Q.col(j).transpose();
+    return m;
   }
   if (noise.gaussMarkov()) {
     m.Q = cornerModeBasis(m.z, m.H_tag);

@@ -233,6 +233,17 @@ Calibration readCalibrationYaml(const std::string& path) {
   c.timeshift_cam_imu = d.within(d.root, "timeshift_cam_imu", -1.0, 1.0, kTimeShiftWhy);
   c.imu = readNoise(d, d.need(d.root, "imu"), "rate_hz");
   c.gravity = d.within(d.root, "gravity", 9.7, 9.9, kGravityWhy);
+  if (d.has(d.root, "extra_cameras")) {
+    const YAML::Node list = d.root["extra_cameras"];
+    if (!list.IsSequence()) throw InputError(path, list.Mark().line + 1, "extra_cameras must be a list");
+    for (const YAML::Node& n : list) {
+      CameraCalibration e;
+      e.camera = d.camera(n, "distortion_coefficients");
+      e.T_imu_cam = d.transform(n, "T_imu_cam");
+      e.timeshift_cam_imu = d.within(n, "timeshift_cam_imu", -1.0, 1.0, kTimeShiftWhy);
+      c.extra_cameras.push_back(e);
+    }
+  }
   return c;
 }
 
@@ -256,38 +267,67 @@ void writeCalibrationYaml(const std::string& path, const Calibration& c) {
       << "  accelerometer_random_walk: " << c.imu.accel_walk << "  # [m/s^3/sqrt(Hz)]\n"
       << "  rate_hz: " << c.imu.rate_hz << "\n"
       << "gravity: " << c.gravity << "  # [m/s^2]\n";
+  if (!c.extra_cameras.empty()) out << "extra_cameras:  # cam1, cam2, ...\n";
+  for (const CameraCalibration& e : c.extra_cameras)
+    out << "  - camera_model: pinhole\n"
+        << "    resolution: " << list(std::vector<int>{e.camera.width, e.camera.height}) << "  # [px]\n"
+        << "    intrinsics: " << list(cameraIntrinsics(e.camera)) << "  # fx, fy, cx, cy [px]\n"
+        << "    distortion_model: " << kalibrName(e.camera.model) << "\n"
+        << "    distortion_coefficients: " << list(e.camera.coeffs) << "\n"
+        << "    T_imu_cam: # row-major 4x4 [m]\n"
+        << "      " << matrixRows(e.T_imu_cam, "       ") << "\n"
+        << "    timeshift_cam_imu: " << e.timeshift_cam_imu << "  # [s]\n";
   finish(out, path);
 }
 
 // ---------------------------------------------------------------- EuRoC sensor.yaml
 
+namespace {
+// one camera's sensor.yaml, its pose taken into the IMU frame of the imu0 file; its rate_hz into *rate_hz
+CameraCalibration readEurocCamera(const Doc& dc, const Doc& di, double* rate_hz) {
+  CameraCalibration c;
+  c.camera = dc.camera(dc.root, "distortion_coefficients");
+  *rate_hz = dc.within(dc.root, "rate_hz", 0.1, 1e4, "a frame rate in Hz");
+  const Pose T_body_cam = dc.transform(dc.root, "T_BS");
+  if (dc.has(dc.root, "timeshift_cam_imu"))
+    c.timeshift_cam_imu = dc.within(dc.root, "timeshift_cam_imu", -1.0, 1.0, kTimeShiftWhy);
+  const Pose T_body_imu = di.has(di.root, "T_BS") ? di.transform(di.root, "T_BS") : Pose::Identity();
+  // T_imu_cam = T_imu_body * T_body_cam
+  c.T_imu_cam = T_body_imu.inverse() * T_body_cam;
+  return c;
+}
+}  // namespace
+
 Calibration readEurocCalibration(const std::string& cam_yaml, const std::string& imu_yaml) {
   const Doc dc = open(cam_yaml);
   const Doc di = open(imu_yaml);
   Calibration c;
-  c.camera = dc.camera(dc.root, "distortion_coefficients");
-  c.camera_rate_hz = dc.within(dc.root, "rate_hz", 0.1, 1e4, "a frame rate in Hz");
-  const Pose T_body_cam = dc.transform(dc.root, "T_BS");
-  if (dc.has(dc.root, "timeshift_cam_imu"))
-    c.timeshift_cam_imu = dc.within(dc.root, "timeshift_cam_imu", -1.0, 1.0, kTimeShiftWhy);
+  const CameraCalibration cam0 = readEurocCamera(dc, di, &c.camera_rate_hz);
+  c.camera = cam0.camera;
+  c.T_imu_cam = cam0.T_imu_cam;
+  c.timeshift_cam_imu = cam0.timeshift_cam_imu;
   c.imu = readNoise(di, di.root, "rate_hz");
-  const Pose T_body_imu = di.has(di.root, "T_BS") ? di.transform(di.root, "T_BS") : Pose::Identity();
-  // T_imu_cam = T_imu_body * T_body_cam
-  c.T_imu_cam = T_body_imu.inverse() * T_body_cam;
   if (di.has(di.root, "gravity")) c.gravity = di.within(di.root, "gravity", 9.7, 9.9, kGravityWhy);
   return c;
 }
 
-void writeEurocCameraYaml(const std::string& path, const Calibration& c) {
+CameraCalibration readEurocCameraYaml(const std::string& cam_yaml, const std::string& imu_yaml) {
+  double rate = 0.0;
+  return readEurocCamera(open(cam_yaml), open(imu_yaml), &rate);
+}
+
+void writeEurocCameraYaml(const std::string& path, const Calibration& calib, int camera) {
+  const CameraCalibration c = calib.cameraCalibration(camera);
+  const std::string name = "cam" + std::to_string(camera);
   auto out = create(path);
-  out << "# EuRoC/ASL sensor.yaml for cam0, written by tagvio (body frame = IMU frame)\n"
+  out << "# EuRoC/ASL sensor.yaml for " << name << ", written by tagvio (body frame = IMU frame)\n"
       << "sensor_type: camera\n"
-      << "comment: cam0\n"
+      << "comment: " << name << "\n"
       << "T_BS:\n"
       << "  cols: 4\n"
       << "  rows: 4\n"
       << "  data: " << matrixRows(c.T_imu_cam, "         ") << "\n"
-      << "rate_hz: " << c.camera_rate_hz << "\n"
+      << "rate_hz: " << calib.camera_rate_hz << "\n"
       << "resolution: " << list(std::vector<int>{c.camera.width, c.camera.height}) << "\n"
       << "camera_model: pinhole\n"
       << "intrinsics: " << list(cameraIntrinsics(c.camera)) << " #fu, fv, cu, cv\n"
@@ -331,6 +371,15 @@ Calibration readKalibrCamchain(const std::string& camchain_yaml, const ImuNoise&
   c.T_imu_cam = d.transform(cam, "T_cam_imu").inverse();
   if (d.has(cam, "timeshift_cam_imu")) c.timeshift_cam_imu = d.number(cam, "timeshift_cam_imu");
   if (d.has(cam, "rate_hz")) c.camera_rate_hz = d.positive(cam, "rate_hz");
+  // cam1, cam2, ...: each with its own T_cam_imu (a camchain-imucam file has it for every camera)
+  for (int k = 1; d.has(d.root, "cam" + std::to_string(k)); ++k) {
+    const YAML::Node n = d.need(d.root, "cam" + std::to_string(k));
+    CameraCalibration e;
+    e.camera = d.camera(n, "distortion_coeffs");
+    e.T_imu_cam = d.transform(n, "T_cam_imu").inverse();
+    if (d.has(n, "timeshift_cam_imu")) e.timeshift_cam_imu = d.number(n, "timeshift_cam_imu");
+    c.extra_cameras.push_back(e);
+  }
   c.imu = imu_defaults;
   return c;
 }
@@ -341,21 +390,25 @@ ImuNoise readKalibrImuYaml(const std::string& imu_yaml) {
   return readNoise(d, n, "update_rate");
 }
 
-void writeKalibrCamchain(const std::string& path, const Calibration& c) {
+void writeKalibrCamchain(const std::string& path, const Calibration& calib) {
   auto out = create(path);
-  out << "# Kalibr camchain-imucam.yaml written by tagvio\n"
-      << "cam0:\n"
-      << "  T_cam_imu:\n";
-  const Eigen::Matrix4d M = c.T_imu_cam.inverse().matrix();
-  for (int r = 0; r < 4; ++r) out << "  - " << list(std::vector<double>{M(r, 0), M(r, 1), M(r, 2), M(r, 3)}) << "\n";
-  out << "  camera_model: pinhole\n"
-      << "  distortion_coeffs: " << list(c.camera.coeffs) << "\n"
-      << "  distortion_model: " << (c.camera.model == DistortionModel::RadTan ? "radtan" : kalibrName(c.camera.model))
-      << "\n"
-      << "  intrinsics: " << list(cameraIntrinsics(c.camera)) << "\n"
-      << "  resolution: " << list(std::vector<int>{c.camera.width, c.camera.height}) << "\n"
-      << "  rostopic: /cam0/image_raw\n"
-      << "  timeshift_cam_imu: " << c.timeshift_cam_imu << "\n";
+  out << "# Kalibr camchain-imucam.yaml written by tagvio\n";
+  for (int k = 0; k < calib.numCameras(); ++k) {
+    const CameraCalibration c = calib.cameraCalibration(k);
+    const std::string name = "cam" + std::to_string(k);
+    out << name << ":\n"
+        << "  T_cam_imu:\n";
+    const Eigen::Matrix4d M = c.T_imu_cam.inverse().matrix();
+    for (int r = 0; r < 4; ++r) out << "  - " << list(std::vector<double>{M(r, 0), M(r, 1), M(r, 2), M(r, 3)}) << "\n";
+    out << "  camera_model: pinhole\n"
+        << "  distortion_coeffs: " << list(c.camera.coeffs) << "\n"
+        << "  distortion_model: "
+        << (c.camera.model == DistortionModel::RadTan ? "radtan" : kalibrName(c.camera.model)) << "\n"
+        << "  intrinsics: " << list(cameraIntrinsics(c.camera)) << "\n"
+        << "  resolution: " << list(std::vector<int>{c.camera.width, c.camera.height}) << "\n"
+        << "  rostopic: /" << name << "/image_raw\n"
+        << "  timeshift_cam_imu: " << c.timeshift_cam_imu << "\n";
+  }
   finish(out, path);
 }
 

@@ -21,31 +21,54 @@ constexpr int kColumns = 12;  // ts,tag_rows,tag_cols,tag_size,tag_spacing,kp_x,
 CornerCsvSource::CornerCsvSource(const std::string& dir, const SourceOptions& opts) : dir_(dir) {
   const fs::path root(dir);
   if (!fs::is_directory(root / "cam0")) throw InputError(dir, 0, "not a corner CSV folder (no cam0/)");
-  calib_ = opts.calibration ? *opts.calibration
-                            : readEurocCalibration((root / "cam0_sensor.yaml").string(),
-                                                   (root / "imu0_sensor.yaml").string());
-  const int64_t shift_ns = static_cast<int64_t>(std::llround(calib_.timeshift_cam_imu * 1e9));
+  const std::string imu_yaml = (root / "imu0_sensor.yaml").string();
+  calib_ = opts.calibration ? *opts.calibration : readEurocCalibration((root / "cam0_sensor.yaml").string(), imu_yaml);
+  // the cameras: cam0/, cam1/, ... while their folders exist, each with camN_sensor.yaml (a given calibration: as
+  // many as it has)
+  int cameras = 1;
+  while (fs::is_directory(root / ("cam" + std::to_string(cameras))) &&
+         (opts.max_cameras <= 0 || cameras < opts.max_cameras) &&
+         (!opts.calibration || cameras < calib_.numCameras()))
+    ++cameras;
+  if (!opts.calibration) {
+    calib_.extra_cameras.clear();
+    for (int k = 1; k < cameras; ++k)
+      calib_.extra_cameras.push_back(
+          readEurocCameraYaml((root / ("cam" + std::to_string(k) + "_sensor.yaml")).string(), imu_yaml));
+  } else if (opts.max_cameras > 0 && calib_.numCameras() > opts.max_cameras) {
+    calib_.extra_cameras.resize(static_cast<size_t>(opts.max_cameras - 1));
+  }
 
   const std::string imu_csv = (root / "imu0.csv").string();
   std::vector<long> lines;
   imu_ = readImuWindow(imu_csv, opts, lines);
 
-  // frame files named <ts>.csv, in time order
-  std::vector<std::pair<int64_t, std::string>> files;
-  for (const auto& e : fs::directory_iterator(root / "cam0")) {
-    if (!e.is_regular_file() || e.path().extension() != ".csv") continue;
-    int64_t t = 0;
-    if (!parseInt64(e.path().stem().string(), t))
-      throw InputError(e.path().string(), 0, "frame file name is not a nanosecond timestamp");
-    files.emplace_back(t, e.path().string());
+  // frame files named <ts>.csv, per camera
+  struct FrameFile {
+    int64_t t_file, t_imu;
+    int camera;
+    std::string path;
+  };
+  std::vector<FrameFile> files;
+  for (int k = 0; k < cameras; ++k) {
+    const int64_t shift = static_cast<int64_t>(std::llround(calib_.cameraCalibration(k).timeshift_cam_imu * 1e9));
+    for (const auto& e : fs::directory_iterator(root / ("cam" + std::to_string(k)))) {
+      if (!e.is_regular_file() || e.path().extension() != ".csv") continue;
+      int64_t t = 0;
+      if (!parseInt64(e.path().stem().string(), t))
+        throw InputError(e.path().string(), 0, "frame file name is not a nanosecond timestamp");
+      files.push_back({t, t + shift, k, e.path().string()});
+    }
   }
-  std::sort(files.begin(), files.end());
+  // one stream in IMU-clock order, the cameras of one instant together in camera order
+  std::sort(files.begin(), files.end(), [](const FrameFile& a, const FrameFile& b) {
+    return a.t_imu != b.t_imu ? a.t_imu < b.t_imu : a.camera < b.camera;
+  });
 
   bool have_grid = false;
-  for (const auto& [t_file, path] : files) {
-    const int64_t t_imu = t_file + shift_ns;
+  for (const auto& [t_file, t_imu, camera, path] : files) {
     if (t_imu < opts.t_begin_ns || t_imu > opts.t_end_ns) continue;
-    Frame frame{t_file, path, {}};
+    Frame frame{t_file, t_imu, camera, path, {}};
     // corners per tag, filled by corner_idx
     std::map<int, std::array<std::optional<Vec2>, 4>> seen;
     CsvReader r(path, kColumns);
@@ -99,13 +122,15 @@ CornerCsvSource::CornerCsvSource(const std::string& dir, const SourceOptions& op
       if (!(corners[0] && corners[1] && corners[2] && corners[3])) continue;  // incomplete tags are skipped
       TagDetection d;
       d.id = id;
+      d.camera = camera;
       for (int k = 0; k < 4; ++k) d.corners_px[k] = *corners[k];
       frame.detections.push_back(d);
     }
     frames_.push_back(std::move(frame));
   }
   std::vector<int64_t> frame_times;
-  for (const auto& f : frames_) frame_times.push_back(f.t_ns + shift_ns);
+  for (const auto& f : frames_)
+    if (f.camera == 0) frame_times.push_back(f.t_imu_ns);
   checkStreams(imu_, lines, imu_csv, frame_times, (root / "cam0").string(), calib_, opts);
   // drop board entries with unseen corners (never complete)
   for (auto it = board_.begin(); it != board_.end();) {
@@ -144,15 +169,15 @@ std::map<int, Pose> CornerCsvSource::boardTagPoses() const {
 }
 
 std::optional<SensorEvent> CornerCsvSource::next() {
-  const int64_t shift_ns = static_cast<int64_t>(std::llround(calib_.timeshift_cam_imu * 1e9));
   const bool have_imu = i_imu_ < imu_.size();
   const bool have_frame = i_frame_ < frames_.size();
   if (!have_imu && !have_frame) return std::nullopt;
   // imu first at equal times
-  if (have_imu && (!have_frame || imu_[i_imu_].t_ns <= frames_[i_frame_].t_ns + shift_ns)) return imu_[i_imu_++];
+  if (have_imu && (!have_frame || imu_[i_imu_].t_ns <= frames_[i_frame_].t_imu_ns)) return imu_[i_imu_++];
   const Frame& f = frames_[i_frame_++];
   CameraFrame frame;
   frame.t_ns = f.t_ns;
+  frame.camera = f.camera;
   frame.source_name = f.path;
   frame.detections = f.detections;
   return frame;
@@ -160,7 +185,8 @@ std::optional<SensorEvent> CornerCsvSource::next() {
 
 std::string CornerCsvSource::describe() const {
   return "corner CSV folder " + dir_ + " (" + std::to_string(imu_.size()) + " IMU samples, " +
-         std::to_string(frames_.size()) + " frames)";
+         std::to_string(frames_.size()) + " frames" +
+         (calib_.numCameras() > 1 ? " of " + std::to_string(calib_.numCameras()) + " cameras" : "") + ")";
 }
 
 }  // namespace tagvio

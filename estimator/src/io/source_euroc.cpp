@@ -109,48 +109,71 @@ EurocSource::EurocSource(const std::string& dataset_dir, const SourceOptions& op
     throw InputError(dataset_dir, 0, "not an EuRoC/ASL folder (no mav0/imu0 and mav0/cam0)");
   dir_ = root.string();
 
+  const std::string imu_yaml = (root / "imu0" / "sensor.yaml").string();
   calib_ = opts.calibration ? *opts.calibration
-                            : readEurocCalibration((root / "cam0" / "sensor.yaml").string(),
-                                                   (root / "imu0" / "sensor.yaml").string());
-  const int64_t shift_ns = static_cast<int64_t>(std::llround(calib_.timeshift_cam_imu * 1e9));
+                            : readEurocCalibration((root / "cam0" / "sensor.yaml").string(), imu_yaml);
+  // the cameras: cam0, cam1, ... while their folders exist (a given calibration: as many as it has)
+  int cameras = 1;
+  while (fs::is_directory(root / ("cam" + std::to_string(cameras))) &&
+         (opts.max_cameras <= 0 || cameras < opts.max_cameras) &&
+         (!opts.calibration || cameras < calib_.numCameras()))
+    ++cameras;
+  if (!opts.calibration) {
+    calib_.extra_cameras.clear();
+    for (int k = 1; k < cameras; ++k)
+      calib_.extra_cameras.push_back(
+          readEurocCameraYaml((root / ("cam" + std::to_string(k)) / "sensor.yaml").string(), imu_yaml));
+  } else if (opts.max_cameras > 0 && calib_.numCameras() > opts.max_cameras) {
+    calib_.extra_cameras.resize(static_cast<size_t>(opts.max_cameras - 1));
+  }
 
   // imu samples inside the time window
   const std::string imu_csv = (root / "imu0" / "data.csv").string();
   std::vector<long> lines;
   imu_ = readImuWindow(imu_csv, opts, lines);
 
-  // frame list; images stay on disk until next() reaches them
-  const std::string cam_csv = (root / "cam0" / "data.csv").string();
-  CsvReader r(cam_csv, 2);
-  CsvRow row;
-  int64_t prev = 0;
-  bool first = true;
-  while (r.next(row)) {
-    const int64_t t = r.integer(row, 0, "timestamp [ns]");
-    if (!first && t <= prev)
-      r.fail(row, "timestamp " + std::to_string(t) + " does not increase (previous " + std::to_string(prev) + ")");
-    first = false;
-    prev = t;
-    if (row.fields[1].empty()) r.fail(row, "empty image file name");
-    const int64_t t_imu = t + shift_ns;
-    if (t_imu >= opts.t_begin_ns && t_imu <= opts.t_end_ns)
-      frames_.push_back({t, (root / "cam0" / "data" / row.fields[1]).string()});
+  // frame lists; images stay on disk until next() reaches them
+  const std::string cam0_csv = (root / "cam0" / "data.csv").string();
+  for (int k = 0; k < cameras; ++k) {
+    const fs::path cam = root / ("cam" + std::to_string(k));
+    const int64_t shift_ns =
+        static_cast<int64_t>(std::llround(calib_.cameraCalibration(k).timeshift_cam_imu * 1e9));
+    CsvReader r((cam / "data.csv").string(), 2);
+    CsvRow row;
+    int64_t prev = 0;
+    bool first = true;
+    while (r.next(row)) {
+      const int64_t t = r.integer(row, 0, "timestamp [ns]");
+      if (!first && t <= prev)
+        r.fail(row, "timestamp " + std::to_string(t) + " does not increase (previous " + std::to_string(prev) + ")");
+      first = false;
+      prev = t;
+      if (row.fields[1].empty()) r.fail(row, "empty image file name");
+      const int64_t t_imu = t + shift_ns;
+      if (t_imu >= opts.t_begin_ns && t_imu <= opts.t_end_ns)
+        frames_.push_back({t, t_imu, k, (cam / "data" / row.fields[1]).string()});
+    }
   }
+  // one stream in IMU-clock order, the cameras of one instant together in camera order
+  std::stable_sort(frames_.begin(), frames_.end(), [](const FrameRef& a, const FrameRef& b) {
+    return a.t_imu_ns != b.t_imu_ns ? a.t_imu_ns < b.t_imu_ns : a.camera < b.camera;
+  });
   std::vector<int64_t> frame_times;
-  for (const auto& f : frames_) frame_times.push_back(f.t_ns + shift_ns);
-  checkStreams(imu_, lines, imu_csv, frame_times, cam_csv, calib_, opts);
+  for (const auto& f : frames_)
+    if (f.camera == 0) frame_times.push_back(f.t_imu_ns);
+  checkStreams(imu_, lines, imu_csv, frame_times, cam0_csv, calib_, opts);
 }
 
 std::optional<SensorEvent> EurocSource::next() {
-  const int64_t shift_ns = static_cast<int64_t>(std::llround(calib_.timeshift_cam_imu * 1e9));
   const bool have_imu = i_imu_ < imu_.size();
   const bool have_frame = i_frame_ < frames_.size();
   if (!have_imu && !have_frame) return std::nullopt;
   // imu first at equal times
-  if (have_imu && (!have_frame || imu_[i_imu_].t_ns <= frames_[i_frame_].t_ns + shift_ns)) return imu_[i_imu_++];
+  if (have_imu && (!have_frame || imu_[i_imu_].t_ns <= frames_[i_frame_].t_imu_ns)) return imu_[i_imu_++];
   const size_t i = i_frame_++;
   CameraFrame frame;
   frame.t_ns = frames_[i].t_ns;
+  frame.camera = frames_[i].camera;
   frame.source_name = frames_[i].path;
   // this frame's image: the one decoded ahead, or now; then start on the next (a decoding error surfaces here)
   frame.image = ahead_.valid() ? ahead_.get() : readFrame(i);
@@ -162,16 +185,18 @@ cv::Mat EurocSource::readFrame(size_t i) const {
   const FrameRef& f = frames_[i];
   cv::Mat image = cv::imread(f.path, cv::IMREAD_GRAYSCALE);
   if (image.empty()) throw InputError(f.path, 0, "cannot read image");
-  if (image.cols != calib_.camera.width || image.rows != calib_.camera.height)
+  const CameraModel& cam = f.camera == 0 ? calib_.camera : calib_.extra_cameras[static_cast<size_t>(f.camera - 1)].camera;
+  if (image.cols != cam.width || image.rows != cam.height)
     throw InputError(f.path, 0, "image is " + std::to_string(image.cols) + "x" + std::to_string(image.rows) +
-                                    ", calibration says " + std::to_string(calib_.camera.width) + "x" +
-                                    std::to_string(calib_.camera.height));
+                                    ", calibration says " + std::to_string(cam.width) + "x" +
+                                    std::to_string(cam.height));
   return image;
 }
 
 std::string EurocSource::describe() const {
   return "EuRoC folder " + dir_ + " (" + std::to_string(imu_.size()) + " IMU samples, " +
-         std::to_string(frames_.size()) + " frames)";
+         std::to_string(frames_.size()) + " frames" +
+         (calib_.numCameras() > 1 ? " of " + std::to_string(calib_.numCameras()) + " cameras" : "") + ")";
 }
 
 }  // namespace tagvio

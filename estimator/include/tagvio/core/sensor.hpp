@@ -36,6 +36,7 @@ struct TagDetection {
   std::array<Vec2, 4> corners_px;  ///< raw (distorted) image pixels, OpenCV convention (pixel centre at integers)
   double decision_margin = 0.0;    ///< AprilTag decision margin (0 when unknown)
   int hamming = 0;                 ///< corrected bits
+  int camera = 0;                  ///< the camera that saw it (Calibration::numCameras(); 0 = cam0)
 };
 
 /// One camera frame: an image to detect on, or detections already made (replayed corner CSVs).
@@ -44,6 +45,7 @@ struct CameraFrame {
   cv::Mat image;                           ///< CV_8UC1 raw image; empty when only detections are given
   std::optional<std::vector<TagDetection>> detections;  ///< precomputed detections, if any
   std::string source_name;                 ///< e.g. the PNG path, for error messages
+  int camera = 0;                          ///< which camera of the rig (0 = cam0, k = Calibration::extra_cameras[k-1])
 };
 
 using SensorEvent = std::variant<ImuSample, CameraFrame>;
@@ -57,14 +59,27 @@ struct ImuNoise {
   double rate_hz = 200.0;         ///< nominal sample rate [Hz]
 };
 
-/// Camera + IMU calibration of a rig.
+/// One camera of a rig: intrinsics, pose in the IMU frame, clock shift.
+struct CameraCalibration {
+  CameraModel camera;              ///< intrinsics and distortion
+  Pose T_imu_cam;                  ///< camera pose in the IMU frame (EuRoC T_BS)
+  double timeshift_cam_imu = 0.0;  ///< t_imu = t_cam + shift [s] (Kalibr)
+};
+
+/// Camera + IMU calibration of a rig: cam0 (the primary camera, which the filter starts from and calibrates online)
+/// and any further cameras, cam1, cam2, ...
 struct Calibration {
   CameraModel camera;              ///< intrinsics and distortion of cam0
   Pose T_imu_cam;                  ///< camera pose in the IMU frame (EuRoC T_BS of cam0)
-  double timeshift_cam_imu = 0.0;  ///< t_imu = t_cam + shift [s] (Kalibr)
+  double timeshift_cam_imu = 0.0;  ///< t_imu = t_cam + shift [s] (Kalibr), cam0
   double camera_rate_hz = 20.0;    ///< nominal frame rate [Hz]
   ImuNoise imu;                    ///< IMU noise densities
   double gravity = 9.81007;        ///< magnitude of gravity [m/s^2]
+  std::vector<CameraCalibration> extra_cameras;  ///< cam1, cam2, ... (empty: a monocular rig)
+
+  int numCameras() const { return 1 + static_cast<int>(extra_cameras.size()); }
+  /// Camera k (0 = cam0); throws ConfigError for k outside [0, numCameras()).
+  CameraCalibration cameraCalibration(int k) const;
 };
 
 /// A source of sensor events in non-decreasing time order (IMU clock, frames shifted by timeshift_cam_imu).
@@ -80,7 +95,7 @@ class SensorSource {
   virtual long sizeHint() const { return -1; }
 };
 
-/// Event time on the IMU clock [ns].
+/// Event time on the IMU clock [ns] (a frame's stamp shifted by its camera's timeshift_cam_imu).
 int64_t eventTimeNs(const SensorEvent& e, const Calibration& calib);
 
 }  // namespace tagvio

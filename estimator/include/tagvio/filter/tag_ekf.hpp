@@ -95,8 +95,12 @@ class TagEkf {
 
   /// Feed one IMU sample (non-decreasing time).
   void addImu(const ImuSample& s);
-  /// Feed the detections of one frame at IMU-clock time t_imu_ns (raw distorted pixels).
-  /// Throws RuntimeFailure if the covariance stops being positive definite.
+  /// Feed the detections of one frame at IMU-clock time t_imu_ns (raw distorted pixels): of every camera of the
+  /// rig taken at that time, each detection naming its camera (TagDetection::camera). cam0 is the primary camera:
+  /// its views start the filter, bring new tags in and decide re-initialisations; the views of the other cameras
+  /// update the pose and the tags already in the state (tags seen by any camera update the same state).
+  /// Throws ConfigError for a camera the calibration does not have, RuntimeFailure if the covariance stops being
+  /// positive definite.
   void addFrame(int64_t t_imu_ns, const std::vector<TagDetection>& dets);
 
   bool initialised() const { return initialised_; }
@@ -162,10 +166,15 @@ class TagEkf {
   /// Gated updates in a row after which tag `id` is handled as lost (handleRejections).
   int rejectionLimit(int id) const;
   bool updateTag(const TagDetection& det);
+  /// The detections of cam1, cam2, ... that update: of known tags, not disabled, one per camera and id.
+  std::vector<const TagDetection*> usableOthers(const std::vector<TagDetection>& dets);
   void newTag(const TagDetection& det);
   bool reinitialiseTag(const TagDetection& det);
+  /// `frame`: the frame's detections of known tags, of every camera (they choose between the PnP's solutions)
   bool relocalise(const TagDetection& det, const std::vector<const TagDetection*>& frame);
-  void handleRejections(const std::vector<const TagDetection*>& seen, bool any_accepted);
+  /// `seen`: cam0's detections of known tags; `others`: those of the other cameras
+  void handleRejections(const std::vector<const TagDetection*>& seen, bool any_accepted,
+                        const std::vector<const TagDetection*>& others);
   FilterState makeState() const;
   /// The measured rate at the mean's time (the last sample; at the start, the start's body rate plus the bias).
   Vec3 lastGyro() const { return last_imu_ ? last_imu_->gyro : Vec3(last_rate_ + s_.x.imu.bg); }
@@ -180,7 +189,12 @@ class TagEkf {
   /// the scale's (ring 0, the centre, keeps 1), and the updates that adapted it
   std::array<double, 4> log_zone_f2_{};
   std::array<long, 4> zone_updates_{};
-  double zone_radius_px_ = 1.0;  ///< distance from the principal point to the farthest image corner (imageZone)
+  /// per camera: the distance from the principal point to the farthest image corner (imageZone)
+  std::vector<double> zone_radius_px_;
+  std::vector<ekf::SecondaryCamera> others_;  ///< cam1, cam2, ... (others_[k-1] is camera k)
+  const CameraModel& cameraOf(const TagDetection& det) const {
+    return det.camera > 0 ? others_[static_cast<size_t>(det.camera - 1)].camera : calib_.camera;
+  }
   ekf::Propagator prop_;
   ekf::StartUp startup_;
   ekf::TagInitialiser tag_init_;

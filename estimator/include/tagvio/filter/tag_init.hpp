@@ -11,6 +11,7 @@
 #include "tagvio/core/sensor.hpp"
 #include "tagvio/filter/corner_noise_model.hpp"
 #include "tagvio/filter/state.hpp"
+#include "tagvio/filter/tag_measurement.hpp"
 #include "tagvio/frontend/pnp.hpp"
 
 namespace tagvio::ekf {
@@ -84,6 +85,10 @@ class TagInitialiser {
   /// A usable view of a tag that is not in the state, at frame t_ns (s is at that frame), `gyro` the measured rate
   /// there [rad/s]. Returns true if the tag entered the state.
   bool observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size, const Vec3& gyro = Vec3::Zero());
+  /// A view of a tag that is not in the state by another camera of the rig (s at that frame): while the tag's two
+  /// IPPE hypotheses are pending, it scores them as a view of cam0 would (a second viewpoint per frame).
+  void observeOtherCamera(const EkfState& s, const TagDetection& det, double size, const SecondaryCamera& other,
+                          const Vec3& gyro = Vec3::Zero());
   /// Forget what is pending for tag `id` (it entered the state another way).
   void forget(int id);
   /// After a frame: drop views older than the window and the clones no view refers to.

@@ -82,13 +82,25 @@ Pose poseAtFrame(const StateMean& x, const Vec3& gyro, Mat6* J_pose = nullptr,
                  Eigen::Matrix<double, 6, 3>* J_vel = nullptr, Eigen::Matrix<double, 6, 3>* J_gyro_bias = nullptr,
                  Vec6* J_td = nullptr);
 
+/// A further camera of the rig (cam1, cam2, ...): its calibrated model and its pose in cam0, T_cam0_cam. Its
+/// extrinsics follow cam0's (estimated or calibrated) as T_imu_cam = T_imu_cam0 * T_cam0_cam, so an online
+/// extrinsics estimate moves every camera of the rig together; its intrinsics are the calibration's; it shares the
+/// time offset (the cameras of a rig are triggered together). Its views have no corner-offset states (those are the
+/// detector's errors in cam0's images): with the Gauss-Markov model their white covariance also holds the
+/// offsets' stationary covariance.
+struct SecondaryCamera {
+  CameraModel camera;
+  Pose T_cam0_cam;
+};
+
 /// Predict the corners of `det` from the mean x: the projection plus, with the Gauss-Markov corner model, the
 /// offsets in x (Q c_tag + Q_s g). The tag's pose is x's if it is estimated, else `fixed_pose` (a tag of a fixed
 /// map or the reference tag). `size`: the tag's edge [m]. The camera is x.camera() when x estimates the intrinsics,
 /// else `cam`; with an estimated time offset the IMU pose is poseAtFrame().
 /// `gyro`: the measured rate at the frame [rad/s]; the body rate gyro - b_g drives the time offset's extrapolation
-/// and, at its norm, the blur term of the noise model.
+/// and, at its norm, the blur term of the noise model. `other`: the view is of that camera instead of cam0.
 TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagDetection& det, const Pose& fixed_pose,
-                          double size, const CornerNoiseModel& noise, const Vec3& gyro = Vec3::Zero());
+                          double size, const CornerNoiseModel& noise, const Vec3& gyro = Vec3::Zero(),
+                          const SecondaryCamera* other = nullptr);
 
 }  // namespace tagvio::ekf

@@ -28,6 +28,9 @@ struct SourceOptions {
   int64_t t_end_ns = INT64_MAX;
   /// The longest interval between IMU samples a recording may have [s]; a longer gap is refused (checkStreams).
   double max_imu_gap_s = 0.05;
+  /// Read at most this many cameras (cam0, cam1, ...) [-]; 0 = every camera the recording has (with `calibration`
+  /// given: as many as it has).
+  int max_cameras = 0;
 };
 
 /// The checks every recorded source makes on its streams before the first event, each an InputError naming the
@@ -45,6 +48,8 @@ void checkStreams(const std::vector<ImuSample>& imu, const std::vector<long>& im
 ///  - `cam0/data.csv`: `#timestamp [ns],filename`, images in `cam0/data/<filename>`
 ///  - `cam0/sensor.yaml`, `imu0/sensor.yaml`: calibration (see calibration_io.hpp; optional tagvio key
 ///    `timeshift_cam_imu` in the camera file).
+///  - `cam1/`, `cam2/`, ...: further cameras with the same files, all read (SourceOptions::max_cameras limits them);
+///    their frames come in IMU-clock order, the cameras of one instant one after the other in camera order.
 /// Images are read lazily as CV_8UC1, the next one decoded on a second thread while the caller works on the
 /// current one (reading a PNG costs about as much as detecting a few tags); an unreadable image throws InputError
 /// naming it, from the next() call that reaches it.
@@ -64,7 +69,9 @@ class EurocSource : public SensorSource {
 
  private:
   struct FrameRef {
-    int64_t t_ns;  // camera clock
+    int64_t t_ns;      // camera clock
+    int64_t t_imu_ns;  // IMU clock
+    int camera;
     std::string path;
   };
   std::string dir_;
@@ -90,6 +97,8 @@ struct AprilGridSpec {
 ///    (a frame without detections has only the header line). Without a board (`tagvio detect`): tag_rows =
 ///    tag_cols = 0, tag_size the tag's printed size [m], spacing and p zero, any tag id.
 ///  - `cam0_sensor.yaml`, `imu0_sensor.yaml`: EuRoC sensor.yaml calibration.
+///  - `cam1/`, `cam2/`, ... with `cam1_sensor.yaml`, ...: further cameras, all read (SourceOptions::max_cameras
+///    limits them); their frames come in IMU-clock order, the cameras of one instant in camera order.
 ///
 /// Frames carry precomputed detections (CameraFrame::detections, no image), tags with all four corners only.
 /// Corner order: the file's corner_idx 0..3 = bottom-left, bottom-right, top-right, top-left of the tag, with the
@@ -130,7 +139,9 @@ class CornerCsvSource : public SensorSource {
 
  private:
   struct Frame {
-    int64_t t_ns;  // camera clock
+    int64_t t_ns;      // camera clock
+    int64_t t_imu_ns;  // IMU clock
+    int camera;
     std::string path;
     std::vector<TagDetection> detections;
   };

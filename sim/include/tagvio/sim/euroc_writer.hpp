@@ -3,6 +3,7 @@
 /// Writes a simulation as an EuRoC/ASL folder that a reader with only the files (and numpy) can use:
 ///
 ///   DIR/mav0/cam0/data.csv        `#timestamp [ns],filename`  (camera clock, mid-exposure; dropped frames absent)
+///   (and DIR/mav0/cam1/..., cam2/... with the same files for each further camera of a rig)
 ///   DIR/mav0/cam0/data/<ns>.png   8-bit gray, the raw (distorted, stressed) image
 ///   DIR/mav0/cam0/sensor.yaml     EuRoC camera yaml: T_BS = T_imu_cam (row-major 4x4), intrinsics [fu fv cu cv]
 ///                                 (OpenCV pixel centres at integers), distortion, resolution, rate_hz,
@@ -62,7 +63,7 @@ struct EurocWriterOptions {
 struct EurocWriteSummary {
   int64_t imu_rows = 0;         ///< rows of imu0/data.csv
   int64_t gt_rows = 0;          ///< rows of state_groundtruth_estimate0/data.csv
-  int64_t frames_written = 0;   ///< PNGs and rows of cam0/data.csv
+  int64_t frames_written = 0;   ///< PNGs and rows of the camN/data.csv, every camera
   int64_t frames_dropped = 0;   ///< frames not delivered
   int64_t frames_occluded = 0;  ///< delivered frames with an occluder
 };

@@ -112,6 +112,11 @@ struct SimConfig {
   double camera_rate_hz = 20.0;                 ///< frame rate [Hz]
   Pose T_imu_cam = eurocCam0Extrinsics();       ///< camera in IMU frame (default EuRoC cam0 T_BS)
   double timeshift_cam_imu_s = 0.0;             ///< t_imu = t_cam + shift [s] (Kalibr)
+  /// Further cameras of the rig (cam1, cam2, ...), true calibration: each renders at cam0's instants (one trigger)
+  /// and stamps them on its own clock (its timeshift_cam_imu). Empty: a monocular rig. The stress and the faults
+  /// apply to every camera; pixel noise and occluders are drawn for each camera, frame drops and exposure changes
+  /// are the rig's (the same instants for all).
+  std::vector<CameraCalibration> extra_cameras;
   /// A calibration that is wrong where a real one can be (online-calibration studies): the calibration handed to
   /// the estimator has fx and fy (1 + calib_focal_error) times the camera's true ones [-], and each image is taken
   /// camera_time_offset_s after the instant its stamp says (a camera-IMU time offset the calibration's
@@ -141,6 +146,11 @@ struct SimConfig {
   static CameraModel eurocCam0Camera(bool radtan);
   /// EuRoC cam0 T_BS (camera in IMU/body frame).
   static Pose eurocCam0Extrinsics();
+  /// The VI-Sensor cam1 of EuRoC (11 cm from cam0): 752x480, [457.587, 456.134, 379.999, 255.238], with `radtan`
+  /// its coefficients [-0.28368365, 0.07451284, -0.00010473, -3.55590700e-05], and its T_BS.
+  static CameraCalibration eurocCam1(bool radtan);
+  /// cam0 and EuRoC's cam1 (eurocCam1, distorted when cam0 is): the VI-Sensor's stereo rig.
+  void addEurocCam1();
   /// Pinhole camera with square pixels from a vertical field of view [deg], principal point at the centre
   /// ((W-1)/2, (H-1)/2), fx = fy = (H/2) / tan(fovy/2).
   static CameraModel pinholeFromFovy(int width, int height, double fovy_deg);
@@ -169,6 +179,7 @@ struct SimImu {
 /// One camera frame.
 struct SimFrame {
   int64_t index = 0;          ///< frame number (dropped frames count)
+  int camera = 0;             ///< camera of the rig (0 = cam0, k = SimConfig::extra_cameras[k-1])
   int64_t t_cam_ns = 0;       ///< stamp on the camera clock, mid-exposure [ns]
   int64_t t_imu_ns = 0;       ///< the same instant on the IMU clock [ns]
   bool dropped = false;       ///< dropped: no image, not delivered
@@ -205,14 +216,16 @@ class Simulator {
   /// Ground-truth tags of the scene.
   const std::vector<TagInfo>& tags() const;
   int64_t numImuSamples() const;
-  int64_t numFrames() const;  ///< dropped frames included
-  int64_t numDeliveredFrames() const;  ///< frames not dropped (decided at construction from the drop stream)
-  /// numImuSamples() + numFrames().
-  int64_t numEvents() const { return numImuSamples() + numFrames(); }
+  int64_t numFrames() const;  ///< frame instants, dropped ones included (each gives numCameras() frames)
+  int64_t numDeliveredFrames() const;  ///< instants not dropped (decided at construction from the drop stream)
+  int numCameras() const { return 1 + static_cast<int>(config().extra_cameras.size()); }
+  /// numImuSamples() + numFrames() * numCameras().
+  int64_t numEvents() const { return numImuSamples() + numFrames() * numCameras(); }
   /// Events returned so far.
   int64_t eventsDone() const;
-  /// Measurement-level detections for the rig pose (tags fully in view, in front, facing the camera), noise-free.
-  std::vector<TagDetection> projectTags(const Pose& T_world_imu) const;
+  /// Measurement-level detections of camera `camera` for the rig pose (tags fully in view, in front, facing the
+  /// camera), noise-free.
+  std::vector<TagDetection> projectTags(const Pose& T_world_imu, int camera = 0) const;
   /// Human-readable summary ("table.xml / handheld / seed 1").
   std::string describe() const;
 
