@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <map>
 
 #include <rosbag/bag.h>
 #include <sensor_msgs/Image.h>
@@ -20,7 +21,8 @@ ros::Time recordTime(int64_t t_ns) { return rosTime(std::max<int64_t>(t_ns, 1));
 
 struct BagWriter::Bag {
   rosbag::Bag bag;
-  uint32_t imu_seq = 0, image_seq = 0;
+  uint32_t imu_seq = 0;
+  std::map<int, uint32_t> image_seq;  // per camera
 };
 
 BagWriter::BagWriter(const std::string& path, bool overwrite, const BagTopics& topics)
@@ -66,9 +68,11 @@ void BagWriter::write(const SimEvent& e) {
       throw RuntimeFailure("BagWriter: frame " + std::to_string(f.index) +
                            " has no grey image (measurement-level simulations cannot be written as bags)");
     sensor_msgs::Image m;
-    m.header.seq = bag_->image_seq++;
+    // cam0 on the image topic, a rig's further cameras on /camK/image_raw (EuRoC's names)
+    const std::string cam = "cam" + std::to_string(f.camera);
+    m.header.seq = bag_->image_seq[f.camera]++;
     m.header.stamp = rosTime(f.t_cam_ns);
-    m.header.frame_id = "cam0";
+    m.header.frame_id = cam;
     m.height = static_cast<uint32_t>(f.image.rows);
     m.width = static_cast<uint32_t>(f.image.cols);
     m.encoding = "mono8";
@@ -77,7 +81,7 @@ void BagWriter::write(const SimEvent& e) {
     m.data.resize(static_cast<size_t>(m.height) * m.step);
     for (int r = 0; r < f.image.rows; ++r)
       std::copy(f.image.ptr<uint8_t>(r), f.image.ptr<uint8_t>(r) + f.image.cols, m.data.begin() + long(r) * long(m.step));
-    bag_->bag.write(topics_.image, recordTime(f.t_cam_ns), m);
+    bag_->bag.write(f.camera == 0 ? topics_.image : "/" + cam + "/image_raw", recordTime(f.t_cam_ns), m);
   } catch (const rosbag::BagException& ex) {
     throw RuntimeFailure("cannot write " + work_ + ": " + ex.what());
   }

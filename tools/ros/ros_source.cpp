@@ -15,6 +15,7 @@ RosTopicSource::RosTopicSource(ros::NodeHandle& nh, const std::string& image_top
                                Calibration calib, double max_image_delay_s)
     : calib_(std::move(calib)), max_delay_ns_(static_cast<int64_t>(max_image_delay_s * 1e9)), image_topic_(image_topic),
       imu_topic_(imu_topic) {
+  calib_.extra_cameras.clear();  // one image topic: cam0's
   // queues deep enough for a bag played faster than real time: nothing may be lost between the two topics
   imu_sub_ = nh.subscribe(imu_topic, 100000, &RosTopicSource::onImu, this, ros::TransportHints().tcpNoDelay());
   image_sub_ = nh.subscribe(image_topic, 1000, &RosTopicSource::onImage, this, ros::TransportHints().tcpNoDelay());

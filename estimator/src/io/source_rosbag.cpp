@@ -79,6 +79,7 @@ RosbagSource::RosbagSource(const std::string& bag_path, const SourceOptions& opt
     throw InputError(bag_path, 0, "a ROS bag carries no calibration: give one (tagvio run --calib camchain-imucam.yaml, "
                                   "or EuRoC mav0/cam0/sensor.yaml and mav0/imu0/sensor.yaml beside the bag)");
   calib_ = *opts.calibration;
+  calib_.extra_cameras.clear();  // one image topic: cam0's
   Images& im = *images_;
   try {
     im.bag.open(bag_path, rosbag::bagmode::Read);

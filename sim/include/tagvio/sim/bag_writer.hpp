@@ -1,7 +1,7 @@
 #pragma once
 /// @file bag_writer.hpp
 /// A simulation as a ROS 1 bag (`tagvio simulate --bag`): every delivered IMU sample as `sensor_msgs/Imu` and every
-/// delivered frame as a mono8 `sensor_msgs/Image`, on the EuRoC topic names, stamped like the EuRoC folder's rows
+/// delivered frame as a mono8 `sensor_msgs/Image`, on the EuRoC topic names (a stereo rig's cam1 on /cam1/image_raw), stamped like the EuRoC folder's rows
 /// (IMU clock for the IMU, camera clock for the images) and recorded in stamp order. No ground truth and no
 /// calibration: those stay in the EuRoC folder written beside it. Written as `<path>.partial`, renamed when finished.
 #include <memory>
