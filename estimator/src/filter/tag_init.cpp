@@ -26,6 +26,25 @@ bool TagInitialiser::initialise(EkfState& s, const TagDetection& det, const Pose
   return true;
 }
 
+double TagInitialiser::viewCost(const Hypothesis& h, const TagDetection& det, double size, const CameraModel& cam,
+                                const Pose& T_ref_imu, const Pose& T_imu_cam, const Mat6& J_E, const Mat6& P_xx,
+                                const Mat6& P_ee, double s2, double* nis) {
+  Vec8 z;
+  Mat8x6 H_x, H_t, H_e;
+  if (!predictCorners(cam, T_ref_imu, T_imu_cam, h.T_ref_tag, size, &z, &H_x, &H_t, &H_e)) {
+    *nis = std::numeric_limits<double>::infinity();
+    return 1e6;
+  }
+  H_e = (H_e * J_E).eval();
+  Vec8 r;
+  for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = det.corners_px[i] - z.segment<2>(2 * i);
+  const Eigen::Matrix<double, 8, 8> S = H_x * P_xx * H_x.transpose() + H_t * h.cov * H_t.transpose() +
+                                        H_e * P_ee * H_e.transpose() + s2 * Eigen::Matrix<double, 8, 8>::Identity();
+  const Eigen::LLT<Eigen::Matrix<double, 8, 8>> llt(S);
+  *nis = r.dot(llt.solve(r));
+  return *nis + 2.0 * Eigen::Matrix<double, 8, 8>(llt.matrixL()).diagonal().array().log().sum();
+}
+
 bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size,
                              const Vec3& gyro) {
   const double sigma_px = noise_.singleViewSigma((gyro - s.x.imu.bg).norm());
@@ -71,20 +90,8 @@ bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det,
   std::vector<Hypothesis>& hyps = it->second;
   bool any_plausible = false;
   for (Hypothesis& h : hyps) {
-    Vec8 z;
-    Mat8x6 H_x, H_t, H_e;
-    if (!predictCorners(cam, s.x.imu.T_ref_imu, s.x.T_imu_cam(), h.T_ref_tag, size, &z, &H_x, &H_t, &H_e)) {
-      h.cost += 1e6;
-      continue;
-    }
-    Vec8 r;
-    for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = det.corners_px[i] - z.segment<2>(2 * i);
-    const Eigen::Matrix<double, 8, 8> S = H_x * P_xx * H_x.transpose() + H_t * h.cov * H_t.transpose() +
-                                          H_e * P_ee * H_e.transpose() + s2 * Eigen::Matrix<double, 8, 8>::Identity();
-    const Eigen::LLT<Eigen::Matrix<double, 8, 8>> llt(S);
-    const double nis = r.dot(llt.solve(r));
-    const double logdet = 2.0 * Eigen::Matrix<double, 8, 8>(llt.matrixL()).diagonal().array().log().sum();
-    h.cost += nis + logdet;
+    double nis = 0.0;
+    h.cost += viewCost(h, det, size, cam, s.x.imu.T_ref_imu, s.x.T_imu_cam(), Mat6::Identity(), P_xx, P_ee, s2, &nis);
     if (nis < gate_) any_plausible = true;
   }
   // neither hypothesis explains this view (the pose moved on, e.g. after a relocalisation): start again here
@@ -123,20 +130,8 @@ void TagInitialiser::observeOtherCamera(const EkfState& s, const TagDetection& d
   std::vector<double> cost;
   bool any_plausible = false;
   for (const Hypothesis& h : it->second) {
-    Vec8 z;
-    Mat8x6 H_x, H_t, H_e;
-    if (!predictCorners(other.camera, s.x.imu.T_ref_imu, E, h.T_ref_tag, size, &z, &H_x, &H_t, &H_e)) {
-      cost.push_back(1e6);
-      continue;
-    }
-    H_e = H_e * J_E0;
-    Vec8 r;
-    for (int i = 0; i < 4; ++i) r.segment<2>(2 * i) = det.corners_px[i] - z.segment<2>(2 * i);
-    const Eigen::Matrix<double, 8, 8> S = H_x * P_xx * H_x.transpose() + H_t * h.cov * H_t.transpose() +
-                                          H_e * P_ee * H_e.transpose() + s2 * Eigen::Matrix<double, 8, 8>::Identity();
-    const Eigen::LLT<Eigen::Matrix<double, 8, 8>> llt(S);
-    const double nis = r.dot(llt.solve(r));
-    cost.push_back(nis + 2.0 * Eigen::Matrix<double, 8, 8>(llt.matrixL()).diagonal().array().log().sum());
+    double nis = 0.0;
+    cost.push_back(viewCost(h, det, size, other.camera, s.x.imu.T_ref_imu, E, J_E0, P_xx, P_ee, s2, &nis));
     if (nis < gate_) any_plausible = true;
   }
   if (!any_plausible) return;

@@ -23,21 +23,10 @@ CornerCsvSource::CornerCsvSource(const std::string& dir, const SourceOptions& op
   if (!fs::is_directory(root / "cam0")) throw InputError(dir, 0, "not a corner CSV folder (no cam0/)");
   const std::string imu_yaml = (root / "imu0_sensor.yaml").string();
   calib_ = opts.calibration ? *opts.calibration : readEurocCalibration((root / "cam0_sensor.yaml").string(), imu_yaml);
-  // the cameras: cam0/, cam1/, ... while their folders exist, each with camN_sensor.yaml (a given calibration: as
-  // many as it has)
-  int cameras = 1;
-  while (fs::is_directory(root / ("cam" + std::to_string(cameras))) &&
-         (opts.max_cameras <= 0 || cameras < opts.max_cameras) &&
-         (!opts.calibration || cameras < calib_.numCameras()))
-    ++cameras;
-  if (!opts.calibration) {
-    calib_.extra_cameras.clear();
-    for (int k = 1; k < cameras; ++k)
-      calib_.extra_cameras.push_back(
-          readEurocCameraYaml((root / ("cam" + std::to_string(k) + "_sensor.yaml")).string(), imu_yaml));
-  } else if (opts.max_cameras > 0 && calib_.numCameras() > opts.max_cameras) {
-    calib_.extra_cameras.resize(static_cast<size_t>(opts.max_cameras - 1));
-  }
+  // the cameras: cam0/, cam1/, ... while their folders exist, each with camN_sensor.yaml
+  const int cameras = recordingCameras(
+      dir, [&](int k) { return (root / ("cam" + std::to_string(k) + "_sensor.yaml")).string(); }, imu_yaml, opts,
+      calib_);
 
   const std::string imu_csv = (root / "imu0.csv").string();
   std::vector<long> lines;

@@ -101,6 +101,22 @@ void checkStreams(const std::vector<ImuSample>& imu, const std::vector<long>& im
                          std::to_string(calib.timeshift_cam_imu) + " s); the streams must overlap");
 }
 
+int recordingCameras(const std::string& root, const std::function<std::string(int)>& sensor_yaml,
+                     const std::string& imu_yaml, const SourceOptions& opts, Calibration& calib) {
+  int cameras = 1;
+  while (fs::is_directory(fs::path(root) / ("cam" + std::to_string(cameras))) &&
+         (opts.max_cameras <= 0 || cameras < opts.max_cameras) &&
+         (!opts.calibration || cameras < calib.numCameras()))
+    ++cameras;
+  if (!opts.calibration) {
+    calib.extra_cameras.clear();
+    for (int k = 1; k < cameras; ++k) calib.extra_cameras.push_back(readEurocCameraYaml(sensor_yaml(k), imu_yaml));
+  } else if (calib.numCameras() > cameras) {
+    calib.extra_cameras.resize(static_cast<size_t>(cameras - 1));
+  }
+  return cameras;
+}
+
 EurocSource::EurocSource(const std::string& dataset_dir, const SourceOptions& opts) {
   // accept the folder holding mav0/ or mav0 itself
   fs::path root(dataset_dir);
@@ -112,20 +128,10 @@ EurocSource::EurocSource(const std::string& dataset_dir, const SourceOptions& op
   const std::string imu_yaml = (root / "imu0" / "sensor.yaml").string();
   calib_ = opts.calibration ? *opts.calibration
                             : readEurocCalibration((root / "cam0" / "sensor.yaml").string(), imu_yaml);
-  // the cameras: cam0, cam1, ... while their folders exist (a given calibration: as many as it has)
-  int cameras = 1;
-  while (fs::is_directory(root / ("cam" + std::to_string(cameras))) &&
-         (opts.max_cameras <= 0 || cameras < opts.max_cameras) &&
-         (!opts.calibration || cameras < calib_.numCameras()))
-    ++cameras;
-  if (!opts.calibration) {
-    calib_.extra_cameras.clear();
-    for (int k = 1; k < cameras; ++k)
-      calib_.extra_cameras.push_back(
-          readEurocCameraYaml((root / ("cam" + std::to_string(k)) / "sensor.yaml").string(), imu_yaml));
-  } else if (opts.max_cameras > 0 && calib_.numCameras() > opts.max_cameras) {
-    calib_.extra_cameras.resize(static_cast<size_t>(opts.max_cameras - 1));
-  }
+  // the cameras: cam0, cam1, ... while their folders exist
+  const int cameras = recordingCameras(
+      dir_, [&](int k) { return (root / ("cam" + std::to_string(k)) / "sensor.yaml").string(); }, imu_yaml, opts,
+      calib_);
 
   // imu samples inside the time window
   const std::string imu_csv = (root / "imu0" / "data.csv").string();

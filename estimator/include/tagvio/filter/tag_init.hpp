@@ -112,6 +112,12 @@ class TagInitialiser {
   bool observeMultiView(EkfState& s, int64_t t_ns, const TagDetection& det, double size,
                         const std::vector<PnpSolution>& sols, double sigma_px);
   void dropOldViews(std::vector<View>& views, int64_t t_ns) const;
+  /// -2 log likelihood of a view of a camera at T_imu_cam (J_E: its tangent w.r.t. cam0's) under hypothesis h:
+  /// NIS + log det S, S = H_x P_xx H_x^T + H_t P_h H_t^T + H_e P_ee H_e^T + s2 I (a hypothesis behind the camera:
+  /// 1e6, NIS infinite)
+  static double viewCost(const Hypothesis& h, const TagDetection& det, double size, const CameraModel& cam,
+                         const Pose& T_ref_imu, const Pose& T_imu_cam, const Mat6& J_E, const Mat6& P_xx,
+                         const Mat6& P_ee, double s2, double* nis);
 
   CameraModel cam_;
   TagInitOptions opt_;

@@ -43,6 +43,13 @@ void checkStreams(const std::vector<ImuSample>& imu, const std::vector<long>& im
                   const std::vector<int64_t>& frames_imu_ns, const std::string& cam_file, const Calibration& calib,
                   const SourceOptions& opts);
 
+/// The cameras of a recording in `root`: cam0 and then cam1, cam2, ... while the folder `root/camK` exists, at most
+/// opts.max_cameras (0: no limit) and, with opts.calibration given, at most as many as it has. Sets
+/// calib.extra_cameras to them: read from `sensor_yaml(k)` (with imu0's `imu_yaml`) without a given calibration,
+/// else the given ones cut to that number. Returns the number of cameras.
+int recordingCameras(const std::string& root, const std::function<std::string(int)>& sensor_yaml,
+                     const std::string& imu_yaml, const SourceOptions& opts, Calibration& calib);
+
 /// EuRoC / ASL folder: `<dir>/mav0/{imu0,cam0}/...` (or `dir` being `mav0` itself).
 ///  - `imu0/data.csv`: `#timestamp [ns],w_x,w_y,w_z [rad/s],a_x,a_y,a_z [m/s^2]`
 ///  - `cam0/data.csv`: `#timestamp [ns],filename`, images in `cam0/data/<filename>`
