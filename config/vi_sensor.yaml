@@ -58,6 +58,7 @@ filter:
     tag_time_s: [0.360133, 0.411152, 2.1737, 0.359383]     # and their correlation times [s]
     shared_sigma_px: [0.0639588, 0.0317367, 0.0338428]     # offsets shared by the tags of a frame (with the mean shift): shift u, shift v, scale [px]
     shared_time_s: [20, 15.7415, 2.17747]                  # and their correlation times [s]
+    camera_offset_correlation: 0.7  # a stereo rig: correlation of cam1's offsets with cam0's (their per-tag corner biases on blurred stereo renders, tools/stereo_corner_bias.py) [-]
 
 detector:
   family: tag36h11              # tag36h11 | tag25h9 | tag16h5 | aprilgrid (Kalibr's two-cell border), or a list such as [tag36h11, tag25h9]: the k-th family's ids are offset by k * 1000

@@ -210,7 +210,7 @@ TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
 
 // a view of a second camera of the rig (cam1 of the EuRoC VI-Sensor, 11 cm to the side): predicted through
 // T_imu_cam0 * T_cam0_cam1 with cam1's own intrinsics, the extrinsics columns chained to cam0's estimate, no
-// intrinsics columns; with the Gauss-Markov model no offset columns, their stationary covariance in R instead
+// intrinsics columns; with the Gauss-Markov model the offset columns scaled by the cameras' offset correlation
 TEST(FilterMath, SecondCameraMeasurementMatchesTheStateLayout) {
   const CameraModel cam = eurocRadtan();
   const TagView v;
@@ -242,22 +242,38 @@ TEST(FilterMath, SecondCameraMeasurementMatchesTheStateLayout) {
   ASSERT_TRUE(predictCorners(cam1.camera, ekf::poseAtFrame(s.x, gyro), v.T_imu_cam * cam1.T_cam0_cam, v.T_ref_tag,
                              0.12, &z));
   EXPECT_LT((m.z - z).norm(), 1e-9);
-  // Gauss-Markov: no offset columns even with offsets in the state; R = white + the offsets' stationary part
+  // Gauss-Markov: rho = camera_offset_correlation times cam0's offset states, (1 - rho^2) of their stationary
+  // covariance in R
   ekf::CornerNoiseOptions gm;
   const ekf::CornerNoiseModel gauss(gm, 0.5);
+  const double rho = gm.camera_offset_correlation;
+  ASSERT_GT(rho, 0.0);
+  ASSERT_LT(rho, 1.0);
+  const ekf::TagMeasurement no_offsets = ekf::measureTag(s.x, cam, det, Pose(), 0.12, gauss, gyro, &cam1);
+  EXPECT_EQ(no_offsets.offset_col, -1) << "a tag without offset states: all of their covariance is white";
   s.addTagOffsets(9, Vec6::Constant(0.02));
   s.addSharedOffsets(Vec3::Constant(0.03));
+  // the Jacobian at zero offsets, where dQ/dx c vanishes (as for cam0's views); the prediction at nonzero ones
+  const ekf::TagMeasurement g0 = ekf::measureTag(s.x, cam, det, Pose(), 0.12, gauss, gyro, &cam1);
+  expectJacobianMatchesNumerical(s.x, cam, det, gauss, g0, gyro, &cam1);
+  Eigen::VectorXd dx = Eigen::VectorXd::Zero(s.dim());
+  dx.segment<6>(s.x.tagOffsetIndex(9)) << 0.05, -0.03, 0.02, 0.01, -0.02, 0.04;
+  dx.segment<3>(s.x.sharedOffsetIndex()) << 0.02, 0.01, -0.03;
+  s.correct(dx);
   const ekf::TagMeasurement g = ekf::measureTag(s.x, cam, det, Pose(), 0.12, gauss, gyro, &cam1);
   ASSERT_TRUE(g.valid);
-  EXPECT_EQ(g.offset_col, -1);
-  EXPECT_EQ(g.shared_col, -1);
-  expectJacobianMatchesNumerical(s.x, cam, det, gauss, g, gyro, &cam1);
-  const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(g.z, g.H_tag);
+  EXPECT_EQ(g.offset_col, s.x.tagOffsetIndex(9));
+  EXPECT_EQ(g.shared_col, s.x.sharedOffsetIndex());
+  const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(no_offsets.z, no_offsets.H_tag);
+  EXPECT_LT((g.Q - rho * Q).norm(), 1e-9);
+  EXPECT_LT((g.z - no_offsets.z - rho * (Q * s.x.tagOffsets(9) + Q.leftCols<3>() * s.x.sharedOffsets())).norm(), 1e-9);
   const ekf::Mat8 W = gauss.whiteCovariance(Q, (gyro - s.x.imu.bg).norm());
-  // the added part is positive semi-definite of rank <= 6 and holds the shift-u variance of both offset processes
-  const ekf::Mat8 A = g.R - W;
-  const double shift_u = Q.col(0).dot(A * Q.col(0));
-  EXPECT_NEAR(shift_u, gauss.tagSigma(0) * gauss.tagSigma(0) + gauss.sharedSigma(0) * gauss.sharedSigma(0), 1e-12);
+  // the added part: positive semi-definite, (1 - rho^2) of the shift-u variance of both offset processes (all of
+  // it without the states)
+  const ekf::Mat8 A = g.R - W, A0 = no_offsets.R - W;
+  const double var_u = gauss.tagSigma(0) * gauss.tagSigma(0) + gauss.sharedSigma(0) * gauss.sharedSigma(0);
+  EXPECT_NEAR(Q.col(0).dot(A0 * Q.col(0)), var_u, 1e-12);
+  EXPECT_NEAR(Q.col(0).dot(A * Q.col(0)), (1 - rho * rho) * var_u, 1e-12);
   EXPECT_GT(Eigen::SelfAdjointEigenSolver<ekf::Mat8>(A).eigenvalues().minCoeff(), -1e-12);
 }
 

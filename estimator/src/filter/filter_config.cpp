@@ -203,7 +203,8 @@ Sections sections(FilterConfig& c) {
        {model, scale, reals("white_px", &cn.white_px, 10.0, gm), reals("tag_sigma_px", &cn.tag_sigma_px, 10.0, gm),
         reals("tag_time_s", &cn.tag_time_s, 1e3, gm), reals("shared_sigma_px", &cn.shared_sigma_px, 10.0, gm),
         reals("shared_time_s", &cn.shared_time_s, 1e3, gm),
-        real("pnp_residual_px", &cn.pnp_residual_px, 0.0, 10.0)}},
+        real("pnp_residual_px", &cn.pnp_residual_px, 0.0, 10.0),
+        real("camera_offset_correlation", &cn.camera_offset_correlation, 0.0, 1.0)}},
   };
 }
 
@@ -291,7 +292,8 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
       }
     }
   if (!c.corner_noise.gaussMarkov())
-    for (const char* k : {"white_px", "tag_sigma_px", "tag_time_s", "shared_sigma_px", "shared_time_s", "pnp_residual_px"})
+    for (const char* k : {"white_px", "tag_sigma_px", "tag_time_s", "shared_sigma_px", "shared_time_s", "pnp_residual_px",
+                          "camera_offset_correlation"})
       if (const auto it = lines.find(std::string("corner_noise.") + k); it != lines.end())
         throw InputError(src, it->second,
                          std::string("filter key 'corner_noise.") + k + "' is only used with corner_noise.model gauss_markov");

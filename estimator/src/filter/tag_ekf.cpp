@@ -219,9 +219,12 @@ void TagEkf::setTagPrior(int id, const Pose& T_ref_tag, const Mat6& covariance) 
   info_[id].consecutive_rejections = 0;
 }
 
-void TagEkf::newTag(const TagDetection& det) {
+void TagEkf::newTag(const TagDetection& det, const std::vector<TagDetection>& other_dets) {
   if (!cornersUsable(det)) return;
-  if (tag_init_.observe(s_, t_ns_, det, sizeOf(det.id), lastGyro())) {
+  std::vector<std::pair<const TagDetection*, const ekf::SecondaryCamera*>> others;
+  for (const TagDetection& d : other_dets)
+    if (d.id == det.id && cornersUsable(d)) others.emplace_back(&d, &others_[static_cast<size_t>(d.camera - 1)]);
+  if (tag_init_.observe(s_, t_ns_, det, sizeOf(det.id), lastGyro(), others)) {
     info_[det.id].consecutive_rejections = 0;
     info_[det.id].times_seen = 1;
     ++counters_.tags_initialised;
@@ -298,7 +301,8 @@ void TagEkf::addOffsets(const std::vector<TagDetection>& dets) {
 // ---------------------------------------------------------------------------------------------------------------
 // start-up
 
-void TagEkf::start(const ekf::StartResult& r, const std::vector<TagDetection>& dets) {
+void TagEkf::start(const ekf::StartResult& r, const std::vector<TagDetection>& dets,
+                   const std::vector<TagDetection>& other_dets) {
   s_ = r.state;
   known_.reference_id = r.reference_id;
   t_ns_ = r.t_ns;
@@ -320,7 +324,7 @@ void TagEkf::start(const ekf::StartResult& r, const std::vector<TagDetection>& d
     if (known(d.id)) {
       updateTag(d);
     } else {
-      newTag(d);
+      newTag(d, other_dets);
     }
   }
 }
@@ -644,7 +648,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
       ++counters_.frames_skipped;
       return;
     }
-    start(*r, dets);
+    start(*r, dets, other_dets);
     // the other cameras' views of the tags known now, one at a time (as the start frame's other tags)
     for (const auto& d : usableOthers(other_dets)) updateTag(*d);
   } else {
@@ -689,7 +693,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
       if (!known(d.id) && cornersUsable(d))
         tag_init_.observeOtherCamera(s_, d, sizeOf(d.id), others_[static_cast<size_t>(d.camera - 1)], lastGyro());
     for (const auto& d : dets)
-      if (count[d.id] == 1 && !known(d.id)) newTag(d);
+      if (count[d.id] == 1 && !known(d.id)) newTag(d, other_dets);
     tag_init_.prune(s_, t_ns_);
     adaptNoiseScale();
   }

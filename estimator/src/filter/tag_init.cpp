@@ -45,8 +45,8 @@ double TagInitialiser::viewCost(const Hypothesis& h, const TagDetection& det, do
   return *nis + 2.0 * Eigen::Matrix<double, 8, 8>(llt.matrixL()).diagonal().array().log().sum();
 }
 
-bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size,
-                             const Vec3& gyro) {
+bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size, const Vec3& gyro,
+                             const std::vector<std::pair<const TagDetection*, const SecondaryCamera*>>& others) {
   const double sigma_px = noise_.singleViewSigma((gyro - s.x.imu.bg).norm());
   const CameraModel& cam = camera(s);
   const auto sols = solveTagPnp(det.corners_px, size, cam, sigma_px);
@@ -57,16 +57,31 @@ bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det,
     return opt_.window_s > 0.0 && observeMultiView(s, t_ns, det, size, sols, sigma_px);
   }
   const double s2 = sigma_px * sigma_px;
-  // chi-square of a solution's own fit: 4 corners, sum of squared residuals = 4 rms^2
-  auto fitCost = [&](const PnpSolution& p) { return 4.0 * p.reprojection_rms_px * p.reprojection_rms_px / s2; };
+  Mat6 J_X1, J_E1;
+  const Pose XE = compose(s.x.imu.T_ref_imu, s.x.T_imu_cam(), &J_X1, &J_E1);
+  // chi-square of a solution's own fit: 4 corners, sum of squared residuals = 4 rms^2; plus, for the other cameras'
+  // views of the tag in this frame, their corners' squared errors under that solution, seen from there
+  // (T_camk_tag = T_cam0_camk^-1 T_cam0_tag: the rig's calibration, not the IMU pose and its error)
+  auto fitCost = [&](const PnpSolution& p) {
+    double c = 4.0 * p.reprojection_rms_px * p.reprojection_rms_px / s2;
+    for (const auto& [d, cam] : others) {
+      Vec8 z;
+      if (!predictCorners(cam->camera, Pose::Identity(), cam->T_cam0_cam, p.T_cam_tag, size, &z)) {
+        c += 1e6;
+        continue;
+      }
+      for (int i = 0; i < 4; ++i) c += (d->corners_px[i] - z.segment<2>(2 * i)).squaredNorm() / s2;
+    }
+    return c;
+  };
+  std::vector<PnpSolution> ranked = sols;
+  if (ranked.size() == 2 && fitCost(ranked[1]) < fitCost(ranked[0])) std::swap(ranked[0], ranked[1]);
   // this view alone tells the two IPPE solutions apart (likelihood ratio > 1000): initialise now
-  if (sols.size() == 1 || fitCost(sols[1]) - fitCost(sols[0]) > kPnpDecisionChi2) {
-    return initialise(s, det, sols[0].T_cam_tag, sols[0].covariance, size, gyro);
+  if (ranked.size() == 1 || fitCost(ranked[1]) - fitCost(ranked[0]) > kPnpDecisionChi2) {
+    return initialise(s, det, ranked[0].T_cam_tag, ranked[0].covariance, size, gyro);
   }
   // tag pose hypotheses of this view, T_ref_tag = T_ref_imu * T_imu_cam * T_cam_tag, with the covariance of that
   // chain (IMU pose and, if estimated, extrinsics; cross terms with the state are not needed for the test)
-  Mat6 J_X1, J_E1;
-  const Pose XE = compose(s.x.imu.T_ref_imu, s.x.T_imu_cam(), &J_X1, &J_E1);
   const Mat6 P_xx = s.P.topLeftCorner<6, 6>();
   const int e = s.x.extrinsicsIndex();
   const Mat6 P_ee = e >= 0 ? Mat6(s.P.block<6, 6>(e, e)) : Mat6::Zero();

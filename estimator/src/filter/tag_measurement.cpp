@@ -77,15 +77,28 @@ TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagD
     m.H_imu = H_x;
   }
   if (noise.gaussMarkov() && other) {
-    // no offset states for this camera's views (a detector's slow errors follow the pixel grid, the lighting and
-    // the view of each camera): their stationary covariance joins the white part
+    // the offsets of this camera's views: rho times cam0's states, the rest (1 - rho^2 of their stationary
+    // covariance) white (docs/filter.md, "Tag measurement")
+    const double rho = noise.options().camera_offset_correlation;
     const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(m.z, m.H_tag);
+    const int oc = x.tagOffsetIndex(det.id), sc = x.sharedOffsetIndex();
+    const bool use_tag = rho > 0 && oc >= 0, use_shared = rho > 0 && sc >= 0;
+    if (use_tag || use_shared) m.Q = rho * Q;
+    if (use_tag) {
+      m.offset_col = oc;
+      m.z += m.Q * x.tagOffsets(det.id);
+    }
+    if (use_shared) {
+      m.shared_col = sc;
+      m.z += m.Q.leftCols<3>() * x.sharedOffsets();
+    }
     for (int i = 0; i < 4; ++i) m.r.segment<2>(2 * i) = det.corners_px[i] - m.z.segment<2>(2 * i);
     m.R = noise.whiteCovariance(Q, (gyro - x.imu.bg).norm());
+    const double ft = use_tag ? 1.0 - rho * rho : 1.0, fs = use_shared ? 1.0 - rho * rho : 1.0;
     for (int j = 0; j < CornerNoiseModel::kTagOffsets; ++j)
-      m.R += noise.tagSigma(j) * noise.tagSigma(j) * Q.col(j) * Q.col(j).transpose();
+      m.R += ft * noise.tagSigma(j) * noise.tagSigma(j) * Q.col(j) * Q.col(j).transpose();
     for (int j = 0; j < CornerNoiseModel::kSharedOffsets; ++j)
-      m.R += noise.sharedSigma(j) * noise.sharedSigma(j) * Q.col(j) * Q.col(j).transpose();
+      m.R += fs * noise.sharedSigma(j) * noise.sharedSigma(j) * Q.col(j) * Q.col(j).transpose();
     return m;
   }
   if (noise.gaussMarkov()) {

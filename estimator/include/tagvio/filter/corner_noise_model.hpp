@@ -49,6 +49,11 @@ struct CornerNoiseOptions {
   /// gauss_markov: the per-coordinate sigma a single-tag PnP leaves in the views the model was fitted to (the
   /// CornerNoiseMeter figure at scale 1) [px]; the white model's is update.sigma_px.
   double pnp_residual_px = 0.0525;
+  /// gauss_markov, a rig of several cameras: the correlation of a further camera's offsets with cam0's, within
+  /// [0, 1] [-]. Its views take rho times cam0's offset states (the tag's and the frame's) and (1 - rho^2) of their
+  /// stationary covariance as white noise. 0.7: the mean correlation of the two cameras' per-tag corner biases on
+  /// EuRoC-stereo renders of `room` / `fast` with 10 ms blur (tools/stereo_corner_bias.py; 0.47 on sharp renders).
+  double camera_offset_correlation = 0.7;
 
   bool gaussMarkov() const { return model == Model::GaussMarkov; }
   /// The white model at its configured sigma, scale fixed at 1.

@@ -151,7 +151,8 @@ class TagEkf {
   bool cornersUsable(const TagDetection& det) const;
   bool known(int id) const { return s_.x.hasTag(id) || known_.fixed.count(id) > 0; }
   const Pose& fixedPose(int id) const;
-  void start(const ekf::StartResult& r, const std::vector<TagDetection>& dets);
+  void start(const ekf::StartResult& r, const std::vector<TagDetection>& dets,
+             const std::vector<TagDetection>& other_dets);
   void decayOffsets(int64_t t_ns);
   void addOffsets(const std::vector<TagDetection>& dets);
   void flushCovariance();
@@ -168,7 +169,8 @@ class TagEkf {
   bool updateTag(const TagDetection& det);
   /// The detections of cam1, cam2, ... that update: of known tags, not disabled, one per camera and id.
   std::vector<const TagDetection*> usableOthers(const std::vector<TagDetection>& dets);
-  void newTag(const TagDetection& det);
+  /// `other_dets`: the other cameras' detections of the frame (the same tag there helps choose its pose)
+  void newTag(const TagDetection& det, const std::vector<TagDetection>& other_dets = {});
   bool reinitialiseTag(const TagDetection& det);
   /// `frame`: the frame's detections of known tags, of every camera (they choose between the PnP's solutions)
   bool relocalise(const TagDetection& det, const std::vector<const TagDetection*>& frame);

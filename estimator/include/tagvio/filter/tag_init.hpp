@@ -84,7 +84,10 @@ class TagInitialiser {
 
   /// A usable view of a tag that is not in the state, at frame t_ns (s is at that frame), `gyro` the measured rate
   /// there [rad/s]. Returns true if the tag entered the state.
-  bool observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size, const Vec3& gyro = Vec3::Zero());
+  /// `others`: the same tag in the other cameras' images of this frame (each with its camera): the two IPPE
+  /// solutions of this view must explain them too before one view decides between them.
+  bool observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size, const Vec3& gyro = Vec3::Zero(),
+               const std::vector<std::pair<const TagDetection*, const SecondaryCamera*>>& others = {});
   /// A view of a tag that is not in the state by another camera of the rig (s at that frame): while the tag's two
   /// IPPE hypotheses are pending, it scores them as a view of cam0 would (a second viewpoint per frame).
   void observeOtherCamera(const EkfState& s, const TagDetection& det, double size, const SecondaryCamera& other,

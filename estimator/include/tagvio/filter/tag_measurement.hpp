@@ -85,9 +85,9 @@ Pose poseAtFrame(const StateMean& x, const Vec3& gyro, Mat6* J_pose = nullptr,
 /// A further camera of the rig (cam1, cam2, ...): its calibrated model and its pose in cam0, T_cam0_cam. Its
 /// extrinsics follow cam0's (estimated or calibrated) as T_imu_cam = T_imu_cam0 * T_cam0_cam, so an online
 /// extrinsics estimate moves every camera of the rig together; its intrinsics are the calibration's; it shares the
-/// time offset (the cameras of a rig are triggered together). Its views have no corner-offset states (those are the
-/// detector's errors in cam0's images): with the Gauss-Markov model their white covariance also holds the
-/// offsets' stationary covariance.
+/// time offset (the cameras of a rig are triggered together). With the Gauss-Markov model its views take
+/// CornerNoiseOptions::camera_offset_correlation (rho) times cam0's offset states, and (1 - rho^2) of the offsets'
+/// stationary covariance as white noise (all of it for a tag without offset states).
 struct SecondaryCamera {
   CameraModel camera;
   Pose T_cam0_cam;
