@@ -180,6 +180,22 @@ CameraModel eurocRadtan() {
   return cam;
 }
 
+// a state with every online-calibration block: IMU (moving, with a gyro bias), tag 9, extrinsics, the 8 radtan
+// intrinsics and a time offset of td [s]
+ekf::EkfState onlineCalibrationState(const CameraModel& cam, const TagView& v, double td) {
+  ekf::EkfState s;
+  s.x.setCalibratedCamera(cam);
+  ekf::ImuNominal x0 = v.imuAtCamera();
+  x0.v = Vec3(0.3, -0.2, 0.4);
+  x0.bg = Vec3(0.01, -0.02, 0.005);
+  s.reset(x0, ekf::Mat17::Identity());
+  s.addTag(9, v.T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
+  s.addExtrinsics(v.T_imu_cam, Mat6::Identity());
+  s.addIntrinsics(Eigen::MatrixXd::Identity(8, 8));
+  s.addTimeOffset(td);
+  return s;
+}
+
 // the tag measurement model over a whole state (IMU, two tags, extrinsics, a clone): its dense Jacobian equals the
 // numerical derivative of the residual through StateMean::boxplus, the same perturbation the update applies
 TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
@@ -214,15 +230,7 @@ TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
 TEST(FilterMath, SecondCameraMeasurementMatchesTheStateLayout) {
   const CameraModel cam = eurocRadtan();
   const TagView v;
-  ekf::EkfState s;
-  s.x.setCalibratedCamera(cam);
-  ekf::ImuNominal x0 = v.imuAtCamera();
-  x0.v = Vec3(0.3, -0.2, 0.4);
-  s.reset(x0, ekf::Mat17::Identity());
-  s.addTag(9, v.T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
-  s.addExtrinsics(v.T_imu_cam, Mat6::Identity());
-  s.addIntrinsics(Eigen::MatrixXd::Identity(8, 8));
-  s.addTimeOffset(0.004);
+  ekf::EkfState s = onlineCalibrationState(cam, v, 0.004);
   ekf::SecondaryCamera cam1;
   cam1.camera = cam;
   cam1.camera.fx = 457.587;
@@ -284,16 +292,7 @@ TEST(FilterMath, SecondCameraMeasurementMatchesTheStateLayout) {
 TEST(FilterMath, TagMeasurementWithOnlineCalibrationMatchesTheStateLayout) {
   const CameraModel cam = eurocRadtan();
   const TagView v;
-  ekf::EkfState s;
-  s.x.setCalibratedCamera(cam);
-  ekf::ImuNominal x0 = v.imuAtCamera();
-  x0.v = Vec3(0.3, -0.2, 0.4);
-  x0.bg = Vec3(0.01, -0.02, 0.005);
-  s.reset(x0, ekf::Mat17::Identity());
-  s.addTag(9, v.T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), Mat6::Identity());
-  s.addExtrinsics(v.T_imu_cam, Mat6::Identity());
-  s.addIntrinsics(Eigen::MatrixXd::Identity(8, 8));
-  s.addTimeOffset(0.01);
+  ekf::EkfState s = onlineCalibrationState(cam, v, 0.01);
   s.addClone(1);
   ASSERT_EQ(s.x.intrinsicsIndex(), ekf::kImuDim + 12);
   ASSERT_EQ(s.x.timeOffsetIndex(), ekf::kImuDim + 20);
