@@ -38,7 +38,7 @@ const fs::path& datasets() {
     fs::remove_all(dir);
     fs::create_directories(dir);
     const std::string common = "simulate --scene " + tagvio::test::scenePath("table") + " --duration 3 --seed 4 --quiet";
-    auto r = runCli(common + " --stereo --out " + (dir / "S").string());
+    auto r = runCli(common + " --stereo --bag --out " + (dir / "S").string());
     EXPECT_EQ(r.code, 0) << r.output;
     r = runCli(common + " --out " + (dir / "M").string());
     EXPECT_EQ(r.code, 0) << r.output;
@@ -130,8 +130,8 @@ TEST(Stereo, SimulatedRigAddsCam1) {
 }
 
 // `tagvio run` on the stereo folder uses both cameras (twice the detections), `--mono` gives the monocular rig's
-// estimates byte for byte; `tagvio detect` writes cam1/ and cam1_sensor.yaml, and its corner files replay like the
-// images
+// estimates byte for byte, the stereo bag gives the folder's; `tagvio detect` writes cam1/ and cam1_sensor.yaml, and
+// its corner files replay like the images
 TEST(Stereo, RunDetectAndReplay) {
   const fs::path& d = datasets();
   const auto stereo = runCli("run " + (d / "S").string() + " --out " + (d / "ES").string());
@@ -163,6 +163,12 @@ TEST(Stereo, RunDetectAndReplay) {
   for (size_t i = 0; i < x.size(); ++i)
     for (size_t j = 1; j < 4; ++j) worst = std::max(worst, std::abs(x[i][j] - y[i][j]));
   EXPECT_LT(worst, 1e-9) << "position differs by " << worst << " m";
+
+  // the stereo bag (cam1 on /cam1/image_raw, the calibration from the folder beside it): the folder's estimates
+  const auto bag = runCli("run " + (d / "S" / "data.bag").string() + " --out " + (d / "EB").string());
+  ASSERT_EQ(bag.code, 0) << bag.output;
+  EXPECT_NE(bag.output.find("120 frames on /cam0/image_raw, /cam1/image_raw"), std::string::npos) << bag.output;
+  EXPECT_EQ(slurp(d / "ES" / "states.csv"), slurp(d / "EB" / "states.csv"));
 
   // a corner folder with cam1/ but no cam1_sensor.yaml: the missing file is named
   fs::remove(d / "C" / "cam1_sensor.yaml");

@@ -73,8 +73,15 @@ OpenedSource openSource(const std::string& spec, const SourceOptions& source_opt
     o.path = spec;
     SourceOptions so = source_opts;
     const std::string dir = bagDataset(spec);
-    if (!so.calibration && !dir.empty() && fs::exists(dir + "/mav0/cam0/sensor.yaml"))
-      so.calibration = readEurocCalibration(dir + "/mav0/cam0/sensor.yaml", dir + "/mav0/imu0/sensor.yaml");
+    if (!so.calibration && !dir.empty() && fs::exists(dir + "/mav0/cam0/sensor.yaml")) {
+      // the folder's cameras (cam1, ... from their sensor.yaml), whose topics the bag source then looks for
+      const std::string mav0 = dir + "/mav0", imu_yaml = mav0 + "/imu0/sensor.yaml";
+      Calibration c = readEurocCalibration(mav0 + "/cam0/sensor.yaml", imu_yaml);
+      SourceOptions folder = so;
+      recordingCameras(mav0, [&](int k) { return mav0 + "/cam" + std::to_string(k) + "/sensor.yaml"; }, imu_yaml,
+                       folder, c);
+      so.calibration = c;
+    }
     o.source = std::make_unique<RosbagSource>(spec, so, topics);
     if (!dir.empty()) readDatasetTruth(dir, o);
     return o;

@@ -1,5 +1,6 @@
 #include "tagvio/io/rosbag_source.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <optional>
 #include <set>
@@ -63,14 +64,24 @@ int64_t stampNs(const ros::Time& t) { return static_cast<int64_t>(t.toNSec()); }
 
 bool isRosbag(const std::string& path) { return path.size() > 4 && path.compare(path.size() - 4, 4, ".bag") == 0; }
 
-struct RosbagSource::Images {
-  rosbag::Bag bag;
+namespace {
+// one camera's image topic, read one message at a time
+struct ImageStream {
+  int camera = 0;
+  std::string topic;
+  bool compressed = false;
+  int64_t shift_ns = 0;         // its timeshift_cam_imu
   std::unique_ptr<rosbag::View> view;
   rosbag::View::iterator it;
-  bool compressed = false;
-  long index = 0;               // messages on the image topic read so far
+  long index = 0;               // messages on the topic read so far
   int64_t last_stamp = INT64_MIN;
   std::optional<CameraFrame> ahead;  // the next frame inside the time window, read but not yet given out
+};
+}  // namespace
+
+struct RosbagSource::Images {
+  rosbag::Bag bag;
+  std::vector<ImageStream> streams;  // cam0, cam1, ...
 };
 
 RosbagSource::RosbagSource(const std::string& bag_path, const SourceOptions& opts, const BagTopics& topics)
@@ -79,7 +90,6 @@ RosbagSource::RosbagSource(const std::string& bag_path, const SourceOptions& opt
     throw InputError(bag_path, 0, "a ROS bag carries no calibration: give one (tagvio run --calib camchain-imucam.yaml, "
                                   "or EuRoC mav0/cam0/sensor.yaml and mav0/imu0/sensor.yaml beside the bag)");
   calib_ = *opts.calibration;
-  calib_.extra_cameras.clear();  // one image topic: cam0's
   Images& im = *images_;
   try {
     im.bag.open(bag_path, rosbag::bagmode::Read);
@@ -92,7 +102,23 @@ RosbagSource::RosbagSource(const std::string& bag_path, const SourceOptions& opt
   if (image_type != "sensor_msgs/Image" && image_type != "sensor_msgs/CompressedImage")
     throw InputError(bag_path, 0, "no sensor_msgs/Image or CompressedImage on topic " + topics.image +
                                       " (--image-topic); the bag has: " + topicList(im.bag));
-  im.compressed = image_type == "sensor_msgs/CompressedImage";
+  // cam0 on the image topic; camera k of the calibration on /camK/image_raw (EuRoC's names) while the bag has it
+  auto addStream = [&](int k, const std::string& topic, const std::string& type) {
+    ImageStream st;
+    st.camera = k;
+    st.topic = topic;
+    st.compressed = type == "sensor_msgs/CompressedImage";
+    st.shift_ns = static_cast<int64_t>(std::llround(calib_.cameraCalibration(k).timeshift_cam_imu * 1e9));
+    im.streams.push_back(std::move(st));
+  };
+  addStream(0, topics.image, image_type);
+  const int wanted = opts.max_cameras > 0 ? std::min(opts.max_cameras, calib_.numCameras()) : calib_.numCameras();
+  for (int k = 1; k < wanted; ++k) {
+    const std::string topic = "/cam" + std::to_string(k) + "/image_raw", type = topicType(im.bag, topic);
+    if (type != "sensor_msgs/Image" && type != "sensor_msgs/CompressedImage") break;
+    addStream(k, topic, type);
+  }
+  calib_.extra_cameras.resize(im.streams.size() - 1);
 
   // every IMU sample in the time window, in stamp order
   std::vector<long> lines;
@@ -117,17 +143,19 @@ RosbagSource::RosbagSource(const std::string& bag_path, const SourceOptions& opt
       lines.push_back(index);
     }
     // the frames' times for the stream checks: their record times (reading the stamps would read every image)
-    const int64_t shift_ns = static_cast<int64_t>(std::llround(calib_.timeshift_cam_imu * 1e9));
     std::vector<int64_t> frame_times;
-    rosbag::View frames(im.bag, rosbag::TopicQuery(topics.image));
-    for (const rosbag::MessageInstance& m : frames) {
-      const int64_t t = stampNs(m.getTime()) + shift_ns;
-      if (t >= opts.t_begin_ns && t <= opts.t_end_ns) frame_times.push_back(t);
+    for (ImageStream& st : im.streams) {
+      rosbag::View frames(im.bag, rosbag::TopicQuery(st.topic));
+      for (const rosbag::MessageInstance& m : frames) {
+        const int64_t t = stampNs(m.getTime()) + st.shift_ns;
+        if (t < opts.t_begin_ns || t > opts.t_end_ns) continue;
+        ++frames_;
+        if (st.camera == 0) frame_times.push_back(t);
+      }
+      st.view = std::make_unique<rosbag::View>(im.bag, rosbag::TopicQuery(st.topic));
+      st.it = st.view->begin();
     }
-    frames_ = static_cast<long>(frame_times.size());
     checkStreams(imu_, lines, bag_path + " " + topics.imu + " message", frame_times, bag_path + " " + topics.image, calib_, opts);
-    im.view = std::make_unique<rosbag::View>(im.bag, rosbag::TopicQuery(topics.image));
-    im.it = im.view->begin();
   } catch (const rosbag::BagException& e) {
     throw InputError(bag_path, 0, std::string("cannot read the ROS bag: ") + e.what());
   }
@@ -136,49 +164,63 @@ RosbagSource::RosbagSource(const std::string& bag_path, const SourceOptions& opt
 RosbagSource::~RosbagSource() = default;
 
 std::string RosbagSource::describe() const {
+  std::string topics;
+  for (const ImageStream& st : images_->streams) topics += (topics.empty() ? "" : ", ") + st.topic;
   return "ROS bag " + path_ + " (" + std::to_string(imu_.size()) + " IMU samples on " + topics_.imu + ", " +
-         std::to_string(frames_) + " frames on " + topics_.image + ")";
+         std::to_string(frames_) + " frames on " + topics + ")";
 }
+
+namespace {
+// the stream's next frame inside the time window into st.ahead (if it has one left)
+void readAhead(ImageStream& st, const std::string& path, const SourceOptions& opts) {
+  while (!st.ahead && st.it != st.view->end()) {
+    const rosbag::MessageInstance m = *st.it;  // a copy: the iterator owns the one it points at
+    ++st.it;
+    ++st.index;
+    const std::string where = path + " " + st.topic + " message " + std::to_string(st.index);
+    CameraFrame f;
+    f.camera = st.camera;
+    if (st.compressed) {
+      const auto msg = m.instantiate<sensor_msgs::CompressedImage>();
+      if (!msg) continue;
+      f.t_ns = stampNs(msg->header.stamp);
+      f.image = cv::imdecode(msg->data, cv::IMREAD_GRAYSCALE);
+      if (f.image.empty()) throw InputError(where, 0, "cannot decode the " + msg->format + " image");
+    } else {
+      const auto msg = m.instantiate<sensor_msgs::Image>();
+      if (!msg) continue;
+      f.t_ns = stampNs(msg->header.stamp);
+      f.image = toGray(*msg, where);
+    }
+    if (f.t_ns <= st.last_stamp)
+      throw InputError(where, 0, "stamp " + std::to_string(f.t_ns) + " ns does not increase (previous " +
+                                     std::to_string(st.last_stamp) + ")");
+    st.last_stamp = f.t_ns;
+    if (f.t_ns + st.shift_ns < opts.t_begin_ns || f.t_ns + st.shift_ns > opts.t_end_ns) continue;
+    f.source_name = where;
+    st.ahead = std::move(f);
+  }
+}
+}  // namespace
 
 std::optional<SensorEvent> RosbagSource::next() {
   Images& im = *images_;
-  const int64_t shift_ns = static_cast<int64_t>(std::llround(calib_.timeshift_cam_imu * 1e9));
-  // the next frame in the time window, read ahead so that the IMU samples before it go first
+  // every camera's next frame, read ahead so that the IMU samples before them go first; then the earliest event, the
+  // IMU first at equal times and the cameras of one instant in camera order
+  ImageStream* first = nullptr;
   try {
-    while (!im.ahead && im.it != im.view->end()) {
-      const rosbag::MessageInstance m = *im.it;  // a copy: the iterator owns the one it points at
-      ++im.it;
-      ++im.index;
-      const std::string where = path_ + " " + topics_.image + " message " + std::to_string(im.index);
-      CameraFrame f;
-      if (im.compressed) {
-        const auto msg = m.instantiate<sensor_msgs::CompressedImage>();
-        if (!msg) continue;
-        f.t_ns = stampNs(msg->header.stamp);
-        f.image = cv::imdecode(msg->data, cv::IMREAD_GRAYSCALE);
-        if (f.image.empty()) throw InputError(where, 0, "cannot decode the " + msg->format + " image");
-      } else {
-        const auto msg = m.instantiate<sensor_msgs::Image>();
-        if (!msg) continue;
-        f.t_ns = stampNs(msg->header.stamp);
-        f.image = toGray(*msg, where);
-      }
-      if (f.t_ns <= im.last_stamp)
-        throw InputError(where, 0, "stamp " + std::to_string(f.t_ns) + " ns does not increase (previous " +
-                                       std::to_string(im.last_stamp) + ")");
-      im.last_stamp = f.t_ns;
-      if (f.t_ns + shift_ns < opts_.t_begin_ns || f.t_ns + shift_ns > opts_.t_end_ns) continue;
-      f.source_name = where;
-      im.ahead = std::move(f);
+    for (ImageStream& st : im.streams) {
+      readAhead(st, path_, opts_);
+      if (st.ahead && (!first || st.ahead->t_ns + st.shift_ns < first->ahead->t_ns + first->shift_ns)) first = &st;
     }
   } catch (const rosbag::BagException& e) {
     throw InputError(path_, 0, std::string("cannot read the ROS bag: ") + e.what());
   }
   const bool have_imu = i_imu_ < imu_.size();
-  if (!have_imu && !im.ahead) return std::nullopt;
-  if (have_imu && (!im.ahead || imu_[i_imu_].t_ns <= im.ahead->t_ns + shift_ns)) return imu_[i_imu_++];
-  CameraFrame f = std::move(*im.ahead);
-  im.ahead.reset();
+  if (!have_imu && !first) return std::nullopt;
+  if (have_imu && (!first || imu_[i_imu_].t_ns <= first->ahead->t_ns + first->shift_ns)) return imu_[i_imu_++];
+  CameraFrame f = std::move(*first->ahead);
+  first->ahead.reset();
   return f;
 }
 

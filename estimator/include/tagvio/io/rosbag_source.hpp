@@ -7,6 +7,9 @@
 /// record times are only its storage order. A bag carries no calibration: SourceOptions::calibration must be set
 /// (`tagvio run --calib`, or the EuRoC sensor.yaml files of the folder the bag sits in).
 ///
+/// A rig's further cameras: camera k of the calibration (k >= 1) on `/camK/image_raw`, EuRoC's name, read while the
+/// bag has that topic (SourceOptions::max_cameras limits them); the calibration is cut to the cameras read.
+///
 /// IMU samples are read when the source opens (and checked with checkStreams, like a folder's); images one at a
 /// time as next() reaches them. A topic that is missing or of another type is an InputError listing the bag's
 /// topics; a stamp that does not increase names the topic and the message's index on it.
