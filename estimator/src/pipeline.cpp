@@ -11,7 +11,6 @@
 #include <deque>
 #include <filesystem>
 #include <fstream>
-#include <functional>
 #include <future>
 #include <memory>
 #include <mutex>
@@ -487,58 +486,11 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   int frames_pending = 0;
   bool exhausted = false;
 
-  // one event through the filter and into the outputs
-  std::function<void(Pending&)> process;
-  std::function<void()> flushGroup;
   std::vector<TagDetection> group_dets;  // the frame set being gathered
   int64_t group_t = 0;
   int group_frames = 0;
-  auto processImu = [&](Pending& p) {
-    if (const auto* imu = std::get_if<ImuSample>(&p.ev)) {
-      if (opts.detect_only) return;
-      const auto t0 = Clock::now();
-      ekf.addImu(*imu);
-      check([&](TagEkf& k) { k.addImu(*imu); });
-      res.time_filter_s += seconds(Clock::now() - t0);
-      if (opts.on_imu && ekf.initialised()) opts.on_imu(ekf);
-      if (imu_rate && ekf.initialised()) {
-        const FilterState s = ekf.state();
-        const Pose& T = s.T_ref_imu;
-        std::fprintf(imu_rate->f, "%lld,%.9f,%.9f,%.9f,%.12f,%.12f,%.12f,%.12f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f\n",
-                     static_cast<long long>(s.t_ns), T.p.x(), T.p.y(), T.p.z(), T.q.w(), T.q.x(), T.q.y(), T.q.z(),
-                     s.v_ref.x(), s.v_ref.y(), s.v_ref.z(), s.body_rate.x(), s.body_rate.y(), s.body_rate.z());
-      }
-    }
-  };
-  auto processFrame = [&](Pending& p) {
-    const auto& frame = std::get<CameraFrame>(p.ev);
-    const int64_t t_imu = eventTimeNs(p.ev, calib);
-    std::vector<TagDetection> dets;
-    if (frame.detections) {
-      dets = *frame.detections;
-    } else if (p.dets) {
-      const auto t0 = Clock::now();
-      dets = p.dets->get();
-      res.time_wait_detection_s += seconds(Clock::now() - t0);
-    }
-    for (TagDetection& d : dets) d.camera = frame.camera;
-    // the frames of the rig's cameras taken at one time go to the filter together
-    if (group_frames > 0 && t_imu != group_t) flushGroup();
-    group_t = t_imu;
-    group_dets.insert(group_dets.end(), dets.begin(), dets.end());
-    if (++group_frames >= calib.numCameras()) flushGroup();
-  };
-  process = [&](Pending& p) {
-    if (std::holds_alternative<ImuSample>(p.ev)) {
-      flushGroup();
-      processImu(p);
-    } else {
-      processFrame(p);
-    }
-  };
-
   // one frame set (every camera's frame of one time) through the filter and into the outputs
-  flushGroup = [&]() {
+  auto flushGroup = [&]() {
     if (group_frames == 0) return;
     const int64_t t_imu = group_t;
     const std::vector<TagDetection> dets = std::move(group_dets);
@@ -596,6 +548,51 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
                      static_cast<long long>(s.t_ns), id, T->p.x(), T->p.y(), T->p.z(), T->q.w(), T->q.x(), T->q.y(),
                      T->q.z(), std::sqrt(P->topLeftCorner<3, 3>().trace()), std::sqrt(P->bottomRightCorner<3, 3>().trace()));
       }
+    }
+  };
+
+  // one IMU sample through the filter(s) and into imu_rate.csv
+  auto processImu = [&](const ImuSample& imu) {
+    if (opts.detect_only) return;
+    const auto t0 = Clock::now();
+    ekf.addImu(imu);
+    check([&](TagEkf& k) { k.addImu(imu); });
+    res.time_filter_s += seconds(Clock::now() - t0);
+    if (opts.on_imu && ekf.initialised()) opts.on_imu(ekf);
+    if (imu_rate && ekf.initialised()) {
+      const FilterState s = ekf.state();
+      const Pose& T = s.T_ref_imu;
+      std::fprintf(imu_rate->f, "%lld,%.9f,%.9f,%.9f,%.12f,%.12f,%.12f,%.12f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f\n",
+                   static_cast<long long>(s.t_ns), T.p.x(), T.p.y(), T.p.z(), T.q.w(), T.q.x(), T.q.y(), T.q.z(),
+                   s.v_ref.x(), s.v_ref.y(), s.v_ref.z(), s.body_rate.x(), s.body_rate.y(), s.body_rate.z());
+    }
+  };
+  // one camera frame: its detections join the frame set of its instant
+  auto processFrame = [&](Pending& p) {
+    const auto& frame = std::get<CameraFrame>(p.ev);
+    const int64_t t_imu = eventTimeNs(p.ev, calib);
+    std::vector<TagDetection> dets;
+    if (frame.detections) {
+      dets = *frame.detections;
+    } else if (p.dets) {
+      const auto t0 = Clock::now();
+      dets = p.dets->get();
+      res.time_wait_detection_s += seconds(Clock::now() - t0);
+    }
+    for (TagDetection& d : dets) d.camera = frame.camera;
+    // the frames of the rig's cameras taken at one time go to the filter together
+    if (group_frames > 0 && t_imu != group_t) flushGroup();
+    group_t = t_imu;
+    group_dets.insert(group_dets.end(), dets.begin(), dets.end());
+    if (++group_frames >= calib.numCameras()) flushGroup();
+  };
+  // one event through the filter and into the outputs
+  auto process = [&](Pending& p) {
+    if (const auto* imu = std::get_if<ImuSample>(&p.ev)) {
+      flushGroup();
+      processImu(*imu);
+    } else {
+      processFrame(p);
     }
   };
 

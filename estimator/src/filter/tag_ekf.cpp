@@ -223,7 +223,7 @@ void TagEkf::newTag(const TagDetection& det, const std::vector<TagDetection>& ot
   if (!cornersUsable(det)) return;
   std::vector<std::pair<const TagDetection*, const ekf::SecondaryCamera*>> others;
   for (const TagDetection& d : other_dets)
-    if (d.id == det.id && cornersUsable(d)) others.emplace_back(&d, &others_[static_cast<size_t>(d.camera - 1)]);
+    if (d.id == det.id && cornersUsable(d)) others.emplace_back(&d, &secondary(d));
   if (tag_init_.observe(s_, t_ns_, det, sizeOf(det.id), lastGyro(), others)) {
     info_[det.id].consecutive_rejections = 0;
     info_[det.id].times_seen = 1;
@@ -342,7 +342,7 @@ bool TagEkf::updateTag(const TagDetection& det) {
   const bool primary = det.camera == 0;
   const ekf::TagMeasurement m =
       ekf::measureTag(s_.x, calib_.camera, det, fixedPose(det.id), sizeOf(det.id), noise_, lastGyro(),
-                      primary ? nullptr : &others_[static_cast<size_t>(det.camera - 1)]);
+                      primary ? nullptr : &secondary(det));
   if (!m.valid) {
     // the tag is seen but predicted behind the camera: the estimate is far off, count it as a gated update
     rec.nis = std::numeric_limits<double>::infinity();
@@ -409,7 +409,7 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
         if (o->id == det.id && o->camera == det.camera) continue;
         const Pose T_o = s_.x.hasTag(o->id) ? s_.x.tag(o->id) : known_.fixed.at(o->id);
         const bool other = o->camera > 0;
-        const ekf::SecondaryCamera* k = other ? &others_[static_cast<size_t>(o->camera - 1)] : nullptr;
+        const ekf::SecondaryCamera* k = other ? &secondary(*o) : nullptr;
         Vec8 z;
         if (!predictCorners(other ? k->camera : s_.x.camera(), X, other ? E * k->T_cam0_cam : E, T_o, sizeOf(o->id),
                             &z)) {
@@ -691,7 +691,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     // bring them in
     for (const auto& d : other_dets)
       if (!known(d.id) && cornersUsable(d))
-        tag_init_.observeOtherCamera(s_, d, sizeOf(d.id), others_[static_cast<size_t>(d.camera - 1)], lastGyro());
+        tag_init_.observeOtherCamera(s_, d, sizeOf(d.id), secondary(d), lastGyro());
     for (const auto& d : dets)
       if (count[d.id] == 1 && !known(d.id)) newTag(d, other_dets);
     tag_init_.prune(s_, t_ns_);

@@ -194,8 +194,12 @@ class TagEkf {
   /// per camera: the distance from the principal point to the farthest image corner (imageZone)
   std::vector<double> zone_radius_px_;
   std::vector<ekf::SecondaryCamera> others_;  ///< cam1, cam2, ... (others_[k-1] is camera k)
+  /// The camera of a detection of cam1, cam2, ... (det.camera > 0).
+  const ekf::SecondaryCamera& secondary(const TagDetection& det) const {
+    return others_[static_cast<size_t>(det.camera - 1)];
+  }
   const CameraModel& cameraOf(const TagDetection& det) const {
-    return det.camera > 0 ? others_[static_cast<size_t>(det.camera - 1)].camera : calib_.camera;
+    return det.camera > 0 ? secondary(det).camera : calib_.camera;
   }
   ekf::Propagator prop_;
   ekf::StartUp startup_;
