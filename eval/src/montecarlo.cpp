@@ -206,7 +206,7 @@ RunSummary runOne(const MonteCarloOptions& o, const RunOptions& base, const std:
     const sim::SimConfig truth = simulationConfig(o, s.seed);
     if (rec.last->intrinsics_sigma.size() > 0) s.fx_error = rec.last->camera.fx / truth.camera.fx - 1.0;
     if (rec.last->time_offset_sigma_s >= 0.0)
-      s.time_offset_error_s = rec.last->time_offset_s - (truth.timeshift_cam_imu_s + truth.camera_time_offset_s);
+      s.time_offset_error_s = rec.last->time_offset_s - (truth.timeshift_cam_imu_s + truth.calib_error.time_offset_s);
   }
   if (!rec.steps.empty() && rec.reference_tag >= 0) {
     const auto ref =
@@ -329,8 +329,8 @@ sim::SimConfig simulationConfig(const MonteCarloOptions& o, uint64_t seed, bool 
   c.render = o.render;
   if (o.fovy_deg > 0) c.camera = sim::SimConfig::pinholeFromFovy(c.camera.width, c.camera.height, o.fovy_deg);
   else if (o.radtan_distortion) c.camera = sim::SimConfig::eurocCam0Camera(true);
-  c.calib_focal_error = o.focal_error;
-  c.camera_time_offset_s = o.time_offset_s;
+  c.calib_error.focal = o.focal_error;
+  c.calib_error.time_offset_s = o.time_offset_s;
   return c;
 }
 

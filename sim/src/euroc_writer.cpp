@@ -112,6 +112,12 @@ std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, con
   y += "  initial_gyro_bias_sigma: " + num(c.initial_gyro_bias_sigma) + "  # [rad/s]\n";
   y += "  initial_accel_bias_sigma: " + num(c.initial_accel_bias_sigma) + "  # [m/s^2]\n";
   y += "  gravity: " + num(c.gravity) + "  # [m/s^2], world z up\n";
+  y += "calibration_error:  # the written calibration (sensor.yaml) minus the truth the simulator used\n";
+  y += "  drawn_scale: " + num(c.calib_error_scale) + "  # x Kalibr-typical sigmas, seed stream calibration (id " +
+       std::to_string(static_cast<uint64_t>(SeedStream::Calibration)) + ", seed " +
+       hex64(streamSeed(c.seed, SeedStream::Calibration)) + ")\n";
+  y += sim.calibrationError().yaml("  ");
+  y += "camera_profile: " + yamlStr(c.camera_profile) + "\n";
   const StressConfig& s = c.stress;
   y += "stress:\n";
   y += "  exposure_s: " + num(s.exposure_s) + "  # [s]\n";
@@ -122,6 +128,8 @@ std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, con
   y += "  exposure_jitter: " + num(s.exposure_jitter) + "  # [log units]\n";
   y += "  occluded_fraction: " + num(s.occluded_fraction) + "\n";
   y += "  dropped_fraction: " + num(s.dropped_fraction) + "\n";
+  y += "  vignetting: " + yamlList({s.vignetting_a2, s.vignetting_a4}) + "  # a2 a4: x (1 + a2 r^2 + a4 r^4)\n";
+  y += "  black_level_dn: " + num(s.black_level_dn) + "  # [DN]\n";
   y += "render:\n";
   y += "  supersample: " + std::to_string(c.render.supersample) + "\n";
   y += "  msaa_samples: " + std::to_string(c.render.msaa_samples) + "\n";

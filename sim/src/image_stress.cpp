@@ -35,6 +35,25 @@ cv::Mat scaleExposure(const cv::Mat& img, double scale, double offset_dn) {
   return out;
 }
 
+cv::Mat applyVignetting(const cv::Mat& img, double a2, double a4, const Vec2& centre_px) {
+  if (img.type() != CV_8UC1) throw ConfigError("vignetting: image must be CV_8UC1");
+  if (!std::isfinite(a2) || !std::isfinite(a4) || 1 + std::min(0.0, a2) + std::min(0.0, a4) < 0)
+    throw ConfigError("vignetting: 1 + a2 r^2 + a4 r^4 must stay >= 0 for r in [0, 1]");
+  double r_max2 = 0;
+  for (double x : {0.0, double(img.cols - 1)})
+    for (double y : {0.0, double(img.rows - 1)}) r_max2 = std::max(r_max2, (Vec2(x, y) - centre_px).squaredNorm());
+  cv::Mat out(img.size(), CV_8UC1);
+  for (int r = 0; r < img.rows; ++r) {
+    const uint8_t* in = img.ptr<uint8_t>(r);
+    uint8_t* o = out.ptr<uint8_t>(r);
+    for (int c = 0; c < img.cols; ++c) {
+      const double q = (Vec2(c, r) - centre_px).squaredNorm() / r_max2;  // r^2
+      o[c] = cv::saturate_cast<uint8_t>(in[c] * (1 + a2 * q + a4 * q * q));
+    }
+  }
+  return out;
+}
+
 cv::Mat addPixelNoise(const cv::Mat& img, const PixelNoise& noise, std::mt19937_64& rng) {
   if (img.type() != CV_8UC1) throw ConfigError("pixel noise: image must be CV_8UC1");
   if (!(noise.gain_dn_per_e >= 0) || !(noise.read_noise_dn >= 0)) throw ConfigError("pixel noise must be >= 0");

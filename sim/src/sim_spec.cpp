@@ -5,6 +5,7 @@
 #include <stdexcept>
 
 #include "tagvio/core/errors.hpp"
+#include "tagvio/sim/camera_profile.hpp"
 
 namespace tagvio::sim {
 
@@ -45,9 +46,14 @@ SimConfig parseSimSpec(const std::string& spec) {
       else if (k == "fovy") c.camera = SimConfig::pinholeFromFovy(c.camera.width, c.camera.height, std::stod(v));
       else if (k == "distortion") c.camera = SimConfig::eurocCam0Camera(v == "radtan");
       else if (k == "stereo") stereo = v == "1" || v == "true";
-      else if (k == "focal_error") c.calib_focal_error = std::stod(v);
-      else if (k == "time_offset") c.camera_time_offset_s = std::stod(v);
-      else if (k == "extrinsic_error_deg") c.calib_extrinsic_rotation_error = Vec3(0, std::stod(v) * M_PI / 180, 0);
+      else if (k == "calib_error") c.calib_error_scale = std::stod(v);
+      else if (k == "profile") {
+        applyCameraProfile(v, c);
+        c.camera_profile = v;
+      }
+      else if (k == "focal_error") c.calib_error.focal = std::stod(v);
+      else if (k == "time_offset") c.calib_error.time_offset_s = std::stod(v);
+      else if (k == "extrinsic_error_deg") c.calib_error.extrinsic_rotation = Vec3(0, std::stod(v) * M_PI / 180, 0);
       else if (k == "spike_at") c.faults.imu_spike_at_s = std::stod(v);
       else if (k == "dropout_at") c.faults.imu_dropout_at_s = std::stod(v);
       else if (k == "moved_tag") c.faults.moved_tag_id = std::stoi(v);

@@ -168,9 +168,8 @@ void SimConfig::validate() const {
   if (!(imu.rate_hz > 0 && imu.rate_hz <= 10000.0)) fail("IMU rate must be in (0, 10000] Hz");
   if (!finite(timeshift_cam_imu_s) || std::abs(timeshift_cam_imu_s) > 1.0)
     fail("timeshift_cam_imu must be within +-1 s");
-  if (!finite(calib_focal_error) || std::abs(calib_focal_error) > 0.5) fail("calib_focal_error must be within +-0.5");
-  if (!finite(camera_time_offset_s) || std::abs(camera_time_offset_s) > 0.1)
-    fail("camera_time_offset_s must be within +-0.1 s");
+  calib_error.validate();
+  if (!(calib_error_scale >= 0 && calib_error_scale <= 100)) fail("calibration error scale must be in [0, 100]");
   for (double x : {imu.gyro_noise, imu.gyro_walk, imu.accel_noise, imu.accel_walk, initial_gyro_bias_sigma,
                    initial_accel_bias_sigma})
     if (!(x >= 0 && finite(x))) fail("IMU noise densities and bias sigmas must be >= 0");
@@ -185,10 +184,11 @@ void SimConfig::validate() const {
   if (!(s.exposure_jitter >= 0 && finite(s.exposure_jitter))) fail("exposure jitter must be >= 0");
   if (!(s.occluded_fraction >= 0 && s.occluded_fraction <= 1)) fail("occluded fraction must be in [0, 1]");
   if (!(s.dropped_fraction >= 0 && s.dropped_fraction <= 1)) fail("dropped fraction must be in [0, 1]");
+  if (!(finite(s.vignetting_a2) && finite(s.vignetting_a4) && 1 + std::min(0.0, s.vignetting_a2) + std::min(0.0, s.vignetting_a4) >= 0))
+    fail("vignetting: 1 + a2 r^2 + a4 r^4 must stay >= 0 for r in [0, 1]");
+  if (!(s.black_level_dn >= 0 && s.black_level_dn <= 128)) fail("black level must be in [0, 128] DN");
   if (!(detection_noise_px >= 0 && finite(detection_noise_px))) fail("detection noise must be >= 0 px");
   if (render.supersample < 1) fail("supersample must be >= 1");
-  if (!calib_extrinsic_rotation_error.allFinite() || calib_extrinsic_rotation_error.norm() > 0.5)
-    fail("extrinsic rotation error must be at most 0.5 rad");
   const FaultConfig& f = faults;
   if (!(finite(f.imu_spike_s) && f.imu_spike_s > 0 && f.imu_spike_s <= 10)) fail("IMU spike length must be in (0, 10] s");
   if (!(finite(f.imu_spike_accel) && std::abs(f.imu_spike_accel) <= 1e4)) fail("IMU spike must be at most 1e4 m/s^2");
@@ -216,6 +216,8 @@ struct Simulator::Impl {
   std::vector<std::unique_ptr<Renderer>> renderers;
   std::optional<ImuNoiseGenerator> noise;
   Calibration calib;
+  CalibrationError calib_error;  // written calibration - truth
+  Mat3 M_gyro = Mat3::Identity(), M_accel = Mat3::Identity();  // the true IMU's reading matrices
   double duration = 0;           // [s]
   int64_t n_imu = 0, n_cam = 0;  // counts
   int64_t k_imu = 0, k_cam = 0;  // next indices
@@ -257,7 +259,10 @@ SimImu Simulator::Impl::makeImu(int64_t k) {
   const int64_t t_ns = imuTimeNs(k);
   const TrajectorySample s = traj->sample(trajTime(t_ns));
   // exact reading from the derivatives, then bias + white noise
-  const ImuMeasurement exact = exactImu(s, cfg.gravity);
+  ImuMeasurement exact = exactImu(s, cfg.gravity);
+  // the true IMU's scale factors and axis misalignment (CalibrationError): part of what it "exactly" reads
+  exact.gyro = M_gyro * exact.gyro;
+  exact.accel = M_accel * exact.accel;
   out.exact.t_ns = t_ns;
   out.exact.gyro = exact.gyro;
   out.exact.accel = exact.accel;
@@ -329,8 +334,8 @@ SimFrame Simulator::Impl::makeFrame(int64_t k, int cam) {
   const CameraCalibration& cc = cams[static_cast<size_t>(cam)];
   f.t_imu_ns = frameTimeNs(k);
   f.t_cam_ns = frameStampNs(k) - std::llround(cc.timeshift_cam_imu * 1e9);
-  // the image is taken camera_time_offset_s after its stamp says
-  const double t_mid = trajTime(f.t_imu_ns + std::llround(cfg.camera_time_offset_s * 1e9));
+  // the image is taken calib_error.time_offset_s after its stamp says
+  const double t_mid = trajTime(f.t_imu_ns + std::llround(calib_error.time_offset_s * 1e9));
   f.T_world_imu = traj->sample(t_mid).T_world_imu;
   f.T_world_cam = f.T_world_imu * cc.T_imu_cam;
   f.dropped = dropped[size_t(k)] != 0;
@@ -363,7 +368,11 @@ SimFrame Simulator::Impl::makeFrame(int64_t k, int cam) {
 
   // render (with blur), then photometric stress, occluder and pixel noise
   cv::Mat img = renderExposure(t_mid, cam);
-  if (f.exposure_scale != 1.0) img = scaleExposure(img, f.exposure_scale);
+  if (s.vignetting_a2 != 0.0 || s.vignetting_a4 != 0.0) {
+    const CameraModel& cm = cams[static_cast<size_t>(cam)].camera;
+    img = applyVignetting(img, s.vignetting_a2, s.vignetting_a4, Vec2(cm.cx, cm.cy));
+  }
+  if (f.exposure_scale != 1.0 || s.black_level_dn != 0.0) img = scaleExposure(img, f.exposure_scale, s.black_level_dn);
   if (f.occluded) {
     // cover one tag in view (chosen by the occluder stream) over 30..100 % of its extent
     std::vector<TagDetection> in_view = project(f.T_world_imu, f.t_imu_ns, cam);
@@ -390,6 +399,13 @@ Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
   cfg.validate();
   m.cfg = std::move(cfg);
   const SimConfig& c = m.cfg;
+  // the written calibration's error: the configured one plus a Kalibr-typical draw
+  m.calib_error = c.calib_error;
+  if (c.calib_error_scale > 0) {
+    std::mt19937_64 rng(streamSeed(c.seed, SeedStream::Calibration));
+    m.calib_error = m.calib_error + CalibrationError::draw(c.calib_error_scale, rng);
+    m.calib_error.validate();
+  }
 
   // scene and rig
   m.scene.emplace(Scene::fromFile(c.scene_path));
@@ -413,15 +429,22 @@ Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
   while (m.n_imu > 0 && double(m.imuTimeNs(m.n_imu - 1) - c.start_time_ns) * 1e-9 > m.duration + 1e-12) --m.n_imu;
   while (m.n_cam > 0 &&
          double(m.frameTimeNs(m.n_cam - 1) - c.start_time_ns) * 1e-9 + c.stress.exposure_s / 2 +
-                 std::max(0.0, c.camera_time_offset_s) >
+                 std::max(0.0, m.calib_error.time_offset_s) >
              m.duration + 1e-9)
     --m.n_cam;
 
   // calibration the estimator may know
+  const CalibrationError& e = m.calib_error;
   m.calib.camera = c.camera;
-  m.calib.camera.fx *= 1.0 + c.calib_focal_error;
-  m.calib.camera.fy *= 1.0 + c.calib_focal_error;
-  m.calib.T_imu_cam = Pose(c.T_imu_cam.q * expQuat(c.calib_extrinsic_rotation_error), c.T_imu_cam.p);
+  m.calib.camera.fx *= 1.0 + e.focal;
+  m.calib.camera.fy *= 1.0 + e.focal;
+  m.calib.camera.cx += e.principal_point_px.x();
+  m.calib.camera.cy += e.principal_point_px.y();
+  if (c.camera.model != DistortionModel::None)
+    for (size_t i = 0; i < 4; ++i) m.calib.camera.coeffs[i] += e.distortion[i];
+  m.calib.T_imu_cam = Pose(c.T_imu_cam.q * expQuat(e.extrinsic_rotation), c.T_imu_cam.p + e.extrinsic_translation);
+  m.M_gyro = CalibrationError::imuMatrix(e.gyro_scale, e.gyro_misalignment);
+  m.M_accel = CalibrationError::imuMatrix(e.accel_scale, e.accel_misalignment);
   m.calib.timeshift_cam_imu = c.timeshift_cam_imu_s;
   m.calib.camera_rate_hz = c.camera_rate_hz;
   m.calib.extra_cameras = c.extra_cameras;
@@ -486,6 +509,7 @@ std::optional<SimEvent> Simulator::next() {
 
 const SimConfig& Simulator::config() const { return impl_->cfg; }
 const Calibration& Simulator::calibration() const { return impl_->calib; }
+const CalibrationError& Simulator::calibrationError() const { return impl_->calib_error; }
 const Scene& Simulator::scene() const { return *impl_->scene; }
 const Trajectory& Simulator::trajectory() const { return *impl_->traj; }
 const std::vector<TagInfo>& Simulator::tags() const { return impl_->scene->tags(); }

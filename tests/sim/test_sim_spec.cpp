@@ -39,8 +39,8 @@ TEST(SimSpec, EveryKeyReachesItsField) {
   EXPECT_EQ(c.stress.blur_subframes, 8) << "an exposure without subframes blurs over 8";
   EXPECT_DOUBLE_EQ(c.stress.occluded_fraction, 0.2);
   EXPECT_EQ(c.render.supersample, 2);
-  EXPECT_DOUBLE_EQ(c.calib_focal_error, 0.01);
-  EXPECT_NEAR(c.calib_extrinsic_rotation_error.y(), 2.0 * M_PI / 180.0, 1e-15);
+  EXPECT_DOUBLE_EQ(c.calib_error.focal, 0.01);
+  EXPECT_NEAR(c.calib_error.extrinsic_rotation.y(), 2.0 * M_PI / 180.0, 1e-15);
   EXPECT_DOUBLE_EQ(c.faults.imu_spike_at_s, 4.0);
   EXPECT_DOUBLE_EQ(c.faults.imu_dropout_at_s, 6.0);
   EXPECT_DOUBLE_EQ(c.faults.bad_stamp_at_s, 8.0);

@@ -105,15 +105,15 @@ TEST(Accuracy, TableHandheldOnlineCalibrationRecoversFocalLengthAndTimeOffset) {
   c.motion = "handheld";
   c.duration_s = 30.0;
   c.seed = 1;
-  c.calib_focal_error = 0.01;
-  c.camera_time_offset_s = 0.005;
+  c.calib_error.focal = 0.01;
+  c.calib_error.time_offset_s = 0.005;
   RunOptions opts;
   loadRunConfig(std::string(TAGVIO_SOURCE_DIR) + "/config/online_calibration.yaml", opts);
   const Outcome o = runScenario(c, opts);
   ASSERT_TRUE(o.run.final_state);
   const FilterState& s = *o.run.final_state;
   const double fx = s.camera.fx / c.camera.fx - 1.0, fy = s.camera.fy / c.camera.fy - 1.0;
-  const double dt = s.time_offset_s - c.camera_time_offset_s;
+  const double dt = s.time_offset_s - c.calib_error.time_offset_s;
   std::printf("online calibration, table/handheld 30 s image level: fx %+.4f %% (sigma %.4f %%), fy %+.4f %%, "
               "time offset %+.3f ms (sigma %.3f ms); pos RMSE %.2f mm, mean NEES pose %.2f\n",
               100 * fx, 100 * s.intrinsics_sigma(0) / c.camera.fx, 100 * fy, 1e3 * dt, 1e3 * s.time_offset_sigma_s,

@@ -208,7 +208,7 @@ TEST(Faults, TagSizeConfigured10PercentLarge) {
 // estimating the extrinsics online instead keeps the filter consistent and halves the error.
 TEST(Faults, ExtrinsicRotated2deg) {
   sim::SimConfig c = baseline();
-  c.calib_extrinsic_rotation_error = Vec3(0, 2.0 * M_PI / 180, 0);
+  c.calib_error.extrinsic_rotation = Vec3(0, 2.0 * M_PI / 180, 0);
   RunOptions checked;
   checked.check_extrinsics = true;
   const FaultOutcome clean = runFault(baseline(), checked, 0.0);

@@ -1,4 +1,5 @@
 // tagvio simulate: render a scene along a motion and write an EuRoC/ASL folder (see sim/euroc_writer.hpp).
+#include <functional>
 #include <iostream>
 #include <memory>
 #include <optional>
@@ -9,6 +10,7 @@
 #include "tagvio/core/errors.hpp"
 #include "tagvio/core/progress.hpp"
 #include "tagvio/sim/bag_writer.hpp"
+#include "tagvio/sim/camera_profile.hpp"
 #include "tagvio/sim/euroc_writer.hpp"
 #include "tagvio/sim/simulator.hpp"
 
@@ -32,7 +34,30 @@ struct SimulateArgs {
   bool no_imu_noise = false;
   bool bag = false;
   bool stereo = false;
+  std::string camera_profile = "ideal";
+  std::vector<double> vignetting;     // a2 a4
 };
+
+// --camera-profile sets the render and stress options it defines; those given explicitly on the command line win
+void applyProfileUnderOptions(const CLI::App& sub, const std::string& profile, sim::SimConfig& c) {
+  const sim::SimConfig given = c;
+  sim::applyCameraProfile(profile, c);
+  sim::StressConfig& s = c.stress;
+  const sim::StressConfig& g = given.stress;
+  const std::pair<const char*, std::function<void()>> explicit_options[] = {
+      {"--supersample", [&] { c.render.supersample = given.render.supersample; }},
+      {"--optics-blur", [&] { c.render.optics_blur_px = given.render.optics_blur_px; }},
+      {"--exposure", [&] { s.exposure_s = g.exposure_s; }},
+      {"--blur-subframes", [&] { s.blur_subframes = g.blur_subframes; }},
+      {"--read-noise", [&] { s.read_noise_dn = g.read_noise_dn; }},
+      {"--shot-gain", [&] { s.shot_noise_gain = g.shot_noise_gain; }},
+      {"--exposure-scale", [&] { s.exposure_scale = g.exposure_scale; }},
+      {"--vignetting", [&] { s.vignetting_a2 = g.vignetting_a2; s.vignetting_a4 = g.vignetting_a4; }},
+      {"--black-level", [&] { s.black_level_dn = g.black_level_dn; }},
+  };
+  for (const auto& [name, keep] : explicit_options)
+    if (sub.count(name) > 0) keep();
+}
 
 int runSimulate(SimulateArgs& a) {
   sim::SimConfig& c = a.cfg;
@@ -75,6 +100,7 @@ int runSimulate(SimulateArgs& a) {
     c.T_imu_cam = Pose::fromMatrix(T);
   }
   c.imu_noise = !a.no_imu_noise;
+  c.camera_profile = a.camera_profile;
   if (a.stereo) {
     if (c.camera.width != 752 || c.camera.height != 480 || a.fovy_deg > 0 || !a.intrinsics.empty())
       throw ConfigError("--stereo adds EuRoC's cam1 (752x480): give it with EuRoC's cam0 (no --fovy, --intrinsics, "
@@ -151,6 +177,12 @@ void addSimulateCommand(CLI::App& app, Action& action) {
 
   // camera
   auto* g_cam = sub->add_option_group("camera", "camera (default: EuRoC cam0 intrinsics, no distortion)");
+  g_cam->add_option("--camera-profile", args->camera_profile,
+                    "image formation: ideal (one sharp noise-free render) | vi_sensor (the real VI-Sensor: pixel "
+                    "footprint, optics and motion blur, noise, vignetting, dark level; docs/architecture.md). "
+                    "Render and stress options given explicitly override the profile's values")
+      ->check(CLI::IsMember(sim::cameraProfileNames()))
+      ->capture_default_str();
   g_cam->add_option("--width", args->width, "image width [px]")->check(CLI::PositiveNumber)->capture_default_str();
   g_cam->add_option("--height", args->height, "image height [px]")->check(CLI::PositiveNumber)->capture_default_str();
   g_cam->add_option("--fovy", args->fovy_deg, "vertical field of view [deg]: pinhole fx = fy = (H/2)/tan(fovy/2), "
@@ -210,8 +242,26 @@ void addSimulateCommand(CLI::App& app, Action& action) {
       ->check(CLI::Range(0.0, 1.0))->capture_default_str();
   g_st->add_option("--dropped-fraction", c.stress.dropped_fraction, "fraction of frames dropped [0..1]")
       ->check(CLI::Range(0.0, 1.0))->capture_default_str();
+  g_st->add_option("--vignetting", args->vignetting,
+                   "vignetting a2 a4: the image times 1 + a2 r^2 + a4 r^4, r = distance from the principal point / "
+                   "distance to the farthest corner")
+      ->expected(2);
+  g_st->add_option("--black-level", c.stress.black_level_dn, "dark level added before the noise [DN]")
+      ->check(CLI::Range(0.0, 128.0))->capture_default_str();
+  g_st->add_option("--calib-error", c.calib_error_scale,
+                   "write a calibration that is wrong by a Kalibr-typical error times this (drawn from the seed: "
+                   "intrinsics, distortion, camera-IMU rotation, translation and time offset, IMU scale and "
+                   "misalignment; recorded in sim_metadata.yaml); 0 = the true calibration")
+      ->check(CLI::Range(0.0, 100.0))->capture_default_str();
 
-  sub->callback([&action, args] { action = [args] { return runSimulate(*args); }; });
+  sub->callback([&action, args, sub] {
+    if (!args->vignetting.empty()) {
+      args->cfg.stress.vignetting_a2 = args->vignetting[0];
+      args->cfg.stress.vignetting_a4 = args->vignetting[1];
+    }
+    applyProfileUnderOptions(*sub, args->camera_profile, args->cfg);
+    action = [args] { return runSimulate(*args); };
+  });
 }
 
 }  // namespace tagvio::cli

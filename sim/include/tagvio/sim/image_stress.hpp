@@ -28,6 +28,11 @@ cv::Mat motionBlur(const std::function<cv::Mat(double t_s)>& render_at, double t
 /// gain ratio), offset_dn [DN] (black level).
 cv::Mat scaleExposure(const cv::Mat& img, double scale, double offset_dn = 0.0);
 
+/// Vignetting: out = clamp(round(in * (1 + a2 r^2 + a4 r^4))), r = |x - centre| / (distance from the centre to the
+/// farthest image corner) [-]. Throws ConfigError if the factor is negative anywhere in the image or the image is
+/// not CV_8UC1.
+cv::Mat applyVignetting(const cv::Mat& img, double a2, double a4, const Vec2& centre_px);
+
 /// Sensor noise in DN. Shot noise: a pixel of signal S [DN] holds S / gain electrons, Poisson distributed, so its
 /// variance is gain * S [DN^2] (Gaussian approximation); read noise adds read_noise_dn^2 [DN^2].
 struct PixelNoise {

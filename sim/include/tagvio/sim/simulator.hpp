@@ -37,6 +37,7 @@
 #include "tagvio/core/camera_model.hpp"
 #include "tagvio/core/geometry.hpp"
 #include "tagvio/core/sensor.hpp"
+#include "tagvio/sim/calibration_error.hpp"
 #include "tagvio/sim/renderer.hpp"
 #include "tagvio/sim/scene.hpp"
 #include "tagvio/sim/trajectory.hpp"
@@ -54,6 +55,7 @@ enum class SeedStream : uint64_t {
   Detection = 7,    ///< measurement-level mode: white Gaussian corner noise
   Exposure = 8,     ///< per-frame exposure/gain changes
   MotionOffset = 9, ///< Monte Carlo: where in the motion a run starts (tagvio montecarlo --vary-offset)
+  Calibration = 10, ///< the drawn calibration error (SimConfig::calib_error_scale)
 };
 /// splitmix64 finaliser (mix64 above).
 uint64_t mix64(uint64_t z);
@@ -72,6 +74,10 @@ struct StressConfig {
   double exposure_jitter = 0.0;  ///< per-frame exposure/gain change: scale *= exp(N(0, jitter^2)) [log-units]
   double occluded_fraction = 0.0;///< fraction of frames with an occluder over a tag [0..1]
   double dropped_fraction = 0.0; ///< fraction of frames dropped (not delivered, not written) [0..1]
+  /// Vignetting: the image is multiplied by 1 + a2 r^2 + a4 r^4, r = distance from the principal point over the
+  /// distance to the farthest image corner [-] (0, 0 = none).
+  double vignetting_a2 = 0.0, vignetting_a4 = 0.0;
+  double black_level_dn = 0.0;   ///< offset added before the noise (the sensor's dark level) [DN]
 };
 
 /// Faults in the sensor data, for reliability tests (docs/reliability.md). All off by default; times are seconds
@@ -117,15 +123,12 @@ struct SimConfig {
   /// apply to every camera; pixel noise and occluders are drawn for each camera, frame drops and exposure changes
   /// are the rig's (the same instants for all).
   std::vector<CameraCalibration> extra_cameras;
-  /// A calibration that is wrong where a real one can be (online-calibration studies): the calibration handed to
-  /// the estimator has fx and fy (1 + calib_focal_error) times the camera's true ones [-], and each image is taken
-  /// camera_time_offset_s after the instant its stamp says (a camera-IMU time offset the calibration's
-  /// timeshift_cam_imu misses; the estimator's time-offset state converges to it) [s]. Ground truth is the truth.
-  double calib_focal_error = 0.0;
-  double camera_time_offset_s = 0.0;
-  /// The calibration handed to the estimator has R_imu_cam turned by this rotation vector (applied on the camera
-  /// side: R_imu_cam Exp(e)) [rad]: a wrong extrinsic.
-  Vec3 calib_extrinsic_rotation_error = Vec3::Zero();
+  /// A calibration that is wrong the way a real one is (calibration_error.hpp): the written calibration differs
+  /// from the true camera and IMU the simulator uses by calib_error plus, when calib_error_scale > 0, an error drawn
+  /// from N(0, (calib_error_scale x CalibrationError::kalibrTypical())^2) with the Calibration seed stream (the
+  /// sum is Simulator::calibrationError() and sim_metadata.yaml's `calibration_error`). Ground truth is the truth.
+  CalibrationError calib_error;
+  double calib_error_scale = 0.0;               ///< multiple of the Kalibr-typical error drawn [-]; 0 = none
   FaultConfig faults;                           ///< sensor faults (reliability tests); none by default
 
   ImuNoise imu;                                 ///< densities and rate (default ADIS16448 at 200 Hz)
@@ -134,6 +137,7 @@ struct SimConfig {
   double initial_accel_bias_sigma = 0.0;        ///< initial accel bias ~ N(0, sigma^2) per axis [m/s^2]
   double gravity = 9.81007;                     ///< magnitude of gravity [m/s^2], world z up
 
+  std::string camera_profile = "ideal";         ///< the camera profile stress and render came from (metadata only)
   StressConfig stress;                          ///< image stress
   RenderOptions render;                         ///< renderer options (supersampling, MSAA, lights)
 
@@ -209,8 +213,10 @@ class Simulator {
   std::optional<SimEvent> next();
 
   const SimConfig& config() const;
-  /// The rig calibration an estimator may know (no ground truth in it).
+  /// The rig calibration an estimator may know (no ground truth in it; calibrationError() away from the truth).
   const Calibration& calibration() const;
+  /// The written calibration's error: SimConfig::calib_error plus the drawn one.
+  const CalibrationError& calibrationError() const;
   const Scene& scene() const;
   const Trajectory& trajectory() const;
   /// Ground-truth tags of the scene.
