@@ -24,17 +24,18 @@ void applyCameraProfile(const std::string& name, SimConfig& cfg) {
     return;
   }
   if (name == "vi_sensor") {
-    // values and their sources: docs/architecture.md, "Camera profiles"
-    r.supersample = 2;           // pixel footprint at twice the resolution
-    r.optics_blur_px = 0.4;      // edge spread of the real image
-    s.exposure_s = 0.004;        // exposure time [s]
+    // measured on the real image (tools/analysis/vi_sensor_image.py on shared/data/euroc_aprilgrid_image) unless
+    // said otherwise; docs/architecture.md, "Camera profiles", has the table
+    r.supersample = 2;            // the pixel footprint (a 1 px box) applied at twice the resolution
+    r.optics_blur_px = 0.57;      // gives the real edge spread: sigma 0.666 px in total
+    s.exposure_s = 0.004;         // exposure time [s]: the real recording's corner noise vs body rate
     s.blur_subframes = 4;
-    s.read_noise_dn = 1.0;
-    s.shot_noise_gain = 0.05;
-    s.vignetting_a2 = -0.3;
+    s.read_noise_dn = 0.74;       // sigma^2 = read^2 + gain S on the board's black and white
+    s.shot_noise_gain = 0.0186;
+    s.vignetting_a2 = -0.75;      // radial falloff under a planar lighting gradient (0.25 at the far corner)
     s.vignetting_a4 = 0.0;
-    s.black_level_dn = 10.0;
-    s.exposure_scale = 1.0;
+    s.exposure_scale = 1.12;      // the paper at ~280 DN, i.e. clipped at 255 as in the real image
+    s.black_level_dn = 42.0;      // the real black is 0.15 x the paper (ink and veiling glare); rendered ink is 0
     return;
   }
   std::string known;

@@ -613,3 +613,43 @@ TEST(CalibrationIo, NonRigidTransformIsRejected) {
   const std::string f = d.file("cam0.yaml", y);
   expectInputError([&] { readEurocCalibration(f, kApril + "/imu0_sensor.yaml"); }, f, 0);
 }
+
+// a board written by writeCornerCsvFrame (tagvio detect --board) reads back as the recording's own board: the grid
+// of the real recording, every corner where aprilGridCorner and the real files put it, off-board ids left out
+TEST(CornerCsvSource, WrittenBoardFramesReadBackAsTheRecordedGrid) {
+  const std::string target = std::string(TAGVIO_SHARED_DATA_DIR) + "/euroc_aprilgrid_image/target.yaml";
+  const AprilGridSpec g = readAprilGridTarget(target);
+  EXPECT_EQ(g.rows, 6);
+  EXPECT_EQ(g.cols, 6);
+  EXPECT_DOUBLE_EQ(g.tag_size, 0.088);
+  EXPECT_DOUBLE_EQ(g.spacing, 0.3);
+  TempDir d;
+  writeCornerFolder(d, "");
+  std::vector<TagDetection> dets(3);
+  dets[0].id = 7;
+  dets[1].id = 35;
+  dets[2].id = 36;  // not on a 6x6 board
+  for (auto& t : dets)
+    for (int k = 0; k < 4; ++k) t.corners_px[size_t(k)] = Vec2(100 + 10 * k + t.id, 200 - 10 * k);
+  EXPECT_EQ(writeCornerCsvFrame(d.str() + "/cam0/5000.csv", 5000, dets, [](int) { return 0.0; }, &g), 2);
+  CornerCsvSource src(d.str());
+  EXPECT_TRUE(src.hasBoard());
+  EXPECT_EQ(src.grid().rows, 6);
+  EXPECT_DOUBLE_EQ(src.grid().spacing, 0.3);
+  CornerCsvSource real(kApril);
+  for (const auto& [id, c] : src.boardCorners())
+    for (int k = 0; k < 4; ++k) EXPECT_LT((c[size_t(k)] - real.boardCorners().at(id)[size_t(k)]).norm(), 1e-9) << id;
+  EXPECT_EQ(src.boardCorners().size(), 2u);
+}
+
+TEST(CornerCsvSource, BadTargetFilesNameTheFile) {
+  TempDir d;
+  expectInputError([&] { readAprilGridTarget(d.str() + "/none.yaml"); }, "none.yaml", 0);
+  const std::string cb = d.file("checker.yaml", "target_type: 'checkerboard'\ntargetRows: 6\n");
+  expectInputError([&] { readAprilGridTarget(cb); }, "checker.yaml", 0);
+  const std::string miss = d.file("miss.yaml", "target_type: 'aprilgrid'\ntagRows: 6\ntagCols: 6\ntagSize: 0.1\n");
+  expectInputError([&] { readAprilGridTarget(miss); }, "miss.yaml", 0);
+  const std::string bad = d.file("bad.yaml", "target_type: 'aprilgrid'\ntagRows: 6\ntagCols: x\ntagSize: 0.1\n"
+                                             "tagSpacing: 0.3\n");
+  expectInputError([&] { readAprilGridTarget(bad); }, "bad.yaml", 3);
+}

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -27,7 +28,7 @@ namespace {
 namespace fs = std::filesystem;
 
 struct DetectArgs {
-  std::string input, out, config, calib, imu_calib;
+  std::string input, out, config, calib, imu_calib, board;
   BagTopics topics;
   bool overlay = false, force = false, quiet = false;
 };
@@ -101,6 +102,11 @@ int runDetect(const DetectArgs& a) {
   long frames = 0, with = 0, total = 0;
   double detect_s = 0;
   std::unique_ptr<TagDetector> detector;
+  std::optional<AprilGridSpec> board;
+  if (!a.board.empty()) {
+    board = readAprilGridTarget(a.board);
+    opts.filter.tags.default_size = board->tag_size;
+  }
   // one image: detect, write its corner CSV, its table row and its overlay
   auto one = [&](int64_t t_ns, const cv::Mat& gray, const std::string& name, bool print, int camera) {
     if (!detector) detector = std::make_unique<TagDetector>(opts.detector);
@@ -113,7 +119,7 @@ int runDetect(const DetectArgs& a) {
     const std::string stem = std::to_string(t_ns), cam = "cam" + std::to_string(camera);
     if (camera > 0) fs::create_directories(fs::path(a.out) / cam, ec);
     writeCornerCsvFrame(a.out + "/" + cam + "/" + stem + ".csv", t_ns, dets,
-                        [&](int id) { return opts.filter.tags.sizeOf(id); });
+                        [&](int id) { return opts.filter.tags.sizeOf(id); }, board ? &*board : nullptr);
     std::string ids;
     for (const auto& d : dets) ids += (ids.empty() ? "" : " ") + std::to_string(d.id);
     std::fprintf(table.f, "%lld,%s,%zu,%s\n", static_cast<long long>(t_ns), name.c_str(), dets.size(), ids.c_str());
@@ -177,7 +183,7 @@ void addDetectCommand(CLI::App& app, Action& action) {
   sub->footer(
       "Input: a folder of images (names that are numbers are times [ns], else the order counts), an EuRoC folder or a\n"
       "ROS bag. Output: OUT/cam0/<t_ns>.csv (ts,tag_rows,tag_cols,tag_size,tag_spacing,kp_x,kp_y,p_x,p_y,p_z,tag_id,\n"
-      "corner_idx with tag_rows = tag_cols = 0: no board), OUT/detections.csv (count and ids per image), with --overlay\n"
+      "corner_idx with tag_rows = tag_cols = 0 without --board), OUT/detections.csv (count and ids per image), with --overlay\n"
       "OUT/overlay/<t_ns>.png; from a recording also imu0.csv, cam0_sensor.yaml and imu0_sensor.yaml, so that\n"
       "`tagvio run OUT` runs the filter on these corners. A rig's further cameras go to OUT/cam1/, cam1_sensor.yaml,\n"
       "OUT/overlay/cam1_<t_ns>.png, ...");
@@ -188,6 +194,11 @@ void addDetectCommand(CLI::App& app, Action& action) {
   sub->add_flag("--overlay", args->overlay, "also write each image with its detections drawn (OUT/overlay/)");
   sub->add_flag("--quiet", args->quiet, "no progress bar and no per-image lines");
   sub->add_option("--calib", args->calib, "Kalibr camchain-imucam.yaml (as for tagvio run)");
+  sub->add_option("--board", args->board,
+                  "Kalibr AprilGrid target.yaml: the corner CSVs carry every corner's position on the board (as a "
+                  "Kalibr/yac recording does; `tagvio validate` then checks the map and the trajectory against it); "
+                  "tags not on the board are left out")
+      ->check(CLI::ExistingFile);
   sub->add_option("--imu", args->imu_calib, "Kalibr imu.yaml, with --calib");
   sub->add_option("--image-topic", args->topics.image, "ROS bag: the image topic")->capture_default_str();
   sub->add_option("--imu-topic", args->topics.imu, "ROS bag: the IMU topic")->capture_default_str();

@@ -3,6 +3,8 @@
 #include <cstdio>
 #include <filesystem>
 
+#include <yaml-cpp/yaml.h>
+
 #include "tagvio/io/calibration_io.hpp"
 #include "tagvio/core/csv.hpp"
 #include "tagvio/core/errors.hpp"
@@ -129,16 +131,70 @@ CornerCsvSource::CornerCsvSource(const std::string& dir, const SourceOptions& op
   }
 }
 
-void writeCornerCsvFrame(const std::string& path, int64_t t_ns, const std::vector<TagDetection>& dets,
-                         const std::function<double(int)>& sizeOf) {
+int writeCornerCsvFrame(const std::string& path, int64_t t_ns, const std::vector<TagDetection>& dets,
+                        const std::function<double(int)>& sizeOf, const AprilGridSpec* board) {
   OutFile f(path);
   std::fprintf(f.f, "#ts,tag_rows,tag_cols,tag_size,tag_spacing,kp_x,kp_y,p_x,p_y,p_z,tag_id,corner_idx\n");
-  for (const TagDetection& d : dets)
-    for (int k = 0; k < 4; ++k)
-      std::fprintf(f.f, "%lld,0,0,%.17g,0,%.17g,%.17g,0,0,0,%d,%d\n", static_cast<long long>(t_ns), sizeOf(d.id),
-                   d.corners_px[k].x() - CornerCsvSource::pixel_shift_px,
-                   d.corners_px[k].y() - CornerCsvSource::pixel_shift_px, d.id, k);
+  int written = 0;
+  for (const TagDetection& d : dets) {
+    if (board && (d.id < 0 || d.id >= board->rows * board->cols)) continue;
+    ++written;
+    for (int k = 0; k < 4; ++k) {
+      const double x = d.corners_px[size_t(k)].x() - CornerCsvSource::pixel_shift_px;
+      const double y = d.corners_px[size_t(k)].y() - CornerCsvSource::pixel_shift_px;
+      if (board) {
+        const Vec3 p = aprilGridCorner(*board, d.id, k);
+        std::fprintf(f.f, "%lld,%d,%d,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d\n", static_cast<long long>(t_ns),
+                     board->rows, board->cols, board->tag_size, board->spacing, x, y, p.x(), p.y(), p.z(), d.id, k);
+      } else {
+        std::fprintf(f.f, "%lld,0,0,%.17g,0,%.17g,%.17g,0,0,0,%d,%d\n", static_cast<long long>(t_ns), sizeOf(d.id), x,
+                     y, d.id, k);
+      }
+    }
+  }
   f.close();
+  return written;
+}
+
+Vec3 aprilGridCorner(const AprilGridSpec& g, int id, int corner) {
+  const double pitch = g.tag_size * (1.0 + g.spacing);
+  const double x0 = (id % g.cols) * pitch, y0 = (id / g.cols) * pitch, s = g.tag_size;
+  static constexpr double kx[4] = {0, 1, 1, 0}, ky[4] = {0, 0, 1, 1};
+  return Vec3(x0 + kx[corner] * s, y0 + ky[corner] * s, 0.0);
+}
+
+AprilGridSpec readAprilGridTarget(const std::string& path) {
+  YAML::Node y;
+  try {
+    y = YAML::LoadFile(path);
+  } catch (const YAML::BadFile&) {
+    throw InputError(path, 0, "cannot read the target file");
+  } catch (const YAML::Exception& e) {
+    throw InputError(path, e.mark.line + 1, std::string("malformed YAML: ") + e.msg);
+  }
+  if (!y.IsMap()) throw InputError(path, 0, "not a Kalibr target.yaml (expected a map)");
+  const std::string type = y["target_type"] ? y["target_type"].as<std::string>("") : "";
+  if (type != "aprilgrid") throw InputError(path, 0, "target_type must be 'aprilgrid', got '" + type + "'");
+  auto get = [&](const char* camel, const char* snake) {
+    const YAML::Node n = y[camel] ? y[camel] : y[snake];
+    if (!n) throw InputError(path, 0, std::string("missing ") + camel);
+    try {
+      return n.as<double>();
+    } catch (const YAML::Exception&) {
+      throw InputError(path, n.Mark().line + 1, std::string(camel) + " is not a number");
+    }
+  };
+  AprilGridSpec g;
+  const double rows = get("tagRows", "tag_rows"), cols = get("tagCols", "tag_cols");
+  g.tag_size = get("tagSize", "tag_size");
+  g.spacing = get("tagSpacing", "tag_spacing");
+  if (!(rows >= 1 && cols >= 1 && rows <= 100 && cols <= 100 && rows == std::floor(rows) && cols == std::floor(cols)))
+    throw InputError(path, 0, "tagRows and tagCols must be whole numbers in [1, 100]");
+  if (!(g.tag_size > 0 && g.tag_size < 10)) throw InputError(path, 0, "tagSize must be in (0, 10) m");
+  if (!(g.spacing > 0 && g.spacing < 10)) throw InputError(path, 0, "tagSpacing must be in (0, 10)");
+  g.rows = int(rows);
+  g.cols = int(cols);
+  return g;
 }
 
 void writeImuCsv(const std::string& path, const std::vector<ImuSample>& imu) {

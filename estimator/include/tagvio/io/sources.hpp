@@ -165,11 +165,19 @@ class CornerCsvSource : public SensorSource {
 /// Reads an IMU CSV with 7 columns (t [ns], gyro xyz [rad/s], accel xyz [m/s^2]); strictly increasing times.
 std::vector<ImuSample> readImuCsv(const std::string& path, std::vector<long>* lines = nullptr);
 /// readImuCsv keeping the samples inside the options' time window; lines[i] is the file line of sample i.
-/// One frame of a board-less corner-CSV recording (the CornerCsvSource format, tag_rows = tag_cols = 0): every
-/// corner of `dets` at full precision, with its tag's size from `sizeOf(id)` [m]. Throws RuntimeFailure if the file
-/// cannot be written.
-void writeCornerCsvFrame(const std::string& path, int64_t t_ns, const std::vector<TagDetection>& dets,
-                         const std::function<double(int)>& sizeOf);
+/// One frame of a corner-CSV recording (the CornerCsvSource format): every corner of `dets` at full precision.
+/// Without a board (tag_rows = tag_cols = 0) each tag's size comes from `sizeOf(id)` [m]; with `board` every
+/// corner also carries its position on the board (p_x, p_y, p_z as in the recordings of a Kalibr AprilGrid) and a
+/// tag whose id is not on the board is left out. Returns the number of tags written. Throws RuntimeFailure if the
+/// file cannot be written.
+int writeCornerCsvFrame(const std::string& path, int64_t t_ns, const std::vector<TagDetection>& dets,
+                        const std::function<double(int)>& sizeOf, const AprilGridSpec* board = nullptr);
+/// A Kalibr target.yaml of an AprilGrid (`target_type: aprilgrid`, tagRows/tagCols/tagSize/tagSpacing, or the
+/// snake_case spelling tag_rows, ...). Throws InputError naming the file for anything else or a missing key.
+AprilGridSpec readAprilGridTarget(const std::string& path);
+/// Position on the board [m] of corner `corner` (0..3: bottom-left, bottom-right, top-right, top-left) of tag `id`
+/// (row id / cols from the bottom, column id % cols), board frame at tag 0's bottom-left corner.
+Vec3 aprilGridCorner(const AprilGridSpec& g, int id, int corner);
 /// An IMU CSV as the corner-CSV recordings and EuRoC folders have it (`#timestamp [ns],w xyz,a xyz`), full precision.
 void writeImuCsv(const std::string& path, const std::vector<ImuSample>& imu);
 
