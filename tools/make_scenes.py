@@ -211,13 +211,52 @@ def make_dense(d):
     s.write(os.path.join(d, "dense.xml"), [0, -1.0, 1.3])
 
 
+# Kalibr AprilGrid of the EuRoC recordings: 6x6 tags of 0.088 m, spacing ratio 0.3 (pitch 0.1144 m)
+GRID_ROWS = GRID_COLS = 6
+GRID_TAG_SIZE = 0.088
+GRID_SPACING = 0.3 * GRID_TAG_SIZE
+GRID_PITCH = GRID_TAG_SIZE + GRID_SPACING
+GRID_EXTENT = GRID_COLS * GRID_TAG_SIZE + (GRID_COLS - 1) * GRID_SPACING
+GRID_PAPER_MARGIN = 0.04  # white paper beyond the outer corner squares' centres [m]
+GRID_TAG_LIFT = 0.001  # tags sit this far in front of the grid's base plane (paper 0.0005, ink squares 0.0015) [m]
+
+
+def add_aprilgrid(s, origin, R=None, indent="    "):
+    """Append the board: white paper (in a body `aprilgrid`), the 36 tags, Kalibr's corner squares.
+
+    `origin`, `R`: pose in the world of the grid's base frame (origin at the outer corner of tag 0, x along columns,
+    y along rows, z out of the board); the tags lie GRID_TAG_LIFT in front of it. R=None is the identity (and writes
+    no xyaxes, as the committed aprilgrid.xml has it)."""
+    Rm = IDENT if R is None else R
+    rot = "" if R is None else ' xyaxes="%s"' % xyaxes(R)
+
+    def world(p):
+        return [origin[i] + sum(Rm[i][k] * p[k] for k in range(3)) for i in range(3)]
+
+    size, spacing, pitch, extent = GRID_TAG_SIZE, GRID_SPACING, GRID_PITCH, GRID_EXTENT
+    s.body.append('%s<body name="aprilgrid" pos="%s"%s>' % (indent, vec(origin), rot))
+    s.body.append('%s  <geom name="board" type="plane" size="%s %s 0.1" pos="%s %s 0.0005" material="paper" '
+                  'contype="0" conaffinity="0"/>' % (indent, fmt(extent / 2 + GRID_PAPER_MARGIN),
+                                                       fmt(extent / 2 + GRID_PAPER_MARGIN), fmt(extent / 2),
+                                                       fmt(extent / 2)))
+    s.body.append("%s</body>" % indent)
+    for r in range(GRID_ROWS):
+        for c in range(GRID_COLS):
+            tid = r * GRID_COLS + c
+            s.tag("aprilgrid", tid, size, world([c * pitch + size / 2, r * pitch + size / 2, GRID_TAG_LIFT]), Rm)
+    # Kalibr's corner squares (side = spacing) at every grid crossing, touching the tag corners
+    for r in range(GRID_ROWS + 1):
+        for c in range(GRID_COLS + 1):
+            x = c * pitch - spacing / 2
+            y = r * pitch - spacing / 2
+            s.body.append('%s<geom type="plane" size="%s %s 0.01" pos="%s"%s material="ink" '
+                          'contype="0" conaffinity="0"/>' % (indent, fmt(spacing / 2), fmt(spacing / 2),
+                                                             vec(world([x, y, 0.0015])), rot))
+
+
 def make_aprilgrid(d):
     s = Scene("aprilgrid", "Kalibr 6x6 AprilGrid (tagSize 0.088 m, tagSpacing 0.3) lying on a table, EuRoC layout: "
               "id 0 bottom-left, ids along x then y; the black squares Kalibr prints at the tag corners")
-    rows = cols = 6
-    size, spacing = 0.088, 0.3 * 0.088
-    pitch = size + spacing
-    extent = cols * size + (cols - 1) * spacing
     s.body.append('    <geom name="floor" type="plane" size="2 2 0.1" pos="0 0 -0.75" material="floor"/>')
     for name, pos, xa in [("wall_px", [2, 0, 0.75], [0, -1, 0]), ("wall_nx", [-2, 0, 0.75], [0, 1, 0]),
                           ("wall_py", [0, 2, 0.75], [1, 0, 0]), ("wall_ny", [0, -2, 0.75], [-1, 0, 0])]:
@@ -226,29 +265,161 @@ def make_aprilgrid(d):
     s.body.append('    <geom name="table_top" type="plane" size="0.7 0.55 0.1" pos="0 0 0" material="wood"/>')
     s.body.append('    <geom name="table_slab" type="box" size="0.7 0.55 0.015" pos="0 0 -0.0151" material="leg"/>')
     # the board: white paper, origin at the outer corner of tag 0 (bottom-left), x along columns, y along rows
-    ox, oy = -extent / 2, -extent / 2
-    s.body.append('    <body name="aprilgrid" pos="%s %s 0">' % (fmt(ox), fmt(oy)))
-    s.body.append('      <geom name="board" type="plane" size="%s %s 0.1" pos="%s %s 0.0005" material="paper" '
-                  'contype="0" conaffinity="0"/>' % (fmt(extent / 2 + 0.04), fmt(extent / 2 + 0.04),
-                                                       fmt(extent / 2), fmt(extent / 2)))
-    s.body.append("    </body>")
-    for r in range(rows):
-        for c in range(cols):
-            tid = r * cols + c
-            s.tag("aprilgrid", tid, size, [ox + c * pitch + size / 2, oy + r * pitch + size / 2, 0.001], IDENT)
-    # Kalibr's corner squares (side = spacing) at every grid crossing, touching the tag corners
-    for r in range(rows + 1):
-        for c in range(cols + 1):
-            x = ox + c * pitch - spacing / 2
-            y = oy + r * pitch - spacing / 2
-            s.body.append('    <geom type="plane" size="%s %s 0.01" pos="%s %s 0.0015" material="ink" '
-                          'contype="0" conaffinity="0"/>' % (fmt(spacing / 2), fmt(spacing / 2), fmt(x), fmt(y)))
+    add_aprilgrid(s, [-GRID_EXTENT / 2, -GRID_EXTENT / 2, 0])
     s.write(os.path.join(d, "aprilgrid.xml"), [0, -0.5, 0.7])
 
 
+def quat_to_R(qw, qx, qy, qz):
+    """Rotation matrix (rows) of a Hamilton quaternion (normalised here)."""
+    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    if n < 1e-9:
+        raise ValueError("board quaternion has zero norm")
+    w, x, y, z = qw / n, qx / n, qy / n, qz / n
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+
+
+def _dot(a, b):
+    return sum(a[i] * b[i] for i in range(3))
+
+
+def _cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _unit(a):
+    n = math.sqrt(_dot(a, a))
+    return [x / n for x in a]
+
+
+TWIN_ROOM = (6.0, 4.5, 3.0)  # default room of the twin: width along the back wall, depth from it, height [m]
+
+
+def make_aprilgrid_twin(path, board_pose, room=TWIN_ROOM):
+    """The AprilGrid of make_aprilgrid() mounted at T_world_board, in a room (the twin of a real recording).
+
+    board_pose: (x, y, z, qw, qx, qy, qz) = T_world_board, the board frame of the EuRoC corner files: origin at tag
+    0's bottom-left (outer) corner, x right, y up, z out of the board; world z up, floor at z = 0. The tags lie in
+    the board's z = 0 plane, so tag i's ground truth is T_world_board * (c pitch + s/2, r pitch + s/2, 0), identity
+    rotation (id = r * 6 + c); the paper lies 0.5 mm behind them and Kalibr's ink squares 0.5 mm in front.
+    Behind the board: a backing plate, a low cabinet under it (only where it lies wholly behind the board plane,
+    so it can never hide the board from a camera in front of it) and the back wall, which is vertical, parallel to
+    the board's x axis and just behind the board's rearmost point; the room (floor, walls, ceiling) is `room` =
+    (width, depth, height) in metres, centred on the board along the wall. A camera that sees the board from inside
+    the room cannot have any of these between it and the board."""
+    x, y, z, qw, qx, qy, qz = board_pose
+    R = quat_to_R(qw, qx, qy, qz)
+    p = [x, y, z]
+    bx = [R[0][0], R[1][0], R[2][0]]
+    bz = [R[0][2], R[1][2], R[2][2]]
+    up = [0.0, 0.0, 1.0]
+    nh = [bz[0], bz[1], 0.0]
+    if math.sqrt(_dot(nh, nh)) < 0.25:
+        raise ValueError("the board faces within 15 deg of straight up or down: it cannot hang in front of a wall "
+                         "(use the aprilgrid table scene for a board lying flat)")
+    nh = _unit(nh)  # horizontal direction the board faces = into the room, away from the back wall
+    u = _cross(up, nh)  # along the wall, right as seen from the room
+    width, depth, height = room
+    # board outline: the backing plate's 8 corners (paper margin + 1 cm, 1 cm thick, behind the paper)
+    half = GRID_EXTENT / 2 + GRID_PAPER_MARGIN + 0.01
+    thick = 0.01
+    back_z = -0.0008  # backing plate front face in the board frame (the paper is at -0.0005)
+    c_local = [GRID_EXTENT / 2, GRID_EXTENT / 2, back_z - thick / 2]
+
+    def board_to_world(q):
+        return [p[i] + sum(R[i][k] * q[k] for k in range(3)) for i in range(3)]
+
+    outline = [board_to_world([GRID_EXTENT / 2 + sx * half, GRID_EXTENT / 2 + sy * half, zz])
+               for sx in (-1, 1) for sy in (-1, 1) for zz in (back_z, back_z - thick)]
+    zmin = min(q[2] for q in outline)
+    if zmin < 0.02:
+        raise ValueError("the board reaches below the floor (lowest point z = %.3f m): raise it" % zmin)
+    centre = board_to_world([GRID_EXTENT / 2, GRID_EXTENT / 2, 0.0])
+    # back wall: vertical plane with normal nh, 2 mm behind the rearmost point of the board
+    wall_d = min(_dot(nh, q) for q in outline) - 0.002  # wall plane: nh . X = wall_d
+
+    def room_pt(a, b, c):  # a along the wall from the board centre, b out of the wall, c height
+        base = [centre[i] - (_dot(nh, centre) - wall_d) * nh[i] for i in range(3)]
+        return [base[0] + a * u[0] + b * nh[0], base[1] + a * u[1] + b * nh[1], c]
+
+    s = Scene("aprilgrid_twin", "twin of a real AprilGrid recording: the Kalibr 6x6 AprilGrid of aprilgrid.xml "
+              "(0.088 m, spacing 0.3) at T_world_board = [%s] (x y z qw qx qy qz; board frame: origin at tag 0's "
+              "bottom-left corner, x right, y up, z out of the board), in front of a wall in a %sx%sx%s m room"
+              % (vec(board_pose), fmt(width), fmt(depth), fmt(height)))
+    b = s.body
+    fc = room_pt(0, depth / 2, 0)
+    b.append('    <geom name="floor" type="plane" size="%s %s 0.1" pos="%s" xyaxes="%s %s" material="floor"/>'
+             % (fmt(width / 2), fmt(depth / 2), vec(fc), vec(u), vec([-v for v in nh])))
+    walls = [("wall_back", room_pt(0, 0, height / 2), u, width),
+             ("wall_front", room_pt(0, depth, height / 2), [-v for v in u], width),
+             ("wall_left", room_pt(-width / 2, depth / 2, height / 2), [-v for v in nh], depth),
+             ("wall_right", room_pt(width / 2, depth / 2, height / 2), nh, depth)]
+    for name, pos, xa, w in walls:
+        b.append('    <geom name="%s" type="plane" size="%s %s 0.1" pos="%s" xyaxes="%s 0 0 1" material="wall"/>'
+                 % (name, fmt(w / 2), fmt(height / 2), vec(pos), vec(xa)))
+    b.append('    <geom name="ceiling" type="plane" size="%s %s 0.1" pos="%s" xyaxes="%s %s" material="wall"/>'
+             % (fmt(width / 2), fmt(depth / 2), vec(room_pt(0, depth / 2, height)), vec(u), vec(nh)))
+    # backing plate behind the paper
+    b.append('    <geom name="board_backing" type="box" size="%s %s %s" pos="%s" xyaxes="%s" material="wood" '
+             'contype="0" conaffinity="0"/>' % (fmt(half), fmt(half), fmt(thick / 2), vec(board_to_world(c_local)),
+                                                xyaxes(R)))
+    # a cabinet under the board against the wall, kept wholly behind the board plane (bz . (X - p) < -2 mm)
+    top = zmin - 0.003
+    cab_w = min(2 * half, width)
+
+    def behind(q):
+        return _dot(bz, [q[i] - p[i] for i in range(3)]) < -0.002
+
+    lo, hi = 0.0, max(0.0, _dot(nh, centre) - wall_d)
+    for _ in range(60):  # deepest cabinet whose front corners are all behind the board plane
+        mid = (lo + hi) / 2
+        front = [room_pt(a * cab_w / 2, mid, c) for a in (-1, 1) for c in (0.0, top)]
+        lo, hi = (mid, hi) if all(behind(q) for q in front) else (lo, mid)
+    cab_d = lo
+    if cab_d >= 0.05 and top >= 0.1:
+        b.append("    <!-- cabinet under the board, behind the board plane -->")
+        b.append('    <geom name="cabinet" type="box" size="%s %s %s" pos="%s" xyaxes="%s %s" material="leg"/>'
+                 % (fmt(cab_w / 2), fmt(cab_d / 2), fmt(top / 2), vec(room_pt(0, cab_d / 2, top / 2)), vec(u),
+                    vec(nh)))
+    # the board itself: the base frame of add_aprilgrid() is the board frame moved GRID_TAG_LIFT behind the tags
+    add_aprilgrid(s, board_to_world([0.0, 0.0, -GRID_TAG_LIFT]), R)
+    s.write(path, [centre[i] + 1.3 * nh[i] for i in range(3)])
+    return dict(centre=centre, wall_d=wall_d, normal=nh, along=u, room=room)
+
+
 def main():
+    import argparse
     here = os.path.dirname(os.path.abspath(__file__))
-    d = sys.argv[1] if len(sys.argv) > 1 else os.path.join(here, "..", "scenes")
+    ap = argparse.ArgumentParser(description="Generate the MJCF scenes (default: every committed scene into scenes/), "
+                                 "or with --aprilgrid-twin one AprilGrid scene with the board at a given pose.")
+    ap.add_argument("out_dir", nargs="?", default=os.path.join(here, "..", "scenes"),
+                    help="folder for the committed scenes (default: scenes/ next to this tools/ folder)")
+    ap.add_argument("--aprilgrid-twin", metavar="OUT.xml",
+                    help="write only the AprilGrid twin scene to OUT.xml (needs --board-pose)")
+    ap.add_argument("--board-pose", nargs=7, type=float, metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"),
+                    help="T_world_board [m, Hamilton quaternion]: board frame (origin at tag 0's bottom-left corner, "
+                    "x right, y up, z out of the board) in the world (z up, floor z = 0)")
+    ap.add_argument("--room", nargs=3, type=float, metavar=("WIDTH", "DEPTH", "HEIGHT"), default=list(TWIN_ROOM),
+                    help="twin room: width along the back wall, depth from it, height [m] (default %s %s %s)"
+                    % TWIN_ROOM)
+    a = ap.parse_args()
+    if a.aprilgrid_twin or a.board_pose:
+        if not (a.aprilgrid_twin and a.board_pose):
+            ap.error("--aprilgrid-twin and --board-pose go together")
+        if min(a.room) <= 0:
+            ap.error("--room values must be positive")
+        out_dir = os.path.dirname(os.path.abspath(a.aprilgrid_twin))
+        if not os.path.isdir(out_dir):
+            ap.error("folder of --aprilgrid-twin does not exist: %s" % out_dir)
+        try:
+            info = make_aprilgrid_twin(a.aprilgrid_twin, a.board_pose, tuple(a.room))
+        except ValueError as e:
+            ap.error(str(e))
+        print("wrote %s: board centre %s, back wall normal %s, room %s m" % (
+            a.aprilgrid_twin, vec(info["centre"]), vec(info["normal"]), vec(info["room"])))
+        return
+    d = a.out_dir
     os.makedirs(d, exist_ok=True)
     make_table(d)
     make_room(d)

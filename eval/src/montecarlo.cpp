@@ -206,7 +206,7 @@ RunSummary runOne(const MonteCarloOptions& o, const RunOptions& base, const std:
     const sim::SimConfig truth = simulationConfig(o, s.seed);
     if (rec.last->intrinsics_sigma.size() > 0) s.fx_error = rec.last->camera.fx / truth.camera.fx - 1.0;
     if (rec.last->time_offset_sigma_s >= 0.0)
-      s.time_offset_error_s = rec.last->time_offset_s - (truth.timeshift_cam_imu_s + truth.calib_error.time_offset_s);
+      s.time_offset_error_s = rec.last->time_offset_s - (truth.timeshift_cam_imu_s + sim::writtenCalibrationError(truth).time_offset_s);
   }
   if (!rec.steps.empty() && rec.reference_tag >= 0) {
     const auto ref =
@@ -331,6 +331,7 @@ sim::SimConfig simulationConfig(const MonteCarloOptions& o, uint64_t seed, bool 
   else if (o.radtan_distortion) c.camera = sim::SimConfig::eurocCam0Camera(true);
   c.calib_error.focal = o.focal_error;
   c.calib_error.time_offset_s = o.time_offset_s;
+  c.calib_error_scale = o.calib_error_scale;
   return c;
 }
 
@@ -351,6 +352,11 @@ std::string simulationSpec(const MonteCarloOptions& o, uint64_t seed) {
   if (st.dropped_fraction > 0) s << ",dropped=" << st.dropped_fraction;
   if (st.read_noise_dn > 0) s << ",read_noise=" << st.read_noise_dn;
   if (st.shot_noise_gain > 0) s << ",shot_gain=" << st.shot_noise_gain;
+  if (st.exposure_scale != 1) s << ",exposure_scale=" << st.exposure_scale;
+  if (st.black_level_dn > 0) s << ",black_level=" << st.black_level_dn;
+  if (st.vignetting_a2 != 0 || st.vignetting_a4 != 0)
+    s << ",vignetting_a2=" << st.vignetting_a2 << ",vignetting_a4=" << st.vignetting_a4;
+  if (c.calib_error_scale > 0) s << ",calib_error=" << c.calib_error_scale;
   if (c.render.supersample > 1) s << ",supersample=" << c.render.supersample;
   if (c.render.optics_blur_px > 0) s << ",optics_blur=" << c.render.optics_blur_px;
   if (o.fovy_deg > 0) s << ",fovy=" << o.fovy_deg;

@@ -46,6 +46,10 @@ SimConfig parseSimSpec(const std::string& spec) {
       else if (k == "fovy") c.camera = SimConfig::pinholeFromFovy(c.camera.width, c.camera.height, std::stod(v));
       else if (k == "distortion") c.camera = SimConfig::eurocCam0Camera(v == "radtan");
       else if (k == "stereo") stereo = v == "1" || v == "true";
+      else if (k == "exposure_scale") c.stress.exposure_scale = std::stod(v);
+      else if (k == "black_level") c.stress.black_level_dn = std::stod(v);
+      else if (k == "vignetting_a2") c.stress.vignetting_a2 = std::stod(v);
+      else if (k == "vignetting_a4") c.stress.vignetting_a4 = std::stod(v);
       else if (k == "calib_error") c.calib_error_scale = std::stod(v);
       else if (k == "profile") {
         applyCameraProfile(v, c);

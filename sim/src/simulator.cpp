@@ -394,18 +394,21 @@ SimFrame Simulator::Impl::makeFrame(int64_t k, int cam) {
   return f;
 }
 
+CalibrationError writtenCalibrationError(const SimConfig& c) {
+  if (c.calib_error_scale <= 0) return c.calib_error;
+  // the configured error plus a Kalibr-typical draw
+  std::mt19937_64 rng(streamSeed(c.seed, SeedStream::Calibration));
+  const CalibrationError e = c.calib_error + CalibrationError::draw(c.calib_error_scale, rng);
+  e.validate();
+  return e;
+}
+
 Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
   Impl& m = *impl_;
   cfg.validate();
   m.cfg = std::move(cfg);
   const SimConfig& c = m.cfg;
-  // the written calibration's error: the configured one plus a Kalibr-typical draw
-  m.calib_error = c.calib_error;
-  if (c.calib_error_scale > 0) {
-    std::mt19937_64 rng(streamSeed(c.seed, SeedStream::Calibration));
-    m.calib_error = m.calib_error + CalibrationError::draw(c.calib_error_scale, rng);
-    m.calib_error.validate();
-  }
+  m.calib_error = writtenCalibrationError(c);
 
   // scene and rig
   m.scene.emplace(Scene::fromFile(c.scene_path));

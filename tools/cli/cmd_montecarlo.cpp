@@ -9,8 +9,10 @@
 
 #include "commands.hpp"
 #include "plot.hpp"
+#include "run_common.hpp"
 #include "tagvio/core/errors.hpp"
 #include "tagvio/eval/montecarlo.hpp"
+#include "tagvio/sim/camera_profile.hpp"
 
 namespace tagvio::cli {
 namespace {
@@ -24,6 +26,7 @@ struct McArgs {
   std::string noise_model = "gauss-markov";
   std::string bias_correction = "none";
   std::string run_range;
+  std::string camera_profile = "vi_sensor";
   std::string out;         // the study's (and merge's) output folder
   std::string calib_out;   // calibrate-noise: optional output folder
   bool no_plot = false;
@@ -123,6 +126,16 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   sub->add_option("--shot-gain", o.stress.shot_noise_gain, "image shot-noise gain [DN^2/DN] (image mode)")
       ->capture_default_str();
   sub->add_option("--distortion", a->distortion, "none or radtan (EuRoC cam0 coefficients)")->capture_default_str();
+  sub->add_option("--camera-profile", a->camera_profile,
+                  "image mode: the image formation (sim/camera_profile.hpp): vi_sensor (the real VI-Sensor) or ideal "
+                  "(sharp, noise-free); --exposure, --subframes, --read-noise, --shot-gain, --supersample, "
+                  "--optics-blur given explicitly override its values")
+      ->check(CLI::IsMember(sim::cameraProfileNames()))
+      ->capture_default_str();
+  sub->add_option("--calib-error", o.calib_error_scale,
+                  "every run's calibration wrong by a Kalibr-typical error times this, drawn from its seed "
+                  "(intrinsics, distortion, extrinsics, time offset, IMU scale/misalignment)")
+      ->check(CLI::Range(0.0, 100.0))->capture_default_str();
   sub->add_option("--focal-error", a->o.focal_error,
                   "the calibration handed to the filter has fx, fy (1 + this) times the true ones (online intrinsics)")
       ->capture_default_str();
@@ -205,6 +218,9 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   cal->add_option("--read-noise", o.stress.read_noise_dn, "image read noise sigma [DN]")->capture_default_str();
   cal->add_option("--shot-gain", o.stress.shot_noise_gain, "image shot-noise gain [DN^2/DN]")->capture_default_str();
   cal->add_option("--distortion", a->distortion, "none or radtan")->capture_default_str();
+  cal->add_option("--camera-profile", a->camera_profile, "the image formation: vi_sensor or ideal (as montecarlo)")
+      ->check(CLI::IsMember(sim::cameraProfileNames()))
+      ->capture_default_str();
   cal->add_option("--supersample", o.render.supersample, "render supersampling factor")->capture_default_str();
   cal->add_option("--optics-blur", o.render.optics_blur_px, "Gaussian optics blur sigma [px]")->capture_default_str();
   cal->add_option("--fovy", o.fovy_deg, "centred pinhole camera with this vertical field of view [deg]")
@@ -226,7 +242,9 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   merge->add_flag("--anees-target-only", o.target.anees_only, "judge the target on the ANEES quantities only");
   merge->add_flag("--no-plot", a->no_plot, "do not call tools/plot_montecarlo.py");
   sub->require_subcommand(0, 1);
-  sub->callback([&action, a, merge, cal] {
+  sub->callback([&action, a, sub, merge, cal] {
+    if (!merge->parsed())
+      applyCameraProfileUnderOptions(cal->parsed() ? *cal : *sub, a->camera_profile, a->o.stress, a->o.render);
     if (merge->parsed()) action = [a] { return runMerge(*a); };
     else if (cal->parsed()) action = [a] { return runCalibrate(*a); };
     else action = [a] { return runStudy(*a); };

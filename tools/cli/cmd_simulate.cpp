@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "run_common.hpp"
 #include "tagvio/core/errors.hpp"
 #include "tagvio/core/progress.hpp"
 #include "tagvio/sim/bag_writer.hpp"
@@ -37,27 +38,6 @@ struct SimulateArgs {
   std::string camera_profile = "ideal";
   std::vector<double> vignetting;     // a2 a4
 };
-
-// --camera-profile sets the render and stress options it defines; those given explicitly on the command line win
-void applyProfileUnderOptions(const CLI::App& sub, const std::string& profile, sim::SimConfig& c) {
-  const sim::SimConfig given = c;
-  sim::applyCameraProfile(profile, c);
-  sim::StressConfig& s = c.stress;
-  const sim::StressConfig& g = given.stress;
-  const std::pair<const char*, std::function<void()>> explicit_options[] = {
-      {"--supersample", [&] { c.render.supersample = given.render.supersample; }},
-      {"--optics-blur", [&] { c.render.optics_blur_px = given.render.optics_blur_px; }},
-      {"--exposure", [&] { s.exposure_s = g.exposure_s; }},
-      {"--blur-subframes", [&] { s.blur_subframes = g.blur_subframes; }},
-      {"--read-noise", [&] { s.read_noise_dn = g.read_noise_dn; }},
-      {"--shot-gain", [&] { s.shot_noise_gain = g.shot_noise_gain; }},
-      {"--exposure-scale", [&] { s.exposure_scale = g.exposure_scale; }},
-      {"--vignetting", [&] { s.vignetting_a2 = g.vignetting_a2; s.vignetting_a4 = g.vignetting_a4; }},
-      {"--black-level", [&] { s.black_level_dn = g.black_level_dn; }},
-  };
-  for (const auto& [name, keep] : explicit_options)
-    if (sub.count(name) > 0) keep();
-}
 
 int runSimulate(SimulateArgs& a) {
   sim::SimConfig& c = a.cfg;
@@ -100,7 +80,6 @@ int runSimulate(SimulateArgs& a) {
     c.T_imu_cam = Pose::fromMatrix(T);
   }
   c.imu_noise = !a.no_imu_noise;
-  c.camera_profile = a.camera_profile;
   if (a.stereo) {
     if (c.camera.width != 752 || c.camera.height != 480 || a.fovy_deg > 0 || !a.intrinsics.empty())
       throw ConfigError("--stereo adds EuRoC's cam1 (752x480): give it with EuRoC's cam0 (no --fovy, --intrinsics, "
@@ -259,7 +238,8 @@ void addSimulateCommand(CLI::App& app, Action& action) {
       args->cfg.stress.vignetting_a2 = args->vignetting[0];
       args->cfg.stress.vignetting_a4 = args->vignetting[1];
     }
-    applyProfileUnderOptions(*sub, args->camera_profile, args->cfg);
+    applyCameraProfileUnderOptions(*sub, args->camera_profile, args->cfg.stress, args->cfg.render);
+    args->cfg.camera_profile = args->camera_profile;
     action = [args] { return runSimulate(*args); };
   });
 }

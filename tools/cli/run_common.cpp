@@ -1,12 +1,16 @@
 #include "run_common.hpp"
 
 #include <filesystem>
+#include <functional>
 #include <iostream>
 #include <set>
 #include <sstream>
 #include <vector>
 
+#include <CLI/CLI.hpp>
+
 #include "tagvio/core/errors.hpp"
+#include "tagvio/sim/camera_profile.hpp"
 #include "tagvio/sim/sim_source.hpp"
 #include "tagvio/sim/sim_spec.hpp"
 #include "tagvio/io/calibration_io.hpp"
@@ -142,6 +146,34 @@ bool printAccuracy(const OpenedSource& src, const RunResult& r, eval::Metrics m,
   os << "accuracy against ground truth (reference tag " << r.reference_tag << ", no alignment):\n"
      << eval::formatMetrics(m);
   return true;
+}
+
+void applyCameraProfileUnderOptions(const CLI::App& sub, const std::string& profile, sim::StressConfig& s,
+                                    sim::RenderOptions& r) {
+  const sim::StressConfig gs = s;
+  const sim::RenderOptions gr = r;
+  sim::SimConfig c;
+  c.stress = s;
+  c.render = r;
+  sim::applyCameraProfile(profile, c);
+  s = c.stress;
+  r = c.render;
+  const std::pair<const char*, std::function<void()>> explicit_options[] = {
+      {"--supersample", [&] { r.supersample = gr.supersample; }},
+      {"--optics-blur", [&] { r.optics_blur_px = gr.optics_blur_px; }},
+      {"--exposure", [&] { s.exposure_s = gs.exposure_s; }},
+      {"--blur-subframes", [&] { s.blur_subframes = gs.blur_subframes; }},
+      {"--subframes", [&] { s.blur_subframes = gs.blur_subframes; }},
+      {"--read-noise", [&] { s.read_noise_dn = gs.read_noise_dn; }},
+      {"--shot-gain", [&] { s.shot_noise_gain = gs.shot_noise_gain; }},
+      {"--exposure-scale", [&] { s.exposure_scale = gs.exposure_scale; }},
+      {"--vignetting", [&] { s.vignetting_a2 = gs.vignetting_a2; s.vignetting_a4 = gs.vignetting_a4; }},
+      {"--black-level", [&] { s.black_level_dn = gs.black_level_dn; }},
+  };
+  for (const auto& [name, keep] : explicit_options) {
+    const CLI::Option* o = sub.get_option_no_throw(name);
+    if (o && o->count() > 0) keep();
+  }
 }
 
 }  // namespace tagvio::cli

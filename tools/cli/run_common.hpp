@@ -15,6 +15,10 @@
 #include "tagvio/io/sources.hpp"
 #include "tagvio/sim/simulator.hpp"
 
+namespace CLI {
+class App;
+}
+
 namespace tagvio::cli {
 
 /// A source and its ground truth, if it has one: a simulation fills `truth` while it runs, an EuRoC folder with a
@@ -44,5 +48,12 @@ void applySceneTags(const std::vector<TagPose>& tags, RunOptions& opts, const st
 bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os);
 /// The same from trajectory metrics accumulated while the run went (eval::LiveEvaluation) and the run's map.
 bool printAccuracy(const OpenedSource& src, const RunResult& r, eval::Metrics trajectory, std::ostream& os);
+
+/// Apply camera profile `profile` (sim/camera_profile.hpp) to `stress` and `render`, keeping the values of the
+/// render and stress options given explicitly on `sub`'s command line (--supersample, --optics-blur, --exposure,
+/// --blur-subframes or --subframes, --read-noise, --shot-gain, --exposure-scale, --vignetting, --black-level, as far
+/// as `sub` has them). Throws ConfigError on an unknown profile.
+void applyCameraProfileUnderOptions(const CLI::App& sub, const std::string& profile, sim::StressConfig& stress,
+                                    sim::RenderOptions& render);
 
 }  // namespace tagvio::cli

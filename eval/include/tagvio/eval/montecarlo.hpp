@@ -94,6 +94,9 @@ struct MonteCarloOptions {
   /// images taken time_offset_s after their stamps [s].
   double focal_error = 0.0;
   double time_offset_s = 0.0;
+  /// > 0: every run's calibration is wrong by a Kalibr-typical error times this, drawn from its seed
+  /// (sim::SimConfig::calib_error_scale).
+  double calib_error_scale = 0.0;
   /// Run i starts U[0, vary_offset_s) seconds into the motion, drawn from its seed (sim::SeedStream::MotionOffset).
   double vary_offset_s = 0.0;
 

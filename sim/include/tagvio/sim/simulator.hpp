@@ -164,6 +164,10 @@ struct SimConfig {
   void validate() const;
 };
 
+/// The error of the calibration a simulation of `cfg` writes: cfg.calib_error plus the draw of
+/// cfg.calib_error_scale (the Calibration seed stream of cfg.seed). Simulator::calibrationError() returns the same.
+CalibrationError writtenCalibrationError(const SimConfig& cfg);
+
 /// Exact state at one IMU-clock instant, with the true biases.
 struct GroundTruthSample {
   int64_t t_ns = 0;               ///< IMU clock [ns]
