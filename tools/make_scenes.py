@@ -9,10 +9,14 @@ Scene convention (sim/include/tagvio/sim/scene.hpp):
   - a mocap body `rig` (the IMU frame) holds camera `cam0` and site `imu`.
 
 Usage: python3 tools/make_scenes.py [out_dir]   (default: scenes/ next to this tools/ folder)
+       python3 tools/make_scenes.py --aprilgrid-twin OUT.xml --board-pose X Y Z QW QX QY QZ [--room W D H]
+  The second form writes only OUT.xml (nothing in scenes/): the AprilGrid of aprilgrid.xml (same tags, names,
+  textures, corner squares, lights) at T_world_board (board frame of the EuRoC corner files: origin at tag 0's
+  bottom-left corner, x right, y up, z out of the board; world z up, floor z = 0) in front of a wall in a room;
+  see make_aprilgrid_twin(). tools/analysis/twin_trajectory.py computes the pose of a real recording's board.
 """
 import math
 import os
-import sys
 
 TEXELS_PER_CELL = 24
 # family -> (totalWidth, widthAtBorder)
@@ -311,7 +315,6 @@ def make_aprilgrid_twin(path, board_pose, room=TWIN_ROOM):
     x, y, z, qw, qx, qy, qz = board_pose
     R = quat_to_R(qw, qx, qy, qz)
     p = [x, y, z]
-    bx = [R[0][0], R[1][0], R[2][0]]
     bz = [R[0][2], R[1][2], R[2][2]]
     up = [0.0, 0.0, 1.0]
     nh = [bz[0], bz[1], 0.0]

@@ -1,7 +1,9 @@
 #!/bin/sh
 # Stress study: image-level Monte Carlo (render, detect, filter) on the table scene with the handheld motion,
-# sweeping exposure time (motion blur), occluded-frame fraction and image read noise, one setting changed at a time
-# from a clean baseline (exposure 0, no occluder, no noise). For every setting the detector's corner noise is first
+# sweeping exposure time (motion blur), occluded-frame fraction, image read noise and calibration error (a
+# Kalibr-typical error times 1, 2, 4, drawn per run: `montecarlo --calib-error`), one setting changed at a time
+# from the baseline: montecarlo's default camera profile, the real VI-Sensor's image formation (vi_sensor:
+# 4 ms exposure, 0.74 DN read noise, ...; sim/camera_profile.hpp), no occluder, the true calibration. For every setting the detector's corner noise is first
 # calibrated on rendered frames of that setting (`--calibrate-frames`, docs/montecarlo.md) and the filter runs with
 # the calibrated sigma_px. Seeds 1..RUNS for every setting (common random numbers), calibration seeds 1000001.. .
 # Writes $STRESS_OUT/<setting>/ (the montecarlo outputs and log.txt), the table $STRESS_TABLE and the plot
@@ -46,6 +48,7 @@ run baseline
 for e in 0.005 0.01 0.02; do run "exposure_$e" --exposure "$e"; done
 for o in 0.1 0.2 0.4; do run "occluded_$o" --occluded "$o"; done
 for n in 2 5 10; do run "read_noise_$n" --read-noise "$n"; done
+for k in 1 2 4; do run "calib_error_$k" --calib-error "$k"; done
 
 /usr/bin/python3 - "$OUT" "$TABLE" "$RUNS" "$DUR" "$CALIB" "$BUILD" "$PLOT" "$JOBS" <<'PY'
 import json, os, sys
@@ -87,10 +90,19 @@ for name in sorted(os.listdir(out)):
 
 def label(name):
     if name == "baseline":
-        return "baseline (clean)"
+        return "baseline (vi_sensor)"
     k, v = setting(name)
     return {"exposure": "exposure %g ms" % (1e3 * v), "occluded": "occluded %g %%" % (100 * v),
-            "read_noise": "read noise %g DN" % v}.get(k, name)
+            "read_noise": "read noise %g DN" % v, "calib_error": "calibration error %g x Kalibr" % v}.get(k, name)
+
+def baseline_value(key):
+    # the baseline's own setting of a sweep, from the simulation spec in its command.txt (0 when absent)
+    try:
+        spec = open(os.path.join(out, "baseline", "command.txt")).read().split("spec ", 1)[1].split(" ", 1)[0]
+    except (OSError, IndexError):
+        return 0.0
+    kv = dict(x.split("=", 1) for x in spec.replace("sim:", "").rstrip(",").split(",") if "=" in x)
+    return float({"exposure": kv.get("exposure", 0), "read_noise": kv.get("read_noise", 0)}.get(key, 0))
 
 if "baseline" not in rows:
     sys.exit("stress_study.sh: no baseline/summary.json in %s (see %s/baseline/log.txt)" % (out, out))
@@ -117,13 +129,14 @@ with open(table, "w") as f:
             100 * r["pose_in"], r["position_m"], r["orientation_m"], r["velocity_m"], r["tag_m"], r["nis_m"]))
 
 # one column per sweep (baseline at 0), one row per metric
-sweeps = [("exposure", "exposure [ms]", 1e3), ("occluded", "occluded frames [%]", 100), ("read_noise", "read noise [DN]", 1)]
+sweeps = [("exposure", "exposure [ms]", 1e3), ("occluded", "occluded frames [%]", 100), ("read_noise", "read noise [DN]", 1),
+          ("calib_error", "calibration error [x Kalibr]", 1)]
 metrics = [("det", "detection rate [%]", 100), ("tagdet", "tags detected [%]", 100), ("ate", "position ATE [mm]", 1), ("pose_m", "pose ANEES (d=6)", 1),
            ("sigma", "calibrated sigma_px [px]", 1)]
-fig, axes = plt.subplots(len(metrics), len(sweeps), figsize=(9, 9.5), sharex="col", squeeze=False)
+fig, axes = plt.subplots(len(metrics), len(sweeps), figsize=(11, 9.5), sharex="col", squeeze=False)
 for c, (sw, xl, xs) in enumerate(sweeps):
     names = ["baseline"] + sorted([n for n in rows if n != "baseline" and setting(n)[0] == sw], key=lambda n: setting(n)[1])
-    xv = [0.0 if n == "baseline" else xs * setting(n)[1] for n in names]
+    xv = [xs * (baseline_value(sw) if n == "baseline" else setting(n)[1]) for n in names]
     for r_, (m, yl, ys) in enumerate(metrics):
         ax = axes[r_, c]
         ax.plot(xv, [ys * rows[n][m] for n in names], "o-")

@@ -171,7 +171,16 @@ PnpResidualStats pnpResidualStats(const std::vector<BoardPnpFrame>& pnp, const s
     ++s.rate_frames;
   }
   if (dof > 0) s.sigma_px = std::sqrt(ss / dof);
-  if (s.frames > 0) s.mean_rms_px = rms / s.frames;
+  if (s.frames > 0) {
+    s.mean_rms_px = rms / s.frames;
+    std::vector<double> r;
+    for (const auto& f : pnp) r.push_back(f.rms_px);
+    std::sort(r.begin(), r.end());
+    auto q = [&](double p) { return r[std::min(r.size() - 1, static_cast<size_t>(p * double(r.size() - 1) + 0.5))]; };
+    s.median_rms_px = q(0.5);
+    s.p90_rms_px = q(0.9);
+    s.max_rms_px = r.back();
+  }
   if (s.rate_frames >= 10 && std::abs(A.determinant()) > 1e-12 * A.squaredNorm()) {
     Eigen::Vector2d c = A.ldlt().solve(b);
     if (c(1) < 0) c = Eigen::Vector2d(b(0) / A(0, 0), 0.0);  // no growth with the rate: the mean
@@ -254,6 +263,8 @@ RealValidation validateAgainstBoard(const RunResult& run, const std::vector<Reco
   v.nis = summariseNis(run.updates);
   const auto pnp = boardPnp(frames, board_corners, calib.camera, pnp_opts);
   v.residuals = pnpResidualStats(pnp, run.states);
+  v.pnp_frames = pnp;
+  v.reinitialisations = run.counters.reinitialisations;
   if (run.map.tags.size() >= 3) {
     v.map = alignMapToBoard(run.map, board_tags);
     v.trajectory = compareTrajectory(run.states, v.map.T_board_ref, calib.T_imu_cam, pnp);
@@ -302,8 +313,11 @@ std::string formatRealValidation(const RealValidation& v, const RealTargets& t) 
   line("  camera vs board PnP: %8.3f mm RMS (max %.3f mm), rotation %.3f deg RMS, %d frames   target <= %.1f mm",
        v.trajectory.pos_rms_m * 1e3, v.trajectory.pos_max_m * 1e3, v.trajectory.rot_rms_deg, v.trajectory.n,
        t.traj_rms_m * 1e3);
-  line("  board-PnP corner noise: sigma %.3f px per coordinate (pooled, %d frames, %ld corners), mean RMS %.3f px",
-       v.residuals.sigma_px, v.residuals.frames, v.residuals.points, v.residuals.mean_rms_px);
+  line("  board-PnP corner noise: sigma %.3f px per coordinate (pooled, %d frames, %ld corners), per-frame RMS mean "
+       "%.3f px, median %.3f, p90 %.3f, max %.3f",
+       v.residuals.sigma_px, v.residuals.frames, v.residuals.points, v.residuals.mean_rms_px, v.residuals.median_rms_px,
+       v.residuals.p90_rms_px, v.residuals.max_rms_px);
+  line("  tag re-initialisations: %ld", v.reinitialisations);
   if (v.residuals.rate_frames > 0)
     line("  board-PnP corner noise vs body rate |w| (motion blur), %d frames: sigma^2 = %.3f^2 + (%.3f |w|)^2 px^2 "
          "(update.sigma_px, update.sigma_px_per_radps)",

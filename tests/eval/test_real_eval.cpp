@@ -54,4 +54,18 @@ TEST(RealEval, BoardPnpNoiseFitAgainstTheBodyRate) {
 }
 
 }  // namespace
+// the per-frame RMS summary: median, 90 % and max of the frames' RMS (101 frames with RMS 0.00, 0.01, ..., 1.00 px)
+TEST(RealEval, PerFrameRmsQuantiles) {
+  std::vector<BoardPnpFrame> pnp(101);
+  for (int k = 0; k < 101; ++k) {
+    pnp[size_t(100 - k)].rms_px = 0.01 * k;  // out of order on purpose
+    pnp[size_t(100 - k)].n_points = 20;
+  }
+  const PnpResidualStats r = pnpResidualStats(pnp);
+  EXPECT_NEAR(r.median_rms_px, 0.50, 1e-12);
+  EXPECT_NEAR(r.p90_rms_px, 0.90, 1e-12);
+  EXPECT_NEAR(r.max_rms_px, 1.00, 1e-12);
+  EXPECT_NEAR(r.mean_rms_px, 0.50, 1e-12);
+}
+
 }  // namespace tagvio

@@ -11,6 +11,7 @@
 #include "commands.hpp"
 #include "run_common.hpp"
 #include "tagvio/core/errors.hpp"
+#include "tagvio/core/out_file.hpp"
 #include "tagvio/pipeline.hpp"
 #include "tagvio/eval/pnp_baseline.hpp"
 #include "tagvio/eval/real_eval.hpp"
@@ -38,7 +39,16 @@ int validateCorners(const ValidateArgs& a, RunOptions& opts) {
   std::cerr << "tagvio validate: " << src.describe() << "\n";
   const RealValidation v = runRealValidation(src, opts);
   std::cout << formatRealValidation(v);
-  if (!a.out.empty()) std::cout << "outputs in " << a.out << "\n";
+  if (!a.out.empty()) {
+    // the board PnP per frame, for plots and the twin comparison (tools/twin_study.sh)
+    OutFile f(a.out + "/board_pnp.csv");
+    std::fprintf(f.f, "#t_ns,corners,rms_px,p_board_cam_x,p_board_cam_y,p_board_cam_z\n");
+    for (const BoardPnpFrame& p : v.pnp_frames)
+      std::fprintf(f.f, "%lld,%d,%.6f,%.6f,%.6f,%.6f\n", static_cast<long long>(p.t_ns), p.n_points, p.rms_px,
+                   p.T_board_cam.p.x(), p.T_board_cam.p.y(), p.T_board_cam.p.z());
+    f.close();
+    std::cout << "outputs in " << a.out << " (and board_pnp.csv: the board PnP per frame)\n";
+  }
   if (v.diverged()) return 3;
   return (a.strict && !v.misses().empty()) ? 1 : 0;
 }

@@ -92,6 +92,7 @@ struct PnpResidualStats {
   long points = 0;
   double sigma_px = 0;        ///< pooled per-coordinate sigma, sqrt(sum r^2 / sum (2N - 6)) [px]
   double mean_rms_px = 0;     ///< mean over frames of the per-point RMS [px]
+  double median_rms_px = 0, p90_rms_px = 0, max_rms_px = 0;  ///< the same per-frame RMS: median, 90 %, max [px]
   /// The noise against the body rate |w| at the frame (motion blur): the per-frame sigma^2 = sum r^2 / (2N - 6)
   /// fitted as sigma0^2 + (per_radps |w|)^2 (least squares weighted by 2N - 6; both terms >= 0). These are
   /// update.sigma_px and update.sigma_px_per_radps for this camera. rate_frames: frames with a rate (0: no fit).
@@ -132,6 +133,8 @@ struct RealValidation {
   MapAlignment map;
   NisSummary nis;
   PnpResidualStats residuals;   ///< corner noise from the board PnP
+  std::vector<BoardPnpFrame> pnp_frames;  ///< the board PnP of every frame it was made for
+  long reinitialisations = 0;   ///< tag re-initialisations of the run (FilterCounters) [-]
   TrajectoryAgreement trajectory;
   Vec3 final_gyro_bias = Vec3::Zero();   ///< [rad/s]
   Vec3 final_accel_bias = Vec3::Zero();  ///< [m/s^2]
