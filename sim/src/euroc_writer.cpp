@@ -109,6 +109,11 @@ std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, con
   y += "  gyroscope_random_walk: " + num(c.imu.gyro_walk) + "  # [rad/s^2/sqrt(Hz)]\n";
   y += "  accelerometer_noise_density: " + num(c.imu.accel_noise) + "  # [m/s^2/sqrt(Hz)]\n";
   y += "  accelerometer_random_walk: " + num(c.imu.accel_walk) + "  # [m/s^3/sqrt(Hz)]\n";
+  y += "  initial_gyro_bias: " + yamlList({c.initial_gyro_bias.x(), c.initial_gyro_bias.y(), c.initial_gyro_bias.z()}) +
+       "  # [rad/s], fixed part\n";
+  y += "  initial_accel_bias: " +
+       yamlList({c.initial_accel_bias.x(), c.initial_accel_bias.y(), c.initial_accel_bias.z()}) +
+       "  # [m/s^2], fixed part\n";
   y += "  initial_gyro_bias_sigma: " + num(c.initial_gyro_bias_sigma) + "  # [rad/s]\n";
   y += "  initial_accel_bias_sigma: " + num(c.initial_accel_bias_sigma) + "  # [m/s^2]\n";
   y += "  gravity: " + num(c.gravity) + "  # [m/s^2], world z up\n";

@@ -174,6 +174,9 @@ void SimConfig::validate() const {
                    initial_accel_bias_sigma})
     if (!(x >= 0 && finite(x))) fail("IMU noise densities and bias sigmas must be >= 0");
   if (!(gravity > 0 && finite(gravity))) fail("gravity must be > 0 m/s^2");
+  if (!(initial_gyro_bias.allFinite() && initial_gyro_bias.norm() < 1.0 && initial_accel_bias.allFinite() &&
+        initial_accel_bias.norm() < 2.0))
+    fail("initial biases must be finite, gyro below 1 rad/s and accel below 2 m/s^2");
   const StressConfig& s = stress;
   if (!(s.exposure_s >= 0 && s.exposure_s <= 1.0 / camera_rate_hz + 1e-12))
     fail("exposure must be in [0, 1/camera rate] s, got " + std::to_string(s.exposure_s));
@@ -463,6 +466,8 @@ Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
   m.seed_exp = streamSeed(c.seed, SeedStream::Exposure);
   if (c.imu_noise) {
     ImuBiasInit init;
+    init.gyro = c.initial_gyro_bias;
+    init.accel = c.initial_accel_bias;
     init.gyro_sigma = c.initial_gyro_bias_sigma;
     init.accel_sigma = c.initial_accel_bias_sigma;
     init.seed = streamSeed(c.seed, SeedStream::InitialBias);

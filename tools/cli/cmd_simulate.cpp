@@ -37,6 +37,7 @@ struct SimulateArgs {
   bool stereo = false;
   std::string camera_profile = "ideal";
   std::vector<double> vignetting;     // a2 a4
+  std::vector<double> gyro_bias, accel_bias;  // x y z
 };
 
 int runSimulate(SimulateArgs& a) {
@@ -80,6 +81,8 @@ int runSimulate(SimulateArgs& a) {
     c.T_imu_cam = Pose::fromMatrix(T);
   }
   c.imu_noise = !a.no_imu_noise;
+  if (!a.gyro_bias.empty()) c.initial_gyro_bias = Vec3(a.gyro_bias[0], a.gyro_bias[1], a.gyro_bias[2]);
+  if (!a.accel_bias.empty()) c.initial_accel_bias = Vec3(a.accel_bias[0], a.accel_bias[1], a.accel_bias[2]);
   if (a.stereo) {
     if (c.camera.width != 752 || c.camera.height != 480 || a.fovy_deg > 0 || !a.intrinsics.empty())
       throw ConfigError("--stereo adds EuRoC's cam1 (752x480): give it with EuRoC's cam0 (no --fovy, --intrinsics, "
@@ -196,6 +199,9 @@ void addSimulateCommand(CLI::App& app, Action& action) {
       ->check(CLI::NonNegativeNumber)->capture_default_str();
   g_imu->add_option("--accel-walk", c.imu.accel_walk, "accel bias random walk [m/s^3/sqrt(Hz)]")
       ->check(CLI::NonNegativeNumber)->capture_default_str();
+  g_imu->add_option("--gyro-bias", args->gyro_bias, "fixed initial gyro bias x y z [rad/s] (the sigma's draw adds to it)")
+      ->expected(3);
+  g_imu->add_option("--accel-bias", args->accel_bias, "fixed initial accel bias x y z [m/s^2]")->expected(3);
   g_imu->add_option("--gyro-bias-sigma", c.initial_gyro_bias_sigma, "initial gyro bias std dev per axis [rad/s]")
       ->check(CLI::NonNegativeNumber)->capture_default_str();
   g_imu->add_option("--accel-bias-sigma", c.initial_accel_bias_sigma, "initial accel bias std dev per axis [m/s^2]")

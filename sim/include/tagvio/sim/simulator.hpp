@@ -133,7 +133,9 @@ struct SimConfig {
 
   ImuNoise imu;                                 ///< densities and rate (default ADIS16448 at 200 Hz)
   bool imu_noise = true;                        ///< add white noise and bias random walks
-  double initial_gyro_bias_sigma = 0.0;         ///< initial gyro bias ~ N(0, sigma^2) per axis [rad/s]
+  Vec3 initial_gyro_bias = Vec3::Zero();        ///< fixed part of the initial gyro bias [rad/s]
+  Vec3 initial_accel_bias = Vec3::Zero();       ///< fixed part of the initial accel bias [m/s^2]
+  double initial_gyro_bias_sigma = 0.0;         ///< initial gyro bias += N(0, sigma^2) per axis [rad/s]
   double initial_accel_bias_sigma = 0.0;        ///< initial accel bias ~ N(0, sigma^2) per axis [m/s^2]
   double gravity = 9.81007;                     ///< magnitude of gravity [m/s^2], world z up
 
