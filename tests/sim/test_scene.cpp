@@ -2,7 +2,12 @@
 #include <gtest/gtest.h>
 #include <mujoco/mujoco.h>
 
+#include <unistd.h>
+
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
 #include <functional>
 #include <set>
 #include <string>
@@ -194,4 +199,33 @@ TEST(Scene, RigAndCameraPoseFollowExtrinsics) {
   EXPECT_NEAR((Vec3(d->cam_xpos[3 * c], d->cam_xpos[3 * c + 1], d->cam_xpos[3 * c + 2]) - T_world_cam.p).norm(), 0.0,
               1e-9);
   EXPECT_NEAR((s.cameraPose().p - T_world_cam.p).norm(), 0.0, 1e-12);
+}
+
+// tools/make_scenes.py --aprilgrid-twin: the AprilGrid placed at a given T_world_board; every tag where the board
+// frame (origin at tag 0's bottom-left corner, x right, y up, z out) puts it (skipped without Debian's python3)
+TEST(Scene, AprilGridTwinPutsTheBoardWhereItIsAsked) {
+  const std::string py = "/usr/bin/python3";
+  if (!std::filesystem::exists(py)) GTEST_SKIP() << "no " << py;
+  const std::string out = (std::filesystem::temp_directory_path() /
+                           ("tagvio_twin_scene_" + std::to_string(::getpid()) + ".xml")).string();
+  const Quat q = Quat(0.781035, 0.624487, -0.000801, 0.000640).normalized();
+  const Vec3 p(-0.33, -0.07, 0.88);
+  char pose[256];
+  std::snprintf(pose, sizeof pose, "%.9f %.9f %.9f %.12f %.12f %.12f %.12f", p.x(), p.y(), p.z(), q.w(), q.x(), q.y(),
+                q.z());
+  const std::string cmd = py + " " + std::string(TAGVIO_SOURCE_DIR) + "/tools/make_scenes.py --aprilgrid-twin " + out +
+                          " --board-pose " + pose + " > /dev/null";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  const Scene s = Scene::fromFile(out);
+  std::filesystem::remove(out);
+  ASSERT_EQ(s.tags().size(), 36u);
+  const Pose T_world_board(q, p);
+  const double size = 0.088, pitch = 0.088 * 1.3;
+  for (const TagInfo& t : s.tags()) {
+    EXPECT_EQ(t.family, "aprilgrid");
+    EXPECT_NEAR(t.size, size, 1e-12);
+    const Vec3 centre_board(pitch * (t.id % 6) + size / 2, pitch * (t.id / 6) + size / 2, 0.0);
+    EXPECT_LT((t.T_world_tag.p - T_world_board * centre_board).norm(), 1e-6) << t.id;
+    EXPECT_LT(logQuat(T_world_board.q.conjugate() * t.T_world_tag.q).norm(), 1e-6) << t.id;
+  }
 }
