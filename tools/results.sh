@@ -78,7 +78,7 @@ study mc_dense "$T" montecarlo --scene dense --motion handheld --runs "$MC_RUNS"
   --config config/far_tags.yaml --out "$WORK/mc_dense"
 
 # Monte Carlo, image level
-study mc_image "$T" montecarlo --scene table --motion handheld --mode image --runs "$IMG_RUNS" --jobs 2 \
+study mc_image "$T" montecarlo --scene table --motion handheld --mode image --camera-profile ideal --runs "$IMG_RUNS" --jobs 2 \
   --duration "$IMG_S" --skip 2 --calibrate-frames "$IMG_CAL" --vary-offset 30 --bias-correction corner \
   --optics-blur 0.4 --supersample 2 --min-fraction 0.8 --max-mean-deviation 1 --anees-target-only \
   --out "$WORK/mc_image"

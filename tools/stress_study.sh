@@ -45,7 +45,7 @@ run() {  # name, extra flags
 }
 
 run baseline
-for e in 0.005 0.01 0.02; do run "exposure_$e" --exposure "$e"; done
+for e in 0.005 0.01 0.02; do run "exposure_$e" --exposure "$e" --subframes 8; done
 for o in 0.1 0.2 0.4; do run "occluded_$o" --occluded "$o"; done
 for n in 2 5 10; do run "read_noise_$n" --read-noise "$n"; done
 for k in 1 2 4; do run "calib_error_$k" --calib-error "$k"; done

@@ -14,6 +14,7 @@
 #   TWIN_OUT (default out/twin), TWIN_TABLE (default $TWIN_OUT/twin_table.md), TWIN_PLOT ($TWIN_OUT/twin.png),
 #   TWIN_CONFIG (a YAML config for both runs; default: none, the recommended defaults), TWIN_CALIB_ERROR (1),
 #   TWIN_SEED (1), TWIN_SIM_ARGS (more `tagvio simulate` options, e.g. "--camera-profile ideal"),
+#   TWIN_REUSE=1 (keep $OUT/real and $OUT/sim from an earlier run: detect, validate and the table only),
 #   TWIN_SIDE_BY_SIDE (default $TWIN_OUT/vi_sensor_real_vs_render.png: the real image next to a twin render).
 # Cost: about 15 min on 2 cores (the render of 1437 frames, 4 sub-frames each at twice the resolution, is most of it).
 set -eu
@@ -37,10 +38,15 @@ for f in "$REAL/imu0.csv" "$TARGET"; do
 done
 CONFIG_ARGS=""
 if [ -n "${TWIN_CONFIG:-}" ]; then CONFIG_ARGS="--config $TWIN_CONFIG"; fi
-rm -rf "$OUT/real" "$OUT/traj" "$OUT/sim" "$OUT/twin_corners" "$OUT/twin"
 mkdir -p "$OUT" "$(dirname "$TABLE")" "$(dirname "$PLOT")"
 start=$(date +%s)
-
+REUSED=0
+rm -rf "$OUT/twin_corners" "$OUT/twin" "$OUT/twin_eval"
+if [ "${TWIN_REUSE:-0}" = 1 ] && [ -d "$OUT/sim/mav0" ] && [ -f "$OUT/real/states.csv" ]; then
+  echo "== reusing $OUT/real and $OUT/sim (TWIN_REUSE=1)"
+  REUSED=1
+else
+rm -rf "$OUT/real" "$OUT/traj" "$OUT/sim"
 echo "== real recording: tagvio validate ($(date +%T))"
 # shellcheck disable=SC2086
 "$TAGVIO" validate "$REAL" $CONFIG_ARGS --out "$OUT/real" > "$OUT/real.txt" 2> "$OUT/real.log" || true
@@ -61,22 +67,25 @@ echo "== twin: tagvio simulate ($(date +%T)): $BIAS"
 "$TAGVIO" simulate --scene "$OUT/twin.xml" --tum "$OUT/traj/twin.tum" --distortion radtan --start-ns "$T0" \
   --camera-profile vi_sensor --calib-error "$CALIB_ERROR" --seed "$SEED" $BIAS ${TWIN_SIM_ARGS:-} \
   --out "$OUT/sim" --force --quiet
+fi
 echo "== twin: tagvio detect --board ($(date +%T))"
 # shellcheck disable=SC2086
 "$TAGVIO" detect "$OUT/sim" --board "$TARGET" $CONFIG_ARGS --out "$OUT/twin_corners" --force --quiet > "$OUT/detect.log"
 echo "== twin: tagvio validate ($(date +%T))"
 # shellcheck disable=SC2086
 "$TAGVIO" validate "$OUT/twin_corners" $CONFIG_ARGS --out "$OUT/twin" > "$OUT/twin.txt" 2> "$OUT/twin.log" || true
+echo "== twin: tagvio eval against its ground truth ($(date +%T))"
+"$TAGVIO" eval --gt "$OUT/sim" --est "$OUT/twin" --out "$OUT/twin_eval" > "$OUT/twin_eval.log" 2>&1 || true
 elapsed=$(( $(date +%s) - start ))
 
-"$PY" - "$OUT" "$TABLE" "$PLOT" "$elapsed" "$CALIB_ERROR" "$SEED" "${TWIN_CONFIG:-}" <<'PY'
+"$PY" - "$OUT" "$TABLE" "$PLOT" "$elapsed" "$CALIB_ERROR" "$SEED" "${TWIN_CONFIG:-}" "$REUSED" <<'PY'
 import csv, json, os, re, sys
 import numpy as np
 import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-out, table, plot, elapsed, calib_error, seed, config = sys.argv[1:8]
+out, table, plot, elapsed, calib_error, seed, config, reused = sys.argv[1:9]
 
 def report(name):
     t = open(os.path.join(out, name + ".txt")).read()
@@ -140,17 +149,31 @@ def verdict(r, t, chk):
 
 with open(table, "w") as f:
     f.write("# The twin of the real recording\n\n")
-    f.write("Command (from the repository root): `%ssh tools/twin_study.sh BUILD` (%d min %02d s on 2 cores). "
+    took = ("%d min %02d s on 2 cores" % (int(elapsed) // 60, int(elapsed) % 60)) if reused != "1" else \
+        "the table regenerated with TWIN_REUSE=1; the full run takes about 25 min on 2 cores"
+    f.write("Command (from the repository root): `%ssh tools/twin_study.sh BUILD` (%s). "
             "Real: `shared/data/euroc_imu_april` (yac's AprilGrid corners of the real VI-Sensor). Twin: its estimated "
             "motion (with the real IMU above 2 Hz) rendered in an AprilGrid scene with the board where the estimate "
             "puts it, EuRoC cam0 with radtan, the ADIS16448 densities and the real run's final biases, camera profile "
             "`vi_sensor`, a Kalibr-typical calibration error x %s (seed %s), corners by `tagvio detect --board`. Both "
             "through `tagvio validate` with %s.\n\n"
-            % (("TWIN_CONFIG=%s " % config) if config else "", int(elapsed) // 60, int(elapsed) % 60, calib_error,
+            % (("TWIN_CONFIG=%s " % config) if config else "", took, calib_error,
                seed, ("`%s`" % config) if config else "the recommended defaults"))
     f.write("| | real | twin | |\n|---|---|---|---|\n")
     for label, k, fmt, chk in rows:
         f.write("| %s | %s | %s | %s |\n" % (label, fmt % R[k], fmt % T[k], verdict(R[k], T[k], chk)))
+    ev = os.path.join(out, "twin_eval", "metrics.json")
+    if os.path.exists(ev):
+        e = json.load(open(ev))
+        nees, tg = e.get("mean_nees", {}), e.get("tags", {})
+        f.write("\nWhat only the twin can tell (its estimate against its ground truth, `tagvio eval`): position error "
+                "RMS %.2f mm (max %.1f mm), rotation %.3f deg, velocity %.1f mm/s; mean NEES pose %.1f (6), position "
+                "%.1f (3), orientation %.1f (3), velocity %.1f (3); tag map against the true tags: position %.2f mm, "
+                "rotation %.3f deg RMS.\n" % (
+                    1e3 * e["ate_position_rmse_m"], 1e3 * e["position_max_m"], e["ate_rotation_rmse_deg"],
+                    1e3 * e["velocity_rmse_mps"], nees.get("pose", float("nan")), nees.get("position", float("nan")),
+                    nees.get("orientation", float("nan")), nees.get("velocity", float("nan")),
+                    1e3 * tg.get("distance_rmse_m", float("nan")), tg.get("rotation_rmse_deg", float("nan"))))
     m = re.search(r"calibration_error:.*?\n((?:  .*\n)+)", meta)
     if m:
         f.write("\nThe twin's calibration error (written minus true, `sim_metadata.yaml`):\n\n```\n%s```\n" % m.group(1))

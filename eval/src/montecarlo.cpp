@@ -325,7 +325,8 @@ sim::SimConfig simulationConfig(const MonteCarloOptions& o, uint64_t seed, bool 
   c.render_images = image;
   c.detection_noise_px = o.noise_px;
   c.stress = o.stress;
-  c.stress.blur_subframes = o.stress.exposure_s > 0 ? std::max(o.stress.blur_subframes, 8) : 1;
+  // an exposure without a sub-frame count (1) gets 8; a camera profile brings its own
+  c.stress.blur_subframes = o.stress.exposure_s > 0 ? (o.stress.blur_subframes > 1 ? o.stress.blur_subframes : 8) : 1;
   c.render = o.render;
   if (o.fovy_deg > 0) c.camera = sim::SimConfig::pinholeFromFovy(c.camera.width, c.camera.height, o.fovy_deg);
   else if (o.radtan_distortion) c.camera = sim::SimConfig::eurocCam0Camera(true);

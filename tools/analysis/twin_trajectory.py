@@ -8,7 +8,7 @@ What: reads the outputs of `tagvio run` on a real corner-CSV recording of the Ka
                     estimate (--imu-aided 0);
   board_pose.yaml   T_world_board for `tools/make_scenes.py --aprilgrid-twin OUT.xml --board-pose x y z qw qx qy qz`,
                     T_world_ref, T_ref_board, the recording time of t = 0 and the span;
-  twin_report.json  the twin's IMU against the real one, the reprojection check, (with --sweep) the parameter sweep.
+  twin_report.json  the twin's IMU against the real one, the reprojection check.
 
 Inputs (RUN = the --out folder of `tagvio run` on the recording):
   RUN/states.csv     per-frame IMU pose T_ref_imu, velocity, biases and gravity in `ref` (columns by header name);
@@ -31,33 +31,32 @@ Processing:
   1. Gaps: a stretch of >= --min-gap estimates without an accepted update (the filter only predicts there) ends in
      a correction jump at the first update. The jump (posterior vs the prior propagated with the real IMU from the
      last estimate, position, velocity and rotation) is spread over the stretch by a cubic blend that starts flat.
-  2. Optional zero-phase low-pass of the estimates (--cutoff, Butterworth of --order run forward and backward,
-     -6 dB at the cut-off) on the position and on the rotation as a log map around a running mean (the normalised
-     low-passed quaternion). Off by default: the filter's per-frame poses are IMU-propagated and barely noisy, and
-     every cut-off up to 8 Hz gives a twin IMU further from the real one than none (run --sweep).
-  3. IMU-aided detail (--imu-aided FC, default 2 Hz; 0: off): the 20 Hz estimates cannot carry the motion above
+  2. IMU-aided detail (--imu-aided FC, default 2 Hz; 0: off): the 20 Hz estimates cannot carry the motion above
      ~6 Hz that the real IMU sees. On a grid at the IMU rate the twin adds to the spline through the estimates
-     the high-passed (above FC, complementary to a squared Butterworth low-pass) integral of the real gyro's
-     difference from the spline's body rate (rotation, on the right) and the double integral of the real specific
-     force's difference (position, in the world), twice. Below FC the motion is the filter's, above it the real
-     IMU's (bias-corrected with the filter's estimates, including its white noise: above FC the twin's
-     measurements carry the real sensor noise and `tagvio simulate` adds its own). It moves the poses by a few mm.
-  4. The twin's IMU is computed as `tagvio simulate` makes it (sim/src/trajectory_tum.cpp: interpolating natural
+     the high-passed (above FC, complementary to a squared Butterworth low-pass of order AIDED_ORDER = 4) integral
+     of the real gyro's difference from the spline's body rate (rotation, on the right) and the double integral of
+     the real specific force's difference (position, in the world), twice. Below FC the motion is the filter's,
+     above it the real IMU's (bias-corrected with the filter's estimates, including its white noise: above FC the
+     twin's measurements carry the real sensor noise and `tagvio simulate` adds its own). It moves the poses by a
+     few mm. (Measured on euroc_imu_april: low-passing the 20 Hz estimates instead, zero-phase at any cut-off from
+     1 to 8 Hz, made the twin's IMU further from the real IMU than no low-pass, gyro |dw| RMS 0.042 to 0.56 rad/s
+     and accel |df| 0.44 to 1.22 m/s^2 against 0.033 and 0.41.)
+  3. The twin's IMU is computed as `tagvio simulate` makes it (sim/src/trajectory_tum.cpp: interpolating natural
      quintic spline through every waypoint, on x y z and on the quaternion components, normalised; checked against
      simulate's body_rates.csv to 1e-5) at the real IMU's sample times and compared with the real IMU minus the
      filter's bias estimates: RMS of |w_twin - w_real| and of |w_twin| - |w_real| (gyro), likewise the specific
-     force; "floor" lines show what a low-pass at the same cut-off removes from the real IMU itself.
-  5. Reprojection check: the real corners (board points) projected through the twin's camera (cam0_sensor.yaml,
+     force.
+  4. Reprojection check: the real corners (board points) projected through the twin's camera (cam0_sensor.yaml,
      pinhole + radtan) at the real frame times, against the real pixels; and the number of tags wholly in the image
      in the twin against the number the real detector found.
 
 Usage:
-  tools/analysis/twin_trajectory.py RUN [--recording DIR] [--out DIR] [--imu-aided 2] [--cutoff 0] [--sweep]
+  tools/analysis/twin_trajectory.py RUN [--recording DIR] [--out DIR] [--imu-aided 2]
 then
   python3 tools/make_scenes.py --aprilgrid-twin OUT/twin.xml --board-pose <the printed pose>
   build2/tools/cli/tagvio simulate --scene OUT/twin.xml --tum OUT/twin.tum --distortion radtan \\
       --start-ns <t0_ns> --out SIM      (--start-ns: simulated stamps on the recording's clock)
-Needs numpy, scipy (signal, interpolate, spatial.transform) and PyYAML.
+Needs numpy, scipy (interpolate, spatial.transform) and PyYAML.
 """
 import argparse
 import glob
@@ -69,13 +68,13 @@ import numpy as np
 
 try:
     import yaml
-    from scipy import signal
     from scipy.interpolate import make_interp_spline
     from scipy.spatial.transform import Rotation
 except ImportError as e:  # pragma: no cover
     sys.exit("twin_trajectory.py needs scipy and PyYAML (%s)" % e)
 
 G_DEFAULT = 9.81007  # tagvio simulate --gravity default [m/s^2]
+AIDED_ORDER = 4  # Butterworth order of the --imu-aided complement (highpass_integral)
 
 
 # ---------------------------------------------------------------------------------------------------- readers
@@ -236,26 +235,8 @@ def spread_gap_jumps(t, p, rot, v, bg, ba, g, imu_t, imu_w, imu_a, upd, min_gap)
     return p, Rotation.from_matrix(rots), out
 
 
-# ---------------------------------------------------------------------------------------------------- smoothing
-def lowpass(x, fs, cutoff, order):
-    if cutoff <= 0:
-        return x.copy()
-    sos = signal.butter(order, cutoff, fs=fs, output="sos")
-    return signal.sosfiltfilt(sos, x, axis=0, padtype="odd")
-
-
-def smooth_pose(p, rot, fs, cutoff, order):
-    """Low-pass positions; rotations as R = Rbar Exp(lowpass(Log(Rbar^T R))), Rbar = normalised low-passed q."""
-    if cutoff <= 0:
-        return p.copy(), rot
-    ps = lowpass(p, fs, cutoff, order)
-    qbar = lowpass(continuous_signs(wxyz(rot)), fs, cutoff, order)
-    rbar = rot_wxyz(qbar / np.linalg.norm(qbar, axis=1)[:, None])
-    phi = (rbar.inv() * rot).as_rotvec()
-    return ps, rbar * Rotation.from_rotvec(lowpass(phi, fs, cutoff, order))
-
-
-def highpass_integral(x, dt, k, fc, order=4):
+# ---------------------------------------------------------------------------------------------------- IMU-aided detail
+def highpass_integral(x, dt, k, fc, order=AIDED_ORDER):
     """k-fold time integral of x (rows = samples) above fc: FFT with reflected padding, weight u/(1+u),
     u = (f/fc)^(2 order) (1 - the squared Butterworth low-pass), divided by (j 2 pi f)^k."""
     n = len(x)
@@ -366,9 +347,6 @@ def main():
     ap.add_argument("--imu-aided", type=float, default=2.0, metavar="HZ",
                     help="add the real IMU's motion above HZ, waypoints at the IMU rate (0: the filter's estimates "
                     "alone, one waypoint each) [2]")
-    ap.add_argument("--cutoff", type=float, default=0.0, metavar="HZ",
-                    help="zero-phase low-pass of the estimates first, -6 dB at HZ (0: none) [0]")
-    ap.add_argument("--order", type=int, default=4, help="Butterworth order of --cutoff / --imu-aided [4]")
     ap.add_argument("--board-height", type=float, default=1.2, help="board centre above the floor [m] [1.2]")
     ap.add_argument("--min-gap", type=int, default=3, help="estimates without an update that make a gap [3]")
     ap.add_argument("--rows", type=int, default=6, help="board rows [6]")
@@ -376,13 +354,12 @@ def main():
     ap.add_argument("--tag-size", type=float, default=0.088, help="tag size [m] [0.088]")
     ap.add_argument("--tag-spacing", type=float, default=0.3, help="Kalibr spacing ratio [0.3]")
     ap.add_argument("--gravity", type=float, default=G_DEFAULT, help="gravity of the simulation [m/s^2] [9.81007]")
-    ap.add_argument("--sweep", action="store_true", help="also compare a range of --cutoff and --imu-aided values")
     a = ap.parse_args()
 
     if not os.path.isdir(a.run):
         ap.error("run folder not found: %s" % a.run)
-    if a.cutoff < 0 or a.imu_aided < 0 or a.order < 1 or a.min_gap < 1 or a.board_height <= 0:
-        ap.error("need --cutoff >= 0, --imu-aided >= 0, --order >= 1, --min-gap >= 1, --board-height > 0")
+    if a.imu_aided < 0 or a.min_gap < 1 or a.board_height <= 0:
+        ap.error("need --imu-aided >= 0, --min-gap >= 1, --board-height > 0")
     summary = json.load(open(need(os.path.join(a.run, "summary.json"), "summary.json of the run")))
     rec = a.recording
     if rec is None:
@@ -410,12 +387,8 @@ def main():
         fail("states.csv times are not increasing")
     fs = 1.0 / np.median(dts)
     imu_dt = float(np.median(np.diff(imu_t)))
-    if a.cutoff >= fs / 2:
-        ap.error("--cutoff must be below the Nyquist frequency of the estimates (%.1f Hz)" % (fs / 2))
     if a.imu_aided >= 0.5 / imu_dt:
         ap.error("--imu-aided must be below the IMU's Nyquist frequency")
-    if dts.max() > 1.5 / fs:
-        print("warning: states.csv skips up to %.3f s; the low-pass assumes uniform sampling" % dts.max())
     upd_by_t = dict(zip(fr_t.tolist(), fr_upd.tolist()))
     upd = np.array([upd_by_t.get(int(x), 0) for x in st["t_ns"]])
 
@@ -473,7 +446,7 @@ def main():
     print("board: faces %.1f deg above horizontal (leans back); its x axis %.2f deg off horizontal (the real roll)"
           % (np.degrees(np.arcsin(np.clip(R_wb[2, 2], -1, 1))), np.degrees(np.arcsin(np.clip(R_wb[2, 0], -1, 1)))))
 
-    # ---- the estimates in ref: gaps, optional low-pass; in the world
+    # ---- the estimates in ref: gaps; in the world
     p_fixed, rot_fixed, gaps = spread_gap_jumps(t, st["p"], rot_wxyz(st["q_wxyz"]), st["v"], st["bg"], st["ba"],
                                                 st["g"], imu_t, imu_w, imu_a, upd, a.min_gap)
     for gp in gaps:
@@ -491,9 +464,8 @@ def main():
     near = np.where(np.abs(imu_t[near - 1] - tg) < np.abs(imu_t[near] - tg), near - 1, near)
     valid = np.abs(imu_t[near] - tg) < imu_dt / 2
 
-    def make_twin(cutoff, aided):
-        ps, rs = smooth_pose(p_fixed, rot_fixed, fs, cutoff, a.order)
-        pw, qw = ps @ R_wr.T + p_wr, continuous_signs(wxyz(R_wr_rot * rs))
+    def make_twin(aided):
+        pw, qw = p_fixed @ R_wr.T + p_wr, continuous_signs(wxyz(R_wr_rot * rot_fixed))
         if aided > 0:
             P, Q = imu_aided(t, pw, qw, tg, w_corr[near], f_corr[near], valid, a.gravity, aided)
             return tg, P, Q
@@ -503,51 +475,25 @@ def main():
         om, f, _, _ = spline_imu(tw, pw, qw, te, a.gravity)
         return om, f, compare(om, f, om_real, f_real)
 
-    def floor_for(cutoff):
-        sl = slice(None)
-        return compare(lowpass(w_corr, 1 / imu_dt, cutoff, a.order)[inside][sl],
-                       lowpass(f_corr, 1 / imu_dt, cutoff, a.order)[inside][sl], om_real, f_real)
-
     report = dict(recording=rec, run=os.path.abspath(a.run), span_s=float(t[-1]), t0_ns=t0_ns,
                   t0_after_first_imu_s=float((t0_ns - imu_tns[0]) * 1e-9),
                   t0_after_first_frame_s=float((t0_ns - fr_t[0]) * 1e-9), estimates=int(len(t)),
-                  estimate_rate_hz=float(fs), cutoff_hz=a.cutoff, imu_aided_hz=a.imu_aided, order=a.order, gaps=gaps,
+                  estimate_rate_hz=float(fs), imu_aided_hz=a.imu_aided, gaps=gaps,
                   board_fit_rms_mm=rms(fit) * 1e3, gravity_direction_drift_deg=float(drift.max()))
     report["real"] = dict(gyro_rms=rms(np.linalg.norm(om_real, axis=1)),
                           accel_dyn_rms=rms(np.linalg.norm(f_real, axis=1) - a.gravity))
     print("real IMU (bias-corrected) over the span: |w| RMS %.3f rad/s, |f| - g RMS %.3f m/s^2" % (
         report["real"]["gyro_rms"], report["real"]["accel_dyn_rms"]))
-    if a.sweep:
-        report["sweep"] = []
-        print("sweep: twin IMU vs real IMU (RMS over %d samples)  [floor: the real IMU low-passed alike vs itself]"
-              % len(te))
-        for cutoff, aided in [(c, 0.0) for c in (0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0) if c < fs / 2] + \
-                             [(0.0, f) for f in (1.0, 2.0, 3.0, 4.0, 6.0)]:
-            _, _, c = evaluate(*make_twin(cutoff, aided))
-            fl = floor_for(cutoff) if cutoff > 0 else None
-            report["sweep"].append(dict(cutoff_hz=cutoff, imu_aided_hz=aided, twin=c, floor=fl))
-            label = ("low-pass %3.1f Hz" % cutoff if cutoff > 0 else
-                     "IMU-aided %3.1f Hz" % aided if aided > 0 else "estimates as they are")
-            print("  %-22s gyro |dw| %.4f  ||w|-|w_r|| %.4f rad/s   accel |df| %.3f  ||f|-|f_r|| %.3f m/s^2 %s" % (
-                label, c["gyro_vec_rms"], c["gyro_mag_rms"], c["accel_vec_rms"], c["accel_mag_rms"],
-                "  [floor %.4f %.4f  %.3f %.3f]" % (fl["gyro_vec_rms"], fl["gyro_mag_rms"], fl["accel_vec_rms"],
-                                                    fl["accel_mag_rms"]) if fl else ""))
-
-    tw, pw, qw = make_twin(a.cutoff, a.imu_aided)
+    tw, pw, qw = make_twin(a.imu_aided)
     om, f, c = evaluate(tw, pw, qw)
     mid = (te > 1.0) & (te < t[-1] - 1.0)
     c_mid = compare(om[mid], f[mid], om_real[mid], f_real[mid])
     report.update(waypoints=int(len(tw)), twin_vs_real=c, twin_vs_real_without_1s_edges=c_mid)
-    what = ("estimates low-passed at %.1f Hz" % a.cutoff if a.cutoff > 0 else "estimates") + (
-        " + real IMU above %.1f Hz, %d waypoints at %.0f Hz" % (a.imu_aided, len(tw), 1 / imu_dt) if a.imu_aided > 0
-        else ", one waypoint each (%d at %.0f Hz)" % (len(tw), fs))
+    what = "estimates" + (" + real IMU above %.1f Hz, %d waypoints at %.0f Hz" % (a.imu_aided, len(tw), 1 / imu_dt)
+                          if a.imu_aided > 0 else ", one waypoint each (%d at %.0f Hz)" % (len(tw), fs))
     print("twin (%s) vs the real IMU (bias-corrected), %d samples:" % (what, len(te)))
     print("  all                : " + fmt_cmp(c))
     print("  without 1 s at ends: " + fmt_cmp(c_mid))
-    if a.cutoff > 0:
-        fl = floor_for(a.cutoff)
-        report["lowpass_floor"] = fl
-        print("  floor (real IMU low-passed alike): " + fmt_cmp(fl))
     sec = np.floor(te).astype(int)
     da = np.linalg.norm(f - f_real, axis=1)
     per = np.array([rms(da[sec == s]) for s in range(sec.max() + 1)])
@@ -555,7 +501,7 @@ def main():
         ::-1]) + " m/s^2")
     report["accel_vec_rms_per_second"] = per.tolist()
     if a.imu_aided > 0:
-        _, _, p0, r0 = spline_imu(*make_twin(a.cutoff, 0.0), tg, a.gravity)
+        _, _, p0, r0 = spline_imu(*make_twin(0.0), tg, a.gravity)
         dpos = np.linalg.norm(pw - p0, axis=1)
         drot = np.degrees((r0.inv() * rot_wxyz(qw)).magnitude())
         print("  the IMU-aided detail moves the poses by %.2f mm RMS (max %.2f mm), %.3f deg RMS (max %.3f deg)" % (

@@ -117,7 +117,7 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   sub->add_option("--exposure", o.stress.exposure_s, "exposure time, motion blur [s] (image mode)")
       ->capture_default_str();
   sub->add_option("--subframes", o.stress.blur_subframes,
-                  "renders averaged over the exposure (at least 8 when --exposure > 0)")->capture_default_str();
+                  "renders averaged over the exposure (8 when --exposure > 0 and this is 1; vi_sensor: 4)")->capture_default_str();
   sub->add_option("--occluded", o.stress.occluded_fraction, "fraction of frames with an occluder over one tag [0..1]")
       ->capture_default_str();
   sub->add_option("--dropped", o.stress.dropped_fraction, "fraction of frames dropped [0..1]")->capture_default_str();
@@ -211,7 +211,7 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   cal->add_option("--duration", o.duration_s, "simulated time [s] (extended to cover --frames)")->capture_default_str();
   cal->add_option("--exposure", o.stress.exposure_s, "exposure time, motion blur [s]")->capture_default_str();
   cal->add_option("--subframes", o.stress.blur_subframes,
-                  "renders averaged over the exposure (at least 8 when --exposure > 0)")->capture_default_str();
+                  "renders averaged over the exposure (8 when --exposure > 0 and this is 1; vi_sensor: 4)")->capture_default_str();
   cal->add_option("--occluded", o.stress.occluded_fraction, "fraction of frames with an occluder [0..1]")
       ->capture_default_str();
   cal->add_option("--dropped", o.stress.dropped_fraction, "fraction of frames dropped [0..1]")->capture_default_str();

@@ -85,7 +85,7 @@ struct MonteCarloOptions {
   double duration_s = 30.0;      ///< simulated time per run [s]
   SimulationLevel level = SimulationLevel::Measurement;
   double noise_px = 0.5;         ///< measurement level: white corner noise sigma [px]
-  /// Image stress. With exposure_s > 0 at least 8 renders are averaged over the exposure (blur_subframes).
+  /// Image stress. With exposure_s > 0, blur_subframes renders are averaged over the exposure (8 when it is 1).
   sim::StressConfig stress;
   sim::RenderOptions render;     ///< supersample, optics_blur_px, ...
   double fovy_deg = 0.0;         ///< > 0: a centred pinhole with this vertical field of view instead of EuRoC cam0
