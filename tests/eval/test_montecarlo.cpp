@@ -219,7 +219,7 @@ TEST(MonteCarlo, SimulationConfigOfARun) {
   eval::MonteCarloOptions o = study("table", 4, 5.0);
   o.level = eval::SimulationLevel::Image;
   o.stress.exposure_s = 0.01;
-  o.stress.blur_subframes = 3;  // raised to 8 with an exposure
+  o.stress.blur_subframes = 3;  // kept: given with the exposure (a camera profile's count)
   o.stress.read_noise_dn = 2;
   o.render.supersample = 2;
   o.fovy_deg = 60;
@@ -228,7 +228,7 @@ TEST(MonteCarlo, SimulationConfigOfARun) {
   EXPECT_TRUE(c.render_images);
   EXPECT_EQ(c.seed, 7u);
   EXPECT_EQ(c.duration_s, 5.0);
-  EXPECT_EQ(c.stress.blur_subframes, 8);
+  EXPECT_EQ(c.stress.blur_subframes, 3);
   EXPECT_EQ(c.stress.read_noise_dn, 2.0);
   EXPECT_EQ(c.render.supersample, 2);
   EXPECT_DOUBLE_EQ(c.camera.fx, c.camera.fy);
@@ -241,9 +241,12 @@ TEST(MonteCarlo, SimulationConfigOfARun) {
   EXPECT_FALSE(eval::simulationConfig(o, 7, false).render_images);
   // the equivalent spec names the same settings
   const std::string spec = eval::simulationSpec(o, 7);
-  for (const char* k : {"seed=7", "measurement=0", "exposure=0.01", "subframes=8", "read_noise=2", "supersample=2",
+  for (const char* k : {"seed=7", "measurement=0", "exposure=0.01", "subframes=3", "read_noise=2", "supersample=2",
                         "fovy=60", "offset="})
     EXPECT_NE(spec.find(k), std::string::npos) << k << " in " << spec;
+  // an exposure without a sub-frame count gets 8
+  o.stress.blur_subframes = 1;
+  EXPECT_EQ(eval::simulationConfig(o, 7).stress.blur_subframes, 8);
   // without an exposure there is no motion blur to sample
   o.stress.exposure_s = 0;
   EXPECT_EQ(eval::simulationConfig(o, 7).stress.blur_subframes, 1);
