@@ -13,6 +13,7 @@
 #   defaults: build, 4 runs, 12 s, 2 jobs, 200 calibration frames; run from the repository root.
 #   STRESS_EXTRA="--vary-offset 30 ..." adds montecarlo flags to every setting (tools/results.sh uses
 #   "--vary-offset 30 --bias-correction corner").
+#   STRESS_SWEEPS (default "exposure occluded read_noise calib_error": the sweeps to run, baseline always),
 #   STRESS_OUT (default out/stress), STRESS_TABLE (default $STRESS_OUT/stress_table.md),
 #   STRESS_PLOT (default $STRESS_OUT/stress.png).
 # Cost with the defaults: about 15-20 min on 2 cores (the blurred settings render 8 sub-frames per frame and take
@@ -44,11 +45,17 @@ run() {  # name, extra flags
   grep -E "filter sigma_px|detection rate|^pose |^nis " "$OUT/$name/log.txt" || true
 }
 
+SWEEPS=${STRESS_SWEEPS:-exposure occluded read_noise calib_error}
 run baseline
-for e in 0.005 0.01 0.02; do run "exposure_$e" --exposure "$e" --subframes 8; done
-for o in 0.1 0.2 0.4; do run "occluded_$o" --occluded "$o"; done
-for n in 2 5 10; do run "read_noise_$n" --read-noise "$n"; done
-for k in 1 2 4; do run "calib_error_$k" --calib-error "$k"; done
+for sweep in $SWEEPS; do
+  case $sweep in
+    exposure) for e in 0.005 0.01 0.02; do run "exposure_$e" --exposure "$e" --subframes 8; done ;;
+    occluded) for o in 0.1 0.2 0.4; do run "occluded_$o" --occluded "$o"; done ;;
+    read_noise) for n in 2 5 10; do run "read_noise_$n" --read-noise "$n"; done ;;
+    calib_error) for k in 1 2 4; do run "calib_error_$k" --calib-error "$k"; done ;;
+    *) echo "stress_study.sh: unknown sweep '$sweep' in STRESS_SWEEPS" >&2; exit 2 ;;
+  esac
+done
 
 /usr/bin/python3 - "$OUT" "$TABLE" "$RUNS" "$DUR" "$CALIB" "$BUILD" "$PLOT" "$JOBS" <<'PY'
 import json, os, sys
@@ -131,6 +138,7 @@ with open(table, "w") as f:
 # one column per sweep (baseline at 0), one row per metric
 sweeps = [("exposure", "exposure [ms]", 1e3), ("occluded", "occluded frames [%]", 100), ("read_noise", "read noise [DN]", 1),
           ("calib_error", "calibration error [x Kalibr]", 1)]
+sweeps = [x for x in sweeps if any(n != "baseline" and setting(n)[0] == x[0] for n in rows)] or sweeps[:1]
 metrics = [("det", "detection rate [%]", 100), ("tagdet", "tags detected [%]", 100), ("ate", "position ATE [mm]", 1), ("pose_m", "pose ANEES (d=6)", 1),
            ("sigma", "calibrated sigma_px [px]", 1)]
 fig, axes = plt.subplots(len(metrics), len(sweeps), figsize=(11, 9.5), sharex="col", squeeze=False)
