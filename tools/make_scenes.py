@@ -225,12 +225,14 @@ GRID_PAPER_MARGIN = 0.04  # white paper beyond the outer corner squares' centres
 GRID_TAG_LIFT = 0.001  # tags sit this far in front of the grid's base plane (paper 0.0005, ink squares 0.0015) [m]
 
 
-def add_aprilgrid(s, origin, R=None, indent="    "):
+def add_aprilgrid(s, origin, R=None, indent="    ", tag_poses=None):
     """Append the board: white paper (in a body `aprilgrid`), the 36 tags, Kalibr's corner squares.
 
     `origin`, `R`: pose in the world of the grid's base frame (origin at the outer corner of tag 0, x along columns,
     y along rows, z out of the board); the tags lie GRID_TAG_LIFT in front of it. R=None is the identity (and writes
-    no xyaxes, as the committed aprilgrid.xml has it)."""
+    no xyaxes, as the committed aprilgrid.xml has it). `tag_poses` ({id: (p, R)} in the board frame, the tag plane
+    at z = 0): the tags there instead of on the nominal grid (a board that is not flat or not printed to scale); each
+    corner square then sits at the mean of the tag corners it touches, and the paper 3 mm further back."""
     Rm = IDENT if R is None else R
     rot = "" if R is None else ' xyaxes="%s"' % xyaxes(R)
 
@@ -238,24 +240,43 @@ def add_aprilgrid(s, origin, R=None, indent="    "):
         return [origin[i] + sum(Rm[i][k] * p[k] for k in range(3)) for i in range(3)]
 
     size, spacing, pitch, extent = GRID_TAG_SIZE, GRID_SPACING, GRID_PITCH, GRID_EXTENT
+    paper_z = 0.0005 if tag_poses is None else -0.0025
     s.body.append('%s<body name="aprilgrid" pos="%s"%s>' % (indent, vec(origin), rot))
-    s.body.append('%s  <geom name="board" type="plane" size="%s %s 0.1" pos="%s %s 0.0005" material="paper" '
+    s.body.append('%s  <geom name="board" type="plane" size="%s %s 0.1" pos="%s %s %s" material="paper" '
                   'contype="0" conaffinity="0"/>' % (indent, fmt(extent / 2 + GRID_PAPER_MARGIN),
                                                        fmt(extent / 2 + GRID_PAPER_MARGIN), fmt(extent / 2),
-                                                       fmt(extent / 2)))
+                                                       fmt(extent / 2), fmt(paper_z)))
     s.body.append("%s</body>" % indent)
+    touching = {}  # crossing (r, c) -> the square centres its touching tag corners ask for
     for r in range(GRID_ROWS):
         for c in range(GRID_COLS):
             tid = r * GRID_COLS + c
-            s.tag("aprilgrid", tid, size, world([c * pitch + size / 2, r * pitch + size / 2, GRID_TAG_LIFT]), Rm)
+            if tag_poses is None or tid not in tag_poses:
+                s.tag("aprilgrid", tid, size, world([c * pitch + size / 2, r * pitch + size / 2, GRID_TAG_LIFT]), Rm)
+                continue
+            p_bt, R_bt = tag_poses[tid]
+            R_wt = [[sum(Rm[i][k] * R_bt[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+            s.tag("aprilgrid", tid, size, world([p_bt[0], p_bt[1], p_bt[2] + GRID_TAG_LIFT]), R_wt)
+            for dr in (0, 1):
+                for dc in (0, 1):
+                    # tag corner (dc, dr) in the board frame, and the square centre diagonally beyond it
+                    lx, ly = (dc - 0.5) * size, (dr - 0.5) * size
+                    corner = [p_bt[i] + R_bt[i][0] * lx + R_bt[i][1] * ly for i in range(3)]
+                    d = [(2 * dc - 1) * spacing / 2, (2 * dr - 1) * spacing / 2]
+                    touching.setdefault((r + dr, c + dc), []).append([corner[0] + d[0], corner[1] + d[1], corner[2]])
     # Kalibr's corner squares (side = spacing) at every grid crossing, touching the tag corners
     for r in range(GRID_ROWS + 1):
         for c in range(GRID_COLS + 1):
             x = c * pitch - spacing / 2
             y = r * pitch - spacing / 2
+            z = 0.0015
+            if (r, c) in touching:
+                q = touching[(r, c)]
+                x, y = sum(v[0] for v in q) / len(q), sum(v[1] for v in q) / len(q)
+                z = sum(v[2] for v in q) / len(q) + 0.0015
             s.body.append('%s<geom type="plane" size="%s %s 0.01" pos="%s"%s material="ink" '
                           'contype="0" conaffinity="0"/>' % (indent, fmt(spacing / 2), fmt(spacing / 2),
-                                                             vec(world([x, y, 0.0015])), rot))
+                                                             vec(world([x, y, z])), rot))
 
 
 def make_aprilgrid(d):
@@ -300,7 +321,7 @@ def _unit(a):
 TWIN_ROOM = (6.0, 4.5, 3.0)  # default room of the twin: width along the back wall, depth from it, height [m]
 
 
-def make_aprilgrid_twin(path, board_pose, room=TWIN_ROOM):
+def make_aprilgrid_twin(path, board_pose, room=TWIN_ROOM, tag_poses=None):
     """The AprilGrid of make_aprilgrid() mounted at T_world_board, in a room (the twin of a real recording).
 
     board_pose: (x, y, z, qw, qx, qy, qz) = T_world_board, the board frame of the EuRoC corner files: origin at tag
@@ -327,7 +348,8 @@ def make_aprilgrid_twin(path, board_pose, room=TWIN_ROOM):
     # board outline: the backing plate's 8 corners (paper margin + 1 cm, 1 cm thick, behind the paper)
     half = GRID_EXTENT / 2 + GRID_PAPER_MARGIN + 0.01
     thick = 0.01
-    back_z = -0.0008  # backing plate front face in the board frame (the paper is at -0.0005)
+    # backing plate front face in the board frame (the paper is at -0.0005, with tag_poses at -0.0035)
+    back_z = -0.0008 if tag_poses is None else -0.0045
     c_local = [GRID_EXTENT / 2, GRID_EXTENT / 2, back_z - thick / 2]
 
     def board_to_world(q):
@@ -386,9 +408,34 @@ def make_aprilgrid_twin(path, board_pose, room=TWIN_ROOM):
                  % (fmt(cab_w / 2), fmt(cab_d / 2), fmt(top / 2), vec(room_pt(0, cab_d / 2, top / 2)), vec(u),
                     vec(nh)))
     # the board itself: the base frame of add_aprilgrid() is the board frame moved GRID_TAG_LIFT behind the tags
-    add_aprilgrid(s, board_to_world([0.0, 0.0, -GRID_TAG_LIFT]), R)
+    add_aprilgrid(s, board_to_world([0.0, 0.0, -GRID_TAG_LIFT]), R, tag_poses=tag_poses)
     s.write(path, [centre[i] + 1.3 * nh[i] for i in range(3)])
     return dict(centre=centre, wall_d=wall_d, normal=nh, along=u, room=room)
+
+
+def read_tag_poses(path, ap):
+    """{id: (p, R)} from a tags_board.yaml (one `- {id: I, p: [x, y, z], q_wxyz: [w, x, y, z]}` per line)."""
+    import re
+    num = r"([-+0-9.eE]+)"
+    pat = re.compile(r"-\s*\{id:\s*(\d+),\s*p:\s*\[%s,\s*%s,\s*%s\],\s*q_wxyz:\s*\[%s,\s*%s,\s*%s,\s*%s\]\}"
+                     % ((num,) * 7))
+    out = {}
+    try:
+        lines = open(path).read().splitlines()
+    except OSError as e:
+        ap.error("--tag-poses: %s" % e)
+    for k, line in enumerate(lines, 1):
+        m = pat.search(line)
+        if not m:
+            continue
+        v = [float(x) for x in m.groups()[1:]]
+        n = math.sqrt(sum(x * x for x in v[3:]))
+        if not all(math.isfinite(x) for x in v) or n < 0.5:
+            ap.error("%s:%d: bad tag pose" % (path, k))
+        out[int(m.group(1))] = (v[:3], quat_to_R(*[x / n for x in v[3:]]))
+    if not out:
+        ap.error("%s: no tag poses (expected lines '- {id: I, p: [x, y, z], q_wxyz: [w, x, y, z]}')" % path)
+    return out
 
 
 def main():
@@ -403,6 +450,9 @@ def main():
     ap.add_argument("--board-pose", nargs=7, type=float, metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"),
                     help="T_world_board [m, Hamilton quaternion]: board frame (origin at tag 0's bottom-left corner, "
                     "x right, y up, z out of the board) in the world (z up, floor z = 0)")
+    ap.add_argument("--tag-poses", metavar="TAGS.yaml",
+                    help="with --aprilgrid-twin: the tags at these poses in the board frame (tags_board.yaml of "
+                    "tools/analysis/twin_trajectory.py: a real board's shape as mapped) instead of the flat grid")
     ap.add_argument("--room", nargs=3, type=float, metavar=("WIDTH", "DEPTH", "HEIGHT"), default=list(TWIN_ROOM),
                     help="twin room: width along the back wall, depth from it, height [m] (default %s %s %s)"
                     % TWIN_ROOM)
@@ -415,8 +465,9 @@ def main():
         out_dir = os.path.dirname(os.path.abspath(a.aprilgrid_twin))
         if not os.path.isdir(out_dir):
             ap.error("folder of --aprilgrid-twin does not exist: %s" % out_dir)
+        tag_poses = read_tag_poses(a.tag_poses, ap) if a.tag_poses else None
         try:
-            info = make_aprilgrid_twin(a.aprilgrid_twin, a.board_pose, tuple(a.room))
+            info = make_aprilgrid_twin(a.aprilgrid_twin, a.board_pose, tuple(a.room), tag_poses)
         except ValueError as e:
             ap.error(str(e))
         print("wrote %s: board centre %s, back wall normal %s, room %s m" % (

@@ -3,7 +3,8 @@
 # simulation of it, side by side, through the same estimator with the same configuration.
 #  1. tagvio validate on the real recording (its estimated trajectory, map, NIS, board PnP);
 #  2. tools/analysis/twin_trajectory.py: that trajectory in a gravity-aligned world, with the real IMU's motion above
-#     2 Hz, as TUM waypoints, and the board's pose; tools/make_scenes.py --aprilgrid-twin: the board there;
+#     2 Hz, as TUM waypoints, and the board's pose; tools/make_scenes.py --aprilgrid-twin: the board there, each
+#     tag where the real run maps it (TWIN_BOARD=map: the real board is not flat) or on the nominal grid;
 #  3. tagvio simulate along it with the real calibration (EuRoC cam0 with radtan, the ADIS16448 densities), the real
 #     run's final biases, the `vi_sensor` camera profile and a Kalibr-typical calibration error (TWIN_CALIB_ERROR);
 #  4. tagvio detect --board on the renders (corner CSVs with board positions, like the real ones), tagvio validate;
@@ -13,6 +14,7 @@
 # usage: tools/twin_study.sh [BUILD_DIR]   (from the repository root)
 #   TWIN_OUT (default out/twin), TWIN_TABLE (default $TWIN_OUT/twin_table.md), TWIN_PLOT ($TWIN_OUT/twin.png),
 #   TWIN_CONFIG (a YAML config for both runs; default: none, the recommended defaults), TWIN_CALIB_ERROR (1),
+#   TWIN_BOARD (map: the tags where the real run maps them, i.e. the real board's shape; nominal: the flat grid),
 #   TWIN_SEED (1), TWIN_SIM_ARGS (more `tagvio simulate` options, e.g. "--camera-profile ideal"),
 #   TWIN_REUSE=1 (keep $OUT/real and $OUT/sim from an earlier run: detect, validate and the table only),
 #   TWIN_SIDE_BY_SIDE (default $TWIN_OUT/vi_sensor_real_vs_render.png: the real image next to a twin render).
@@ -28,6 +30,8 @@ TABLE=${TWIN_TABLE:-$OUT/twin_table.md}
 PLOT=${TWIN_PLOT:-$OUT/twin.png}
 CALIB_ERROR=${TWIN_CALIB_ERROR:-1}
 SEED=${TWIN_SEED:-1}
+BOARD=${TWIN_BOARD:-map}
+case $BOARD in map|nominal) ;; *) echo "twin_study.sh: TWIN_BOARD must be map or nominal" >&2; exit 2 ;; esac
 PY=/usr/bin/python3
 if [ ! -x "$TAGVIO" ]; then
   echo "twin_study.sh: $TAGVIO not found; build it first: cmake --build $BUILD -j2 --target tagvio" >&2
@@ -54,8 +58,10 @@ echo "== twin trajectory and scene ($(date +%T))"
 "$PY" tools/analysis/twin_trajectory.py "$OUT/real" --recording "$REAL" --out "$OUT/traj" > "$OUT/traj.log"
 POSE=$("$PY" -c "import sys,yaml; d=yaml.safe_load(open(sys.argv[1])); print(d['make_scenes_args'])" "$OUT/traj/board_pose.yaml")
 T0=$("$PY" -c "import sys,yaml; print(yaml.safe_load(open(sys.argv[1]))['t0_ns'])" "$OUT/traj/board_pose.yaml")
+SHAPE=""
+if [ "$BOARD" = map ]; then SHAPE="--tag-poses $OUT/traj/tags_board.yaml"; fi
 # shellcheck disable=SC2086
-"$PY" tools/make_scenes.py --aprilgrid-twin "$OUT/twin.xml" $POSE
+"$PY" tools/make_scenes.py --aprilgrid-twin "$OUT/twin.xml" $POSE $SHAPE
 BIAS=$("$PY" - "$OUT/real/states.csv" <<'PY'
 import sys
 last = [l for l in open(sys.argv[1]) if not l.startswith("#")][-1].split(",")
@@ -64,7 +70,7 @@ PY
 )
 echo "== twin: tagvio simulate ($(date +%T)): $BIAS"
 # shellcheck disable=SC2086
-"$TAGVIO" simulate --scene "$OUT/twin.xml" --tum "$OUT/traj/twin.tum" --distortion radtan --start-ns "$T0" \
+"$TAGVIO" simulate --scene "$OUT/twin.xml" --tum "$OUT/traj/twin.tum" --duration 0 --distortion radtan --start-ns "$T0" \
   --camera-profile vi_sensor --calib-error "$CALIB_ERROR" --seed "$SEED" $BIAS ${TWIN_SIM_ARGS:-} \
   --out "$OUT/sim" --force --quiet
 fi
@@ -78,14 +84,14 @@ echo "== twin: tagvio eval against its ground truth ($(date +%T))"
 "$TAGVIO" eval --gt "$OUT/sim" --est "$OUT/twin" --out "$OUT/twin_eval" > "$OUT/twin_eval.log" 2>&1 || true
 elapsed=$(( $(date +%s) - start ))
 
-"$PY" - "$OUT" "$TABLE" "$PLOT" "$elapsed" "$CALIB_ERROR" "$SEED" "${TWIN_CONFIG:-}" "$REUSED" <<'PY'
+"$PY" - "$OUT" "$TABLE" "$PLOT" "$elapsed" "$CALIB_ERROR" "$SEED" "${TWIN_CONFIG:-}" "$REUSED" "$BOARD" <<'PY'
 import csv, json, os, re, sys
 import numpy as np
 import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-out, table, plot, elapsed, calib_error, seed, config, reused = sys.argv[1:9]
+out, table, plot, elapsed, calib_error, seed, config, reused, board = sys.argv[1:10]
 
 def report(name):
     t = open(os.path.join(out, name + ".txt")).read()
@@ -151,13 +157,15 @@ with open(table, "w") as f:
     f.write("# The twin of the real recording\n\n")
     took = ("%d min %02d s on 2 cores" % (int(elapsed) // 60, int(elapsed) % 60)) if reused != "1" else \
         "the table regenerated with TWIN_REUSE=1; the full run takes about 25 min on 2 cores"
-    f.write("Command (from the repository root): `%ssh tools/twin_study.sh BUILD` (%s). "
+    f.write("Command (from the repository root): `%s%ssh tools/twin_study.sh BUILD` (%s). "
             "Real: `shared/data/euroc_imu_april` (yac's AprilGrid corners of the real VI-Sensor). Twin: its estimated "
             "motion (with the real IMU above 2 Hz) rendered in an AprilGrid scene with the board where the estimate "
-            "puts it, EuRoC cam0 with radtan, the ADIS16448 densities and the real run's final biases, camera profile "
+            "puts it (%s), EuRoC cam0 with radtan, the ADIS16448 densities and the real run's final biases, camera profile "
             "`vi_sensor`, a Kalibr-typical calibration error x %s (seed %s), corners by `tagvio detect --board`. Both "
             "through `tagvio validate` with %s.\n\n"
-            % (("TWIN_CONFIG=%s " % config) if config else "", took, calib_error,
+            % (("TWIN_CONFIG=%s " % config) if config else "", "" if board == "map" else "TWIN_BOARD=nominal ", took,
+               "TWIN_BOARD=map: each tag where the real run maps it" if board == "map" else
+               "TWIN_BOARD=nominal: the flat, nominal grid", calib_error,
                seed, ("`%s`" % config) if config else "the recommended defaults"))
     f.write("| | real | twin | |\n|---|---|---|---|\n")
     for label, k, fmt, chk in rows:

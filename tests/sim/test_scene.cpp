@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <functional>
 #include <set>
 #include <string>
@@ -213,11 +214,11 @@ TEST(Scene, AprilGridTwinPutsTheBoardWhereItIsAsked) {
   char pose[256];
   std::snprintf(pose, sizeof pose, "%.9f %.9f %.9f %.12f %.12f %.12f %.12f", p.x(), p.y(), p.z(), q.w(), q.x(), q.y(),
                 q.z());
-  const std::string cmd = py + " " + std::string(TAGVIO_SOURCE_DIR) + "/tools/make_scenes.py --aprilgrid-twin " + out +
-                          " --board-pose " + pose + " > /dev/null";
+  const std::string base = py + " " + std::string(TAGVIO_SOURCE_DIR) + "/tools/make_scenes.py --aprilgrid-twin " +
+                           out + " --board-pose " + pose;
+  const std::string cmd = base + " > /dev/null";
   ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
   const Scene s = Scene::fromFile(out);
-  std::filesystem::remove(out);
   ASSERT_EQ(s.tags().size(), 36u);
   const Pose T_world_board(q, p);
   const double size = 0.088, pitch = 0.088 * 1.3;
@@ -227,5 +228,29 @@ TEST(Scene, AprilGridTwinPutsTheBoardWhereItIsAsked) {
     const Vec3 centre_board(pitch * (t.id % 6) + size / 2, pitch * (t.id / 6) + size / 2, 0.0);
     EXPECT_LT((t.T_world_tag.p - T_world_board * centre_board).norm(), 1e-6) << t.id;
     EXPECT_LT(logQuat(T_world_board.q.conjugate() * t.T_world_tag.q).norm(), 1e-6) << t.id;
+  }
+  // --tag-poses: a board that is not flat; tag 7 moved and tilted in the board frame, the others where they are
+  const std::string tags = out + ".tags.yaml";
+  const Quat q7 = expQuat(Vec3(0.01, -0.005, 0.002));
+  const Vec3 p7(pitch + size / 2 + 0.0008, pitch + size / 2 - 0.0004, -0.0011);
+  {
+    std::ofstream f(tags);
+    f << "tags:\n";
+    char line[256];
+    std::snprintf(line, sizeof line, "  - {id: 7, p: [%.9f, %.9f, %.9f], q_wxyz: [%.12f, %.12f, %.12f, %.12f]}\n",
+                  p7.x(), p7.y(), p7.z(), q7.w(), q7.x(), q7.y(), q7.z());
+    f << line;
+  }
+  ASSERT_EQ(std::system((base + " --tag-poses " + tags + " > /dev/null").c_str()), 0);
+  const Scene bent = Scene::fromFile(out);
+  std::filesystem::remove(out);
+  std::filesystem::remove(tags);
+  for (const TagInfo& t : bent.tags()) {
+    const Pose T_board_tag = t.id == 7 ? Pose(q7, p7)
+                                       : Pose(Quat::Identity(), Vec3(pitch * (t.id % 6) + size / 2,
+                                                                     pitch * (t.id / 6) + size / 2, 0.0));
+    const Pose T = T_world_board * T_board_tag;
+    EXPECT_LT((t.T_world_tag.p - T.p).norm(), 1e-6) << t.id;
+    EXPECT_LT(logQuat(T.q.conjugate() * t.T_world_tag.q).norm(), 1e-6) << t.id;
   }
 }

@@ -6,6 +6,7 @@ What: reads the outputs of `tagvio run` on a real corner-CSV recording of the Ka
   twin.tum          T_world_imu waypoints `t x y z qx qy qz qw` (t [s] from the first waypoint, which is the first
                     filter estimate; `# ...` header lines), at the IMU rate (default, --imu-aided) or one per filter
                     estimate (--imu-aided 0);
+  tags_board.yaml   the run's map in the board frame (T_board_tag per board tag), for make_scenes.py --tag-poses;
   board_pose.yaml   T_world_board for `tools/make_scenes.py --aprilgrid-twin OUT.xml --board-pose x y z qw qx qy qz`,
                     T_world_ref, T_ref_board, the recording time of t = 0 and the span;
   twin_report.json  the twin's IMU against the real one, the reprojection check.
@@ -426,6 +427,19 @@ def main():
         # with the reference tag alone: T_ref_board = T_board_tag^-1 = (identity, -centre)
         print("  differs from the reference tag's own placement by %.2f mm, %.3f deg" % (
             np.linalg.norm(p_rb + centres[int(ref_tag)]) * 1e3, np.degrees(Rotation.from_matrix(R_rb).magnitude())))
+
+    # ---- the board's shape as the run mapped it: each board tag's T_board_tag = T_ref_board^-1 T_ref_tag
+    # (make_scenes.py --tag-poses: the twin's tags where the real ones are, not on the nominal flat grid)
+    with open(os.path.join(out, "tags_board.yaml"), "w") as fo:
+        fo.write("# tools/analysis/twin_trajectory.py: the run's map in the board frame, T_board_tag (p [m], q_wxyz)\n")
+        fo.write("tags:\n")
+        for tid, (s_est, p_rt, q_rt) in sorted(tags.items()):
+            if tid not in centres:
+                continue
+            R_bt = R_rb.T @ rot_wxyz(q_rt).as_matrix()[0]
+            p_bt = R_rb.T @ (p_rt - p_rb)
+            q_bt = wxyz(Rotation.from_matrix(R_bt))[0]
+            fo.write("  - {id: %d, p: [%.9f, %.9f, %.9f], q_wxyz: [%.12f, %.12f, %.12f, %.12f]}\n" % (tid, *p_bt, *q_bt))
 
     # ---- world: last gravity estimate along -z, board x horizontal, board centre at board_height
     g_ref = st["g"][-1]
