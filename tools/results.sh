@@ -3,8 +3,8 @@
 #
 #   bash tools/results.sh [BUILD_DIR]       run from the repository root; BUILD_DIR defaults to build
 #
-# Takes about 55 min on 2 cores (README demo ~2 min, measurement-level Monte Carlo table and dense ~1 min,
-# image-level Monte Carlo ~18 min, real EuRoC data ~1 min, scene x motion matrix ~15 min, stress study ~20 min).
+# Takes about 2 h on 2 cores (README demo ~2 min, measurement-level Monte Carlo table and dense ~1 min,
+# image-level Monte Carlo ~18 min, real EuRoC data ~1 min, scene x motion matrix ~15 min, stress study ~60 min, the twin of the real recording ~25 min).
 # Needs a Release build of the CLI (cmake --build BUILD_DIR -j2 --target tagvio), Debian's /usr/bin/python3 with
 # numpy, matplotlib and PIL (tools/setup.sh), and for the real-data study ../shared/data/euroc_imu_april.
 #
@@ -15,6 +15,7 @@
 #   EUROC=DIR          the EuRoC imu_april corner recording (default ../shared/data/euroc_imu_april)
 #   SKIP_STRESS=1      leave the stress study out
 #   SKIP_MATRIX=1      leave the scene x motion matrix out
+#   SKIP_TWIN=1        leave the twin of the real recording out (tools/twin_study.sh)
 # Exit code 0 when every study ran (a Monte Carlo target that is missed is a result, not a failure), else 1.
 set -euo pipefail
 
@@ -103,6 +104,13 @@ if [ "${SKIP_STRESS:-0}" != 1 ]; then
     study stress env STRESS_EXTRA="--vary-offset 30 --bias-correction corner" STRESS_OUT="$WORK/stress" \
     STRESS_TABLE="$WORK/stress/stress_table.md" STRESS_PLOT="$STAGE/stress.png" \
     sh tools/stress_study.sh "$BUILD" "${STRESS_ARGS[@]}"
+fi
+
+# the twin of the real recording
+if [ "${SKIP_TWIN:-0}" != 1 ] && [ -d "$EUROC" ]; then
+  SHOWN="sh tools/twin_study.sh $BUILD_SHOWN" \
+    study twin env TWIN_REAL="$EUROC" TWIN_OUT="$WORK/twin" TWIN_TABLE="$STAGE/twin_table.md" TWIN_PLOT="$STAGE/twin.png" \
+    TWIN_SIDE_BY_SIDE="$ROOT/docs/images/vi_sensor_real_vs_render.png" sh tools/twin_study.sh "$BUILD"
 fi
 
 # the kept files: summaries and a few plots
@@ -351,8 +359,20 @@ if "stress" in steps:
 else:
     out("## Stress study")
     out()
-    out("Not regenerated in this run (`SKIP_STRESS=1`); `bash tools/results.sh` runs it (about 20 min on 2 cores).")
+    out("Not regenerated in this run (`SKIP_STRESS=1`); `bash tools/results.sh` runs it (about 60 min on 2 cores).")
     out()
+
+# ---- the twin of the real recording
+out("## The twin of the real recording")
+out()
+if "twin" in steps:
+    failed(["twin"])
+    out("`twin_table.md` (the table, with the command), `twin.png` (board-PnP residual and tags per frame over time, "
+        "real and twin), `docs/images/vi_sensor_real_vs_render.png` (the real image next to a twin render).")
+else:
+    out("Not regenerated in this run (`SKIP_TWIN=1` or no real recording); `sh tools/twin_study.sh build` runs it "
+        "(about 25 min on 2 cores).")
+out()
 
 while L and not L[-1]:
     L.pop()

@@ -16,8 +16,9 @@
 #   STRESS_SWEEPS (default "exposure occluded read_noise calib_error": the sweeps to run, baseline always),
 #   STRESS_OUT (default out/stress), STRESS_TABLE (default $STRESS_OUT/stress_table.md),
 #   STRESS_PLOT (default $STRESS_OUT/stress.png).
-# Cost with the defaults: about 15-20 min on 2 cores (the blurred settings render 8 sub-frames per frame and take
-# ~3.5 min each; the others ~1 min).
+# Cost with the defaults: about 60 min on 2 cores (13 settings of ~4-5 min: the vi_sensor baseline renders 4 sub-frames
+# at twice the resolution per frame, the exposure sweep 8; measured 5.3 min per setting with 3 runs x 10 s, 100
+# calibration frames, 1 job).
 set -eu
 BUILD=${1:-build}
 RUNS=${2:-4}
