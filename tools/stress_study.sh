@@ -13,6 +13,7 @@
 #   defaults: build, 4 runs, 12 s, 2 jobs, 200 calibration frames; run from the repository root.
 #   STRESS_EXTRA="--vary-offset 30 ..." adds montecarlo flags to every setting (tools/results.sh uses
 #   "--vary-offset 30 --bias-correction corner").
+#   STRESS_REUSE=1 keeps the settings that already have a summary.json in STRESS_OUT (the table and plot again),
 #   STRESS_SWEEPS (default "exposure occluded read_noise calib_error": the sweeps to run, baseline always),
 #   STRESS_OUT (default out/stress), STRESS_TABLE (default $STRESS_OUT/stress_table.md),
 #   STRESS_PLOT (default $STRESS_OUT/stress.png).
@@ -39,6 +40,10 @@ run() {  # name, extra flags
   name=$1
   shift
   mkdir -p "$OUT/$name"
+  if [ "${STRESS_REUSE:-0}" = 1 ] && [ -f "$OUT/$name/summary.json" ]; then
+    echo "== $name: kept from an earlier run (STRESS_REUSE=1)"
+    return
+  fi
   echo "== $name: $* ($(date +%T))"
   "$TAGVIO" montecarlo --scene table --motion handheld --mode image --runs "$RUNS" --jobs "$JOBS" \
     --duration "$DUR" --seed 1 --skip 2 --calibrate-frames "$CALIB" --out "$OUT/$name" ${STRESS_EXTRA:-} "$@" \
