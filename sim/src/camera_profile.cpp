@@ -28,7 +28,7 @@ void applyCameraProfile(const std::string& name, SimConfig& cfg) {
     // said otherwise; docs/architecture.md, "Camera profiles", has the table
     r.supersample = 2;            // the pixel footprint (a 1 px box) applied at twice the resolution
     r.optics_blur_px = 0.57;      // gives the real edge spread: sigma 0.666 px in total
-    s.exposure_s = 0.004;         // exposure time [s]: the real recording's corner noise vs body rate
+    s.exposure_s = 0.004;         // exposure time [s]: assumed (not published for EuRoC, not measurable on one frame)
     s.blur_subframes = 4;
     s.read_noise_dn = 0.74;       // sigma^2 = read^2 + gain S on the board's black and white
     s.shot_noise_gain = 0.0186;
