@@ -18,7 +18,7 @@
 #   TWIN_SEED (1), TWIN_SIM_ARGS (more `tagvio simulate` options, e.g. "--camera-profile ideal"),
 #   TWIN_REUSE=1 (keep $OUT/real and $OUT/sim from an earlier run: detect, validate and the table only),
 #   TWIN_SIDE_BY_SIDE (default $TWIN_OUT/vi_sensor_real_vs_render.png: the real image next to a twin render).
-# Cost: about 15 min on 2 cores (the render of 1437 frames, 4 sub-frames each at twice the resolution, is most of it).
+# Cost: about 19 min on 2 cores (the render of 1437 frames, 4 sub-frames each at twice the resolution, is 18 of them).
 set -eu
 BUILD=${1:-build}
 TAGVIO="$BUILD/tools/cli/tagvio"
@@ -150,13 +150,15 @@ def verdict(r, t, chk):
         return ("within %d %%" % round(100 * b)) if ok else ("OUTSIDE %d %%" % round(100 * b))
     if r == 0 and t == 0:
         return "equal"
+    if min(r, t) == 0:
+        return "one is 0, OUTSIDE %.1f" % b
     ratio = max(r, t) / max(min(r, t), 1e-12)
     return ("x%.2f, within %.1f" % (ratio, b)) if ratio <= b else ("x%.2f, OUTSIDE %.1f" % (ratio, b))
 
 with open(table, "w") as f:
     f.write("# The twin of the real recording\n\n")
     took = ("%d min %02d s on 2 cores" % (int(elapsed) // 60, int(elapsed) % 60)) if reused != "1" else \
-        "the table regenerated with TWIN_REUSE=1; the full run takes about 25 min on 2 cores"
+        "the table regenerated with TWIN_REUSE=1; the full run takes about 19 min on 2 cores"
     f.write("Command (from the repository root): `%s%ssh tools/twin_study.sh BUILD` (%s). "
             "Real: `shared/data/euroc_imu_april` (yac's AprilGrid corners of the real VI-Sensor). Twin: its estimated "
             "motion (with the real IMU above 2 Hz) rendered in an AprilGrid scene with the board where the estimate "
@@ -214,9 +216,12 @@ fig.savefig(plot, dpi=80)
 
 # a render of the twin next to the real VI-Sensor image: the twin frame with the whole board nearest 1 m away
 pn = np.loadtxt(os.path.join(out, "twin", "board_pnp.csv"), delimiter=",", comments="#", ndmin=2)
-full = pn[pn[:, 1] >= pn[:, 1].max() - 1e-9]
+pn_t = np.loadtxt(os.path.join(out, "twin", "board_pnp.csv"), delimiter=",", comments="#", usecols=[0], dtype=np.int64,
+                  ndmin=1)  # the stamps exactly (a float loses the last digits of an ns stamp)
+sel = pn[:, 1] >= pn[:, 1].max() - 1e-9
+full, full_t = pn[sel], pn_t[sel]
 k = int(np.argmin(np.abs(np.linalg.norm(full[:, 3:6], axis=1) - 1.0)))
-png = os.path.join(out, "sim", "mav0", "cam0", "data", "%d.png" % int(full[k, 0]))
+png = os.path.join(out, "sim", "mav0", "cam0", "data", "%d.png" % full_t[k])
 real_png = os.environ.get("TWIN_REAL_IMAGE", "")
 if os.path.exists(png) and os.path.exists(real_png):
     fig, ax = plt.subplots(1, 2, figsize=(15.04, 5.2))
