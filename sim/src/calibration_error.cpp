@@ -1,25 +1,10 @@
 #include "tagvio/sim/calibration_error.hpp"
 
 #include <cmath>
-#include <cstdio>
 
 #include "tagvio/core/errors.hpp"
 
 namespace tagvio::sim {
-namespace {
-
-std::string num(double x) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.9g", x);
-  return b;
-}
-std::string list(std::initializer_list<double> v) {
-  std::string s = "[";
-  for (double x : v) s += (s.size() > 1 ? ", " : "") + num(x);
-  return s + "]";
-}
-
-}  // namespace
 
 CalibrationError CalibrationError::kalibrTypical() {
   constexpr double kDeg = M_PI / 180.0;
@@ -102,24 +87,6 @@ void CalibrationError::validate() const {
   for (const Vec3* v : {&gyro_scale, &gyro_misalignment, &accel_scale, &accel_misalignment})
     if (!v->allFinite() || v->cwiseAbs().maxCoeff() > 0.1)
       throw ConfigError("calibration error: IMU scale and misalignment terms must be within +-0.1");
-}
-
-std::string CalibrationError::yaml(const std::string& in) const {
-  auto v3 = [](const Vec3& v) { return list({v.x(), v.y(), v.z()}); };
-  std::string y;
-  y += in + "focal: " + num(focal) + "  # written fx, fy = (1 + focal) x true [-]\n";
-  y += in + "principal_point_px: " + list({principal_point_px.x(), principal_point_px.y()}) +
-       "  # written cx, cy - true [px]\n";
-  y += in + "distortion: " + list({distortion[0], distortion[1], distortion[2], distortion[3]}) +
-       "  # written - true coefficients [-]\n";
-  y += in + "extrinsic_rotation: " + v3(extrinsic_rotation) + "  # written R_imu_cam = true R_imu_cam Exp(e) [rad]\n";
-  y += in + "extrinsic_translation: " + v3(extrinsic_translation) + "  # written p_imu_cam - true [m]\n";
-  y += in + "time_offset_s: " + num(time_offset_s) + "  # image taken this long after its stamp [s]\n";
-  y += in + "gyro_scale: " + v3(gyro_scale) + "  # true gyro reads (I + diag(scale) + N) w [-]\n";
-  y += in + "gyro_misalignment: " + v3(gyro_misalignment) + "  # N(1,0), N(2,0), N(2,1) [rad]\n";
-  y += in + "accel_scale: " + v3(accel_scale) + "  # [-]\n";
-  y += in + "accel_misalignment: " + v3(accel_misalignment) + "  # [rad]\n";
-  return y;
 }
 
 }  // namespace tagvio::sim

@@ -64,6 +64,25 @@ std::string hex64(uint64_t x) {
   return buf;
 }
 
+// the calibration error's components, two-space indented, units in the comments
+std::string calibrationErrorYaml(const CalibrationError& e) {
+  auto v3 = [](const Vec3& v) { return yamlList({v.x(), v.y(), v.z()}); };
+  std::string y;
+  y += "  focal: " + num(e.focal) + "  # written fx, fy = (1 + focal) x true [-]\n";
+  y += "  principal_point_px: " + yamlList({e.principal_point_px.x(), e.principal_point_px.y()}) +
+       "  # written cx, cy - true [px]\n";
+  y += "  distortion: " + yamlList({e.distortion[0], e.distortion[1], e.distortion[2], e.distortion[3]}) +
+       "  # written - true coefficients [-]\n";
+  y += "  extrinsic_rotation: " + v3(e.extrinsic_rotation) + "  # written R_imu_cam = true R_imu_cam Exp(e) [rad]\n";
+  y += "  extrinsic_translation: " + v3(e.extrinsic_translation) + "  # written p_imu_cam - true [m]\n";
+  y += "  time_offset_s: " + num(e.time_offset_s) + "  # image taken this long after its stamp [s]\n";
+  y += "  gyro_scale: " + v3(e.gyro_scale) + "  # true gyro reads (I + diag(scale) + N) w [-]\n";
+  y += "  gyro_misalignment: " + v3(e.gyro_misalignment) + "  # N(1,0), N(2,0), N(2,1) [rad]\n";
+  y += "  accel_scale: " + v3(e.accel_scale) + "  # [-]\n";
+  y += "  accel_misalignment: " + v3(e.accel_misalignment) + "  # [rad]\n";
+  return y;
+}
+
 std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, const EurocWriterOptions& opts) {
   const SimConfig& c = sim.config();
   const CameraModel& cam = c.camera;
@@ -121,7 +140,7 @@ std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, con
   y += "  drawn_scale: " + num(c.calib_error_scale) + "  # x Kalibr-typical sigmas, seed stream calibration (id " +
        std::to_string(static_cast<uint64_t>(SeedStream::Calibration)) + ", seed " +
        hex64(streamSeed(c.seed, SeedStream::Calibration)) + ")\n";
-  y += sim.calibrationError().yaml("  ");
+  y += calibrationErrorYaml(sim.calibrationError());
   y += "camera_profile: " + yamlStr(c.camera_profile) + "\n";
   const StressConfig& s = c.stress;
   y += "stress:\n";

@@ -13,7 +13,6 @@
 /// Only cam0 is perturbed; a rig's further cameras are written with their true calibration.
 #include <array>
 #include <random>
-#include <string>
 
 #include "tagvio/core/geometry.hpp"
 
@@ -44,8 +43,6 @@ struct CalibrationError {
   /// Throws ConfigError naming the first component beyond a sane range (|focal| <= 0.5, |time_offset| <= 0.1 s,
   /// rotation <= 0.5 rad, translation <= 0.1 m, principal point <= 50 px, IMU terms <= 0.1).
   void validate() const;
-  /// YAML lines (two-space indented, units in comments) for sim_metadata.yaml.
-  std::string yaml(const std::string& indent) const;
 };
 
 }  // namespace tagvio::sim
