@@ -4,7 +4,7 @@
 #   bash tools/results.sh [BUILD_DIR]       run from the repository root; BUILD_DIR defaults to build
 #
 # Takes about 2 h on 2 cores (README demo ~2 min, measurement-level Monte Carlo table and dense ~1 min,
-# image-level Monte Carlo ~18 min, real EuRoC data ~1 min, scene x motion matrix ~15 min, stress study ~60 min, the twin of the real recording ~25 min).
+# image-level Monte Carlo ~18 min, real EuRoC data ~1 min, scene x motion matrix ~15 min, stress study ~60 min, the twin of the real recording ~19 min).
 # Needs a Release build of the CLI (cmake --build BUILD_DIR -j2 --target tagvio), Debian's /usr/bin/python3 with
 # numpy, matplotlib and PIL (tools/setup.sh), and for the real-data study ../shared/data/euroc_imu_april.
 #
@@ -371,7 +371,7 @@ if "twin" in steps:
         "real and twin), `docs/images/vi_sensor_real_vs_render.png` (the real image next to a twin render).")
 else:
     out("Not regenerated in this run (`SKIP_TWIN=1` or no real recording); `sh tools/twin_study.sh build` runs it "
-        "(about 25 min on 2 cores).")
+        "(about 19 min on 2 cores).")
 out()
 
 while L and not L[-1]:
