@@ -67,10 +67,6 @@ Mat3 CalibrationError::imuMatrix(const Vec3& scale, const Vec3& misalignment) {
   return M;
 }
 
-bool CalibrationError::imuIsIdeal() const {
-  return gyro_scale.isZero(0) && gyro_misalignment.isZero(0) && accel_scale.isZero(0) && accel_misalignment.isZero(0);
-}
-
 void CalibrationError::validate() const {
   auto fin = [](double x) { return std::isfinite(x); };
   if (!fin(focal) || std::abs(focal) > 0.5) throw ConfigError("calibration error: focal must be within +-0.5");

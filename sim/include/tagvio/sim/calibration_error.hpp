@@ -39,7 +39,6 @@ struct CalibrationError {
   CalibrationError operator+(const CalibrationError& o) const;
   /// The true IMU's reading matrix (I + diag(scale) + N) of the gyro or the accelerometer.
   static Mat3 imuMatrix(const Vec3& scale, const Vec3& misalignment);
-  bool imuIsIdeal() const;
   /// Throws ConfigError naming the first component beyond a sane range (|focal| <= 0.5, |time_offset| <= 0.1 s,
   /// rotation <= 0.5 rad, translation <= 0.1 m, principal point <= 50 px, IMU terms <= 0.1).
   void validate() const;
