@@ -21,6 +21,7 @@ find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
 find_package(apriltag REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(Threads REQUIRED)
+find_package(Ceres 2.1 REQUIRED)
 find_package(ZLIB REQUIRED)
 include(TagvioRos)
 find_package(mujoco REQUIRED)
@@ -54,7 +55,7 @@ endif()
 
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
-install(TARGETS tagvio_core tagvio_frontend tagvio_io tagvio_filter tagvio_estimator tagvio_sim tagvio_eval EXPORT tagvioTargets
+install(TARGETS tagvio_core tagvio_frontend tagvio_io tagvio_filter tagvio_batch tagvio_estimator tagvio_sim tagvio_eval EXPORT tagvioTargets
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY estimator/include/ sim/include/ eval/include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(EXPORT tagvioTargets NAMESPACE tagvio:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tagvio)

@@ -8,6 +8,7 @@ PKGS=(
   libmujoco-dev libosmesa6-dev
   libyaml-cpp-dev libcli11-dev libspdlog-dev libfmt-dev zlib1g-dev
   librosbag-storage-dev libsensor-msgs-dev libroscpp-dev libnav-msgs-dev libtf2-msgs-dev python3-rosmaster
+  libceres-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3-matplotlib python3-numpy python3-scipy python3-yaml python3-pil
 )

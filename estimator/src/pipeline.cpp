@@ -529,6 +529,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     e.omega_imu = s.body_rate;
     e.bg = s.gyro_bias;
     e.ba = s.accel_bias;
+    e.g_ref = s.g_ref;
     e.P_pose = Pp;
     e.P_vel = Pv;
     ++res.n_states;
@@ -732,6 +733,7 @@ std::vector<EstState> readStatesCsv(const std::string& path) {
     e.omega_imu = Vec3(num(11), num(12), num(13));
     e.bg = Vec3(num(14), num(15), num(16));
     e.ba = Vec3(num(17), num(18), num(19));
+    e.g_ref = Vec3(num(20), num(21), num(22));
     for (int i = 0; i < 6; ++i)
       for (int j = 0; j < 6; ++j) e.P_pose(i, j) = num(23 + 6 * i + j);
     for (int i = 0; i < 3; ++i)

@@ -17,5 +17,6 @@ void addEvalCommand(CLI::App& app, Action& action);
 void addMonteCarloCommand(CLI::App& app, Action& action);
 void addValidateCommand(CLI::App& app, Action& action);
 void addDetectCommand(CLI::App& app, Action& action);
+void addRefineCommand(CLI::App& app, Action& action);
 
 }  // namespace tagvio::cli

@@ -10,6 +10,7 @@
 #include "tagvio/core/errors.hpp"
 #include "tagvio/filter/update.hpp"
 #include "tagvio/frontend/corner_prediction.hpp"
+#include "tagvio/frontend/detector.hpp"
 #include "tagvio/frontend/pnp.hpp"
 
 namespace tagvio {
@@ -626,13 +627,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     if (d.camera < 0 || d.camera >= calib_.numCameras())
       throw ConfigError("a detection of camera " + std::to_string(d.camera) + ", but the calibration has " +
                         std::to_string(calib_.numCameras()) + (calib_.numCameras() == 1 ? " camera" : " cameras"));
-    if (cfg_.update.corner_bias_px != 0.0) {
-      const Vec2 c = 0.25 * (d.corners_px[0] + d.corners_px[1] + d.corners_px[2] + d.corners_px[3]);
-      for (auto& p : d.corners_px) {
-        const double r = (p - c).norm();
-        if (r > 0.0) p += (cfg_.update.corner_bias_px / r) * (p - c);
-      }
-    }
+    moveCornersOutward(d, cfg_.update.corner_bias_px);
     (d.camera == 0 ? dets : other_dets).push_back(d);
   }
   ++counters_.frames;

@@ -291,4 +291,13 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray) const {
   return out;
 }
 
+void moveCornersOutward(TagDetection& d, double bias_px) {
+  if (bias_px == 0.0) return;
+  const Vec2 c = 0.25 * (d.corners_px[0] + d.corners_px[1] + d.corners_px[2] + d.corners_px[3]);
+  for (auto& p : d.corners_px) {
+    const double r = (p - c).norm();
+    if (r > 0.0) p += (bias_px / r) * (p - c);
+  }
+}
+
 }  // namespace tagvio

@@ -26,6 +26,7 @@ struct EstState {
   Vec3 v_ref = Vec3::Zero();
   Vec3 omega_imu = Vec3::Zero();
   Vec3 bg = Vec3::Zero(), ba = Vec3::Zero();
+  Vec3 g_ref = Vec3::Zero();     ///< gravity in ref [m/s^2] (zero when the source of the estimate has none)
   Mat6 P_pose = Mat6::Zero();    ///< tangent [dp; dtheta]
   Mat3 P_vel = Mat3::Zero();
 };

@@ -53,6 +53,10 @@ void validateDetectorConfig(const DetectorConfig& cfg);
 /// The families of `cfg.family`, in order.
 std::vector<std::string> detectorFamilies(const DetectorConfig& cfg);
 
+/// Undo a detector's systematic inward corner bias: every corner moved `bias_px` outward from the corners' centroid
+/// (filter `update.corner_bias_px`).
+void moveCornersOutward(TagDetection& d, double bias_px);
+
 class TagDetector {
  public:
   /// Throws ConfigError for an unknown family or a bad parameter.
