@@ -3,7 +3,7 @@
 #   frontend  tag families, AprilTag detection, PnP, corner prediction, tag sheets (core)
 #   io        sensor sources (EuRoC/ASL, corner CSV, ROS 1 bag), calibration readers/writers  (core)
 #   filter    the tag EKF: options, state, propagation, tag measurement, tag initialisation, start-up (core, frontend)
-#   batch     batch refinement of a whole recording with Ceres: preintegration, factors, the solve (core, frontend)
+#   batch     batch refinement of a whole recording with Ceres: preintegration, factors, the solve (core, frontend, filter)
 #   estimator the pipeline: a source through the detector into the filter, and its outputs (all of the above)
 # None of them links MuJoCo or OSMesa: simulation reaches the estimator only through the sensor interface.
 function(tagvio_library name dir)
@@ -32,7 +32,7 @@ tagvio_library(filter filter)
 target_link_libraries(tagvio_filter PUBLIC tagvio_core tagvio_frontend PRIVATE yaml-cpp)
 
 tagvio_library(batch batch)
-target_link_libraries(tagvio_batch PUBLIC tagvio_core tagvio_frontend Ceres::ceres)
+target_link_libraries(tagvio_batch PUBLIC tagvio_core tagvio_frontend tagvio_filter Ceres::ceres)
 
 add_library(tagvio_estimator src/pipeline.cpp)
 add_library(tagvio::estimator ALIAS tagvio_estimator)

@@ -1,6 +1,6 @@
 // tagvio validate: run the estimator with the map unknown and check it against what is known about the data.
 //  - corner-CSV recording of a Kalibr AprilGrid (real data): map vs board, NIS, camera vs per-frame board PnP
-//    (real_eval.hpp), exit 3 if the run diverges, 1 with --strict if a real-data target (real_eval.hpp) is missed;
+//    (real_eval.hpp), and the filter against the batch refinement of the same data (the yardstick), exit 3 if the run diverges, 1 with --strict if a real-data target (real_eval.hpp) is missed;
 //  - measurement-level simulation ("sim:...,measurement=1"): the filter against a per-frame PnP over the true tag map
 //    (pnp_baseline.hpp), position RMSE and finite-difference velocity RMSE.
 #include <filesystem>
@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "commands.hpp"
+#include "refine_report.hpp"
 #include "run_common.hpp"
 #include "tagvio/core/errors.hpp"
 #include "tagvio/core/out_file.hpp"
@@ -25,6 +26,7 @@ struct ValidateArgs {
   std::string config;
   std::string out;
   bool strict = false;
+  bool no_refine = false;
   double skip_s = 0.0;
 };
 
@@ -37,8 +39,25 @@ int validateCorners(const ValidateArgs& a, RunOptions& opts) {
               << " m from the recording and default filter parameters (see config/euroc_aprilgrid.yaml)\n";
   }
   std::cerr << "tagvio validate: " << src.describe() << "\n";
-  const RealValidation v = runRealValidation(src, opts);
+  RunResult run;
+  const RealValidation v = runRealValidation(src, opts, {}, &run);
   std::cout << formatRealValidation(v);
+  if (!v.diverged() && !a.no_refine) {
+    // the yardstick: the best map the data give (batch refinement from this run), and the filter against it
+    CornerCsvSource again(a.source);
+    batch::RefineInput in = batch::readRecording(again, opts.detector);
+    in.initial = run.states;
+    in.initial_map = run.map;
+    const batch::RefineResult r = batch::refine(in, refineOptions(opts, false));
+    const auto pnp = boardPnpOfRecording(in, again);
+    const BoardFigures b = boardFigures(r.map, r.trajectory, again, pnp, in.calib.T_imu_cam);
+    std::printf("against the batch refinement of the same data (tagvio refine, %d keyframes, %.1f s):\n"
+                "  refined map vs board  %.3f mm, %.3f deg RMS; camera vs board PnP %.2f mm RMS\n"
+                "  filter / refined      tag position %.2f, tag rotation %.2f, camera vs board PnP %.2f\n",
+                r.keyframes, r.time_keyframes_s + r.time_covariance_s + r.time_trajectory_s, b.map.pos_rms_m * 1e3,
+                b.map.rot_rms_deg, b.trajectory.pos_rms_m * 1e3, v.map.pos_rms_m / b.map.pos_rms_m,
+                v.map.rot_rms_deg / b.map.rot_rms_deg, v.trajectory.pos_rms_m / b.trajectory.pos_rms_m);
+  }
   if (!a.out.empty()) {
     // the board PnP per frame, for plots and the twin comparison (tools/twin_study.sh)
     OutFile f(a.out + "/board_pnp.csv");
@@ -122,6 +141,8 @@ void addValidateCommand(CLI::App& app, Action& action) {
   sub->add_option("--config", args->config, "YAML config (config/euroc_aprilgrid.yaml for the EuRoC AprilGrid)");
   sub->add_option("--out", args->out, "also write the run's outputs (trajectory.tum, states.csv, tags.yaml, ...)");
   sub->add_flag("--strict", args->strict, "exit 1 if a real-data target (map, NIS, trajectory vs board PnP) is missed");
+  sub->add_flag("--no-refine", args->no_refine,
+                "board recording: skip the batch refinement the filter's map is compared with (tagvio refine)");
   sub->add_option("--skip", args->skip_s, "simulation: ignore the first SKIP seconds after start-up [s]");
   sub->callback([&action, args] { action = [args] { return validateMain(*args); }; });
 }

@@ -1,5 +1,7 @@
 #include "tagvio/batch/preintegration.hpp"
 
+#include "tagvio/filter/propagation.hpp"
+
 #include <algorithm>
 
 namespace tagvio::batch {
@@ -13,6 +15,9 @@ void ImuPreintegration::integrate(const Vec3& gyro, const Vec3& accel, double dt
   const Mat3 dRk = expSO3(w * dt);
   const Mat3 Jr = rightJacobianSO3(w * dt);
   const Mat3 Ra_hat = dR_ * hat(a);
+  // closed form for a constant rate and specific force over the step (the filter's, propagation.hpp):
+  // the integral of R Exp(w s) a over [0, dt] is R Gamma1(w dt) a dt, its double integral R Gamma2(w dt) a dt^2
+  const Mat3 G1 = ekf::gamma1(w * dt), G2 = ekf::gamma2(w * dt);
   // noise propagation of [dθ; dv; dp] (old values on the right-hand sides)
   Mat9 A = Mat9::Identity();
   A.block<3, 3>(0, 0) = dRk.transpose();
@@ -21,18 +26,19 @@ void ImuPreintegration::integrate(const Vec3& gyro, const Vec3& accel, double dt
   A.block<3, 3>(6, 3) = Mat3::Identity() * dt;
   Eigen::Matrix<double, 9, 3> Bg = Eigen::Matrix<double, 9, 3>::Zero(), Ba = Eigen::Matrix<double, 9, 3>::Zero();
   Bg.block<3, 3>(0, 0) = Jr * dt;
-  Ba.block<3, 3>(3, 0) = dR_ * dt;
-  Ba.block<3, 3>(6, 0) = 0.5 * dR_ * dt * dt;
+  Ba.block<3, 3>(3, 0) = dR_ * G1 * dt;
+  Ba.block<3, 3>(6, 0) = dR_ * G2 * dt * dt;
   const double qg = noise_.gyro_noise * noise_.gyro_noise / dt, qa = noise_.accel_noise * noise_.accel_noise / dt;
   cov_ = A * cov_ * A.transpose() + qg * Bg * Bg.transpose() + qa * Ba * Ba.transpose();
   // bias Jacobians, then the deltas (p before v before R: each uses the others' old values)
-  J_p_ba_ += J_v_ba_ * dt - 0.5 * dR_ * dt * dt;
-  J_p_bg_ += J_v_bg_ * dt - 0.5 * Ra_hat * J_R_bg_ * dt * dt;
-  J_v_ba_ += -dR_ * dt;
-  J_v_bg_ += -Ra_hat * J_R_bg_ * dt;
+  J_p_ba_ += J_v_ba_ * dt - dR_ * G2 * dt * dt;
+  J_p_bg_ += J_v_bg_ * dt - dR_ * hat(G2 * a) * J_R_bg_ * dt * dt;
+  J_v_ba_ += -dR_ * G1 * dt;
+  // the rotation so far turns with the bias, and Gamma1(w dt) a changes with w = gyro - b_g (-hat(a) / 2 to first order)
+  J_v_bg_ += -dR_ * hat(G1 * a) * J_R_bg_ * dt + 0.5 * Ra_hat * dt * dt;
   J_R_bg_ = dRk.transpose() * J_R_bg_ - Jr * dt;
-  dp_ += dv_ * dt + 0.5 * dR_ * a * dt * dt;
-  dv_ += dR_ * a * dt;
+  dp_ += dv_ * dt + dR_ * G2 * a * dt * dt;
+  dv_ += dR_ * G1 * a * dt;
   dR_ = dR_ * dRk;
   // keep dR a rotation over long intervals
   dR_ = Quat(dR_).normalized().toRotationMatrix();

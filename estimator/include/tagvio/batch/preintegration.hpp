@@ -3,7 +3,8 @@
 /// IMU preintegration between two keyframes (Forster et al., "On-Manifold Preintegration", TRO 2017), the IMU
 /// factor of the batch refinement (refine.hpp).
 ///
-/// Model (the filter's, sensor.hpp): gyro = w + b_g + n_g, accel = R_ref_imu^T (a_ref - g_ref) + b_a + n_a. Between
+/// Each interval between samples integrates the mean of its two end samples in closed form (exact for a constant rate
+/// and specific force, as the filter's propagation). Model (the filter's, sensor.hpp): gyro = w + b_g + n_g, accel = R_ref_imu^T (a_ref - g_ref) + b_a + n_a. Between
 /// keyframes i and j (dt apart) the measurements integrate, with the biases held at the linearisation point
 /// (b_g0, b_a0), to
 ///   dR = prod Exp((gyro_k - b_g0) dt_k),  dv = sum dR_k (accel_k - b_a0) dt_k,  dp = sum dv_k dt_k + dR_k a_k dt_k^2 / 2
