@@ -161,13 +161,17 @@ int refineMain(const RefineArgs& a) {
                  board_ref->map.pos_rms_m, board_ref->map.rot_rms_deg, board_ref->trajectory.pos_rms_m,
                  board_ref->trajectory.pos_max_m, board_ekf->map.pos_rms_m, board_ekf->map.rot_rms_deg,
                  board_ekf->trajectory.pos_rms_m);
-  if (truth_ref)
+  if (truth_ref) {
     std::fprintf(f.f,
                  "  \"truth\": {\"tag_pos_rms_m\": %.6g, \"tag_rot_rms_deg\": %.6g, \"tag_nees\": %.6g, "
                  "\"trajectory_pos_rms_m\": %.6g, \"filter_tag_pos_rms_m\": %.6g, \"filter_tag_rot_rms_deg\": %.6g, "
-                 "\"filter_tag_nees\": %.6g},\n",
+                 "\"filter_tag_nees\": %.6g, \"filter_trajectory_pos_rms_m\": %.6g, \"tag_nees_per_tag\": {",
                  truth_ref->tag_pos_rms_m, truth_ref->tag_rot_rms_deg, truth_ref->tag_nees, truth_ref->ate_pos_rms_m,
-                 truth_ekf->tag_pos_rms_m, truth_ekf->tag_rot_rms_deg, truth_ekf->tag_nees);
+                 truth_ekf->tag_pos_rms_m, truth_ekf->tag_rot_rms_deg, truth_ekf->tag_nees, truth_ekf->ate_pos_rms_m);
+    for (size_t i = 0; i < truth_ref->nees_per_tag.size(); ++i)
+      std::fprintf(f.f, "%s\"%d\": %.6g", i ? ", " : "", truth_ref->nees_per_tag[i].first, truth_ref->nees_per_tag[i].second);
+    std::fprintf(f.f, "}},\n");
+  }
   std::fprintf(f.f, "  \"time_s\": {\"keyframes\": %.3f, \"covariance\": %.3f, \"trajectory\": %.3f, \"total\": %.3f}\n}\n",
                r.time_keyframes_s, r.time_covariance_s, r.time_trajectory_s, total_s);
   f.close();

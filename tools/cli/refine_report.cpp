@@ -55,6 +55,7 @@ std::optional<TruthFigures> truthFigures(const OpenedSource& src, const TagMap& 
     p2 += t.e.head<3>().squaredNorm();
     r2 += t.e.tail<3>().squaredNorm();
     nees += t.nees;
+    f.nees_per_tag.emplace_back(t.id, t.nees);
   }
   f.tags = static_cast<int>(m.tags.size());
   if (f.tags > 0) {

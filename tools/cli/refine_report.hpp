@@ -31,6 +31,7 @@ struct TruthFigures {
   int tags = 0;
   double tag_pos_rms_m = 0, tag_rot_rms_deg = 0, tag_nees = 0;  ///< tag NEES: mean over tags (6 dof)
   double ate_pos_rms_m = 0, ate_rot_rms_deg = 0;
+  std::vector<std::pair<int, double>> nees_per_tag;  ///< (id, NEES) of every tag but the reference
 };
 std::optional<TruthFigures> truthFigures(const OpenedSource& src, const TagMap& map, const std::vector<EstState>& traj);
 
