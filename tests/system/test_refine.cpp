@@ -1,0 +1,91 @@
+// tagvio refine as a user runs it: after `tagvio run` on a measurement-level simulation, the refined map against the
+// truth and the filter's, its covariances, localising in it with `tagvio run --map`, and bad inputs.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <string>
+
+#include <unistd.h>
+
+#include "cli_helpers.hpp"
+#include "tagvio/core/tag_map.hpp"
+
+namespace {
+
+namespace fs = std::filesystem;
+using tagvio::test::runCli;
+using tagvio::test::slurp;
+
+fs::path freshDir(const std::string& name) {
+  fs::path d = fs::temp_directory_path() / ("tagvio_refine_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+// a number after `"key": ` in a JSON text (the first occurrence); NaN if absent
+double jsonNumber(const std::string& text, const std::string& key) {
+  std::smatch m;
+  if (!std::regex_search(text, m, std::regex("\"" + key + "\": ([-0-9.eE+]+)"))) return std::nan("");
+  return std::stod(m[1].str());
+}
+
+const std::string kSim = "\"sim:scene=" + std::string(TAGVIO_SOURCE_DIR) +
+                         "/scenes/aprilgrid.xml,motion=handheld,duration=20,seed=3,measurement=1\"";
+
+TEST(Refine, BeatsTheFiltersMapWithConsistentCovariancesAndServesAsAPriorMap) {
+  const fs::path d = freshDir("sim");
+  const auto run = runCli("run " + kSim + " --no-extrinsic-check --out " + (d / "run").string());
+  ASSERT_EQ(run.code, 0) << run.output;
+  const auto ref = runCli("refine " + kSim + " --init " + (d / "run").string() + " --out " + (d / "ref").string());
+  ASSERT_EQ(ref.code, 0) << ref.output;
+  EXPECT_NE(ref.output.find("against the simulation's truth"), std::string::npos) << ref.output;
+  const std::string summary = slurp(d / "ref" / "summary.json");
+  const double pos = jsonNumber(summary, "tag_pos_rms_m"), pos_filter = jsonNumber(summary, "filter_tag_pos_rms_m");
+  const double rot = jsonNumber(summary, "tag_rot_rms_deg"), rot_filter = jsonNumber(summary, "filter_tag_rot_rms_deg");
+  const double nees = jsonNumber(summary, "tag_nees");
+  // the batch uses every keyframe at once: a map error well below the causal filter's
+  EXPECT_LT(pos, 0.5 * pos_filter) << summary;
+  EXPECT_LT(rot, 0.7 * rot_filter) << summary;
+  // the marginals are honest: the mean tag NEES of one run over ~35 tags (6 dof) near 6, far from the filter's
+  EXPECT_GT(nees, 3.0) << summary;
+  EXPECT_LT(nees, 12.0) << summary;
+  // the solve improved its cost, and the corner sigma it measured is the simulation's (measurement=1: 0.5 px)
+  EXPECT_LT(jsonNumber(summary, "cost_final"), jsonNumber(summary, "cost_initial"));
+  EXPECT_NEAR(jsonNumber(summary, "sigma_px"), 0.5, 0.05) << summary;
+  // the map carries positive-definite covariances except for the reference tag
+  const tagvio::TagMap map = tagvio::loadTagMap((d / "ref" / "tags.yaml").string());
+  ASSERT_GE(map.tags.size(), 30u);
+  for (const auto& t : map.tags) {
+    if (t.id == map.reference_tag) continue;
+    EXPECT_GT(t.covariance.llt().matrixL().determinant(), 0.0) << "tag " << t.id;
+    EXPECT_GT(t.times_seen, 0) << "tag " << t.id;
+  }
+  // every frame of the run has a refined pose
+  const std::string tum = slurp(d / "ref" / "trajectory.tum");
+  EXPECT_EQ(std::count(tum.begin(), tum.end(), '\n'), tagvio::test::csvRows(d / "run" / "states.csv").size());
+  // map once, localise after
+  const auto loc = runCli("run " + kSim + " --no-extrinsic-check --map " + (d / "ref" / "tags.yaml").string() +
+                          " --out " + (d / "loc").string());
+  EXPECT_EQ(loc.code, 0) << loc.output;
+  fs::remove_all(d);
+}
+
+TEST(Refine, BadInitialEstimatesNameTheFile) {
+  const fs::path d = freshDir("bad");
+  auto r = runCli("refine " + kSim + " --init " + (d / "missing").string() + " --out " + (d / "o1").string());
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find((d / "missing").string()), std::string::npos) << r.output;
+  fs::create_directories(d / "half");
+  { std::ofstream((d / "half" / "states.csv").string()) << "#t_ns\n"; }
+  r = runCli("refine " + kSim + " --init " + (d / "half").string() + " --out " + (d / "o2").string());
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("tags.yaml"), std::string::npos) << r.output;
+  fs::remove_all(d);
+}
+
+}  // namespace
