@@ -32,7 +32,8 @@ std::vector<size_t> selectKeyframes(const std::vector<EstState>& initial, const 
       const EstState& last = initial[kf.back()];
       const double dp = (initial[i].T_ref_imu.p - last.T_ref_imu.p).norm();
       const double dr = boxminus(initial[i].T_ref_imu.q, last.T_ref_imu.q).norm();
-      if (dp < o.min_translation_m && dr < min_rot && t - last.t_ns < max_dt) continue;
+      const bool turned = o.min_rotation_deg > 0.0 && dr >= min_rot;
+      if (dp < o.min_translation_m && !turned && t - last.t_ns < max_dt) continue;
     }
     kf.push_back(i);
   }

@@ -31,10 +31,12 @@
 
 namespace tagvio::batch {
 
-/// Keyframe selection along the initial trajectory.
+/// Keyframe selection along the initial trajectory. By translation, not rotation: the map needs parallax, and on the
+/// real recording a rotation trigger (5 or 10 deg) adds the fast, blurred turns, whose corners shrink the tags (map
+/// 1.07-1.33 mm from the board against 0.86-0.94 mm by translation alone at 2 to 8 cm, config/euroc_aprilgrid.yaml).
 struct KeyframeOptions {
   double min_translation_m = 0.05;  ///< [m]
-  double min_rotation_deg = 5.0;    ///< [deg]
+  double min_rotation_deg = 0.0;    ///< also a keyframe after turning this much [deg]; 0: rotation alone never
   double max_interval_s = 0.5;      ///< a keyframe at least this often while tags are seen [s]
 };
 
@@ -49,7 +51,8 @@ struct RefineOptions {
   double huber_threshold = 4.5;
   /// Multiplies the calibration's IMU noise densities (filter `imu.noise_scale`) [-].
   double imu_noise_scale = 1.0;
-  /// The detector's inward corner bias undone before use, as the filter does (filter `update.corner_bias_px`) [px].
+  /// The detector's inward corner bias: every corner moved this far outward from its tag's corner centroid before
+  /// use, as the filter does (filter `update.corner_bias_px`) [px].
   double corner_bias_px = 0.0;
   bool estimate_intrinsics = false;  ///< also refine each camera's intrinsics and distortion
   bool estimate_extrinsics = false;  ///< also refine each camera's T_imu_cam
