@@ -32,7 +32,7 @@ tagvio_test(system 100 tagvio::eval mujoco::mujoco)
 # the real EuRoC recording: every test reads one 72 s estimator run made once per process (a gtest fixture), so
 # ctest runs the program once instead of once per test
 add_executable(test_real_euroc ${CMAKE_CURRENT_SOURCE_DIR}/system/test_real_euroc.cpp)
-target_link_libraries(test_real_euroc PRIVATE tagvio::eval GTest::gtest_main yaml-cpp)
+target_link_libraries(test_real_euroc PRIVATE tagvio::eval tagvio::batch GTest::gtest_main yaml-cpp)
 target_include_directories(test_real_euroc PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/common)
 target_compile_definitions(test_real_euroc PRIVATE ${TAGVIO_TEST_DEFS})
 tagvio_warnings(test_real_euroc)

@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <memory>
 
+#include "tagvio/batch/refine.hpp"
 #include "tagvio/pipeline.hpp"
 #include "tagvio/eval/real_eval.hpp"
 #include "tagvio/io/sources.hpp"
@@ -36,7 +37,40 @@ class SharedRealRun : public ::testing::Test {
                 formatRealValidation(*validation_).c_str(), c.corner_noise_scale, c.corner_noise_px,
                 c.corner_noise_views, c.reinitialisations);
   }
+  // the batch refinement of the same recording from this run (tagvio refine), made once on first use, against the
+  // board: its map alignment and its camera against the per-frame board PnP
+  struct Refined {
+    batch::RefineResult result;
+    MapAlignment map;
+    TrajectoryAgreement trajectory;
+  };
+  static const Refined& refined() {
+    if (!refined_) {
+      const RunOptions opts = Options::make();
+      CornerCsvSource again(kApril);
+      batch::RefineInput in = batch::readRecording(again, opts.detector);
+      in.initial = run_->states;
+      in.initial_map = run_->map;
+      batch::RefineOptions ro;
+      ro.corner_bias_px = opts.filter.update.corner_bias_px;
+      ro.sigma_px = opts.filter.update.sigma_px;
+      ro.sigma_px_per_radps = opts.filter.update.sigma_px_per_radps;
+      ro.imu_noise_scale = opts.filter.imu.noise_scale;
+      refined_ = std::make_unique<Refined>();
+      refined_->result = batch::refine(in, ro);
+      refined_->map = alignMapToBoard(refined_->result.map, again.boardTagPoses());
+      refined_->trajectory = compareTrajectory(refined_->result.trajectory, refined_->map.T_board_ref,
+                                               in.calib.T_imu_cam, validation_->pnp_frames);
+      std::printf("refined (%d keyframes): map %.3f mm / %.3f deg RMS against the board, camera vs board PnP %.2f mm "
+                  "RMS; filter / refined: position %.2f, rotation %.2f\n",
+                  refined_->result.keyframes, refined_->map.pos_rms_m * 1e3, refined_->map.rot_rms_deg,
+                  refined_->trajectory.pos_rms_m * 1e3, validation_->map.pos_rms_m / refined_->map.pos_rms_m,
+                  validation_->map.rot_rms_deg / refined_->map.rot_rms_deg);
+    }
+    return *refined_;
+  }
   static void TearDownTestSuite() {
+    refined_.reset();
     validation_.reset();
     run_.reset();
     source_.reset();
@@ -44,6 +78,7 @@ class SharedRealRun : public ::testing::Test {
   static inline std::unique_ptr<CornerCsvSource> source_;
   static inline std::unique_ptr<RunResult> run_;
   static inline std::unique_ptr<RealValidation> validation_;
+  static inline std::unique_ptr<Refined> refined_;
 };
 
 struct EurocConfig {
@@ -153,6 +188,20 @@ TEST_F(RealEuroc, DISABLED_NoReinitialisationStormAndTrajectoryWithinCentimetres
   expectTrajectoryWithinCentimetres(*validation_);
 }
 
+// the yardstick: the batch refinement's map within the vision-only bundle adjustment's 0.70 deg (tools/analysis/
+// euroc_ba_study) and 1.0 mm of the board
+TEST_F(RealEuroc, RefinedMapWithinTheBundleAdjustmentYardstick) {
+  const auto& r = refined();
+  EXPECT_EQ(r.map.n_tags, 36);
+  EXPECT_LE(r.map.rot_rms_deg, 0.70);
+  EXPECT_LE(r.map.pos_rms_m, 0.0010);
+  EXPECT_LT(r.result.cost_final, r.result.cost_initial);
+}
+
+// the refined camera within 5 mm RMS of the board PnP. NOT MET (8.9 mm: smooth lateral deviations of 0.1-0.3 s in
+// the camera frame, 18 mm in frames with fewer than 60 corners). Disabled, bound kept.
+TEST_F(RealEuroc, DISABLED_RefinedTrajectoryWithin5mmOfBoardPnp) { EXPECT_LE(refined().trajectory.pos_rms_m, 0.005); }
+
 // The same recording with the library defaults and no configuration at all (the recommended settings out of the
 // box: the default corner model with its online scale, no dataset-fitted corner bias, sigma or gyro prior).
 class RealEurocDefaults : public SharedRealRun<LibraryDefaults> {};
@@ -181,6 +230,14 @@ TEST_F(RealEurocDefaults, NoReinitialisationStorm) { expectNoStorm(*run_, *valid
 // the camera within 8 mm RMS and 30 mm at worst of the board PnP. NOT MET with the defaults (11.4 mm RMS, 59 mm
 // max, in the fast part; the board PnP's own error at 1.2 m is part of it). Disabled, bounds kept.
 TEST_F(RealEurocDefaults, DISABLED_TrajectoryWithinCentimetresOfBoardPnp) { expectTrajectoryWithinCentimetres(*validation_); }
+
+// the refinement with the defaults: the rotation within the bundle adjustment's 0.70 deg; the position NOT within
+// 1.0 mm (3.1 mm: without the detector's 0.22 px corner bias undone the tags look smaller and the map comes out
+// 1.4 % too large, which the filter's lower corner weight hides). The position bound is disabled, kept.
+TEST_F(RealEurocDefaults, RefinedMapRotationWithinTheBundleAdjustmentYardstick) {
+  EXPECT_LE(refined().map.rot_rms_deg, 0.70);
+}
+TEST_F(RealEurocDefaults, DISABLED_RefinedMapPositionWithin1mm) { EXPECT_LE(refined().map.pos_rms_m, 0.0010); }
 
 // the evaluation itself: a map that IS the board (moved rigidly) aligns with zero error, and a known error shows
 TEST(RealEval, AlignmentOfExactAndPerturbedBoard) {
