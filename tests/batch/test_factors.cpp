@@ -89,11 +89,13 @@ TEST(TagCornersFactor, AnalyticJacobiansMatchNumericOnTheManifolds) {
     // Jacobian times PlusJacobian (what Ceres forms). Not ceres::GradientChecker: its results hold Eigen objects
     // across the library boundary, and Debian's Ceres is not built with this project's -march flags.
     const int n_intr = cam.numIntrinsics();
-    double* params[] = {a.data(), b.data(), c.data(), intr.data()};
-    std::vector<Eigen::Matrix<double, 8, Eigen::Dynamic, Eigen::RowMajor>> J(4);
-    double* jac[4];
-    for (int i = 0; i < 4; ++i) {
-      J[size_t(i)].resize(8, i < 3 ? 7 : n_intr);
+    // the pose and intrinsics Jacobians at zero offsets (where leaving out the mode basis' change is exact)
+    std::array<double, kTagOffsetModes> offsets{};
+    double* params[] = {a.data(), b.data(), c.data(), intr.data(), offsets.data()};
+    std::vector<Eigen::Matrix<double, 8, Eigen::Dynamic, Eigen::RowMajor>> J(5);
+    double* jac[5];
+    for (int i = 0; i < 5; ++i) {
+      J[size_t(i)].resize(8, i < 3 ? 7 : i == 3 ? n_intr : kTagOffsetModes);
       jac[i] = J[size_t(i)].data();
     }
     double r0[8];
@@ -129,6 +131,23 @@ TEST(TagCornersFactor, AnalyticJacobiansMatchNumericOnTheManifolds) {
       for (int row = 0; row < 8; ++row)
         EXPECT_NEAR(J[3](row, d), (rp[row] - rm[row]) / (2 * hd), 1e-4 * (1.0 + std::abs(J[3](row, d))));
     }
+    // the offsets' Jacobian, at offsets of a few hundredths of a pixel
+    offsets = {0.03, -0.02, 0.01, 0.02};
+    ASSERT_TRUE(f.Evaluate(params, r0, jac));
+    for (int d = 0; d < kTagOffsetModes; ++d) {
+      double rp[8], rm[8];
+      const double x0 = offsets[size_t(d)];
+      offsets[size_t(d)] = x0 + 1e-6;
+      ASSERT_TRUE(f.Evaluate(params, rp, nullptr));
+      offsets[size_t(d)] = x0 - 1e-6;
+      ASSERT_TRUE(f.Evaluate(params, rm, nullptr));
+      offsets[size_t(d)] = x0;
+      for (int row = 0; row < 8; ++row) EXPECT_NEAR(J[4](row, d), (rp[row] - rm[row]) / 2e-6, 1e-6);
+    }
+    // a shift-u offset moves all four corners along u by the same amount (the first mode's basis vector)
+    offsets = {0.0, 0.0, 0.0, 0.0};
+    for (int row = 0; row < 8; row += 2) EXPECT_NEAR(J[4](row, 0), J[4](0, 0), 1e-9);
+    EXPECT_NEAR(J[4](1, 0), 0.0, 1e-9);
     // and the residual is the whitened prediction error
     double r[8];
     ASSERT_TRUE(f.Evaluate(params, r, nullptr));
@@ -279,4 +298,20 @@ TEST(Keyframes, ChosenByMotionAmongFramesWithDetections) {
   EXPECT_EQ(turned[1], 5u);  // 5.7 deg after frame 0
 }
 
+}  // namespace
+
+namespace {
+TEST(TagOffsetPrior, WhitensTheOffsetsByTheirSigma) {
+  const TagOffsetPrior prior({0.1, 0.2, 0.05, 0.4});
+  const double c[4] = {0.01, -0.02, 0.05, 0.2};
+  const double* params[] = {c};
+  double r[4], J[16];
+  double* jac[] = {J};
+  ASSERT_TRUE(prior.Evaluate(params, r, jac));
+  const double expect[4] = {0.1, -0.1, 1.0, 0.5};
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_NEAR(r[i], expect[i], 1e-12);
+    for (int j = 0; j < 4; ++j) EXPECT_NEAR(J[4 * i + j], i == j ? expect[i] / c[i] : 0.0, 1e-12);
+  }
+}
 }  // namespace

@@ -10,11 +10,7 @@
 namespace tagvio::cli {
 
 batch::RefineOptions refineOptions(const RunOptions& opts, bool progress) {
-  batch::RefineOptions o;
-  o.corner_bias_px = opts.filter.update.corner_bias_px;
-  o.sigma_px = opts.filter.update.sigma_px;
-  o.imu_noise_scale = opts.filter.imu.noise_scale;
-  o.sigma_px_per_radps = opts.filter.update.sigma_px_per_radps;
+  batch::RefineOptions o = batch::refineOptionsFor(opts.filter);
   if (progress) o.progress = [](const std::string& line) { std::cerr << "tagvio " << line << "\n"; };
   return o;
 }

@@ -73,7 +73,7 @@ TagCornersFactor::TagCornersFactor(const CameraModel& camera, const std::array<V
     : camera_(camera), size_(size), inv_sigma_(1.0 / sigma_px) {
   for (int i = 0; i < 4; ++i) z_.segment<2>(2 * i) = corners_px[static_cast<size_t>(i)];
   set_num_residuals(8);
-  *mutable_parameter_block_sizes() = {7, 7, 7, camera_.numIntrinsics()};
+  *mutable_parameter_block_sizes() = {7, 7, 7, camera_.numIntrinsics(), kTagOffsetModes};
 }
 
 bool TagCornersFactor::Evaluate(double const* const* parameters, double* residuals, double** jacobians) const {
@@ -86,11 +86,14 @@ bool TagCornersFactor::Evaluate(double const* const* parameters, double* residua
   Mat8x6 H_imu, H_tag, H_extr;
   Eigen::Matrix<double, 8, Eigen::Dynamic> H_intr;
   const bool want = jacobians != nullptr;
-  if (!predictCorners(cam, T_ref_imu, T_imu_cam, T_ref_tag, size_, &z, want ? &H_imu : nullptr,
-                      want ? &H_tag : nullptr, want ? &H_extr : nullptr, want ? &H_intr : nullptr))
+  if (!predictCorners(cam, T_ref_imu, T_imu_cam, T_ref_tag, size_, &z, want ? &H_imu : nullptr, &H_tag,
+                      want ? &H_extr : nullptr, want ? &H_intr : nullptr))
     return false;
+  // the tag's corner offsets along its image modes (the filter's Gauss-Markov model, held constant)
+  const Eigen::Matrix<double, 8, kTagOffsetModes> Q = cornerModeBasis(z, H_tag).leftCols<kTagOffsetModes>();
+  const Eigen::Map<const Eigen::Matrix<double, kTagOffsetModes, 1>> c(parameters[4]);
   Eigen::Map<Vec8> res(residuals);
-  res = inv_sigma_ * (z - z_);
+  res = inv_sigma_ * (z + Q * c - z_);
   if (!want) return true;
   const Mat8x6* H[3] = {&H_imu, &H_tag, &H_extr};
   for (int k = 0; k < 3; ++k)
@@ -101,6 +104,20 @@ bool TagCornersFactor::Evaluate(double const* const* parameters, double* residua
   if (jacobians[3]) {
     Eigen::Map<Eigen::Matrix<double, 8, Eigen::Dynamic, Eigen::RowMajor>> J(jacobians[3], 8, n);
     J = inv_sigma_ * H_intr;
+  }
+  if (jacobians[4]) {
+    Eigen::Map<Eigen::Matrix<double, 8, kTagOffsetModes, Eigen::RowMajor>> J(jacobians[4]);
+    J = inv_sigma_ * Q;
+  }
+  return true;
+}
+
+bool TagOffsetPrior::Evaluate(double const* const* parameters, double* residuals, double** jacobians) const {
+  for (int j = 0; j < kTagOffsetModes; ++j) residuals[j] = parameters[0][j] / sigma_[static_cast<size_t>(j)];
+  if (jacobians && jacobians[0]) {
+    Eigen::Map<Eigen::Matrix<double, kTagOffsetModes, kTagOffsetModes, Eigen::RowMajor>> J(jacobians[0]);
+    J.setZero();
+    for (int j = 0; j < kTagOffsetModes; ++j) J(j, j) = 1.0 / sigma_[static_cast<size_t>(j)];
   }
   return true;
 }

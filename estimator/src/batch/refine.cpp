@@ -40,6 +40,21 @@ std::vector<size_t> selectKeyframes(const std::vector<EstState>& initial, const 
   return kf;
 }
 
+RefineOptions refineOptionsFor(const FilterConfig& filter) {
+  RefineOptions o;
+  const ekf::CornerNoiseOptions& cn = filter.corner_noise;
+  if (cn.gaussMarkov()) {
+    o.sigma_px = cn.scale * cn.pnp_residual_px;
+    for (size_t j = 0; j < o.tag_offset_sigma_px.size(); ++j) o.tag_offset_sigma_px[j] = cn.scale * cn.tag_sigma_px[j];
+  } else {
+    o.sigma_px = filter.update.sigma_px;
+  }
+  o.sigma_px_per_radps = filter.update.sigma_px_per_radps;
+  o.corner_bias_px = filter.update.corner_bias_px;
+  o.imu_noise_scale = filter.imu.noise_scale;
+  return o;
+}
+
 RefineInput readRecording(SensorSource& source, const DetectorConfig& detector,
                           const std::function<void(long)>& progress) {
   RefineInput in;
@@ -134,6 +149,7 @@ class ProgressCallback final : public ceres::IterationCallback {
 struct Blocks {
   std::vector<Node> nodes;
   std::map<int, std::array<double, 7>> tags;
+  std::map<int, std::array<double, kTagOffsetModes>> offsets;  // each tag's corner offsets [px]
   std::map<int, double> sizes;
   std::vector<CameraBlocks> cams;
   std::array<double, 3> g_dir{};
@@ -141,7 +157,9 @@ struct Blocks {
   int reference_tag = -1;
   // corner sigma of a view: scale * sqrt(sigma0^2 + (per_radps |w|)^2) [px]
   double sigma0 = 1.0, per_radps = 0.0, scale = 1.0;
+  std::array<double, kTagOffsetModes> offset_sigma{};  // at scale 1; zero: no offsets
   double viewSigma(const Node& n) const { return scale * std::hypot(sigma0, per_radps * n.rate); }
+  bool hasOffsets() const { return offset_sigma[0] > 0.0; }
 };
 
 struct BuiltProblem {
@@ -149,8 +167,16 @@ struct BuiltProblem {
   std::unique_ptr<PoseManifold> pose_manifold = std::make_unique<PoseManifold>();
   std::unique_ptr<ceres::SphereManifold<3>> sphere = std::make_unique<ceres::SphereManifold<3>>();
   std::unique_ptr<ceres::Problem> problem;
-  std::vector<ceres::ResidualBlockId> tag_blocks, imu_blocks;
-  std::vector<std::pair<const Node*, const TagDetection*>> tag_views;
+  std::vector<ceres::ResidualBlockId> imu_blocks;
+  // every tag view: its factor (owned by the problem), its blocks and its corner sigma
+  struct View {
+    const Node* node;
+    const TagDetection* det;
+    const ceres::CostFunction* factor;
+    std::array<const double*, 5> blocks;
+    double sigma;
+  };
+  std::vector<View> views;
 };
 
 // the problem over `b`: tags and calibration free or constant as asked
@@ -169,6 +195,15 @@ BuiltProblem buildProblem(Blocks& b, const std::vector<ImuSample>& imu, const Im
   for (auto& [id, t] : b.tags) {
     p.AddParameterBlock(t.data(), 7, pose_manifold);
     if (!tags_free || id == b.reference_tag) p.SetParameterBlockConstant(t.data());
+    double* c = b.offsets[id].data();
+    p.AddParameterBlock(c, kTagOffsetModes);
+    if (tags_free && b.hasOffsets()) {
+      std::array<double, kTagOffsetModes> sigma{};
+      for (size_t j = 0; j < sigma.size(); ++j) sigma[j] = b.scale * b.offset_sigma[j];
+      p.AddResidualBlock(new TagOffsetPrior(sigma), nullptr, c);
+    } else {
+      p.SetParameterBlockConstant(c);
+    }
   }
   for (CameraBlocks& c : b.cams) {
     p.AddParameterBlock(c.extr.data(), 7, pose_manifold);
@@ -184,10 +219,12 @@ BuiltProblem buildProblem(Blocks& b, const std::vector<ImuSample>& imu, const Im
       auto t = b.tags.find(d.id);
       if (t == b.tags.end()) continue;
       CameraBlocks& c = b.cams[static_cast<size_t>(d.camera)];
-      auto* f = new TagCornersFactor(c.model, d.corners_px, b.sizes.at(d.id), b.viewSigma(n));
-      bp.tag_blocks.push_back(p.AddResidualBlock(f, new ceres::HuberLoss(huber), n.pose.data(), t->second.data(),
-                                                 c.extr.data(), c.intr.data()));
-      bp.tag_views.emplace_back(&n, &d);
+      const double sigma = b.viewSigma(n);
+      auto* f = new TagCornersFactor(c.model, d.corners_px, b.sizes.at(d.id), sigma);
+      double* offsets = b.offsets.at(d.id).data();
+      p.AddResidualBlock(f, new ceres::HuberLoss(huber), n.pose.data(), t->second.data(), c.extr.data(), c.intr.data(),
+                         offsets);
+      bp.views.push_back({&n, &d, f, {n.pose.data(), t->second.data(), c.extr.data(), c.intr.data(), offsets}, sigma});
     }
   }
   for (size_t k = 0; k + 1 < b.nodes.size(); ++k) {
@@ -217,34 +254,29 @@ ceres::Solver::Summary solve(BuiltProblem& bp, const RefineOptions& o, const std
   return s;
 }
 
-// the corner residuals of the views at the current values; `coords`: each coordinate's |r| over its view's
-// relative sigma sqrt(sigma0^2 + (per_radps |w|)^2) / sigma0
+// the corner residuals of the views at the current values (their factors' residuals times their sigma); `coords`:
+// each coordinate's |r| over its view's relative sigma sqrt(sigma0^2 + (per_radps |w|)^2) / sigma0
 ResidualStats residualStats(const BuiltProblem& bp, const Blocks& b, double huber, std::vector<double>* coords = nullptr) {
   ResidualStats st;
   std::vector<double> corner;
   double sum2 = 0;
-  for (const auto& [n, d] : bp.tag_views) {
-    const CameraBlocks& c = b.cams[static_cast<size_t>(d->camera)];
-    CameraModel cam = c.model;
-    cam.setIntrinsics(Eigen::Map<const Eigen::VectorXd>(c.intr.data(), static_cast<long>(c.intr.size())));
-    Vec8 z;
-    if (!predictCorners(cam, poseFromBlock(n->pose.data()), poseFromBlock(c.extr.data()),
-                        poseFromBlock(b.tags.at(d->id).data()), b.sizes.at(d->id), &z))
-      continue;
+  for (const BuiltProblem::View& v : bp.views) {
+    double r[8];
+    if (!v.factor->Evaluate(v.blocks.data(), r, nullptr)) continue;
     ++st.views;
+    const double rel = v.sigma / (b.scale * b.sigma0);
     double view2 = 0;
-    const double sigma = b.viewSigma(*n), rel = sigma / (b.scale * b.sigma0);
     for (int i = 0; i < 4; ++i) {
-      const Vec2 r = z.segment<2>(2 * i) - d->corners_px[static_cast<size_t>(i)];
-      corner.push_back(r.norm());
-      view2 += r.squaredNorm();
+      const Vec2 e = v.sigma * Vec2(r[2 * i], r[2 * i + 1]);
+      corner.push_back(e.norm());
+      view2 += e.squaredNorm();
       if (coords) {
-        coords->push_back(std::abs(r.x()) / rel);
-        coords->push_back(std::abs(r.y()) / rel);
+        coords->push_back(std::abs(e.x()) / rel);
+        coords->push_back(std::abs(e.y()) / rel);
       }
     }
     sum2 += view2;
-    if (view2 > huber * huber * sigma * sigma) ++st.downweighted;
+    if (view2 > huber * huber * v.sigma * v.sigma) ++st.downweighted;
   }
   if (corner.empty()) return st;
   st.rms_px = std::sqrt(sum2 / (2.0 * static_cast<double>(corner.size())));
@@ -326,6 +358,7 @@ RefineResult refine(const RefineInput& in, const RefineOptions& o) {
   RefineResult res;
   res.keyframes = static_cast<int>(kf.size());
   b.sigma0 = o.sigma_px;
+  b.offset_sigma = o.tag_offset_sigma_px;
   b.per_radps = o.sigma_px_per_radps;
   for (size_t i : kf) {
     b.nodes.push_back(nodeFrom(in.initial[i], &views.at(in.initial[i].t_ns)));
@@ -363,6 +396,7 @@ RefineResult refine(const RefineInput& in, const RefineOptions& o) {
   }
   // element by element: the problem holds pointers into these blocks
   for (auto& [id, t] : b.tags) t = solved_a.tags.at(id);
+  for (auto& [id, c] : b.offsets) c = solved_a.offsets.at(id);
   for (size_t k = 0; k < b.cams.size(); ++k) {
     b.cams[k].extr = solved_a.cams[k].extr;
     std::copy(solved_a.cams[k].intr.begin(), solved_a.cams[k].intr.end(), b.cams[k].intr.begin());
@@ -392,7 +426,7 @@ RefineResult refine(const RefineInput& in, const RefineOptions& o) {
   // the map and its marginal covariances
   t0 = Clock::now();
   std::map<int, int> seen;
-  for (const auto& [n, d] : bp.tag_views) ++seen[d->id];
+  for (const BuiltProblem::View& v : bp.views) ++seen[v.det->id];
   ceres::Covariance::Options co;
   co.num_threads = o.threads;
   ceres::Covariance cov(co);
@@ -437,12 +471,14 @@ RefineResult refine(const RefineInput& in, const RefineOptions& o) {
   t0 = Clock::now();
   Blocks f;
   f.tags = b.tags;
+  f.offsets = b.offsets;
   f.sizes = b.sizes;
   f.cams = b.cams;
   f.g_dir = b.g_dir;
   f.gravity = b.gravity;
   f.reference_tag = ref_id;
   f.sigma0 = b.sigma0;
+  f.offset_sigma = b.offset_sigma;
   f.per_radps = b.per_radps;
   f.scale = b.scale;
   size_t k = 0;

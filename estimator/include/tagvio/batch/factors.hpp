@@ -9,7 +9,8 @@
 ///              covariances are tagvio's pose covariances;
 ///   speed_bias 9 doubles [v (in ref) [m/s]; b_g [rad/s]; b_a [m/s^2]] of a keyframe;
 ///   gravity    3 doubles, the unit direction of g_ref (ceres::SphereManifold<3>), scaled by |g| in the factor;
-///   intrinsics CameraModel::intrinsics() [fx fy cx cy distortion...].
+///   intrinsics CameraModel::intrinsics() [fx fy cx cy distortion...];
+///   offsets    a tag's corner offsets along its image modes, kTagOffsetModes doubles [px].
 #include <array>
 
 #include <ceres/ceres.h>
@@ -40,9 +41,15 @@ class PoseManifold final : public ceres::Manifold {
 /// The 6x7 map from a tangent Jacobian to an ambient one for a pose block at x (PoseManifold::MinusJacobian).
 Eigen::Matrix<double, 6, 7> poseTangentToAmbient(const double* x);
 
-/// One detected tag's 4 corners (8 residuals) against their prediction (corner_prediction.hpp), whitened by the
-/// corner sigma [px]. Blocks: T_ref_imu (pose), T_ref_tag (pose), T_imu_cam (pose), intrinsics. A corner predicted
-/// behind the camera makes the evaluation fail (Ceres then shortens the step).
+/// A tag's corner offsets: shift u, shift v, scale and rotation along its image modes (cornerModeBasis, columns 0-3),
+/// the per-tag offsets of the filter's Gauss-Markov corner model, held constant over a recording [px].
+constexpr int kTagOffsetModes = 4;
+
+/// One detected tag's 4 corners (8 residuals) against their prediction (corner_prediction.hpp) plus the tag's corner
+/// offsets, whitened by the view's corner sigma [px]. Blocks: T_ref_imu (pose), T_ref_tag (pose), T_imu_cam (pose),
+/// intrinsics, the tag's offsets (kTagOffsetModes). The offsets' Jacobian is the mode basis; the basis' own change
+/// with the poses is left out (second order: offsets of hundredths of a pixel). A corner predicted behind the
+/// camera makes the evaluation fail (Ceres then shortens the step).
 class TagCornersFactor final : public ceres::CostFunction {
  public:
   /// `camera`: model and distortion (its intrinsics come from the block); `size` the tag's edge [m].
@@ -54,6 +61,16 @@ class TagCornersFactor final : public ceres::CostFunction {
   Eigen::Matrix<double, 8, 1> z_;
   double size_;
   double inv_sigma_;
+};
+
+/// The zero-mean prior of a tag's corner offsets: residual c_j / sigma_j.
+class TagOffsetPrior final : public ceres::SizedCostFunction<kTagOffsetModes, kTagOffsetModes> {
+ public:
+  explicit TagOffsetPrior(const std::array<double, kTagOffsetModes>& sigma_px) : sigma_(sigma_px) {}
+  bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override;
+
+ private:
+  std::array<double, kTagOffsetModes> sigma_;
 };
 
 /// The preintegrated IMU between keyframes i and j (15 residuals: [r_θ; r_v; r_p; r_bg; r_ba]) whitened by the

@@ -18,6 +18,7 @@
 ///  2. Trajectory. Every frame with an initial state, the map, gravity and calibration held at solve 1's values:
 ///     each frame's views and the IMU between consecutive frames, started from the initial states moved by their
 ///     last keyframe's correction.
+#include <array>
 #include <cstdint>
 #include <functional>
 #include <map>
@@ -27,6 +28,7 @@
 #include "tagvio/core/sensor.hpp"
 #include "tagvio/core/states.hpp"
 #include "tagvio/core/tag_map.hpp"
+#include "tagvio/filter/filter_config.hpp"
 #include "tagvio/frontend/detector.hpp"
 
 namespace tagvio::batch {
@@ -47,6 +49,11 @@ struct RefineOptions {
   /// second scaled by the robust spread its residuals show.
   double sigma_px = 1.0;             ///< [px]
   double sigma_px_per_radps = 0.0;   ///< [px / (rad/s)]
+  /// Each tag's own corner offsets (shift u, shift v, scale, rotation along its image modes, factors.hpp), constant
+  /// over the recording, with this zero-mean prior at the scale of sigma_px (both scaled by the measured factor):
+  /// the errors a detector makes the same way in every view of a tag, which no number of views averages away. Zero:
+  /// none (white corners) [px].
+  std::array<double, 4> tag_offset_sigma_px{};
   /// Huber threshold on the whitened norm of a tag's 8 corner residuals [-] (chi2_8's 99 % point is 4.49^2).
   double huber_threshold = 4.5;
   /// Multiplies the calibration's IMU noise densities (filter `imu.noise_scale`) [-].
@@ -61,6 +68,11 @@ struct RefineOptions {
   /// Called with a line of progress (solve, iteration, cost); may be empty.
   std::function<void(const std::string&)> progress;
 };
+
+/// The options that match a filter configured by `filter`: its corner model (white: update.sigma_px; Gauss-Markov:
+/// the single-tag PnP residual and the per-tag offsets of corner_noise, times its scale), its blur term, corner bias
+/// and IMU noise scale.
+RefineOptions refineOptionsFor(const FilterConfig& filter);
 
 /// One camera frame's detections, on the IMU clock.
 struct RefineFrame {
