@@ -186,9 +186,9 @@ TEST(Cli, RunOnMeasurementLevelSimulationWritesEveryOutput) {
 
 // One exit-code contract: 0 success, 2 bad input (command-line errors included), 3 runtime failure.
 TEST(Cli, CommandLineErrorsExitTwo) {
-  Result r = runCli("refine --help");
+  Result r = runCli("smooth --help");
   EXPECT_EQ(r.code, 2) << r.output;
-  EXPECT_NE(r.output.find("unknown command `refine`"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("unknown command `smooth`"), std::string::npos) << r.output;
   r = runCli("run --no-such-option x");
   EXPECT_EQ(r.code, 2) << r.output;
   r = runCli("run");  // the source is required
