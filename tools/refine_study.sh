@@ -6,8 +6,8 @@
 #
 # usage: tools/refine_study.sh [BUILD_DIR]   (from the repository root)
 #   REFINE_OUT (default out/refine), REFINE_TABLE (default $REFINE_OUT/refine_table.md), REFINE_SEEDS (20),
-#   REFINE_DURATION (60 s).
-# Cost: about 12 min on 2 cores.
+#   REFINE_IMAGE_SEEDS (3: image level, rendered frames through the detector), REFINE_DURATION (60 s).
+# Cost: about 16 min on 2 cores.
 set -eu
 BUILD=${1:-build}
 TAGVIO="$BUILD/tools/cli/tagvio"
@@ -15,6 +15,7 @@ REAL=${REFINE_REAL:-../shared/data/euroc_imu_april}
 OUT=${REFINE_OUT:-out/refine}
 TABLE=${REFINE_TABLE:-$OUT/refine_table.md}
 SEEDS=${REFINE_SEEDS:-20}
+IMAGE_SEEDS=${REFINE_IMAGE_SEEDS:-3}
 DUR=${REFINE_DURATION:-60}
 PY=/usr/bin/python3
 if [ ! -x "$TAGVIO" ]; then
@@ -49,11 +50,26 @@ for scene in aprilgrid dense; do
   done
   echo "refine_study: $scene, $SEEDS seeds: done"
 done
+# simulation, image level
+for scene in aprilgrid dense; do
+  s=1
+  while [ "$s" -le "$IMAGE_SEEDS" ]; do
+    d="$OUT/img_${scene}_$s"
+    src="sim:scene=scenes/$scene.xml,motion=handheld,duration=$DUR,seed=$s"
+    rm -rf "$d"
+    mkdir -p "$d"
+    "$TAGVIO" run "$src" --no-extrinsic-check --out "$d/run" > "$d/run.txt" 2>&1
+    "$TAGVIO" refine "$src" --init "$d/run" --out "$d/refine" > "$d/refine.txt" 2>&1
+    s=$((s + 1))
+  done
+  echo "refine_study: $scene, image level, $IMAGE_SEEDS seeds: done"
+done
 end=$(date +%s)
-$PY - "$OUT" "$TABLE" "$SEEDS" "$DUR" $((end - start)) <<'PYEOF'
+$PY - "$OUT" "$TABLE" "$SEEDS" "$DUR" $((end - start)) "$IMAGE_SEEDS" <<'PYEOF'
 import json, sys, statistics
 from scipy.stats import chi2
 out, table, seeds, dur, elapsed = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4], int(sys.argv[5])
+image_seeds = int(sys.argv[6])
 L = ["# tagvio refine against the filter", "",
      f"Command: `sh tools/refine_study.sh BUILD` ({elapsed / 60:.0f} min on 2 cores). Each run: `tagvio run SOURCE --out RUN`, "
      "then `tagvio refine SOURCE --init RUN --out REFINED` with the same configuration.", "",
@@ -94,7 +110,21 @@ for scene in ["aprilgrid", "dense"]:
     med = statistics.median
     L.append(f"| {scene} | {med(fp):.3f} | {med(rp):.3f} | {med(rp)/med(fp):.2f} | {med(fr):.4f} | {med(rr):.4f} | "
              f"{med(rr)/med(fr):.2f} | {statistics.mean(means):.2f} | {inband} of {len(means)} | {med(tt):.1f} |")
-L += ["", "Target: refined map error <= 0.5 x the filter's; the tag NEES in the 95 % band."]
+L += ["", "Target: refined map error <= 0.5 x the filter's; the tag NEES in the 95 % band.", "",
+      f"## Simulation, image level (rendered, the `ideal` camera profile, AprilTag's corners; handheld, {dur} s), against the truth", "",
+      "Per seed. Tag NEES: the mean over the tags of one run (6 dof); map errors as above.", "",
+      "| scene | seed | filter position [mm] | refined position [mm] | ratio | filter rotation [deg] | refined rotation [deg] | "
+      "ratio | filter tag NEES | refined tag NEES | trajectory filter / refined [mm] | refine time [s] |",
+      "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+for scene in ["aprilgrid", "dense"]:
+    for s in range(1, image_seeds + 1):
+        d = json.load(open(f"{out}/img_{scene}_{s}/refine/summary.json"))
+        t = d["truth"]
+        L.append(f"| {scene} | {s} | {t['filter_tag_pos_rms_m']*1e3:.3f} | {t['tag_pos_rms_m']*1e3:.3f} | "
+                 f"{t['tag_pos_rms_m']/t['filter_tag_pos_rms_m']:.2f} | {t['filter_tag_rot_rms_deg']:.4f} | "
+                 f"{t['tag_rot_rms_deg']:.4f} | {t['tag_rot_rms_deg']/t['filter_tag_rot_rms_deg']:.2f} | "
+                 f"{t['filter_tag_nees']:.1f} | {t['tag_nees']:.1f} | {t['filter_trajectory_pos_rms_m']*1e3:.2f} / "
+                 f"{t['trajectory_pos_rms_m']*1e3:.2f} | {d['time_s']['total']:.1f} |")
 open(table, "w").write("\n".join(L) + "\n")
 print("\n".join(L))
 PYEOF

@@ -4,7 +4,7 @@
 #   bash tools/results.sh [BUILD_DIR]       run from the repository root; BUILD_DIR defaults to build
 #
 # Takes about 2 h on 2 cores (README demo ~2 min, measurement-level Monte Carlo table and dense ~1 min,
-# image-level Monte Carlo ~18 min, real EuRoC data ~1 min, scene x motion matrix ~15 min, stress study ~60 min, the twin of the real recording ~19 min).
+# image-level Monte Carlo ~18 min, real EuRoC data ~1 min, scene x motion matrix ~15 min, stress study ~60 min, the twin of the real recording ~19 min, the batch refinement ~16 min).
 # Needs a Release build of the CLI (cmake --build BUILD_DIR -j2 --target tagvio), Debian's /usr/bin/python3 with
 # numpy, matplotlib and PIL (tools/setup.sh), and for the real-data study ../shared/data/euroc_imu_april.
 #
@@ -16,6 +16,7 @@
 #   SKIP_STRESS=1      leave the stress study out
 #   SKIP_MATRIX=1      leave the scene x motion matrix out
 #   SKIP_TWIN=1        leave the twin of the real recording out (tools/twin_study.sh)
+#   SKIP_REFINE=1      leave the batch refinement against the filter out (tools/refine_study.sh)
 # Exit code 0 when every study ran (a Monte Carlo target that is missed is a result, not a failure), else 1.
 set -euo pipefail
 
@@ -111,6 +112,13 @@ if [ "${SKIP_TWIN:-0}" != 1 ] && [ -d "$EUROC" ]; then
   SHOWN="sh tools/twin_study.sh $BUILD_SHOWN" \
     study twin env TWIN_REAL="$EUROC" TWIN_OUT="$WORK/twin" TWIN_TABLE="$STAGE/twin_table.md" TWIN_PLOT="$STAGE/twin.png" \
     TWIN_SIDE_BY_SIDE="$ROOT/docs/images/vi_sensor_real_vs_render.png" sh tools/twin_study.sh "$BUILD"
+fi
+
+# the batch refinement against the filter
+if [ "${SKIP_REFINE:-0}" != 1 ] && [ -d "$EUROC" ]; then
+  SHOWN="sh tools/refine_study.sh $BUILD_SHOWN" \
+    study refine env REFINE_REAL="$EUROC" REFINE_OUT="$WORK/refine" REFINE_TABLE="$STAGE/refine_table.md" \
+    sh tools/refine_study.sh "$BUILD"
 fi
 
 # the kept files: summaries and a few plots
@@ -372,6 +380,18 @@ if "twin" in steps:
 else:
     out("Not regenerated in this run (`SKIP_TWIN=1` or no real recording); `sh tools/twin_study.sh build` runs it "
         "(about 19 min on 2 cores).")
+out()
+
+# ---- the batch refinement
+out("## The batch refinement against the filter")
+out()
+if "refine" in steps:
+    failed(["refine"])
+    out("`refine_table.md`: `tagvio refine` against the filter it starts from, on the real recording (against the "
+        "board) and in simulation (20 seeds per scene at measurement level, 3 at image level, against the truth).")
+else:
+    out("Not regenerated in this run (`SKIP_REFINE=1` or no real recording); `sh tools/refine_study.sh build` runs it "
+        "(about 16 min on 2 cores).")
 out()
 
 while L and not L[-1]:

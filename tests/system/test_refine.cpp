@@ -68,10 +68,13 @@ TEST(Refine, BeatsTheFiltersMapWithConsistentCovariancesAndServesAsAPriorMap) {
   // every frame of the run has a refined pose
   const std::string tum = slurp(d / "ref" / "trajectory.tum");
   EXPECT_EQ(std::count(tum.begin(), tum.end(), '\n'), tagvio::test::csvRows(d / "run" / "states.csv").size());
-  // map once, localise after
+  // map once, localise after: the filter in the refined map (its covariances in the state) tracks within 5 mm
   const auto loc = runCli("run " + kSim + " --no-extrinsic-check --map " + (d / "ref" / "tags.yaml").string() +
                           " --out " + (d / "loc").string());
-  EXPECT_EQ(loc.code, 0) << loc.output;
+  ASSERT_EQ(loc.code, 0) << loc.output;
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(loc.output, m, std::regex("position RMSE +([0-9.]+) mm"))) << loc.output;
+  EXPECT_LT(std::stod(m[1].str()), 5.0) << loc.output;
   fs::remove_all(d);
 }
 
