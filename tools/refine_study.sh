@@ -36,16 +36,18 @@ for cfg in defaults euroc_aprilgrid; do
   "$TAGVIO" refine "$REAL" $args --init "$OUT/real_$cfg/run" --out "$OUT/real_$cfg/refine" > "$OUT/real_$cfg/refine.txt" 2>&1
   echo "refine_study: real, $cfg: done"
 done
-# simulation, measurement level
+# simulation, measurement level: white corners of 0.5 px, and both estimators told so (as `tagvio montecarlo` does)
+WHITE="$OUT/white_0.5px.yaml"
+printf 'filter:\n  update: {sigma_px: 0.5, chi2_threshold: 26.12}\n  corner_noise: {model: white, scale: 1}\n' > "$WHITE"
 for scene in aprilgrid dense; do
   s=1
   while [ "$s" -le "$SEEDS" ]; do
     d="$OUT/sim_${scene}_$s"
-    src="sim:scene=scenes/$scene.xml,motion=handheld,duration=$DUR,seed=$s,measurement=1"
+    src="sim:scene=scenes/$scene.xml,motion=handheld,duration=$DUR,seed=$s,measurement=1,noise_px=0.5"
     rm -rf "$d"
     mkdir -p "$d"
-    "$TAGVIO" run "$src" --no-extrinsic-check --out "$d/run" > "$d/run.txt" 2>&1
-    "$TAGVIO" refine "$src" --init "$d/run" --out "$d/refine" > "$d/refine.txt" 2>&1
+    "$TAGVIO" run "$src" --config "$WHITE" --no-extrinsic-check --out "$d/run" > "$d/run.txt" 2>&1
+    "$TAGVIO" refine "$src" --config "$WHITE" --init "$d/run" --out "$d/refine" > "$d/refine.txt" 2>&1
     s=$((s + 1))
   done
   echo "refine_study: $scene, $SEEDS seeds: done"
@@ -89,6 +91,8 @@ L += ["", "Targets: tag rotation <= 0.70 deg (the vision-only bundle adjustment 
       "position <= 1.0 mm, camera vs board PnP <= 5 mm RMS, refine <= 60 s.", ""]
 band = (chi2.ppf(0.025, 6 * seeds) / seeds, chi2.ppf(0.975, 6 * seeds) / seeds)
 L += [f"## Simulation, measurement level (handheld, {dur} s, seeds 1-{seeds}), against the truth", "",
+      "White corners of 0.5 px; the filter and the refinement both configured with it (white model, 0.5 px, the gate "
+      "chi2_8(0.999)), as `tagvio montecarlo` does at measurement level.", "",
       f"Map error: RMS over the tags of the tag position / rotation error in the reference tag's frame, median over the seeds. "
       f"Tag NEES: per tag, the mean over the {seeds} seeds of its 6-dof NEES with the refined marginal covariance; "
       f"the 95 % band of such a mean is [{band[0]:.2f}, {band[1]:.2f}].", "",

@@ -233,13 +233,13 @@ TEST_F(RealEurocDefaults, RefinementRunsThrough) {
   EXPECT_EQ(r.result.tags_fixed, 0);
   EXPECT_LT(r.result.cost_final, r.result.cost_initial);
 }
-// ... and its map within the yardstick's 0.70 deg and 1.0 mm. NOT MET (0.703 deg, 2.77 mm): without the detector's
-// 0.22 px corner bias undone the tags look smaller, the map comes out 1 % too large, which the filter's lower corner
-// weight hides. Disabled, bounds kept.
-TEST_F(RealEurocDefaults, DISABLED_RefinedMapWithinTheBundleAdjustmentYardstick) {
+// ... its map's rotation within the yardstick's 0.70 deg (0.60)
+TEST_F(RealEurocDefaults, RefinedMapRotationWithinTheBundleAdjustmentYardstick) {
   EXPECT_LE(refined().map.rot_rms_deg, 0.70);
-  EXPECT_LE(refined().map.pos_rms_m, 0.0010);
 }
+// ... and its position within 1.0 mm. NOT MET (2.9 mm): without the detector's 0.22 px corner bias undone the tags
+// look smaller and the map comes out 1 % too large, which the filter's lower corner weight hides. Disabled, kept.
+TEST_F(RealEurocDefaults, DISABLED_RefinedMapPositionWithin1mm) { EXPECT_LE(refined().map.pos_rms_m, 0.0010); }
 
 // the evaluation itself: a map that IS the board (moved rigidly) aligns with zero error, and a known error shows
 TEST(RealEval, AlignmentOfExactAndPerturbedBoard) {

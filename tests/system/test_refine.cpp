@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include "cli_helpers.hpp"
+#include "tagvio/core/geometry.hpp"
 #include "tagvio/core/tag_map.hpp"
 
 namespace {
@@ -75,6 +76,38 @@ TEST(Refine, BeatsTheFiltersMapWithConsistentCovariancesAndServesAsAPriorMap) {
   std::smatch m;
   ASSERT_TRUE(std::regex_search(loc.output, m, std::regex("position RMSE +([0-9.]+) mm"))) << loc.output;
   EXPECT_LT(std::stod(m[1].str()), 5.0) << loc.output;
+  fs::remove_all(d);
+}
+
+// a start the data contradict: one tag turned 90 deg and moved 20 cm, another missing from the map. The first is
+// re-seeded from its views, the second seeded and added; the refined map is as good as from a clean start.
+TEST(Refine, ReseedsAWrongTagAndAddsAMissingOne) {
+  const fs::path d = freshDir("reseed");
+  ASSERT_EQ(runCli("run " + kSim + " --no-extrinsic-check --out " + (d / "run").string()).code, 0);
+  tagvio::TagMap map = tagvio::loadTagMap((d / "run" / "tags.yaml").string());
+  ASSERT_GE(map.tags.size(), 30u);
+  int wrong = -1, missing = -1;
+  for (size_t i = 0; i < map.tags.size() && (wrong < 0 || missing < 0); ++i) {
+    auto& t = map.tags[i];
+    if (t.id == map.reference_tag) continue;
+    if (wrong < 0) {
+      wrong = t.id;
+      t.T_ref_tag = t.T_ref_tag * tagvio::Pose(tagvio::expQuat(tagvio::Vec3(M_PI / 2, 0, 0)), tagvio::Vec3(0.2, 0, 0));
+    } else {
+      missing = t.id;
+      map.tags.erase(map.tags.begin() + static_cast<long>(i));
+    }
+  }
+  fs::create_directories(d / "bad");
+  fs::copy_file(d / "run" / "states.csv", d / "bad" / "states.csv");
+  tagvio::saveTagMap(map, (d / "bad" / "tags.yaml").string());
+  const auto ref = runCli("refine " + kSim + " --init " + (d / "bad").string() + " --out " + (d / "ref").string());
+  ASSERT_EQ(ref.code, 0) << ref.output;
+  const std::string summary = slurp(d / "ref" / "summary.json");
+  EXPECT_NE(summary.find("\"tags_reseeded\": [" + std::to_string(wrong)), std::string::npos) << summary;
+  EXPECT_NE(summary.find("\"tags_added\": [" + std::to_string(missing) + "]"), std::string::npos) << summary;
+  EXPECT_LT(jsonNumber(summary, "tag_pos_rms_m"), 0.003) << summary;
+  EXPECT_LT(jsonNumber(summary, "tag_nees"), 12.0) << summary;
   fs::remove_all(d);
 }
 

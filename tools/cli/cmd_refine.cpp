@@ -139,7 +139,12 @@ int refineMain(const RefineArgs& a) {
   jsonResiduals(f.f, "residuals_initial", r.initial_residuals, true);
   jsonResiduals(f.f, "residuals_final", r.final_residuals, true);
   jsonResiduals(f.f, "residuals_trajectory", r.trajectory_residuals, true);
-  std::fprintf(f.f, "  \"imu_chi2_per_factor\": %.6g,\n", r.imu_chi2_per_factor);
+  std::fprintf(f.f, "  \"imu_chi2_per_factor\": %.6g,\n  \"sigma_px_per_radps\": %.6g,\n  \"tags_reseeded\": [",
+               r.imu_chi2_per_factor, r.sigma_px_per_radps);
+  for (size_t i = 0; i < r.tags_reseeded.size(); ++i) std::fprintf(f.f, "%s%d", i ? ", " : "", r.tags_reseeded[i]);
+  std::fprintf(f.f, "],\n  \"tags_added\": [");
+  for (size_t i = 0; i < r.tags_added.size(); ++i) std::fprintf(f.f, "%s%d", i ? ", " : "", r.tags_added[i]);
+  std::fprintf(f.f, "],\n");
   std::fprintf(f.f, "  \"estimate_intrinsics\": %s,\n  \"estimate_extrinsics\": %s,\n", a.intrinsics ? "true" : "false",
                a.extrinsics ? "true" : "false");
   if (a.intrinsics) {

@@ -71,6 +71,17 @@ std::string formatRefineReport(const batch::RefineResult& r, double total_s) {
   };
   line("refine: %d keyframes, %d tags (%d not in any keyframe, kept), %d frames in the trajectory", r.keyframes,
        static_cast<int>(r.map.tags.size()), r.tags_fixed, r.frames);
+  if (!r.tags_reseeded.empty()) {
+    std::string ids;
+    for (int id : r.tags_reseeded) ids += " " + std::to_string(id);
+    line("  re-seeded              %zu tag(s) whose start most of their views contradicted:%s", r.tags_reseeded.size(),
+         ids.c_str());
+  }
+  if (!r.tags_added.empty()) {
+    std::string ids;
+    for (int id : r.tags_added) ids += " " + std::to_string(id);
+    line("  added                  %zu tag(s) the initial map lacked:%s", r.tags_added.size(), ids.c_str());
+  }
   line("  corner sigma measured  %.3f px per coordinate at rest, + %.3f px per rad/s", r.sigma_px, r.sigma_px_per_radps);
   line("  keyframe solve         cost %.6g -> %.6g, %d iterations (%s)", r.cost_initial, r.cost_final, r.iterations,
        r.termination.c_str());

@@ -15,6 +15,7 @@
 #include "tagvio/batch/preintegration.hpp"
 #include "tagvio/core/errors.hpp"
 #include "tagvio/frontend/corner_prediction.hpp"
+#include "tagvio/frontend/pnp.hpp"
 
 namespace tagvio::batch {
 
@@ -52,6 +53,8 @@ RefineOptions refineOptionsFor(const FilterConfig& filter) {
   o.sigma_px_per_radps = filter.update.sigma_px_per_radps;
   o.corner_bias_px = filter.update.corner_bias_px;
   o.imu_noise_scale = filter.imu.noise_scale;
+  o.tag_sizes = filter.tags.sizes;
+  o.default_tag_size = filter.tags.default_size;
   return o;
 }
 
@@ -288,6 +291,90 @@ ResidualStats residualStats(const BuiltProblem& bp, const Blocks& b, double hube
   return st;
 }
 
+// Tags most of whose views the solution cannot explain (whitened norm beyond the Huber threshold): a wrong start,
+// such as the other solution of a tag's planar ambiguity or a tag the filter took out of its map. Each is re-seeded
+// at the candidate that explains most of its views, from the two single-tag PnP solutions of up to 20 of its views
+// placed with their keyframe's pose; its offsets restart at zero. Returns the ids re-seeded.
+// views of a tag its current blocks explain (whitened norm within the Huber threshold), and the robust cost
+int explainedViews(const std::vector<const BuiltProblem::View*>& vs, double huber, double& cost) {
+  int n = 0;
+  cost = 0;
+  for (const auto* v : vs) {
+    double r[8];
+    double r2 = huber * huber * 4.0;
+    if (v->factor->Evaluate(v->blocks.data(), r, nullptr)) r2 = Eigen::Map<const Vec8>(r).squaredNorm();
+    if (r2 <= huber * huber) ++n;
+    cost += std::min(r2, huber * huber);
+  }
+  return n;
+}
+
+std::map<int, std::vector<const BuiltProblem::View*>> viewsByTag(const BuiltProblem& bp) {
+  std::map<int, std::vector<const BuiltProblem::View*>> by_tag;
+  for (const BuiltProblem::View& v : bp.views) by_tag[v.det->id].push_back(&v);
+  return by_tag;
+}
+
+// The threshold a view counts as explained within: the Huber threshold, widened by the robust spread of all views'
+// whitened residuals when that exceeds 1 (a configured sigma below the data's would otherwise condemn every tag).
+double explainedThreshold(const BuiltProblem& bp, double huber) {
+  std::vector<double> a;
+  for (const BuiltProblem::View& v : bp.views) {
+    double r[8];
+    if (!v.factor->Evaluate(v.blocks.data(), r, nullptr)) continue;
+    for (double x : r) a.push_back(std::abs(x));
+  }
+  if (a.empty()) return huber;
+  std::nth_element(a.begin(), a.begin() + static_cast<long>(a.size() / 2), a.end());
+  return huber * std::max(1.0, 1.4826 * a[a.size() / 2]);
+}
+
+std::vector<int> reseedTags(const BuiltProblem& bp, Blocks& b, double huber_threshold) {
+  const auto by_tag = viewsByTag(bp);
+  const double huber = explainedThreshold(bp, huber_threshold);
+  auto explained = [huber](const std::vector<const BuiltProblem::View*>& vs, double& cost) {
+    return explainedViews(vs, huber, cost);
+  };
+  std::vector<int> out;
+  for (const auto& [id, vs] : by_tag) {
+    if (id == b.reference_tag || vs.size() < 3) continue;
+    double best_cost = 0;
+    int best_n = explained(vs, best_cost);
+    if (2 * static_cast<size_t>(best_n) >= vs.size()) continue;
+    std::array<double, 7>& blk = b.tags.at(id);
+    std::array<double, kTagOffsetModes>& offsets = b.offsets.at(id);
+    const std::array<double, 7> start = blk;
+    const std::array<double, kTagOffsetModes> start_offsets = offsets;
+    std::array<double, 7> best = blk;
+    offsets.fill(0.0);
+    const size_t step = std::max<size_t>(1, vs.size() / 20);
+    for (size_t k = 0; k < vs.size(); k += step) {
+      const BuiltProblem::View& v = *vs[k];
+      const CameraBlocks& c = b.cams[static_cast<size_t>(v.det->camera)];
+      CameraModel cam = c.model;
+      cam.setIntrinsics(Eigen::Map<const Eigen::VectorXd>(c.intr.data(), static_cast<long>(c.intr.size())));
+      for (const PnpSolution& sol : solveTagPnp(v.det->corners_px, b.sizes.at(id), cam, 1.0)) {
+        poseToBlock(poseFromBlock(v.node->pose.data()) * poseFromBlock(c.extr.data()) * sol.T_cam_tag, blk.data());
+        double cost = 0;
+        const int n = explained(vs, cost);
+        if (n > best_n || (n == best_n && cost < best_cost)) {
+          best_n = n;
+          best_cost = cost;
+          best = blk;
+        }
+      }
+    }
+    if (best == start) {
+      blk = start;
+      offsets = start_offsets;
+    } else {
+      blk = best;
+      out.push_back(id);
+    }
+  }
+  return out;
+}
+
 double median(std::vector<double> v) {
   if (v.empty()) return 0;
   std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
@@ -338,6 +425,7 @@ RefineResult refine(const RefineInput& in, const RefineOptions& o) {
 
   // the views per frame time: tags of the map, an id seen twice by one camera in a frame dropped
   std::map<int64_t, std::vector<TagDetection>> views;
+  std::map<int, int> new_tag_views;
   for (const RefineFrame& f : in.frames) {
     std::map<std::pair<int, int>, int> count;
     for (const TagDetection& d : f.detections) ++count[{d.camera, d.id}];
@@ -345,11 +433,32 @@ RefineResult refine(const RefineInput& in, const RefineOptions& o) {
       if (d.camera < 0 || d.camera >= in.calib.numCameras())
         throw InputError("refine: a detection of camera " + std::to_string(d.camera) + ", the calibration has " +
                          std::to_string(in.calib.numCameras()));
-      if (count[{d.camera, d.id}] != 1 || !b.tags.count(d.id)) continue;
+      if (count[{d.camera, d.id}] != 1) continue;
+      if (!b.tags.count(d.id)) {
+        // a tag the initial map lacks: a candidate when its size is known
+        if (o.default_tag_size <= 0.0 && !o.tag_sizes.count(d.id)) continue;
+        ++new_tag_views[d.id];
+      }
       views[f.t_ns].push_back(d);
       moveCornersOutward(views[f.t_ns].back(), o.corner_bias_px);
     }
   }
+  // new tags seen in at least 10 frames enter with a placeholder pose (seeded below); the others' views are dropped
+  std::set<int> new_tags;
+  for (const auto& [id, n] : new_tag_views) {
+    if (n < 10) continue;
+    new_tags.insert(id);
+    poseToBlock(Pose::Identity(), b.tags[id].data());
+    b.sizes[id] = o.tag_sizes.count(id) ? o.tag_sizes.at(id) : o.default_tag_size;
+  }
+  auto dropViewsOf = [&views](const std::function<bool(int)>& drop) {
+    for (auto it = views.begin(); it != views.end();) {
+      auto& v = it->second;
+      v.erase(std::remove_if(v.begin(), v.end(), [&](const TagDetection& d) { return drop(d.id); }), v.end());
+      it = v.empty() ? views.erase(it) : std::next(it);
+    }
+  };
+  dropViewsOf([&b](int id) { return !b.tags.count(id); });
   std::vector<int64_t> times;
   for (const auto& [t, v] : views) times.push_back(t);
   const std::vector<size_t> kf = selectKeyframes(in.initial, times, o.keyframes);
@@ -364,15 +473,57 @@ RefineResult refine(const RefineInput& in, const RefineOptions& o) {
     b.nodes.push_back(nodeFrom(in.initial[i], &views.at(in.initial[i].t_ns)));
     b.nodes.back().rate = (gyroAt(in.imu, in.initial[i].t_ns) - in.initial[i].bg).norm();
   }
-  const Blocks initial_blocks = b;
   const double huber = o.huber_threshold;
+  // seed the new tags and re-seed the initial map's wrong ones at the initial keyframe poses; a new tag that then
+  // explains fewer than half of its keyframe views is left out
+  {
+    BuiltProblem bp0 = buildProblem(b, in.imu, imu_noise, huber, true, true, false, false);
+    res.tags_reseeded = reseedTags(bp0, b, huber);
+    std::set<int> unexplained;
+    const double threshold = explainedThreshold(bp0, huber);
+    for (const auto& [id, vs] : viewsByTag(bp0)) {
+      double cost = 0;
+      if (new_tags.count(id) && 2 * static_cast<size_t>(explainedViews(vs, threshold, cost)) < vs.size())
+        unexplained.insert(id);
+    }
+    for (int id : new_tags)
+      if (!unexplained.count(id) && std::find(res.tags_reseeded.begin(), res.tags_reseeded.end(), id) == res.tags_reseeded.end())
+        unexplained.insert(id);  // never seeded: fewer than 3 keyframe views
+    for (int id : unexplained) {
+      new_tags.erase(id);
+      b.tags.erase(id);
+      b.offsets.erase(id);
+      b.sizes.erase(id);
+    }
+    if (!unexplained.empty()) dropViewsOf([&unexplained](int id) { return unexplained.count(id) > 0; });
+    res.tags_added.assign(new_tags.begin(), new_tags.end());
+    std::vector<int> reseeded;
+    for (int id : res.tags_reseeded)
+      if (!new_tags.count(id) && !unexplained.count(id)) reseeded.push_back(id);
+    res.tags_reseeded = reseeded;
+  }
+  const Blocks initial_blocks = b;
   auto t0 = Clock::now();
   // solve 1a at the given sigma, to measure the corner noise
   {
     BuiltProblem bp = buildProblem(b, in.imu, imu_noise, huber, true, true, o.estimate_intrinsics,
                                    o.estimate_extrinsics);
-    const auto s = solve(bp, o, "refine keyframes (corner sigma as configured)");
+    auto s = solve(bp, o, "refine keyframes (corner sigma as configured)");
     res.iterations += static_cast<int>(s.iterations.size()) - 1;
+    const std::vector<int> again = reseedTags(bp, b, huber);
+    for (int id : again)
+      if (std::find(res.tags_reseeded.begin(), res.tags_reseeded.end(), id) == res.tags_reseeded.end())
+        res.tags_reseeded.push_back(id);
+    if (!again.empty()) {
+      if (o.progress) {
+        std::ostringstream os;
+        os << "refine: " << again.size() << " tag(s) the solution did not explain re-seeded (ids";
+        for (int id : again) os << " " << id;
+        o.progress(os.str() + ")");
+      }
+      s = solve(bp, o, "refine keyframes (corner sigma as configured, tags re-seeded)");
+      res.iterations += static_cast<int>(s.iterations.size()) - 1;
+    }
     std::vector<double> coords;
     residualStats(bp, b, huber, &coords);
     const double measured = 1.4826 * median(coords);
@@ -450,6 +601,17 @@ RefineResult refine(const RefineInput& in, const RefineOptions& o) {
     Eigen::Matrix<double, 6, 6, Eigen::RowMajor> P;
     cov.GetCovarianceBlockInTangentSpace(b.tags.at(e.id).data(), b.tags.at(e.id).data(), P.data());
     e.covariance = P;
+  }
+  for (int id : res.tags_added) {
+    TagMapEntry e;
+    e.id = id;
+    e.size = b.sizes.at(id);
+    e.T_ref_tag = poseFromBlock(b.tags.at(id).data());
+    e.times_seen = seen.count(id) ? seen.at(id) : 0;
+    Eigen::Matrix<double, 6, 6, Eigen::RowMajor> P;
+    cov.GetCovarianceBlockInTangentSpace(b.tags.at(id).data(), b.tags.at(id).data(), P.data());
+    e.covariance = P;
+    res.map.tags.push_back(e);
   }
   res.calib = in.calib;
   for (int k = 0; k < in.calib.numCameras(); ++k) {

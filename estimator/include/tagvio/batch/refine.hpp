@@ -13,7 +13,10 @@
 ///     Huber-robust), the IMU preintegrated between consecutive keyframes with the bias random walk. The corner
 ///     sigma is measured: a first solve with the configured model (RefineOptions::sigma_px, sigma_px_per_radps),
 ///     then that model scaled to the robust per-coordinate spread of its residuals (1.4826 x median |r|) is the
-///     sigma of the second solve, and of the covariances. The marginal
+///     sigma of the second solve, and of the covariances. Between the two, a tag most of whose views the first
+///     solution leaves beyond the Huber threshold (a planar-ambiguity flip, a tag the filter took out) is re-seeded
+///     from its views' single-tag PnP solutions placed with their keyframe poses, and the first solve repeated. Tags
+///     the initial map lacks but the options give a size are seeded the same way before the first solve. The marginal
 ///     covariance of every tag (6x6, tangent [dp; dθ] of T_ref_tag) comes from that solution (ceres::Covariance).
 ///  2. Trajectory. Every frame with an initial state, the map, gravity and calibration held at solve 1's values:
 ///     each frame's views and the IMU between consecutive frames, started from the initial states moved by their
@@ -36,8 +39,10 @@ namespace tagvio::batch {
 /// Keyframe selection along the initial trajectory. By translation, not rotation: the map needs parallax, and on the
 /// real recording a rotation trigger (5 or 10 deg) adds the fast, blurred turns, whose corners shrink the tags (map
 /// 1.07-1.33 mm from the board against 0.86-0.94 mm by translation alone at 2 to 8 cm, config/euroc_aprilgrid.yaml).
+/// 2 cm: with white corners every view is independent information, and at 5 cm the map of a 60 s measurement-level
+/// run on the dense scene came out worse than the filter's, which uses every frame.
 struct KeyframeOptions {
-  double min_translation_m = 0.05;  ///< [m]
+  double min_translation_m = 0.02;  ///< [m]
   double min_rotation_deg = 0.0;    ///< also a keyframe after turning this much [deg]; 0: rotation alone never
   double max_interval_s = 0.5;      ///< a keyframe at least this often while tags are seen [s]
 };
@@ -63,6 +68,11 @@ struct RefineOptions {
   double corner_bias_px = 0.0;
   bool estimate_intrinsics = false;  ///< also refine each camera's intrinsics and distortion
   bool estimate_extrinsics = false;  ///< also refine each camera's T_imu_cam
+  /// Sizes of tags the initial map lacks (the filter never mapped them, or took them out): such a tag seen in at least
+  /// 10 frames is seeded from its views and kept if it then explains most of them. Per id, else the default; 0:
+  /// none [m].
+  std::map<int, double> tag_sizes;
+  double default_tag_size = 0.0;
   int max_iterations = 50;           ///< per solve
   int threads = 2;
   /// Called with a line of progress (solve, iteration, cost); may be empty.
@@ -104,6 +114,8 @@ struct RefineResult {
   int keyframes = 0;
   int frames = 0;                    ///< frames of solve 2
   int tags_fixed = 0;                ///< tags not seen in any keyframe: kept at their initial pose and covariance
+  std::vector<int> tags_reseeded;    ///< tags whose start most of their views contradicted, re-seeded (solve 1)
+  std::vector<int> tags_added;       ///< tags the initial map lacked, seeded from their views and refined
   double sigma_px = 0;               ///< the measured corner sigma at rest [px]
   double sigma_px_per_radps = 0;     ///< and its growth with the body rate [px / (rad/s)]
   double cost_initial = 0, cost_final = 0;  ///< solve 1 (keyframes and map), at the measured sigma [-]
