@@ -5,7 +5,8 @@
 # map's marginal covariances over the seeds). Writes the table REFINE_TABLE.
 #
 # usage: tools/refine_study.sh [BUILD_DIR]   (from the repository root)
-#   REFINE_OUT (default out/refine), REFINE_TABLE (default $REFINE_OUT/refine_table.md), REFINE_SEEDS (20),
+#   REFINE_OUT (default out/refine), REFINE_TABLE (default $REFINE_OUT/refine_table.md), REFINE_PLOT (default
+#   $REFINE_OUT/refine.png: the real recording, filter and refined, tools/plot_refine.py), REFINE_SEEDS (20),
 #   REFINE_IMAGE_SEEDS (3: image level, rendered frames through the detector), REFINE_DURATION (60 s).
 # Cost: about 16 min on 2 cores.
 set -eu
@@ -14,6 +15,7 @@ TAGVIO="$BUILD/tools/cli/tagvio"
 REAL=${REFINE_REAL:-../shared/data/euroc_imu_april}
 OUT=${REFINE_OUT:-out/refine}
 TABLE=${REFINE_TABLE:-$OUT/refine_table.md}
+PLOT=${REFINE_PLOT:-$OUT/refine.png}
 SEEDS=${REFINE_SEEDS:-20}
 IMAGE_SEEDS=${REFINE_IMAGE_SEEDS:-3}
 DUR=${REFINE_DURATION:-60}
@@ -31,41 +33,38 @@ for cfg in defaults euroc_aprilgrid; do
   rm -rf "$OUT/real_$cfg"
   mkdir -p "$OUT/real_$cfg"
   # shellcheck disable=SC2086
-  "$TAGVIO" run "$REAL" $args --no-extrinsic-check --out "$OUT/real_$cfg/run" > "$OUT/real_$cfg/run.txt" 2>&1
+  "$TAGVIO" validate "$REAL" $args --no-refine --out "$OUT/real_$cfg/run" > "$OUT/real_$cfg/run.txt" 2>&1
   # shellcheck disable=SC2086
   "$TAGVIO" refine "$REAL" $args --init "$OUT/real_$cfg/run" --out "$OUT/real_$cfg/refine" > "$OUT/real_$cfg/refine.txt" 2>&1
   echo "refine_study: real, $cfg: done"
 done
+$PY tools/plot_refine.py "$OUT/real_euroc_aprilgrid/run" "$OUT/real_euroc_aprilgrid/refine" "$PLOT"
+# one simulated run and its refinement: pair NAME SEEDS SPEC_EXTRA [CONFIG], for scenes aprilgrid and dense
+pair() {
+  for scene in aprilgrid dense; do
+    s=1
+    while [ "$s" -le "$2" ]; do
+      d="$OUT/${1}_${scene}_$s"
+      src="sim:scene=scenes/$scene.xml,motion=handheld,duration=$DUR,seed=$s$3"
+      cfg=""
+      [ -n "${4:-}" ] && cfg="--config $4"
+      rm -rf "$d"
+      mkdir -p "$d"
+      # shellcheck disable=SC2086
+      "$TAGVIO" run "$src" $cfg --no-extrinsic-check --out "$d/run" > "$d/run.txt" 2>&1
+      # shellcheck disable=SC2086
+      "$TAGVIO" refine "$src" $cfg --init "$d/run" --out "$d/refine" > "$d/refine.txt" 2>&1
+      s=$((s + 1))
+    done
+    echo "refine_study: $1, $scene, $2 seeds: done"
+  done
+}
 # simulation, measurement level: white corners of 0.5 px, and both estimators told so (as `tagvio montecarlo` does)
 WHITE="$OUT/white_0.5px.yaml"
 printf 'filter:\n  update: {sigma_px: 0.5, chi2_threshold: 26.12}\n  corner_noise: {model: white, scale: 1}\n' > "$WHITE"
-for scene in aprilgrid dense; do
-  s=1
-  while [ "$s" -le "$SEEDS" ]; do
-    d="$OUT/sim_${scene}_$s"
-    src="sim:scene=scenes/$scene.xml,motion=handheld,duration=$DUR,seed=$s,measurement=1,noise_px=0.5"
-    rm -rf "$d"
-    mkdir -p "$d"
-    "$TAGVIO" run "$src" --config "$WHITE" --no-extrinsic-check --out "$d/run" > "$d/run.txt" 2>&1
-    "$TAGVIO" refine "$src" --config "$WHITE" --init "$d/run" --out "$d/refine" > "$d/refine.txt" 2>&1
-    s=$((s + 1))
-  done
-  echo "refine_study: $scene, $SEEDS seeds: done"
-done
-# simulation, image level
-for scene in aprilgrid dense; do
-  s=1
-  while [ "$s" -le "$IMAGE_SEEDS" ]; do
-    d="$OUT/img_${scene}_$s"
-    src="sim:scene=scenes/$scene.xml,motion=handheld,duration=$DUR,seed=$s"
-    rm -rf "$d"
-    mkdir -p "$d"
-    "$TAGVIO" run "$src" --no-extrinsic-check --out "$d/run" > "$d/run.txt" 2>&1
-    "$TAGVIO" refine "$src" --init "$d/run" --out "$d/refine" > "$d/refine.txt" 2>&1
-    s=$((s + 1))
-  done
-  echo "refine_study: $scene, image level, $IMAGE_SEEDS seeds: done"
-done
+pair sim "$SEEDS" ",measurement=1,noise_px=0.5" "$WHITE"
+# simulation, image level, the recommended defaults
+pair img "$IMAGE_SEEDS" ""
 end=$(date +%s)
 $PY - "$OUT" "$TABLE" "$SEEDS" "$DUR" $((end - start)) "$IMAGE_SEEDS" <<'PYEOF'
 import json, sys, statistics
