@@ -7,7 +7,8 @@
 # usage: tools/refine_study.sh [BUILD_DIR]   (from the repository root)
 #   REFINE_OUT (default out/refine), REFINE_TABLE (default $REFINE_OUT/refine_table.md), REFINE_PLOT (default
 #   $REFINE_OUT/refine.png: the real recording, filter and refined, tools/plot_refine.py), REFINE_SEEDS (20),
-#   REFINE_IMAGE_SEEDS (3: image level, rendered frames through the detector), REFINE_DURATION (60 s).
+#   REFINE_IMAGE_SEEDS (3: image level, rendered frames through the detector), REFINE_DURATION (60 s),
+#   REFINE_REUSE=1 (keep the runs of an earlier study in REFINE_OUT: the table and the plot only).
 # Cost: about 16 min on 2 cores.
 set -eu
 BUILD=${1:-build}
@@ -26,6 +27,8 @@ if [ ! -x "$TAGVIO" ]; then
 fi
 mkdir -p "$OUT"
 start=$(date +%s)
+REUSE=${REFINE_REUSE:-0}
+if [ "$REUSE" != 1 ]; then
 # real: the recommended defaults, and the recording's measured configuration
 for cfg in defaults euroc_aprilgrid; do
   args=""
@@ -65,6 +68,10 @@ printf 'filter:\n  update: {sigma_px: 0.5, chi2_threshold: 26.12}\n  corner_nois
 pair sim "$SEEDS" ",measurement=1,noise_px=0.5" "$WHITE"
 # simulation, image level, the recommended defaults
 pair img "$IMAGE_SEEDS" ""
+else
+  WHITE="$OUT/white_0.5px.yaml"
+  $PY tools/plot_refine.py "$OUT/real_euroc_aprilgrid/run" "$OUT/real_euroc_aprilgrid/refine" "$PLOT"
+fi
 end=$(date +%s)
 $PY - "$OUT" "$TABLE" "$SEEDS" "$DUR" $((end - start)) "$IMAGE_SEEDS" <<'PYEOF'
 import json, sys, statistics
@@ -72,7 +79,8 @@ from scipy.stats import chi2
 out, table, seeds, dur, elapsed = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4], int(sys.argv[5])
 image_seeds = int(sys.argv[6])
 L = ["# tagvio refine against the filter", "",
-     f"Command: `sh tools/refine_study.sh BUILD` ({elapsed / 60:.0f} min on 2 cores). Each run: `tagvio run SOURCE --out RUN`, "
+     "Command: `sh tools/refine_study.sh BUILD` (about 13 min on 2 cores; the plot: refine.png). Each run: the filter "
+     "(`tagvio validate REAL --no-refine --out RUN` on the real recording, `tagvio run SOURCE --out RUN` in simulation), "
      "then `tagvio refine SOURCE --init RUN --out REFINED` with the same configuration.", "",
      "## The real recording (shared/data/euroc_imu_april), against the board", "",
      "| configuration | | tag position RMS [mm] | tag rotation RMS [deg] | camera vs board PnP RMS (max) [mm] | refine time [s] |",
@@ -96,7 +104,7 @@ L += [f"## Simulation, measurement level (handheld, {dur} s, seeds 1-{seeds}), a
       f"Tag NEES: per tag, the mean over the {seeds} seeds of its 6-dof NEES with the refined marginal covariance; "
       f"the 95 % band of such a mean is [{band[0]:.2f}, {band[1]:.2f}].", "",
       "| scene | filter position [mm] | refined position [mm] | ratio | filter rotation [deg] | refined rotation [deg] | ratio | "
-      "tag NEES: mean over tags | tags in the band | refine time [s] |",
+      "tag NEES: mean (median) over tags | tags in the band | refine time [s] |",
       "|---|---|---|---|---|---|---|---|---|---|"]
 for scene in ["aprilgrid", "dense"]:
     fp, rp, fr, rr, tt = [], [], [], [], []
@@ -112,7 +120,7 @@ for scene in ["aprilgrid", "dense"]:
     inband = sum(band[0] <= m <= band[1] for m in means)
     med = statistics.median
     L.append(f"| {scene} | {med(fp):.3f} | {med(rp):.3f} | {med(rp)/med(fp):.2f} | {med(fr):.4f} | {med(rr):.4f} | "
-             f"{med(rr)/med(fr):.2f} | {statistics.mean(means):.2f} | {inband} of {len(means)} | {med(tt):.1f} |")
+             f"{med(rr)/med(fr):.2f} | {statistics.mean(means):.2f} ({med(means):.2f}) | {inband} of {len(means)} | {med(tt):.1f} |")
 L += ["", "Target: refined map error <= 0.5 x the filter's; the tag NEES in the 95 % band.", "",
       f"## Simulation, image level (rendered, the `ideal` camera profile, AprilTag's corners; handheld, {dur} s), against the truth", "",
       "Per seed. Tag NEES: the mean over the tags of one run (6 dof); map errors as above.", "",

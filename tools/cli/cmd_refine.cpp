@@ -198,7 +198,9 @@ void addRefineCommand(CLI::App& app, Action& action) {
   sub->add_option("--init", a->init, "output folder of `tagvio run` on it (states.csv, tags.yaml)")->required();
   sub->add_option("--out", a->out, "output folder (tags.yaml, trajectory.tum, summary.json)")->required();
   sub->add_flag("--force", a->force, "write into a non-empty --out, replacing an earlier refinement");
-  sub->add_option("--config", a->config, "the YAML config of the run (its detector and corner bias)");
+  sub->add_option("--config", a->config,
+                  "the YAML config of the run: its detector, corner model and bias, blur term, IMU noise scale and tag "
+                  "sizes (config/vi_sensor.yaml)");
   sub->add_option("--calib", a->calib, "Kalibr camchain-imucam.yaml, as for `tagvio run`");
   sub->add_option("--imu", a->imu_calib, "Kalibr imu.yaml, with --calib");
   sub->add_flag("--mono", a->mono, "cam0 only");

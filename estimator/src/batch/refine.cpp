@@ -462,7 +462,10 @@ RefineResult refine(const RefineInput& in, const RefineOptions& o) {
   std::vector<int64_t> times;
   for (const auto& [t, v] : views) times.push_back(t);
   const std::vector<size_t> kf = selectKeyframes(in.initial, times, o.keyframes);
-  if (kf.size() < 2) throw InputError("refine: fewer than two keyframes (the initial estimate and the frames share no times?)");
+  if (kf.size() < 2)
+    throw InputError("refine: fewer than two keyframes: the initial estimate's states and the recording's frames with "
+                     "detections share " + std::to_string(kf.size()) + " times (is the initial estimate a run of this "
+                     "recording?)");
 
   RefineResult res;
   res.keyframes = static_cast<int>(kf.size());
