@@ -285,17 +285,13 @@ TEST(Keyframes, ChosenByMotionAmongFramesWithDetections) {
   EXPECT_EQ(kf[2], 11u);  // 10 has none: the next frame with detections
   o.max_interval_s = 0.1;  // standing still would still give one every 0.1 s
   EXPECT_GT(selectKeyframes(st, with_dets, o).size(), 40u);
-  // turning on the spot: keyframes only with a rotation trigger
+  // turning on the spot gives no parallax: no keyframe but the first (and those of the interval)
   for (int k = 0; k < 100; ++k) {
     st[size_t(k)].T_ref_imu.p.setZero();
     st[size_t(k)].T_ref_imu.q = expQuat(Vec3(0.0, 0.0, 0.02 * k));  // 1.15 deg per frame
   }
   o.max_interval_s = 10.0;
   EXPECT_EQ(selectKeyframes(st, with_dets, o).size(), 1u);
-  o.min_rotation_deg = 5.0;
-  const auto turned = selectKeyframes(st, with_dets, o);
-  ASSERT_GE(turned.size(), 2u);
-  EXPECT_EQ(turned[1], 5u);  // 5.7 deg after frame 0
 }
 
 }  // namespace

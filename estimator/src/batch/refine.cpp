@@ -22,7 +22,6 @@ namespace tagvio::batch {
 std::vector<size_t> selectKeyframes(const std::vector<EstState>& initial, const std::vector<int64_t>& frame_times_ns,
                                     const KeyframeOptions& o) {
   std::vector<size_t> kf;
-  const double min_rot = o.min_rotation_deg * M_PI / 180.0;
   const auto max_dt = static_cast<int64_t>(o.max_interval_s * 1e9);
   size_t f = 0;
   for (size_t i = 0; i < initial.size(); ++i) {
@@ -32,9 +31,7 @@ std::vector<size_t> selectKeyframes(const std::vector<EstState>& initial, const 
     if (!kf.empty()) {
       const EstState& last = initial[kf.back()];
       const double dp = (initial[i].T_ref_imu.p - last.T_ref_imu.p).norm();
-      const double dr = boxminus(initial[i].T_ref_imu.q, last.T_ref_imu.q).norm();
-      const bool turned = o.min_rotation_deg > 0.0 && dr >= min_rot;
-      if (dp < o.min_translation_m && !turned && t - last.t_ns < max_dt) continue;
+      if (dp < o.min_translation_m && t - last.t_ns < max_dt) continue;
     }
     kf.push_back(i);
   }

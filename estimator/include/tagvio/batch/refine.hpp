@@ -6,7 +6,7 @@
 ///
 /// Two solves:
 ///  1. Keyframes and map. Keyframes are chosen by motion along the initial trajectory (a frame with detections
-///     becomes one once the IMU has moved KeyframeOptions::min_translation_m or turned min_rotation_deg since the
+///     becomes one once the IMU has moved KeyframeOptions::min_translation_m since the
 ///     last, or max_interval_s has passed). Unknowns: each keyframe's T_ref_imu, velocity and biases, every tag's
 ///     T_ref_tag except the reference tag's (it defines `ref`: the gauge), the direction of gravity in ref, and on
 ///     request each camera's T_imu_cam and intrinsics. Factors: every tag view of a keyframe (8 corner residuals,
@@ -43,7 +43,6 @@ namespace tagvio::batch {
 /// run on the dense scene came out worse than the filter's, which uses every frame.
 struct KeyframeOptions {
   double min_translation_m = 0.02;  ///< [m]
-  double min_rotation_deg = 0.0;    ///< also a keyframe after turning this much [deg]; 0: rotation alone never
   double max_interval_s = 0.5;      ///< a keyframe at least this often while tags are seen [s]
 };
 
