@@ -9,9 +9,9 @@
 #include <regex>
 #include <string>
 
-#include <unistd.h>
 
 #include "cli_helpers.hpp"
+#include "test_paths.hpp"
 #include "tagvio/core/geometry.hpp"
 #include "tagvio/core/tag_map.hpp"
 
@@ -21,12 +21,7 @@ namespace fs = std::filesystem;
 using tagvio::test::runCli;
 using tagvio::test::slurp;
 
-fs::path freshDir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() / ("tagvio_refine_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+fs::path freshDir(const std::string& name) { return tagvio::test::scratch("refine_" + name); }
 
 // a number after `"key": ` in a JSON text (the first occurrence); NaN if absent
 double jsonNumber(const std::string& text, const std::string& key) {

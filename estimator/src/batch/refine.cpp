@@ -101,6 +101,12 @@ struct CameraBlocks {
   CameraModel model;
   std::array<double, 7> extr{};
   std::vector<double> intr;
+  // the model with the block's intrinsics
+  CameraModel camera() const {
+    CameraModel m = model;
+    m.setIntrinsics(Eigen::Map<const Eigen::VectorXd>(intr.data(), static_cast<long>(intr.size())));
+    return m;
+  }
 };
 
 Node nodeFrom(const EstState& e, const std::vector<TagDetection>* views) {
@@ -348,9 +354,7 @@ std::vector<int> reseedTags(const BuiltProblem& bp, Blocks& b, double huber_thre
     for (size_t k = 0; k < vs.size(); k += step) {
       const BuiltProblem::View& v = *vs[k];
       const CameraBlocks& c = b.cams[static_cast<size_t>(v.det->camera)];
-      CameraModel cam = c.model;
-      cam.setIntrinsics(Eigen::Map<const Eigen::VectorXd>(c.intr.data(), static_cast<long>(c.intr.size())));
-      for (const PnpSolution& sol : solveTagPnp(v.det->corners_px, b.sizes.at(id), cam, 1.0)) {
+      for (const PnpSolution& sol : solveTagPnp(v.det->corners_px, b.sizes.at(id), c.camera(), 1.0)) {
         poseToBlock(poseFromBlock(v.node->pose.data()) * poseFromBlock(c.extr.data()) * sol.T_cam_tag, blk.data());
         double cost = 0;
         const int n = explained(vs, cost);
@@ -615,8 +619,7 @@ RefineResult refine(const RefineInput& in, const RefineOptions& o) {
   }
   res.calib = in.calib;
   for (int k = 0; k < in.calib.numCameras(); ++k) {
-    CameraModel m = b.cams[static_cast<size_t>(k)].model;
-    m.setIntrinsics(Eigen::Map<const Eigen::VectorXd>(b.cams[size_t(k)].intr.data(), static_cast<long>(b.cams[size_t(k)].intr.size())));
+    const CameraModel m = b.cams[static_cast<size_t>(k)].camera();
     const Pose T = poseFromBlock(b.cams[static_cast<size_t>(k)].extr.data());
     if (k == 0) {
       res.calib.camera = m;
@@ -631,18 +634,8 @@ RefineResult refine(const RefineInput& in, const RefineOptions& o) {
 
   // solve 2: every frame with an initial state, the map and calibration fixed
   t0 = Clock::now();
-  Blocks f;
-  f.tags = b.tags;
-  f.offsets = b.offsets;
-  f.sizes = b.sizes;
-  f.cams = b.cams;
-  f.g_dir = b.g_dir;
-  f.gravity = b.gravity;
-  f.reference_tag = ref_id;
-  f.sigma0 = b.sigma0;
-  f.offset_sigma = b.offset_sigma;
-  f.per_radps = b.per_radps;
-  f.scale = b.scale;
+  Blocks f = b;  // the map, offsets, calibration, gravity and corner sigma of solve 1; the frames as nodes
+  f.nodes.clear();
   size_t k = 0;
   for (const EstState& e : in.initial) {
     while (k + 1 < kf.size() && in.initial[kf[k + 1]].t_ns <= e.t_ns) ++k;
