@@ -28,16 +28,10 @@ struct RefineArgs {
   BagTopics topics;
 };
 
-const char* const kRefineOutputs[] = {"tags.yaml", "trajectory.tum", "summary.json"};
-
+// --out: new, empty, or with --force an earlier refinement's files removed; then created
 void prepareOut(const std::string& out, bool force) {
+  prepareOutDir(out, force, {"tags.yaml", "trajectory.tum", "summary.json"}, "refinement");
   std::error_code ec;
-  if (fs::exists(out, ec)) {
-    if (!fs::is_directory(out, ec)) throw InputError(out, 0, "--out exists and is not a folder");
-    bool empty = fs::directory_iterator(out, ec) == fs::directory_iterator();
-    if (!empty && !force) throw InputError(out, 0, "--out is not empty (use --force to replace an earlier refinement)");
-    for (const char* n : kRefineOutputs) fs::remove(fs::path(out) / n, ec);
-  }
   fs::create_directories(out, ec);
   if (ec) throw InputError(out, 0, "cannot create the output folder: " + ec.message());
 }

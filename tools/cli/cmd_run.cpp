@@ -48,22 +48,8 @@ std::atomic<bool> g_stop{false};
 extern "C" void onStopSignal(int) { g_stop.store(true); }
 
 // the files `tagvio run` writes into --out (removed first with --force, so no earlier run's file stays behind)
-const char* const kRunOutputs[] = {"trajectory.tum", "states.csv", "updates.csv", "frames.csv", "tags_over_time.csv",
-                                   "imu_rate.csv", "tags.yaml", "summary.json"};
-
-// --out: a new or empty folder, or with --force one whose earlier outputs are removed
-void prepareOutDir(const std::string& out, bool force) {
-  namespace fs = std::filesystem;
-  std::error_code ec;
-  if (!fs::exists(out, ec)) return;
-  if (!fs::is_directory(out, ec)) throw InputError(out, 0, "--out exists and is not a folder");
-  if (fs::directory_iterator(out, ec) == fs::directory_iterator()) return;
-  if (!force) throw InputError(out, 0, "--out is not empty (use --force to replace the outputs of an earlier run)");
-  for (const char* name : kRunOutputs) {
-    fs::remove(fs::path(out) / name, ec);
-    if (ec) throw RuntimeFailure("cannot remove " + (fs::path(out) / name).string() + ": " + ec.message());
-  }
-}
+const std::vector<std::string> kRunOutputs = {"trajectory.tum", "states.csv", "updates.csv", "frames.csv",
+                                              "tags_over_time.csv", "imu_rate.csv", "tags.yaml", "summary.json"};
 
 // after the run: an interrupted one is exit 3 (its outputs are written and marked)
 int finish(const RunResult& r, const std::string& out) {
@@ -74,7 +60,7 @@ int finish(const RunResult& r, const std::string& out) {
 }
 
 int runMain(const RunArgs& a) {
-  if (!a.out.empty()) prepareOutDir(a.out, a.force);
+  if (!a.out.empty()) prepareOutDir(a.out, a.force, kRunOutputs, "run");
   std::signal(SIGINT, onStopSignal);
   std::signal(SIGTERM, onStopSignal);
   RunOptions opts;

@@ -176,4 +176,19 @@ void applyCameraProfileUnderOptions(const CLI::App& sub, const std::string& prof
   }
 }
 
+void prepareOutDir(const std::string& out, bool force, const std::vector<std::string>& outputs,
+                   const std::string& command) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (!fs::exists(out, ec)) return;
+  if (!fs::is_directory(out, ec)) throw InputError(out, 0, "--out exists and is not a folder");
+  if (fs::directory_iterator(out, ec) == fs::directory_iterator()) return;
+  if (!force)
+    throw InputError(out, 0, "--out is not empty (use --force to replace the outputs of an earlier " + command + ")");
+  for (const std::string& name : outputs) {
+    fs::remove(fs::path(out) / name, ec);
+    if (ec) throw RuntimeFailure("cannot remove " + (fs::path(out) / name).string() + ": " + ec.message());
+  }
+}
+
 }  // namespace tagvio::cli

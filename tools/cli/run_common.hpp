@@ -49,6 +49,12 @@ bool printAccuracy(const OpenedSource& src, const RunResult& r, std::ostream& os
 /// The same from trajectory metrics accumulated while the run went (eval::LiveEvaluation) and the run's map.
 bool printAccuracy(const OpenedSource& src, const RunResult& r, eval::Metrics trajectory, std::ostream& os);
 
+/// `--out` of a command that writes `outputs` (file names): a new or empty folder, or with `force` one whose earlier
+/// outputs are removed (so no earlier file stays behind); `command` names it in the message. Throws InputError, or
+/// RuntimeFailure when a file cannot be removed.
+void prepareOutDir(const std::string& out, bool force, const std::vector<std::string>& outputs,
+                   const std::string& command);
+
 /// Apply camera profile `profile` (sim/camera_profile.hpp) to `stress` and `render`, keeping the values of the
 /// render and stress options given explicitly on `sub`'s command line (--supersample, --optics-blur, --exposure,
 /// --blur-subframes or --subframes, --read-noise, --shot-gain, --exposure-scale, --vignetting, --black-level, as far
