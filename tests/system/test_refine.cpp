@@ -12,6 +12,7 @@
 
 #include "cli_helpers.hpp"
 #include "test_paths.hpp"
+#include "tagvio/sim/simulator.hpp"
 #include "tagvio/core/geometry.hpp"
 #include "tagvio/core/tag_map.hpp"
 
@@ -103,6 +104,36 @@ TEST(Refine, ReseedsAWrongTagAndAddsAMissingOne) {
   EXPECT_NE(summary.find("\"tags_added\": [" + std::to_string(missing) + "]"), std::string::npos) << summary;
   EXPECT_LT(jsonNumber(summary, "tag_pos_rms_m"), 0.003) << summary;
   EXPECT_LT(jsonNumber(summary, "tag_nees"), 12.0) << summary;
+  fs::remove_all(d);
+}
+
+// the calibration on request: fx, fy handed 1 % too large, and a camera turned 2 deg about its y axis, each
+// recovered by the refinement of a run that trusted the calibration
+TEST(Refine, EstimatesIntrinsicsAndExtrinsicsOnRequest) {
+  const fs::path d = freshDir("calib");
+  const std::string sim = kSim.substr(0, kSim.size() - 1);  // without the closing quote
+  const std::string focal = sim + ",focal_error=0.01\"", turned = sim + ",extrinsic_error_deg=2\"";
+  ASSERT_EQ(runCli("run " + focal + " --no-extrinsic-check --out " + (d / "run1").string()).code, 0);
+  auto r = runCli("refine " + focal + " --init " + (d / "run1").string() + " --out " + (d / "ref1").string() +
+                  " --estimate-intrinsics");
+  ASSERT_EQ(r.code, 0) << r.output;
+  std::smatch m;
+  const std::string s1 = slurp(d / "ref1" / "summary.json");
+  ASSERT_TRUE(std::regex_search(s1, m, std::regex("\"intrinsics\": \\[([-0-9.eE+]+), ([-0-9.eE+]+)"))) << s1;
+  const tagvio::CameraModel truth = tagvio::sim::SimConfig::eurocCam0Camera(false);
+  EXPECT_NEAR(std::stod(m[1].str()) / truth.fx, 1.0, 0.001) << s1;  // from 1.01
+  EXPECT_NEAR(std::stod(m[2].str()) / truth.fy, 1.0, 0.001) << s1;
+  ASSERT_EQ(runCli("run " + turned + " --no-extrinsic-check --out " + (d / "run2").string()).code, 0);
+  r = runCli("refine " + turned + " --init " + (d / "run2").string() + " --out " + (d / "ref2").string() +
+             " --estimate-extrinsics");
+  ASSERT_EQ(r.code, 0) << r.output;
+  const std::string s2 = slurp(d / "ref2" / "summary.json");
+  ASSERT_TRUE(std::regex_search(
+      s2, m, std::regex("\"q_wxyz\": \\[([-0-9.eE+]+), ([-0-9.eE+]+), ([-0-9.eE+]+), ([-0-9.eE+]+)\\]")))
+      << s2;
+  const tagvio::Quat q(std::stod(m[1].str()), std::stod(m[2].str()), std::stod(m[3].str()), std::stod(m[4].str()));
+  const double deg = tagvio::boxminus(q.normalized(), tagvio::sim::SimConfig::eurocCam0Extrinsics().q).norm() * 180.0 / M_PI;
+  EXPECT_LT(deg, 0.1) << s2;  // from 2 deg
   fs::remove_all(d);
 }
 
