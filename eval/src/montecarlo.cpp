@@ -445,7 +445,8 @@ MonteCarloResult judge(const ConsistencyAccumulator& acc, const TargetOptions& t
     if (it == acc.series().end()) continue;
     QuantityVerdict v;
     v.report = summarise(name, it->second, t_min);
-    v.judged = !(target.anees_only && name == "nis");
+    v.judged = !(target.anees_only && name == "nis") && v.report.steps >= kMinJudgedSteps;
+    if (v.report.steps < kMinJudgedSteps) v.report.verdict += " (not judged)";
     v.meets_target = meetsTarget(v.report, target.min_fraction, target.max_mean_deviation);
     if (acc.runs > 0 && name != "nis") v.band_all_runs = averageChi2Band(acc.runs, v.report.dim);
     all_ok = all_ok && (v.meets_target || !v.judged);
@@ -664,7 +665,8 @@ std::string formatMonteCarloResult(const MonteCarloResult& r) {
   for (const auto& q : r.quantities) reps.push_back(q.report);
   os << formatReports(reps);
   os << "target (inside >= " << 100 * t.min_fraction << " % of steps, |mean/d - 1| <= " << 100 * t.max_mean_deviation
-     << " % or, with too few samples for that, inside the band of their average"
+     << " % or, with too few samples for that, inside the band of their average; quantities present at fewer than "
+     << kMinJudgedSteps << " steps are not judged"
      << (t.anees_only ? ", ANEES only: NIS not judged" : "") << "): " << (r.all_meet_target ? "MET" : "NOT MET")
      << "\n";
   return os.str();

@@ -59,6 +59,9 @@ void expectTarget(const eval::MonteCarloResult& r, int runs) {
   int tags = 0;
   for (const auto& v : r.quantities) {
     const eval::QuantityReport& q = v.report;
+    // a tag present at a few steps only (it enters in the last frames) is reported, not judged (kMinJudgedSteps)
+    EXPECT_EQ(v.judged, q.steps >= eval::kMinJudgedSteps) << q.name;
+    if (!v.judged) continue;
     const eval::Series& series = s.at(q.name);
     if (q.name.rfind("tag", 0) == 0) ++tags;
     // the band of each step comes from that step's own count: the exact band of `runs` when all ran
@@ -79,7 +82,6 @@ void expectTarget(const eval::MonteCarloResult& r, int runs) {
                 (pooled.hi - pooled.lo > 0.3 * q.dim && pooled.contains(q.time_mean)))
         << q.name << ": time mean of ANEES " << q.time_mean << " (d " << q.dim << ", " << q.samples << " samples)";
     EXPECT_EQ(q.invalid, 0) << q.name;
-    EXPECT_TRUE(v.judged);
     EXPECT_TRUE(v.meets_target) << q.name;
   }
   EXPECT_GE(tags, 1);
@@ -138,6 +140,9 @@ TEST(MonteCarlo, MeasurementLevelDenseIsConsistent) {
 TEST(MonteCarlo, ShortTableStudyMeetsTheTargetAndWritesItsOutputs) {
   constexpr int kRuns = 20;
   eval::MonteCarloOptions o = study("table", kRuns, 10.0);
+  // the first 0.5 s are the start's velocity prior (startup.sigma_velocity 1 m/s against a handheld start at
+  // ~0.3 m/s): below the band in every study, 5 % of a 10 s run's steps; the 30 s table study judges them
+  o.target.skip_s = 0.5;
   o.out_dir = tempDir("short");
   o.write_runs = true;
   const eval::MonteCarloResult r = eval::runMonteCarlo(o);

@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <random>
 
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
 #include <gtest/gtest.h>
@@ -222,6 +223,108 @@ TEST(FilterMath, TagMeasurementJacobianMatchesTheStateLayout) {
   ASSERT_TRUE(f.valid);
   EXPECT_EQ(f.tag_col, -1);
   EXPECT_LT((f.r - m.r).norm(), 1e-12);
+}
+
+// the rotation of the whole estimate over the whole layout (ekf::rotationNullspace(StateMean)): the numerical
+// derivative of rotating the IMU part, every tag and every clone about the origin, and invisible to an estimated
+// tag's corners (H N = 0, with the time offset's velocity columns too), but not to a fixed (reference) tag's
+TEST(FilterMath, WholeStateRotationNullspaceIsInvisibleToEstimatedTags) {
+  const CameraModel cam = eurocRadtan();
+  const TagView v;
+  ekf::EkfState s = onlineCalibrationState(cam, v, 0.003);
+  s.x.imu.R_g = expQuat(Vec3(0.1, -0.2, 0.3));
+  s.addClone(1);
+  const double g = 9.81;
+  const Eigen::MatrixXd N = ekf::rotationNullspace(s.x, g);
+  ASSERT_EQ(N.rows(), s.dim());
+  const double eps = 1e-6;
+  for (int k = 0; k < 3; ++k) {
+    auto rotated = [&](double a) {
+      const Quat Q(expSO3(a * Vec3::Unit(k)));
+      ekf::StateMean r = s.x;
+      r.imu.T_ref_imu = Pose(Q * s.x.imu.T_ref_imu.q, Q * s.x.imu.T_ref_imu.p);
+      r.imu.v = Q * s.x.imu.v;
+      r.imu.R_g = Q * s.x.imu.R_g;
+      // tag 9 and the clone through the boxplus of the layout: their exact rotated poses as a correction
+      Eigen::VectorXd d = Eigen::VectorXd::Zero(s.dim());
+      const Pose& T = s.x.tag(9);
+      d.segment<6>(s.x.tagIndex(9)) = boxminus(Pose(Q * T.q, Q * T.p), T);
+      const Pose& C = s.x.clone(1).T_ref_imu;
+      d.segment<6>(s.x.cloneIndex(1)) = boxminus(Pose(Q * C.q, Q * C.p), C);
+      return std::make_pair(r, d);
+    };
+    const auto [rp, dp] = rotated(eps);
+    const auto [rm, dm] = rotated(-eps);
+    const Vec6 tag_num = (dp - dm).segment<6>(s.x.tagIndex(9)) / (2 * eps);
+    const Vec6 clone_num = (dp - dm).segment<6>(s.x.cloneIndex(1)) / (2 * eps);
+    EXPECT_LT((tag_num - N.col(k).segment<6>(s.x.tagIndex(9))).norm(), 1e-6) << k;
+    EXPECT_LT((clone_num - N.col(k).segment<6>(s.x.cloneIndex(1))).norm(), 1e-6) << k;
+    EXPECT_LT((N.col(k).head<kImuDim>() - ekf::rotationNullspace(s.x.imu, g).col(k)).norm(), 1e-15);
+    // the rig's blocks do not rotate
+    EXPECT_EQ(N.col(k).segment(s.x.extrinsicsIndex(), s.dim() - s.x.extrinsicsIndex() - 6).norm(), 0.0);
+  }
+  const ekf::CornerNoiseModel white(ekf::CornerNoiseOptions::white(), 0.5);
+  const Vec3 gyro(0.4, -0.3, 0.8);
+  TagDetection det = v.detection(cam, s.x);
+  const ekf::TagMeasurement m = ekf::measureTag(s.x, cam, det, Pose(), 0.12, white, gyro);
+  ASSERT_TRUE(m.valid);
+  ASSERT_GE(m.td_col, 0);
+  const Eigen::MatrixXd H = ekf::denseJacobian(m.jacobian(), s.dim());
+  EXPECT_LT((H * N).norm(), 1e-9 * H.norm());
+  // the same view of a fixed tag at that pose sees the rotation: 0.01 rad moves its corners by pixels
+  det.id = 77;
+  const ekf::TagMeasurement f = ekf::measureTag(s.x, cam, det, v.T_ref_tag, 0.12, white, gyro);
+  ASSERT_TRUE(f.valid);
+  EXPECT_GT((ekf::denseJacobian(f.jacobian(), s.dim()) * N).norm(), 100.0);  // [px/rad]
+}
+
+// a correction moves the rotation's directions N(x); the covariance is re-expressed with it: each attitude block by
+// the reset Jr(d) (G), then the rotation direction carried, Psi G N0 = N1. A covariance N0 Sigma N0^T + eps P0
+// before is N1 Sigma N1^T + eps Psi G P0 G^T Psi^T after, positive definite; a bias correction changes nothing
+TEST(FilterMath, CorrectionCarriesTheCovariancesRotationDirection) {
+  const CameraModel cam = eurocRadtan();
+  const TagView v;
+  ekf::EkfState s = onlineCalibrationState(cam, v, 0.0);
+  s.addTag(4, Pose(expQuat(Vec3(0.1, 0.2, -0.3)), Vec3(0.3, -0.1, 0.05)), Eigen::MatrixXd::Zero(6, s.dim()),
+           Mat6::Identity());
+  s.addClone(1);
+  const double g = 9.81;
+  const int n = s.dim();
+  std::mt19937 rng(7);
+  std::normal_distribution<double> gauss;
+  Eigen::MatrixXd B(n, n);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) B(i, j) = gauss(rng);
+  const Eigen::MatrixXd P0 = B * B.transpose() / n + Eigen::MatrixXd::Identity(n, n);
+  const Eigen::MatrixXd N0 = ekf::rotationNullspace(s.x, g);
+  const Mat3 Sigma = Vec3(0.01, 0.02, 0.03).asDiagonal();
+  const double small = 1e-6;
+  s.P = N0 * Sigma * N0.transpose() + small * P0;
+  Eigen::VectorXd dx(n);
+  for (int i = 0; i < n; ++i) dx(i) = 0.02 * gauss(rng);
+  ekf::EkfState t = s;
+  t.correctWithReset(dx, g);
+  const Eigen::MatrixXd N1 = ekf::rotationNullspace(t.x, g);
+  ASSERT_GT((N1 - N0).norm(), 1e-3);
+  // the reset, built independently: Jr of each block's attitude correction on its attitude rows
+  Eigen::MatrixXd G = Eigen::MatrixXd::Identity(n, n);
+  std::vector<int> blocks = {0, s.x.tagIndex(9), s.x.tagIndex(4), s.x.extrinsicsIndex(), s.x.cloneIndex(1)};
+  for (int o : blocks) G.block<3, 3>(o + 3, o + 3) = rightJacobianSO3(dx.segment<3>(o + 3));
+  const Eigen::MatrixXd GN0 = G * N0;
+  const Eigen::MatrixXd& N1c = N1;
+  const Eigen::MatrixXd W = (GN0.transpose() * GN0).ldlt().solve(GN0.transpose());
+  const Eigen::MatrixXd Psi = Eigen::MatrixXd::Identity(n, n) + (N1c - GN0) * W;
+  EXPECT_LT((Psi * GN0 - N1c).norm(), 1e-12 * N1.norm());
+  const Eigen::MatrixXd expected =
+      N1c * Sigma * N1c.transpose() + small * Psi * G * P0 * G.transpose() * Psi.transpose();
+  EXPECT_LT((t.P - expected).norm(), 1e-12 * expected.norm());
+  EXPECT_EQ(Eigen::LLT<Eigen::MatrixXd>(t.P).info(), Eigen::Success);
+  // a bias correction leaves N, and so P, as they were
+  Eigen::VectorXd db = Eigen::VectorXd::Zero(n);
+  db.segment<3>(ekf::ImuBlock::kAccelBias) = Vec3(0.01, -0.02, 0.03);
+  ekf::EkfState u = s;
+  u.correctWithReset(db, g);
+  EXPECT_LT((u.P - s.P).norm(), 1e-15 * s.P.norm());
 }
 
 // a view of a second camera of the rig (cam1 of the EuRoC VI-Sensor, 11 cm to the side): predicted through

@@ -182,6 +182,44 @@ void EkfState::removeClone(size_t k) {
   x.clones_.erase(x.clones_.begin() + static_cast<long>(k));
 }
 
+Eigen::MatrixXd rotationNullspace(const StateMean& x, double g) {
+  Eigen::MatrixXd N = Eigen::MatrixXd::Zero(x.dim(), 3);
+  N.topRows<kImuDim>() = rotationNullspace(x.imu, g);
+  auto pose = [&](int o, const Pose& T) {
+    N.block<3, 3>(o, 0) = -hat(T.p);
+    N.block<3, 3>(o + 3, 0) = T.R().transpose();
+  };
+  for (int id : x.tagIds()) pose(x.tagIndex(id), x.tag(id));
+  for (const Clone& c : x.clones()) pose(x.cloneIndex(c.t_ns), c.T_ref_imu);
+  return N;
+}
+
+void EkfState::correctWithReset(const Eigen::VectorXd& dx, double g) {
+  Eigen::MatrixXd N0 = rotationNullspace(x, g);
+  // the reset of a right-perturbed attitude: the error e about R0, of mean d (the correction) and deviation u,
+  // re-expressed about R1 = R0 Exp(d): Exp(d + u) = Exp(d) Exp(Jr(d) u), so e' = Jr(d) u on its rows of P (and N0)
+  auto reset = [&](int o) {
+    const Mat3 G = rightJacobianSO3(dx.segment<3>(o + 3));
+    P.middleRows<3>(o + 3) = (G * P.middleRows<3>(o + 3)).eval();
+    P.middleCols<3>(o + 3) = (P.middleCols<3>(o + 3) * G.transpose()).eval();
+    N0.middleRows<3>(o + 3) = (G * N0.middleRows<3>(o + 3)).eval();
+  };
+  reset(0);
+  for (int id : x.tagIds()) reset(x.tagIndex(id));
+  if (const int e = x.extrinsicsIndex(); e >= 0) reset(e);
+  for (const Clone& c : x.clones()) reset(x.cloneIndex(c.t_ns));
+  correct(dx);
+  // what the reset leaves of N1 - N0 (the rows of the positions, the velocity and gravity): Psi = I + dN W,
+  // W = (N0^T N0)^-1 N0^T, Psi P Psi^T = P + dN (W P) + (W P)^T dN^T + dN (W P W^T) dN^T
+  const Eigen::MatrixXd dN = rotationNullspace(x, g) - N0;
+  const Eigen::Matrix3d G = N0.transpose() * N0;
+  const Eigen::MatrixXd WP = G.ldlt().solve(N0.transpose() * P);
+  const Eigen::Matrix3d WPW = WP * N0 * G.inverse();
+  const Eigen::MatrixXd dNWP = dN * WP;
+  P += dNWP + dNWP.transpose() + dN * WPW * dN.transpose();
+  symmetrise();
+}
+
 void EkfState::symmetrise() { P = 0.5 * (P + P.transpose()).eval(); }
 
 }  // namespace tagvio::ekf

@@ -94,9 +94,9 @@ const Pose& TagEkf::fixedPose(int id) const {
 void TagEkf::flushCovariance() {
   if (s_.P.rows() == 0) return;
   const int r = s_.dim() - kImuDim;
-  // observability constraint (docs/filter.md): the updates of the last frame were linearised at x_lin_, this
-  // frame's are at the current mean. The attitude columns of Phi are solved so that Phi N(x_lin) = N(x): the
-  // transition carries a rotation of the whole estimate about the reference exactly
+  // observability constraint (docs/filter.md): P carries the rotation of the whole estimate about the reference
+  // as N(x_lin_) (the last frame's corrected mean, correctWithReset), this frame's updates are at the current
+  // mean. The attitude columns of Phi are solved so that Phi N(x_lin) = N(x): the transition carries it exactly
   if (x_lin_) {
     ekf::Mat17& Phi = prop_.Phi();
     const Eigen::Matrix<double, kImuDim, 3> N0 = ekf::rotationNullspace(*x_lin_, calib_.gravity);
@@ -367,7 +367,10 @@ bool TagEkf::updateTag(const TagDetection& det) {
   } else {
     // (the start frame's other tags: one at a time)
     res = ekf::kalmanUpdate(s_.P, H, r, Rm, cfg_.update.chi2_threshold);
-    if (res.accepted) s_.correct(res.dx);
+    if (res.accepted) {
+      s_.correctWithReset(res.dx, calib_.gravity);
+      x_lin_ = s_.x.imu;
+    }
   }
   rec.nis = res.nis;
   rec.accepted = res.accepted;
@@ -680,7 +683,10 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     for (const TagDetection* d : others) any_accepted = updateTag(*d) || any_accepted;
     stacking_ = false;
     ekf::mirrorLower(s_.P);
-    s_.correct(stack_dx_);
+    // the covariance's rotation direction moves with the mean (the next frame's updates, and the new tags below,
+    // are linearised at the corrected mean): the transition carries it on from there (flushCovariance)
+    s_.correctWithReset(stack_dx_, calib_.gravity);
+    x_lin_ = s_.x.imu;
     handleRejections(seen, any_accepted, others);
     // the other cameras' views of tags not yet in the state help decide their pose hypotheses, then cam0's views
     // bring them in

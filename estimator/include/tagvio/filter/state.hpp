@@ -186,12 +186,24 @@ class EkfState {
   }
   /// Apply a correction to the mean.
   void correct(const Eigen::VectorXd& dx) { x = x.boxplus(dx); }
+  /// Apply a correction to the mean, with the covariance re-expressed at the corrected mean (docs/filter.md,
+  /// "Observability constraint"): the rows of each attitude (IMU, tags, extrinsics, clones) by the reset Jr(d),
+  /// d its correction; then the direction of a rotation of the whole estimate about the reference origin carried
+  /// along, P <- Psi P Psi^T with Psi = I + (N1 - N0') (N0'^T N0')^-1 N0'^T, N0' the reset rotationNullspace
+  /// before and N1 the one after (Psi N0' = N1).
+  void correctWithReset(const Eigen::VectorXd& dx, double g);
   /// P <- (P + P^T) / 2.
   void symmetrise();
 
  private:
   void removeClone(size_t k);
 };
+
+/// Error-state directions (dim() x 3) of a small rotation phi of the whole estimate about the reference origin:
+/// the IMU rows of rotationNullspace(ImuNominal), each tag's and clone's pose rows dp = -hat(p), dθ = R^T, zero for
+/// the extrinsics, intrinsics, time offset and corner offsets (they live in the rig's frames). An estimated tag's
+/// corners are unchanged by it: H N = 0 for every tag but the reference.
+Eigen::MatrixXd rotationNullspace(const StateMean& x, double g);
 
 /// P with rows and columns [o, o + k) removed / with k zero rows and columns inserted before o.
 Eigen::MatrixXd removeBlock(const Eigen::MatrixXd& P, int o, int k);

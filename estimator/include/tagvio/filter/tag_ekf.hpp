@@ -213,7 +213,7 @@ class TagEkf {
   int64_t t_offsets_ns_ = 0;  ///< time of the corner offsets' last decay
   ekf::EkfState s_;    ///< mean at t_ns_; covariance at the last frame (IMU block carried by prop_)
   std::map<int, TagInfo> info_;
-  /// observability constraint: the IMU state at which the last frame's updates were linearised (before them)
+  /// observability constraint: the IMU state at which P's rotation direction is N (the last corrected mean)
   std::optional<ekf::ImuNominal> x_lin_;
   /// the frame's known tags are all linearised at its prior: the accumulated correction, applied after the last
   bool stacking_ = false;

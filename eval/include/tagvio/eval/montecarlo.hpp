@@ -153,8 +153,16 @@ struct QuantityVerdict {
   QuantityReport report;
   Band band_all_runs;         ///< the band of a step with every run counted (not for the NIS)
   bool meets_target = false;
-  bool judged = true;         ///< false for the NIS under TargetOptions::anees_only
+  /// false for the NIS under TargetOptions::anees_only, and for a quantity present at fewer than
+  /// kMinJudgedSteps steps (a tag that enters in the last frames): reported, not judged
+  bool judged = true;
 };
+
+/// The fewest time steps a quantity is judged on. A tag's first views are those that passed the new-tag tests
+/// (unambiguous, well fitted), which favours small errors: on the dense Monte Carlo the tags that enter in most
+/// runs at once have a mean NEES of 0.83-0.89 d at their first step and 0.91-0.99 d over their life. A tag present
+/// at a handful of steps is judged on that selection, not on the filter's consistency.
+constexpr long kMinJudgedSteps = 10;
 
 /// The corner-noise calibration of a study.
 struct CornerCalibration {
