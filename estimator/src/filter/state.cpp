@@ -210,14 +210,18 @@ void EkfState::correctWithReset(const Eigen::VectorXd& dx, double g) {
   for (const Clone& c : x.clones()) reset(x.cloneIndex(c.t_ns));
   correct(dx);
   // what the reset leaves of N1 - N0 (the rows of the positions, the velocity and gravity): Psi = I + dN W,
-  // W = (N0^T N0)^-1 N0^T, Psi P Psi^T = P + dN (W P) + (W P)^T dN^T + dN (W P W^T) dN^T
+  // W = (N0^T N0)^-1 N0^T, Psi P Psi^T = P + dN (W P) + (W P)^T dN^T + dN M dN^T with M = W P W^T, i.e. the
+  // symmetric rank-6 update P + dN Y^T + Y dN^T, Y = (W P)^T + dN M / 2, on the lower triangle only
   const Eigen::MatrixXd dN = rotationNullspace(x, g) - N0;
-  const Eigen::Matrix3d G = N0.transpose() * N0;
-  const Eigen::MatrixXd WP = G.ldlt().solve(N0.transpose() * P);
-  const Eigen::Matrix3d WPW = WP * N0 * G.inverse();
-  const Eigen::MatrixXd dNWP = dN * WP;
-  P += dNWP + dNWP.transpose() + dN * WPW * dN.transpose();
-  symmetrise();
+  const Eigen::LDLT<Eigen::Matrix3d> G(N0.transpose() * N0);
+  const Eigen::MatrixXd WPt = G.solve(N0.transpose() * P).transpose();
+  Eigen::Matrix3d M = G.solve(N0.transpose() * WPt);  // = W P W^T (symmetric)
+  M = 0.5 * (M + M.transpose()).eval();
+  Eigen::MatrixXd U(P.rows(), 6), V(P.rows(), 6);
+  U << dN, WPt + 0.5 * dN * M;
+  V << U.rightCols<3>(), dN;
+  P.triangularView<Eigen::Lower>() += U * V.transpose();
+  P.triangularView<Eigen::StrictlyUpper>() = P.transpose();
 }
 
 void EkfState::symmetrise() { P = 0.5 * (P + P.transpose()).eval(); }
