@@ -55,8 +55,8 @@ class DetectionWorker {
   DetectionWorker(const DetectionWorker&) = delete;
   DetectionWorker& operator=(const DetectionWorker&) = delete;
 
-  std::future<std::vector<TagDetection>> submit(cv::Mat image) {
-    Job job{std::move(image), {}};
+  std::future<std::vector<TagDetection>> submit(cv::Mat image, const CameraModel& camera) {
+    Job job{std::move(image), camera, {}};
     auto fut = job.done.get_future();
     {
       std::lock_guard<std::mutex> lock(m_);
@@ -75,6 +75,7 @@ class DetectionWorker {
  private:
   struct Job {
     cv::Mat image;
+    CameraModel camera;
     std::promise<std::vector<TagDetection>> done;
   };
   void work() {
@@ -90,7 +91,7 @@ class DetectionWorker {
       const auto t0 = Clock::now();
       try {
         if (!detector_) detector_ = std::make_unique<TagDetector>(cfg_);
-        auto dets = detector_->detect(job.image);
+        auto dets = detector_->detect(job.image, &job.camera);
         addBusy(seconds(Clock::now() - t0));
         job.done.set_value(std::move(dets));
       } catch (...) {
@@ -617,7 +618,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
           Pending p{std::move(*ev), std::nullopt};
           if (const auto* frame = std::get_if<CameraFrame>(&p.ev)) {
             ++frames_pending;
-            if (!frame->detections && !frame->image.empty()) p.dets = detection.submit(frame->image);
+            if (!frame->detections && !frame->image.empty()) p.dets = detection.submit(frame->image, calib.cameraCalibration(frame->camera).camera);
           }
           pending.push_back(std::move(p));
         } else {

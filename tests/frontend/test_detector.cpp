@@ -178,7 +178,8 @@ TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
   ASSERT_FALSE(gray.empty());
   DetectorConfig c;
   c.family = "aprilgrid";
-  const auto found = TagDetector(c).detect(gray);
+  const auto cam0 = euroc_cam0();  // as `tagvio run` gives it: the re-fits work in undistorted pixels
+  const auto found = TagDetector(c).detect(gray, &cam0);
   std::set<int> ids;
   for (const auto& d : found) {
     EXPECT_GE(d.id, 0);
@@ -200,7 +201,7 @@ TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
   const double rms = std::sqrt(ss / double(r.size()));
   std::printf("[ detector ] aprilgrid on raw EuRoC image: %zu of 36 tags, board homography rms %.3f px, worst %.3f "
               "px, %d of %zu corners over 0.5 px\n", found.size(), rms, worst, over, r.size());
-  EXPECT_LT(rms, 0.25);    // measured 0.216
+  EXPECT_LT(rms, 0.25);    // measured 0.220 (0.216 with straight edges: the lens bows these edges by < 0.1 px)
   EXPECT_LE(over, 1);      // measured 1 of 140 (0.505 px)
   EXPECT_LT(worst, 0.6);
 
@@ -335,8 +336,11 @@ struct SyntheticTag {
   std::array<Vec2, 4> corners;
 };
 
+// With `cam` (of 320 x 240 px), `quad_px` is in undistorted pixels and the image is seen through the camera's
+// distortion: each sub-sample is undistorted before the homography; the truth is the quad distorted.
 SyntheticTag renderSyntheticTag(const std::array<Vec2, 4>& quad_px, double blur_sigma_px,
-                                const std::string& family = "tag36h11", int id = 0) {
+                                const std::string& family = "tag36h11", int id = 0,
+                                const tagvio::CameraModel* cam = nullptr) {
   const tagvio::TagFamily fam(family);
   const int W = fam.totalWidth(), B = fam.widthAtBorder(), m = (W - B) / 2;
   const cv::Mat cells = fam.render(id, 1);
@@ -350,12 +354,33 @@ SyntheticTag renderSyntheticTag(const std::array<Vec2, 4>& quad_px, double blur_
   SyntheticTag t;
   cv::Mat f(240, 320, CV_64FC1);
   constexpr int S = 8;
+  // through a camera, only the pixels near the quad are integrated (the distortion is costly to invert)
+  double x0 = 0, x1 = f.cols, y0 = 0, y1 = f.rows;
+  if (cam) {
+    x0 = y0 = 1e9, x1 = y1 = -1e9;
+    for (int s = 0; s <= 20; ++s)
+      for (int k = 0; k < 4; ++k) {
+        const Vec2 q = quad_px[k] + (s / 20.0) * (quad_px[(k + 1) % 4] - quad_px[k]);
+        const Vec2 p = cam->normalizedToPixel(Vec2((q.x() - cam->cx) / cam->fx, (q.y() - cam->cy) / cam->fy));
+        x0 = std::min(x0, p.x() - 12), x1 = std::max(x1, p.x() + 12), y0 = std::min(y0, p.y() - 12),
+        y1 = std::max(y1, p.y() + 12);
+      }
+  }
   for (int v = 0; v < f.rows; ++v)
     for (int u = 0; u < f.cols; ++u) {
+      if (u < x0 || u > x1 || v < y0 || v > y1) {
+        f.at<double>(v, u) = 80;
+        continue;
+      }
       double acc = 0;
       for (int a = 0; a < S; ++a)
         for (int b = 0; b < S; ++b) {
-          const cv::Vec3d p = Hi * cv::Vec3d(u - 0.5 + (b + 0.5) / S, v - 0.5 + (a + 0.5) / S, 1.0);
+          Vec2 q(u - 0.5 + (b + 0.5) / S, v - 0.5 + (a + 0.5) / S);
+          if (cam) {
+            const Vec2 xn = cam->unprojectNormalized(q);
+            q = Vec2(cam->fx * xn.x() + cam->cx, cam->fy * xn.y() + cam->cy);
+          }
+          const cv::Vec3d p = Hi * cv::Vec3d(q.x(), q.y(), 1.0);
           const double x = p[0] / p[2], y = p[1] / p[2];
           double val = 80;  // background outside the quiet zone
           if (x >= 0 && y >= 0 && x < W && y < W) val = cells.at<uint8_t>(int(y), int(x)) > 127 ? 220 : 10;
@@ -365,7 +390,10 @@ SyntheticTag renderSyntheticTag(const std::array<Vec2, 4>& quad_px, double blur_
     }
   if (blur_sigma_px > 0) cv::GaussianBlur(f, f, cv::Size(0, 0), blur_sigma_px);
   f.convertTo(t.gray, CV_8UC1);
-  for (int k = 0; k < 4; ++k) t.corners[k] = quad_px[k];
+  for (int k = 0; k < 4; ++k)
+    t.corners[k] = cam ? cam->normalizedToPixel(Vec2((quad_px[k].x() - cam->cx) / cam->fx,
+                                                     (quad_px[k].y() - cam->cy) / cam->fy))
+                       : quad_px[k];
   return t;
 }
 
@@ -435,4 +463,37 @@ TEST(TagDetector, SubpixelEdgesRecoverSyntheticCorners) {
               worst_plain, worst_refined);
   EXPECT_LT(worst_refined, 0.05);
   EXPECT_LT(worst_refined, 0.5 * worst_plain);
+}
+
+// a border edge is straight in undistorted pixels: a tag near the corner of a strongly distorted image (the EuRoC
+// lens's k1 = -0.28, here over a 320 x 240 image) bows its edges by tenths of a pixel, and the re-fit given the camera
+// undoes it; without the camera the re-fit's straight lines are off by a few tenths at the corners
+TEST(TagDetector, SubpixelEdgesUndoTheLensDistortionWhenGivenTheCamera) {
+  tagvio::CameraModel cam;
+  cam.width = 320, cam.height = 240;
+  cam.fx = cam.fy = 200.0, cam.cx = 160.0, cam.cy = 120.0;
+  cam.model = tagvio::DistortionModel::RadTan;
+  cam.coeffs = {-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
+  DetectorConfig refined;
+  refined.subpixel_edges = true;
+  const TagDetector det(refined);
+  double worst_cam = 0, worst_straight = 0;
+  for (int k = 0; k < 4; ++k) {
+    const double du = 0.23 * k, dv = 0.31 * k;
+    // 60-70 px across, its outer corner at a normalised radius of about 0.9 (undistorted pixels)
+    const std::array<Vec2, 4> quad{Vec2(8.4 + du, 14.1 + dv), Vec2(76.2 + du, 9.7 + dv), Vec2(81.5 + du, 74.9 + dv),
+                                   Vec2(11.3 + du, 79.6 + dv)};
+    const SyntheticTag t = renderSyntheticTag(quad, 0.6, "tag36h11", 0, &cam);
+    const auto a = det.detect(t.gray, &cam), b = det.detect(t.gray);
+    ASSERT_EQ(a.size(), 1u) << "placement " << k;
+    ASSERT_EQ(b.size(), 1u) << "placement " << k;
+    worst_cam = std::max(worst_cam, maxErrorToTruth(a, t.corners));
+    worst_straight = std::max(worst_straight, maxErrorToTruth(b, t.corners));
+  }
+  std::printf("[ info ] distorted synthetic tags: max corner error with the camera %.4f px, straight edges %.4f px\n",
+              worst_cam, worst_straight);
+  EXPECT_LT(worst_cam, 0.06);  // measured 0.049
+  EXPECT_LT(worst_cam, 0.25 * worst_straight);
+  // the image must be the camera's
+  EXPECT_THROW(det.detect(cv::Mat(100, 100, CV_8UC1, cv::Scalar(128)), &cam), tagvio::InputError);
 }

@@ -108,10 +108,12 @@ int runDetect(const DetectArgs& a) {
     opts.filter.tags.default_size = board->tag_size;
   }
   // one image: detect, write its corner CSV, its table row and its overlay
-  auto one = [&](int64_t t_ns, const cv::Mat& gray, const std::string& name, bool print, int camera) {
+  // (`model`: the image's camera, whose distortion the corner re-fits undo; nullptr for a folder of images)
+  auto one = [&](int64_t t_ns, const cv::Mat& gray, const std::string& name, bool print, int camera,
+                 const CameraModel* model) {
     if (!detector) detector = std::make_unique<TagDetector>(opts.detector);
     const auto t0 = std::chrono::steady_clock::now();
-    const std::vector<TagDetection> dets = detector->detect(gray);
+    const std::vector<TagDetection> dets = detector->detect(gray, model);
     detect_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     ++frames;
     with += dets.empty() ? 0 : 1;
@@ -135,7 +137,7 @@ int runDetect(const DetectArgs& a) {
     for (const auto& [t, path] : files) {
       const cv::Mat gray = cv::imread(path.string(), cv::IMREAD_GRAYSCALE);
       if (gray.empty()) throw InputError(path.string(), 0, "cannot read image");
-      one(t, gray, path.filename().string(), !a.quiet, 0);
+      one(t, gray, path.filename().string(), !a.quiet, 0, nullptr);
     }
   } else {
     // a recording: its frames through the detector, its IMU and calibration copied, so that `tagvio run OUT` replays it
@@ -160,7 +162,8 @@ int runDetect(const DetectArgs& a) {
         continue;
       }
       const auto& f = std::get<CameraFrame>(*e);
-      one(f.t_ns, f.image, f.source_name, false, f.camera);
+      const CameraModel model = calib.cameraCalibration(f.camera).camera;
+      one(f.t_ns, f.image, f.source_name, false, f.camera, &model);
     }
     bar.finish();
     writeImuCsv(a.out + "/imu0.csv", imu);

@@ -74,7 +74,8 @@ RefineInput readRecording(SensorSource& source, const DetectorConfig& detector,
       r.detections = *f.detections;
     } else if (!f.image.empty()) {
       if (!det) det = std::make_unique<TagDetector>(detector);
-      r.detections = det->detect(f.image);
+      const CameraModel cam = in.calib.cameraCalibration(f.camera).camera;
+      r.detections = det->detect(f.image, &cam);
     }
     for (TagDetection& d : r.detections) d.camera = f.camera;
     in.frames.push_back(std::move(r));

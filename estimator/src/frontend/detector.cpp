@@ -167,6 +167,20 @@ struct TagDetector::Impl {
   // the families must outlive the detector that references them: declared first, destroyed last
   std::vector<TagFamily> families;
   DetectorPtr td;
+  // undistorted pixels of the cameras seen so far (one per camera of a rig)
+  std::vector<std::unique_ptr<UndistortedPixels>> undistorted;
+
+  const UndistortedPixels* undistortedFor(const CameraModel* cam) {
+    if (!cam || cam->model == DistortionModel::None) return nullptr;
+    for (const auto& u : undistorted) {
+      const CameraModel& c = u->camera();
+      if (c.model == cam->model && c.width == cam->width && c.height == cam->height && c.fx == cam->fx &&
+          c.fy == cam->fy && c.cx == cam->cx && c.cy == cam->cy && c.coeffs == cam->coeffs)
+        return u.get();
+    }
+    undistorted.push_back(std::make_unique<UndistortedPixels>(*cam));
+    return undistorted.back().get();
+  }
 
   static std::vector<TagFamily> makeFamilies(const DetectorConfig& c) {
     validateDetectorConfig(c);
@@ -225,13 +239,20 @@ TagDetector& TagDetector::operator=(TagDetector&&) noexcept = default;
 
 const DetectorConfig& TagDetector::config() const { return impl_->cfg; }
 
-std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray) const {
+std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray, const CameraModel* camera) const {
   if (gray.empty()) throw InputError("TagDetector::detect: empty image");
   if (gray.type() != CV_8UC1)
     throw InputError("TagDetector::detect: expected an 8-bit single-channel image (CV_8UC1), got type " +
                      std::to_string(gray.type()) + " with " + std::to_string(gray.channels()) + " channel(s)");
-  const DetectorConfig& cfg = impl_->cfg;
+  if (camera && (gray.cols != camera->width || gray.rows != camera->height))
+    throw InputError("TagDetector::detect: image of " + std::to_string(gray.cols) + " x " + std::to_string(gray.rows) +
+                     " px, but its camera calibration is " + std::to_string(camera->width) + " x " +
+                     std::to_string(camera->height) + " px");
   const auto& fams = impl_->families;
+  const bool grid = fams.front().name() == "aprilgrid" && impl_->cfg.grid_spacing > 0.0;
+  // the re-fits' table, made only when a re-fit runs
+  const UndistortedPixels* und = impl_->cfg.subpixel_edges || grid ? impl_->undistortedFor(camera) : nullptr;
+  const DetectorConfig& cfg = impl_->cfg;
   // a detection's family from its id (kFamilyIdStride), and the cells across its border
   auto borderOf = [&](const TagDetection& t) {
     const size_t k = fams.size() > 1 ? std::min(fams.size() - 1, static_cast<size_t>(t.id / kFamilyIdStride)) : 0;
@@ -241,12 +262,12 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray) const {
 
   std::vector<TagDetection> out = impl_->pass(gray);
   if (cfg.subpixel_edges)
-    for (auto& t : out) refineTagCorners(gray, t.corners_px, borderOf(t));
+    for (auto& t : out) refineTagCorners(gray, t.corners_px, borderOf(t), 1.5, und);
 
   // AprilGrid: erase what was found and look again; a tag found on the painted image takes its corners from its
   // edges in the original (the paint touches its corners, not the middle of its edges): the blurred-step fit, or
   // where that fails the edge steps (checked below like every other)
-  if (fams.front().name() == "aprilgrid" && cfg.grid_spacing > 0.0 && !out.empty()) {
+  if (grid && !out.empty()) {
     std::set<int> found;
     for (const auto& t : out) found.insert(t.id);
     cv::Mat work = gray.clone();
@@ -263,8 +284,8 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray) const {
       fresh.clear();
       for (auto& t : impl_->pass(work)) {
         if (found.count(t.id)) continue;
-        if (!refineTagCorners(gray, t.corners_px, border, 3.0)) {
-          const EdgeCorners e = cornersFromEdges(gray, t.corners_px, border);
+        if (!refineTagCorners(gray, t.corners_px, border, 3.0, und)) {
+          const EdgeCorners e = cornersFromEdges(gray, t.corners_px, border, und);
           if (e.found) t.corners_px = e.corners;
         }
         found.insert(t.id);

@@ -3,11 +3,37 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <string>
 #include <vector>
 
 #include <Eigen/Dense>
 
+#include "tagvio/core/errors.hpp"
+
 namespace tagvio {
+
+UndistortedPixels::UndistortedPixels(const CameraModel& cam) : cam_(cam) {
+  if (!(cam.width > 0 && cam.height > 0)) throw ConfigError("UndistortedPixels: the camera has no image size");
+  table_.resize(2 * static_cast<size_t>(cam.width) * static_cast<size_t>(cam.height));
+  for (int v = 0; v < cam.height; ++v)
+    for (int u = 0; u < cam.width; ++u) {
+      const Vec2 x = undistort(Vec2(u, v));
+      float* q = &table_[2 * (static_cast<size_t>(v) * static_cast<size_t>(cam.width) + static_cast<size_t>(u))];
+      q[0] = static_cast<float>(x.x());
+      q[1] = static_cast<float>(x.y());
+    }
+}
+
+Vec2 UndistortedPixels::undistort(const Vec2& px) const {
+  const Vec2 xn = cam_.unprojectNormalized(px);
+  return Vec2(cam_.fx * xn.x() + cam_.cx, cam_.fy * xn.y() + cam_.cy);
+}
+
+Vec2 UndistortedPixels::distort(const Vec2& undistorted_px) const {
+  return cam_.normalizedToPixel(
+      Vec2((undistorted_px.x() - cam_.cx) / cam_.fx, (undistorted_px.y() - cam_.cy) / cam_.fy));
+}
+
 namespace {
 
 // One border edge fitted to the pixels themselves: I(x) = a + (b - a) Phi((n(th) . x - rho) / w), n the outward
@@ -23,7 +49,9 @@ struct EdgeLine {
   double th = 0, rho = 0;  // n = (cos th, sin th), points x with n . x = rho
 };
 
-bool fitEdge(const cv::Mat& g, const Vec2& A, const Vec2& B, const Vec2& n0, double R, EdgeLine& line) {
+// A, B, n0 and the line in undistorted pixels when U is given (each pixel centre at U->at), else in pixels.
+bool fitEdge(const cv::Mat& g, const Vec2& A, const Vec2& B, const Vec2& n0, double R, const UndistortedPixels* U,
+             EdgeLine& line) {
   const Vec2 d = (B - A).normalized();
   const double L = (B - A).norm();
   double th = std::atan2(n0.y(), n0.x()), rho = n0.dot(A);
@@ -35,13 +63,19 @@ bool fitEdge(const cv::Mat& g, const Vec2& A, const Vec2& B, const Vec2& n0, dou
     Is.clear();
     const Vec2 n(std::cos(th), std::sin(th));
     const Vec2 lo = A + 0.12 * L * d, hi = A + 0.88 * L * d;
-    const int u0 = static_cast<int>(std::floor(std::min(lo.x(), hi.x()) - R - 1)),
-              u1 = static_cast<int>(std::ceil(std::max(lo.x(), hi.x()) + R + 1));
-    const int v0 = static_cast<int>(std::floor(std::min(lo.y(), hi.y()) - R - 1)),
-              v1 = static_cast<int>(std::ceil(std::max(lo.y(), hi.y()) + R + 1));
+    // the pixels to look at: the band's corners (and middle, where a distorted edge bows) in pixels, 2 px around
+    double x0 = 1e300, x1 = -1e300, y0 = 1e300, y1 = -1e300;
+    for (const Vec2& c : {lo, hi, Vec2(0.5 * (lo + hi))})
+      for (const double o : {-R, R}) {
+        const Vec2 p = U ? U->distort(c + o * n) : Vec2(c + o * n);
+        x0 = std::min(x0, p.x()), x1 = std::max(x1, p.x()), y0 = std::min(y0, p.y()), y1 = std::max(y1, p.y());
+      }
+    if (!(x1 - x0 < 4.0 * L + 4.0 * R && y1 - y0 < 4.0 * L + 4.0 * R)) return;  // not finite, or a wild map
+    const int u0 = static_cast<int>(std::floor(x0 - 2)), u1 = static_cast<int>(std::ceil(x1 + 2));
+    const int v0 = static_cast<int>(std::floor(y0 - 2)), v1 = static_cast<int>(std::ceil(y1 + 2));
     for (int v = std::max(0, v0); v <= std::min(g.rows - 1, v1); ++v)
       for (int u = std::max(0, u0); u <= std::min(g.cols - 1, u1); ++u) {
-        const Vec2 x(u, v);
+        const Vec2 x = U ? U->at(u, v) : Vec2(u, v);
         const double s = d.dot(x - A);
         if (s < 0.12 * L || s > 0.88 * L || std::abs(n.dot(x) - rho) > R) continue;
         xs.push_back(x);
@@ -152,13 +186,21 @@ bool intersect(const Vec2& p1, const Vec2& d1, const Vec2& p2, const Vec2& d2, V
 
 }  // namespace
 
-bool refineTagCorners(const cv::Mat& gray, std::array<Vec2, 4>& corners, int border_cells, double max_shift_px) {
+bool refineTagCorners(const cv::Mat& gray, std::array<Vec2, 4>& corners, int border_cells, double max_shift_px,
+                      const UndistortedPixels* undistorted) {
   if (gray.empty() || gray.type() != CV_8UC1 || border_cells < 1) return false;
-  const Vec2 centre = 0.25 * (corners[0] + corners[1] + corners[2] + corners[3]);
+  const UndistortedPixels* U = undistorted;
+  if (U && (gray.cols != U->camera().width || gray.rows != U->camera().height))
+    throw InputError("refineTagCorners: image " + std::to_string(gray.cols) + " x " + std::to_string(gray.rows) +
+                     " px but the camera is " + std::to_string(U->camera().width) + " x " +
+                     std::to_string(U->camera().height) + " px");
+  std::array<Vec2, 4> c;  // the corners where the fit takes place
+  for (size_t k = 0; k < 4; ++k) c[k] = U ? U->undistort(corners[k]) : corners[k];
+  const Vec2 centre = 0.25 * (c[0] + c[1] + c[2] + c[3]);
   // one line per edge k (corner k to corner k+1): point and unit direction
   std::array<Vec2, 4> lp, ld;
   for (int k = 0; k < 4; ++k) {
-    const Vec2 A = corners[static_cast<size_t>(k)], B = corners[static_cast<size_t>((k + 1) % 4)];
+    const Vec2 A = c[static_cast<size_t>(k)], B = c[static_cast<size_t>((k + 1) % 4)];
     const double L = (B - A).norm();
     if (!(L > 8.0)) return false;
     const Vec2 d = (B - A) / L;
@@ -167,7 +209,7 @@ bool refineTagCorners(const cv::Mat& gray, std::array<Vec2, 4>& corners, int bor
     const double cell = L / border_cells;
     const double R = std::clamp(0.45 * cell, 1.5, 6.0);
     EdgeLine line;
-    if (!fitEdge(gray, A, B, n, R, line)) return false;
+    if (!fitEdge(gray, A, B, n, R, U, line)) return false;
     const Vec2 nf(std::cos(line.th), std::sin(line.th));
     const Vec2 m = line.rho * nf, dir(-nf.y(), nf.x());
     lp[static_cast<size_t>(k)] = m;
@@ -177,8 +219,10 @@ bool refineTagCorners(const cv::Mat& gray, std::array<Vec2, 4>& corners, int bor
   for (int k = 0; k < 4; ++k) {
     // corner k joins edge k-1 and edge k: p1 + a d1 = p2 + b d2
     const size_t i = static_cast<size_t>((k + 3) % 4), j = static_cast<size_t>(k);
-    if (!intersect(lp[i], ld[i], lp[j], ld[j], out[static_cast<size_t>(k)])) return false;
-    if (!((out[static_cast<size_t>(k)] - corners[static_cast<size_t>(k)]).norm() <= max_shift_px)) return false;
+    Vec2& x = out[static_cast<size_t>(k)];
+    if (!intersect(lp[i], ld[i], lp[j], ld[j], x)) return false;
+    if (U) x = U->distort(x);
+    if (!((x - corners[static_cast<size_t>(k)]).norm() <= max_shift_px)) return false;
   }
   corners = out;
   return true;
@@ -262,16 +306,19 @@ BorderEdges sampleBorderEdges(const cv::Mat& gray, const std::array<Vec2, 4>& co
 
 }  // namespace
 
-EdgeCorners cornersFromEdges(const cv::Mat& gray, const std::array<Vec2, 4>& corners, int border_cells) {
+EdgeCorners cornersFromEdges(const cv::Mat& gray, const std::array<Vec2, 4>& corners, int border_cells,
+                             const UndistortedPixels* undistorted) {
   EdgeCorners out;
   const BorderEdges e = sampleBorderEdges(gray, corners, border_cells);
   out.checkable = e.checkable;
   if (!e.checkable) return out;
+  const UndistortedPixels* U = undistorted;
   std::array<Vec2, 4> lp, ld;
   for (size_t k = 0; k < 4; ++k) {
     std::vector<Vec2> steps;
     for (int j = 0; j < kEdgeSamples; ++j)
-      if (std::isfinite(e.off[k][static_cast<size_t>(j)])) steps.push_back(e.point(k, j));
+      if (std::isfinite(e.off[k][static_cast<size_t>(j)]))
+        steps.push_back(U ? U->undistort(e.point(k, j)) : e.point(k, j));
     if (steps.size() < 4) return out;
     // total least squares line through the steps; a step off the line (a data cell's edge, a JPEG artefact) is
     // dropped while more than 4 remain
@@ -297,6 +344,7 @@ EdgeCorners cornersFromEdges(const cv::Mat& gray, const std::array<Vec2, 4>& cor
   for (size_t k = 0; k < 4; ++k) {
     const size_t i = (k + 3) % 4;
     if (!intersect(lp[i], ld[i], lp[k], ld[k], out.corners[k])) return out;
+    if (U) out.corners[k] = U->distort(out.corners[k]);
   }
   out.found = true;
   return out;

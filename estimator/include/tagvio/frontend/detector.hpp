@@ -29,7 +29,7 @@ struct DetectorConfig {
   double quad_sigma = 0.0;          ///< Gaussian blur before quad detection [px]
   bool refine_edges = true;         ///< AprilTag refine_edges
   /// Re-fit each corner after AprilTag (refineTagCorners): one blurred-step line fitted to the pixels of each
-  /// border edge, corners at the lines' intersections. Assumes straight edges (no lens distortion over the tag).
+  /// border edge, corners at the lines' intersections; in undistorted pixels when detect() is given the camera.
   bool subpixel_edges = false;
   int threads = 1;                  ///< AprilTag worker threads inside one detector
   int max_hamming = 1;              ///< reject detections that corrected more bits than this
@@ -67,8 +67,10 @@ class TagDetector {
   TagDetector(const TagDetector&) = delete;
   TagDetector& operator=(const TagDetector&) = delete;
 
-  /// Detect on an 8-bit gray image (CV_8UC1; throws InputError otherwise). Sorted by id.
-  std::vector<TagDetection> detect(const cv::Mat& gray) const;
+  /// Detect on an 8-bit gray image (CV_8UC1; throws InputError otherwise). Sorted by id. `camera`: the image's
+  /// camera, whose distortion the corner re-fits then undo (the image must have its size; InputError otherwise);
+  /// its table of undistorted pixels is made on first use and kept for later images of the same camera.
+  std::vector<TagDetection> detect(const cv::Mat& gray, const CameraModel* camera = nullptr) const;
   const DetectorConfig& config() const;
 
  private:

@@ -3,16 +3,40 @@
 /// A detected tag's corners checked against, or re-fitted to, its border edges in the image.
 ///
 /// Both work on the four outer corners of the black border (tagvio pixel convention, in AprilTag's order) and on
-/// the tag's `border_cells` (the family's width at the border: 8 for tag36h11, 10 for aprilgrid). Both assume
-/// straight edges (no lens distortion over one tag).
+/// the tag's `border_cells` (the family's width at the border: 8 for tag36h11, 10 for aprilgrid). A border edge is
+/// straight in the scene, and so in undistorted pixels: given the camera's UndistortedPixels, the fits take place
+/// there and the corners are distorted back; without, they assume no lens distortion over one tag. (On the EuRoC
+/// camera, k1 = -0.28, a 35 px edge bows by 0.05-0.27 px off its chord; a line fitted to the bowed edge moves both
+/// corners by about 0.8 of that.)
 #include <array>
 #include <optional>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
+#include "tagvio/core/camera_model.hpp"
 #include "tagvio/core/geometry.hpp"
 
 namespace tagvio {
+
+/// Undistorted pixel coordinates (the pinhole of the same fx, fy, cx, cy) of every pixel centre of one camera,
+/// computed once (about 30 ms for 752 x 480), and the exact maps both ways for any point.
+class UndistortedPixels {
+ public:
+  explicit UndistortedPixels(const CameraModel& cam);
+  const CameraModel& camera() const { return cam_; }
+  /// Of the pixel centre (u, v), inside the camera's width x height.
+  Vec2 at(int u, int v) const {
+    const float* q = &table_[2 * (static_cast<size_t>(v) * static_cast<size_t>(cam_.width) + static_cast<size_t>(u))];
+    return Vec2(q[0], q[1]);
+  }
+  Vec2 undistort(const Vec2& px) const;
+  Vec2 distort(const Vec2& undistorted_px) const;
+
+ private:
+  CameraModel cam_;
+  std::vector<float> table_;  // (x, y) per pixel, row-major
+};
 
 /// The corner re-fit behind DetectorConfig::subpixel_edges. `corners` are replaced when every edge fits and no
 /// corner moves more than `max_shift_px`. Each border edge is fitted to the pixels within +-0.45 cell of it (12-88 %
@@ -20,7 +44,9 @@ namespace tagvio {
 /// levels and the width w >= 0.3 px); the model is symmetric about the line, so an edge sampled at every phase of the
 /// pixel grid gives an unbiased line, where per-row crossings carry a phase sawtooth of up to ~0.1 px. Corners are
 /// the adjacent lines' intersections. Returns whether it replaced them. About 0.2 ms per tag.
-bool refineTagCorners(const cv::Mat& gray, std::array<Vec2, 4>& corners, int border_cells, double max_shift_px = 1.5);
+/// `undistorted`: the camera's (the image must have its size), or nullptr for straight edges in pixels.
+bool refineTagCorners(const cv::Mat& gray, std::array<Vec2, 4>& corners, int border_cells, double max_shift_px = 1.5,
+                      const UndistortedPixels* undistorted = nullptr);
 
 /// Each border edge of the quad `corners` sampled at 7 points (15-85 % of its length): at each, the image's
 /// dark-to-bright step is the steepest rise of the intensity along the outward normal within +-0.8 cell (the
@@ -33,7 +59,9 @@ struct EdgeCorners {
   bool found = false;      ///< every edge has >= 4 steps on a line: `corners` holds the result
   std::array<Vec2, 4> corners{};
 };
-EdgeCorners cornersFromEdges(const cv::Mat& gray, const std::array<Vec2, 4>& corners, int border_cells);
+/// `undistorted` as for refineTagCorners (the lines are fitted through the steps' undistorted places).
+EdgeCorners cornersFromEdges(const cv::Mat& gray, const std::array<Vec2, 4>& corners, int border_cells,
+                             const UndistortedPixels* undistorted = nullptr);
 
 /// The corner outlier check behind DetectorConfig::max_edge_offset_px: the largest number, over the four edges, of
 /// samples whose step lies further than `tolerance_px` from the quad's edge or is not found. A corner moved by d
