@@ -35,6 +35,10 @@ using Clock = std::chrono::steady_clock;
 // centimetres off is within it), and the rotation error it warns about [deg] (three of its sigmas too)
 constexpr double kExtrinsicCheckSigmaRot = 0.05, kExtrinsicCheckSigmaPos = 0.01;
 constexpr double kExtrinsicWarnDeg = 1.0;
+// the check settles once its sigma is this small [deg]: a rotation error at the warning angle is then 20 sigma out
+// (renders: 2-6 s; the real EuRoC recording: 4 s, where the estimate still wanders by 0.2 deg after it, at a
+// sigma of 0.005-0.025 deg)
+constexpr double kExtrinsicCheckSettledDeg = 0.05;
 double seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
 
 // Detection on its own thread, in the order frames are submitted: while the filter takes frame k, the detector works
@@ -114,6 +118,23 @@ class DetectionWorker {
   double busy_s_ = 0;
   std::thread thread_;  // last: started after everything it uses exists, joined first
 };
+
+// The extrinsics check's result: the angle between the checking filter's camera-IMU rotation and the
+// calibration's, and its sigma along that axis [deg]; false (nothing written) before that filter has started.
+bool checkedRotation(const TagEkf& checker, const Calibration& calib, double* deg, double* sigma_deg) {
+  if (!checker.initialised()) return false;
+  const ekf::EkfState& s = checker.ekfState();
+  const int o = s.x.extrinsicsIndex();
+  if (o < 0) return false;
+  // right perturbation, as every block: R_est = R_calib Exp(d)
+  const Vec3 d = logQuat(calib.T_imu_cam.q.conjugate() * s.x.T_imu_cam().q);
+  const Mat3 P = s.P.block<3, 3>(o + 3, o + 3);
+  const double angle = d.norm();
+  const double var = angle > 1e-12 ? d.dot(P * d) / (angle * angle) : P.trace() / 3.0;
+  *deg = angle * 180.0 / M_PI;
+  *sigma_deg = std::sqrt(std::max(0.0, var)) * 180.0 / M_PI;
+  return true;
+}
 
 void writeStateRow(std::FILE* f, const FilterState& s, const Mat6& Pp, const Mat3& Pv) {
   const Pose& T = s.T_ref_imu;
@@ -246,7 +267,10 @@ void writeSummaryTo(const std::string& path, const RunResult& r) {
                c.frames_skipped, jsonIds(r.disabled_tags).c_str(), jsonIds(r.duplicated_ids).c_str(),
                r.extrinsic_rotation_deg < 0 ? "null"
                                             : ("{\"deg\": " + jsonNumber(r.extrinsic_rotation_deg) + ", \"sigma_deg\": " +
-                                               jsonNumber(r.extrinsic_rotation_sigma_deg) + "}").c_str(),
+                                               jsonNumber(r.extrinsic_rotation_sigma_deg) + ", \"settled_s\": " +
+                                               (r.extrinsic_check_settled_s < 0 ? std::string("null")
+                                                                                : jsonNumber(r.extrinsic_check_settled_s)) +
+                                               "}").c_str(),
                jsonNumber(r.meanNis()).c_str(), static_cast<size_t>(r.n_states),
                jsonNumber(c.start_t_ns < 0 || r.first_frame_t_ns < 0
                               ? -1.0
@@ -504,6 +528,13 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     const auto t1 = Clock::now();
     ekf.addFrame(t_imu, dets);
     check([&](TagEkf& k) { k.addFrame(t_imu, dets); });
+    // once settled, the check's result is kept and its filter dropped: it would double the filter's cost
+    if (checker && checkedRotation(*checker, calib, &res.extrinsic_rotation_deg, &res.extrinsic_rotation_sigma_deg) &&
+        res.extrinsic_rotation_sigma_deg <= kExtrinsicCheckSettledDeg) {
+      res.extrinsic_check_settled_s =
+          static_cast<double>(t_imu - (res.first_frame_t_ns < 0 ? t_imu : res.first_frame_t_ns)) * 1e-9;
+      checker.reset();
+    }
     res.time_filter_s += seconds(Clock::now() - t1);
     if (opts.on_frame) opts.on_frame(ekf, t_imu);
     int accepted = 0;
@@ -665,19 +696,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   res.reference_tag = ekf.referenceTagId();
   res.map = ekf.map();
   res.disabled_tags = ekf.disabledTags();
-  if (checker && checker->initialised()) {
-    const ekf::EkfState& s = checker->ekfState();
-    const int o = s.x.extrinsicsIndex();
-    if (o >= 0) {
-      // right perturbation, as every block: R_est = R_calib Exp(d)
-      const Vec3 d = logQuat(calib.T_imu_cam.q.conjugate() * s.x.T_imu_cam().q);
-      const Mat3 P = s.P.block<3, 3>(o + 3, o + 3);
-      const double angle = d.norm();
-      const double var = angle > 1e-12 ? d.dot(P * d) / (angle * angle) : P.trace() / 3.0;
-      res.extrinsic_rotation_deg = angle * 180.0 / M_PI;
-      res.extrinsic_rotation_sigma_deg = std::sqrt(std::max(0.0, var)) * 180.0 / M_PI;
-    }
-  }
+  if (checker) checkedRotation(*checker, calib, &res.extrinsic_rotation_deg, &res.extrinsic_rotation_sigma_deg);
   res.duplicated_ids.assign(ekf.duplicatedIds().begin(), ekf.duplicatedIds().end());
   if (ekf.initialised() && (opts.filter.intrinsics.estimate || opts.filter.time_offset.estimate))
     res.final_state = ekf.stateAtLastFrame();

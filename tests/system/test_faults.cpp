@@ -214,6 +214,9 @@ TEST(Faults, ExtrinsicRotated2deg) {
   const FaultOutcome clean = runFault(baseline(), checked, 0.0);
   const FaultOutcome o = runFault(c, checked, 0.0, &clean);
   print("extrinsic rotated by 2 deg", o);
+  std::printf("[ info ] rotation check: %.3f +- %.3f deg (settled %.2f s); without the error %.3f +- %.3f deg\n",
+              o.run.extrinsic_rotation_deg, o.run.extrinsic_rotation_sigma_deg, o.run.extrinsic_check_settled_s,
+              clean.run.extrinsic_rotation_deg, clean.run.extrinsic_rotation_sigma_deg);
   EXPECT_LT(o.peak_p, 0.03) << "diverged";
   EXPECT_NEAR(o.run.extrinsic_rotation_deg, 2.0, 0.1) << "the check measures the error";
   EXPECT_TRUE(warned(o.run, "camera-IMU rotation")) << "and reports it";

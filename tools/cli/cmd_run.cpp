@@ -134,9 +134,13 @@ int runMain(const RunArgs& a) {
             << c.detections << ", tags " << r.map.tags.size() << ", gated outliers " << c.outliers_gated
             << ", re-initialisations " << c.reinitialisations << ", mean NIS " << r.meanNis() << " (8 rows)\n";
   std::cout << r.startupReport(opts.filter) << "\n";
-  if (r.extrinsic_rotation_deg >= 0)
-    std::printf("camera-IMU rotation check: the data put it %.2f +- %.2f deg from the calibration's\n",
-                r.extrinsic_rotation_deg, r.extrinsic_rotation_sigma_deg);
+  if (r.extrinsic_rotation_deg >= 0) {
+    char settled[64] = "";
+    if (r.extrinsic_check_settled_s >= 0)
+      std::snprintf(settled, sizeof settled, " (settled %.1f s after the first frame)", r.extrinsic_check_settled_s);
+    std::printf("camera-IMU rotation check: the data put it %.2f +- %.2f deg from the calibration's%s\n",
+                r.extrinsic_rotation_deg, r.extrinsic_rotation_sigma_deg, settled);
+  }
   for (const std::string& w : r.warnings()) std::cout << w << "\n";
   if (opts.filter.corner_noise.estimate_scale)
     std::cout << "corner noise (scale auto): the model scaled by " << c.corner_noise_scale << " at the end; at the start "
@@ -207,8 +211,8 @@ void addRunCommand(CLI::App& app, Action& action) {
                 "do not take the tag family and sizes from a simulated scene's description (use the config's)");
   sub->add_flag("--no-eval", args->no_eval, "do not print accuracy even when ground truth is available");
   sub->add_flag("--no-extrinsic-check", args->no_extrinsic_check,
-                "skip the camera-IMU rotation check (a second filter that estimates the extrinsics beside the first: "
-                "it doubles the filter's cost, which shows on corner-file replays of large boards)");
+                "skip the camera-IMU rotation check (a second filter that estimates the extrinsics beside the first "
+                "until it has settled, at 0.05 deg: it doubles the filter's cost for those first seconds)");
   sub->add_flag("--detect-only", args->detect_only,
                 "read and detect only, no filter (frames.csv, summary.json): the throughput a run can reach at most");
   sub->callback([&action, args] { action = [args] { return runMain(*args); }; });

@@ -68,7 +68,8 @@ struct RunOptions {
   std::function<void(const TagEkf&)> on_imu;
   /// Check the calibration's camera-IMU rotation: a second filter that estimates the extrinsics runs beside the
   /// first on the same data (its estimate is not used) and RunResult::extrinsic_check says how far from the
-  /// calibration the data put them. It doubles the filter's cost (a few per cent of a run on images).
+  /// calibration the data put them. It runs until its sigma is 0.05 deg (a 1 deg error then 20 sigma out; 2-6 s on
+  /// renders and on the real EuRoC recording), at the filter's cost again until then.
   bool check_extrinsics = false;
   /// When set and it becomes true (e.g. from a SIGINT handler), the run stops after the current event and writes
   /// its outputs so far, marked incomplete.
@@ -91,6 +92,9 @@ struct RunResult {
   /// The camera-IMU rotation the data prefer against the calibration's (RunOptions::check_extrinsics): the angle of
   /// R_calib^T R_estimated and its 1-sigma [deg]; negative when not checked (or the checking filter failed).
   double extrinsic_rotation_deg = -1.0, extrinsic_rotation_sigma_deg = -1.0;
+  /// When that check settled (its sigma at 0.05 deg; the result is then kept and its filter dropped), from the
+  /// first frame [s]; negative: it ran to the end of the data.
+  double extrinsic_check_settled_s = -1.0;
   std::vector<int> disabled_tags;      ///< taken out of the state as inconsistent (TagEkf::disabledTags)
   std::vector<int> duplicated_ids;     ///< detected twice in one frame (TagEkf::duplicatedIds)
   /// Warnings on the input the run found (tags disabled, duplicated ids), one line each, empty if none.
