@@ -219,6 +219,9 @@ TEST(Faults, ExtrinsicRotated2deg) {
               clean.run.extrinsic_rotation_deg, clean.run.extrinsic_rotation_sigma_deg);
   EXPECT_LT(o.peak_p, 0.03) << "diverged";
   EXPECT_NEAR(o.run.extrinsic_rotation_deg, 2.0, 0.1) << "the check measures the error";
+  // and settles within the 20 s (measured 6.0 s), its result then kept and its filter dropped
+  EXPECT_GE(o.run.extrinsic_check_settled_s, 0.0);
+  EXPECT_LE(o.run.extrinsic_rotation_sigma_deg, 0.05);
   EXPECT_TRUE(warned(o.run, "camera-IMU rotation")) << "and reports it";
   EXPECT_LT(clean.run.extrinsic_rotation_deg, 0.2);
   EXPECT_FALSE(warned(clean.run, "camera-IMU rotation")) << "a right calibration raises no warning";

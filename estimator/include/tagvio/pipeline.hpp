@@ -25,7 +25,8 @@
 ///   tags.yaml       the estimated map (tag_map.hpp format).
 ///   summary.json    counts (frames, detections, tags, gated outliers, re-initialisations), `disabled_tags` and
 ///                   `duplicated_ids` (inconsistent input, see RunResult::warnings), `extrinsic_rotation_check`
-///                   (RunOptions::check_extrinsics: `{deg, sigma_deg}`, null without it), mean NIS, time per
+///                   (RunOptions::check_extrinsics: `{deg, sigma_deg, settled_s}`, settled_s null when it ran to the
+///                   end; null without it), mean NIS, time per
 ///                   stage [s], the source description; with an online calibration its final values and sigmas
 ///                   (`intrinsics: {names, values, sigma}`, `timeshift_cam_imu: {value_s, sigma_s}`).
 #include <atomic>
