@@ -201,7 +201,7 @@ TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
   const double rms = std::sqrt(ss / double(r.size()));
   std::printf("[ detector ] aprilgrid on raw EuRoC image: %zu of 36 tags, board homography rms %.3f px, worst %.3f "
               "px, %d of %zu corners over 0.5 px\n", found.size(), rms, worst, over, r.size());
-  EXPECT_LT(rms, 0.25);    // measured 0.220 (0.216 with straight edges: the lens bows these edges by < 0.1 px)
+  EXPECT_LT(rms, 0.25);    // measured 0.220 (0.216 with straight edges: the lens bows these edges by <= 0.1 px)
   EXPECT_LE(over, 1);      // measured 1 of 140 (0.505 px)
   EXPECT_LT(worst, 0.6);
 

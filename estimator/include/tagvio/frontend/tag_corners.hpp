@@ -6,8 +6,9 @@
 /// the tag's `border_cells` (the family's width at the border: 8 for tag36h11, 10 for aprilgrid). A border edge is
 /// straight in the scene, and so in undistorted pixels: given the camera's UndistortedPixels, the fits take place
 /// there and the corners are distorted back; without, they assume no lens distortion over one tag. (On the EuRoC
-/// camera, k1 = -0.28, a 35 px edge bows by 0.05-0.27 px off its chord; a line fitted to the bowed edge moves both
-/// corners by about 0.8 of that.)
+/// camera, k1 = -0.28, the real AprilGrid image's 35 px edges bow by up to 0.10 px off their chords, median 0.03 px;
+/// a tag near an image corner by tenths of a pixel, which a straight line fitted to the bowed edge carries into
+/// both of its corners.)
 #include <array>
 #include <optional>
 #include <vector>
@@ -20,7 +21,7 @@
 namespace tagvio {
 
 /// Undistorted pixel coordinates (the pinhole of the same fx, fy, cx, cy) of every pixel centre of one camera,
-/// computed once (about 30 ms for 752 x 480), and the exact maps both ways for any point.
+/// computed once (about 60 ms for 752 x 480 on a 2-core machine), and the exact maps both ways for any point.
 class UndistortedPixels {
  public:
   explicit UndistortedPixels(const CameraModel& cam);
