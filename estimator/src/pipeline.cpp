@@ -36,7 +36,7 @@ using Clock = std::chrono::steady_clock;
 constexpr double kExtrinsicCheckSigmaRot = 0.05, kExtrinsicCheckSigmaPos = 0.01;
 constexpr double kExtrinsicWarnDeg = 1.0;
 // the check settles once its sigma is this small [deg]: a rotation error at the warning angle is then 20 sigma out
-// (renders: 2-6 s; the real EuRoC recording: 4 s, where the estimate still wanders by 0.2 deg after it, at a
+// (renders: 2-6 s; the real EuRoC recording: 2.5 s, where the estimate still wanders by 0.2 deg after it, at a
 // sigma of 0.005-0.025 deg)
 constexpr double kExtrinsicCheckSettledDeg = 0.05;
 double seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
@@ -46,7 +46,10 @@ double seconds(Clock::duration d) { return std::chrono::duration<double>(d).coun
 // used only by this thread (it is not thread-safe); its errors reach the caller through the future.
 class DetectionWorker {
  public:
-  explicit DetectionWorker(DetectorConfig cfg) : cfg_(std::move(cfg)) {}
+  /// `calib`: the rig, whose cameras' distortion the detector's corner re-fits undo
+  DetectionWorker(DetectorConfig cfg, const Calibration& calib) : cfg_(std::move(cfg)) {
+    for (int k = 0; k < calib.numCameras(); ++k) cameras_.push_back(calib.cameraCalibration(k).camera);
+  }
   ~DetectionWorker() {
     if (!thread_.joinable()) return;
     {
@@ -59,7 +62,11 @@ class DetectionWorker {
   DetectionWorker(const DetectionWorker&) = delete;
   DetectionWorker& operator=(const DetectionWorker&) = delete;
 
-  std::future<std::vector<TagDetection>> submit(cv::Mat image, const CameraModel& camera) {
+  /// `camera`: the index of the image's camera in the rig
+  std::future<std::vector<TagDetection>> submit(cv::Mat image, int camera) {
+    if (camera < 0 || camera >= static_cast<int>(cameras_.size()))
+      throw ConfigError("a frame of camera " + std::to_string(camera) + ", but the calibration has " +
+                        std::to_string(cameras_.size()) + " camera(s)");
     Job job{std::move(image), camera, {}};
     auto fut = job.done.get_future();
     {
@@ -79,7 +86,7 @@ class DetectionWorker {
  private:
   struct Job {
     cv::Mat image;
-    CameraModel camera;
+    int camera = 0;
     std::promise<std::vector<TagDetection>> done;
   };
   void work() {
@@ -95,7 +102,7 @@ class DetectionWorker {
       const auto t0 = Clock::now();
       try {
         if (!detector_) detector_ = std::make_unique<TagDetector>(cfg_);
-        auto dets = detector_->detect(job.image, &job.camera);
+        auto dets = detector_->detect(job.image, &cameras_[static_cast<size_t>(job.camera)]);
         addBusy(seconds(Clock::now() - t0));
         job.done.set_value(std::move(dets));
       } catch (...) {
@@ -110,6 +117,7 @@ class DetectionWorker {
   }
 
   DetectorConfig cfg_;
+  std::vector<CameraModel> cameras_;
   std::unique_ptr<TagDetector> detector_;
   mutable std::mutex m_;
   std::condition_variable cv_;
@@ -506,7 +514,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     SensorEvent ev;
     std::optional<std::future<std::vector<TagDetection>>> dets;
   };
-  DetectionWorker detection(opts.detector);
+  DetectionWorker detection(opts.detector, calib);
   std::deque<Pending> pending;
   int frames_pending = 0;
   bool exhausted = false;
@@ -649,7 +657,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
           Pending p{std::move(*ev), std::nullopt};
           if (const auto* frame = std::get_if<CameraFrame>(&p.ev)) {
             ++frames_pending;
-            if (!frame->detections && !frame->image.empty()) p.dets = detection.submit(frame->image, calib.cameraCalibration(frame->camera).camera);
+            if (!frame->detections && !frame->image.empty()) p.dets = detection.submit(frame->image, frame->camera);
           }
           pending.push_back(std::move(p));
         } else {
