@@ -541,13 +541,13 @@ Eigen::MatrixXd denseJosephUpdate(const Eigen::MatrixXd& P, const Eigen::MatrixX
 }
 
 // a random tag-like Jacobian: 8 rows, blocks at the IMU pose, a tag, an offset block and a 3-column shared block
-ekf::BlockJacobian randomBlocks(std::mt19937& rng, int n) {
+ekf::BlockJacobian randomBlocks(std::mt19937& rng, int n, double scale = 50.0) {
   std::normal_distribution<double> n01;
   ekf::BlockJacobian H;
   for (const auto& [col, w] : std::vector<std::pair<int, int>>{{0, 6}, {17, 6}, {n - 12, 6}, {n - 3, 3}}) {
     Eigen::MatrixXd B(8, w);
     for (int i = 0; i < 8; ++i)
-      for (int j = 0; j < w; ++j) B(i, j) = 50.0 * n01(rng);
+      for (int j = 0; j < w; ++j) B(i, j) = scale * n01(rng);
     H.push_back({col, B});
   }
   return H;
@@ -597,29 +597,39 @@ TEST(FilterMath, KalmanUpdateMatchesTextbookAndGates) {
 }
 
 // 2000 updates of ever more certain measurements (0.01 px on a 1 m / 1 rad prior, Jacobians ~50 px per unit) on a
-// 59-dim state: the structured update agrees with the dense Joseph form to round-off at every step and P stays
-// symmetric positive definite, the guarantee the Joseph form is used for
+// 59-dim state, in frames of 10: the structured update, one at a time or with the frame's downdates deferred
+// (UpdateSequence), agrees with the dense Joseph form to round-off at every frame and P stays symmetric positive
+// definite, the guarantee the Joseph form is used for
 TEST(FilterMath, StructuredUpdateKeepsTheCovariancePositiveDefinite) {
   std::mt19937 rng(11);
   const int n = 59;
   const Eigen::MatrixXd Rm = 1e-4 * Eigen::MatrixXd::Identity(8, 8);
-  Eigen::MatrixXd P = randomCovariance(rng, n, 1.0), P_dense = P;
-  double worst_rel = 0.0;
-  for (int k = 0; k < 2000; ++k) {
-    const ekf::BlockJacobian Hb = randomBlocks(rng, n);
-    ekf::kalmanUpdate(P, Hb, Eigen::VectorXd::Zero(8), Rm, 1e9);
-    P_dense = denseJosephUpdate(P_dense, ekf::denseJacobian(Hb, n), Rm);
-    P_dense = 0.5 * (P_dense + P_dense.transpose()).eval();
+  Eigen::MatrixXd P = randomCovariance(rng, n, 1.0), P_seq = P, P_dense = P;
+  double worst_rel = 0.0, worst_rel_seq = 0.0;
+  for (int frame = 0; frame < 200; ++frame) {
+    ekf::UpdateSequence seq(P_seq);
+    for (int k = 0; k < 10; ++k) {
+      const ekf::BlockJacobian Hb = randomBlocks(rng, n);
+      ekf::kalmanUpdate(P, Hb, Eigen::VectorXd::Zero(8), Rm, 1e9);
+      seq.update(Hb, Eigen::VectorXd::Zero(8), Rm, 1e9);
+      P_dense = denseJosephUpdate(P_dense, ekf::denseJacobian(Hb, n), Rm);
+      P_dense = 0.5 * (P_dense + P_dense.transpose()).eval();
+    }
+    seq.apply();
     worst_rel = std::max(worst_rel, (P - P_dense).norm() / P_dense.norm());
-    // a little process noise between the updates, as propagation adds
-    P.diagonal().array() += 1e-8;
-    P_dense.diagonal().array() += 1e-8;
-    const Eigen::LLT<Eigen::MatrixXd> llt(P);
-    ASSERT_EQ(llt.info(), Eigen::Success) << "update " << k;
-    ASSERT_EQ((P - P.transpose()).norm(), 0.0);
+    worst_rel_seq = std::max(worst_rel_seq, (P_seq - P_dense).norm() / P_dense.norm());
+    // a little process noise between the frames, as propagation adds
+    for (Eigen::MatrixXd* Q : {&P, &P_seq, &P_dense}) Q->diagonal().array() += 1e-8;
+    for (const Eigen::MatrixXd* Q : {&P, &P_seq}) {
+      const Eigen::LLT<Eigen::MatrixXd> llt(*Q);
+      ASSERT_EQ(llt.info(), Eigen::Success) << "frame " << frame;
+      ASSERT_EQ((*Q - Q->transpose()).norm(), 0.0);
+    }
   }
-  std::printf("structured vs dense Joseph update over 2000 steps: worst relative difference %.2e\n", worst_rel);
+  std::printf("structured vs dense Joseph update over 2000 steps: worst relative difference %.2e, deferred %.2e\n",
+              worst_rel, worst_rel_seq);
   EXPECT_LT(worst_rel, 1e-9);
+  EXPECT_LT(worst_rel_seq, 1e-9);
 }
 
 // a frame's updates with the mirror deferred (only the lower triangle kept) and one mirrorLower after the last give
@@ -645,6 +655,50 @@ TEST(FilterMath, DeferredMirrorEqualsMirroringEveryUpdate) {
     ASSERT_TRUE(Q.allFinite());
     EXPECT_EQ((P - Q).norm(), 0.0) << "frame " << frame;
   }
+}
+
+// a frame's updates with their downdates deferred (UpdateSequence) give the NIS, gate decisions, corrections and
+// final P of the same updates applied one at a time, to round-off, whether the kept rows are applied once at the
+// end or every few updates; the upper triangle is never read
+TEST(FilterMath, DeferredDowndatesEqualUpdatesInTurn) {
+  std::mt19937 rng(13);
+  const int n = 83;
+  // each update shrinks the variances it sees by a factor of a few, as a frame's tags do (the extreme case is
+  // in StructuredUpdateKeepsTheCovariancePositiveDefinite)
+  const Eigen::MatrixXd Rm = 1e-2 * Eigen::MatrixXd::Identity(8, 8);
+  std::normal_distribution<double> n01;
+  int gated = 0, accepted = 0;
+  for (const Eigen::Index max_rows : {Eigen::Index{8}, Eigen::Index{24}, Eigen::Index{1000}}) {
+    for (int frame = 0; frame < 20; ++frame) {
+      Eigen::MatrixXd P = randomCovariance(rng, n, 1.0), Q = P;
+      Q.triangularView<Eigen::StrictlyUpper>().setConstant(std::nan(""));  // poison: must never be read
+      ekf::UpdateSequence seq(Q, max_rows);
+      for (int k = 0; k < 12; ++k) {
+        const ekf::BlockJacobian Hb = randomBlocks(rng, n, 0.03);
+        Eigen::VectorXd r(8);
+        for (int i = 0; i < 8; ++i) r(i) = 0.1 * n01(rng);
+        // every third update gated, the gated one in between accepted ones
+        const double gate = k % 3 == 1 ? 0.0 : 1e9;
+        const ekf::KalmanResult a = ekf::kalmanUpdate(P, Hb, r, Rm, gate);
+        const ekf::KalmanResult b = seq.update(Hb, r, Rm, gate);
+        ASSERT_NEAR(a.nis, b.nis, 1e-9 * a.nis);
+        ASSERT_EQ(a.accepted, b.accepted);
+        if (a.accepted) {
+          ++accepted;
+          ASSERT_LT((a.dx - b.dx).norm(), 1e-9 * a.dx.norm());
+        } else {
+          ++gated;
+        }
+      }
+      seq.apply();
+      ASSERT_TRUE(Q.allFinite());
+      EXPECT_EQ((Q - Q.transpose()).norm(), 0.0);
+      EXPECT_LT((P - Q).norm(), 1e-11 * P.norm()) << "frame " << frame << ", max_rows " << max_rows;
+    }
+  }
+  std::printf("deferred downdates: %d updates accepted, %d gated\n", accepted, gated);
+  EXPECT_EQ(gated, 240);
+  EXPECT_EQ(accepted, 480);
 }
 
 // exact IMU from an analytic motion, integrated as the filter does (midpoint of sample pairs): < 1 mm in 1 s

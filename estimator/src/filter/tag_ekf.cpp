@@ -357,12 +357,11 @@ bool TagEkf::updateTag(const TagDetection& det) {
   const Eigen::MatrixXd Rm = m.R * std::exp(log_zone_f2_[static_cast<size_t>(rec.image_zone)]);
   const Eigen::VectorXd r = m.r;
   ekf::KalmanResult res;
-  if (stacking_) {
+  if (stack_) {
     // linearised at the frame's prior (the mean is not moved until all known tags are done), sequential in the
     // covariance and the accumulated correction: equal to one stacked update at the prior
     // (P's upper triangle is mirrored once after the frame's last update)
-    res = ekf::kalmanUpdate(s_.P, H, (r - ekf::applyJacobian(H, stack_dx_)).eval(), Rm, cfg_.update.chi2_threshold,
-                            false);
+    res = stack_->update(H, (r - ekf::applyJacobian(H, stack_dx_)).eval(), Rm, cfg_.update.chi2_threshold);
     if (res.accepted) stack_dx_ += res.dx;
   } else {
     // (the start frame's other tags: one at a time)
@@ -622,6 +621,32 @@ std::vector<const TagDetection*> TagEkf::usableOthers(const std::vector<TagDetec
   return out;
 }
 
+void TagEkf::checkCovariance(int64_t t_ns) {
+  // the covariance must stay positive definite: the caller decides what to do if not. Every frame: finite, and
+  // the blocks the outputs read (the IMU state, each tag's pose) positive definite; the whole P every
+  // kFullCheckFrames frames. Its Cholesky factor costs n^3 / 6 multiply-adds, on a 36-tag board with its corner
+  // offsets (n = 450) more than a quarter of the filter's time when done every frame (docs/performance.md)
+  constexpr int kFullCheckFrames = 10;
+  auto fail = [&] {
+    throw RuntimeFailure("TagEkf: covariance is no longer positive definite at t = " + std::to_string(t_ns) + " ns");
+  };
+  if (!s_.P.allFinite()) fail();
+  if (--frames_to_full_check_ < 0) {
+    frames_to_full_check_ = kFullCheckFrames - 1;
+    // (a clone of this frame equals the current pose, exactly correlated with it until the next propagation: left
+    // out)
+    const auto& clones = s_.x.clones();
+    const int checked = s_.dim() - (!clones.empty() && clones.back().t_ns == t_ns_ ? 6 : 0);
+    if (Eigen::LLT<Eigen::MatrixXd>(s_.P.topLeftCorner(checked, checked)).info() != Eigen::Success) fail();
+    return;
+  }
+  if (Eigen::LLT<ekf::Mat17>(s_.P.topLeftCorner<kImuDim, kImuDim>()).info() != Eigen::Success) fail();
+  for (int id : s_.x.tagIds()) {
+    const int o = s_.x.tagIndex(id);
+    if (Eigen::LLT<Mat6>(s_.P.block<6, 6>(o, o)).info() != Eigen::Success) fail();
+  }
+}
+
 void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
   // undo the detector's systematic inward corner bias (corner_bias_px, outward from the corner centroid), and
   // split cam0's detections (the primary camera) from those of the other cameras
@@ -635,6 +660,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
   }
   ++counters_.frames;
   last_updates_.clear();
+  stack_.reset();  // (left engaged only by an update that threw)
   if (!raw_dets.empty()) ++counters_.frames_with_detections;
   counters_.detections += static_cast<long>(raw_dets.size());
   measureCornerNoise(dets);
@@ -671,7 +697,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     bool any_accepted = false;
     // every known tag of the frame is linearised at the same prior (the point the observability constraint
     // assumes); the accepted corrections are accumulated and applied after the last one
-    stacking_ = true;
+    stack_.emplace(s_.P);
     stack_dx_ = Eigen::VectorXd::Zero(s_.dim());
     for (const auto& d : dets) {
       if (count[d.id] == 1 && known(d.id)) {
@@ -681,8 +707,8 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     }
     const std::vector<const TagDetection*> others = usableOthers(other_dets);
     for (const TagDetection* d : others) any_accepted = updateTag(*d) || any_accepted;
-    stacking_ = false;
-    ekf::mirrorLower(s_.P);
+    stack_->apply();
+    stack_.reset();
     // the covariance's rotation direction moves with the mean (the next frame's updates, and the new tags below,
     // are linearised at the corrected mean): the transition carries it on from there (flushCovariance)
     s_.correctWithReset(stack_dx_, calib_.gravity);
@@ -698,14 +724,7 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     tag_init_.prune(s_, t_ns_);
     adaptNoiseScale();
   }
-  // the covariance must stay positive definite: the caller decides what to do if not
-  // (a clone of this frame equals the current pose, exactly correlated with it until the next propagation: left out)
-  const auto& clones = s_.x.clones();
-  const int checked = s_.dim() - (!clones.empty() && clones.back().t_ns == t_ns_ ? 6 : 0);
-  const Eigen::LLT<Eigen::MatrixXd> llt(s_.P.topLeftCorner(checked, checked));
-  if (llt.info() != Eigen::Success || !s_.P.allFinite()) {
-    throw RuntimeFailure("TagEkf: covariance is no longer positive definite at t = " + std::to_string(t_ns) + " ns");
-  }
+  checkCovariance(t_ns);
   last_frame_state_ = makeState();
 }
 

@@ -1,6 +1,7 @@
 // The gated, structured Kalman update (update.hpp).
 #include "tagvio/filter/update.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include <Eigen/Cholesky>
@@ -25,16 +26,32 @@ Eigen::MatrixXd denseJacobian(const BlockJacobian& H, int n) {
 
 KalmanResult kalmanUpdate(Eigen::MatrixXd& P, const BlockJacobian& H, const Eigen::VectorXd& r,
                           const Eigen::MatrixXd& Rm, double gate, bool mirror) {
+  UpdateSequence seq(P);
+  KalmanResult res = seq.update(H, r, Rm, gate);
+  if (res.accepted) seq.apply(mirror);  // (a gated update leaves P as it was)
+  return res;
+}
+
+UpdateSequence::UpdateSequence(Eigen::MatrixXd& P, Eigen::Index max_rows) : P_(P), max_rows_(max_rows) {}
+
+KalmanResult UpdateSequence::update(const BlockJacobian& H, const Eigen::VectorXd& r, const Eigen::MatrixXd& Rm,
+                                    double gate) {
   KalmanResult res;
-  const Eigen::Index n = P.rows(), m = r.size();
+  const Eigen::Index n = P_.rows(), m = r.size();
   // P H^T from the involved columns only, read from the lower triangle: rows above the block from the block's
   // rows (P symmetric), the diagonal block as self-adjoint, the rows below as they are
   Eigen::MatrixXd PHt = Eigen::MatrixXd::Zero(n, m);
   for (const auto& b : H) {
     const Eigen::Index c = b.col, w = b.H.cols(), below = n - c - w;
-    if (c > 0) PHt.topRows(c).noalias() += P.block(c, 0, w, c).transpose() * b.H.transpose();
-    PHt.middleRows(c, w).noalias() += P.block(c, c, w, w).selfadjointView<Eigen::Lower>() * b.H.transpose();
-    if (below > 0) PHt.bottomRows(below).noalias() += P.block(c + w, c, below, w) * b.H.transpose();
+    if (c > 0) PHt.topRows(c).noalias() += P_.block(c, 0, w, c).transpose() * b.H.transpose();
+    PHt.middleRows(c, w).noalias() += P_.block(c, c, w, w).selfadjointView<Eigen::Lower>() * b.H.transpose();
+    if (below > 0) PHt.bottomRows(below).noalias() += P_.block(c + w, c, below, w) * b.H.transpose();
+  }
+  // minus what the kept downdates took: W_acc (W_acc^T H^T), W_acc^T H^T from H's columns of W_acc
+  if (rows_ > 0) {
+    Eigen::MatrixXd WtHt = Eigen::MatrixXd::Zero(rows_, m);
+    for (const auto& b : H) WtHt.noalias() += W_.block(b.col, 0, b.H.cols(), rows_).transpose() * b.H.transpose();
+    PHt.noalias() -= W_.leftCols(rows_) * WtHt;
   }
   Eigen::MatrixXd S = Rm;
   for (const auto& b : H) S.noalias() += b.H * PHt.middleRows(b.col, b.H.cols());
@@ -46,12 +63,25 @@ KalmanResult kalmanUpdate(Eigen::MatrixXd& P, const BlockJacobian& H, const Eige
   if (!std::isfinite(res.nis)) throw RuntimeFailure("EKF update: NIS is not finite");
   if (res.nis > gate) return res;
   res.accepted = true;
-  // W^T = L^-1 (P H^T)^T (m x n)
-  const Eigen::MatrixXd Wt = llt.matrixL().solve(PHt.transpose());
-  res.dx.noalias() = Wt.transpose() * w;
-  P.selfadjointView<Eigen::Lower>().rankUpdate(Wt.transpose(), -1.0);
-  if (mirror) mirrorLower(P);
+  // W = P H^T L^-T (n x m), kept for the deferred downdate P <- P - W W^T
+  if (W_.rows() != n || W_.cols() < rows_ + m) W_.conservativeResize(n, std::max(rows_ + m, max_rows_ + m));
+  auto Wk = W_.middleCols(rows_, m);
+  Wk = llt.matrixL().solve(PHt.transpose()).transpose();
+  res.dx.noalias() = Wk * w;
+  rows_ += m;
+  if (rows_ >= max_rows_) applyRows();
   return res;
+}
+
+void UpdateSequence::applyRows() {
+  if (rows_ == 0) return;
+  P_.selfadjointView<Eigen::Lower>().rankUpdate(W_.leftCols(rows_), -1.0);
+  rows_ = 0;
+}
+
+void UpdateSequence::apply(bool mirror) {
+  applyRows();
+  if (mirror) mirrorLower(P_);
 }
 
 }  // namespace tagvio::ekf

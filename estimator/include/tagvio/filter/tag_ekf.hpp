@@ -24,6 +24,7 @@
 #include "tagvio/filter/state.hpp"
 #include "tagvio/filter/tag_init.hpp"
 #include "tagvio/filter/tag_measurement.hpp"
+#include "tagvio/filter/update.hpp"
 
 namespace tagvio {
 
@@ -156,6 +157,7 @@ class TagEkf {
   void decayOffsets(int64_t t_ns);
   void addOffsets(const std::vector<TagDetection>& dets);
   void flushCovariance();
+  void checkCovariance(int64_t t_ns);
   void measureCornerNoise(const std::vector<TagDetection>& dets);
   void setNoiseScale(double k);    ///< the scale and its running log
   void applyNoiseScale(double k);  ///< the scale into the noise model, the start-up and the new-tag tests
@@ -216,7 +218,7 @@ class TagEkf {
   /// observability constraint: the IMU state at which P's rotation direction is N (the last corrected mean)
   std::optional<ekf::ImuNominal> x_lin_;
   /// the frame's known tags are all linearised at its prior: the accumulated correction, applied after the last
-  bool stacking_ = false;
+  std::optional<ekf::UpdateSequence> stack_;  ///< the frame's updates of known tags, while they run
   Eigen::VectorXd stack_dx_;
 
   std::optional<ImuSample> last_imu_;
@@ -224,6 +226,7 @@ class TagEkf {
   std::vector<int> disabled_;
   std::set<int> duplicated_;
   FilterState last_frame_state_;
+  int frames_to_full_check_ = 0;  ///< frames until checkCovariance next factorises the whole P
   std::vector<UpdateRecord> last_updates_;
   mutable FilterCounters counters_;
 };
