@@ -156,7 +156,15 @@ void writeStateRow(std::FILE* f, const FilterState& s, const Mat6& Pp, const Mat
     for (int j = 0; j < 6; ++j) std::fprintf(f, ",%.9g", Pp(i, j));
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j) std::fprintf(f, ",%.9g", Pv(i, j));
-  // online calibration, when estimated: the intrinsics and their sigmas, the time shift and its sigma
+  // online calibration, when estimated: the extrinsics and their covariance, the intrinsics and their sigmas, the
+  // time shift and its sigma
+  if (s.extrinsics_cov.size() > 0) {
+    const Pose& E = s.T_imu_cam;
+    std::fprintf(f, ",%.9f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f", E.p.x(), E.p.y(), E.p.z(), E.q.w(), E.q.x(), E.q.y(),
+                 E.q.z());
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) std::fprintf(f, ",%.9g", s.extrinsics_cov(i, j));
+  }
   if (s.intrinsics_sigma.size() > 0) {
     const Eigen::VectorXd k = s.camera.intrinsics();
     for (int i = 0; i < k.size(); ++i) std::fprintf(f, ",%.12g", k(i));
@@ -179,6 +187,11 @@ std::string statesHeader(const FilterConfig& cfg, const CameraModel& cam) {
     for (int j = 0; j < 6; ++j) h += ",Ppose_" + std::to_string(i) + std::to_string(j);
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j) h += ",Pvel_" + std::to_string(i) + std::to_string(j);
+  if (cfg.extrinsics.estimate) {
+    h += ",ic_p_x,ic_p_y,ic_p_z,ic_q_w,ic_q_x,ic_q_y,ic_q_z";
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) h += ",Pext_" + std::to_string(i) + std::to_string(j);
+  }
   if (cfg.intrinsics.estimate) {
     for (const auto& n : intrinsicNames(cam)) h += "," + n;
     for (const auto& n : intrinsicNames(cam)) h += ",sigma_" + n;
@@ -218,6 +231,16 @@ std::string calibrationJson(const RunResult& r) {
     for (int i = 0; i < v.size(); ++i) o += (i ? ", " : "") + jsonNumber(v(i));
     return o + "]";
   };
+  if (s.extrinsics_cov.size() > 0) {
+    const Pose& E = s.T_imu_cam;
+    const Eigen::VectorXd sd = s.extrinsics_cov.diagonal().cwiseSqrt();
+    Eigen::VectorXd cov(36);
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) cov(6 * i + j) = s.extrinsics_cov(i, j);
+    j += "  \"extrinsics\": {\"T_imu_cam\": {\"p\": " + list(E.p) + ", \"q_wxyz\": " +
+         list(Eigen::Vector4d(E.q.w(), E.q.x(), E.q.y(), E.q.z())) + "}, \"sigma_p_m\": " + list(sd.head<3>()) +
+         ", \"sigma_theta_rad\": " + list(sd.tail<3>()) + ", \"cov\": " + list(cov) + "},\n";
+  }
   if (s.intrinsics_sigma.size() > 0) {
     std::string names = "[";
     for (const auto& n : intrinsicNames(s.camera)) names += (names.size() > 1 ? ", \"" : "\"") + n + "\"";
@@ -706,7 +729,8 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   res.disabled_tags = ekf.disabledTags();
   if (checker) checkedRotation(*checker, calib, &res.extrinsic_rotation_deg, &res.extrinsic_rotation_sigma_deg);
   res.duplicated_ids.assign(ekf.duplicatedIds().begin(), ekf.duplicatedIds().end());
-  if (ekf.initialised() && (opts.filter.intrinsics.estimate || opts.filter.time_offset.estimate))
+  if (ekf.initialised() &&
+      (opts.filter.extrinsics.estimate || opts.filter.intrinsics.estimate || opts.filter.time_offset.estimate))
     res.final_state = ekf.stateAtLastFrame();
   res.time_detect_s = detection.busySeconds();
   res.time_total_s = seconds(Clock::now() - t_start);

@@ -8,10 +8,15 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <functional>
+#include <iterator>
 #include <memory>
 #include <string>
 #include <vector>
+
+#include <unistd.h>
 
 #include "tagvio/core/errors.hpp"
 #include "tagvio/eval/evaluation.hpp"
@@ -20,6 +25,7 @@
 #include "test_paths.hpp"
 
 using namespace tagvio;
+namespace fs = std::filesystem;
 
 namespace {
 
@@ -229,8 +235,35 @@ TEST(Faults, ExtrinsicRotated2deg) {
   online.filter.extrinsics.estimate = true;
   online.filter.extrinsics.sigma_rot = 0.05;
   online.filter.extrinsics.sigma_pos = 0.01;
+  const fs::path out = fs::temp_directory_path() / ("tagvio_faults_ext_" + std::to_string(::getpid()));
+  fs::remove_all(out);
+  online.out_dir = out.string();
   const FaultOutcome e = runFault(c, online, 0.0, &clean);
   print("extrinsic rotated by 2 deg, extrinsics.estimate", e);
   EXPECT_LT(e.post_r, 0.5 * o.post_r);
   EXPECT_LT(e.peak_p, 0.03) << "diverged";
+  // the online estimate and its covariance: near the true rotation (the simulator's, 2 deg from the calibration
+  // written), consistent with its own covariance, and in states.csv and summary.json
+  ASSERT_TRUE(e.run.final_state.has_value());
+  const FilterState& f = *e.run.final_state;
+  ASSERT_EQ(f.extrinsics_cov.rows(), 6);
+  const Vec3 err = logQuat(c.T_imu_cam.q.conjugate() * f.T_imu_cam.q);
+  const Mat3 C = f.extrinsics_cov.bottomRightCorner<3, 3>();
+  const double nees = err.dot(C.ldlt().solve(err));
+  std::printf("[ info ] online extrinsics: %.3f deg from the truth, sigma %.3f deg per axis, NEES %.2f (d = 3)\n",
+              err.norm() * 180 / M_PI, std::sqrt(C.trace() / 3) * 180 / M_PI, nees);
+  EXPECT_LT(nees, 16.27) << "chi2_3(0.999)";
+  EXPECT_LT(err.norm(), 0.1 * M_PI / 180);  // (measured 0.041 deg)
+  std::ifstream states(out / "states.csv");
+  std::string header, row, last;
+  std::getline(states, header);
+  while (std::getline(states, row)) last = row;
+  EXPECT_NE(header.find(",ic_p_x,ic_p_y,ic_p_z,ic_q_w,ic_q_x,ic_q_y,ic_q_z,Pext_00,"), std::string::npos) << header;
+  EXPECT_NE(header.find(",Pext_55"), std::string::npos);
+  EXPECT_EQ(std::count(header.begin(), header.end(), ','), std::count(last.begin(), last.end(), ','));
+  std::ifstream summary(out / "summary.json");
+  const std::string json((std::istreambuf_iterator<char>(summary)), std::istreambuf_iterator<char>());
+  EXPECT_NE(json.find("\"extrinsics\": {\"T_imu_cam\": {\"p\": ["), std::string::npos) << json;
+  EXPECT_NE(json.find("\"sigma_theta_rad\": ["), std::string::npos);
+  fs::remove_all(out);
 }

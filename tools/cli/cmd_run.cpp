@@ -1,5 +1,6 @@
 // tagvio run: the estimator over any source (in-process simulation, EuRoC folder, corner CSVs).
 #include <atomic>
+#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <filesystem>
@@ -149,6 +150,19 @@ int runMain(const RunArgs& a) {
     // the online calibration at the end, against the calibration it started from
     const FilterState& f = *r.final_state;
     const Calibration& cal = src.source->calibration();
+    if (f.extrinsics_cov.size() > 0) {
+      // the estimate against the calibration: rotation angle, translation difference, with their sigmas
+      const Vec3 dth = logQuat(cal.T_imu_cam.q.conjugate() * f.T_imu_cam.q);
+      const Vec3 dp = 1e3 * (f.T_imu_cam.p - cal.T_imu_cam.p);
+      const Vec3 sp = 1e3 * f.extrinsics_cov.diagonal().head<3>().cwiseSqrt();
+      const double sth = std::sqrt(f.extrinsics_cov.diagonal().tail<3>().sum() / 3.0) * 180.0 / M_PI;
+      char b[320];
+      std::snprintf(b, sizeof b,
+                    "online extrinsics: T_imu_cam rotated %.3f deg from the calibration's (sigma %.3f deg per axis), "
+                    "translated [%.2f %.2f %.2f] +- [%.2f %.2f %.2f] mm\n",
+                    dth.norm() * 180.0 / M_PI, sth, dp.x(), dp.y(), dp.z(), sp.x(), sp.y(), sp.z());
+      std::cout << b;
+    }
     if (f.intrinsics_sigma.size() > 0) {
       const Eigen::VectorXd k = f.camera.intrinsics(), k0 = cal.camera.intrinsics();
       const char* names[] = {"fx", "fy", "cx", "cy"};

@@ -11,6 +11,9 @@
 ///                   g_x,g_y,g_z,Ppose_00..Ppose_55 (36, row-major, tangent [dp; dtheta]),Pvel_00..Pvel_22 (9)`
 ///                   one row per frame after its update; p [m], q Hamilton wxyz (R_ref_imu), v [m/s] in ref,
 ///                   w body rate [rad/s] in imu, biases [rad/s], [m/s^2], g gravity in ref [m/s^2]. With online
+///                   extrinsics (filter.extrinsics.estimate) then `ic_p_x,ic_p_y,ic_p_z,ic_q_w,ic_q_x,ic_q_y,ic_q_z`
+///                   (T_imu_cam [m], Hamilton wxyz) and `Pext_00..Pext_55` (its 6x6 covariance, row-major, tangent
+///                   [dp; dtheta] of R^3 x SO(3), the rotation right-perturbed, as the pose's); with online
 ///                   intrinsics (filter.intrinsics.estimate) then `fx,fy,cx,cy,dist_0..` and their sigmas
 ///                   `sigma_fx,..` [px, -]; with the online time offset (filter.time_offset.estimate) then
 ///                   `timeshift_cam_imu,sigma_timeshift_cam_imu` [s] (t_imu = t_cam + shift, calibration + estimate).
@@ -28,7 +31,8 @@
 ///                   (RunOptions::check_extrinsics: `{deg, sigma_deg, settled_s}`, settled_s null when it ran to the
 ///                   end; null without it), mean NIS, time per
 ///                   stage [s], the source description; with an online calibration its final values and sigmas
-///                   (`intrinsics: {names, values, sigma}`, `timeshift_cam_imu: {value_s, sigma_s}`).
+///                   (`extrinsics: {T_imu_cam: {p, q_wxyz}, sigma_p_m, sigma_theta_rad, cov}`,
+///                   `intrinsics: {names, values, sigma}`, `timeshift_cam_imu: {value_s, sigma_s}`).
 #include <atomic>
 #include <cstdint>
 #include <functional>
@@ -108,7 +112,8 @@ struct RunResult {
   std::string failure;                 ///< non-empty if the filter failed (covariance lost) mid-run
   bool complete = true;                ///< false when the run ended before the source did (summary.json)
   std::string end_reason;              ///< why it ended early: "interrupted", "input error: ...", "estimator failed: ..."
-  /// the estimate after the last frame, when the filter estimated intrinsics or the time offset (summary.json)
+  /// the estimate after the last frame, when the filter estimated extrinsics, intrinsics or the time offset
+  /// (summary.json)
   std::optional<FilterState> final_state;
   double meanNis() const;              ///< mean NIS of accepted updates
   /// One line on the start-up: when (seconds after the first frame) and from what the filter started, or why it

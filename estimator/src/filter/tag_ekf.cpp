@@ -178,6 +178,7 @@ FilterState TagEkf::makeState() const {
   if (const int k = s_.x.intrinsicsIndex(); k >= 0)
     st.intrinsics_sigma = s_.P.block(k, k, st.camera.numIntrinsics(), st.camera.numIntrinsics()).diagonal().cwiseSqrt();
   if (const int d = s_.x.timeOffsetIndex(); d >= 0) st.time_offset_sigma_s = std::sqrt(s_.P(d, d));
+  if (const int e = s_.x.extrinsicsIndex(); e >= 0) st.extrinsics_cov = s_.P.block<6, 6>(e, e);
   return st;
 }
 FilterState TagEkf::state() const { return makeState(); }

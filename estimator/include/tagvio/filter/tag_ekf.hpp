@@ -38,6 +38,7 @@ struct FilterState {
   Vec3 gyro_bias = Vec3::Zero();  ///< [rad/s]
   Vec3 g_ref = Vec3::Zero();      ///< gravity in ref [m/s^2]
   Pose T_imu_cam;                 ///< camera in imu (estimated or calibrated) [m]
+  Eigen::MatrixXd extrinsics_cov;  ///< 6x6 covariance of T_imu_cam, tangent [dp; dtheta], when estimated, else empty
   CameraModel camera;             ///< intrinsics (estimated or calibrated)
   Eigen::VectorXd intrinsics_sigma;  ///< sigmas of camera.intrinsics() when estimated, else empty
   double time_offset_s = 0.0;     ///< camera-IMU time shift, t_imu = t_cam + shift (calibration + estimate) [s]
