@@ -118,7 +118,7 @@ fi
 if [ "${SKIP_REFINE:-0}" != 1 ] && [ -d "$EUROC" ]; then
   SHOWN="sh tools/refine_study.sh $BUILD_SHOWN" \
     study refine env REFINE_REAL="$EUROC" REFINE_OUT="$WORK/refine" REFINE_TABLE="$STAGE/refine_table.md" \
-    sh tools/refine_study.sh "$BUILD"
+    REFINE_PLOT="$STAGE/refine.png" sh tools/refine_study.sh "$BUILD"
 fi
 
 # the kept files: summaries and a few plots
@@ -388,7 +388,8 @@ out()
 if "refine" in steps:
     failed(["refine"])
     out("`refine_table.md`: `tagvio refine` against the filter it starts from, on the real recording (against the "
-        "board) and in simulation (20 seeds per scene at measurement level, 3 at image level, against the truth).")
+        "board) and in simulation (20 seeds per scene at measurement level, 3 at image level, against the truth); "
+        "`refine.png`: the real recording, filter and refined.")
 else:
     out("Not regenerated in this run (`SKIP_REFINE=1` or no real recording); `sh tools/refine_study.sh build` runs it "
         "(about 16 min on 2 cores).")
