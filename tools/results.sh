@@ -283,10 +283,14 @@ def mc(title, name, extra=None):
         if q in tags and len(tags) > 3:
             continue
         if q.get("name") == "nis" and len(tags) > 3:  # many tags: one row with their ranges
-            miss = [q2 for q2 in tags if q2.get("meets_target") is False]
-            out("| %d tags | 6 | %s | %s | | | %s | %d meet%s |" % (
+            unjudged = [q2 for q2 in tags if q2.get("judged") is False]
+            miss = [q2 for q2 in tags if q2.get("meets_target") is False and q2 not in unjudged]
+            out("| %d tags | 6 | %s | %s | | | %s | %d meet%s%s |" % (
                 len(tags), rng("steps", "%d"), rng("fraction_inside", "%.1f %%", 100), rng("time_mean_ratio", "%.3f"),
-                len(tags) - len(miss), "; misses: " + ", ".join(
+                len(tags) - len(miss) - len(unjudged),
+                "; %d not judged (%s: present at too few steps)" % (len(unjudged), ", ".join(q2.get("name") for q2 in unjudged))
+                if unjudged else "",
+                "; misses: " + ", ".join(
                     "%s (steps %s, %s inside, mean/d %s)" % (q2.get("name"), q2.get("steps"),
                     f(q2.get("fraction_inside"), "%.1f %%", 100), f(q2.get("time_mean_ratio"), "%.3f")) for q2 in miss)
                 if miss else ""))
