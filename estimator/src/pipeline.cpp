@@ -144,6 +144,19 @@ bool checkedRotation(const TagEkf& checker, const Calibration& calib, double* de
   return true;
 }
 
+// a covariance in states.csv: row-major, each entry after a comma (writeMatrix), under the column names
+// `<prefix>_<i><j>` (matrixNames)
+void writeMatrix(std::FILE* f, const Eigen::MatrixXd& M) {
+  for (Eigen::Index i = 0; i < M.rows(); ++i)
+    for (Eigen::Index j = 0; j < M.cols(); ++j) std::fprintf(f, ",%.9g", M(i, j));
+}
+std::string matrixNames(const std::string& prefix, int n) {
+  std::string h;
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) h += "," + prefix + "_" + std::to_string(i) + std::to_string(j);
+  return h;
+}
+
 void writeStateRow(std::FILE* f, const FilterState& s, const Mat6& Pp, const Mat3& Pv) {
   const Pose& T = s.T_ref_imu;
   std::fprintf(f, "%lld,%.9f,%.9f,%.9f,%.12f,%.12f,%.12f,%.12f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,"
@@ -152,18 +165,15 @@ void writeStateRow(std::FILE* f, const FilterState& s, const Mat6& Pp, const Mat
                s.v_ref.y(), s.v_ref.z(), s.body_rate.x(), s.body_rate.y(), s.body_rate.z(), s.gyro_bias.x(),
                s.gyro_bias.y(), s.gyro_bias.z(), s.accel_bias.x(), s.accel_bias.y(), s.accel_bias.z(), s.g_ref.x(),
                s.g_ref.y(), s.g_ref.z());
-  for (int i = 0; i < 6; ++i)
-    for (int j = 0; j < 6; ++j) std::fprintf(f, ",%.9g", Pp(i, j));
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) std::fprintf(f, ",%.9g", Pv(i, j));
+  writeMatrix(f, Pp);
+  writeMatrix(f, Pv);
   // online calibration, when estimated: the extrinsics and their covariance, the intrinsics and their sigmas, the
   // time shift and its sigma
   if (s.extrinsics_cov.size() > 0) {
     const Pose& E = s.T_imu_cam;
     std::fprintf(f, ",%.9f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f", E.p.x(), E.p.y(), E.p.z(), E.q.w(), E.q.x(), E.q.y(),
                  E.q.z());
-    for (int i = 0; i < 6; ++i)
-      for (int j = 0; j < 6; ++j) std::fprintf(f, ",%.9g", s.extrinsics_cov(i, j));
+    writeMatrix(f, s.extrinsics_cov);
   }
   if (s.intrinsics_sigma.size() > 0) {
     const Eigen::VectorXd k = s.camera.intrinsics();
@@ -183,15 +193,8 @@ std::vector<std::string> intrinsicNames(const CameraModel& cam) {
 
 std::string statesHeader(const FilterConfig& cfg, const CameraModel& cam) {
   std::string h = "#t_ns,p_x,p_y,p_z,q_w,q_x,q_y,q_z,v_x,v_y,v_z,w_x,w_y,w_z,bg_x,bg_y,bg_z,ba_x,ba_y,ba_z,g_x,g_y,g_z";
-  for (int i = 0; i < 6; ++i)
-    for (int j = 0; j < 6; ++j) h += ",Ppose_" + std::to_string(i) + std::to_string(j);
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) h += ",Pvel_" + std::to_string(i) + std::to_string(j);
-  if (cfg.extrinsics.estimate) {
-    h += ",ic_p_x,ic_p_y,ic_p_z,ic_q_w,ic_q_x,ic_q_y,ic_q_z";
-    for (int i = 0; i < 6; ++i)
-      for (int j = 0; j < 6; ++j) h += ",Pext_" + std::to_string(i) + std::to_string(j);
-  }
+  h += matrixNames("Ppose", 6) + matrixNames("Pvel", 3);
+  if (cfg.extrinsics.estimate) h += ",ic_p_x,ic_p_y,ic_p_z,ic_q_w,ic_q_x,ic_q_y,ic_q_z" + matrixNames("Pext", 6);
   if (cfg.intrinsics.estimate) {
     for (const auto& n : intrinsicNames(cam)) h += "," + n;
     for (const auto& n : intrinsicNames(cam)) h += ",sigma_" + n;
@@ -234,9 +237,8 @@ std::string calibrationJson(const RunResult& r) {
   if (s.extrinsics_cov.size() > 0) {
     const Pose& E = s.T_imu_cam;
     const Eigen::VectorXd sd = s.extrinsics_cov.diagonal().cwiseSqrt();
-    Eigen::VectorXd cov(36);
-    for (int i = 0; i < 6; ++i)
-      for (int j = 0; j < 6; ++j) cov(6 * i + j) = s.extrinsics_cov(i, j);
+    const Eigen::MatrixXd cov_rows = s.extrinsics_cov.transpose();  // row-major, as states.csv
+    const Eigen::VectorXd cov = cov_rows.reshaped();
     j += "  \"extrinsics\": {\"T_imu_cam\": {\"p\": " + list(E.p) + ", \"q_wxyz\": " +
          list(Eigen::Vector4d(E.q.w(), E.q.x(), E.q.y(), E.q.z())) + "}, \"sigma_p_m\": " + list(sd.head<3>()) +
          ", \"sigma_theta_rad\": " + list(sd.tail<3>()) + ", \"cov\": " + list(cov) + "},\n";
