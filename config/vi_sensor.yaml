@@ -59,6 +59,12 @@ filter:
     shared_sigma_px: [0.0639588, 0.0317367, 0.0338428]     # offsets shared by the tags of a frame (with the mean shift): shift u, shift v, scale [px]
     shared_time_s: [20, 15.7415, 2.17747]                  # and their correlation times [s]
     camera_offset_correlation: 0.7  # a stereo rig: correlation of cam1's offsets with cam0's (their per-tag corner biases on blurred stereo renders, tools/stereo_corner_bias.py) [-]
+    # tags small in the image: g = 1 / (1 + (side / small_tag_side_px)^small_tag_exponent), side the mean quad edge;
+    # their corners move inward and scatter (tools/small_tag_noise.py fits these on renders of tags 12-100 px wide)
+    small_tag_side_px: 16.8     # side at which g = 1/2 (about 2 px per cell of a tag36h11's 8-cell border square) [px]
+    small_tag_exponent: 7.1     # steepness of g [-]
+    small_tag_white_px: 0.36    # white sigma per corner coordinate at g = 1 [px]
+    small_tag_scale_px: 0.80    # scale-mode sigma (twice the inward shift of each corner) at g = 1 [px]
 
 detector:
   family: tag36h11              # tag36h11 | tag25h9 | tag16h5 | aprilgrid (Kalibr's two-cell border), or a list such as [tag36h11, tag25h9]: the k-th family's ids are offset by k * 1000

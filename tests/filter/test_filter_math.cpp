@@ -447,6 +447,7 @@ TEST(FilterMath, TagMeasurementWithCornerOffsetsMatchesTheStateLayout) {
   ekf::CornerNoiseOptions opt;
   opt.model = ekf::CornerNoiseOptions::Model::GaussMarkov;
   opt.white_px = {{0.05, 0.06, 0.07}};
+  opt.small_tag_white_px = opt.small_tag_scale_px = 0.0;  // the small-tag term: CornerNoiseGrowsForSmallTags
   const ekf::CornerNoiseModel model(opt, 1.0);
   const TagDetection det = v.detection(cam, s.x);
   const ekf::TagMeasurement m = ekf::measureTag(s.x, cam, det, Pose(), 0.12, model);
@@ -484,6 +485,38 @@ TEST(FilterMath, CornerNoiseGrowsWithTheBodyRate) {
   const ekf::CornerNoiseModel m(gm, 1.0, 0.1);
   EXPECT_LT((m.whiteCovariance(Q, 1.5) - m.whiteCovariance(Q) - 0.0225 * ekf::Mat8::Identity()).norm(), 1e-15);
   EXPECT_NEAR(std::pow(m.singleViewSigma(1.5), 2) - std::pow(m.singleViewSigma(), 2), 0.0225, 1e-15);
+}
+
+// small tags: at side s0 the factor is 1/2, and the view's covariance gains g^2 (white^2 I8 + scale^2 q q^T) (q the
+// scale mode), times the model's scale; the single-view sigma and the PnP residual grow accordingly; large tags and
+// the white model are untouched
+TEST(FilterMath, CornerNoiseGrowsForSmallTags) {
+  const std::array<Vec2, 4> quad{{Vec2(10, 10), Vec2(30, 10), Vec2(30, 40), Vec2(10, 40)}};
+  EXPECT_DOUBLE_EQ(ekf::tagSidePx(quad), 25.0);
+  ekf::CornerNoiseOptions gm;
+  gm.small_tag_side_px = 20.0;
+  gm.small_tag_exponent = 6.0;
+  gm.small_tag_white_px = 0.3;
+  gm.small_tag_scale_px = 0.8;
+  gm.scale = 2.0;
+  const ekf::CornerNoiseModel m(gm, 1.0);
+  EXPECT_DOUBLE_EQ(m.smallTagFactor(20.0), 0.5);
+  EXPECT_NEAR(m.smallTagFactor(40.0), 1.0 / 65.0, 1e-15);
+  EXPECT_EQ(m.smallTagFactor(ekf::CornerNoiseModel::kLargeTag), 0.0);
+  Eigen::Matrix<double, 8, 6> Q = Eigen::Matrix<double, 8, 6>::Zero();
+  Q.leftCols<6>() = Eigen::Matrix<double, 8, 8>::Identity().leftCols<6>();
+  const ekf::Mat8 dR = m.whiteCovariance(Q, 0.0, 20.0) - m.whiteCovariance(Q);
+  ekf::Mat8 expected = (2.0 * 0.5 * 0.3) * (2.0 * 0.5 * 0.3) * ekf::Mat8::Identity();
+  expected(2, 2) += (2.0 * 0.5 * 0.8) * (2.0 * 0.5 * 0.8);
+  EXPECT_LT((dR - expected).norm(), 1e-15);
+  EXPECT_NEAR(std::pow(m.singleViewSigma(0.0, 20.0), 2) - std::pow(m.singleViewSigma(), 2),
+              (8.0 * 0.09 + 0.64) / 8.0, 1e-15);
+  EXPECT_NEAR(m.pnpResidualFactor(20.0), std::sqrt(1.0 + 0.15 * 0.15 / (gm.pnp_residual_px * gm.pnp_residual_px)),
+              1e-15);
+  EXPECT_DOUBLE_EQ(m.pnpResidualFactor(ekf::CornerNoiseModel::kLargeTag), 1.0);
+  ekf::CornerNoiseOptions w = ekf::CornerNoiseOptions::white();
+  const ekf::CornerNoiseModel white(w, 0.3);
+  EXPECT_LT((white.whiteCovariance(Q, 0.0, 5.0) - white.whiteCovariance(Q)).norm(), 1e-15);
 }
 
 // the decay of the offsets: x <- phi x, their rows and columns scaled by phi, (1 - phi^2) sigma^2 added, so a

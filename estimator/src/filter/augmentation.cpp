@@ -94,7 +94,9 @@ void augmentTag(EkfState& s, int id, const Pose& C, const Mat6& Sigma, const Cam
     const Eigen::Matrix<double, 8, 6> Q = cornerModeBasis(l.z, l.J);
     if (const int o = s.x.tagOffsetIndex(id); o >= 0) A.middleCols<6>(o) = -J_C * G * Q;
     if (const int g = s.x.sharedOffsetIndex(); g >= 0) A.middleCols<3>(g) = -J_C * G * Q.leftCols<3>();
-    Sigma_C = G * noise.whiteCovariance(Q, (gyro - s.x.imu.bg).norm()) * G.transpose();
+    std::array<Vec2, 4> z_px;
+    for (int i = 0; i < 4; ++i) z_px[static_cast<size_t>(i)] = l.z.segment<2>(2 * i);
+    Sigma_C = G * noise.whiteCovariance(Q, (gyro - s.x.imu.bg).norm(), tagSidePx(z_px)) * G.transpose();
   }
   // augmentation: P_tx = A P, P_tt = A P A^T + J_C Sigma_C J_C^T
   const Eigen::MatrixXd Cx = A * s.P;

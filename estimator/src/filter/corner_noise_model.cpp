@@ -10,8 +10,24 @@ std::string cornerNoiseModelName(CornerNoiseOptions::Model m) {
   return m == CornerNoiseOptions::Model::GaussMarkov ? "gauss_markov" : "white";
 }
 
-Eigen::Matrix<double, 8, 8> CornerNoiseModel::whiteCovariance(const Eigen::Matrix<double, 8, 6>& Q,
-                                                              double rate) const {
+double tagSidePx(const std::array<Vec2, 4>& c) {
+  double sum = 0.0;
+  for (int i = 0; i < 4; ++i) sum += (c[static_cast<size_t>(i)] - c[static_cast<size_t>((i + 1) % 4)]).norm();
+  return sum / 4.0;
+}
+
+double CornerNoiseModel::smallTagFactor(double side_px) const {
+  if (!gaussMarkov() || !(side_px < kLargeTag)) return 0.0;
+  return 1.0 / (1.0 + std::pow(std::max(side_px, 0.0) / opt_.small_tag_side_px, opt_.small_tag_exponent));
+}
+
+double CornerNoiseModel::pnpResidualFactor(double side_px) const {
+  const double base = pnpResidualSigma(), g = smallTagFactor(side_px) * opt_.small_tag_white_px;
+  return base > 0.0 ? std::sqrt(1.0 + g * g / (base * base)) : 1.0;
+}
+
+Eigen::Matrix<double, 8, 8> CornerNoiseModel::whiteCovariance(const Eigen::Matrix<double, 8, 6>& Q, double rate,
+                                                              double side_px) const {
   using Mat8 = Eigen::Matrix<double, 8, 8>;
   const double blur2 = (px_per_radps_ * rate) * (px_per_radps_ * rate);
   const double k = scale_;
@@ -21,6 +37,10 @@ Eigen::Matrix<double, 8, 8> CornerNoiseModel::whiteCovariance(const Eigen::Matri
   Mat8 R = Mat8::Identity() * (sn * sn);
   R += (ss * ss - sn * sn) * Q.leftCols<3>() * Q.leftCols<3>().transpose();
   R += (sr * sr - sn * sn) * Q.rightCols<3>() * Q.rightCols<3>().transpose();
+  if (const double g = k * smallTagFactor(side_px); g > 0.0) {
+    R.diagonal().array() += g * g * opt_.small_tag_white_px * opt_.small_tag_white_px;
+    R += (g * opt_.small_tag_scale_px) * (g * opt_.small_tag_scale_px) * Q.col(2) * Q.col(2).transpose();
+  }
   R.diagonal().array() += blur2;
   return R;
 }
@@ -33,13 +53,16 @@ double CornerNoiseModel::sharedDecay(int j, double dt) const {
   return std::exp(-dt / opt_.shared_time_s[static_cast<size_t>(j)]);
 }
 
-double CornerNoiseModel::singleViewSigma(double rate) const {
+double CornerNoiseModel::singleViewSigma(double rate, double side_px) const {
   const double blur2 = (px_per_radps_ * rate) * (px_per_radps_ * rate);
   const double k = scale_;
   if (!gaussMarkov()) return std::sqrt(k * k * sigma_px_ * sigma_px_ + blur2);
   const double ss = k * opt_.white_px[0], sr = k * opt_.white_px[1], sn = k * opt_.white_px[2];
   double total = 3.0 * ss * ss + 3.0 * sr * sr + 2.0 * sn * sn;
   for (int j = 0; j < kTagOffsets; ++j) total += tagSigma(j) * tagSigma(j);
+  const double g = k * smallTagFactor(side_px);
+  total += g * g * (8.0 * opt_.small_tag_white_px * opt_.small_tag_white_px +
+                    opt_.small_tag_scale_px * opt_.small_tag_scale_px);
   return std::sqrt(total / 8.0 + blur2);
 }
 

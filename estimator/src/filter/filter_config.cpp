@@ -204,7 +204,11 @@ Sections sections(FilterConfig& c) {
         reals("tag_time_s", &cn.tag_time_s, 1e3, gm), reals("shared_sigma_px", &cn.shared_sigma_px, 10.0, gm),
         reals("shared_time_s", &cn.shared_time_s, 1e3, gm),
         real("pnp_residual_px", &cn.pnp_residual_px, 0.0, 10.0),
-        real("camera_offset_correlation", &cn.camera_offset_correlation, 0.0, 1.0)}},
+        real("camera_offset_correlation", &cn.camera_offset_correlation, 0.0, 1.0),
+        positive("small_tag_side_px", &cn.small_tag_side_px),
+        real("small_tag_exponent", &cn.small_tag_exponent, 1.0, 50.0),
+        real("small_tag_white_px", &cn.small_tag_white_px, 0.0, 10.0),
+        real("small_tag_scale_px", &cn.small_tag_scale_px, 0.0, 10.0)}},
   };
 }
 
@@ -293,7 +297,8 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
     }
   if (!c.corner_noise.gaussMarkov())
     for (const char* k : {"white_px", "tag_sigma_px", "tag_time_s", "shared_sigma_px", "shared_time_s", "pnp_residual_px",
-                          "camera_offset_correlation"})
+                          "camera_offset_correlation", "small_tag_side_px", "small_tag_exponent", "small_tag_white_px",
+                          "small_tag_scale_px"})
       if (const auto it = lines.find(std::string("corner_noise.") + k); it != lines.end())
         throw InputError(src, it->second,
                          std::string("filter key 'corner_noise.") + k + "' is only used with corner_noise.model gauss_markov");

@@ -99,7 +99,7 @@ const TagDetection* StartUp::chooseAnchor(int64_t t_ns, const std::vector<TagDet
     // max_rot_sigma (a poor first attitude is linearised badly into every tag initialised from it)
     Pose Cd;
     Mat6 Sd;
-    if (eligible && usable_(d) && tagPnpPose(d, size_of_(d.id), cam_, sigma_px_, ambiguity_px_, true, &Cd, &Sd)) {
+    if (eligible && usable_(d) && tagPnpPose(d, size_of_(d.id), cam_, sigmaPx(d), ambiguity_px_, true, &Cd, &Sd)) {
       const double rot_sigma = attitudeSigma(Sd);
       if (t_ns > counted_ns) {
         last_counted_ns_ = t_ns;
@@ -289,7 +289,7 @@ std::optional<StartResult> StartUp::window(int64_t t_ns, const std::vector<TagDe
   Mat17 P_end;
   double best_cost = std::numeric_limits<double>::infinity(), other_cost = best_cost;
   std::vector<Pose> seeds{C};
-  for (const PnpSolution& p : solveTagPnp(anchor->corners_px, size_of_(anchor->id), cam_, sigma_px_)) {
+  for (const PnpSolution& p : solveTagPnp(anchor->corners_px, size_of_(anchor->id), cam_, sigmaPx(*anchor))) {
     if (logQuat(p.T_cam_tag.q.inverse() * C.q).norm() > 0.035) seeds.push_back(p.T_cam_tag);
   }
   for (const Pose& Cs : seeds) {
@@ -413,7 +413,8 @@ bool StartUp::solveWindow(const std::map<int, Pose>& known, const ImuNominal& gu
       }
       Vec8 z;
       if (predictCorners(cam_, x.T_ref_imu, T_imu_cam_, known.at(o.det->id), size_of_(o.det->id), &z)) {
-        for (int i = 0; i < 4; ++i) r.segment<2>(row + 2 * i) = (o.det->corners_px[i] - z.segment<2>(2 * i)) / sigma_px_;
+        const double sigma = sigmaPx(*o.det);
+        for (int i = 0; i < 4; ++i) r.segment<2>(row + 2 * i) = (o.det->corners_px[i] - z.segment<2>(2 * i)) / sigma;
       } else {
         r.segment<8>(row).setConstant(1e3);  // behind the camera
       }

@@ -41,7 +41,7 @@ TagEkf::TagEkf(const Calibration& calib, const FilterConfig& config)
       noise_(config.corner_noise, config.update.sigma_px, config.update.sigma_px_per_radps),
       prop_(scaledNoise(calib.imu, config.imu.noise_scale), calib.gravity),
       startup_(calib.camera, calib.T_imu_cam, calib.gravity, calib.imu.rate_hz, config.startup, config.extrinsics,
-               noise_.singleViewSigma(), config.new_tags.pnp_ambiguity_px, config.intrinsics, config.time_offset),
+               noise_, config.new_tags.pnp_ambiguity_px, config.intrinsics, config.time_offset),
       tag_init_(calib.camera, config.new_tags, noise_, config.update.chi2_threshold) {
   s_.x.setCalibratedExtrinsics(calib.T_imu_cam);
   s_.x.setCalibratedCamera(calib.camera);
@@ -242,7 +242,8 @@ bool TagEkf::reinitialiseTag(const TagDetection& det) {
   // views are merely worse than the model says (motion blur), and they are dropped instead
   if (!cornersUsable(det)) return false;
   const double rate = last_rate_.norm();
-  const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), s_.x.camera(), noise_.singleViewSigma(rate));
+  const double sigma = noise_.singleViewSigma(rate, ekf::tagSidePx(det.corners_px));
+  const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), s_.x.camera(), sigma);
   if (sols.empty()) return false;
   if (const int o = s_.x.tagIndex(det.id); o >= 0) {
     Mat6 J_X1, J_E1;
@@ -392,10 +393,10 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   // covariance of that chain (as at start-up): X = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1
   Pose C;
   Mat6 Sigma;
+  const double side = ekf::tagSidePx(det.corners_px);
   if (!cornersUsable(det) ||
-      !ekf::tagPnpPose(det, sizeOf(det.id), s_.x.camera(), noise_.singleViewSigma(last_rate_.norm()),
-                       cfg_.new_tags.pnp_ambiguity_px,
-                       false, &C, &Sigma))
+      !ekf::tagPnpPose(det, sizeOf(det.id), s_.x.camera(), noise_.singleViewSigma(last_rate_.norm(), side),
+                       cfg_.new_tags.pnp_ambiguity_px, false, &C, &Sigma))
     return false;
   const bool estimated = s_.x.hasTag(det.id);
   const Pose A = estimated ? s_.x.tag(det.id) : known_.fixed.at(det.id);
@@ -403,7 +404,8 @@ bool TagEkf::relocalise(const TagDetection& det, const std::vector<const TagDete
   // one small tag is often ambiguous (IPPE): if other known tags are in view, or this tag in another camera, take
   // the solution under which they reproject best (mean squared corner error, own fit included)
   if (frame.size() > 1) {
-    const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), s_.x.camera(), noise_.singleViewSigma(last_rate_.norm()));
+    const auto sols =
+        solveTagPnp(det.corners_px, sizeOf(det.id), s_.x.camera(), noise_.singleViewSigma(last_rate_.norm(), side));
     double best = std::numeric_limits<double>::infinity();
     for (const auto& sol : sols) {
       const Pose X = A * sol.T_cam_tag.inverse() * E.inverse();
@@ -525,17 +527,20 @@ void TagEkf::measureCornerNoise(const std::vector<TagDetection>& dets) {
   // pnp_residual_px
   if (!cfg_.corner_noise.estimate_scale || initialised_ || dets.empty()) return;
   constexpr size_t kViewsPerFrame = 4;
-  const double sigma = noise_.singleViewSigma(last_rate_.norm());
   const size_t n = dets.size(), first = static_cast<size_t>(counters_.frames) % n;
   size_t measured = 0;
   for (size_t i = 0; i < n && measured < kViewsPerFrame; ++i) {
     const TagDetection& d = dets[(first + i) % n];
     if (!cornersUsable(d)) continue;
+    const double side = ekf::tagSidePx(d.corners_px);
     double best = std::numeric_limits<double>::infinity();
-    for (const PnpSolution& p : solveTagPnp(d.corners_px, sizeOf(d.id), calib_.camera, sigma))
+    for (const PnpSolution& p :
+         solveTagPnp(d.corners_px, sizeOf(d.id), calib_.camera, noise_.singleViewSigma(last_rate_.norm(), side)))
       best = std::min(best, p.reprojection_rms_px);
     if (!std::isfinite(best)) continue;
-    meter_.add(4.0 * best * best);  // rms over the 4 corners -> sum of squares
+    // rms over the 4 corners -> sum of squares, a small tag's larger residual taken back to a large tag's
+    const double f = noise_.pnpResidualFactor(side);
+    meter_.add(4.0 * best * best / (f * f));
     ++measured;
   }
   if (meter_.views() == 0 || !(noise_.pnpResidualSigma() > 0.0)) return;
@@ -555,7 +560,7 @@ void TagEkf::setNoiseScale(double k) {
 
 void TagEkf::applyNoiseScale(double k) {
   noise_.setScale(k);
-  if (!initialised_) startup_.setSigmaPx(noise_.singleViewSigma());
+  if (!initialised_) startup_.setNoise(noise_);
   tag_init_.setNoise(noise_);
 }
 

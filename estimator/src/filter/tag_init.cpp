@@ -47,7 +47,7 @@ double TagInitialiser::viewCost(const Hypothesis& h, const TagDetection& det, do
 
 bool TagInitialiser::observe(EkfState& s, int64_t t_ns, const TagDetection& det, double size, const Vec3& gyro,
                              const std::vector<std::pair<const TagDetection*, const SecondaryCamera*>>& others) {
-  const double sigma_px = noise_.singleViewSigma((gyro - s.x.imu.bg).norm());
+  const double sigma_px = noise_.singleViewSigma((gyro - s.x.imu.bg).norm(), tagSidePx(det.corners_px));
   const CameraModel& cam = camera(s);
   const auto sols = solveTagPnp(det.corners_px, size, cam, sigma_px);
   if (sols.empty()) return false;
@@ -135,7 +135,7 @@ void TagInitialiser::observeOtherCamera(const EkfState& s, const TagDetection& d
   // decision comes in cam0's next view); a view neither explains is left out
   auto it = hypotheses_.find(det.id);
   if (it == hypotheses_.end()) return;
-  const double sigma_px = noise_.singleViewSigma((gyro - s.x.imu.bg).norm());
+  const double sigma_px = noise_.singleViewSigma((gyro - s.x.imu.bg).norm(), tagSidePx(det.corners_px));
   const double s2 = sigma_px * sigma_px;
   Mat6 J_E0;
   const Pose E = compose(s.x.T_imu_cam(), other.T_cam0_cam, &J_E0);

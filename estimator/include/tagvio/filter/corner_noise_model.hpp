@@ -14,9 +14,13 @@
 ///  - n: white, its covariance R = sum over the mode groups of sigma_group^2 Q_group Q_group^T (shift/scale,
 ///    rotation, non-rigid).
 /// Both models add motion blur: (k |w|)^2 per coordinate, k = `update.sigma_px_per_radps`, w the body rate.
+/// The Gauss-Markov model also grows for tags small in the image (a mean edge below about 2 px per tag cell, where
+/// AprilTag's quad fit no longer resolves the border): with g = 1 / (1 + (side / small_tag_side_px)^exponent),
+/// R += g^2 (small_tag_white_px^2 I8 + small_tag_scale_px^2 q q^T), q the view's scale mode.
 /// Between frames each offset decays as x <- phi x, phi = exp(-dt / T), with process noise (1 - phi^2) sigma^2, so
 /// its stationary sigma is sigma. The values come from a calibration on renders (eval::fitCornerNoiseModel).
 #include <array>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -41,6 +45,14 @@ struct CornerNoiseOptions {
   /// The offsets shared by the tags of a frame: sigma [px] and time [s] of shift u, shift v, scale.
   std::array<double, 3> shared_sigma_px{{0.0639588, 0.0317367, 0.0338428}};
   std::array<double, 3> shared_time_s{{20.0, 15.7415, 2.17747}};
+  /// Small tags: g(side) = 1 / (1 + (side / small_tag_side_px)^small_tag_exponent), side the view's mean edge
+  /// length [px]; white sigma per coordinate and scale-mode sigma (mode amplitude: twice the inward shift of each
+  /// corner) at g = 1. Fitted to AprilTag's corners on renders of tags 12-100 px wide (docs/filter.md, "Corner
+  /// noise"): the corners move inward and scatter below ~20 px (0.38 px inward at 12.6 px, 0.06 at 21.6 px).
+  double small_tag_side_px = 16.8;
+  double small_tag_exponent = 7.1;
+  double small_tag_white_px = 0.36;
+  double small_tag_scale_px = 0.80;
   /// Factor on every sigma of the model (not on the blur term) [-]; with `estimate_scale` only its start value.
   double scale = 1.0;
   /// Measure the scale online (YAML `scale: auto`): before the start from the views' single-tag PnP residuals
@@ -65,6 +77,9 @@ struct CornerNoiseOptions {
   }
 };
 
+/// A view's size in the image: the mean length of its quad's four edges [px].
+double tagSidePx(const std::array<Vec2, 4>& corners_px);
+
 /// "white" / "gauss_markov".
 std::string cornerNoiseModelName(CornerNoiseOptions::Model m);
 
@@ -88,8 +103,10 @@ class CornerNoiseModel {
   /// gauss_markov: pnp_residual_px) [px].
   double pnpResidualSigma() const { return gaussMarkov() ? opt_.pnp_residual_px : sigma_px_; }
 
-  /// White covariance of a view with mode basis Q (unused by the white model) at body rate `rate` [rad/s] [px^2].
-  Eigen::Matrix<double, 8, 8> whiteCovariance(const Eigen::Matrix<double, 8, 6>& Q, double rate = 0.0) const;
+  /// White covariance of a view with mode basis Q (unused by the white model) at body rate `rate` [rad/s], of a
+  /// tag `side_px` wide in the image (tagSidePx; the default: a large tag, no small-tag term) [px^2].
+  Eigen::Matrix<double, 8, 8> whiteCovariance(const Eigen::Matrix<double, 8, 6>& Q, double rate = 0.0,
+                                              double side_px = kLargeTag) const;
   /// Stationary sigma of tag offset j (0..5) / shared offset j (0..2) [px].
   double tagSigma(int j) const { return scale_ * opt_.tag_sigma_px[static_cast<size_t>(j < 3 ? j : 3)]; }
   double sharedSigma(int j) const { return scale_ * opt_.shared_sigma_px[static_cast<size_t>(j)]; }
@@ -97,9 +114,16 @@ class CornerNoiseModel {
   double tagDecay(int j, double dt) const;
   double sharedDecay(int j, double dt) const;
   /// The corner sigma one isolated view implies: the RMS over the 8 coordinates of white plus stationary tag
-  /// offset variance, with the blur term at `rate` [rad/s] [px] (the white model: sigma_px and blur). Used by PnP
-  /// and the new-tag tests.
-  double singleViewSigma(double rate = 0.0) const;
+  /// offset variance, with the blur term at `rate` [rad/s] and the small-tag term at `side_px` [px] (the white
+  /// model: sigma_px and blur). Used by PnP and the new-tag tests.
+  double singleViewSigma(double rate = 0.0, double side_px = kLargeTag) const;
+  /// The small-tag factor g of a view `side_px` wide (0 for the white model) [-].
+  double smallTagFactor(double side_px) const;
+  /// What a single-tag PnP of a view `side_px` wide leaves as residual sigma per coordinate, over
+  /// pnpResidualSigma() [-]: the small tag's white part adds to it (its scale part the PnP absorbs).
+  double pnpResidualFactor(double side_px) const;
+
+  static constexpr double kLargeTag = std::numeric_limits<double>::infinity();
 
  private:
   CornerNoiseOptions opt_;

@@ -18,7 +18,8 @@
 ///     intrinsics: {estimate, sigma_focal_px, sigma_center_px, sigma_distortion} ekf::IntrinsicsOptions
 ///     time_offset: {estimate, sigma_s}                                         ekf::TimeOffsetOptions
 ///     corner_noise: {model, scale, pnp_residual_px, white_px, tag_sigma_px,    ekf::CornerNoiseOptions
-///                    tag_time_s, shared_sigma_px, shared_time_s}
+///                    tag_time_s, shared_sigma_px, shared_time_s,
+///                    camera_offset_correlation, small_tag_*}
 ///
 /// Every key is optional (missing keys keep their defaults); unknown sections and keys, values of the wrong type and
 /// values out of range are rejected with the file and line, and so are keys that the rest of the file makes unused

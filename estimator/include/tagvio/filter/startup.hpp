@@ -14,6 +14,7 @@
 #include "tagvio/core/camera_model.hpp"
 #include "tagvio/core/sensor.hpp"
 #include "tagvio/core/tag_map.hpp"
+#include "tagvio/filter/corner_noise_model.hpp"
 #include "tagvio/filter/propagation.hpp"
 #include "tagvio/filter/state.hpp"
 
@@ -69,15 +70,15 @@ class StartUp {
   /// gravity [m/s^2]; imu_rate_hz: nominal IMU rate (integration steps of at most one period)
   /// extrinsics, intrinsics, time_offset: which calibration blocks the started state estimates
   StartUp(const CameraModel& cam, const Pose& T_imu_cam, double gravity, double imu_rate_hz,
-          const StartupOptions& options, const ExtrinsicsOptions& extrinsics, double sigma_px,
+          const StartupOptions& options, const ExtrinsicsOptions& extrinsics, const CornerNoiseModel& noise,
           double pnp_ambiguity_px, const IntrinsicsOptions& intrinsics = {}, const TimeOffsetOptions& time_offset = {})
       : cam_(cam), T_imu_cam_(T_imu_cam), gravity_(gravity), imu_rate_hz_(imu_rate_hz), opt_(options),
-        extr_(extrinsics), intr_(intrinsics), td_(time_offset), sigma_px_(sigma_px),
+        extr_(extrinsics), intr_(intrinsics), td_(time_offset), noise_(noise),
         ambiguity_px_(pnp_ambiguity_px) {}
 
   void addImu(const ImuSample& s);
-  /// The single-view corner sigma in force (the corner-noise scale is measured online) [px].
-  void setSigmaPx(double sigma_px) { sigma_px_ = sigma_px; }
+  /// The corner-noise model in force (its scale is measured online); the views' PnP uses its single-view sigma.
+  void setNoise(const CornerNoiseModel& noise) { noise_ = noise; }
   /// A frame before the start. Returns the start when this frame starts the filter. size_of: a tag's edge [m];
   /// usable: whether a detection's corners may be used.
   std::optional<StartResult> addFrame(int64_t t_ns, const std::vector<TagDetection>& dets, KnownTags& known,
@@ -112,7 +113,10 @@ class StartUp {
   ExtrinsicsOptions extr_;
   IntrinsicsOptions intr_;
   TimeOffsetOptions td_;
-  double sigma_px_;
+  /// a view's single-view corner sigma [px]
+  double sigmaPx(const TagDetection& d) const { return noise_.singleViewSigma(0.0, tagSidePx(d.corners_px)); }
+
+  CornerNoiseModel noise_;
   double ambiguity_px_;
   SizeOf size_of_;  ///< set by each addFrame call
   Usable usable_;
