@@ -487,9 +487,9 @@ TEST(FilterMath, CornerNoiseGrowsWithTheBodyRate) {
   EXPECT_NEAR(std::pow(m.singleViewSigma(1.5), 2) - std::pow(m.singleViewSigma(), 2), 0.0225, 1e-15);
 }
 
-// small tags: at side s0 the factor is 1/2, and the view's covariance gains g^2 (white^2 I8 + scale^2 q q^T) (q the
-// scale mode), times the model's scale; the single-view sigma and the PnP residual grow accordingly; large tags and
-// the white model are untouched
+// small tags: at side s0 the factor is 1/2; the view's white covariance gains (k g white)^2 I8 and the tag's scale
+// offset (k g scale)^2 of stationary variance (k the model's scale); the single-view sigma and the PnP residual grow
+// accordingly; large tags and the white model are untouched
 TEST(FilterMath, CornerNoiseGrowsForSmallTags) {
   const std::array<Vec2, 4> quad{{Vec2(10, 10), Vec2(30, 10), Vec2(30, 40), Vec2(10, 40)}};
   EXPECT_DOUBLE_EQ(ekf::tagSidePx(quad), 25.0);
@@ -506,9 +506,10 @@ TEST(FilterMath, CornerNoiseGrowsForSmallTags) {
   Eigen::Matrix<double, 8, 6> Q = Eigen::Matrix<double, 8, 6>::Zero();
   Q.leftCols<6>() = Eigen::Matrix<double, 8, 8>::Identity().leftCols<6>();
   const ekf::Mat8 dR = m.whiteCovariance(Q, 0.0, 20.0) - m.whiteCovariance(Q);
-  ekf::Mat8 expected = (2.0 * 0.5 * 0.3) * (2.0 * 0.5 * 0.3) * ekf::Mat8::Identity();
-  expected(2, 2) += (2.0 * 0.5 * 0.8) * (2.0 * 0.5 * 0.8);
-  EXPECT_LT((dR - expected).norm(), 1e-15);
+  EXPECT_LT((dR - (2.0 * 0.5 * 0.3) * (2.0 * 0.5 * 0.3) * ekf::Mat8::Identity()).norm(), 1e-15);
+  // the scale part goes to the tag's own scale offset; its other offsets are untouched
+  EXPECT_NEAR(std::pow(m.tagSigma(2, 20.0), 2) - std::pow(m.tagSigma(2), 2), std::pow(2.0 * 0.5 * 0.8, 2), 1e-15);
+  for (int j : {0, 1, 3, 4, 5}) EXPECT_EQ(m.tagSigma(j, 20.0), m.tagSigma(j));
   EXPECT_NEAR(std::pow(m.singleViewSigma(0.0, 20.0), 2) - std::pow(m.singleViewSigma(), 2),
               (8.0 * 0.09 + 0.64) / 8.0, 1e-15);
   EXPECT_NEAR(m.pnpResidualFactor(20.0), std::sqrt(1.0 + 0.15 * 0.15 / (gm.pnp_residual_px * gm.pnp_residual_px)),
@@ -536,7 +537,7 @@ TEST(FilterMath, CornerOffsetsDecayAsGaussMarkov) {
   const Vec6 phi_t = Vec6::Constant(0.8);
   const Vec3 q_s = (Vec3::Ones() - phi_s.cwiseAbs2()).cwiseProduct(Vec3(0.01, 0.02, 0.03).cwiseAbs2());
   const Vec6 q_t = (Vec6::Ones() - phi_t.cwiseAbs2()) * 0.0025;
-  s.decayOffsets(phi_s, q_s, phi_t, q_t);
+  s.decayOffsets(phi_s, q_s, phi_t, [&](int) { return q_t; });
   EXPECT_NEAR(s.x.tagOffsets(4)(0), 0.08, 1e-15);
   EXPECT_NEAR(s.x.sharedOffsets()(2), -0.14, 1e-15);
   EXPECT_NEAR(s.P(0, o), 0.0032, 1e-15);

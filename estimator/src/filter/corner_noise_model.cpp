@@ -37,12 +37,17 @@ Eigen::Matrix<double, 8, 8> CornerNoiseModel::whiteCovariance(const Eigen::Matri
   Mat8 R = Mat8::Identity() * (sn * sn);
   R += (ss * ss - sn * sn) * Q.leftCols<3>() * Q.leftCols<3>().transpose();
   R += (sr * sr - sn * sn) * Q.rightCols<3>() * Q.rightCols<3>().transpose();
-  if (const double g = k * smallTagFactor(side_px); g > 0.0) {
-    R.diagonal().array() += g * g * opt_.small_tag_white_px * opt_.small_tag_white_px;
-    R += (g * opt_.small_tag_scale_px) * (g * opt_.small_tag_scale_px) * Q.col(2) * Q.col(2).transpose();
-  }
+  const double g = k * smallTagFactor(side_px);
+  R.diagonal().array() += g * g * opt_.small_tag_white_px * opt_.small_tag_white_px;
   R.diagonal().array() += blur2;
   return R;
+}
+
+double CornerNoiseModel::tagSigma(int j, double side_px) const {
+  const double base = scale_ * opt_.tag_sigma_px[static_cast<size_t>(j < 3 ? j : 3)];
+  if (j != 2) return base;
+  const double g = scale_ * smallTagFactor(side_px) * opt_.small_tag_scale_px;
+  return std::sqrt(base * base + g * g);
 }
 
 double CornerNoiseModel::tagDecay(int j, double dt) const {
@@ -59,10 +64,9 @@ double CornerNoiseModel::singleViewSigma(double rate, double side_px) const {
   if (!gaussMarkov()) return std::sqrt(k * k * sigma_px_ * sigma_px_ + blur2);
   const double ss = k * opt_.white_px[0], sr = k * opt_.white_px[1], sn = k * opt_.white_px[2];
   double total = 3.0 * ss * ss + 3.0 * sr * sr + 2.0 * sn * sn;
-  for (int j = 0; j < kTagOffsets; ++j) total += tagSigma(j) * tagSigma(j);
+  for (int j = 0; j < kTagOffsets; ++j) total += tagSigma(j, side_px) * tagSigma(j, side_px);
   const double g = k * smallTagFactor(side_px);
-  total += g * g * (8.0 * opt_.small_tag_white_px * opt_.small_tag_white_px +
-                    opt_.small_tag_scale_px * opt_.small_tag_scale_px);
+  total += 8.0 * g * g * opt_.small_tag_white_px * opt_.small_tag_white_px;
   return std::sqrt(total / 8.0 + blur2);
 }
 

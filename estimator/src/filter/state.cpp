@@ -149,7 +149,8 @@ void EkfState::addTagOffsets(int id, const Vec6& sigma) {
   x.offsets_[id] = Vec6::Zero();
 }
 
-void EkfState::decayOffsets(const Vec3& phi_s, const Vec3& q_s, const Vec6& phi_t, const Vec6& q_t) {
+void EkfState::decayOffsets(const Vec3& phi_s, const Vec3& q_s, const Vec6& phi_t,
+                            const std::function<Vec6(int)>& q_t) {
   auto scale = [this](int row, double phi, double q) {
     P.row(row) *= phi;
     P.col(row) *= phi;
@@ -162,7 +163,8 @@ void EkfState::decayOffsets(const Vec3& phi_s, const Vec3& q_s, const Vec6& phi_
   for (int id : x.offset_ids_) {
     const int o = x.tagOffsetIndex(id);
     x.offsets_[id] = x.offsets_[id].cwiseProduct(phi_t);
-    for (int j = 0; j < 6; ++j) scale(o + j, phi_t(j), q_t(j));
+    const Vec6 q = q_t(id);
+    for (int j = 0; j < 6; ++j) scale(o + j, phi_t(j), q(j));
   }
 }
 

@@ -275,16 +275,20 @@ void TagEkf::decayOffsets(int64_t t_ns) {
   t_offsets_ns_ = t_ns;
   if (!(dt > 0.0)) return;
   Vec3 phi_s, q_s;
-  Vec6 phi_t, q_t;
+  Vec6 phi_t;
   for (int j = 0; j < 3; ++j) {
     phi_s(j) = noise_.sharedDecay(j, dt);
     q_s(j) = (1.0 - phi_s(j) * phi_s(j)) * noise_.sharedSigma(j) * noise_.sharedSigma(j);
   }
-  for (int j = 0; j < 6; ++j) {
-    phi_t(j) = noise_.tagDecay(j, dt);
-    q_t(j) = (1.0 - phi_t(j) * phi_t(j)) * noise_.tagSigma(j) * noise_.tagSigma(j);
-  }
-  s_.decayOffsets(phi_s, q_s, phi_t, q_t);
+  for (int j = 0; j < 6; ++j) phi_t(j) = noise_.tagDecay(j, dt);
+  // towards each tag's stationary variance at its last view's size
+  s_.decayOffsets(phi_s, q_s, phi_t, [&](int id) {
+    const auto it = info_.find(id);
+    const double side = it != info_.end() ? it->second.side_px : ekf::CornerNoiseModel::kLargeTag;
+    Vec6 q;
+    for (int j = 0; j < 6; ++j) q(j) = (1.0 - phi_t(j) * phi_t(j)) * std::pow(noise_.tagSigma(j, side), 2);
+    return q;
+  });
 }
 
 void TagEkf::addOffsets(const std::vector<TagDetection>& dets) {
@@ -294,8 +298,10 @@ void TagEkf::addOffsets(const std::vector<TagDetection>& dets) {
   for (const auto& d : dets) {
     if (!cornersUsable(d)) continue;
     any = true;
+    const double side = ekf::tagSidePx(d.corners_px);
+    info_[d.id].side_px = side;
     Vec6 sigma;
-    for (int j = 0; j < 6; ++j) sigma(j) = noise_.tagSigma(j);
+    for (int j = 0; j < 6; ++j) sigma(j) = noise_.tagSigma(j, side);
     s_.addTagOffsets(d.id, sigma);
   }
   if (any) s_.addSharedOffsets(Vec3(noise_.sharedSigma(0), noise_.sharedSigma(1), noise_.sharedSigma(2)));

@@ -93,10 +93,11 @@ TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagD
       m.z += m.Q.leftCols<3>() * x.sharedOffsets();
     }
     for (int i = 0; i < 4; ++i) m.r.segment<2>(2 * i) = det.corners_px[i] - m.z.segment<2>(2 * i);
-    m.R = noise.whiteCovariance(Q, (gyro - x.imu.bg).norm(), tagSidePx(det.corners_px));
+    const double side = tagSidePx(det.corners_px);
+    m.R = noise.whiteCovariance(Q, (gyro - x.imu.bg).norm(), side);
     const double ft = use_tag ? 1.0 - rho * rho : 1.0, fs = use_shared ? 1.0 - rho * rho : 1.0;
     for (int j = 0; j < CornerNoiseModel::kTagOffsets; ++j)
-      m.R += ft * noise.tagSigma(j) * noise.tagSigma(j) * Q.col(j) * Q.col(j).transpose();
+      m.R += ft * std::pow(noise.tagSigma(j, side), 2) * Q.col(j) * Q.col(j).transpose();
     for (int j = 0; j < CornerNoiseModel::kSharedOffsets; ++j)
       m.R += fs * noise.sharedSigma(j) * noise.sharedSigma(j) * Q.col(j) * Q.col(j).transpose();
     return m;

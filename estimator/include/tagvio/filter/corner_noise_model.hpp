@@ -16,7 +16,8 @@
 /// Both models add motion blur: (k |w|)^2 per coordinate, k = `update.sigma_px_per_radps`, w the body rate.
 /// The Gauss-Markov model also grows for tags small in the image (a mean edge below about 2 px per tag cell, where
 /// AprilTag's quad fit no longer resolves the border): with g = 1 / (1 + (side / small_tag_side_px)^exponent),
-/// R += g^2 (small_tag_white_px^2 I8 + small_tag_scale_px^2 q q^T), q the view's scale mode.
+/// R += g^2 small_tag_white_px^2 I8, and the tag's own scale offset's stationary variance gains
+/// (g small_tag_scale_px)^2 (the inward shift lasts as long as the tag stays small).
 /// Between frames each offset decays as x <- phi x, phi = exp(-dt / T), with process noise (1 - phi^2) sigma^2, so
 /// its stationary sigma is sigma. The values come from a calibration on renders (eval::fitCornerNoiseModel).
 #include <array>
@@ -107,8 +108,9 @@ class CornerNoiseModel {
   /// tag `side_px` wide in the image (tagSidePx; the default: a large tag, no small-tag term) [px^2].
   Eigen::Matrix<double, 8, 8> whiteCovariance(const Eigen::Matrix<double, 8, 6>& Q, double rate = 0.0,
                                               double side_px = kLargeTag) const;
-  /// Stationary sigma of tag offset j (0..5) / shared offset j (0..2) [px].
-  double tagSigma(int j) const { return scale_ * opt_.tag_sigma_px[static_cast<size_t>(j < 3 ? j : 3)]; }
+  /// Stationary sigma of tag offset j (0..5) of a tag `side_px` wide in the image (the scale offset, j = 2, grows
+  /// for small tags) / of shared offset j (0..2) [px].
+  double tagSigma(int j, double side_px = kLargeTag) const;
   double sharedSigma(int j) const { return scale_ * opt_.shared_sigma_px[static_cast<size_t>(j)]; }
   /// Decay of tag offset j / shared offset j over dt [s]: phi = exp(-dt / T).
   double tagDecay(int j, double dt) const;

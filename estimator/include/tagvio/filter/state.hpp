@@ -18,6 +18,7 @@
 ///   pose  T [+] [dp; dθ] = (p + dp, R Exp(dθ)),   vectors x [+] d = x + d,   gravity R_g [+] dg = R_g Exp([dg; 0]).
 /// The covariance P is the covariance of that error state.
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <optional>
 #include <vector>
@@ -174,8 +175,8 @@ class EkfState {
   /// Add tag `id`'s corner offsets (after the other offsets), zero mean, uncorrelated, sigmas [px].
   void addTagOffsets(int id, const Vec6& sigma);
   /// Gauss-Markov step of every offset: x <- phi x, P rows and columns scaled by phi, plus q on the diagonal (per
-  /// coordinate: shared phi_s / q_s, each tag's phi_t / q_t).
-  void decayOffsets(const Vec3& phi_s, const Vec3& q_s, const Vec6& phi_t, const Vec6& q_t);
+  /// coordinate: shared phi_s / q_s, each tag's phi_t / q_t(id)).
+  void decayOffsets(const Vec3& phi_s, const Vec3& q_s, const Vec6& phi_t, const std::function<Vec6(int)>& q_t);
   /// Clone the current IMU pose as the pose of frame t_ns (exactly correlated with it).
   void addClone(int64_t t_ns);
   /// Marginalise the clones for which keep(t_ns) is false.

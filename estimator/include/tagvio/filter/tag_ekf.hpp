@@ -148,6 +148,7 @@ class TagEkf {
     int consecutive_rejections = 0;
     int times_seen = 0;
     int reinitialisations = 0;
+    double side_px = ekf::CornerNoiseModel::kLargeTag;  ///< its last view's size in cam0 (tagSidePx)
   };
   double sizeOf(int id) const;
   bool cornersUsable(const TagDetection& det) const;
