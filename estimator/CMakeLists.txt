@@ -34,7 +34,7 @@ target_link_libraries(tagvio_filter PUBLIC tagvio_core tagvio_frontend PRIVATE y
 tagvio_library(batch batch)
 target_link_libraries(tagvio_batch PUBLIC tagvio_core tagvio_frontend tagvio_filter Ceres::ceres)
 
-add_library(tagvio_estimator src/pipeline.cpp)
+add_library(tagvio_estimator src/pipeline.cpp src/health.cpp)
 add_library(tagvio::estimator ALIAS tagvio_estimator)
 set_target_properties(tagvio_estimator PROPERTIES EXPORT_NAME estimator POSITION_INDEPENDENT_CODE ON)
 target_include_directories(tagvio_estimator PUBLIC

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <atomic>
 #include <cerrno>
+#include <cstdarg>
 #include <cmath>
 #include <cstring>
 #include <condition_variable>
@@ -24,6 +25,7 @@
 #include "tagvio/core/out_file.hpp"
 #include "tagvio/core/yaml_check.hpp"
 #include "tagvio/core/progress.hpp"
+#include "tagvio/frontend/pnp.hpp"
 #include "tagvio/frontend/tag_family.hpp"
 
 namespace tagvio {
@@ -281,6 +283,32 @@ std::string jsonIds(const std::vector<int>& ids) {
   return s;
 }
 
+// summary.json's `time_lag` and `health` (each check: name, value, limit, ok, warning)
+std::string healthJson(const RunResult& r) {
+  const auto& l = r.time_lag;
+  std::string j = "  \"time_lag\": ";
+  j += l.valid ? "{\"s\": " + jsonNumber(l.lag_s) + ", \"sigma_s\": " + jsonNumber(l.sigma_s) +
+                     ", \"pairs\": " + std::to_string(l.pairs) +
+                     ", \"residual_radps\": " + jsonNumber(l.residual_radps) +
+                     ", \"excitation_radps2\": " + jsonNumber(l.excitation_radps2) + "}"
+               : std::string("null");
+  const auto& z = r.size_scale;
+  j += ",\n  \"tag_size_scale\": ";
+  j += z.valid ? "{\"scale\": " + jsonNumber(z.scale) + ", \"sigma\": " + jsonNumber(z.sigma) + ", \"tag\": " +
+                     std::to_string(z.id) + ", \"views\": " + std::to_string(z.views) +
+                     ", \"excitation_m\": " + jsonNumber(z.excitation_m) + "}"
+               : std::string("null");
+  j += ",\n  \"health\": [";
+  for (size_t i = 0; i < r.health.size(); ++i) {
+    const HealthCheck& c = r.health[i];
+    j += std::string(i ? ",\n" : "\n") + "    {\"name\": \"" + c.name + "\", \"value\": " + jsonNumber(c.value) +
+         ", \"limit\": " + jsonNumber(c.limit) + ", \"ok\": " + (c.ok ? "true" : "false") + ", \"symptom\": " +
+         (c.symptom ? "true" : "false") + ", \"warning\": \"" + jsonEscape(c.warning) + "\"}";
+  }
+  j += r.health.empty() ? "],\n" : "\n  ],\n";
+  return j;
+}
+
 void writeSummaryTo(const std::string& path, const RunResult& r) {
   OutFile f(path);
   const auto& c = r.counters;
@@ -292,7 +320,7 @@ void writeSummaryTo(const std::string& path, const RunResult& r) {
                "  \"mean_nis\": %s,\n  \"states\": %zu,\n  \"start_time_s\": %s,\n  \"anchor_views\": %ld,\n"
                "  \"best_anchor_rot_sigma_rad\": %s,\n  \"anchor_wait_expired\": %s,\n"
                "  \"corner_noise\": {\"scale\": %s, \"measured_px\": %s, \"views\": %ld},\n"
-               "%s"
+               "%s%s"
                "  \"time_s\": {\"detection\": %.6f, \"filter\": %.6f, \"wait_detection\": %.6f, \"read\": %.6f, \"total\": %.6f},\n  \"failure\": \"%s\",\n"
                "  \"complete\": %s,\n  \"end\": \"%s\"\n}\n",
                jsonEscape(r.source).c_str(), r.reference_tag, c.frames, c.frames_with_detections, c.detections,
@@ -311,7 +339,8 @@ void writeSummaryTo(const std::string& path, const RunResult& r) {
                    .c_str(),
                c.anchor_views, jsonNumber(c.best_anchor_rot_sigma).c_str(), c.anchor_wait_expired ? "true" : "false",
                jsonNumber(c.corner_noise_scale).c_str(), jsonNumber(c.corner_noise_px).c_str(), c.corner_noise_views,
-               calibrationJson(r).c_str(), r.time_detect_s, r.time_filter_s, r.time_wait_detection_s, r.time_read_s,
+               calibrationJson(r).c_str(), healthJson(r).c_str(), r.time_detect_s, r.time_filter_s,
+               r.time_wait_detection_s, r.time_read_s,
                r.time_total_s, jsonEscape(r.failure).c_str(), r.complete ? "true" : "false",
                jsonEscape(r.complete ? "end of the source" : r.end_reason).c_str());
   f.close();
@@ -371,6 +400,137 @@ std::string RunResult::startupReport(const FilterConfig& cfg) const {
   return buf;
 }
 
+namespace {
+// health limits: a few percent of gated updates, re-initialisations per thousand updates, the NIS of a fixed
+// corner-noise scale within a factor 2 of its dimension, a lag of the images beyond 3 ms and 4 sigma, a tag-size
+// scale beyond 3 % and 4 sigma
+constexpr double kGatedFractionLimit = 0.05;
+constexpr double kReinitPerThousandLimit = 2.0;
+constexpr double kNisFactorLimit = 2.0;
+constexpr double kLagLimitS = 0.003, kLagLimitSigmas = 4.0;
+constexpr double kSizeScaleLimit = 0.03, kSizeScaleSigmas = 4.0;
+constexpr size_t kProbeImages = 8;
+
+std::string formatted(const char* fmt, ...) __attribute__((format(printf, 1, 2)));
+std::string formatted(const char* fmt, ...) {
+  char b[1024];
+  va_list ap;
+  va_start(ap, fmt);
+  std::vsnprintf(b, sizeof b, fmt, ap);
+  va_end(ap);
+  return b;
+}
+
+// no tag of the configured families in the first images: which other family finds the most there ("" if none)
+std::pair<std::string, long> probeFamilies(const std::vector<cv::Mat>& images, const DetectorConfig& cfg) {
+  std::pair<std::string, long> best{"", 0};
+  const std::vector<std::string> have = detectorFamilies(cfg);
+  for (const char* f : {"tag36h11", "tag25h9", "tag16h5", "aprilgrid"}) {
+    if (std::find(have.begin(), have.end(), f) != have.end()) continue;
+    DetectorConfig c = cfg;
+    c.family = f;
+    TagDetector d(c);
+    long n = 0;
+    for (const cv::Mat& img : images) n += static_cast<long>(d.detect(img).size());
+    if (n > best.second) best = {f, n};
+  }
+  return best;
+}
+
+std::vector<HealthCheck> healthChecks(const RunResult& r, const RunOptions& o, size_t probed,
+                                      const std::pair<std::string, long>& probe, const Calibration& calib) {
+  std::vector<HealthCheck> h;
+  const FilterCounters& c = r.counters;
+  const long attempts = c.updates_accepted + c.outliers_gated;
+  if (attempts > 0) {
+    HealthCheck g{"gated_fraction", static_cast<double>(c.outliers_gated) / static_cast<double>(attempts),
+                  kGatedFractionLimit, true, "", true};
+    g.ok = g.value <= g.limit;
+    if (!g.ok)
+      g.warning = formatted(
+          "WARNING: %.1f %% of the tag updates were gated as outliers (health limit %.0f %%): the corners disagree "
+          "with the model by more than their noise. Check the tag sizes (filter tags.default_size, tags.sizes), the "
+          "camera-IMU calibration (T_imu_cam, timeshift_cam_imu) and that the tags are fixed; `tagvio validate` on "
+          "a board recording measures the corner noise",
+          100.0 * g.value, 100.0 * g.limit);
+    h.push_back(g);
+    HealthCheck ri{"reinitialisations_per_1000_updates",
+                   1000.0 * static_cast<double>(c.reinitialisations) / static_cast<double>(attempts),
+                   kReinitPerThousandLimit, true, "", true};
+    ri.ok = ri.value <= ri.limit;
+    if (!ri.ok)
+      ri.warning = formatted(
+          "WARNING: %ld tag re-initialisations in %ld updates (health limit %.0f per 1000): the tags are outvoted "
+          "again and again. Check the tag sizes (filter tags.default_size, tags.sizes), the camera-IMU rotation "
+          "(T_imu_cam) and the IMU noise (imu.noise_scale, the calibration's imu.yaml)",
+          c.reinitialisations, attempts, ri.limit);
+    h.push_back(ri);
+  }
+  if (r.nis_count > 0) {
+    HealthCheck n{"nis", r.meanNis(), 8.0 * kNisFactorLimit, true, "", true};
+    // with corner_noise.scale auto the scale is set by the NIS itself: the check is for a fixed scale
+    const bool fixed = !o.filter.corner_noise.estimate_scale;
+    n.ok = !fixed || (n.value <= 8.0 * kNisFactorLimit && n.value >= 8.0 / kNisFactorLimit);
+    if (!n.ok)
+      n.warning = formatted(
+          "WARNING: mean NIS %.2f per 8-row tag update, expected 8 (health limits [%.0f, %.0f]) with the corner noise "
+          "fixed: set filter corner_noise.scale: auto, or measure update.sigma_px with `tagvio validate` on a board "
+          "recording",
+          n.value, 8.0 / kNisFactorLimit, 8.0 * kNisFactorLimit);
+    h.push_back(n);
+  }
+  if (r.time_lag.valid) {
+    const double lim = std::max(kLagLimitS, kLagLimitSigmas * r.time_lag.sigma_s);
+    HealthCheck l{"time_lag_s", r.time_lag.lag_s, lim, true, "", false};
+    l.ok = std::abs(l.value) <= lim;
+    if (!l.ok)
+      l.warning = formatted(
+          "WARNING: the images lag their stamps by %.1f +- %.1f ms against the gyro (vision vs gyro rotation rates): "
+          "set timeshift_cam_imu to %.4f s in the calibration (now %.4f s), or estimate it online (filter "
+          "time_offset.estimate: true with startup.window_s: 0.5)",
+          1e3 * r.time_lag.lag_s, 1e3 * r.time_lag.sigma_s, calib.timeshift_cam_imu + r.time_lag.lag_s,
+          calib.timeshift_cam_imu);
+    h.push_back(l);
+  }
+  if (r.size_scale.valid) {
+    const double lim = std::max(kSizeScaleLimit, kSizeScaleSigmas * r.size_scale.sigma);
+    HealthCheck z{"tag_size_scale", r.size_scale.scale, lim, true, "", false};
+    z.ok = std::abs(z.value - 1.0) <= lim;
+    if (!z.ok) {
+      const int id = r.size_scale.id;
+      z.warning = formatted(
+          "WARNING: the IMU puts the tags at %.3f +- %.3f times their configured size (tag %d: %.4f m for the "
+          "configured %.4f m): check filter tags.default_size and tags.sizes (the outer edge of the black border)",
+          r.size_scale.scale, r.size_scale.sigma, id, r.size_scale.scale * o.filter.tags.sizeOf(id),
+          o.filter.tags.sizeOf(id));
+    }
+    h.push_back(z);
+  }
+  if (r.extrinsic_rotation_deg >= 0) {
+    HealthCheck e{"camera_imu_rotation_deg", r.extrinsic_rotation_deg, kExtrinsicWarnDeg, true, "", false};
+    e.ok = !(r.extrinsic_rotation_deg > kExtrinsicWarnDeg &&
+             r.extrinsic_rotation_deg > 3.0 * r.extrinsic_rotation_sigma_deg);
+    if (!e.ok)
+      e.warning = formatted(
+          "WARNING: the data put the camera-IMU rotation %.2f +- %.2f deg from the calibration's (T_imu_cam): check "
+          "the calibration, or estimate it online (filter extrinsics.estimate: true)",
+          r.extrinsic_rotation_deg, r.extrinsic_rotation_sigma_deg);
+    h.push_back(e);
+  }
+  if (probed > 0 && c.detections == 0) {
+    HealthCheck f{"other_family_detections", static_cast<double>(probe.second), 0.0, true, "", false};
+    f.ok = probe.second == 0;
+    if (!f.ok)
+      f.warning = formatted(
+          "WARNING: no tag of detector.family %s was detected, but family %s finds %ld tags in the first %zu images: "
+          "set detector.family: %s (`tagvio detect --config` shows what a family finds)",
+          o.detector.family.c_str(), probe.first.c_str(), probe.second, probed, probe.first.c_str());
+    h.push_back(f);
+  }
+  return h;
+}
+}  // namespace
+
 std::vector<std::string> RunResult::warnings() const {
   std::vector<std::string> w;
   const auto list = jsonIds;
@@ -378,17 +538,14 @@ std::vector<std::string> RunResult::warnings() const {
     w.push_back("WARNING: tag(s) " + list(disabled_tags) +
                 " taken out of the map: the other tags outvoted them again and again (update.max_tag_reinitialisations)"
                 "; check their configured size, that they are fixed, and that no id is printed twice");
-  if (extrinsic_rotation_deg > kExtrinsicWarnDeg && extrinsic_rotation_deg > 3.0 * extrinsic_rotation_sigma_deg) {
-    char b[320];
-    std::snprintf(b, sizeof b,
-                  "WARNING: the data put the camera-IMU rotation %.2f +- %.2f deg from the calibration's (T_imu_cam): "
-                  "check the calibration, or estimate it online (filter extrinsics.estimate: true)",
-                  extrinsic_rotation_deg, extrinsic_rotation_sigma_deg);
-    w.push_back(b);
-  }
   if (!duplicated_ids.empty())
     w.push_back("WARNING: id(s) " + list(duplicated_ids) +
                 " detected twice in one frame: two printed tags share an id, and those detections were not used");
+  // a measured cause explains the symptoms it brings (a wrong tag size also gates updates): those are not printed
+  const bool cause =
+      std::any_of(health.begin(), health.end(), [](const HealthCheck& c) { return !c.ok && !c.symptom; });
+  for (const HealthCheck& c : health)
+    if (!c.ok && !(cause && c.symptom)) w.push_back(c.warning);
   return w;
 }
 
@@ -480,6 +637,10 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     checker.emplace(calib, c);
     if (opts.map_prior) checker->loadMap(*opts.map_prior, opts.map_mode);
   }
+  // the time-lag check (vision vs gyro rates) and, while nothing is detected, the first images for a family probe
+  RateLagMeter lag_meter(calib.T_imu_cam.R());
+  SizeScaleMeter scale_meter(calib.T_imu_cam);
+  std::vector<cv::Mat> probe_images;
   // a failure of the checking filter ends the check, not the run
   auto check = [&](const auto& feed) {
     if (!checker) return;
@@ -547,6 +708,26 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   std::vector<TagDetection> group_dets;  // the frame set being gathered
   int64_t group_t = 0;
   int group_frames = 0;
+  // cam0's largest tags of a frame: their PnP poses (both planar solutions) into the time-lag and size checks
+  auto feedLagMeter = [&](int64_t t_imu, const std::vector<TagDetection>& dets) {
+    constexpr size_t kTagsPerFrame = 4;
+    if (!lag_meter.accepts(t_imu) && !scale_meter.accepts(t_imu)) return;  // past their first minute
+    std::vector<std::pair<double, const TagDetection*>> by_size;
+    for (const TagDetection& d : dets)
+      if (d.camera == 0) by_size.emplace_back(-ekf::tagSidePx(d.corners_px), &d);
+    std::sort(by_size.begin(), by_size.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    for (size_t i = 0; i < std::min(kTagsPerFrame, by_size.size()); ++i) {
+      const TagDetection& d = *by_size[i].second;
+      std::vector<Mat3> R;
+      std::vector<Pose> T;
+      for (const PnpSolution& p : solveTagPnp(d.corners_px, opts.filter.tags.sizeOf(d.id), calib.camera, 1.0)) {
+        R.push_back(p.T_cam_tag.R());
+        T.push_back(p.T_cam_tag);
+      }
+      lag_meter.addView(t_imu, d.id, R);
+      scale_meter.addView(t_imu, d.id, T);
+    }
+  };
   // one frame set (every camera's frame of one time) through the filter and into the outputs
   auto flushGroup = [&]() {
     if (group_frames == 0) return;
@@ -569,6 +750,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
       checker.reset();
     }
     res.time_filter_s += seconds(Clock::now() - t1);
+    feedLagMeter(t_imu, dets);
     if (opts.on_frame) opts.on_frame(ekf, t_imu);
     int accepted = 0;
     for (const auto& u : ekf.lastUpdates()) {
@@ -620,6 +802,8 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   // one IMU sample through the filter(s) and into imu_rate.csv
   auto processImu = [&](const ImuSample& imu) {
     if (opts.detect_only) return;
+    lag_meter.addGyro(imu.t_ns, imu.gyro);
+    scale_meter.addImu(imu.t_ns, imu.gyro, imu.accel);
     const auto t0 = Clock::now();
     ekf.addImu(imu);
     check([&](TagEkf& k) { k.addImu(imu); });
@@ -683,6 +867,9 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
           if (const auto* frame = std::get_if<CameraFrame>(&p.ev)) {
             ++frames_pending;
             if (!frame->detections && !frame->image.empty()) p.dets = detection.submit(frame->image, frame->camera);
+            if (frame->camera == 0 && !frame->image.empty() && res.first_detection_t_ns < 0 &&
+                probe_images.size() < kProbeImages)
+              probe_images.push_back(frame->image.clone());
           }
           pending.push_back(std::move(p));
         } else {
@@ -730,6 +917,15 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   res.map = ekf.map();
   res.disabled_tags = ekf.disabledTags();
   if (checker) checkedRotation(*checker, calib, &res.extrinsic_rotation_deg, &res.extrinsic_rotation_sigma_deg);
+  if (!opts.detect_only) {
+    res.time_lag = lag_meter.result();
+    scale_meter.setLag(res.time_lag.valid ? res.time_lag.lag_s : 0.0);
+    res.size_scale = scale_meter.result();
+    const auto probe = res.counters.detections == 0 && !probe_images.empty()
+                           ? probeFamilies(probe_images, opts.detector)
+                           : std::pair<std::string, long>{"", 0};
+    res.health = healthChecks(res, opts, probe_images.size(), probe, calib);
+  }
   res.duplicated_ids.assign(ekf.duplicatedIds().begin(), ekf.duplicatedIds().end());
   if (ekf.initialised() &&
       (opts.filter.extrinsics.estimate || opts.filter.intrinsics.estimate || opts.filter.time_offset.estimate))

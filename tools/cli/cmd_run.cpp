@@ -142,6 +142,23 @@ int runMain(const RunArgs& a) {
     std::printf("camera-IMU rotation check: the data put it %.2f +- %.2f deg from the calibration's%s\n",
                 r.extrinsic_rotation_deg, r.extrinsic_rotation_sigma_deg, settled);
   }
+  if (r.time_lag.valid || r.size_scale.valid) {
+    // the health checks' two measurements of the settings (summary.json: time_lag, tag_size_scale, health)
+    std::string line = "health:";
+    char b[160];
+    if (r.time_lag.valid) {
+      std::snprintf(b, sizeof b, " images %.1f +- %.1f ms behind their stamps (vision vs gyro rates);",
+                    1e3 * r.time_lag.lag_s, 1e3 * r.time_lag.sigma_s);
+      line += b;
+    }
+    if (r.size_scale.valid) {
+      std::snprintf(b, sizeof b, " tags %.3f +- %.3f times their configured size (vision vs accelerometer);",
+                    r.size_scale.scale, r.size_scale.sigma);
+      line += b;
+    }
+    line.pop_back();
+    std::cout << line << "\n";
+  }
   for (const std::string& w : r.warnings()) std::cout << w << "\n";
   if (opts.filter.corner_noise.estimate_scale)
     std::cout << "corner noise (scale auto): the model scaled by " << c.corner_noise_scale << " at the end; at the start "

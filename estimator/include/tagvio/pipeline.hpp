@@ -43,6 +43,7 @@
 #include "tagvio/frontend/detector.hpp"
 #include "tagvio/core/states.hpp"
 #include "tagvio/filter/tag_ekf.hpp"
+#include "tagvio/health.hpp"
 #include "tagvio/filter/filter_config.hpp"
 #include "tagvio/core/sensor.hpp"
 #include "tagvio/core/tag_map.hpp"
@@ -100,9 +101,17 @@ struct RunResult {
   /// When that check settled (its sigma at 0.05 deg; the result is then kept and its filter dropped), from the
   /// first frame [s]; negative: it ran to the end of the data.
   double extrinsic_check_settled_s = -1.0;
+  /// The lag of the images behind their stamps from vision vs gyro rotation rates (RateLagMeter; invalid without
+  /// enough rotation in the first minute).
+  RateLagMeter::Result time_lag;
+  /// The tag sizes' scale against the IMU (SizeScaleMeter; invalid without enough motion in the first minute).
+  SizeScaleMeter::Result size_scale;
+  /// What the evidence says about the settings (health.hpp): summary.json's `health`; warnings() has the failed.
+  std::vector<HealthCheck> health;
   std::vector<int> disabled_tags;      ///< taken out of the state as inconsistent (TagEkf::disabledTags)
   std::vector<int> duplicated_ids;     ///< detected twice in one frame (TagEkf::duplicatedIds)
-  /// Warnings on the input the run found (tags disabled, duplicated ids), one line each, empty if none.
+  /// Warnings on the input and the settings the run found (tags disabled, duplicated ids, failed health checks),
+  /// one line each, empty if none.
   std::vector<std::string> warnings() const;
   /// Time [s]: detecting (on the detection thread, which runs one frame ahead of the filter); on the calling
   /// thread filtering, waiting for a frame's detections, reading the source (a decoding source: waiting for its

@@ -1,0 +1,339 @@
+// What a run's evidence says about its settings (health.hpp).
+#include "tagvio/health.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <deque>
+#include <limits>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Geometry>
+
+namespace tagvio {
+namespace {
+constexpr double kMaxViewGapS = 0.15;     // consecutive views of a tag further apart make no rate
+constexpr double kMaxRateRadps = 10.0;    // a faster vision rate is a flip between the planar solutions
+constexpr double kSystematicRateRadps = 0.002;  // vision's slowly varying rate error (RateLagMeter::result)
+constexpr double kSystematicPositionM = 0.0003;  // PnP's slowly varying position error (SizeScaleMeter::result)
+constexpr double kRateBaselineS = 0.4;    // a rate between views at most this far apart (the oldest of them)
+constexpr double kScanStepS = 0.001;
+constexpr long kMinPairs = 50;
+constexpr double kMinRateRmsRadps = 0.2;
+
+Vec3 rotationLog(const Mat3& R) {
+  const Eigen::AngleAxisd aa(R);
+  return aa.angle() * aa.axis();
+}
+}  // namespace
+
+RateLagMeter::RateLagMeter(const Mat3& R_imu_cam, double max_lag_s, double max_seconds)
+    : R_imu_cam_(R_imu_cam), max_lag_s_(max_lag_s), max_seconds_(max_seconds) {}
+
+void RateLagMeter::addGyro(int64_t t_ns, const Vec3& gyro) {
+  if (t_first_ns_ < 0) t_first_ns_ = t_ns;
+  const double t = static_cast<double>(t_ns - t_first_ns_) * 1e-9;
+  if (t > max_seconds_ + 2.0 * max_lag_s_ || !gyro.allFinite()) return;
+  if (!gyro_t_.empty() && !(t > gyro_t_.back())) return;
+  // trapezoid between samples
+  Vec3 I = Vec3::Zero();
+  if (!gyro_t_.empty()) I = gyro_int_.back() + 0.5 * (gyro + last_gyro_) * (t - gyro_t_.back());
+  last_gyro_ = gyro;
+  gyro_w_.push_back(gyro);
+  gyro_t_.push_back(t);
+  gyro_int_.push_back(I);
+}
+
+void RateLagMeter::addView(int64_t t_ns, int id, const std::vector<Mat3>& R_cam_tag) {
+  if (t_first_ns_ < 0 || R_cam_tag.empty()) return;
+  if (static_cast<double>(t_ns - t_first_ns_) * 1e-9 > max_seconds_) return;
+  std::deque<std::pair<int64_t, Mat3>>& h = history_[id];
+  if (!h.empty() && (t_ns <= h.back().first || static_cast<double>(t_ns - h.back().first) * 1e-9 > kMaxViewGapS))
+    h.clear();
+  // of the planar solutions, the one closest to the previous view
+  size_t pick = 0;
+  if (!h.empty()) {
+    double best = 1e9;
+    for (size_t j = 0; j < R_cam_tag.size(); ++j) {
+      const double a = rotationLog(h.back().second * R_cam_tag[j].transpose()).norm();
+      if (a < best) {
+        best = a;
+        pick = j;
+      }
+    }
+  }
+  // the rate against the view about kRateBaselineS earlier (a longer baseline than one frame: the attitudes'
+  // noise divided by more time): Exp(w dt) = R_cam_tag(t0) R_cam_tag(t1)^T
+  const Mat3& R1 = R_cam_tag[pick];
+  const std::pair<int64_t, Mat3>* base = nullptr;
+  for (const auto& v : h)
+    if (static_cast<double>(t_ns - v.first) * 1e-9 <= kRateBaselineS) {
+      base = &v;
+      break;
+    }
+  if (base) {
+    const double dt = static_cast<double>(t_ns - base->first) * 1e-9;
+    const Vec3 w_cam = rotationLog(base->second * R1.transpose()) / dt;
+    if (w_cam.norm() < kMaxRateRadps) rates_.push_back({base->first, t_ns, R_imu_cam_ * w_cam});
+  }
+  h.emplace_back(t_ns, R1);
+  while (!h.empty() && static_cast<double>(t_ns - h.front().first) * 1e-9 > kRateBaselineS) h.pop_front();
+}
+
+Vec3 RateLagMeter::integral(double t) const {
+  const auto hi = std::upper_bound(gyro_t_.begin(), gyro_t_.end(), t);
+  if (hi == gyro_t_.begin()) return gyro_int_.front();
+  if (hi == gyro_t_.end()) return gyro_int_.back();
+  const size_t k = static_cast<size_t>(hi - gyro_t_.begin());
+  const double a = (t - gyro_t_[k - 1]) / (gyro_t_[k] - gyro_t_[k - 1]);
+  return (1.0 - a) * gyro_int_[k - 1] + a * gyro_int_[k];
+}
+
+Vec3 RateLagMeter::rate(double t) const {
+  const auto hi = std::upper_bound(gyro_t_.begin(), gyro_t_.end(), t);
+  if (hi == gyro_t_.begin()) return gyro_w_.front();
+  if (hi == gyro_t_.end()) return gyro_w_.back();
+  const size_t k = static_cast<size_t>(hi - gyro_t_.begin());
+  const double a = (t - gyro_t_[k - 1]) / (gyro_t_[k] - gyro_t_[k - 1]);
+  return (1.0 - a) * gyro_w_[k - 1] + a * gyro_w_[k];
+}
+
+double RateLagMeter::cost(double lag, const std::vector<char>& use, std::vector<double>* residuals) const {
+  std::vector<Vec3> d(rates_.size(), Vec3::Zero());
+  Vec3 mean = Vec3::Zero();
+  long n = 0;
+  for (size_t i = 0; i < rates_.size(); ++i) {
+    if (!use[i]) continue;
+    const Rate& r = rates_[i];
+    const double t0 = static_cast<double>(r.t0_ns - t_first_ns_) * 1e-9 + lag;
+    const double t1 = static_cast<double>(r.t1_ns - t_first_ns_) * 1e-9 + lag;
+    d[i] = (integral(t1) - integral(t0)) / (t1 - t0) - r.w_imu;
+    mean += d[i];
+    ++n;
+  }
+  if (n == 0) return 0.0;
+  mean /= static_cast<double>(n);  // the gyro bias
+  double c = 0.0;
+  if (residuals) residuals->assign(rates_.size(), 0.0);
+  for (size_t i = 0; i < rates_.size(); ++i) {
+    if (!use[i]) continue;
+    const double e = (d[i] - mean).squaredNorm();
+    c += e;
+    if (residuals) (*residuals)[i] = std::sqrt(e);
+  }
+  return c;
+}
+
+RateLagMeter::Result RateLagMeter::result() const {
+  Result res;
+  if (gyro_t_.size() < 2) return res;
+  // the pairs inside the gyro's span at every scanned lag
+  std::vector<char> use(rates_.size(), 0);
+  double rate2 = 0.0;
+  long n = 0;
+  for (size_t i = 0; i < rates_.size(); ++i) {
+    const double t0 = static_cast<double>(rates_[i].t0_ns - t_first_ns_) * 1e-9;
+    const double t1 = static_cast<double>(rates_[i].t1_ns - t_first_ns_) * 1e-9;
+    if (t0 - max_lag_s_ < gyro_t_.front() || t1 + max_lag_s_ > gyro_t_.back()) continue;
+    use[i] = 1;
+    rate2 += rates_[i].w_imu.squaredNorm();
+    ++n;
+  }
+  if (n < kMinPairs || std::sqrt(rate2 / static_cast<double>(n)) < kMinRateRmsRadps) return res;
+  const int steps = static_cast<int>(std::lround(max_lag_s_ / kScanStepS));
+  auto scan = [&](const std::vector<char>& u, double* c_best) {
+    int best = 0;
+    *c_best = std::numeric_limits<double>::infinity();
+    for (int k = -steps; k <= steps; ++k) {
+      const double c = cost(k * kScanStepS, u, nullptr);
+      if (c < *c_best) {
+        *c_best = c;
+        best = k;
+      }
+    }
+    return best;
+  };
+  double c0 = 0.0;
+  int k = scan(use, &c0);
+  // pairs far off at that lag (a misread attitude, a view through motion blur) out, then the scan again
+  std::vector<double> r;
+  cost(k * kScanStepS, use, &r);
+  std::vector<double> used_r;
+  for (size_t i = 0; i < r.size(); ++i)
+    if (use[i]) used_r.push_back(r[i]);
+  std::nth_element(used_r.begin(), used_r.begin() + static_cast<long>(used_r.size() / 2), used_r.end());
+  const double med = used_r[used_r.size() / 2];
+  n = 0;
+  for (size_t i = 0; i < r.size(); ++i) {
+    if (use[i] && r[i] > 5.0 * med) use[i] = 0;
+    n += use[i];
+  }
+  if (n < kMinPairs) return res;
+  k = scan(use, &c0);
+  // parabola through the minimum and its neighbours: C(l) = C0 + a (l - l*)^2
+  const double h = kScanStepS, lag_k = k * h;
+  const double cm = cost(lag_k - h, use), cp = cost(lag_k + h, use);
+  const double curv = (cp - 2.0 * c0 + cm) / (h * h);  // = 2 a
+  double lag = lag_k;
+  if (curv > 0.0) lag = lag_k - 0.5 * h * (cp - cm) / (cp - 2.0 * c0 + cm);
+  res.valid = true;
+  res.lag_s = lag;
+  res.pairs = n;
+  const double c_min = cost(lag, use);
+  res.residual_radps = std::sqrt(c_min / static_cast<double>(n));
+  // var(lag) = sigma_r^2 / a, sigma_r^2 per component from the residual (3 n values, 4 fitted); x2 in variance for
+  // the pairs' correlation (each view is in two pairs, the tags of a frame share its motion)
+  const double s2 = c_min / static_cast<double>(3 * n - 4);
+  const double sigma_noise = curv > 0.0 ? std::sqrt(2.0 * s2 / (0.5 * curv)) : max_lag_s_;
+  // the excitation: RMS over the pairs of d(gyro mean)/d(lag) = (w(t1) - w(t0)) / (t1 - t0), its mean removed (a
+  // constant one is the bias's); vision's rates carry slowly varying errors of their own (an attitude bias that
+  // follows the viewing angle), which do not average away: kSystematicRateRadps over the excitation
+  Vec3 J_mean = Vec3::Zero();
+  std::vector<Vec3> J;
+  for (size_t i = 0; i < rates_.size(); ++i) {
+    if (!use[i]) continue;
+    const double t0 = static_cast<double>(rates_[i].t0_ns - t_first_ns_) * 1e-9 + lag;
+    const double t1 = static_cast<double>(rates_[i].t1_ns - t_first_ns_) * 1e-9 + lag;
+    J.push_back((rate(t1) - rate(t0)) / (t1 - t0));
+    J_mean += J.back();
+  }
+  J_mean /= static_cast<double>(J.size());
+  double j2 = 0.0;
+  for (const Vec3& j : J) j2 += (j - J_mean).squaredNorm();
+  res.excitation_radps2 = std::sqrt(j2 / static_cast<double>(J.size()));
+  const double sigma_sys = res.excitation_radps2 > 0.0 ? kSystematicRateRadps / res.excitation_radps2 : max_lag_s_;
+  res.sigma_s = std::sqrt(sigma_noise * sigma_noise + sigma_sys * sigma_sys);
+  return res;
+}
+
+SizeScaleMeter::SizeScaleMeter(const Pose& T_imu_cam, double max_seconds)
+    : T_imu_cam_(T_imu_cam), max_seconds_(max_seconds) {}
+
+void SizeScaleMeter::addImu(int64_t t_ns, const Vec3& gyro, const Vec3& accel) {
+  if (t_first_ns_ < 0) t_first_ns_ = t_ns;
+  if (static_cast<double>(t_ns - t_first_ns_) * 1e-9 > max_seconds_ + 1.0) return;
+  if (!gyro.allFinite() || !accel.allFinite() || (!imu_t_.empty() && t_ns <= imu_t_.back())) return;
+  imu_t_.push_back(t_ns);
+  imu_w_.push_back(gyro);
+  imu_a_.push_back(accel);
+}
+
+void SizeScaleMeter::addView(int64_t t_ns, int id, const std::vector<Pose>& T_cam_tag) {
+  if (t_first_ns_ < 0 || T_cam_tag.empty()) return;
+  if (static_cast<double>(t_ns - t_first_ns_) * 1e-9 > max_seconds_) return;
+  std::vector<View>& v = views_[id];
+  size_t pick = 0;
+  if (!v.empty() && static_cast<double>(t_ns - v.back().t_ns) * 1e-9 <= kMaxViewGapS) {
+    double best = 1e9;
+    for (size_t j = 0; j < T_cam_tag.size(); ++j) {
+      const double a = rotationLog(v.back().T_tag_cam.R() * T_cam_tag[j].R()).norm();
+      if (a < best) {
+        best = a;
+        pick = j;
+      }
+    }
+  }
+  v.push_back({t_ns, T_cam_tag[pick].inverse()});
+}
+
+SizeScaleMeter::Result SizeScaleMeter::result() const {
+  constexpr size_t kWindow = 40, kMinWindowViews = 20;
+  constexpr int kMinWindows = 3;
+  Result res;
+  if (imu_t_.size() < 2 || views_.empty()) return res;
+  const int64_t lag_ns = std::llround(lag_s_ * 1e9);
+  const Mat3 R_cam_imu = T_imu_cam_.R().transpose();
+  const Vec3 p_cam_imu = -(R_cam_imu * T_imu_cam_.p);
+  // per window (up to kWindow consecutive views of one tag, inside the IMU's span) its rows
+  //   p_j - p_i = (1/s) (R_i alpha_ij - (c_j - c_i)) + (g/s) T^2 / 2 + (v/s) T,
+  // with its own gravity and velocity: an error of the window's start attitude R_i times gravity's share of
+  // alpha grows as T^2 / 2 like gravity and goes into it. 1/s is the one shared unknown: the windows' own six
+  // are eliminated (Schur complement), N = sum a^T (I - L (L^T L)^-1 L^T) a.
+  struct Window {
+    Eigen::MatrixXd A;  // columns: 1/s, then g/s (3), v/s (3)
+    Eigen::VectorXd b;
+  };
+  std::vector<Window> windows;
+  for (const auto& [id, v] : views_) {
+    for (size_t i = 0; i < v.size();) {
+      size_t j = i + 1;
+      while (j < v.size() && j - i < kWindow && static_cast<double>(v[j].t_ns - v[j - 1].t_ns) * 1e-9 <= kMaxViewGapS)
+        ++j;
+      const size_t i0 = i, i1 = j;
+      i = j;
+      if (i1 - i0 < kMinWindowViews || v[i0].t_ns + lag_ns < imu_t_.front() || v[i1 - 1].t_ns + lag_ns > imu_t_.back())
+        continue;
+      Window w;
+      w.A = Eigen::MatrixXd::Zero(3 * static_cast<int>(i1 - i0 - 1), 7);
+      w.b = Eigen::VectorXd::Zero(w.A.rows());
+      const int64_t t0 = v[i0].t_ns + lag_ns;
+      const Mat3 R_i = v[i0].T_tag_cam.R() * R_cam_imu;  // R_tag_imu at the window's start
+      const Vec3 c_i = v[i0].T_tag_cam.R() * p_cam_imu;
+      // preintegration from t0 in the IMU frame at t0: dR, alpha = double integral of dR a
+      size_t k = static_cast<size_t>(std::upper_bound(imu_t_.begin(), imu_t_.end(), t0) - imu_t_.begin()) - 1;
+      Mat3 dR = Mat3::Identity();
+      Vec3 alpha = Vec3::Zero(), vel = Vec3::Zero();
+      int64_t t = t0;
+      for (size_t jj = i0 + 1; jj < i1; ++jj) {
+        const int64_t tj = v[jj].t_ns + lag_ns;
+        while (t < tj) {
+          const int64_t t_next = std::min(tj, k + 1 < imu_t_.size() ? imu_t_[k + 1] : tj);
+          const double dt = static_cast<double>(t_next - t) * 1e-9;
+          const Vec3 a = dR * imu_a_[k];
+          alpha += vel * dt + 0.5 * a * dt * dt;
+          vel += a * dt;
+          dR = dR * expSO3(imu_w_[k] * dt);
+          t = t_next;
+          if (k + 1 < imu_t_.size() && t >= imu_t_[k + 1]) ++k;
+        }
+        const double T = static_cast<double>(tj - t0) * 1e-9;
+        const int r = 3 * static_cast<int>(jj - i0 - 1);
+        w.A.block<3, 1>(r, 0) = R_i * alpha - (v[jj].T_tag_cam.R() * p_cam_imu - c_i);
+        w.A.block<3, 3>(r, 1) = 0.5 * T * T * Mat3::Identity();
+        w.A.block<3, 3>(r, 4) = T * Mat3::Identity();
+        w.b.segment<3>(r) = v[jj].T_tag_cam.p - v[i0].T_tag_cam.p;
+        ++res.views;
+      }
+      windows.push_back(std::move(w));
+    }
+  }
+  if (static_cast<int>(windows.size()) < kMinWindows) return res;
+  // the windows' own unknowns eliminated: the reduced normal equation of x0 = 1/s
+  double N = 0.0, y = 0.0;
+  long rows = 0;
+  std::vector<Eigen::MatrixXd> proj;  // I - L (L^T L)^-1 L^T per window
+  for (const Window& w : windows) {
+    const Eigen::MatrixXd L = w.A.rightCols(6);
+    const Eigen::MatrixXd P =
+        Eigen::MatrixXd::Identity(L.rows(), L.rows()) - L * (L.transpose() * L).ldlt().solve(L.transpose());
+    const Eigen::VectorXd a = w.A.col(0);
+    N += a.dot(P * a);
+    y += a.dot(P * w.b);
+    rows += w.A.rows();
+    proj.push_back(P);
+  }
+  if (!(N > 0.0)) return res;
+  const double x0 = y / N;
+  double ssr = 0.0;
+  for (size_t i = 0; i < windows.size(); ++i) {
+    const Eigen::VectorXd e = proj[i] * (windows[i].b - x0 * windows[i].A.col(0));
+    ssr += e.squaredNorm();
+  }
+  const long dof = rows - 1 - 6 * static_cast<long>(windows.size());
+  if (!(x0 > 0.0) || dof <= 0) return res;
+  const double s2 = ssr / static_cast<double>(dof);
+  res.scale = 1.0 / x0;
+  // x2 in variance: the views of a window share its start, so its rows are correlated; and the PnP positions carry
+  // slowly varying errors of their own (a bias that follows the viewing angle), which do not average away:
+  // kSystematicPositionM over the excitation, the RMS of the motion the windows' own unknowns do not explain
+  res.excitation_m = std::sqrt(N / static_cast<double>(rows));
+  const double sigma_noise = std::sqrt(2.0 * s2 / N);
+  const double sigma_sys = kSystematicPositionM / res.excitation_m;
+  res.sigma = std::sqrt(sigma_noise * sigma_noise + sigma_sys * sigma_sys) * res.scale * res.scale;
+  res.id = views_.begin()->first;
+  for (const auto& [id, v] : views_)
+    if (v.size() > views_.at(res.id).size()) res.id = id;
+  res.valid = std::isfinite(res.scale) && res.sigma < 0.1;
+  return res;
+}
+
+}  // namespace tagvio
