@@ -24,6 +24,30 @@ Vec3 rotationLog(const Mat3& R) {
   const Eigen::AngleAxisd aa(R);
   return aa.angle() * aa.axis();
 }
+
+// of a view's planar PnP solutions (their R_cam_tag), the one closest in rotation to the previous view's
+size_t closestTo(const Mat3& R_prev, const std::vector<Mat3>& R_cam_tag) {
+  size_t pick = 0;
+  double best = std::numeric_limits<double>::infinity();
+  for (size_t j = 0; j < R_cam_tag.size(); ++j) {
+    const double a = rotationLog(R_prev * R_cam_tag[j].transpose()).norm();
+    if (a < best) {
+      best = a;
+      pick = j;
+    }
+  }
+  return pick;
+}
+
+// y at t, linear between the samples (t_k, y_k), held beyond them
+Vec3 interpolate(const std::vector<double>& ts, const std::vector<Vec3>& ys, double t) {
+  const auto hi = std::upper_bound(ts.begin(), ts.end(), t);
+  if (hi == ts.begin()) return ys.front();
+  if (hi == ts.end()) return ys.back();
+  const size_t k = static_cast<size_t>(hi - ts.begin());
+  const double a = (t - ts[k - 1]) / (ts[k] - ts[k - 1]);
+  return (1.0 - a) * ys[k - 1] + a * ys[k];
+}
 }  // namespace
 
 RateLagMeter::RateLagMeter(const Mat3& R_imu_cam, double max_lag_s, double max_seconds)
@@ -49,18 +73,7 @@ void RateLagMeter::addView(int64_t t_ns, int id, const std::vector<Mat3>& R_cam_
   std::deque<std::pair<int64_t, Mat3>>& h = history_[id];
   if (!h.empty() && (t_ns <= h.back().first || static_cast<double>(t_ns - h.back().first) * 1e-9 > kMaxViewGapS))
     h.clear();
-  // of the planar solutions, the one closest to the previous view
-  size_t pick = 0;
-  if (!h.empty()) {
-    double best = 1e9;
-    for (size_t j = 0; j < R_cam_tag.size(); ++j) {
-      const double a = rotationLog(h.back().second * R_cam_tag[j].transpose()).norm();
-      if (a < best) {
-        best = a;
-        pick = j;
-      }
-    }
-  }
+  const size_t pick = h.empty() ? 0 : closestTo(h.back().second, R_cam_tag);
   // the rate against the view about kRateBaselineS earlier (a longer baseline than one frame: the attitudes'
   // noise divided by more time): Exp(w dt) = R_cam_tag(t0) R_cam_tag(t1)^T
   const Mat3& R1 = R_cam_tag[pick];
@@ -79,23 +92,9 @@ void RateLagMeter::addView(int64_t t_ns, int id, const std::vector<Mat3>& R_cam_
   while (!h.empty() && static_cast<double>(t_ns - h.front().first) * 1e-9 > kRateBaselineS) h.pop_front();
 }
 
-Vec3 RateLagMeter::integral(double t) const {
-  const auto hi = std::upper_bound(gyro_t_.begin(), gyro_t_.end(), t);
-  if (hi == gyro_t_.begin()) return gyro_int_.front();
-  if (hi == gyro_t_.end()) return gyro_int_.back();
-  const size_t k = static_cast<size_t>(hi - gyro_t_.begin());
-  const double a = (t - gyro_t_[k - 1]) / (gyro_t_[k] - gyro_t_[k - 1]);
-  return (1.0 - a) * gyro_int_[k - 1] + a * gyro_int_[k];
-}
+Vec3 RateLagMeter::integral(double t) const { return interpolate(gyro_t_, gyro_int_, t); }
 
-Vec3 RateLagMeter::rate(double t) const {
-  const auto hi = std::upper_bound(gyro_t_.begin(), gyro_t_.end(), t);
-  if (hi == gyro_t_.begin()) return gyro_w_.front();
-  if (hi == gyro_t_.end()) return gyro_w_.back();
-  const size_t k = static_cast<size_t>(hi - gyro_t_.begin());
-  const double a = (t - gyro_t_[k - 1]) / (gyro_t_[k] - gyro_t_[k - 1]);
-  return (1.0 - a) * gyro_w_[k - 1] + a * gyro_w_[k];
-}
+Vec3 RateLagMeter::rate(double t) const { return interpolate(gyro_t_, gyro_w_, t); }
 
 double RateLagMeter::cost(double lag, const std::vector<char>& use, std::vector<double>* residuals) const {
   std::vector<Vec3> d(rates_.size(), Vec3::Zero());
@@ -223,14 +222,9 @@ void SizeScaleMeter::addView(int64_t t_ns, int id, const std::vector<Pose>& T_ca
   std::vector<View>& v = views_[id];
   size_t pick = 0;
   if (!v.empty() && static_cast<double>(t_ns - v.back().t_ns) * 1e-9 <= kMaxViewGapS) {
-    double best = 1e9;
-    for (size_t j = 0; j < T_cam_tag.size(); ++j) {
-      const double a = rotationLog(v.back().T_tag_cam.R() * T_cam_tag[j].R()).norm();
-      if (a < best) {
-        best = a;
-        pick = j;
-      }
-    }
+    std::vector<Mat3> R;
+    for (const Pose& T : T_cam_tag) R.push_back(T.R());
+    pick = closestTo(v.back().T_tag_cam.R().transpose(), R);
   }
   v.push_back({t_ns, T_cam_tag[pick].inverse()});
 }

@@ -49,7 +49,7 @@ struct CornerNoiseOptions {
   /// Small tags: g(side) = 1 / (1 + (side / small_tag_side_px)^small_tag_exponent), side the view's mean edge
   /// length [px]; white sigma per coordinate and scale-mode sigma (mode amplitude: twice the inward shift of each
   /// corner) at g = 1. Fitted to AprilTag's corners on renders of tags 12-100 px wide (docs/filter.md, "Corner
-  /// noise"): the corners move inward and scatter below ~20 px (0.38 px inward at 12.6 px, 0.06 at 21.6 px).
+  /// noise"): the corners move inward and scatter below ~20 px (0.36 px inward at 12.6 px, 0.05 at 21.6 px).
   double small_tag_side_px = 16.8;
   double small_tag_exponent = 7.1;
   double small_tag_white_px = 0.36;
