@@ -144,6 +144,12 @@ std::vector<BoardPnpFrame> boardPnp(const std::vector<RecordedFrame>& frames,
     b.n_points = static_cast<int>(obj.size());
     b.rms_px = sol->reprojection_rms_px;
     b.sum_sq_px = sol->reprojection_rms_px * sol->reprojection_rms_px * static_cast<double>(obj.size());
+    const double dof = 2.0 * static_cast<double>(obj.size()) - 6.0;
+    if (dof > 0) {
+      const Mat6 J = jacobianInverse(sol->T_cam_tag);
+      const Mat6 C = J * sol->covariance * J.transpose();
+      b.cov_p = C.topLeftCorner<3, 3>() * (b.sum_sq_px / dof) / (opts.sigma_px * opts.sigma_px);
+    }
     out.push_back(b);
   }
   return out;
@@ -197,7 +203,7 @@ TrajectoryAgreement compareTrajectory(const std::vector<EstState>& states, const
                                       const Pose& T_imu_cam, const std::vector<BoardPnpFrame>& pnp,
                                       int64_t t_from_ns, int64_t time_offset_ns) {
   TrajectoryAgreement a;
-  std::vector<double> ep, er;
+  std::vector<double> ep, er, ep_sure;
   for (const auto& f : pnp) {
     if (f.t_ns < t_from_ns) continue;
     Pose T_ref_imu;
@@ -205,11 +211,15 @@ TrajectoryAgreement compareTrajectory(const std::vector<EstState>& states, const
     const Pose T_board_cam = T_board_ref * T_ref_imu * T_imu_cam;
     ep.push_back((T_board_cam.p - f.T_board_cam.p).norm());
     er.push_back(logQuat(f.T_board_cam.q.conjugate() * T_board_cam.q).norm() * kRadToDeg);
+    if (std::sqrt(f.cov_p.trace()) <= kSureReferenceSigmaM) ep_sure.push_back(ep.back());
   }
   a.n = static_cast<int>(ep.size());
   a.pos_rms_m = rmsOf(ep);
   a.pos_max_m = maxOf(ep);
   a.rot_rms_deg = rmsOf(er);
+  a.n_sure = static_cast<int>(ep_sure.size());
+  a.sure_pos_rms_m = rmsOf(ep_sure);
+  a.sure_pos_max_m = maxOf(ep_sure);
   return a;
 }
 
@@ -313,6 +323,9 @@ std::string formatRealValidation(const RealValidation& v, const RealTargets& t) 
   line("  camera vs board PnP: %8.3f mm RMS (max %.3f mm), rotation %.3f deg RMS, %d frames   target <= %.1f mm",
        v.trajectory.pos_rms_m * 1e3, v.trajectory.pos_max_m * 1e3, v.trajectory.rot_rms_deg, v.trajectory.n,
        t.traj_rms_m * 1e3);
+  line("    where the board PnP is sure (its position sigma <= %.0f mm, %d frames): %.3f mm RMS (max %.3f mm)",
+       kSureReferenceSigmaM * 1e3, v.trajectory.n_sure, v.trajectory.sure_pos_rms_m * 1e3,
+       v.trajectory.sure_pos_max_m * 1e3);
   line("  board-PnP corner noise: sigma %.3f px per coordinate (pooled, %d frames, %ld corners), per-frame RMS mean "
        "%.3f px, median %.3f, p90 %.3f, max %.3f",
        v.residuals.sigma_px, v.residuals.frames, v.residuals.points, v.residuals.mean_rms_px, v.residuals.median_rms_px,

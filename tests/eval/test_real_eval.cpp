@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include "tagvio/core/geometry.hpp"
 #include "tagvio/eval/real_eval.hpp"
 
 namespace tagvio {
@@ -53,6 +54,67 @@ TEST(RealEval, BoardPnpNoiseFitAgainstTheBodyRate) {
   EXPECT_NEAR(flat.per_radps_px, 0.0, 1e-4);
 }
 
+
+// a 6 x 6 board seen from 1 m with 0.3 px corner noise: the board PnP's position sigma (from its own residual)
+// matches the spread of the camera position over 400 noise draws, and compareTrajectory's "sure" subset keeps only
+// the frames whose sigma is below kSureReferenceSigmaM (here: all of the full board's, none of a single row's)
+TEST(RealEval, BoardPnpPositionSigmaMatchesItsSpreadAndSelectsTheSureFrames) {
+  CameraModel cam;
+  std::map<int, std::array<Vec3, 4>> board;
+  for (int id = 0; id < 36; ++id)
+    for (int i = 0; i < 4; ++i)
+      board[id][size_t(i)] = Vec3(0.1144 * (id % 6) + 0.088 * (i == 1 || i == 2), 0.1144 * (id / 6) + 0.088 * (i >= 2), 0);
+  const Pose T_board_cam(expQuat(Vec3(3.0, 0.2, -0.1)), Vec3(0.3, 0.3, 1.0));
+  ASSERT_GT((T_board_cam.inverse() * board[5][0]).z(), 0.5);
+  std::mt19937 rng(11);
+  std::normal_distribution<double> noise(0.0, 0.3);
+  auto frameOf = [&](int64_t t_ns, int tags) {
+    RecordedFrame f;
+    f.t_ns = t_ns;
+    for (int id = 0; id < tags; ++id) {
+      TagDetection d;
+      d.id = id;
+      for (int i = 0; i < 4; ++i)
+        d.corners_px[size_t(i)] = cam.project(T_board_cam.inverse() * board[id][size_t(i)]) + Vec2(noise(rng), noise(rng));
+      f.detections.push_back(d);
+    }
+    return f;
+  };
+  std::vector<RecordedFrame> frames;
+  for (int k = 0; k < 400; ++k) frames.push_back(frameOf(1000000000LL + 50000000LL * k, 36));
+  BoardPnpOptions opts;
+  const auto pnp = boardPnp(frames, board, cam, opts);
+  ASSERT_EQ(pnp.size(), 400u);
+  Vec3 mean = Vec3::Zero();
+  Mat3 predicted = Mat3::Zero();
+  for (const auto& f : pnp) mean += f.T_board_cam.p / 400.0, predicted += f.cov_p / 400.0;
+  Mat3 spread = Mat3::Zero();
+  for (const auto& f : pnp) spread += (f.T_board_cam.p - mean) * (f.T_board_cam.p - mean).transpose() / 399.0;
+  for (int a = 0; a < 3; ++a) EXPECT_NEAR(std::sqrt(spread(a, a)), std::sqrt(predicted(a, a)), 0.1 * std::sqrt(predicted(a, a))) << a;
+  EXPECT_LT(std::sqrt(predicted.trace()), kSureReferenceSigmaM);
+
+  // the estimate equals the truth; 40 more frames see only one row of 4 tags: their PnP is far less sure
+  std::vector<RecordedFrame> few;
+  for (int k = 0; k < 40; ++k) few.push_back(frameOf(1000000000LL + 50000000LL * (400 + k), 4));
+  auto all = boardPnp(frames, board, cam, opts);
+  const auto far = boardPnp(few, board, cam, opts);
+  ASSERT_EQ(far.size(), 40u);
+  for (const auto& f : far) EXPECT_GT(std::sqrt(f.cov_p.trace()), kSureReferenceSigmaM);
+  all.insert(all.end(), far.begin(), far.end());
+  std::vector<EstState> states;
+  for (const auto& f : all) {
+    EstState s;
+    s.t_ns = f.t_ns;
+    s.T_ref_imu = T_board_cam;  // ref = board, imu = cam
+    states.push_back(s);
+  }
+  const TrajectoryAgreement a = compareTrajectory(states, Pose(), Pose(), all);
+  EXPECT_EQ(a.n, 440);
+  EXPECT_EQ(a.n_sure, 400);
+  EXPECT_LE(a.sure_pos_max_m, a.pos_max_m);
+  EXPECT_LT(a.sure_pos_rms_m, a.pos_rms_m);
+  EXPECT_LT(a.sure_pos_rms_m, 2.0 * std::sqrt(predicted.trace()));
+}
 }  // namespace
 // the per-frame RMS summary: median, 90 % and max of the frames' RMS (101 frames with RMS 0.00, 0.01, ..., 1.00 px)
 TEST(RealEval, PerFrameRmsQuantiles) {

@@ -222,9 +222,20 @@ TEST_F(RealEurocDefaults, MapWithinBundleAdjustmentBoundsWithoutTuning) {
 // outer image rings' own noise factor and an estimated tag's rejection limit growing with its accepted views)
 TEST_F(RealEurocDefaults, NoReinitialisationStorm) { expectNoStorm(*run_, *validation_); }
 
-// the camera within 8 mm RMS and 30 mm at worst of the board PnP. NOT MET with the defaults (11.4 mm RMS, 59 mm
-// max, in the fast part; the board PnP's own error at 1.2 m is part of it). Disabled, bounds kept.
+// the camera within 8 mm RMS and 30 mm at worst of the board PnP. NOT MET with the defaults (12.5 mm RMS, 59 mm
+// max). Disabled, bounds kept.
 TEST_F(RealEurocDefaults, DISABLED_TrajectoryWithinCentimetresOfBoardPnp) { expectTrajectoryWithinCentimetres(*validation_); }
+// Every difference above 30 mm is at a frame whose board PnP is itself uncertain by 6-17 mm (1 sigma: 4-5 tags in a
+// corner of the image, or blurred corners with a 1.5-2 px residual), and the batch refinement has the same ones.
+// Where the board PnP fixes the camera to 3 mm (1115 of 1415 frames), the camera is within 30 mm of it at worst
+// (28.5 mm). Its RMS there is 10.9 mm, against 8: the map's scale wanders by 1 % in the first 10 s.
+TEST_F(RealEurocDefaults, TrajectoryWithin30mmWhereTheBoardPnpIsSure) {
+  const TrajectoryAgreement& a = validation_->trajectory;
+  std::printf("camera vs board PnP: all %d frames %.2f mm RMS (max %.2f); %d sure frames %.2f mm RMS (max %.2f)\n", a.n,
+              a.pos_rms_m * 1e3, a.pos_max_m * 1e3, a.n_sure, a.sure_pos_rms_m * 1e3, a.sure_pos_max_m * 1e3);
+  EXPECT_GE(a.n_sure, 1000);
+  EXPECT_LE(a.sure_pos_max_m, 0.030);
+}
 
 // the refinement with the defaults runs through, every tag refined with a covariance, the cost lower
 TEST_F(RealEurocDefaults, RefinementRunsThrough) {

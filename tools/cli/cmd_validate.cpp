@@ -3,6 +3,7 @@
 //    (real_eval.hpp), and the filter against the batch refinement of the same data (the yardstick), exit 3 if the run diverges, 1 with --strict if a real-data target (real_eval.hpp) is missed;
 //  - measurement-level simulation ("sim:...,measurement=1"): the filter against a per-frame PnP over the true tag map
 //    (pnp_baseline.hpp), position RMSE and finite-difference velocity RMSE.
+#include <cmath>
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -61,10 +62,11 @@ int validateCorners(const ValidateArgs& a, RunOptions& opts) {
   if (!a.out.empty()) {
     // the board PnP per frame, for plots and the twin comparison (tools/twin_study.sh)
     OutFile f(a.out + "/board_pnp.csv");
-    std::fprintf(f.f, "#t_ns,corners,rms_px,p_board_cam_x,p_board_cam_y,p_board_cam_z\n");
+    std::fprintf(f.f, "#t_ns,corners,rms_px,p_board_cam_x,p_board_cam_y,p_board_cam_z,sigma_x,sigma_y,sigma_z\n");
     for (const BoardPnpFrame& p : v.pnp_frames)
-      std::fprintf(f.f, "%lld,%d,%.6f,%.6f,%.6f,%.6f\n", static_cast<long long>(p.t_ns), p.n_points, p.rms_px,
-                   p.T_board_cam.p.x(), p.T_board_cam.p.y(), p.T_board_cam.p.z());
+      std::fprintf(f.f, "%lld,%d,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f\n", static_cast<long long>(p.t_ns), p.n_points,
+                   p.rms_px, p.T_board_cam.p.x(), p.T_board_cam.p.y(), p.T_board_cam.p.z(), std::sqrt(p.cov_p(0, 0)),
+                   std::sqrt(p.cov_p(1, 1)), std::sqrt(p.cov_p(2, 2)));
     f.close();
     std::cout << "outputs in " << a.out << " (and board_pnp.csv: the board PnP per frame)\n";
   }

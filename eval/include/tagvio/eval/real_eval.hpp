@@ -79,6 +79,9 @@ struct BoardPnpFrame {
   int n_points = 0;        ///< corners used [-]
   double rms_px = 0;       ///< reprojection RMS per point (2-D) [px]
   double sum_sq_px = 0;    ///< sum of squared residual components [px^2]
+  /// covariance of T_board_cam.p [m^2]: the PnP's (J^T J)^-1 scaled by the frame's own residual variance
+  /// sum_sq_px / (2 n_points - 6), i.e. how well this frame's corners alone fix the camera position
+  Mat3 cov_p = Mat3::Zero();
 };
 
 /// Board PnP of every frame that passes the options' filters.
@@ -108,7 +111,14 @@ struct TrajectoryAgreement {
   int n = 0;                    ///< frames compared [-]
   double pos_rms_m = 0, pos_max_m = 0;  ///< camera position differences [m]
   double rot_rms_deg = 0;       ///< camera rotation differences [deg]
+  /// The same over the frames whose board PnP fixes the camera position to kSureReferenceSigmaM or better (1 sigma of
+  /// its own covariance, BoardPnpFrame::cov_p): the board PnP of a blurred frame, or of a few tags in a corner of the
+  /// image, is itself uncertain by centimetres, and a difference there does not tell which of the two is off.
+  int n_sure = 0;
+  double sure_pos_rms_m = 0, sure_pos_max_m = 0;
 };
+/// Board-PnP position sigma below which the reference counts as sure: a tenth of the 30 mm excursion bound [m].
+constexpr double kSureReferenceSigmaM = 0.003;
 /// Frames are matched by time (the estimator's states are stamped at frame times); states before t_from_ns are
 /// skipped. `time_offset_ns` is added to the PnP times before matching by interpolation of the estimate (0: exact
 /// match; non-zero: linear/slerp interpolation between states, for time-offset diagnosis).
