@@ -44,6 +44,9 @@ filter:
   time_offset:
     estimate: false             # estimate a correction to timeshift_cam_imu online (1 more dimension) [-]
     sigma_s: 0.01               # its initial sigma [s]
+  tag_size:
+    estimate: false             # estimate one scale on every tag's size online, observable through the IMU (needs startup.window_s and new_tags.window_s 0) [-]
+    sigma: 0.1                  # initial sigma of that scale [-]
   corner_noise:
     # AprilTag's corner errors are not white (docs/filter.md, "Corner noise"): each tag's quad carries slowly varying
     # shift/scale/rotation offsets, partly shared by the tags of a frame, plus the detector's mean shift. The model's

@@ -183,6 +183,7 @@ void writeStateRow(std::FILE* f, const FilterState& s, const Mat6& Pp, const Mat
     for (int i = 0; i < k.size(); ++i) std::fprintf(f, ",%.6g", s.intrinsics_sigma(i));
   }
   if (s.time_offset_sigma_s >= 0.0) std::fprintf(f, ",%.9g,%.6g", s.time_offset_s, s.time_offset_sigma_s);
+  if (s.tag_scale_sigma >= 0.0) std::fprintf(f, ",%.9g,%.6g", s.tag_scale, s.tag_scale_sigma);
   std::fputc('\n', f);
 }
 
@@ -202,6 +203,7 @@ std::string statesHeader(const FilterConfig& cfg, const CameraModel& cam) {
     for (const auto& n : intrinsicNames(cam)) h += ",sigma_" + n;
   }
   if (cfg.time_offset.estimate) h += ",timeshift_cam_imu,sigma_timeshift_cam_imu";
+  if (cfg.tag_size.estimate) h += ",tag_size_scale,sigma_tag_size_scale";
   return h;
 }
 
@@ -254,6 +256,9 @@ std::string calibrationJson(const RunResult& r) {
   if (s.time_offset_sigma_s >= 0.0)
     j += "  \"timeshift_cam_imu\": {\"value_s\": " + jsonNumber(s.time_offset_s) +
          ", \"sigma_s\": " + jsonNumber(s.time_offset_sigma_s) + "},\n";
+  if (s.tag_scale_sigma >= 0.0)
+    j += "  \"tag_size\": {\"scale\": " + jsonNumber(s.tag_scale) + ", \"sigma\": " + jsonNumber(s.tag_scale_sigma) +
+         "},\n";
   return j;
 }
 
@@ -500,7 +505,8 @@ std::vector<HealthCheck> healthChecks(const RunResult& r, const RunOptions& o, s
       const int id = r.size_scale.id;
       z.warning = formatted(
           "WARNING: the IMU puts the tags at %.3f +- %.3f times their configured size (tag %d: %.4f m for the "
-          "configured %.4f m): check filter tags.default_size and tags.sizes (the outer edge of the black border)",
+          "configured %.4f m): check filter tags.default_size and tags.sizes (the outer edge of the black border), "
+          "or let the filter estimate the size (filter tag_size.estimate: true)",
           r.size_scale.scale, r.size_scale.sigma, id, r.size_scale.scale * o.filter.tags.sizeOf(id),
           o.filter.tags.sizeOf(id));
     }
@@ -928,7 +934,8 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   }
   res.duplicated_ids.assign(ekf.duplicatedIds().begin(), ekf.duplicatedIds().end());
   if (ekf.initialised() &&
-      (opts.filter.extrinsics.estimate || opts.filter.intrinsics.estimate || opts.filter.time_offset.estimate))
+      (opts.filter.extrinsics.estimate || opts.filter.intrinsics.estimate || opts.filter.time_offset.estimate ||
+       opts.filter.tag_size.estimate))
     res.final_state = ekf.stateAtLastFrame();
   res.time_detect_s = detection.busySeconds();
   res.time_total_s = seconds(Clock::now() - t_start);

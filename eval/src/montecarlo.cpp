@@ -190,7 +190,7 @@ RunSummary runOne(const MonteCarloOptions& o, const RunOptions& base, const std:
   const std::vector<TagPose> gt_tags = sim::groundTruthTags(src.simulator());
   RunOptions opts = base;
   if (opts.filter.tags.sizes.empty())
-    for (const auto& t : gt_tags) opts.filter.tags.sizes[t.id] = t.size;
+    for (const auto& t : gt_tags) opts.filter.tags.sizes[t.id] = (1.0 + o.size_error) * t.size;
   DetectingSource det_src(src, opts.detector, bias);
   const RunRecord rec = recordRun(det_src, opts);
   accumulateRun(rec, *gt, gt_tags, acc);
@@ -207,6 +207,11 @@ RunSummary runOne(const MonteCarloOptions& o, const RunOptions& base, const std:
     if (rec.last->intrinsics_sigma.size() > 0) s.fx_error = rec.last->camera.fx / truth.camera.fx - 1.0;
     if (rec.last->time_offset_sigma_s >= 0.0)
       s.time_offset_error_s = rec.last->time_offset_s - (truth.timeshift_cam_imu_s + sim::writtenCalibrationError(truth).time_offset_s);
+    if (rec.last->tag_scale_sigma > 0.0) {
+      const double true_scale = 1.0 / (1.0 + o.size_error);
+      s.tag_scale_error = rec.last->tag_scale / true_scale - 1.0;
+      s.tag_scale_z = (rec.last->tag_scale - true_scale) / rec.last->tag_scale_sigma;
+    }
   }
   if (!rec.steps.empty() && rec.reference_tag >= 0) {
     const auto ref =
@@ -650,6 +655,14 @@ std::string formatMonteCarloResult(const MonteCarloResult& r) {
     };
     report("fx", 100.0, "%", &RunSummary::fx_error);
     report("time offset", 1e3, "ms", &RunSummary::time_offset_error_s);
+    report("tag size scale", 100.0, "%", &RunSummary::tag_scale_error);
+    double z2 = 0;
+    int nz = 0;
+    for (const auto& run : r.runs)
+      if (std::isfinite(run.tag_scale_z)) z2 += run.tag_scale_z * run.tag_scale_z, ++nz;
+    if (nz > 0)
+      os << "online tag size scale, final NEES (d = 1) averaged over runs " << z2 / nz << " (95 % band ["
+         << averageChi2Band(nz, 1).lo << ", " << averageChi2Band(nz, 1).hi << "])\n";
   }
   const ConsistencyAccumulator& acc = r.consistency;
   const TargetOptions& t = r.target;

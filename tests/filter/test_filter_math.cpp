@@ -145,8 +145,10 @@ void expectJacobianMatchesNumerical(const ekf::StateMean& x, const CameraModel& 
   for (int k = 0; k < n; ++k) {
     Eigen::VectorXd d = Eigen::VectorXd::Zero(n);
     d(k) = eps;
-    const Vec8 rp = ekf::measureTag(x.boxplus(d), cam, det, Pose(), 0.12, noise, gyro, other).r;
-    const Vec8 rm = ekf::measureTag(x.boxplus(-d), cam, det, Pose(), 0.12, noise, gyro, other).r;
+    // the size as the filter hands it over: the configured 0.12 m times the state's tag size scale
+    const ekf::StateMean xp = x.boxplus(d), xm = x.boxplus(-d);
+    const Vec8 rp = ekf::measureTag(xp, cam, det, Pose(), 0.12 * xp.tagScale(), noise, gyro, other).r;
+    const Vec8 rm = ekf::measureTag(xm, cam, det, Pose(), 0.12 * xm.tagScale(), noise, gyro, other).r;
     EXPECT_LT(((rm - rp) / (2 * eps) - H.col(k)).norm(), 1e-4 * (1 + H.col(k).norm())) << "column " << k;
   }
 }
@@ -424,6 +426,41 @@ TEST(FilterMath, TagMeasurementWithOnlineCalibrationMatchesTheStateLayout) {
   Vec8 z;
   ASSERT_TRUE(predictCorners(c1, ekf::poseAtFrame(s.x, gyro), v.T_imu_cam, v.T_ref_tag, 0.12, &z));
   EXPECT_LT((m.z - z).norm(), 1e-12);
+}
+
+// the tag size scale s after the time offset: the corners of a tag of configured edge a are those of edge s a, and
+// the scale's column is their numerical derivative (the reference tag, fixed, sees it too)
+TEST(FilterMath, TagMeasurementWithTagSizeScaleMatchesTheStateLayout) {
+  const CameraModel cam = eurocRadtan();
+  const TagView v;
+  ekf::EkfState s = onlineCalibrationState(cam, v, 0.01);
+  s.addTagScale(0.1);
+  s.addClone(1);
+  ASSERT_EQ(s.x.timeOffsetIndex(), ekf::kImuDim + 20);
+  ASSERT_EQ(s.x.tagScaleIndex(), ekf::kImuDim + 21);
+  ASSERT_EQ(s.dim(), ekf::kImuDim + 6 + 6 + 8 + 1 + 1 + 6);
+  EXPECT_DOUBLE_EQ(s.x.tagScale(), 1.0);
+  Eigen::VectorXd dx = Eigen::VectorXd::Zero(s.dim());
+  dx(s.x.timeOffsetIndex()) = 0.004;
+  dx(s.x.tagScaleIndex()) = 0.03;
+  s.correct(dx);
+  EXPECT_DOUBLE_EQ(s.x.timeOffset(), 0.004);
+  EXPECT_DOUBLE_EQ(s.x.tagScale(), 1.03);
+  const Vec3 gyro(0.5, -0.8, 1.1);
+  const TagDetection det = v.detection(cam, s.x);
+  const ekf::CornerNoiseModel white(ekf::CornerNoiseOptions::white(), 0.5);
+  const ekf::TagMeasurement m = ekf::measureTag(s.x, cam, det, Pose(), 0.12 * 1.03, white, gyro);
+  ASSERT_TRUE(m.valid);
+  EXPECT_EQ(m.scale_col, s.x.tagScaleIndex());
+  expectJacobianMatchesNumerical(s.x, cam, det, white, m, gyro);
+  const Eigen::MatrixXd H = ekf::denseJacobian(m.jacobian(), s.dim());
+  EXPECT_GT(H.col(s.x.tagScaleIndex()).norm(), 10.0);  // a tag ~90 px wide: 1 % of scale is ~1 px
+  // a fixed tag: the same scale column
+  TagDetection fixed = det;
+  fixed.id = 77;
+  const ekf::TagMeasurement f = ekf::measureTag(s.x, cam, fixed, v.T_ref_tag, 0.12 * 1.03, white, gyro);
+  EXPECT_EQ(f.tag_col, -1);
+  EXPECT_LT((f.H_scale - m.H_scale).norm(), 1e-12);
 }
 
 // with the Gauss-Markov corner model the prediction carries the tag's own and the shared offsets: z = h(x) + Q c +

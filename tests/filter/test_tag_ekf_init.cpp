@@ -199,29 +199,33 @@ TEST(TagEkf, NewTagAugmentationWithOnlineCalibrationMatchesNumericalChain) {
   const int nk = calib.camera.numIntrinsics();
   s.addIntrinsics(Eigen::MatrixXd::Identity(nk, nk) * 4.0);
   s.addTimeOffset(0.01);
-  // correlate the new blocks with the pose, as updates do, and move dt off zero
-  const int k = s.x.intrinsicsIndex(), td = s.x.timeOffsetIndex();
+  s.addTagScale(0.1);
+  // correlate the new blocks with the pose, as updates do, and move dt and the tag size scale off their start
+  const int k = s.x.intrinsicsIndex(), td = s.x.timeOffsetIndex(), sc = s.x.tagScaleIndex();
   s.P(0, k) = s.P(k, 0) = 0.3 * std::sqrt(s.P(0, 0) * s.P(k, k));
   s.P(4, td) = s.P(td, 4) = -0.2 * std::sqrt(s.P(4, 4) * s.P(td, td));
+  s.P(2, sc) = s.P(sc, 2) = 0.25 * std::sqrt(s.P(2, 2) * s.P(sc, sc));
   Eigen::VectorXd dx = Eigen::VectorXd::Zero(s.dim());
   dx(td) = 0.004;
+  dx(sc) = -0.02;
   s.correct(dx);
   s.x.imu.v = Vec3(0.3, -0.2, 0.25);
   const Vec3 gyro(0.6, -0.4, 0.9);
   const Eigen::MatrixXd P0 = s.P;
   const int n0 = static_cast<int>(P0.rows());
   const CameraModel& cam = s.x.camera();
-  const Pose C0 = pnpNear(d, 0.14, cam, nullptr);
+  const double size = 0.14 * s.x.tagScale();  // as the filter hands it over
+  const Pose C0 = pnpNear(d, size, cam, nullptr);
   const ekf::CornerNoiseModel white(ekf::CornerNoiseOptions::white(), cfg.update.sigma_px);
   const ekf::StateMean x0 = s.x;
-  ekf::augmentTag(s, 17, C0, Mat6::Identity(), cam, 0.14, white, gyro);
+  ekf::augmentTag(s, 17, C0, Mat6::Identity(), cam, size, white, gyro);
   const int o = s.x.tagIndex(17);
   ASSERT_EQ(o, ekf::kImuDim + 6);
   EXPECT_LT(boxminus(s.x.tag(17), Pose(ekf::poseAtFrame(x0, gyro) * x0.T_imu_cam() * C0)).norm(), 1e-12);
 
   // A: d T_ref_tag / d(old state), numerically through boxplus
   auto chain = [&](const ekf::StateMean& x) {
-    return Pose(ekf::poseAtFrame(x, gyro) * x.T_imu_cam() * pnpNear(d, 0.14, x.camera(), &C0));
+    return Pose(ekf::poseAtFrame(x, gyro) * x.T_imu_cam() * pnpNear(d, 0.14 * x.tagScale(), x.camera(), &C0));
   };
   const Pose T0 = chain(x0);
   Eigen::MatrixXd A(6, n0);
@@ -238,12 +242,15 @@ TEST(TagEkf, NewTagAugmentationWithOnlineCalibrationMatchesNumericalChain) {
   // the intrinsics and time-offset columns alone
   const double e_k = relErr(s.P.block(o, k + 6, 6, nk), P_tx.middleCols(k, nk));
   const double e_td = relErr(s.P.block(o, td + 6, 6, 1), P_tx.col(td));
+  const double e_sc = relErr(s.P.block(o, sc + 6, 6, 1), P_tx.col(sc));
   std::printf("new-tag chain with online calibration: relative error cross block %.2e (intrinsics %.2e, time "
-              "offset %.2e)\n", e_tx, e_k, e_td);
+              "offset %.2e, tag size scale %.2e)\n", e_tx, e_k, e_td, e_sc);
   EXPECT_LT(e_tx, 1e-4);
   EXPECT_LT(e_k, 1e-4);
   EXPECT_LT(e_td, 1e-4);
+  EXPECT_LT(e_sc, 1e-4);
   EXPECT_GT(A.col(td).norm(), 0.1);
+  EXPECT_GT(A.col(sc).norm(), 0.1);  // the tag ~0.5 m away moves 5 mm per 1 % of size
   EXPECT_GT(A.middleCols(k, nk).norm(), 1e-4);
 }
 

@@ -142,6 +142,9 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   sub->add_option("--time-offset", a->o.time_offset_s,
                   "images are taken this long after their stamps say [s] (online time offset)")
       ->capture_default_str();
+  sub->add_option("--size-error", a->o.size_error,
+                  "the filter is given tag sizes (1 + this) times the true ones (online tag size: filter tag_size)")
+      ->check(CLI::Range(-0.5, 1.0))->capture_default_str();
   sub->add_option("--supersample", o.render.supersample,
                   "render supersampling factor: S times larger, pixel footprint and optics blur applied there (image "
                   "mode)")

@@ -192,6 +192,9 @@ int runMain(const RunArgs& a) {
     if (f.time_offset_sigma_s >= 0.0)
       std::cout << "online time shift: " << f.time_offset_s * 1e3 << " +- " << f.time_offset_sigma_s * 1e3
                 << " ms (calibration " << cal.timeshift_cam_imu * 1e3 << " ms)\n";
+    if (f.tag_scale_sigma >= 0.0)
+      std::cout << "online tag size: " << f.tag_scale << " +- " << f.tag_scale_sigma
+                << " times the configured sizes (tags.yaml holds the estimated sizes)\n";
   }
   std::cout << "time: detection " << r.time_detect_s << " s (its own thread, a frame ahead), filter "
             << r.time_filter_s << " s, waiting for detections " << r.time_wait_detection_s << " s, total "

@@ -52,6 +52,13 @@ PnpLinearisation linearisePnp(const CameraModel& cam, const Pose& C, double size
 }
 }  // namespace
 
+Vec6 pnpScaleJacobian(const Pose& C, double scale) {
+  // the views of a tag of edge s a are those of the pose (R, p s / scale) for one of edge a: dp/ds = p / s
+  Vec6 J = Vec6::Zero();
+  J.head<3>() = C.p / scale;
+  return J;
+}
+
 Eigen::MatrixXd pnpIntrinsicsJacobian(const CameraModel& cam, const Pose& C, double size) {
   const PnpLinearisation l = linearisePnp(cam, C, size, true);
   if (!l.valid) return Eigen::MatrixXd();
@@ -80,6 +87,7 @@ void augmentTag(EkfState& s, int id, const Pose& C, const Mat6& Sigma, const Cam
     A.col(td) = J_X * J_td;
   }
   if (const int e = s.x.extrinsicsIndex(); e >= 0) A.middleCols<6>(e) = J_XE * J_E1;
+  if (const int c = s.x.tagScaleIndex(); c >= 0) A.col(c) = J_C * pnpScaleJacobian(C, s.x.tagScale());
   const int k = s.x.intrinsicsIndex();
   Mat6 Sigma_C = Sigma;
   const PnpLinearisation l =
@@ -133,6 +141,7 @@ void seedImuPoseFromTag(EkfState& s, int id, const Pose& A, const Pose& C, const
   if (const int o = s.x.tagIndex(id); o >= 0) Jx.middleCols<6>(o) = J_A;
   if (const int e = s.x.extrinsicsIndex(); e >= 0) Jx.middleCols<6>(e) = J_E;
   if (const int k = s.x.intrinsicsIndex(); k >= 0 && E_k.size() > 0) Jx.middleCols(k, E_k.cols()) = J_C * E_k;
+  if (const int c = s.x.tagScaleIndex(); c >= 0) Jx.col(c) = J_C * pnpScaleJacobian(C, s.x.tagScale());
   // Jx has no pose columns, so P stays positive definite
   const Eigen::MatrixXd Cx = Jx * s.P;
   s.P.topRows<6>() = Cx;

@@ -199,6 +199,7 @@ Sections sections(FilterConfig& c) {
         positive("sigma_center_px", &c.intrinsics.sigma_center_px),
         positive("sigma_distortion", &c.intrinsics.sigma_distortion)}},
       {"time_offset", {boolean("estimate", &c.time_offset.estimate), positive("sigma_s", &c.time_offset.sigma_s)}},
+      {"tag_size", {boolean("estimate", &c.tag_size.estimate), real("sigma", &c.tag_size.sigma, 1e-6, 0.5)}},
       {"corner_noise",
        {model, scale, reals("white_px", &cn.white_px, 10.0, gm), reals("tag_sigma_px", &cn.tag_sigma_px, 10.0, gm),
         reals("tag_time_s", &cn.tag_time_s, 1e3, gm), reals("shared_sigma_px", &cn.shared_sigma_px, 10.0, gm),
@@ -220,6 +221,13 @@ constexpr const char* kTimeOffsetNeedsWindow =
     "needs the start-up window (startup.window_s > 0, e.g. 0.5): the time offset is only observable with the "
     "velocity, which a start from one view does not have";
 
+// the start-up window and the multi-view new-tag fit solve poses for the configured size without a Jacobian for its
+// scale; only the single-view paths carry the scale's correlation into the start pose and the new tags
+constexpr const char* kTagSizeNeedsSingleViews =
+    "needs the single-view start-up and new tags (startup.window_s and new_tags.window_s 0): the windowed fits "
+    "carry no correlation with the size scale";
+bool windowed(const FilterConfig& c) { return c.startup.window_s > 0.0 || c.new_tags.window_s > 0.0; }
+
 }  // namespace
 
 void FilterConfig::validate() const {
@@ -230,6 +238,8 @@ void FilterConfig::validate() const {
         throw ConfigError("filter config: " + section + "." + k.name + " " + why);
   if (time_offset.estimate && !(startup.window_s > 0.0))
     throw ConfigError(std::string("filter config: time_offset.estimate ") + kTimeOffsetNeedsWindow);
+  if (tag_size.estimate && windowed(*this))
+    throw ConfigError(std::string("filter config: tag_size.estimate ") + kTagSizeNeedsSingleViews);
 }
 
 void FilterConfig::setWhiteCornerNoise(double sigma_px) {
@@ -309,6 +319,9 @@ FilterConfig parseFilterConfig(const std::string& yaml_text, const std::string& 
   if (c.time_offset.estimate && !(c.startup.window_s > 0.0))
     throw InputError(src, lines.count("time_offset.estimate") ? lines["time_offset.estimate"] : 0,
                      std::string("filter key 'time_offset.estimate' ") + kTimeOffsetNeedsWindow);
+  if (c.tag_size.estimate && windowed(c))
+    throw InputError(src, lines.count("tag_size.estimate") ? lines["tag_size.estimate"] : 0,
+                     std::string("filter key 'tag_size.estimate' ") + kTagSizeNeedsSingleViews);
   return c;
 }
 

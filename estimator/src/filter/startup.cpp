@@ -180,7 +180,7 @@ std::optional<StartResult> StartUp::singleView(int64_t t_ns, const std::vector<T
   s.x.setCalibratedExtrinsics(T_imu_cam_);
   s.x.setCalibratedCamera(cam_);
 
-  // layout: IMU | map priors | extrinsics | intrinsics | time offset; the IMU pose rows filled by augmentation below
+  // layout: IMU | map priors | extrinsics | intrinsics | time offset | tag size scale; the IMU pose rows filled by augmentation below
   s.reset(ImuNominal(), Mat17::Zero());
   for (const auto& e : known.priors) s.addTag(e.id, e.T_ref_tag, Eigen::MatrixXd::Zero(6, s.dim()), e.covariance);
   known.priors.clear();
@@ -201,6 +201,7 @@ std::optional<StartResult> StartUp::singleView(int64_t t_ns, const std::vector<T
     E_k = pnpIntrinsicsJacobian(cam_, C, size_of_(anchor->id));
   }
   if (td_.estimate) s.addTimeOffset(td_.sigma_s);
+  if (size_.estimate) s.addTagScale(size_.sigma);
   Eigen::MatrixXd& P = s.P;
 
   // T_ref_imu = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1, the pose rows by augmentation

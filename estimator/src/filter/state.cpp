@@ -65,6 +65,7 @@ StateMean StateMean::boxplus(const Eigen::VectorXd& dx) const {
     y.intrinsics_->setIntrinsics(intrinsics_->intrinsics() + dx.segment(intrinsicsIndex(), k));
   }
   if (time_offset_) *y.time_offset_ += dx(timeOffsetIndex());
+  if (tag_scale_) *y.tag_scale_ += dx(tagScaleIndex());
   if (shared_offsets_) *y.shared_offsets_ += dx.segment<3>(sharedOffsetIndex());
   for (int id : offset_ids_) y.offsets_[id] += dx.segment<6>(tagOffsetIndex(id));
   const int c0 = dim() - 6 * static_cast<int>(clones_.size());
@@ -125,10 +126,18 @@ void EkfState::addIntrinsics(const Eigen::MatrixXd& P_kk) {
 }
 
 void EkfState::addTimeOffset(double sigma_s) {
-  const int o = x.calibrationEnd();
+  // after the intrinsics, before the tag size scale
+  const int o = x.calibrationEnd() - (x.tag_scale_ ? 1 : 0);
   P = insertBlock(P, o, 1);
   P(o, o) = sigma_s * sigma_s;
   x.time_offset_ = 0.0;
+}
+
+void EkfState::addTagScale(double sigma) {
+  const int o = x.calibrationEnd();
+  P = insertBlock(P, o, 1);
+  P(o, o) = sigma * sigma;
+  x.tag_scale_ = 1.0;
 }
 
 void EkfState::addSharedOffsets(const Vec3& sigma) {

@@ -41,7 +41,7 @@ TagEkf::TagEkf(const Calibration& calib, const FilterConfig& config)
       noise_(config.corner_noise, config.update.sigma_px, config.update.sigma_px_per_radps),
       prop_(scaledNoise(calib.imu, config.imu.noise_scale), calib.gravity),
       startup_(calib.camera, calib.T_imu_cam, calib.gravity, calib.imu.rate_hz, config.startup, config.extrinsics,
-               noise_, config.new_tags.pnp_ambiguity_px, config.intrinsics, config.time_offset),
+               noise_, config.new_tags.pnp_ambiguity_px, config.intrinsics, config.time_offset, config.tag_size),
       tag_init_(calib.camera, config.new_tags, noise_, config.update.chi2_threshold) {
   s_.x.setCalibratedExtrinsics(calib.T_imu_cam);
   s_.x.setCalibratedCamera(calib.camera);
@@ -57,6 +57,9 @@ TagEkf::TagEkf(const Calibration& calib, const FilterConfig& config)
 
 void TagEkf::loadMap(const TagMap& map, MapPriorMode mode) {
   if (initialised_) throw ConfigError("TagEkf::loadMap must be called before the first frame");
+  if (cfg_.tag_size.estimate)
+    throw ConfigError("filter key 'tag_size.estimate' does not go with a map: the map's tag poses were made with its "
+                      "sizes (estimate the size without --map, or turn tag_size.estimate off)");
   known_.have_map = true;
   known_.reference_id = map.reference_tag;
   for (const auto& t : map.tags) {
@@ -71,7 +74,7 @@ void TagEkf::loadMap(const TagMap& map, MapPriorMode mode) {
 
 double TagEkf::sizeOf(int id) const {
   auto it = fixed_sizes_.find(id);
-  return it != fixed_sizes_.end() ? it->second : cfg_.tags.sizeOf(id);
+  return it != fixed_sizes_.end() ? it->second : cfg_.tags.sizeOf(id) * s_.x.tagScale();
 }
 
 bool TagEkf::cornersUsable(const TagDetection& det) const {
@@ -178,6 +181,8 @@ FilterState TagEkf::makeState() const {
   if (const int k = s_.x.intrinsicsIndex(); k >= 0)
     st.intrinsics_sigma = s_.P.block(k, k, st.camera.numIntrinsics(), st.camera.numIntrinsics()).diagonal().cwiseSqrt();
   if (const int d = s_.x.timeOffsetIndex(); d >= 0) st.time_offset_sigma_s = std::sqrt(s_.P(d, d));
+  st.tag_scale = s_.x.tagScale();
+  if (const int c = s_.x.tagScaleIndex(); c >= 0) st.tag_scale_sigma = std::sqrt(s_.P(c, c));
   if (const int e = s_.x.extrinsicsIndex(); e >= 0) st.extrinsics_cov = s_.P.block<6, 6>(e, e);
   return st;
 }

@@ -1,6 +1,8 @@
 // The tag measurement model (tag_measurement.hpp).
 #include "tagvio/filter/tag_measurement.hpp"
 
+#include "tagvio/frontend/pnp.hpp"
+
 namespace tagvio::ekf {
 
 BlockJacobian TagMeasurement::jacobian() const {
@@ -14,6 +16,7 @@ BlockJacobian TagMeasurement::jacobian() const {
   if (extr_col >= 0) H.push_back({extr_col, H_extr});
   if (intr_col >= 0) H.push_back({intr_col, H_intr});
   if (td_col >= 0) H.push_back({td_col, H_td});
+  if (scale_col >= 0) H.push_back({scale_col, H_scale});
   if (offset_col >= 0) H.push_back({offset_col, Q});
   if (shared_col >= 0) H.push_back({shared_col, Q.leftCols<3>()});
   return H;
@@ -68,6 +71,14 @@ TagMeasurement measureTag(const StateMean& x, const CameraModel& cam, const TagD
                            m.intr_col >= 0 ? &m.H_intr : nullptr);
   if (!m.valid) return m;
   if (other) m.H_extr = (m.H_extr * J_E).eval();
+  m.scale_col = x.tagScaleIndex();
+  if (m.scale_col >= 0) {
+    // corner i in ref is p + R (s a) u_i: d/ds = R a u_i; the tag Jacobian's position columns are d z_i / d(corner
+    // in ref)
+    const Mat3 R = T_tag.R();
+    for (int i = 0; i < 4; ++i)
+      m.H_scale.segment<2>(2 * i) = m.H_tag.block<2, 3>(2 * i, 0) * (R * tagCornerInTag(i, size / x.tagScale()));
+  }
   if (shifted) {
     m.H_imu = H_x * J_pose;
     m.H_vel = H_x * J_vel;

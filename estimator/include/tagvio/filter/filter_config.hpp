@@ -17,6 +17,7 @@
 ///     extrinsics: {estimate, sigma_pos, sigma_rot}                             ekf::ExtrinsicsOptions
 ///     intrinsics: {estimate, sigma_focal_px, sigma_center_px, sigma_distortion} ekf::IntrinsicsOptions
 ///     time_offset: {estimate, sigma_s}                                         ekf::TimeOffsetOptions
+///     tag_size:   {estimate, sigma}                                            ekf::TagSizeOptions
 ///     corner_noise: {model, scale, pnp_residual_px, white_px, tag_sigma_px,    ekf::CornerNoiseOptions
 ///                    tag_time_s, shared_sigma_px, shared_time_s,
 ///                    camera_offset_correlation, small_tag_*}
@@ -63,6 +64,7 @@ struct FilterConfig {
   ekf::ExtrinsicsOptions extrinsics;
   ekf::IntrinsicsOptions intrinsics;
   ekf::TimeOffsetOptions time_offset;
+  ekf::TagSizeOptions tag_size;
   ekf::CornerNoiseOptions corner_noise;
 
   /// Throws ConfigError naming the key if a value is out of range (the checks the parser applies per key).

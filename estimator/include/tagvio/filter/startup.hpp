@@ -68,12 +68,13 @@ class StartUp {
   using SizeOf = std::function<double(int)>;
   using Usable = std::function<bool(const TagDetection&)>;
   /// gravity [m/s^2]; imu_rate_hz: nominal IMU rate (integration steps of at most one period)
-  /// extrinsics, intrinsics, time_offset: which calibration blocks the started state estimates
+  /// extrinsics, intrinsics, time_offset, tag_size: which calibration blocks the started state estimates
   StartUp(const CameraModel& cam, const Pose& T_imu_cam, double gravity, double imu_rate_hz,
           const StartupOptions& options, const ExtrinsicsOptions& extrinsics, const CornerNoiseModel& noise,
-          double pnp_ambiguity_px, const IntrinsicsOptions& intrinsics = {}, const TimeOffsetOptions& time_offset = {})
+          double pnp_ambiguity_px, const IntrinsicsOptions& intrinsics = {}, const TimeOffsetOptions& time_offset = {},
+          const TagSizeOptions& tag_size = {})
       : cam_(cam), T_imu_cam_(T_imu_cam), gravity_(gravity), imu_rate_hz_(imu_rate_hz), opt_(options),
-        extr_(extrinsics), intr_(intrinsics), td_(time_offset), noise_(noise),
+        extr_(extrinsics), intr_(intrinsics), td_(time_offset), size_(tag_size), noise_(noise),
         ambiguity_px_(pnp_ambiguity_px) {}
 
   void addImu(const ImuSample& s);
@@ -113,6 +114,7 @@ class StartUp {
   ExtrinsicsOptions extr_;
   IntrinsicsOptions intr_;
   TimeOffsetOptions td_;
+  TagSizeOptions size_;
   /// a view's single-view corner sigma [px]
   double sigmaPx(const TagDetection& d) const { return noise_.singleViewSigma(0.0, tagSidePx(d.corners_px)); }
 

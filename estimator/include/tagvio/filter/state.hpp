@@ -4,7 +4,7 @@
 /// index bookkeeping. Layout of the error state (docs/filter.md, "State"):
 ///
 ///   [ IMU 17 | tag 6 per estimated tag | extrinsics T_imu_cam 6 (optional) | intrinsics 4 + distortion (optional)
-///     | camera time offset 1 (optional) | shared corner offsets 3 (optional) | corner offsets 6 per seen tag
+///     | camera time offset 1 (optional) | tag size scale 1 (optional) | shared corner offsets 3 (optional) | corner offsets 6 per seen tag
 ///     (optional) | clone 6 per cloned IMU pose ]
 ///
 /// IMU block: dp 0..2, dθ 3..5, dv 6..8, dba 9..11, dbg 12..14, dg 15..16 (ImuBlock). Tags are in slot order
@@ -66,6 +66,15 @@ struct TimeOffsetOptions {
   double sigma_s = 0.01;  ///< [s]
 };
 
+/// Online tag size (YAML `filter: tag_size:`): whether one scale s on every tag's configured size is a state (a tag
+/// of configured edge a has the edge s a), its initial sigma. The IMU makes it observable: a wrong size scales the
+/// whole visual geometry, and the accelerometer's double integral does not follow. No process noise: it is a
+/// constant.
+struct TagSizeOptions {
+  bool estimate = false;
+  double sigma = 0.1;  ///< of s [-]
+};
+
 /// A cloned IMU pose: T_ref_imu at the frame t_ns.
 struct Clone {
   int64_t t_ns = 0;
@@ -107,7 +116,12 @@ class StateMean {
   /// 0 when not estimated.
   double timeOffset() const { return time_offset_ ? *time_offset_ : 0.0; }
   /// Row of the time offset, -1 if not estimated.
-  int timeOffsetIndex() const { return time_offset_ ? calibrationEnd() - 1 : -1; }
+  int timeOffsetIndex() const { return time_offset_ ? calibrationEnd() - 1 - (tag_scale_ ? 1 : 0) : -1; }
+
+  /// Scale s on every tag's configured size (TagSizeOptions); 1 when not estimated.
+  double tagScale() const { return tag_scale_ ? *tag_scale_ : 1.0; }
+  /// Row of the tag size scale, -1 if not estimated.
+  int tagScaleIndex() const { return tag_scale_ ? calibrationEnd() - 1 : -1; }
 
   /// The shared corner offsets (shift u, shift v, scale [px]); first row, -1 if not in the state.
   const Vec3& sharedOffsets() const { return shared_offsets_ ? *shared_offsets_ : kZero3; }
@@ -129,10 +143,10 @@ class StateMean {
 
  private:
   friend class EkfState;
-  /// One past the last row of the calibration blocks (extrinsics, intrinsics, time offset).
+  /// One past the last row of the calibration blocks (extrinsics, intrinsics, time offset, tag size scale).
   int calibrationEnd() const {
     return kImuDim + 6 * numTags() + (extrinsics_ ? 6 : 0) + (intrinsics_ ? intrinsics_->numIntrinsics() : 0) +
-           (time_offset_ ? 1 : 0);
+           (time_offset_ ? 1 : 0) + (tag_scale_ ? 1 : 0);
   }
   std::map<int, Pose> tags_;
   std::vector<int> tag_ids_;
@@ -141,6 +155,7 @@ class StateMean {
   std::optional<CameraModel> intrinsics_;
   CameraModel camera_calib_;
   std::optional<double> time_offset_;
+  std::optional<double> tag_scale_;
   std::optional<Vec3> shared_offsets_;
   std::vector<int> offset_ids_;
   std::map<int, Vec6> offsets_;
@@ -170,6 +185,8 @@ class EkfState {
   void addIntrinsics(const Eigen::MatrixXd& P_kk);
   /// Estimate the time offset from now on, zero mean, uncorrelated, with sigma [s].
   void addTimeOffset(double sigma_s);
+  /// Estimate the tag size scale from now on, mean 1, uncorrelated, with sigma [-].
+  void addTagScale(double sigma);
   /// Add the shared corner offsets, zero mean, uncorrelated, with stationary sigmas [px].
   void addSharedOffsets(const Vec3& sigma);
   /// Add tag `id`'s corner offsets (after the other offsets), zero mean, uncorrelated, sigmas [px].

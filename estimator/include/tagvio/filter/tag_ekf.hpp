@@ -43,6 +43,8 @@ struct FilterState {
   Eigen::VectorXd intrinsics_sigma;  ///< sigmas of camera.intrinsics() when estimated, else empty
   double time_offset_s = 0.0;     ///< camera-IMU time shift, t_imu = t_cam + shift (calibration + estimate) [s]
   double time_offset_sigma_s = -1.0;  ///< its sigma when estimated, else -1 [s]
+  double tag_scale = 1.0;         ///< scale on every configured tag size (estimated, else 1) [-]
+  double tag_scale_sigma = -1.0;  ///< its sigma when estimated, else -1 [-]
 };
 
 /// One tag update attempt.

@@ -48,7 +48,7 @@ bool tagPnpPose(const TagDetection& det, double size, const CameraModel& cam, do
 /// A holds the IMU pose and, if estimated, the extrinsics; with the Gauss-Markov corner model also the view's
 /// offsets (the tag's own and the shared ones: the PnP pose inherits them), and Sigma is then the PnP covariance of
 /// the model's white part. With estimated intrinsics the PnP (made with `cam` = s.x.camera()) depends on them
-/// (pnpIntrinsicsJacobian); with an estimated time offset the view is of the IMU pose at the frame's true time
+/// (pnpIntrinsicsJacobian), with an estimated tag size scale on it (pnpScaleJacobian); with an estimated time offset the view is of the IMU pose at the frame's true time
 /// (poseAtFrame; `gyro`: the measured rate at the frame, whose bias-corrected norm also sets the blur term).
 void augmentTag(EkfState& s, int id, const Pose& T_cam_tag, const Mat6& Sigma, const CameraModel& cam, double size,
                 const CornerNoiseModel& noise, const Vec3& gyro = Vec3::Zero());
@@ -58,12 +58,17 @@ void augmentTag(EkfState& s, int id, const Pose& T_cam_tag, const Mat6& Sigma, c
 /// (J: the corners w.r.t. T_cam_tag). 6 x cam.numIntrinsics(); empty if the tag is behind the camera.
 Eigen::MatrixXd pnpIntrinsicsJacobian(const CameraModel& cam, const Pose& T_cam_tag, double size);
 
+/// How a single-view PnP pose T_cam_tag moves with the estimated tag size scale s (the PnP made with the edge
+/// s a): the translation grows with the size, d p / d s = p / s, the rotation does not. augmentTag and
+/// seedImuPoseFromTag correlate their block with s by it.
+Vec6 pnpScaleJacobian(const Pose& T_cam_tag, double scale);
+
 /// Seed the IMU pose from a view of tag `id` at T_ref_tag (estimated in s or fixed):
 ///   T_ref_imu = T_ref_tag * T_cam_tag^-1 * T_imu_cam^-1,
 /// with the covariance of that chain by augmentation, P_x. = Jx P, P_xx = Jx P Jx^T + J_C Sigma J_C^T (Jx: the tag
 /// block if estimated, the extrinsics if estimated). The pose rows and columns of P must be zero: the old pose is
 /// forgotten first (start-up, relocalisation). With estimated intrinsics, `E_k` (pnpIntrinsicsJacobian, empty:
-/// none) correlates the pose with them. The time offset is not applied: the seeded pose is the camera's (its
+/// none) correlates the pose with them, and an estimated tag size scale by pnpScaleJacobian. The time offset is not applied: the seeded pose is the camera's (its
 /// error is v dt, a few mm at most, which the seeding's sigma covers).
 void seedImuPoseFromTag(EkfState& s, int id, const Pose& T_ref_tag, const Pose& T_cam_tag, const Mat6& Sigma,
                         const Eigen::MatrixXd& E_k = Eigen::MatrixXd());

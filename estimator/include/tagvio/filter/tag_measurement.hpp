@@ -35,6 +35,10 @@ struct TagMeasurement {
   Eigen::Matrix<double, 8, 3> H_gyro_bias = Eigen::Matrix<double, 8, 3>::Zero();
   Vec8 H_td = Vec8::Zero();
   int td_col = -1;
+  /// With an estimated tag size scale s (scale_col >= 0): the corners w.r.t. s, the tag's corner points moving
+  /// along R_ref_tag times their configured position in the tag
+  Vec8 H_scale = Vec8::Zero();
+  int scale_col = -1;
   /// Gauss-Markov corner model: the tag's mode basis Q = d z / d c_tag (at column offset_col, -1 without the
   /// tag's offsets) and its first three columns d z / d g (at shared_col, -1 without shared offsets)
   Eigen::Matrix<double, 8, 6> Q = Eigen::Matrix<double, 8, 6>::Zero();
@@ -95,7 +99,7 @@ struct SecondaryCamera {
 
 /// Predict the corners of `det` from the mean x: the projection plus, with the Gauss-Markov corner model, the
 /// offsets in x (Q c_tag + Q_s g). The tag's pose is x's if it is estimated, else `fixed_pose` (a tag of a fixed
-/// map or the reference tag). `size`: the tag's edge [m]. The camera is x.camera() when x estimates the intrinsics,
+/// map or the reference tag). `size`: the tag's edge [m], the estimated scale x.tagScale() included. The camera is x.camera() when x estimates the intrinsics,
 /// else `cam`; with an estimated time offset the IMU pose is poseAtFrame().
 /// `gyro`: the measured rate at the frame [rad/s]; the body rate gyro - b_g drives the time offset's extrapolation
 /// and, at its norm, the blur term of the noise model. `other`: the view is of that camera instead of cam0.

@@ -94,6 +94,9 @@ struct MonteCarloOptions {
   /// images taken time_offset_s after their stamps [s].
   double focal_error = 0.0;
   double time_offset_s = 0.0;
+  /// The tag sizes handed to the estimator are (1 + size_error) times the true ones (when the filter settings name
+  /// no sizes of their own) [-].
+  double size_error = 0.0;
   /// > 0: every run's calibration is wrong by a Kalibr-typical error times this, drawn from its seed
   /// (sim::SimConfig::calib_error_scale).
   double calib_error_scale = 0.0;
@@ -145,6 +148,10 @@ struct RunSummary {
   /// estimate minus the true one [s]
   double fx_error = std::numeric_limits<double>::quiet_NaN();
   double time_offset_error_s = std::numeric_limits<double>::quiet_NaN();
+  /// the estimated tag size scale against the true one (NaN when not estimated): its relative error [-] and that
+  /// error over the estimate's sigma [-]
+  double tag_scale_error = std::numeric_limits<double>::quiet_NaN();
+  double tag_scale_z = std::numeric_limits<double>::quiet_NaN();
   std::string failure;                    ///< non-empty if the filter failed
 };
 
