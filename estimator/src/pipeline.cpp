@@ -4,7 +4,6 @@
 #include <chrono>
 #include <atomic>
 #include <cerrno>
-#include <cstdarg>
 #include <cmath>
 #include <cstring>
 #include <condition_variable>
@@ -34,9 +33,8 @@ namespace {
 using Clock = std::chrono::steady_clock;
 
 // the extrinsics check: the checking filter's prior on T_imu_cam [rad, m] (a calibration a few degrees or
-// centimetres off is within it), and the rotation error it warns about [deg] (three of its sigmas too)
+// centimetres off is within it; the rotation error it warns about: health.cpp)
 constexpr double kExtrinsicCheckSigmaRot = 0.05, kExtrinsicCheckSigmaPos = 0.01;
-constexpr double kExtrinsicWarnDeg = 1.0;
 // the check settles once its sigma is this small [deg]: a rotation error at the warning angle is then 20 sigma out
 // (renders: 2-6 s; the real EuRoC recording: 2.5 s, where the estimate still wanders by 0.2 deg after it, at a
 // sigma of 0.005-0.025 deg)
@@ -406,25 +404,7 @@ std::string RunResult::startupReport(const FilterConfig& cfg) const {
 }
 
 namespace {
-// health limits: a few percent of gated updates, re-initialisations per thousand updates, the NIS of a fixed
-// corner-noise scale within a factor 2 of its dimension, a lag of the images beyond 3 ms and 4 sigma, a tag-size
-// scale beyond 3 % and 4 sigma
-constexpr double kGatedFractionLimit = 0.05;
-constexpr double kReinitPerThousandLimit = 2.0;
-constexpr double kNisFactorLimit = 2.0;
-constexpr double kLagLimitS = 0.003, kLagLimitSigmas = 4.0;
-constexpr double kSizeScaleLimit = 0.03, kSizeScaleSigmas = 4.0;
-constexpr size_t kProbeImages = 8;
-
-std::string formatted(const char* fmt, ...) __attribute__((format(printf, 1, 2)));
-std::string formatted(const char* fmt, ...) {
-  char b[1024];
-  va_list ap;
-  va_start(ap, fmt);
-  std::vsnprintf(b, sizeof b, fmt, ap);
-  va_end(ap);
-  return b;
-}
+constexpr size_t kProbeImages = 8;  // the first images kept for the family probe
 
 // no tag of the configured families in the first images: which other family finds the most there ("" if none)
 std::pair<std::string, long> probeFamilies(const std::vector<cv::Mat>& images, const DetectorConfig& cfg) {
@@ -442,99 +422,6 @@ std::pair<std::string, long> probeFamilies(const std::vector<cv::Mat>& images, c
   return best;
 }
 
-std::vector<HealthCheck> healthChecks(const RunResult& r, const RunOptions& o, size_t probed,
-                                      const std::pair<std::string, long>& probe, const Calibration& calib) {
-  std::vector<HealthCheck> h;
-  const FilterCounters& c = r.counters;
-  const long attempts = c.updates_accepted + c.outliers_gated;
-  if (attempts > 0) {
-    HealthCheck g{"gated_fraction", static_cast<double>(c.outliers_gated) / static_cast<double>(attempts),
-                  kGatedFractionLimit, true, "", true};
-    g.ok = g.value <= g.limit;
-    if (!g.ok)
-      g.warning = formatted(
-          "WARNING: %.1f %% of the tag updates were gated as outliers (health limit %.0f %%): the corners disagree "
-          "with the model by more than their noise. Check the tag sizes (filter tags.default_size, tags.sizes), the "
-          "camera-IMU calibration (T_imu_cam, timeshift_cam_imu) and that the tags are fixed; `tagvio validate` on "
-          "a board recording measures the corner noise",
-          100.0 * g.value, 100.0 * g.limit);
-    h.push_back(g);
-    HealthCheck ri{"reinitialisations_per_1000_updates",
-                   1000.0 * static_cast<double>(c.reinitialisations) / static_cast<double>(attempts),
-                   kReinitPerThousandLimit, true, "", true};
-    ri.ok = ri.value <= ri.limit;
-    if (!ri.ok)
-      ri.warning = formatted(
-          "WARNING: %ld tag re-initialisations in %ld updates (health limit %.0f per 1000): the tags are outvoted "
-          "again and again. Check the tag sizes (filter tags.default_size, tags.sizes), the camera-IMU rotation "
-          "(T_imu_cam) and the IMU noise (imu.noise_scale, the calibration's imu.yaml)",
-          c.reinitialisations, attempts, ri.limit);
-    h.push_back(ri);
-  }
-  if (r.nis_count > 0) {
-    HealthCheck n{"nis", r.meanNis(), 8.0 * kNisFactorLimit, true, "", true};
-    // with corner_noise.scale auto the scale is set by the NIS itself: the check is for a fixed scale
-    const bool fixed = !o.filter.corner_noise.estimate_scale;
-    n.ok = !fixed || (n.value <= 8.0 * kNisFactorLimit && n.value >= 8.0 / kNisFactorLimit);
-    if (!n.ok)
-      n.warning = formatted(
-          "WARNING: mean NIS %.2f per 8-row tag update, expected 8 (health limits [%.0f, %.0f]) with the corner noise "
-          "fixed: set filter corner_noise.scale: auto, or measure update.sigma_px with `tagvio validate` on a board "
-          "recording",
-          n.value, 8.0 / kNisFactorLimit, 8.0 * kNisFactorLimit);
-    h.push_back(n);
-  }
-  if (r.time_lag.valid) {
-    const double lim = std::max(kLagLimitS, kLagLimitSigmas * r.time_lag.sigma_s);
-    HealthCheck l{"time_lag_s", r.time_lag.lag_s, lim, true, "", false};
-    l.ok = std::abs(l.value) <= lim;
-    if (!l.ok)
-      l.warning = formatted(
-          "WARNING: the images lag their stamps by %.1f +- %.1f ms against the gyro (vision vs gyro rotation rates): "
-          "set timeshift_cam_imu to %.4f s in the calibration (now %.4f s), or estimate it online (filter "
-          "time_offset.estimate: true with startup.window_s: 0.5)",
-          1e3 * r.time_lag.lag_s, 1e3 * r.time_lag.sigma_s, calib.timeshift_cam_imu + r.time_lag.lag_s,
-          calib.timeshift_cam_imu);
-    h.push_back(l);
-  }
-  if (r.size_scale.valid) {
-    const double lim = std::max(kSizeScaleLimit, kSizeScaleSigmas * r.size_scale.sigma);
-    HealthCheck z{"tag_size_scale", r.size_scale.scale, lim, true, "", false};
-    z.ok = std::abs(z.value - 1.0) <= lim;
-    if (!z.ok) {
-      const int id = r.size_scale.id;
-      z.warning = formatted(
-          "WARNING: the IMU puts the tags at %.3f +- %.3f times their configured size (tag %d: %.4f m for the "
-          "configured %.4f m): check filter tags.default_size and tags.sizes (the outer edge of the black border), "
-          "or let the filter estimate the size (filter tag_size.estimate: true)",
-          r.size_scale.scale, r.size_scale.sigma, id, r.size_scale.scale * o.filter.tags.sizeOf(id),
-          o.filter.tags.sizeOf(id));
-    }
-    h.push_back(z);
-  }
-  if (r.extrinsic_rotation_deg >= 0) {
-    HealthCheck e{"camera_imu_rotation_deg", r.extrinsic_rotation_deg, kExtrinsicWarnDeg, true, "", false};
-    e.ok = !(r.extrinsic_rotation_deg > kExtrinsicWarnDeg &&
-             r.extrinsic_rotation_deg > 3.0 * r.extrinsic_rotation_sigma_deg);
-    if (!e.ok)
-      e.warning = formatted(
-          "WARNING: the data put the camera-IMU rotation %.2f +- %.2f deg from the calibration's (T_imu_cam): check "
-          "the calibration, or estimate it online (filter extrinsics.estimate: true)",
-          r.extrinsic_rotation_deg, r.extrinsic_rotation_sigma_deg);
-    h.push_back(e);
-  }
-  if (probed > 0 && c.detections == 0) {
-    HealthCheck f{"other_family_detections", static_cast<double>(probe.second), 0.0, true, "", false};
-    f.ok = probe.second == 0;
-    if (!f.ok)
-      f.warning = formatted(
-          "WARNING: no tag of detector.family %s was detected, but family %s finds %ld tags in the first %zu images: "
-          "set detector.family: %s (`tagvio detect --config` shows what a family finds)",
-          o.detector.family.c_str(), probe.first.c_str(), probe.second, probed, probe.first.c_str());
-    h.push_back(f);
-  }
-  return h;
-}
 }  // namespace
 
 std::vector<std::string> RunResult::warnings() const {
@@ -715,7 +602,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   int64_t group_t = 0;
   int group_frames = 0;
   // cam0's largest tags of a frame: their PnP poses (both planar solutions) into the time-lag and size checks
-  auto feedLagMeter = [&](int64_t t_imu, const std::vector<TagDetection>& dets) {
+  auto feedHealthMeters = [&](int64_t t_imu, const std::vector<TagDetection>& dets) {
     constexpr size_t kTagsPerFrame = 4;
     if (!lag_meter.accepts(t_imu) && !scale_meter.accepts(t_imu)) return;  // past their first minute
     std::vector<std::pair<double, const TagDetection*>> by_size;
@@ -756,7 +643,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
       checker.reset();
     }
     res.time_filter_s += seconds(Clock::now() - t1);
-    feedLagMeter(t_imu, dets);
+    feedHealthMeters(t_imu, dets);
     if (opts.on_frame) opts.on_frame(ekf, t_imu);
     int accepted = 0;
     for (const auto& u : ekf.lastUpdates()) {

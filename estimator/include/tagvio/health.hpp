@@ -127,4 +127,13 @@ struct HealthCheck {
   bool symptom = false;
 };
 
+struct RunResult;
+struct RunOptions;
+struct Calibration;
+/// The run's checks (docs/architecture.md, "Run health") from its counters and meters: their figures, limits and
+/// warnings. `probed`: how many first images the family probe tried, `other_family`: the other family that found
+/// the most tags there and how many ("" and 0 if none).
+std::vector<HealthCheck> healthChecks(const RunResult& r, const RunOptions& o, size_t probed,
+                                      const std::pair<std::string, long>& other_family, const Calibration& calib);
+
 }  // namespace tagvio
