@@ -129,45 +129,34 @@ TEST(MonteCarlo, OnlineCalibrationRecoversFocalLengthAndTimeOffsetConsistently) 
 }
 
 // online tag size (filter tag_size: estimate), 50 runs x 30 s at 0.5 px: handed tag sizes 5 % too large, the
-// filter ends with the size scale within 0.5 % in RMS over the runs (measured 0.09 %)
-eval::MonteCarloResult tagSizeStudy() {
-  eval::MonteCarloOptions o = study("table", 50, 30.0);
+// filter ends with the size scale within 0.5 % in RMS over the runs (0.08 %), its final error consistent with its
+// sigma (mean NEES 1.19, inside the band of 50 runs), and the run stays consistent: every quantity meets the
+// target, the pose inside its band at >= 90 % of the steps (95.8 %). Without carrying the scaling direction along
+// in the correction (docs/filter.md, "Tag size from the IMU") the pose was inside at 54 %.
+TEST(MonteCarlo, OnlineTagSizeRecoversAFivePercentErrorConsistently) {
+  constexpr int kRuns = 50;
+  eval::MonteCarloOptions o = study("table", kRuns, 30.0);
   o.filter.tag_size.estimate = true;
   o.size_error = 0.05;
-  return eval::runMonteCarlo(o);
-}
-double meanSquare(const eval::MonteCarloResult& r, double eval::RunSummary::*field) {
-  double s = 0;
-  for (const auto& run : r.runs) s += (run.*field) * (run.*field) / double(r.runs.size());
-  return s;
-}
-TEST(MonteCarlo, OnlineTagSizeRecoversAFivePercentError) {
-  const eval::MonteCarloResult r = tagSizeStudy();
-  ASSERT_EQ(r.runs.size(), 50u);
-  for (const auto& run : r.runs)
-    ASSERT_TRUE(std::isfinite(run.tag_scale_error) && std::isfinite(run.tag_scale_z)) << run.index;
-  const eval::Band band = eval::averageChi2Band(50, 1);
-  std::printf("online tag size: scale RMS error %.3f %%, final NEES %.2f (band [%.2f, %.2f])\n",
-              100 * std::sqrt(meanSquare(r, &eval::RunSummary::tag_scale_error)),
-              meanSquare(r, &eval::RunSummary::tag_scale_z), band.lo, band.hi);
-  EXPECT_LT(std::sqrt(meanSquare(r, &eval::RunSummary::tag_scale_error)), 0.005);
-}
-// ... and stays consistent: every quantity meets the target, the pose inside its band at >= 90 % of the steps,
-// the final scale's NEES inside the band of 50 runs. NOT MET: the pose is inside at 54 % of the steps (NEES ~25
-// over the first 3 s, while the IMU corrects the 5 %; 6.7 at the end), the final scale NEES is 1.59 against
-// [0.65, 1.43]. The EKF linearises a product of scale and distance; with the sizes 5 % small the pose is inside at
-// 79 %, with them right at 86 %. Disabled, bounds kept.
-TEST(MonteCarlo, DISABLED_OnlineTagSizeStaysConsistent) {
-  const eval::MonteCarloResult r = tagSizeStudy();
-  expectTarget(r, 50);
+  const eval::MonteCarloResult r = eval::runMonteCarlo(o);
+  expectTarget(r, kRuns);
   for (const auto& v : r.quantities) {
     if (v.report.name == "pose") {
       EXPECT_GE(v.report.fraction_inside, 0.90);
     }
   }
-  const eval::Band band = eval::averageChi2Band(50, 1);
-  EXPECT_GE(meanSquare(r, &eval::RunSummary::tag_scale_z), band.lo);
-  EXPECT_LE(meanSquare(r, &eval::RunSummary::tag_scale_z), band.hi);
+  double e2 = 0, z2 = 0;
+  for (const auto& run : r.runs) {
+    ASSERT_TRUE(std::isfinite(run.tag_scale_error) && std::isfinite(run.tag_scale_z)) << run.index;
+    e2 += run.tag_scale_error * run.tag_scale_error / kRuns;
+    z2 += run.tag_scale_z * run.tag_scale_z / kRuns;
+  }
+  const eval::Band band = eval::averageChi2Band(kRuns, 1);
+  std::printf("online tag size: scale RMS error %.3f %%, final NEES %.2f (band [%.2f, %.2f])\n", 100 * std::sqrt(e2),
+              z2, band.lo, band.hi);
+  EXPECT_LT(std::sqrt(e2), 0.005);
+  EXPECT_GE(z2, band.lo);
+  EXPECT_LE(z2, band.hi);
 }
 
 // dense, 50 runs x 30 s (about 45 s on 2 cores), with config/far_tags.yaml (far, small tags: the gates it documents)

@@ -284,29 +284,39 @@ TEST(FilterMath, WholeStateRotationNullspaceIsInvisibleToEstimatedTags) {
 // the reset Jr(d) (G), then the rotation direction carried, Psi G N0 = N1. A covariance N0 Sigma N0^T + eps P0
 // before is N1 Sigma N1^T + eps Psi G P0 G^T Psi^T after, positive definite; a bias correction changes nothing
 TEST(FilterMath, CorrectionCarriesTheCovariancesRotationDirection) {
+  // without and with an estimated tag size scale (then N = [rotation, scaleDirection], 4 columns)
+  for (const bool with_scale : {false, true}) {
   const CameraModel cam = eurocRadtan();
   const TagView v;
   ekf::EkfState s = onlineCalibrationState(cam, v, 0.0);
+  if (with_scale) s.addTagScale(0.1);
   s.addTag(4, Pose(expQuat(Vec3(0.1, 0.2, -0.3)), Vec3(0.3, -0.1, 0.05)), Eigen::MatrixXd::Zero(6, s.dim()),
            Mat6::Identity());
   s.addClone(1);
   const double g = 9.81;
   const int n = s.dim();
+  auto directions = [&](const ekf::StateMean& x) {
+    const Eigen::MatrixXd R = ekf::rotationNullspace(x, g);
+    if (!with_scale) return R;
+    Eigen::MatrixXd N(n, 4);
+    N << R, ekf::scaleDirection(x);
+    return N;
+  };
   std::mt19937 rng(7);
   std::normal_distribution<double> gauss;
   Eigen::MatrixXd B(n, n);
   for (int i = 0; i < n; ++i)
     for (int j = 0; j < n; ++j) B(i, j) = gauss(rng);
   const Eigen::MatrixXd P0 = B * B.transpose() / n + Eigen::MatrixXd::Identity(n, n);
-  const Eigen::MatrixXd N0 = ekf::rotationNullspace(s.x, g);
-  const Mat3 Sigma = Vec3(0.01, 0.02, 0.03).asDiagonal();
+  const Eigen::MatrixXd N0 = directions(s.x);
+  const Eigen::MatrixXd Sigma = Eigen::Vector4d(0.01, 0.02, 0.03, 0.04).head(N0.cols()).asDiagonal();
   const double small = 1e-6;
   s.P = N0 * Sigma * N0.transpose() + small * P0;
   Eigen::VectorXd dx(n);
   for (int i = 0; i < n; ++i) dx(i) = 0.02 * gauss(rng);
   ekf::EkfState t = s;
   t.correctWithReset(dx, g);
-  const Eigen::MatrixXd N1 = ekf::rotationNullspace(t.x, g);
+  const Eigen::MatrixXd N1 = directions(t.x);
   ASSERT_GT((N1 - N0).norm(), 1e-3);
   // the reset, built independently: Jr of each block's attitude correction on its attitude rows
   Eigen::MatrixXd G = Eigen::MatrixXd::Identity(n, n);
@@ -319,7 +329,7 @@ TEST(FilterMath, CorrectionCarriesTheCovariancesRotationDirection) {
   EXPECT_LT((Psi * GN0 - N1c).norm(), 1e-12 * N1.norm());
   const Eigen::MatrixXd expected =
       N1c * Sigma * N1c.transpose() + small * Psi * G * P0 * G.transpose() * Psi.transpose();
-  EXPECT_LT((t.P - expected).norm(), 1e-12 * expected.norm());
+  EXPECT_LT((t.P - expected).norm(), 1e-12 * expected.norm()) << with_scale;
   EXPECT_EQ(Eigen::LLT<Eigen::MatrixXd>(t.P).info(), Eigen::Success);
   // a bias correction leaves N, and so P, as they were
   Eigen::VectorXd db = Eigen::VectorXd::Zero(n);
@@ -327,6 +337,56 @@ TEST(FilterMath, CorrectionCarriesTheCovariancesRotationDirection) {
   ekf::EkfState u = s;
   u.correctWithReset(db, g);
   EXPECT_LT((u.P - s.P).norm(), 1e-15 * s.P.norm());
+  }
+}
+
+// the scaling of the whole estimate about the reference origin: e scaleDirection moves every position, the
+// velocity and the tag size scale to (1 + e) times theirs and nothing else; with the lever arm of T_imu_cam at
+// zero an estimated tag's corners do not see it (H N = 0), with the lever arm they do, a little
+TEST(FilterMath, ScaleDirectionIsTheScalingOfTheEstimate) {
+  const CameraModel cam = eurocRadtan();
+  const TagView v;
+  ekf::EkfState s = onlineCalibrationState(cam, v, 0.0);
+  EXPECT_EQ(ekf::scaleDirection(s.x).size(), 0);
+  s.addTagScale(0.1);
+  s.addClone(1);
+  Eigen::VectorXd d0 = Eigen::VectorXd::Zero(s.dim());
+  d0(s.x.tagScaleIndex()) = 0.04;
+  s.correct(d0);
+  auto scaled = [&](double e) {
+    ekf::StateMean y = s.x;
+    Eigen::VectorXd d = e * ekf::scaleDirection(s.x);
+    return y.boxplus(d);
+  };
+  const Eigen::VectorXd N = ekf::scaleDirection(s.x);
+  ASSERT_EQ(N.size(), s.dim());
+  EXPECT_DOUBLE_EQ(N(s.x.tagScaleIndex()), 1.04);
+  EXPECT_EQ(N.segment<3>(0), s.x.imu.T_ref_imu.p);
+  EXPECT_EQ(N.segment<3>(s.x.tagIndex(9)), s.x.tag(9).p);
+  EXPECT_EQ(N.segment<3>(s.x.cloneIndex(1)), s.x.clone(1).T_ref_imu.p);
+  EXPECT_NEAR(scaled(0.01).tagScale(), 1.04 * 1.01, 1e-12);
+  EXPECT_LT((scaled(0.01).tag(9).p - 1.01 * s.x.tag(9).p).norm(), 1e-12);
+  EXPECT_EQ(N.segment<6>(s.x.extrinsicsIndex()), Vec6::Zero());
+  // a tag's corners: invariant with no lever arm, not quite with one
+  const ekf::CornerNoiseModel white(ekf::CornerNoiseOptions::white(), 0.5);
+  for (const bool lever : {false, true}) {
+    ekf::EkfState t = s;
+    if (!lever) {
+      Eigen::VectorXd d = Eigen::VectorXd::Zero(t.dim());
+      d.segment<3>(t.x.extrinsicsIndex()) = -t.x.T_imu_cam().p;
+      t.correct(d);
+    }
+    const TagDetection det = v.detection(cam, t.x);
+    const ekf::TagMeasurement m = ekf::measureTag(t.x, cam, det, Pose(), 0.12 * t.x.tagScale(), white);
+    ASSERT_TRUE(m.valid);
+    const Eigen::MatrixXd H = ekf::denseJacobian(m.jacobian(), t.dim());
+    const double seen = (H * ekf::scaleDirection(t.x)).norm();
+    if (lever) {
+      EXPECT_GT(seen, 1e-3);
+    } else {
+      EXPECT_LT(seen, 1e-9 * H.norm());
+    }
+  }
 }
 
 // a view of a second camera of the rig (cam1 of the EuRoC VI-Sensor, 11 cm to the side): predicted through

@@ -29,7 +29,7 @@ RunResult runWith(const sim::SimConfig& c, double size_factor, bool estimate = t
 }  // namespace
 
 // configured 5 % too large, 30 s of handheld motion at 0.3 px corners (about the real VI-Sensor's): the scale
-// ends within 0.5 % of the truth on each of 3 seeds (measured 0.06-0.16 %, its sigma 0.08 %), and tags.yaml's
+// ends within 0.5 % of the truth on each of 3 seeds (measured 0.09-0.14 %, its sigma 0.08 %), and tags.yaml's
 // sizes follow it
 TEST(TagSize, FivePercentTooLargeIsRecovered) {
   for (uint64_t seed : {1, 2, 3}) {

@@ -205,8 +205,31 @@ Eigen::MatrixXd rotationNullspace(const StateMean& x, double g) {
   return N;
 }
 
+Eigen::VectorXd scaleDirection(const StateMean& x) {
+  if (x.tagScaleIndex() < 0) return Eigen::VectorXd();
+  Eigen::VectorXd N = Eigen::VectorXd::Zero(x.dim());
+  N.segment<3>(ImuBlock::kPosition) = x.imu.T_ref_imu.p;
+  N.segment<3>(ImuBlock::kVelocity) = x.imu.v;
+  for (int id : x.tagIds()) N.segment<3>(x.tagIndex(id)) = x.tag(id).p;
+  for (const Clone& c : x.clones()) N.segment<3>(x.cloneIndex(c.t_ns)) = c.T_ref_imu.p;
+  N(x.tagScaleIndex()) = x.tagScale();
+  return N;
+}
+
+namespace {
+// the directions correctWithReset carries along: the rotation's, and the scaling's when the scale is estimated
+Eigen::MatrixXd carriedDirections(const StateMean& x, double g) {
+  const Eigen::MatrixXd R = rotationNullspace(x, g);
+  const Eigen::VectorXd S = scaleDirection(x);
+  if (S.size() == 0) return R;
+  Eigen::MatrixXd N(R.rows(), 4);
+  N << R, S;
+  return N;
+}
+}  // namespace
+
 void EkfState::correctWithReset(const Eigen::VectorXd& dx, double g) {
-  Eigen::MatrixXd N0 = rotationNullspace(x, g);
+  Eigen::MatrixXd N0 = carriedDirections(x, g);
   // the reset of a right-perturbed attitude: the error e about R0, of mean d (the correction) and deviation u,
   // re-expressed about R1 = R0 Exp(d): Exp(d + u) = Exp(d) Exp(Jr(d) u), so e' = Jr(d) u on its rows of P (and N0)
   auto reset = [&](int o) {
@@ -223,14 +246,15 @@ void EkfState::correctWithReset(const Eigen::VectorXd& dx, double g) {
   // what the reset leaves of N1 - N0 (the rows of the positions, the velocity and gravity): Psi = I + dN W,
   // W = (N0^T N0)^-1 N0^T, Psi P Psi^T = P + dN (W P) + (W P)^T dN^T + dN M dN^T with M = W P W^T, i.e. the
   // symmetric rank-6 update P + dN Y^T + Y dN^T, Y = (W P)^T + dN M / 2, on the lower triangle only
-  const Eigen::MatrixXd dN = rotationNullspace(x, g) - N0;
-  const Eigen::LDLT<Eigen::Matrix3d> G(N0.transpose() * N0);
+  const Eigen::MatrixXd dN = carriedDirections(x, g) - N0;
+  const int k = static_cast<int>(N0.cols());
+  const Eigen::LDLT<Eigen::MatrixXd> G(N0.transpose() * N0);
   const Eigen::MatrixXd WPt = G.solve(N0.transpose() * P).transpose();
-  Eigen::Matrix3d M = G.solve(N0.transpose() * WPt);  // = W P W^T (symmetric)
+  Eigen::MatrixXd M = G.solve(N0.transpose() * WPt);  // = W P W^T (symmetric)
   M = 0.5 * (M + M.transpose()).eval();
-  Eigen::MatrixXd U(P.rows(), 6), V(P.rows(), 6);
+  Eigen::MatrixXd U(P.rows(), 2 * k), V(P.rows(), 2 * k);
   U << dN, WPt + 0.5 * dN * M;
-  V << U.rightCols<3>(), dN;
+  V << U.rightCols(k), dN;
   P.triangularView<Eigen::Lower>() += U * V.transpose();
   P.triangularView<Eigen::StrictlyUpper>() = P.transpose();
 }

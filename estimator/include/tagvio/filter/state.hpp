@@ -208,7 +208,7 @@ class EkfState {
   /// "Observability constraint"): the rows of each attitude (IMU, tags, extrinsics, clones) by the reset Jr(d),
   /// d its correction; then the direction of a rotation of the whole estimate about the reference origin carried
   /// along, P <- Psi P Psi^T with Psi = I + (N1 - N0') (N0'^T N0')^-1 N0'^T, N0' the reset rotationNullspace
-  /// before and N1 the one after (Psi N0' = N1).
+  /// before and N1 the one after (Psi N0' = N1); with an estimated tag size scale, N also holds scaleDirection.
   void correctWithReset(const Eigen::VectorXd& dx, double g);
   /// P <- (P + P^T) / 2.
   void symmetrise();
@@ -222,6 +222,12 @@ class EkfState {
 /// the extrinsics, intrinsics, time offset and corner offsets (they live in the rig's frames). An estimated tag's
 /// corners are unchanged by it: H N = 0 for every tag but the reference.
 Eigen::MatrixXd rotationNullspace(const StateMean& x, double g);
+
+/// Error-state direction (dim() x 1) of a scaling of the whole estimate about the reference origin, with an
+/// estimated tag size scale s (else empty): every position (IMU, tags, clones) dp = p, the velocity dv = v, the
+/// scale ds = s, zero elsewhere (the extrinsics' lever arm is metric). The corners are unchanged by it but for the
+/// lever arm: only the IMU sees it.
+Eigen::VectorXd scaleDirection(const StateMean& x);
 
 /// P with rows and columns [o, o + k) removed / with k zero rows and columns inserted before o.
 Eigen::MatrixXd removeBlock(const Eigen::MatrixXd& P, int o, int k);
