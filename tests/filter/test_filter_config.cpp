@@ -62,6 +62,8 @@ TEST(FilterConfig, OtherShippedFilesDifferOnlyWhereDocumented) {
                                    "corner_noise.scale"}));
   EXPECT_EQ(differences(loadFilterConfig(kConfigDir + "online_calibration.yaml"), FilterConfig{}),
             (std::set<std::string>{"startup.window_s", "intrinsics.estimate", "time_offset.estimate"}));
+  EXPECT_EQ(differences(loadFilterConfig(kConfigDir + "tag_size_unknown.yaml"), FilterConfig{}),
+            (std::set<std::string>{"tag_size.estimate", "extrinsics.estimate"}));
 }
 
 // the time offset needs the start-up window (the velocity at the start): refused without it, at its line

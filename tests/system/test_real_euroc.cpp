@@ -252,6 +252,34 @@ TEST_F(RealEurocDefaults, RefinedMapRotationWithinTheBundleAdjustmentYardstick) 
 // look smaller and the map comes out 1 % too large, which the filter's lower corner weight hides. Disabled, kept.
 TEST_F(RealEurocDefaults, DISABLED_RefinedMapPositionWithin1mm) { EXPECT_LE(refined().map.pos_rms_m, 0.0010); }
 
+// The recording with config/tag_size_unknown.yaml and every tag configured 5 % larger than the printed 88 mm: the
+// filter estimates the size scale (and the extrinsics) online.
+struct TagSizeUnknown {
+  static constexpr const char* kName = "config/tag_size_unknown.yaml, tags configured 5 % too large";
+  static RunOptions make() {
+    RunOptions o;
+    loadRunConfig(std::string(TAGVIO_SOURCE_DIR) + "/config/tag_size_unknown.yaml", o);
+    o.filter.tags.default_size = 1.05 * 0.088;
+    return o;
+  }
+};
+class RealEurocTagSizeUnknown : public SharedRealRun<TagSizeUnknown> {};
+
+// the size found within 0.5 % of the printed one (87.83 mm, 0.20 %), the map within 1.5 mm RMS of the board
+// (0.73 mm), every tag mapped, no divergence
+TEST_F(RealEurocTagSizeUnknown, FindsThePrintedSizeAndTheMap) {
+  const RealValidation& v = *validation_;
+  EXPECT_FALSE(v.diverged()) << v.failure;
+  EXPECT_EQ(v.map.n_tags, 36);
+  ASSERT_TRUE(run_->final_state);
+  const double size = TagSizeUnknown::make().filter.tags.default_size * run_->final_state->tag_scale;
+  std::printf("tag size found %.3f mm (printed 88), scale %.5f +- %.5f; camera vs board PnP %.2f mm RMS (max %.1f)\n",
+              size * 1e3, run_->final_state->tag_scale, run_->final_state->tag_scale_sigma,
+              v.trajectory.pos_rms_m * 1e3, v.trajectory.pos_max_m * 1e3);
+  EXPECT_NEAR(size / 0.088, 1.0, 0.005);
+  EXPECT_LE(v.map.pos_rms_m, 0.0015);
+}
+
 // the evaluation itself: a map that IS the board (moved rigidly) aligns with zero error, and a known error shows
 TEST(RealEval, AlignmentOfExactAndPerturbedBoard) {
   CornerCsvSource src(kApril);
