@@ -10,6 +10,7 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Geometry>
+#include <Eigen/SVD>
 
 #include "tagvio/pipeline.hpp"
 
@@ -23,6 +24,7 @@ constexpr double kRateBaselineS = 0.4;    // a rate between views at most this f
 constexpr double kScanStepS = 0.001;
 constexpr long kMinPairs = 50;
 constexpr double kMinRateRmsRadps = 0.2;
+constexpr double kRefitRotationDeg = 5.0;  // a calibration rotation this far from the rates' fit: read the lag with the fit
 
 Vec3 rotationLog(const Mat3& R) {
   const Eigen::AngleAxisd aa(R);
@@ -100,7 +102,8 @@ Vec3 RateLagMeter::integral(double t) const { return interpolate(gyro_t_, gyro_i
 
 Vec3 RateLagMeter::rate(double t) const { return interpolate(gyro_t_, gyro_w_, t); }
 
-double RateLagMeter::cost(double lag, const std::vector<char>& use, std::vector<double>* residuals) const {
+double RateLagMeter::cost(double lag, const std::vector<char>& use, const Mat3& correction,
+                          std::vector<double>* residuals) const {
   std::vector<Vec3> d(rates_.size(), Vec3::Zero());
   Vec3 mean = Vec3::Zero();
   long n = 0;
@@ -109,7 +112,7 @@ double RateLagMeter::cost(double lag, const std::vector<char>& use, std::vector<
     const Rate& r = rates_[i];
     const double t0 = static_cast<double>(r.t0_ns - t_first_ns_) * 1e-9 + lag;
     const double t1 = static_cast<double>(r.t1_ns - t_first_ns_) * 1e-9 + lag;
-    d[i] = (integral(t1) - integral(t0)) / (t1 - t0) - r.w_imu;
+    d[i] = (integral(t1) - integral(t0)) / (t1 - t0) - correction * r.w_imu;
     mean += d[i];
     ++n;
   }
@@ -124,6 +127,32 @@ double RateLagMeter::cost(double lag, const std::vector<char>& use, std::vector<
     if (residuals) (*residuals)[i] = std::sqrt(e);
   }
   return c;
+}
+
+bool RateLagMeter::fitRotation(double lag, const std::vector<char>& use, Mat3* R_fit) const {
+  // gyro mean g_i ~ R w_cam_i + bias, w_cam_i = R_calib^T w_imu_i: Kabsch on the pairs with their means removed
+  std::vector<Vec3> g, w;
+  Vec3 g_mean = Vec3::Zero(), w_mean = Vec3::Zero();
+  for (size_t i = 0; i < rates_.size(); ++i) {
+    if (!use[i]) continue;
+    const double t0 = static_cast<double>(rates_[i].t0_ns - t_first_ns_) * 1e-9 + lag;
+    const double t1 = static_cast<double>(rates_[i].t1_ns - t_first_ns_) * 1e-9 + lag;
+    g.push_back((integral(t1) - integral(t0)) / (t1 - t0));
+    w.push_back(R_imu_cam_.transpose() * rates_[i].w_imu);
+    g_mean += g.back();
+    w_mean += w.back();
+  }
+  if (g.size() < static_cast<size_t>(kMinPairs)) return false;
+  g_mean /= static_cast<double>(g.size());
+  w_mean /= static_cast<double>(w.size());
+  Mat3 M = Mat3::Zero();
+  for (size_t i = 0; i < g.size(); ++i) M += (g[i] - g_mean) * (w[i] - w_mean).transpose();
+  const Eigen::JacobiSVD<Mat3> svd(M, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  if (!(svd.singularValues()(0) > 0.0) || svd.singularValues()(1) < 0.1 * svd.singularValues()(0)) return false;
+  Mat3 D = Mat3::Identity();
+  D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1.0 : 1.0;
+  *R_fit = svd.matrixU() * D * svd.matrixV().transpose();
+  return true;
 }
 
 RateLagMeter::Result RateLagMeter::result() const {
@@ -142,12 +171,19 @@ RateLagMeter::Result RateLagMeter::result() const {
     ++n;
   }
   if (n < kMinPairs || std::sqrt(rate2 / static_cast<double>(n)) < kMinRateRmsRadps) return res;
+  // a calibration rotation far off (beyond kRefitRotationDeg) turns vision's rates away from the gyro's, and the
+  // lag read from them means nothing: the lag is then read from rates turned by their own fit at lag 0
+  Mat3 C = Mat3::Identity();
+  Mat3 R0;
+  if (fitRotation(0.0, use, &R0) &&
+      rotationLog(R_imu_cam_.transpose() * R0).norm() > kRefitRotationDeg * M_PI / 180.0)
+    C = R0 * R_imu_cam_.transpose();
   const int steps = static_cast<int>(std::lround(max_lag_s_ / kScanStepS));
   auto scan = [&](const std::vector<char>& u, double* c_best) {
     int best = 0;
     *c_best = std::numeric_limits<double>::infinity();
     for (int k = -steps; k <= steps; ++k) {
-      const double c = cost(k * kScanStepS, u, nullptr);
+      const double c = cost(k * kScanStepS, u, C);
       if (c < *c_best) {
         *c_best = c;
         best = k;
@@ -159,7 +195,7 @@ RateLagMeter::Result RateLagMeter::result() const {
   int k = scan(use, &c0);
   // pairs far off at that lag (a misread attitude, a view through motion blur) out, then the scan again
   std::vector<double> r;
-  cost(k * kScanStepS, use, &r);
+  cost(k * kScanStepS, use, C, &r);
   std::vector<double> used_r;
   for (size_t i = 0; i < r.size(); ++i)
     if (use[i]) used_r.push_back(r[i]);
@@ -174,14 +210,14 @@ RateLagMeter::Result RateLagMeter::result() const {
   k = scan(use, &c0);
   // parabola through the minimum and its neighbours: C(l) = C0 + a (l - l*)^2
   const double h = kScanStepS, lag_k = k * h;
-  const double cm = cost(lag_k - h, use), cp = cost(lag_k + h, use);
+  const double cm = cost(lag_k - h, use, C), cp = cost(lag_k + h, use, C);
   const double curv = (cp - 2.0 * c0 + cm) / (h * h);  // = 2 a
   double lag = lag_k;
   if (curv > 0.0) lag = lag_k - 0.5 * h * (cp - cm) / (cp - 2.0 * c0 + cm);
   res.valid = true;
   res.lag_s = lag;
   res.pairs = n;
-  const double c_min = cost(lag, use);
+  const double c_min = cost(lag, use, C);
   res.residual_radps = std::sqrt(c_min / static_cast<double>(n));
   // var(lag) = sigma_r^2 / a, sigma_r^2 per component from the residual (3 n values, 4 fitted); x2 in variance for
   // the pairs' correlation (each view is in two pairs, the tags of a frame share its motion)
@@ -205,6 +241,11 @@ RateLagMeter::Result RateLagMeter::result() const {
   res.excitation_radps2 = std::sqrt(j2 / static_cast<double>(J.size()));
   const double sigma_sys = res.excitation_radps2 > 0.0 ? kSystematicRateRadps / res.excitation_radps2 : max_lag_s_;
   res.sigma_s = std::sqrt(sigma_noise * sigma_noise + sigma_sys * sigma_sys);
+
+  // the rotation from the same pairs at the lag
+  res.rotation_valid = fitRotation(lag, use, &res.R_imu_cam_fit);
+  if (res.rotation_valid)
+    res.rotation_error_deg = rotationLog(R_imu_cam_.transpose() * res.R_imu_cam_fit).norm() * 180.0 / M_PI;
   return res;
 }
 
@@ -431,11 +472,20 @@ std::vector<HealthCheck> healthChecks(const RunResult& r, const RunOptions& o, s
     HealthCheck e{"camera_imu_rotation_deg", r.extrinsic_rotation_deg, kExtrinsicWarnDeg, true, "", false};
     e.ok = !(r.extrinsic_rotation_deg > kExtrinsicWarnDeg &&
              r.extrinsic_rotation_deg > 3.0 * r.extrinsic_rotation_sigma_deg);
-    if (!e.ok)
+    if (!e.ok) {
       e.warning = formatted(
           "WARNING: the data put the camera-IMU rotation %.2f +- %.2f deg from the calibration's (T_imu_cam): check "
           "the calibration, or estimate it online (filter extrinsics.estimate: true)",
           r.extrinsic_rotation_deg, r.extrinsic_rotation_sigma_deg);
+      // the online check's prior on T_imu_cam holds a large error back; vision's rates against the gyro's do not
+      if (r.time_lag.rotation_valid && r.time_lag.rotation_error_deg > r.extrinsic_rotation_deg) {
+        const Eigen::Quaterniond q(r.time_lag.R_imu_cam_fit);
+        e.warning += formatted(
+            "; vision's rotation rates against the gyro's put it %.1f deg off, at R_imu_cam = q_wxyz [%.4f %.4f %.4f "
+            "%.4f]",
+            r.time_lag.rotation_error_deg, q.w(), q.x(), q.y(), q.z());
+      }
+    }
     h.push_back(e);
   }
   if (probed > 0 && c.detections == 0) {

@@ -286,7 +286,7 @@ std::string jsonIds(const std::vector<int>& ids) {
   return s;
 }
 
-// summary.json's `time_lag` and `health` (each check: name, value, limit, ok, warning)
+// summary.json's `time_lag`, `rate_rotation_fit`, `tag_size_scale` and `health` (each check: name, value, limit, ok, warning)
 std::string healthJson(const RunResult& r) {
   const auto& l = r.time_lag;
   std::string j = "  \"time_lag\": ";
@@ -295,6 +295,15 @@ std::string healthJson(const RunResult& r) {
                      ", \"residual_radps\": " + jsonNumber(l.residual_radps) +
                      ", \"excitation_radps2\": " + jsonNumber(l.excitation_radps2) + "}"
                : std::string("null");
+  // the camera-IMU rotation fitted to the same rate pairs, against the calibration's
+  j += ",\n  \"rate_rotation_fit\": ";
+  if (l.valid && l.rotation_valid) {
+    const Eigen::Quaterniond q(l.R_imu_cam_fit);
+    j += "{\"from_calibration_deg\": " + jsonNumber(l.rotation_error_deg) + ", \"q_imu_cam_wxyz\": [" +
+         jsonNumber(q.w()) + ", " + jsonNumber(q.x()) + ", " + jsonNumber(q.y()) + ", " + jsonNumber(q.z()) + "]}";
+  } else {
+    j += "null";
+  }
   const auto& z = r.size_scale;
   j += ",\n  \"tag_size_scale\": ";
   j += z.valid ? "{\"scale\": " + jsonNumber(z.scale) + ", \"sigma\": " + jsonNumber(z.sigma) + ", \"tag\": " +

@@ -77,6 +77,8 @@ TEST(Health, ARightSettingRaisesNoWarning) {
   EXPECT_TRUE(r.warnings().empty());
   ASSERT_TRUE(r.time_lag.valid);
   EXPECT_LT(std::abs(r.time_lag.lag_s), 0.001) << "no lag where there is none";
+  ASSERT_TRUE(r.time_lag.rotation_valid);
+  EXPECT_LT(r.time_lag.rotation_error_deg, 1.0) << "the rates' rotation fit agrees with the calibration";
   EXPECT_LT(r.time_lag.sigma_s, 0.004);
   // every check is in the summary, with its figure
   std::set<std::string> names;
@@ -123,11 +125,23 @@ TEST(Health, AWrongCameraImuRotationIsNamed) {
   const RunResult r = runWith(table(), RunOptions{}, 1.0, [](Calibration& k) { k.T_imu_cam.q.setIdentity(); });
   print("identity camera-IMU rotation", r);
   EXPECT_EQ(causes(r), (std::set<std::string>{"camera_imu_rotation_deg"}));
+  // the online check's prior holds it at ~20 deg; the rates' fit finds the whole error and the true rotation
+  const Quat q_true = sim::SimSource(table()).calibration().T_imu_cam.q;
+  const double true_deg = 2.0 * std::acos(std::min(1.0, std::abs(q_true.w()))) * 180.0 / M_PI;
+  ASSERT_TRUE(r.time_lag.rotation_valid);
+  std::printf("rates' rotation fit: %.2f deg from the calibration (truth %.2f), %.3f deg from the true rotation\n",
+              r.time_lag.rotation_error_deg, true_deg,
+              Eigen::AngleAxisd(q_true.toRotationMatrix().transpose() * r.time_lag.R_imu_cam_fit).angle() * 180.0 / M_PI);
+  EXPECT_NEAR(r.time_lag.rotation_error_deg, true_deg, 1.0);
+  EXPECT_LT(Eigen::AngleAxisd(q_true.toRotationMatrix().transpose() * r.time_lag.R_imu_cam_fit).angle(), 1.0 * M_PI / 180.0);
   // the rotation named; besides it only the tags the wrong rotation had the filter take out of the map
   int named = 0;
   for (const std::string& w : r.warnings()) {
     std::printf("  %s\n", w.c_str());
-    if (w.find("camera-IMU rotation") != std::string::npos) ++named;
+    if (w.find("camera-IMU rotation") != std::string::npos) {
+      ++named;
+      EXPECT_NE(w.find("rotation rates against the gyro's put it"), std::string::npos) << w;
+    }
     else EXPECT_NE(w.find("taken out of the map"), std::string::npos) << w;
   }
   EXPECT_EQ(named, 1);

@@ -42,6 +42,13 @@ class RateLagMeter {
     long pairs = 0;        ///< rate pairs used (outliers removed)
     double residual_radps = 0.0;  ///< RMS of vision minus gyro rate at the lag [rad/s]
     double excitation_radps2 = 0.0;  ///< RMS change of the gyro rate the lag is read from [rad/s^2]
+    /// The camera-IMU rotation that best maps vision's rates (camera frame) onto the gyro's at the lag, their
+    /// means removed (Kabsch): valid when the rates turn about at least two axes (the second singular value of
+    /// their cross-covariance at least a tenth of the first). rotation_error_deg: its angle from the
+    /// calibration's [deg]. Unlike a filter with a prior on T_imu_cam it holds for any size of error.
+    bool rotation_valid = false;
+    Mat3 R_imu_cam_fit = Mat3::Identity();
+    double rotation_error_deg = 0.0;
   };
   Result result() const;
 
@@ -50,8 +57,13 @@ class RateLagMeter {
     int64_t t0_ns, t1_ns;
     Vec3 w_imu;  ///< vision's mean rate over [t0, t1], IMU frame [rad/s]
   };
-  /// cost at `lag`: sum of squared residuals with the mean difference (the gyro bias) removed, over `use`
-  double cost(double lag_s, const std::vector<char>& use, std::vector<double>* residuals = nullptr) const;
+  /// cost at `lag`: sum of squared residuals with the mean difference (the gyro bias) removed, over `use`, vision's
+  /// rates turned by `correction` (identity, or with a calibration rotation far off the rates' own fit at lag 0
+  /// times the calibration's inverse, so that the lag is read from rates in the right frame)
+  double cost(double lag_s, const std::vector<char>& use, const Mat3& correction,
+              std::vector<double>* residuals = nullptr) const;
+  /// the Kabsch fit of R_imu_cam from the pairs in `use` at `lag`; false if the rates turn about fewer than 2 axes
+  bool fitRotation(double lag_s, const std::vector<char>& use, Mat3* R_imu_cam) const;
   /// integral of the gyro from its first sample to t [rad], linear between samples; the rate at t [rad/s]
   Vec3 integral(double t_s) const;
   Vec3 rate(double t_s) const;
