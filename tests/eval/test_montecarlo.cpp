@@ -110,12 +110,7 @@ TEST(MonteCarlo, OnlineCalibrationRecoversFocalLengthAndTimeOffsetConsistently) 
   o.focal_error = 0.01;
   o.time_offset_s = 0.005;
   const eval::MonteCarloResult r = eval::runMonteCarlo(o);
-  expectTarget(r, kRuns);
-  for (const auto& v : r.quantities) {
-    if (v.report.name == "pose") {
-      EXPECT_GE(v.report.fraction_inside, 0.90);
-    }
-  }
+  expectTarget(r, kRuns);  // every quantity, the pose too, inside its band at >= 90 % of the steps
   double fx2 = 0, dt2 = 0;
   for (const auto& run : r.runs) {
     ASSERT_TRUE(std::isfinite(run.fx_error) && std::isfinite(run.time_offset_error_s)) << run.index;
@@ -139,12 +134,7 @@ TEST(MonteCarlo, OnlineTagSizeRecoversAFivePercentErrorConsistently) {
   o.filter.tag_size.estimate = true;
   o.size_error = 0.05;
   const eval::MonteCarloResult r = eval::runMonteCarlo(o);
-  expectTarget(r, kRuns);
-  for (const auto& v : r.quantities) {
-    if (v.report.name == "pose") {
-      EXPECT_GE(v.report.fraction_inside, 0.90);
-    }
-  }
+  expectTarget(r, kRuns);  // every quantity, the pose too, inside its band at >= 90 % of the steps
   double e2 = 0, z2 = 0;
   for (const auto& run : r.runs) {
     ASSERT_TRUE(std::isfinite(run.tag_scale_error) && std::isfinite(run.tag_scale_z)) << run.index;
