@@ -10,8 +10,8 @@
 #    off from a size configured 5 % too large.
 # Measured (`tagvio validate ../shared/data/euroc_imu_april --config C`, C this file with tags.default_size 0.0924,
 # 5 % too large; RealEurocTagSizeUnknown.* in tests/system/test_real_euroc.cpp): size found 87.83 mm, map 0.73 mm RMS
-# against the board; the camera is up to 96 mm off the board PnP in the first seconds while the IMU corrects the
-# 5 %, 19.2 mm RMS over the run (12.5 mm with the right size and the defaults).
+# against the board; the camera is up to 100 mm off the board PnP in the first seconds while the IMU corrects the
+# 5 %, 18.3 mm RMS over the run (12.5 mm with the right size and the defaults).
 # The scale cannot go with the windowed start-up or multi-view new tags, nor with a map (--map): the parser says so.
 
 filter:

@@ -277,7 +277,11 @@ RealValidation validateAgainstBoard(const RunResult& run, const std::vector<Reco
   v.reinitialisations = run.counters.reinitialisations;
   if (run.map.tags.size() >= 3) {
     v.map = alignMapToBoard(run.map, board_tags);
-    v.trajectory = compareTrajectory(run.states, v.map.T_board_ref, calib.T_imu_cam, pnp);
+    // the filter's camera is its IMU pose composed with its own T_imu_cam: the estimate's when it estimated the
+    // extrinsics (its final value), else the calibration's
+    const bool estimated = run.final_state && run.final_state->extrinsics_cov.size() > 0;
+    v.trajectory = compareTrajectory(run.states, v.map.T_board_ref,
+                                     estimated ? run.final_state->T_imu_cam : calib.T_imu_cam, pnp);
   }
   return v;
 }
