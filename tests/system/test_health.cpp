@@ -145,6 +145,10 @@ TEST(Health, AWrongCameraImuRotationIsNamed) {
     else EXPECT_NE(w.find("taken out of the map"), std::string::npos) << w;
   }
   EXPECT_EQ(named, 1);
+  // a tag taken out of the map stays out of it (it once came straight back, from the very view that removed it)
+  ASSERT_FALSE(r.disabled_tags.empty());
+  for (int id : r.disabled_tags)
+    for (const TagMapEntry& e : r.map.tags) EXPECT_NE(e.id, id) << "tag " << id << " is out of the map, but in tags.yaml";
 }
 
 // the IMU's noise 10x off in either direction leaves no evidence these checks read on this scene (the three large

@@ -733,11 +733,13 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     handleRejections(seen, any_accepted, others);
     // the other cameras' views of tags not yet in the state help decide their pose hypotheses, then cam0's views
     // bring them in
+    // (not a tag taken out of the map, in this frame's rejections either: it would come straight back)
+    auto disabled = [this](int id) { return std::find(disabled_.begin(), disabled_.end(), id) != disabled_.end(); };
     for (const auto& d : other_dets)
-      if (!known(d.id) && cornersUsable(d))
+      if (!known(d.id) && !disabled(d.id) && cornersUsable(d))
         tag_init_.observeOtherCamera(s_, d, sizeOf(d.id), secondary(d), lastGyro());
     for (const auto& d : dets)
-      if (count[d.id] == 1 && !known(d.id)) newTag(d, other_dets);
+      if (count[d.id] == 1 && !known(d.id) && !disabled(d.id)) newTag(d, other_dets);
     tag_init_.prune(s_, t_ns_);
     adaptNoiseScale();
   }
