@@ -102,6 +102,16 @@ Vec3 RateLagMeter::integral(double t) const { return interpolate(gyro_t_, gyro_i
 
 Vec3 RateLagMeter::rate(double t) const { return interpolate(gyro_t_, gyro_w_, t); }
 
+std::pair<double, double> RateLagMeter::pairTimes(const Rate& r, double lag) const {
+  return {static_cast<double>(r.t0_ns - t_first_ns_) * 1e-9 + lag,
+          static_cast<double>(r.t1_ns - t_first_ns_) * 1e-9 + lag};
+}
+
+Vec3 RateLagMeter::gyroMean(const Rate& r, double lag) const {
+  const auto [t0, t1] = pairTimes(r, lag);
+  return (integral(t1) - integral(t0)) / (t1 - t0);
+}
+
 double RateLagMeter::cost(double lag, const std::vector<char>& use, const Mat3& correction,
                           std::vector<double>* residuals) const {
   std::vector<Vec3> d(rates_.size(), Vec3::Zero());
@@ -109,10 +119,7 @@ double RateLagMeter::cost(double lag, const std::vector<char>& use, const Mat3& 
   long n = 0;
   for (size_t i = 0; i < rates_.size(); ++i) {
     if (!use[i]) continue;
-    const Rate& r = rates_[i];
-    const double t0 = static_cast<double>(r.t0_ns - t_first_ns_) * 1e-9 + lag;
-    const double t1 = static_cast<double>(r.t1_ns - t_first_ns_) * 1e-9 + lag;
-    d[i] = (integral(t1) - integral(t0)) / (t1 - t0) - correction * r.w_imu;
+    d[i] = gyroMean(rates_[i], lag) - correction * rates_[i].w_imu;
     mean += d[i];
     ++n;
   }
@@ -135,9 +142,7 @@ bool RateLagMeter::fitRotation(double lag, const std::vector<char>& use, Mat3* R
   Vec3 g_mean = Vec3::Zero(), w_mean = Vec3::Zero();
   for (size_t i = 0; i < rates_.size(); ++i) {
     if (!use[i]) continue;
-    const double t0 = static_cast<double>(rates_[i].t0_ns - t_first_ns_) * 1e-9 + lag;
-    const double t1 = static_cast<double>(rates_[i].t1_ns - t_first_ns_) * 1e-9 + lag;
-    g.push_back((integral(t1) - integral(t0)) / (t1 - t0));
+    g.push_back(gyroMean(rates_[i], lag));
     w.push_back(R_imu_cam_.transpose() * rates_[i].w_imu);
     g_mean += g.back();
     w_mean += w.back();
@@ -163,8 +168,7 @@ RateLagMeter::Result RateLagMeter::result() const {
   double rate2 = 0.0;
   long n = 0;
   for (size_t i = 0; i < rates_.size(); ++i) {
-    const double t0 = static_cast<double>(rates_[i].t0_ns - t_first_ns_) * 1e-9;
-    const double t1 = static_cast<double>(rates_[i].t1_ns - t_first_ns_) * 1e-9;
+    const auto [t0, t1] = pairTimes(rates_[i], 0.0);
     if (t0 - max_lag_s_ < gyro_t_.front() || t1 + max_lag_s_ > gyro_t_.back()) continue;
     use[i] = 1;
     rate2 += rates_[i].w_imu.squaredNorm();
@@ -230,8 +234,7 @@ RateLagMeter::Result RateLagMeter::result() const {
   std::vector<Vec3> J;
   for (size_t i = 0; i < rates_.size(); ++i) {
     if (!use[i]) continue;
-    const double t0 = static_cast<double>(rates_[i].t0_ns - t_first_ns_) * 1e-9 + lag;
-    const double t1 = static_cast<double>(rates_[i].t1_ns - t_first_ns_) * 1e-9 + lag;
+    const auto [t0, t1] = pairTimes(rates_[i], lag);
     J.push_back((rate(t1) - rate(t0)) / (t1 - t0));
     J_mean += J.back();
   }

@@ -67,6 +67,9 @@ class RateLagMeter {
   /// integral of the gyro from its first sample to t [rad], linear between samples; the rate at t [rad/s]
   Vec3 integral(double t_s) const;
   Vec3 rate(double t_s) const;
+  /// a pair's interval in seconds from the first gyro sample, shifted by `lag`; the gyro's mean rate over it
+  std::pair<double, double> pairTimes(const Rate& r, double lag_s) const;
+  Vec3 gyroMean(const Rate& r, double lag_s) const;
 
   Mat3 R_imu_cam_;
   double max_lag_s_, max_seconds_;
