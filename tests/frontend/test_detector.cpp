@@ -218,7 +218,7 @@ TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
 
 // The corner check passes AprilTag's reference detections on its real photos and drops none of the default
 // detector's own there; it catches a corner moved 4-10 px in any of 8 directions on every tag it checks (cells at
-// least 2.5 px across each edge: smaller tags, tag36h11 under ~20 px, are not checked).
+// a black border at least 2.5 px thick across each edge: smaller tags, tag36h11 under ~20 px, are not checked).
 TEST(TagDetector, CornerCheckPassesRealCornersAndCatchesDisplacedOnes) {
   const double tol = DetectorConfig{}.max_edge_offset_px;
   int tags = 0, checked = 0, rejected_real = 0, displaced = 0, caught = 0, unchecked = 0;
@@ -496,4 +496,29 @@ TEST(TagDetector, SubpixelEdgesUndoTheLensDistortionWhenGivenTheCamera) {
   EXPECT_LT(worst_cam, 0.25 * worst_straight);
   // the image must be the camera's
   EXPECT_THROW(det.detect(cv::Mat(100, 100, CV_8UC1, cv::Scalar(128)), &cam), tagvio::InputError);
+}
+
+// An AprilGrid tag's black border is two cells thick, so the corner check can judge it at half the cell size a
+// tag36h11 needs: a 20 px tag (2 px cells, the far row of the `aprilgrid` scene) is checked, passes with its true
+// corners and is caught with any corner 4 px out along its diagonal (where blur merges a grid square with the
+// corner, AprilTag's quad takes in part of the square: 2.6-5 px on the far tags of an orbit render). Counted as a
+// one-cell border it is too small to check.
+TEST(TagDetector, CornerCheckJudgesSmallAprilGridTagsByTheirTwoCellBorder) {
+  const std::array<Vec2, 4> quad{Vec2(150.0, 110.0), Vec2(170.5, 111.0), Vec2(171.0, 130.0), Vec2(149.5, 131.5)};
+  const SyntheticTag t = renderSyntheticTag(quad, 0.5, "aprilgrid", 5);
+  const double tol = DetectorConfig{}.max_edge_offset_px;
+  const tagvio::TagFamily grid("aprilgrid");
+  ASSERT_EQ(grid.blackBorderCells(), 2);
+  EXPECT_FALSE(tagvio::borderEdgeOutliers(t.gray, t.corners, grid.widthAtBorder(), tol, 1).has_value());
+  const auto good = tagvio::borderEdgeOutliers(t.gray, t.corners, grid.widthAtBorder(), tol, grid.blackBorderCells());
+  ASSERT_TRUE(good.has_value());
+  EXPECT_EQ(*good, 0);
+  const Vec2 centre = 0.25 * (t.corners[0] + t.corners[1] + t.corners[2] + t.corners[3]);
+  for (int k = 0; k < 4; ++k) {
+    std::array<Vec2, 4> moved = t.corners;
+    moved[k] += 4.0 * (moved[k] - centre).normalized();
+    const auto bad = tagvio::borderEdgeOutliers(t.gray, moved, grid.widthAtBorder(), tol, grid.blackBorderCells());
+    ASSERT_TRUE(bad.has_value()) << k;
+    EXPECT_GE(*bad, 2) << "corner " << k;
+  }
 }

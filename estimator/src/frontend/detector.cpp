@@ -254,10 +254,10 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray, const CameraM
   const UndistortedPixels* und = impl_->cfg.subpixel_edges || grid ? impl_->undistortedFor(camera) : nullptr;
   const DetectorConfig& cfg = impl_->cfg;
   // a detection's family from its id (kFamilyIdStride), and the cells across its border
-  auto borderOf = [&](const TagDetection& t) {
-    const size_t k = fams.size() > 1 ? std::min(fams.size() - 1, static_cast<size_t>(t.id / kFamilyIdStride)) : 0;
-    return fams[k].widthAtBorder();
+  auto familyOf = [&](const TagDetection& t) -> const TagFamily& {
+    return fams[fams.size() > 1 ? std::min(fams.size() - 1, static_cast<size_t>(t.id / kFamilyIdStride)) : 0];
   };
+  auto borderOf = [&](const TagDetection& t) { return familyOf(t).widthAtBorder(); };
   const int border = fams.front().widthAtBorder();
 
   std::vector<TagDetection> out = impl_->pass(gray);
@@ -285,7 +285,7 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray, const CameraM
       for (auto& t : impl_->pass(work)) {
         if (found.count(t.id)) continue;
         if (!refineTagCorners(gray, t.corners_px, border, 3.0, und)) {
-          const EdgeCorners e = cornersFromEdges(gray, t.corners_px, border, und);
+          const EdgeCorners e = cornersFromEdges(gray, t.corners_px, border, und, fams.front().blackBorderCells());
           if (e.found) t.corners_px = e.corners;
         }
         found.insert(t.id);
@@ -299,7 +299,8 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray, const CameraM
   if (cfg.max_edge_offset_px > 0.0)
     out.erase(std::remove_if(out.begin(), out.end(),
                              [&](const TagDetection& t) {
-                               const auto bad = borderEdgeOutliers(gray, t.corners_px, borderOf(t), cfg.max_edge_offset_px);
+                               const auto bad = borderEdgeOutliers(gray, t.corners_px, borderOf(t),
+                                                                   cfg.max_edge_offset_px, familyOf(t).blackBorderCells());
                                return bad && *bad >= 2;
                              }),
               out.end());

@@ -245,9 +245,10 @@ struct BorderEdges {
   }
 };
 
-BorderEdges sampleBorderEdges(const cv::Mat& gray, const std::array<Vec2, 4>& corners, int border_cells) {
+BorderEdges sampleBorderEdges(const cv::Mat& gray, const std::array<Vec2, 4>& corners, int border_cells,
+                              int black_cells) {
   BorderEdges e;
-  if (gray.empty() || gray.type() != CV_8UC1 || border_cells < 1) return e;
+  if (gray.empty() || gray.type() != CV_8UC1 || border_cells < 1 || black_cells < 1) return e;
   const Vec2 centre = 0.25 * (corners[0] + corners[1] + corners[2] + corners[3]);
   constexpr double kStep = 0.25;  // profile spacing along the normal [px]
   auto inside = [&](const Vec2& x) {
@@ -266,8 +267,10 @@ BorderEdges sampleBorderEdges(const cv::Mat& gray, const std::array<Vec2, 4>& co
     // the border's thickness across this edge: the quad's height over it, in cells
     const Vec2 C = corners[(k + 2) % 4], D = corners[(k + 3) % 4];
     const double cell = 0.5 * (std::abs(e.n[k].dot(C - e.A[k])) + std::abs(e.n[k].dot(D - e.A[k]))) / border_cells;
-    if (!(cell >= 2.5)) return e;
-    W[k] = 0.8 * cell;
+    // the search reaches 0.8 of the black band's thickness inside (and as far into the white outside)
+    const double black = black_cells * cell;
+    if (!(black >= 2.5)) return e;
+    W[k] = 0.8 * black;
     const double reach = W[k] + 2 * kStep;
     for (const double t : {0.15, 0.85})
       for (const double o : {-reach, reach})
@@ -307,9 +310,9 @@ BorderEdges sampleBorderEdges(const cv::Mat& gray, const std::array<Vec2, 4>& co
 }  // namespace
 
 EdgeCorners cornersFromEdges(const cv::Mat& gray, const std::array<Vec2, 4>& corners, int border_cells,
-                             const UndistortedPixels* undistorted) {
+                             const UndistortedPixels* undistorted, int black_cells) {
   EdgeCorners out;
-  const BorderEdges e = sampleBorderEdges(gray, corners, border_cells);
+  const BorderEdges e = sampleBorderEdges(gray, corners, border_cells, black_cells);
   out.checkable = e.checkable;
   if (!e.checkable) return out;
   const UndistortedPixels* U = undistorted;
@@ -351,8 +354,8 @@ EdgeCorners cornersFromEdges(const cv::Mat& gray, const std::array<Vec2, 4>& cor
 }
 
 std::optional<int> borderEdgeOutliers(const cv::Mat& gray, const std::array<Vec2, 4>& corners, int border_cells,
-                                      double tolerance_px) {
-  const BorderEdges e = sampleBorderEdges(gray, corners, border_cells);
+                                      double tolerance_px, int black_cells) {
+  const BorderEdges e = sampleBorderEdges(gray, corners, border_cells, black_cells);
   if (!e.checkable) return std::nullopt;
   int worst = 0;
   for (size_t k = 0; k < 4; ++k) {

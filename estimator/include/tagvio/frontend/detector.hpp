@@ -36,9 +36,9 @@ struct DetectorConfig {
   double min_decision_margin = 20.0;///< reject weaker detections
   /// Corner outlier check (borderEdgeOutliers): a detection is dropped when, on one of its border edges, two of the
   /// 7 samples find the image's edge further than this from the quad's edge, or no edge at all: a corner 4-10 px
-  /// off never reaches the filter. Tags with cells under 2.5 px across an edge (tag36h11 under ~20 px), where
-  /// AprilTag's own corners are 1-2 px off and a corner 4 px off is a quarter of the tag, and tags at the image
-  /// border are not checked. 0: no check [px].
+  /// off never reaches the filter. Tags whose black border is under 2.5 px thick across an edge (tag36h11, one
+  /// cell, under ~20 px; aprilgrid, two cells, under ~12 px), where AprilTag's own corners are 1-2 px off and a
+  /// corner 4 px off is a quarter of the tag, and tags at the image border are not checked. 0: no check [px].
   double max_edge_offset_px = 1.5;
   /// Family `aprilgrid` only: the gap between tags over the tag size (Kalibr's tagSpacing). The grid's black
   /// squares touch the tags' corners, and where blur merges one with a tag's border AprilTag finds no quad; the

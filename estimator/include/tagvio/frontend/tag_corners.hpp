@@ -50,25 +50,26 @@ bool refineTagCorners(const cv::Mat& gray, std::array<Vec2, 4>& corners, int bor
                       const UndistortedPixels* undistorted = nullptr);
 
 /// Each border edge of the quad `corners` sampled at 7 points (15-85 % of its length): at each, the image's
-/// dark-to-bright step is the steepest rise of the intensity along the outward normal within +-0.8 cell (the
-/// border's thickness across the edge), to about 0.2 px. A few microseconds per tag.
+/// dark-to-bright step is the steepest rise of the intensity along the outward normal within +-0.8 of the black
+/// border's thickness across the edge (`black_cells` cells: TagFamily::blackBorderCells), to about 0.2 px. A few
+/// microseconds per tag.
 ///
 /// The corners where the border edges meet, as the image shows them: a line through each edge's steps (the step
 /// furthest off it dropped while its rms exceeds 0.5 px and more than 4 remain), intersected with its neighbours.
 struct EdgeCorners {
-  bool checkable = false;  ///< edges >= 8 px, cells >= 2.5 px across each, every search window inside the image
+  bool checkable = false;  ///< edges >= 8 px, black border >= 2.5 px thick across each, search windows in the image
   bool found = false;      ///< every edge has >= 4 steps on a line: `corners` holds the result
   std::array<Vec2, 4> corners{};
 };
 /// `undistorted` as for refineTagCorners (the lines are fitted through the steps' undistorted places).
 EdgeCorners cornersFromEdges(const cv::Mat& gray, const std::array<Vec2, 4>& corners, int border_cells,
-                             const UndistortedPixels* undistorted = nullptr);
+                             const UndistortedPixels* undistorted = nullptr, int black_cells = 1);
 
 /// The corner outlier check behind DetectorConfig::max_edge_offset_px: the largest number, over the four edges, of
 /// samples whose step lies further than `tolerance_px` from the quad's edge or is not found. A corner moved by d
 /// moves the two edges next to it by up to d, so its nearest samples (85 % and 73 % of the way) move by 0.6-0.85 of
 /// that across at least one edge. std::nullopt when the tag cannot be checked (see EdgeCorners::checkable).
 std::optional<int> borderEdgeOutliers(const cv::Mat& gray, const std::array<Vec2, 4>& corners, int border_cells,
-                                      double tolerance_px);
+                                      double tolerance_px, int black_cells = 1);
 
 }  // namespace tagvio

@@ -34,6 +34,8 @@ class TagFamily {
   int numIds() const;
   /// Cells across the outer edge of the black border (= the tag size).
   int widthAtBorder() const;
+  /// Cells of the black border's thickness: 1 for AprilTag's families, 2 for aprilgrid.
+  int blackBorderCells() const { return name_ == "aprilgrid" ? 2 : 1; }
   /// Cells across the whole generated image, white quiet zone included.
   int totalWidth() const;
   /// Image side / tag size.
