@@ -13,6 +13,7 @@
 
 #include "tagvio/core/errors.hpp"
 #include "tagvio/eval/corner_noise.hpp"
+#include "tagvio/frontend/detector.hpp"
 #include "tagvio/filter/filter_config.hpp"
 #include "tagvio/sim/simulator.hpp"
 
@@ -236,6 +237,39 @@ TEST(CornerNoise, RenderedTableCornersAreSubPixelAndNoiseRaisesSigma) {
   Simulator noisy_sim(tableConfig(12.0));
   const CornerNoiseStats ns = combineCornerRuns({collectCornerErrors(noisy_sim, 0, opts)});
   EXPECT_GT(ns.robust_sigma_px.norm(), cs.robust_sigma_px.norm());
+}
+
+// The far row of the `aprilgrid` board seen in an orbit (4.5-6.5 s of the 20 s scene-matrix cell, optics blur
+// 0.4 px): where blur merges a grid square with a small tag's corner, AprilTag's quad takes in part of the square.
+// Without the corner checks dozens of corners land over 1 px from the truth; with them (the two-cell border,
+// and each corner against its edges' lines) a handful at most, and most detections are kept.
+TEST(CornerNoise, AprilGridCornerChecksKeepMergedGridSquaresOut) {
+  SimConfig c;
+  c.scene_path = std::string(TAGVIO_SOURCE_DIR) + "/scenes/aprilgrid.xml";
+  c.motion = "orbit";
+  c.motion_offset_s = 4.5;
+  c.duration_s = 2.0;
+  c.seed = 1;
+  c.render.optics_blur_px = 0.4;
+  auto farOff = [&](double max_edge_offset_px, long& corners) {
+    CornerNoiseOptions opts;
+    opts.max_frames = 0;
+    opts.detector.family = "aprilgrid";
+    opts.detector.max_edge_offset_px = max_edge_offset_px;
+    Simulator sim(c);
+    const CornerNoiseRun run = collectCornerErrors(sim, 0, opts);
+    corners = static_cast<long>(run.samples.size());
+    return std::count_if(run.samples.begin(), run.samples.end(),
+                         [](const CornerErrorSample& s) { return s.error_px.norm() > 1.0; });
+  };
+  long n_checked = 0, n_plain = 0;
+  const long off_checked = farOff(DetectorConfig{}.max_edge_offset_px, n_checked);
+  const long off_plain = farOff(0.0, n_plain);
+  std::printf("[ corner noise ] aprilgrid orbit 4.5-6.5 s: corners over 1 px from the truth %ld of %ld with the "
+              "checks, %ld of %ld without\n", off_checked, n_checked, off_plain, n_plain);
+  EXPECT_GT(off_plain, 40);  // measured 54 of 2468
+  EXPECT_LE(off_checked, 5);  // measured 0 of 2340
+  EXPECT_GT(n_checked, 0.9 * n_plain);
 }
 
 TEST(CornerNoise, MeasurementLevelSimulatorIsRejected) {

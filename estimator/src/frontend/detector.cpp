@@ -159,6 +159,13 @@ void eraseGridTag(cv::Mat& work, const cv::Mat& gray, const std::array<Vec2, 4>&
 
 // the most passes over one AprilGrid image (each finds the tags next to the ones found before)
 constexpr int kMaxGridPasses = 4;
+// AprilGrid: a detection is dropped when a corner lies further than this from where the lines through its edges'
+// steps meet [px]. Where blur merges a grid square with a far tag's corner, AprilTag's quad takes in part of the
+// square and that corner moves out along the diagonal by 0.3-5 px; the steps (15-85 % of each edge) never see a
+// square. On the `aprilgrid` orbit render this keeps 97 % of the detections and takes the corners over 1 px off
+// truth from 1.5 % to 0.05 %; 0.6 would drop 6 % of the handheld render's good detections (the steps' own
+// corners are only good to ~0.2 px).
+constexpr double kGridCornerAgreementPx = 0.8;
 
 }  // namespace
 
@@ -299,9 +306,18 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray, const CameraM
   if (cfg.max_edge_offset_px > 0.0)
     out.erase(std::remove_if(out.begin(), out.end(),
                              [&](const TagDetection& t) {
-                               const auto bad = borderEdgeOutliers(gray, t.corners_px, borderOf(t),
-                                                                   cfg.max_edge_offset_px, familyOf(t).blackBorderCells());
-                               return bad && *bad >= 2;
+                               const TagFamily& fam = familyOf(t);
+                               const auto bad = borderEdgeOutliers(gray, t.corners_px, fam.widthAtBorder(),
+                                                                   cfg.max_edge_offset_px, fam.blackBorderCells());
+                               if (bad && *bad >= 2) return true;
+                               if (fam.name() != "aprilgrid") return false;
+                               // a corner pulled a little into a grid square: the edges' lines meet elsewhere
+                               const EdgeCorners e = cornersFromEdges(gray, t.corners_px, fam.widthAtBorder(), und,
+                                                                      fam.blackBorderCells());
+                               if (!e.found) return false;
+                               for (size_t k = 0; k < 4; ++k)
+                                 if ((e.corners[k] - t.corners_px[k]).norm() > kGridCornerAgreementPx) return true;
+                               return false;
                              }),
               out.end());
 

@@ -38,7 +38,9 @@ struct DetectorConfig {
   /// 7 samples find the image's edge further than this from the quad's edge, or no edge at all: a corner 4-10 px
   /// off never reaches the filter. Tags whose black border is under 2.5 px thick across an edge (tag36h11, one
   /// cell, under ~20 px; aprilgrid, two cells, under ~12 px), where AprilTag's own corners are 1-2 px off and a
-  /// corner 4 px off is a quarter of the tag, and tags at the image border are not checked. 0: no check [px].
+  /// corner 4 px off is a quarter of the tag, and tags at the image border are not checked. Family aprilgrid
+  /// also drops a detection with a corner more than 0.8 px from where the lines through its edges' steps meet
+  /// (cornersFromEdges): a far tag's corner pulled a little into a grid square. 0: no check [px].
   double max_edge_offset_px = 1.5;
   /// Family `aprilgrid` only: the gap between tags over the tag size (Kalibr's tagSpacing). The grid's black
   /// squares touch the tags' corners, and where blur merges one with a tag's border AprilTag finds no quad; the
