@@ -328,7 +328,7 @@ void writeSummaryTo(const std::string& path, const RunResult& r) {
                "{\n  \"source\": \"%s\",\n  \"reference_tag\": %d,\n  \"frames\": %ld,\n  \"frames_with_detections\": %ld,\n"
                "  \"detections\": %ld,\n  \"imu_samples\": %ld,\n  \"tags\": %zu,\n  \"updates_accepted\": %ld,\n"
                "  \"outliers_gated\": %ld,\n  \"reinitialisations\": %ld,\n  \"frames_skipped\": %ld,\n"
-               "  \"disabled_tags\": [%s],\n  \"duplicated_ids\": [%s],\n  \"extrinsic_rotation_check\": %s,\n"
+               "  \"disabled_tags\": [%s],\n  \"tags_out\": [%s],\n  \"duplicated_ids\": [%s],\n  \"extrinsic_rotation_check\": %s,\n"
                "  \"mean_nis\": %s,\n  \"states\": %zu,\n  \"start_time_s\": %s,\n  \"anchor_views\": %ld,\n"
                "  \"best_anchor_rot_sigma_rad\": %s,\n  \"anchor_wait_expired\": %s,\n"
                "  \"corner_noise\": {\"scale\": %s, \"measured_px\": %s, \"views\": %ld},\n"
@@ -337,7 +337,8 @@ void writeSummaryTo(const std::string& path, const RunResult& r) {
                "  \"complete\": %s,\n  \"end\": \"%s\"\n}\n",
                jsonEscape(r.source).c_str(), r.reference_tag, c.frames, c.frames_with_detections, c.detections,
                c.imu_samples, r.map.tags.size(), c.updates_accepted, c.outliers_gated, c.reinitialisations,
-               c.frames_skipped, jsonIds(r.disabled_tags).c_str(), jsonIds(r.duplicated_ids).c_str(),
+               c.frames_skipped, jsonIds(r.disabled_tags).c_str(), jsonIds(r.tags_out).c_str(),
+               jsonIds(r.duplicated_ids).c_str(),
                r.extrinsic_rotation_deg < 0 ? "null"
                                             : ("{\"deg\": " + jsonNumber(r.extrinsic_rotation_deg) + ", \"sigma_deg\": " +
                                                jsonNumber(r.extrinsic_rotation_sigma_deg) + ", \"settled_s\": " +
@@ -436,10 +437,16 @@ std::pair<std::string, long> probeFamilies(const std::vector<cv::Mat>& images, c
 std::vector<std::string> RunResult::warnings() const {
   std::vector<std::string> w;
   const auto list = jsonIds;
-  if (!disabled_tags.empty())
+  if (!disabled_tags.empty()) {
+    std::vector<int> back;
+    for (int id : disabled_tags)
+      if (std::find(tags_out.begin(), tags_out.end(), id) == tags_out.end()) back.push_back(id);
     w.push_back("WARNING: tag(s) " + list(disabled_tags) +
-                " taken out of the map: the other tags outvoted them again and again (update.max_tag_reinitialisations)"
+                " taken out of the map: the other tags outvoted them again and again (update.max_tag_reinitialisations)" +
+                (tags_out.empty() ? std::string() : "; still out at the end: " + list(tags_out)) +
+                (back.empty() ? std::string() : "; back in the map once their views agreed again: " + list(back)) +
                 "; check their configured size, that they are fixed, and that no id is printed twice");
+  }
   if (!duplicated_ids.empty())
     w.push_back("WARNING: id(s) " + list(duplicated_ids) +
                 " detected twice in one frame: two printed tags share an id, and those detections were not used");
@@ -818,6 +825,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   res.reference_tag = ekf.referenceTagId();
   res.map = ekf.map();
   res.disabled_tags = ekf.disabledTags();
+  res.tags_out = ekf.tagsOut();
   if (checker) checkedRotation(*checker, calib, &res.extrinsic_rotation_deg, &res.extrinsic_rotation_sigma_deg);
   if (!opts.detect_only) {
     res.time_lag = lag_meter.result();

@@ -246,5 +246,39 @@ TEST(TagEkf, BadReferenceDetectionsWhileOtherTagsAgreeKeepThePose) {
   EXPECT_TRUE(st.spd_throughout);
 }
 
+// A tag outvoted by a stretch of bad detections (each corner of tag 5 thrown 3 px in a random direction in every
+// frame of 8-10 s) is taken out of the map after update.max_tag_reinitialisations; once its views agree again for
+// ekf::kReadmitAgreementS it comes back and ends where it belongs. With the bad views to the end it stays out.
+TEST(TagEkf, ATagTakenOutComesBackOnceItsViewsAgreeAgain) {
+  for (const double bad_until : {10.0, 1e9}) {
+    std::mt19937 rng(21);
+    std::uniform_real_distribution<double> angle(0.0, 2.0 * M_PI);
+    std::vector<int> taken_out, out_at_end;
+    const Hook spoil = [&](int, double t, TagEkf& ekf, std::vector<TagDetection>& dets) {
+      taken_out = ekf.disabledTags();
+      out_at_end = ekf.tagsOut();
+      if (t < 8.0 || t >= bad_until) return;
+      for (auto& d : dets)
+        if (d.id == 5)
+          for (auto& p : d.corners_px) {
+            const double a = angle(rng);
+            p += 3.0 * Vec2(std::cos(a), std::sin(a));
+          }
+    };
+    const RunStats st = run(16.0, 4, spoil, 5.0);
+    std::printf("tag 5 spoilt 8 s to %s: taken out %s, out at the end %s, worst tag error %.2f mm\n",
+                bad_until < 100 ? "10 s" : "the end", taken_out.empty() ? "no" : "yes",
+                out_at_end.empty() ? "no" : "yes", st.max_tag_pos_err * 1e3);
+    ASSERT_EQ(taken_out, std::vector<int>{5});
+    if (bad_until < 100) {
+      EXPECT_TRUE(out_at_end.empty());
+      EXPECT_LT(st.max_tag_pos_err, 3e-3);  // every tag, 5 included, in the map and where it belongs
+    } else {
+      EXPECT_EQ(out_at_end, std::vector<int>{5});
+    }
+    EXPECT_TRUE(st.spd_throughout);
+  }
+}
+
 }  // namespace
 }  // namespace tagvio

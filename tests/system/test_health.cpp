@@ -145,9 +145,11 @@ TEST(Health, AWrongCameraImuRotationIsNamed) {
     else EXPECT_NE(w.find("taken out of the map"), std::string::npos) << w;
   }
   EXPECT_EQ(named, 1);
-  // a tag taken out of the map stays out of it (it once came straight back, from the very view that removed it)
+  // with the wrong rotation the views of a tag taken out never agree again: it stays out, and out of tags.yaml (it
+  // once came straight back, from the very view that removed it)
   ASSERT_FALSE(r.disabled_tags.empty());
-  for (int id : r.disabled_tags)
+  EXPECT_EQ(r.tags_out, r.disabled_tags);
+  for (int id : r.tags_out)
     for (const TagMapEntry& e : r.map.tags) EXPECT_NE(e.id, id) << "tag " << id << " is out of the map, but in tags.yaml";
 }
 

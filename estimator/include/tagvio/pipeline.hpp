@@ -26,7 +26,8 @@
 ///                   after every frame; sigma_p [m], sigma_theta [rad] = sqrt of the trace of its position / rotation
 ///                   covariance block.
 ///   tags.yaml       the estimated map (tag_map.hpp format).
-///   summary.json    counts (frames, detections, tags, gated outliers, re-initialisations), `disabled_tags` and
+///   summary.json    counts (frames, detections, tags, gated outliers, re-initialisations), `disabled_tags` (taken
+///                   out of the map at some time), `tags_out` (of those, still out at the end) and
 ///                   `duplicated_ids` (inconsistent input, see RunResult::warnings), `extrinsic_rotation_check`
 ///                   (RunOptions::check_extrinsics: `{deg, sigma_deg, settled_s}`, settled_s null when it ran to the
 ///                   end; null without it), mean NIS, time per
@@ -109,6 +110,7 @@ struct RunResult {
   /// What the evidence says about the settings (health.hpp): summary.json's `health`; warnings() has the failed.
   std::vector<HealthCheck> health;
   std::vector<int> disabled_tags;      ///< taken out of the state as inconsistent (TagEkf::disabledTags)
+  std::vector<int> tags_out;           ///< of those, still out at the end (TagEkf::tagsOut)
   std::vector<int> duplicated_ids;     ///< detected twice in one frame (TagEkf::duplicatedIds)
   /// Warnings on the input and the settings the run found (tags disabled, duplicated ids, failed health checks),
   /// one line each, empty if none.

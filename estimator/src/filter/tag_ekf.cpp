@@ -238,6 +238,45 @@ void TagEkf::newTag(const TagDetection& det, const std::vector<TagDetection>& ot
   }
 }
 
+bool TagEkf::probation(const TagDetection& det) {
+  // the view's pose of the tag (either IPPE solution) against the first of the run, within their summed PnP
+  // covariances (the IMU pose's error, common to both views, is left out: counted twice it would pass a tag of a
+  // wrong size, whose views drift by a tenth of the camera's motion); a view that agrees with neither starts a run
+  HeldOut& h = held_out_.at(det.id);
+  if (!cornersUsable(det)) return false;
+  const double sigma = noise_.singleViewSigma(last_rate_.norm(), ekf::tagSidePx(det.corners_px));
+  const auto sols = solveTagPnp(det.corners_px, sizeOf(det.id), s_.x.camera(), sigma);
+  if (sols.empty()) return false;
+  const Pose XE = compose(s_.x.imu.T_ref_imu, s_.x.T_imu_cam());
+  auto viewPose = [&](const PnpSolution& p, Mat6* S) {
+    Mat6 J_XE, J_C;
+    const Pose T = compose(XE, p.T_cam_tag, &J_XE, &J_C);
+    *S = J_C * p.covariance * J_C.transpose();
+    return T;
+  };
+  if (h.has_first)
+    for (const PnpSolution& p : sols) {
+      Mat6 S;
+      const Vec6 d = boxminus(viewPose(p, &S), h.T_ref_tag);
+      const Eigen::LDLT<Mat6> ldlt(S + h.cov);
+      if (ldlt.info() == Eigen::Success && d.dot(ldlt.solve(d)) < ekf::kViewAgreesChi2) {
+        const double need_s = ekf::kReadmitAgreementS * std::ldexp(1.0, std::max(0, info_[det.id].removals - 1));
+        return 1e-9 * double(t_ns_ - h.since_ns) >= need_s;
+      }
+    }
+  h.has_first = true;
+  h.T_ref_tag = viewPose(sols[0], &h.cov);
+  h.since_ns = t_ns_;
+  return false;
+}
+
+std::vector<int> TagEkf::tagsOut() const {
+  std::vector<int> ids;
+  for (int id : disabled_)
+    if (held_out_.count(id)) ids.push_back(id);
+  return ids;
+}
+
 bool TagEkf::reinitialiseTag(const TagDetection& det) {
   // an estimated tag the other tags of the frame outvote: take it out of the state and let it enter again as a
   // new tag, from this view if it tells its two IPPE solutions apart, else from the later views that do
@@ -515,10 +554,13 @@ void TagEkf::handleRejections(const std::vector<const TagDetection*>& seen, bool
   for (const TagDetection* d : lost) {
     if (s_.x.hasTag(d->id)) {
       if (++info_[d->id].reinitialisations >= cfg_.update.max_tag_reinitialisations) {
-        // outvoted again and again: inconsistent with the other tags, not merely re-seeded badly
+        // outvoted again and again: inconsistent with the other tags, not merely re-seeded badly; out on probation
         s_.removeTag(d->id);
         tag_init_.forget(d->id);
-        disabled_.push_back(d->id);
+        if (std::find(disabled_.begin(), disabled_.end(), d->id) == disabled_.end()) disabled_.push_back(d->id);
+        held_out_[d->id].removed_ns = t_ns_;
+        ++info_[d->id].removals;
+        info_[d->id].reinitialisations = 0;
         markReinit(d->id);
       } else if (reinitialiseTag(*d)) {
         markReinit(d->id);
@@ -708,7 +750,8 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     for (const auto& d : dets) ++count[d.id];
     for (const auto& [id, n] : count)
       if (n > 1) duplicated_.insert(id);
-    for (int id : disabled_) count[id] = 0;
+    const std::map<int, int> views_of = count;
+    for (const auto& h : held_out_) count[h.first] = 0;
     // updates of known tags first, then new tags from the updated pose
     std::vector<const TagDetection*> seen;
     bool any_accepted = false;
@@ -733,13 +776,20 @@ void TagEkf::addFrame(int64_t t_ns, const std::vector<TagDetection>& raw_dets) {
     handleRejections(seen, any_accepted, others);
     // the other cameras' views of tags not yet in the state help decide their pose hypotheses, then cam0's views
     // bring them in
-    // (not a tag taken out of the map, in this frame's rejections either: it would come straight back)
-    auto disabled = [this](int id) { return std::find(disabled_.begin(), disabled_.end(), id) != disabled_.end(); };
+    // (not a tag taken out of the map until its views agree again, the view that took it out least of all: it
+    // would come straight back)
+    for (const auto& d : dets)
+      if (const auto h = held_out_.find(d.id);
+          h != held_out_.end() && h->second.removed_ns < t_ns_ && views_of.at(d.id) == 1 && probation(d)) {
+        held_out_.erase(h);
+        count[d.id] = 1;
+      }
+    auto out = [this](int id) { return held_out_.count(id) > 0; };
     for (const auto& d : other_dets)
-      if (!known(d.id) && !disabled(d.id) && cornersUsable(d))
+      if (!known(d.id) && !out(d.id) && cornersUsable(d))
         tag_init_.observeOtherCamera(s_, d, sizeOf(d.id), secondary(d), lastGyro());
     for (const auto& d : dets)
-      if (count[d.id] == 1 && !known(d.id) && !disabled(d.id)) newTag(d, other_dets);
+      if (count[d.id] == 1 && !known(d.id) && !out(d.id)) newTag(d, other_dets);
     tag_init_.prune(s_, t_ns_);
     adaptNoiseScale();
   }

@@ -82,6 +82,9 @@ namespace ekf {
 /// chi2_6(0.999): a lost-pose re-seed then keeps the mean and widens the pose, and an outvoted tag is not
 /// re-initialised (its views are dropped).
 constexpr double kViewAgreesChi2 = 22.46;
+/// A tag taken out of the map comes back once its views have agreed with each other (kViewAgreesChi2, each
+/// against the first of the run) for this long, doubled at each further time it is taken out [s].
+constexpr double kReadmitAgreementS = 1.0;
 }  // namespace ekf
 
 class TagEkf {
@@ -136,9 +139,13 @@ class TagEkf {
   const std::vector<UpdateRecord>& lastUpdates() const { return last_updates_; }
   const FilterCounters& counters() const;
   const FilterConfig& config() const { return cfg_; }
-  /// Tags taken out of the state for good after update.max_tag_reinitialisations re-initialisations (their
-  /// detections are ignored), in the order it happened.
+  /// Tags taken out of the state after update.max_tag_reinitialisations re-initialisations, in the order it first
+  /// happened. While out, a tag's detections do not update; it comes back as a new tag once its views agree with
+  /// each other for ekf::kReadmitAgreementS (doubled at each further removal): a tag outvoted for a while by bad
+  /// detections returns, one whose views never agree (a wrong size as the camera moves, an id printed twice) not.
   const std::vector<int>& disabledTags() const { return disabled_; }
+  /// Of disabledTags(), those out of the state now.
+  std::vector<int> tagsOut() const;
   /// Ids detected twice or more in one frame (two printed tags share an id: those detections are not used).
   const std::set<int>& duplicatedIds() const { return duplicated_; }
 
@@ -150,8 +157,19 @@ class TagEkf {
     int consecutive_rejections = 0;
     int times_seen = 0;
     int reinitialisations = 0;
+    int removals = 0;  ///< times taken out of the state
     double side_px = ekf::CornerNoiseModel::kLargeTag;  ///< its last view's size in cam0 (tagSidePx)
   };
+  /// A tag taken out of the state, on probation: the run of its views that agree with the first of the run.
+  struct HeldOut {
+    int64_t removed_ns = 0;          ///< when it was taken out
+    bool has_first = false;
+    Pose T_ref_tag;                  ///< the run's first view
+    Mat6 cov = Mat6::Identity();     ///< its covariance
+    int64_t since_ns = 0;            ///< the run's start
+  };
+  /// A view of a held-out tag (at the frame's state): true when the tag may enter again.
+  bool probation(const TagDetection& det);
   double sizeOf(int id) const;
   bool cornersUsable(const TagDetection& det) const;
   bool known(int id) const { return s_.x.hasTag(id) || known_.fixed.count(id) > 0; }
@@ -228,6 +246,7 @@ class TagEkf {
   std::optional<ImuSample> last_imu_;
   Vec3 last_rate_ = Vec3::Zero();
   std::vector<int> disabled_;
+  std::map<int, HeldOut> held_out_;  ///< tags out of the state now
   std::set<int> duplicated_;
   FilterState last_frame_state_;
   int frames_to_full_check_ = 0;  ///< frames until checkCovariance next factorises the whole P

@@ -66,9 +66,10 @@ struct TagUpdateOptions {
   int max_consecutive_rejections = 3;
   /// [-] (0: the fixed limit alone)
   double rejections_per_view = 0.1;
-  /// Re-initialisations of one estimated tag after which it is taken out of the state and its detections are no
-  /// longer used [-]: a tag the other tags keep outvoting is inconsistent with them (its configured size is wrong,
-  /// it is loose, its id is printed twice). A tag bumped once is re-initialised once and stays.
+  /// Re-initialisations of one estimated tag after which it is taken out of the state and its detections no
+  /// longer update [-]: a tag the other tags keep outvoting is inconsistent with them (its configured size is
+  /// wrong, it is loose, its id is printed twice), or its detections are bad for a while; it comes back once its
+  /// views agree again (TagEkf::disabledTags). A tag bumped once is re-initialised once and stays.
   int max_tag_reinitialisations = 3;
   /// Corners must lie at least this far inside the image to be used [px].
   double image_margin_px = 2.0;
