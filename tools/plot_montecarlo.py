@@ -3,6 +3,8 @@
 
 usage: /usr/bin/python3 tools/plot_montecarlo.py anees.csv out.png [title]
        /usr/bin/python3 tools/plot_montecarlo.py --corners corner_errors.csv out.png [title]
+       /usr/bin/python3 tools/plot_montecarlo.py --args-on-stdin     (the arguments, one per line, on stdin once
+                                                                      matplotlib has loaded; none: exit)
 anees.csv is written by `tagvio montecarlo` (#quantity,dim,t_s,anees,count,band_lo,band_hi); corner_errors.csv by
 `tagvio montecarlo calibrate-noise --out DIR` (#sequence,frame,tag_id,corner,error_u_px,error_v_px,radial_u,radial_v):
 histograms of the corner errors per axis with the fitted normal, and the error of every corner over time.
@@ -94,4 +96,10 @@ def main():
 
 
 if __name__ == "__main__":
+    if sys.argv[1:] == ["--args-on-stdin"]:
+        # started ahead by `tagvio montecarlo` (matplotlib is loaded by now): the arguments arrive when the data does
+        args = sys.stdin.read().splitlines()
+        if not args:
+            sys.exit(0)
+        sys.argv = sys.argv[:1] + args
     main()

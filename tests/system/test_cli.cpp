@@ -300,3 +300,20 @@ TEST(Cli, ImpossibleValuesExitTwoBeforeAnyWork) {
   EXPECT_EQ(runCli("simulate --scene " + std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml --duration 1 --out " +
                    (d / "file" / "D").string()).code, 2);
 }
+
+// the Monte Carlo's plot: its python starts with the runs (PendingPlot) and gets the data at the end; the plot is
+// written before the command returns, and a study that throws before it leaves no stray process behind it
+TEST(Cli, MonteCarloWritesItsPlotBeforeItReturns) {
+  const fs::path d = tempDir("mc_plot");
+  const Result r = runCli("montecarlo --runs 2 --duration 2 --out " + (d / "M").string());
+  EXPECT_TRUE(r.code == 0 || r.code == 1) << r.output;  // 1: the target missed by so short a study
+  EXPECT_EQ(r.output.find("plotting failed"), std::string::npos) << r.output;
+  ASSERT_TRUE(fs::exists(d / "M" / "anees.png")) << r.output;
+  EXPECT_FALSE(cv::imread((d / "M" / "anees.png").string()).empty());
+  // an impossible study fails after the plot's python has started: a clear error, exit 2, no plot
+  const Result bad = runCli("montecarlo --runs 2 --duration 2 --scene scenes/nonexistent.xml --out " +
+                            (d / "B").string());
+  EXPECT_EQ(bad.code, 2) << bad.output;
+  EXPECT_FALSE(fs::exists(d / "B" / "anees.png"));
+  fs::remove_all(d);
+}

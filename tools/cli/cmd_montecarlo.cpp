@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -68,9 +69,12 @@ eval::MonteCarloOptions options(const McArgs& a) {
 
 int runStudy(const McArgs& a) {
   if (a.out.empty()) throw ConfigError("--out is required");
+  // the plot's python starts now and loads matplotlib while the runs go on
+  std::optional<PendingPlot> plot;
+  if (!a.no_plot) plot.emplace("plot_montecarlo.py");
   const eval::MonteCarloResult r = eval::runMonteCarlo(options(a));
-  std::cout << eval::formatMonteCarloResult(r);
-  if (!a.no_plot) plotAnees(a.out, r.description);
+  std::cout << eval::formatMonteCarloResult(r) << std::flush;
+  if (plot) plot->plot({a.out + "/anees.csv", a.out + "/anees.png", r.description});
   return r.all_meet_target ? 0 : 1;
 }
 
