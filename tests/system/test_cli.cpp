@@ -305,7 +305,8 @@ TEST(Cli, ImpossibleValuesExitTwoBeforeAnyWork) {
 // written before the command returns, and a study that throws before it leaves no stray process behind it
 TEST(Cli, MonteCarloWritesItsPlotBeforeItReturns) {
   const fs::path d = tempDir("mc_plot");
-  const Result r = runCli("montecarlo --runs 2 --duration 2 --out " + (d / "M").string());
+  const std::string scene = std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml";  // ctest runs in the build folder
+  const Result r = runCli("montecarlo --runs 2 --duration 2 --scene " + scene + " --out " + (d / "M").string());
   EXPECT_TRUE(r.code == 0 || r.code == 1) << r.output;  // 1: the target missed by so short a study
   EXPECT_EQ(r.output.find("plotting failed"), std::string::npos) << r.output;
   ASSERT_TRUE(fs::exists(d / "M" / "anees.png")) << r.output;
