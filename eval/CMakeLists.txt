@@ -8,5 +8,5 @@ set_target_properties(tagvio_eval PROPERTIES EXPORT_NAME eval POSITION_INDEPENDE
 target_include_directories(tagvio_eval PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
 target_link_libraries(tagvio_eval PUBLIC tagvio_estimator tagvio_sim
-  PRIVATE opencv_calib3d opencv_imgcodecs yaml-cpp Threads::Threads)
+  PRIVATE opencv_calib3d opencv_imgproc opencv_imgcodecs yaml-cpp Threads::Threads)
 tagvio_warnings(tagvio_eval)

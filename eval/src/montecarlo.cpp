@@ -555,9 +555,10 @@ MonteCarloResult runMonteCarlo(const MonteCarloOptions& o) {
     << o.motion << ", runs " << r0 << ":" << r1 << " x " << o.duration_s << " s, ";
   if (!image) d << "noise " << o.noise_px << " px";
   else d << "filter sigma " << jsonNum(r.filter_sigma_px) << " px (" << source << ")";
-  if (o.stress.exposure_s > 0) d << ", exposure " << o.stress.exposure_s * 1e3 << " ms";
+  // blur and read noise are image stress: a measurement-level study has neither
+  if (image && o.stress.exposure_s > 0) d << ", exposure " << o.stress.exposure_s * 1e3 << " ms";
   if (o.stress.occluded_fraction > 0) d << ", occluded " << o.stress.occluded_fraction;
-  if (o.stress.read_noise_dn > 0) d << ", read noise " << o.stress.read_noise_dn << " DN";
+  if (image && o.stress.read_noise_dn > 0) d << ", read noise " << o.stress.read_noise_dn << " DN";
   if (o.vary_offset_s > 0) d << ", start offsets U[0, " << o.vary_offset_s << ") s";
   r.description = d.str();
 

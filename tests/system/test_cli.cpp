@@ -301,17 +301,20 @@ TEST(Cli, ImpossibleValuesExitTwoBeforeAnyWork) {
                    (d / "file" / "D").string()).code, 2);
 }
 
-// the Monte Carlo's plot: its python starts with the runs (PendingPlot) and gets the data at the end; the plot is
-// written before the command returns, and a study that throws before it leaves no stray process behind it
+// the Monte Carlo's plot is written before the command returns, `--no-plot` writes none, and a study that fails
+// writes no plot
 TEST(Cli, MonteCarloWritesItsPlotBeforeItReturns) {
   const fs::path d = tempDir("mc_plot");
   const std::string scene = std::string(TAGVIO_SOURCE_DIR) + "/scenes/table.xml";  // ctest runs in the build folder
   const Result r = runCli("montecarlo --runs 2 --duration 2 --scene " + scene + " --out " + (d / "M").string());
   EXPECT_TRUE(r.code == 0 || r.code == 1) << r.output;  // 1: the target missed by so short a study
-  EXPECT_EQ(r.output.find("plotting failed"), std::string::npos) << r.output;
   ASSERT_TRUE(fs::exists(d / "M" / "anees.png")) << r.output;
   EXPECT_FALSE(cv::imread((d / "M" / "anees.png").string()).empty());
-  // an impossible study fails after the plot's python has started: a clear error, exit 2, no plot
+  const Result quiet =
+      runCli("montecarlo --runs 2 --duration 2 --no-plot --scene " + scene + " --out " + (d / "Q").string());
+  EXPECT_TRUE(quiet.code == 0 || quiet.code == 1) << quiet.output;
+  EXPECT_TRUE(fs::exists(d / "Q" / "anees.csv"));
+  EXPECT_FALSE(fs::exists(d / "Q" / "anees.png"));
   const Result bad = runCli("montecarlo --runs 2 --duration 2 --scene scenes/nonexistent.xml --out " +
                             (d / "B").string());
   EXPECT_EQ(bad.code, 2) << bad.output;

@@ -4,12 +4,10 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
-#include <optional>
 #include <string>
 #include <vector>
 
 #include "commands.hpp"
-#include "plot.hpp"
 #include "run_common.hpp"
 #include "tagvio/core/errors.hpp"
 #include "tagvio/eval/montecarlo.hpp"
@@ -34,9 +32,8 @@ struct McArgs {
   std::vector<std::string> merge_dirs;
 };
 
-// locate tools/<name> from the current folder or next to the executable (build-*/tools/cli/tagvio)
 void plotAnees(const std::string& out, const std::string& title) {
-  runPlotScript("plot_montecarlo.py", {out + "/anees.csv", out + "/anees.png", title});
+  eval::plotAnees(out + "/anees.csv", out + "/anees.png", title);
 }
 
 // the string options into the struct
@@ -69,12 +66,9 @@ eval::MonteCarloOptions options(const McArgs& a) {
 
 int runStudy(const McArgs& a) {
   if (a.out.empty()) throw ConfigError("--out is required");
-  // the plot's python starts now and loads matplotlib while the runs go on
-  std::optional<PendingPlot> plot;
-  if (!a.no_plot) plot.emplace("plot_montecarlo.py");
   const eval::MonteCarloResult r = eval::runMonteCarlo(options(a));
   std::cout << eval::formatMonteCarloResult(r) << std::flush;
-  if (plot) plot->plot({a.out + "/anees.csv", a.out + "/anees.png", r.description});
+  if (!a.no_plot) plotAnees(a.out, r.description);
   return r.all_meet_target ? 0 : 1;
 }
 
@@ -181,7 +175,7 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   sub->add_option("--max-mean-deviation", o.target.max_mean_deviation, "target: |time mean of ANEES / d - 1|")
       ->capture_default_str();
   sub->add_option("--out", a->out, "output folder (required)");
-  sub->add_flag("--no-plot", a->no_plot, "do not call tools/plot_montecarlo.py");
+  sub->add_flag("--no-plot", a->no_plot, "do not write anees.png");
   sub->add_option("--calibrate-frames", o.calibration.frames,
                   "image mode: render and detect this many frames per calibration sequence first and use the "
                   "calibrated corner sigma as the filter's sigma_px unless --sigma-px is given (0: no calibration, "
@@ -247,7 +241,7 @@ void addMonteCarloCommand(CLI::App& app, Action& action) {
   merge->add_option("--max-mean-deviation", o.target.max_mean_deviation, "target: |time mean of ANEES / d - 1|")
       ->capture_default_str();
   merge->add_flag("--anees-target-only", o.target.anees_only, "judge the target on the ANEES quantities only");
-  merge->add_flag("--no-plot", a->no_plot, "do not call tools/plot_montecarlo.py");
+  merge->add_flag("--no-plot", a->no_plot, "do not write anees.png");
   sub->require_subcommand(0, 1);
   sub->callback([&action, a, sub, merge, cal] {
     if (!merge->parsed())

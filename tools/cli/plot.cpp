@@ -4,12 +4,6 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
-#include <cerrno>
-#include <cstring>
-#include <spawn.h>
-#include <sys/socket.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include "tagvio/core/errors.hpp"
 
@@ -58,74 +52,6 @@ void runPlotScript(const std::string& script, const std::vector<std::string>& ar
   if (const auto nl = last.rfind('\n'); nl != std::string::npos) last = last.substr(nl + 1);
   std::cerr << output;
   throw RuntimeFailure("plotting failed (" + path + "): " + (last.empty() ? "exit status " + std::to_string(status) : last));
-}
-
-PendingPlot::PendingPlot(const std::string& script) : path_(findToolScript(script)) {
-  if (path_.empty()) {
-    std::cerr << "tagvio: tools/" << script << " not found; no plots\n";
-    return;
-  }
-  // a socket, not a pipe: a script that died makes send() fail with EPIPE instead of raising SIGPIPE here
-  int sv[2];
-  if (::socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, sv) != 0)
-    throw RuntimeFailure(std::string("cannot start ") + path_ + ": " + std::strerror(errno));
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_adddup2(&fa, sv[1], 0);  // its stdin (dup2 clears close-on-exec)
-  posix_spawn_file_actions_adddup2(&fa, 2, 1);      // its stdout to our stderr
-  std::string python = "/usr/bin/python3", flag = "--args-on-stdin";
-  char* argv[] = {python.data(), path_.data(), flag.data(), nullptr};
-  pid_t pid = -1;
-  const int rc = ::posix_spawn(&pid, python.c_str(), &fa, nullptr, argv, environ);
-  posix_spawn_file_actions_destroy(&fa);
-  ::close(sv[1]);
-  if (rc != 0) {
-    ::close(sv[0]);
-    throw RuntimeFailure("cannot start " + python + " " + path_ + ": " + std::strerror(rc));
-  }
-  pid_ = pid;
-  fd_ = sv[0];
-}
-
-PendingPlot::~PendingPlot() {
-  if (fd_ >= 0) ::close(fd_);
-  if (pid_ > 0) wait();
-}
-
-int PendingPlot::wait() {
-  int status = 0;
-  while (::waitpid(pid_, &status, 0) < 0 && errno == EINTR) {
-  }
-  pid_ = -1;
-  return status;
-}
-
-void PendingPlot::plot(const std::vector<std::string>& args) {
-  if (pid_ <= 0) return;
-  std::string text;
-  for (std::string a : args) {
-    for (char& ch : a)
-      if (ch == '\n') ch = ' ';  // one argument per line
-    text += a + "\n";
-  }
-  bool sent = true;
-  for (size_t done = 0; done < text.size();) {
-    const ssize_t n = ::send(fd_, text.data() + done, text.size() - done, MSG_NOSIGNAL);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) {
-      sent = false;
-      break;
-    }
-    done += static_cast<size_t>(n);
-  }
-  ::close(fd_);  // end of its arguments
-  fd_ = -1;
-  const int status = wait();
-  if (!sent || !WIFEXITED(status) || WEXITSTATUS(status) != 0)
-    throw RuntimeFailure("plotting failed (" + path_ + "): " +
-                         (WIFEXITED(status) ? "exit status " + std::to_string(WEXITSTATUS(status))
-                                            : std::string("killed by a signal")) +
-                         " (its output is above)");
 }
 
 }  // namespace tagvio::cli

@@ -218,4 +218,9 @@ MonteCarloResult judge(const ConsistencyAccumulator& acc, const TargetOptions& t
 /// verdict line.
 std::string formatMonteCarloResult(const MonteCarloResult& r);
 
+/// anees.png from anees.csv (chart.hpp): panels pose, position / orientation, velocity, tag poses, NIS, each ANEES
+/// over time with its exact 95 % band and the dimension as a dashed level; a log axis for a panel whose ANEES
+/// exceeds 20 times its dimension. Throws InputError naming the file and line for a malformed anees.csv.
+void plotAnees(const std::string& anees_csv, const std::string& png, const std::string& title);
+
 }  // namespace tagvio::eval
