@@ -84,6 +84,28 @@ row "image-level Monte Carlo uses both cores (4 runs x 5 s): CPU time / wall tim
   "$(/usr/bin/python3 -c "print('%.1f / %.1f runs per wall minute with 2 / 1 workers; cores busy %.2f / %.2f of $(nproc)' % (240 / $wall_2, 240 / $wall_1, $cores_2, $cores_1))")" \
   "$cores_2" 1.6 ge
 
+# a short measurement-level Monte Carlo with and without its plot (alternated, median of 3 each): the plot's share
+# of the wall time, the cost of plotting on the critical path
+echo "== measurement-level Monte Carlo with and without its plot ($(date +%T))"
+set -- $(/usr/bin/python3 - "$T" "$OUT" <<'PY'
+import statistics, subprocess, sys, time
+t, out = sys.argv[1:3]
+wall = {True: [], False: []}
+for _ in range(3):
+    for plot in (True, False):
+        t0 = time.time()
+        r = subprocess.run([t, "montecarlo", "--runs", "20", "--duration", "30", "--out", "%s/mc_plot" % out]
+                           + ([] if plot else ["--no-plot"]), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if r.returncode not in (0, 1):  # 1: the study missed its target, still a timing
+            sys.exit("tagvio montecarlo failed (exit %d)" % r.returncode)
+        wall[plot].append(time.time() - t0)
+w, wo = statistics.median(wall[True]), statistics.median(wall[False])
+print(w, wo, max(0.0, w - wo) / w)
+PY
+)
+row "Monte Carlo plot, share of a short study's wall time (20 x 30 s, measurement level)" \
+  "$(printf '%.2f s with, %.2f s without' "$1" "$2")" "$(printf '%.3f' "$3")" 0.05 le
+
 # benchmark programs
 echo "== bench_filter ($(date +%T))"
 "$BUILD/bench/bench_filter" > "$OUT/bench_filter.txt" 2>&1
