@@ -205,8 +205,10 @@ RunSummary runOne(const MonteCarloOptions& o, const RunOptions& base, const std:
   if (rec.last) {
     const sim::SimConfig truth = simulationConfig(o, s.seed);
     if (rec.last->intrinsics_sigma.size() > 0) s.fx_error = rec.last->camera.fx / truth.camera.fx - 1.0;
-    if (rec.last->time_offset_sigma_s >= 0.0)
+    if (rec.last->time_offset_sigma_s >= 0.0) {
       s.time_offset_error_s = rec.last->time_offset_s - (truth.timeshift_cam_imu_s + sim::writtenCalibrationError(truth).time_offset_s);
+      s.time_offset_sigma_s = rec.last->time_offset_sigma_s;
+    }
     if (rec.last->tag_scale_sigma > 0.0) {
       const double true_scale = 1.0 / (1.0 + o.size_error);
       s.tag_scale_error = rec.last->tag_scale / true_scale - 1.0;
@@ -272,11 +274,18 @@ void writeSummary(const MonteCarloResult& r, const std::string& extra, const std
 void writeRunsCsv(const std::vector<RunSummary>& runs, const std::string& path) {
   std::ostringstream f;
   f << "#run,seed,steps,frames,gated,reinitialisations,reference_tag,ate_pos_m,ate_rot_deg,frames_detected,"
-       "detection_rate,failure\n";
+       "detection_rate,fx_error,time_offset_error_s,time_offset_sigma_s,failure\n";
+  // online calibration's final errors: empty where not estimated
+  auto opt = [](double v) {
+    char buf[32] = "";
+    if (std::isfinite(v)) std::snprintf(buf, sizeof buf, "%.6g", v);
+    return std::string(buf);
+  };
   for (const auto& s : runs)
     f << s.index << "," << s.seed << "," << s.steps << "," << s.frames << "," << s.gated << "," << s.reinitialisations
       << "," << s.reference_tag << "," << s.ate_pos_m << "," << s.ate_rot_deg << "," << s.frames_detected << ","
-      << (s.frames_delivered > 0 ? double(s.frames_detected) / double(s.frames_delivered) : 0.0) << ",\"" << s.failure
+      << (s.frames_delivered > 0 ? double(s.frames_detected) / double(s.frames_delivered) : 0.0) << ","
+      << opt(s.fx_error) << "," << opt(s.time_offset_error_s) << "," << opt(s.time_offset_sigma_s) << ",\"" << s.failure
       << "\"\n";
   writeTextFile(path, f.str());
 }

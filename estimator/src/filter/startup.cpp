@@ -348,16 +348,26 @@ std::optional<StartResult> StartUp::window(int64_t t_ns, const std::vector<TagDe
     s.P.block(k, 0, nk, kImuDim) = C.transpose();
   }
   if (const int d = s.x.timeOffsetIndex(); d >= 0) {
-    // the batch put the frames at their stamps: its trajectory is the true one shifted by dt, x(t) = x_b(t - dt),
-    // so e_p = -v e_dt, e_θ = -w e_dt, e_v = -a e_dt (v, w, a of the solution at its last frame)
-    const Vec3 w = (imu_.empty() ? Vec3::Zero() : imu_.back().gyro) - x_end.bg;
-    const Vec3 a = x_end.T_ref_imu.q * ((imu_.empty() ? Vec3::Zero() : imu_.back().accel) - x_end.ba) +
-                   gravityRef(x_end.R_g, gravity_);
-    Eigen::MatrixXd T = Eigen::MatrixXd::Identity(s.dim(), s.dim());
-    T.block<3, 1>(ImuBlock::kPosition, d) = -x_end.v;
-    T.block<3, 1>(ImuBlock::kAttitude, d) = -w;
-    T.block<3, 1>(ImuBlock::kVelocity, d) = -a;
-    s.P = T * s.P * T.transpose();
+    // the batch put the frames at their stamps, i.e. took dt = 0 as exact: its solution moves with dt's error,
+    // e_x = J_dt e_dt, by central differences of the batch with every frame at its stamp +- h. (A trajectory
+    // merely shifted by dt, e_p = -v e_dt, e_θ = -w e_dt, e_v = -a e_dt, is not what the batch does: the IMU
+    // between the frames holds it back, and the shift model left dt 2 % short of a 5 ms offset after 30 s, twice
+    // its sigma, growing with the window.)
+    const double h = 0.5 * std::sqrt(s.P(d, d));
+    StartUp plus = *this, minus = *this;
+    plus.frame_shift_ns_ = std::llround(h * 1e9);
+    minus.frame_shift_ns_ = -plus.frame_shift_ns_;
+    ImuNominal xp, xm;
+    Mat17 Pp;
+    double c;
+    const double gs = gravitySigma(a_mean, spread2);
+    if (!plus.solveWindow(fixed, best_guess, gs, &xp, &Pp, &c) || !minus.solveWindow(fixed, best_guess, gs, &xm, &Pp, &c))
+      return restart();
+    const Vec17 J_d = boxminus(xp, xm) / (2.0 * double(plus.frame_shift_ns_) * 1e-9);
+    const Vec17 C = J_d * s.P(d, d);
+    s.P.topLeftCorner<kImuDim, kImuDim>() += C * J_d.transpose();
+    s.P.block(0, d, kImuDim, 1) = C;
+    s.P.block(d, 0, 1, kImuDim) = C.transpose();
   }
   res->t_ns = t_ns;
   res->from_window = true;
@@ -399,17 +409,20 @@ bool StartUp::solveWindow(const std::map<int, Pose>& known, const ImuNominal& gu
   const int n_res = n_corner + 3 + 3 + 3 + 2;  // corners, priors on velocity, biases, gravity direction
   const double sv = opt_.sigma_velocity, sa = opt_.sigma_accel_bias, sg = opt_.sigma_gyro_bias;
 
-  // whitened residuals of a start state x0 at the window's first frame
+  // whitened residuals of a start state x0 at the time the window's first frame was taken (its stamp plus
+  // frame_shift_ns_)
+  const int64_t t_first = frames_.front().t_ns + frame_shift_ns_;
   auto residuals = [&](const ImuNominal& x0) {
     Eigen::VectorXd r(n_res);
     ImuNominal x = x0;
-    int64_t t = frames_.front().t_ns;
+    int64_t t = t_first;
     size_t frame = 0;
     int row = 0;
     for (const Obs& o : obs) {
       if (o.frame != frame || row == 0) {
-        x = integ.run(x, t, frames_[o.frame].t_ns);
-        t = frames_[o.frame].t_ns;
+        const int64_t taken = frames_[o.frame].t_ns + frame_shift_ns_;
+        x = integ.run(x, t, taken);
+        t = taken;
         frame = o.frame;
       }
       Vec8 z;
@@ -481,7 +494,7 @@ bool StartUp::solveWindow(const std::map<int, Pose>& known, const ImuNominal& gu
   // window's IMU as exact: adding its process noise on top (F P0 F^T + Q) made the start underconfident (pose
   // ANEES 3.5 for d = 6 over 20 seeds, StartupWindow test), since the last frames of the window pin the end state
   // directly; without it 5.0 (pose) and 3.1 (velocity, d = 3)
-  const int64_t t0 = frames_.front().t_ns, t1 = frames_.back().t_ns;
+  const int64_t t0 = t_first, t1 = frames_.back().t_ns;  // the end state at the last frame's stamp
   *x_end = integ.run(x0, t0, t1);
   Mat17 F;
   for (int j = 0; j < kImuDim; ++j) {

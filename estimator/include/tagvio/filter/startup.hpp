@@ -124,6 +124,9 @@ class StartUp {
   Usable usable_;
 
   std::vector<ImuSample> imu_;         ///< recent samples (gravity window, batch window)
+  /// solveWindow puts every frame at its stamp plus this [ns]: 0, except for the batch's derivative over the time
+  /// offset (a frame stamped t taken at t + dt)
+  int64_t frame_shift_ns_ = 0;
   std::vector<WindowFrame> frames_;    ///< the batch window, oldest first
   double window_anchor_limit_ = 0.0;   ///< anchor limit in force when the window opened
   int64_t first_anchor_view_ns_ = -1;  ///< first unambiguous view of an eligible anchor (start of the wait)

@@ -17,7 +17,8 @@
 ///   consistency.csv  per-step sums and counts of every quantity (the mergeable shard; ConsistencyAccumulator)
 ///   anees.csv        `#quantity,dim,t_s,anees,count,band_lo,band_hi` per step
 ///   runs.csv         `#run,seed,steps,frames,gated,reinitialisations,reference_tag,ate_pos_m,ate_rot_deg,
-///                    frames_detected,detection_rate,failure` one row per run
+///                    frames_detected,detection_rate,fx_error,time_offset_error_s,time_offset_sigma_s,failure` one
+///                    row per run (the online calibration's final errors and sigma, empty where not estimated)
 ///   run_nees.csv     `#run,seed,quantity,dim,steps,mean_nees,max_nees,max_at_s` per run and quantity
 ///   summary.json     description, runs, target, every quantity's report and verdict, filter sigma and its source,
 ///                    detection rates, mean ATE, the corner-noise calibration (image level)
@@ -148,6 +149,7 @@ struct RunSummary {
   /// estimate minus the true one [s]
   double fx_error = std::numeric_limits<double>::quiet_NaN();
   double time_offset_error_s = std::numeric_limits<double>::quiet_NaN();
+  double time_offset_sigma_s = std::numeric_limits<double>::quiet_NaN();  ///< the filter's own sigma of it [s]
   /// the estimated tag size scale against the true one (NaN when not estimated): its relative error [-] and that
   /// error over the estimate's sigma [-]
   double tag_scale_error = std::numeric_limits<double>::quiet_NaN();
