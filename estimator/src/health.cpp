@@ -381,8 +381,10 @@ SizeScaleMeter::Result SizeScaleMeter::result() const {
 namespace {
 // health limits: a few percent of gated updates, re-initialisations per thousand updates, the NIS of a fixed
 // corner-noise scale within a factor 2 of its dimension, a lag of the images beyond 3 ms and 4 sigma, a tag-size
-// scale beyond 3 % and 4 sigma, a camera-IMU rotation beyond 1 deg and 3 sigma
+// scale beyond 3 % and 4 sigma, a camera-IMU rotation beyond 1 deg and 3 sigma, the IMU's white noise a factor 3
+// off the configured (the real VI-Sensor's ADIS16448 reads 1.06 (gyro) and 1.2 (accel) times its calibration)
 constexpr double kGatedFractionLimit = 0.05;
+constexpr double kImuNoiseFactorLimit = 3.0;
 constexpr double kReinitPerThousandLimit = 2.0;
 constexpr double kNisFactorLimit = 2.0;
 constexpr double kLagLimitS = 0.003, kLagLimitSigmas = 4.0;
@@ -400,6 +402,53 @@ std::string formatted(const char* fmt, ...) {
 }
 
 }  // namespace
+
+void ImuNoiseMeter::add(int64_t t_ns, const Vec3& gyro, const Vec3& accel) {
+  if (t_first_ns_ < 0) t_first_ns_ = t_ns;
+  if (static_cast<double>(t_ns - t_first_ns_) * 1e-9 > max_seconds_) return;
+  if (t_ns_[1] >= 0) {
+    const double a = static_cast<double>(t_ns - t_ns_[0]), b = static_cast<double>(t_ns_[0] - t_ns_[1]);
+    if (a > 0 && b > 0 && std::abs(a - b) <= 0.05 * b) {  // evenly spaced: no gap, no jitter
+      d2_gyro_.push_back(gyro - 2.0 * gyro_[0] + gyro_[1]);
+      d2_accel_.push_back(accel - 2.0 * accel_[0] + accel_[1]);
+      spacing_s_.push_back(0.5 * (a + b) * 1e-9);
+    }
+  }
+  t_ns_[1] = t_ns_[0];
+  gyro_[1] = gyro_[0];
+  accel_[1] = accel_[0];
+  t_ns_[0] = t_ns;
+  gyro_[0] = gyro;
+  accel_[0] = accel;
+}
+
+ImuNoiseMeter::Result ImuNoiseMeter::result() const {
+  Result r;
+  r.samples = static_cast<long>(spacing_s_.size());
+  if (r.samples < 1000) return r;
+  auto median = [](std::vector<double> v) {
+    const size_t m = v.size() / 2;
+    std::nth_element(v.begin(), v.begin() + static_cast<long>(m), v.end());
+    return v[m];
+  };
+  const double dt = median(spacing_s_);
+  // per axis: 1.4826 MAD of the second differences, over sqrt(6), times sqrt(dt); the median axis
+  auto density = [&](const std::vector<Vec3>& d2) {
+    std::vector<double> axes;
+    for (int k = 0; k < 3; ++k) {
+      std::vector<double> v(d2.size());
+      for (size_t i = 0; i < d2.size(); ++i) v[i] = d2[i](k);
+      const double m = median(v);
+      for (double& x : v) x = std::abs(x - m);
+      axes.push_back(1.4826 * median(v) / std::sqrt(6.0) * std::sqrt(dt));
+    }
+    return median(axes);
+  };
+  r.gyro_density = density(d2_gyro_);
+  r.accel_density = density(d2_accel_);
+  r.valid = r.gyro_density > 0 && r.accel_density > 0;
+  return r;
+}
 
 std::vector<HealthCheck> healthChecks(const RunResult& r, const RunOptions& o, size_t probed,
                                       const std::pair<std::string, long>& probe, const Calibration& calib) {
@@ -490,6 +539,25 @@ std::vector<HealthCheck> healthChecks(const RunResult& r, const RunOptions& o, s
       }
     }
     h.push_back(e);
+  }
+  if (r.imu_noise.valid) {
+    // the samples' own noise against the calibration's densities times imu.noise_scale, by the factor it is off
+    const double scale = o.filter.imu.noise_scale;
+    const double fg = r.imu_noise.gyro_density / (scale * calib.imu.gyro_noise);
+    const double fa = r.imu_noise.accel_density / (scale * calib.imu.accel_noise);
+    const double worst = std::abs(std::log(fg)) >= std::abs(std::log(fa)) ? fg : fa;
+    HealthCheck m{"imu_noise_factor", worst, kImuNoiseFactorLimit, true, "", false};
+    m.ok = worst <= kImuNoiseFactorLimit && worst >= 1.0 / kImuNoiseFactorLimit;
+    if (!m.ok)
+      m.warning = formatted(
+          "WARNING: the IMU's samples are %s than configured: white noise %.3g rad/s/sqrt(Hz) (gyro) and %.3g "
+          "m/s^2/sqrt(Hz) (accel) measured from their second differences, against %.3g and %.3g (the IMU "
+          "calibration's noise densities times filter imu.noise_scale %g): set filter imu.noise_scale to about %.2g, "
+          "or correct the densities in the IMU calibration (imu.yaml or sensor.yaml)%s",
+          worst > 1.0 ? "noisier" : "quieter", r.imu_noise.gyro_density, r.imu_noise.accel_density,
+          scale * calib.imu.gyro_noise, scale * calib.imu.accel_noise, scale, scale * std::sqrt(fg * fa),
+          worst > 1.0 ? "" : " (unless the IMU low-pass filters its samples, which makes them look quieter)");
+    h.push_back(m);
   }
   if (probed > 0 && c.detections == 0) {
     HealthCheck f{"other_family_detections", static_cast<double>(probe.second), 0.0, true, "", false};

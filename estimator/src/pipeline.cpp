@@ -286,7 +286,8 @@ std::string jsonIds(const std::vector<int>& ids) {
   return s;
 }
 
-// summary.json's `time_lag`, `rate_rotation_fit`, `tag_size_scale` and `health` (each check: name, value, limit, ok, warning)
+// summary.json's `time_lag`, `rate_rotation_fit`, `tag_size_scale`, `imu_noise` and `health` (each check: name,
+// value, limit, ok, warning)
 std::string healthJson(const RunResult& r) {
   const auto& l = r.time_lag;
   std::string j = "  \"time_lag\": ";
@@ -309,6 +310,11 @@ std::string healthJson(const RunResult& r) {
   j += z.valid ? "{\"scale\": " + jsonNumber(z.scale) + ", \"sigma\": " + jsonNumber(z.sigma) + ", \"tag\": " +
                      std::to_string(z.id) + ", \"views\": " + std::to_string(z.views) +
                      ", \"excitation_m\": " + jsonNumber(z.excitation_m) + "}"
+               : std::string("null");
+  const auto& m = r.imu_noise;
+  j += ",\n  \"imu_noise\": ";
+  j += m.valid ? "{\"gyro_density\": " + jsonNumber(m.gyro_density) + ", \"accel_density\": " +
+                     jsonNumber(m.accel_density) + ", \"samples\": " + std::to_string(m.samples) + "}"
                : std::string("null");
   j += ",\n  \"health\": [";
   for (size_t i = 0; i < r.health.size(); ++i) {
@@ -549,6 +555,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
   // the time-lag check (vision vs gyro rates) and, while nothing is detected, the first images for a family probe
   RateLagMeter lag_meter(calib.T_imu_cam.R());
   SizeScaleMeter scale_meter(calib.T_imu_cam);
+  ImuNoiseMeter noise_meter;
   std::vector<cv::Mat> probe_images;
   // a failure of the checking filter ends the check, not the run
   auto check = [&](const auto& feed) {
@@ -713,6 +720,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     if (opts.detect_only) return;
     lag_meter.addGyro(imu.t_ns, imu.gyro);
     scale_meter.addImu(imu.t_ns, imu.gyro, imu.accel);
+    noise_meter.add(imu.t_ns, imu.gyro, imu.accel);
     const auto t0 = Clock::now();
     ekf.addImu(imu);
     check([&](TagEkf& k) { k.addImu(imu); });
@@ -831,6 +839,7 @@ RunResult runEstimator(SensorSource& source, const RunOptions& opts) {
     res.time_lag = lag_meter.result();
     scale_meter.setLag(res.time_lag.valid ? res.time_lag.lag_s : 0.0);
     res.size_scale = scale_meter.result();
+    res.imu_noise = noise_meter.result();
     const auto probe = res.counters.detections == 0 && !probe_images.empty()
                            ? probeFamilies(probe_images, opts.detector)
                            : std::pair<std::string, long>{"", 0};

@@ -84,9 +84,13 @@ TEST(Health, ARightSettingRaisesNoWarning) {
   std::set<std::string> names;
   for (const HealthCheck& c : r.health) names.insert(c.name);
   EXPECT_EQ(names, (std::set<std::string>{"gated_fraction", "reinitialisations_per_1000_updates", "nis", "time_lag_s",
-                                          "tag_size_scale", "camera_imu_rotation_deg"}));
+                                          "tag_size_scale", "camera_imu_rotation_deg", "imu_noise_factor"}));
   ASSERT_TRUE(r.size_scale.valid);
   EXPECT_NEAR(r.size_scale.scale, 1.0, 0.01);
+  // the simulated ADIS16448's white noise, read from its samples (measured 1.017 times the calibration's)
+  ASSERT_TRUE(r.imu_noise.valid);
+  EXPECT_NEAR(r.imu_noise.gyro_density / 1.6968e-4, 1.0, 0.1);
+  EXPECT_NEAR(r.imu_noise.accel_density / 2.0e-3, 1.0, 0.1);
 }
 
 TEST(Health, ATimeOffsetIsMeasuredAndNamed) {
@@ -153,9 +157,10 @@ TEST(Health, AWrongCameraImuRotationIsNamed) {
     for (const TagMapEntry& e : r.map.tags) EXPECT_NE(e.id, id) << "tag " << id << " is out of the map, but in tags.yaml";
 }
 
-// the IMU's noise 10x off in either direction leaves no evidence these checks read on this scene (the three large
-// tags carry the estimate): printed for the record, and no wrong warning
-TEST(Health, AWrongImuNoiseRaisesNoWrongWarning) {
+// the IMU's noise configured 10x off in either direction: the filter's checks see nothing on this scene (the three
+// large tags carry the estimate), the samples' own second differences do (measured 10.2 and 0.099 times the
+// configured noise), and the warning names imu.noise_scale with the factor
+TEST(Health, AWrongImuNoiseIsMeasuredAndNamed) {
   for (double f : {0.1, 10.0}) {
     RunOptions imu;
     imu.filter.imu.noise_scale = f;
@@ -163,7 +168,11 @@ TEST(Health, AWrongImuNoiseRaisesNoWrongWarning) {
     std::snprintf(b, sizeof b, "IMU noise x%g", f);
     const RunResult r = runWith(table(), imu);
     print(b, r);
-    EXPECT_TRUE(causes(r).empty()) << b;
+    EXPECT_EQ(causes(r), (std::set<std::string>{"imu_noise_factor"})) << b;
+    ASSERT_EQ(r.warnings().size(), 1u) << b;
+    const std::string w = r.warnings()[0];
+    EXPECT_NE(w.find(f < 1 ? "noisier" : "quieter"), std::string::npos) << w;
+    EXPECT_NE(w.find("imu.noise_scale to about 1"), std::string::npos) << w;  // the right scale, 1
   }
 }
 

@@ -142,8 +142,8 @@ int runMain(const RunArgs& a) {
     std::printf("camera-IMU rotation check: the data put it %.2f +- %.2f deg from the calibration's%s\n",
                 r.extrinsic_rotation_deg, r.extrinsic_rotation_sigma_deg, settled);
   }
-  if (r.time_lag.valid || r.size_scale.valid) {
-    // the health checks' two measurements of the settings (summary.json: time_lag, tag_size_scale, health)
+  if (r.time_lag.valid || r.size_scale.valid || r.imu_noise.valid) {
+    // the health checks' measurements of the settings (summary.json: time_lag, tag_size_scale, imu_noise, health)
     std::string line = "health:";
     char b[160];
     if (r.time_lag.valid) {
@@ -154,6 +154,13 @@ int runMain(const RunArgs& a) {
     if (r.size_scale.valid) {
       std::snprintf(b, sizeof b, " tags %.3f +- %.3f times their configured size (vision vs accelerometer);",
                     r.size_scale.scale, r.size_scale.sigma);
+      line += b;
+    }
+    if (r.imu_noise.valid) {
+      const double k = opts.filter.imu.noise_scale;
+      std::snprintf(b, sizeof b, " IMU white noise %.2f (gyro) and %.2f (accel) times the configured (its samples);",
+                    r.imu_noise.gyro_density / (k * src.source->calibration().imu.gyro_noise),
+                    r.imu_noise.accel_density / (k * src.source->calibration().imu.accel_noise));
       line += b;
     }
     line.pop_back();

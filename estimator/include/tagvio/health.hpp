@@ -130,6 +130,33 @@ class SizeScaleMeter {
   std::map<int, std::vector<View>> views_;
 };
 
+/// The IMU's white noise read from its own samples: for white noise of density N sampled every dt, the second
+/// difference x[k+1] - 2 x[k] + x[k-1] has the standard deviation sqrt(6) N / sqrt(dt); smooth motion adds little to
+/// it at IMU rates. Robust (1.4826 times the median absolute deviation) per axis, the median of the three axes;
+/// only triples of evenly spaced samples. Motion and vibration can only raise the figure, a low-pass filter in the
+/// IMU can only lower it. Uses the first `max_seconds` of data.
+class ImuNoiseMeter {
+ public:
+  explicit ImuNoiseMeter(double max_seconds = 60.0) : max_seconds_(max_seconds) {}
+  void add(int64_t t_ns, const Vec3& gyro, const Vec3& accel);
+
+  struct Result {
+    bool valid = false;         ///< >= 1000 second differences
+    double gyro_density = 0.0;  ///< [rad/s/sqrt(Hz)]
+    double accel_density = 0.0; ///< [m/s^2/sqrt(Hz)]
+    long samples = 0;           ///< second differences used
+  };
+  Result result() const;
+
+ private:
+  double max_seconds_;
+  int64_t t_first_ns_ = -1;
+  int64_t t_ns_[2] = {-1, -1};   ///< the two previous samples' times, newest first
+  Vec3 gyro_[2], accel_[2];
+  std::vector<Vec3> d2_gyro_, d2_accel_;
+  std::vector<double> spacing_s_;  ///< each second difference's sample spacing
+};
+
 /// One health check of a run.
 struct HealthCheck {
   std::string name;     ///< gated_fraction, reinitialisation_rate, nis, time_lag, camera_imu_rotation, tag_family

@@ -107,6 +107,8 @@ struct RunResult {
   RateLagMeter::Result time_lag;
   /// The tag sizes' scale against the IMU (SizeScaleMeter; invalid without enough motion in the first minute).
   SizeScaleMeter::Result size_scale;
+  /// The IMU's white noise densities read from its samples (ImuNoiseMeter; invalid with too few samples).
+  ImuNoiseMeter::Result imu_noise;
   /// What the evidence says about the settings (health.hpp): summary.json's `health`; warnings() has the failed.
   std::vector<HealthCheck> health;
   std::vector<int> disabled_tags;      ///< taken out of the state as inconsistent (TagEkf::disabledTags)
