@@ -18,5 +18,6 @@ void addMonteCarloCommand(CLI::App& app, Action& action);
 void addValidateCommand(CLI::App& app, Action& action);
 void addDetectCommand(CLI::App& app, Action& action);
 void addRefineCommand(CLI::App& app, Action& action);
+void addCalibrateCommand(CLI::App& app, Action& action);
 
 }  // namespace tagvio::cli

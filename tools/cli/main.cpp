@@ -17,6 +17,7 @@ int main(int argc, char** argv) {
   tagvio::cli::addValidateCommand(app, action);
   tagvio::cli::addDetectCommand(app, action);
   tagvio::cli::addRefineCommand(app, action);
+  tagvio::cli::addCalibrateCommand(app, action);
   // a first word that is not an option must be a command (CLI11 would print the main help for `tagvio smooth
   // --help` and exit 0)
   if (argc > 1 && argv[1][0] != '-') {

@@ -347,6 +347,30 @@ std::optional<StartResult> StartUp::window(int64_t t_ns, const std::vector<TagDe
     s.P.block(0, k, kImuDim, nk) = C;
     s.P.block(k, 0, nk, kImuDim) = C.transpose();
   }
+  if (const int e = s.x.extrinsicsIndex(); e >= 0) {
+    // the batch took the calibrated T_imu_cam as exact: its solution moves with the extrinsics' error, e_x = J_e e_e
+    // (central differences of the batch along each of the 6 tangent directions, at half their prior sigma). Without
+    // it a lever arm 6 cm off stayed at the calibration's value with a 0.2 mm sigma.
+    Eigen::Matrix<double, kImuDim, 6> J_e;
+    const double gs = gravitySigma(a_mean, spread2);
+    for (int j = 0; j < 6; ++j) {
+      const double h = 0.5 * std::sqrt(s.P(e + j, e + j));
+      StartUp plus = *this, minus = *this;
+      plus.T_imu_cam_ = tagvio::boxplus(T_imu_cam_, Vec6(h * Vec6::Unit(j)));
+      minus.T_imu_cam_ = tagvio::boxplus(T_imu_cam_, Vec6(-h * Vec6::Unit(j)));
+      ImuNominal xp, xm;
+      Mat17 Pp;
+      double c;
+      if (!plus.solveWindow(fixed, best_guess, gs, &xp, &Pp, &c) || !minus.solveWindow(fixed, best_guess, gs, &xm, &Pp, &c))
+        return restart();
+      J_e.col(j) = boxminus(xp, xm) / (2.0 * h);
+    }
+    const Mat6 P_ee = s.P.block<6, 6>(e, e);
+    const Eigen::Matrix<double, kImuDim, 6> C = J_e * P_ee;
+    s.P.topLeftCorner<kImuDim, kImuDim>() += C * J_e.transpose();
+    s.P.block(0, e, kImuDim, 6) = C;
+    s.P.block(e, 0, 6, kImuDim) = C.transpose();
+  }
   if (const int d = s.x.timeOffsetIndex(); d >= 0) {
     // the batch put the frames at their stamps, i.e. took dt = 0 as exact: its solution moves with dt's error,
     // e_x = J_dt e_dt, by central differences of the batch with every frame at its stamp +- h. (A trajectory

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <string>
 
 #include <Eigen/Cholesky>
 
@@ -38,6 +39,13 @@ KalmanResult UpdateSequence::update(const BlockJacobian& H, const Eigen::VectorX
                                     double gate) {
   KalmanResult res;
   const Eigen::Index n = P_.rows(), m = r.size();
+  if (Rm.rows() != m || Rm.cols() != m) throw RuntimeFailure("EKF update: noise covariance of the wrong size");
+  for (const auto& b : H)
+    if (b.col < 0 || b.col + b.H.cols() > n || b.H.rows() != m)
+      throw RuntimeFailure("EKF update: Jacobian block at column " + std::to_string(b.col) + " (" +
+                           std::to_string(b.H.rows()) + " x " + std::to_string(b.H.cols()) +
+                           ") does not fit the state (" + std::to_string(n) + ") and the residual (" +
+                           std::to_string(m) + ")");
   // P H^T from the involved columns only, read from the lower triangle: rows above the block from the block's
   // rows (P symmetric), the diagonal block as self-adjoint, the rows below as they are
   Eigen::MatrixXd PHt = Eigen::MatrixXd::Zero(n, m);
