@@ -25,6 +25,10 @@ namespace {
 
 constexpr double kRadToDeg = 180.0 / M_PI;
 constexpr int kMinIntrinsicsFrames = 10;
+// auto takes the equidistant model when its fit's RMS is below this times the radtan one: 5 % over tens of thousands of
+// corners is far beyond chance (the real VI-Sensor: 0.433 against 0.471 px, and 0.31 against 0.49 px after the
+// joint refinement; renders of a radtan lens: 0.126 against 0.123)
+constexpr double kEquidistantGain = 0.95;
 
 void say(const CalibrateOptions& o, const std::string& s) {
   if (o.log) o.log(s);
@@ -201,7 +205,7 @@ CameraModel fitIntrinsics(const std::vector<const Frame*>& frames, const BoardCo
     }
   }
   const bool use_equi = o.model == "equidistant" ||
-                        (o.model == "auto" && rep.rms_equidistant_px > 0 && rep.rms_equidistant_px < 0.9 * rep.rms_radtan_px);
+                        (o.model == "auto" && rep.rms_equidistant_px > 0 && rep.rms_equidistant_px < kEquidistantGain * rep.rms_radtan_px);
   return use_equi ? equi : radtan;
 }
 
@@ -392,18 +396,39 @@ void writeCalibrationReport(const CalibrationReport& rep, const std::string& dir
     for (const auto& r : rep.residuals) f << r.t_ns << "," << r.tags << "," << jsonNum(r.rms_px) << "\n";
     if (!f) throw InputError(dir + "/residuals.csv", 0, "cannot write");
   }
-  // every corner's residual, 20x, where it lies in the image
-  const double gain = 20.0;
-  cv::Mat img(c.height, c.width, CV_8UC3, cv::Scalar(255, 255, 255));
+  // the residuals over the image, in 32 px cells: the cell shaded by its RMS (white 0, dark red >= 1 px) and an
+  // arrow of its mean residual, 100x (a systematic pattern is a model misfit; noise averages away)
+  const int cell = 32, gx = (c.width + cell - 1) / cell, gy = (c.height + cell - 1) / cell;
+  std::vector<Vec2> sum(size_t(gx * gy), Vec2::Zero());
+  std::vector<double> ss2(size_t(gx * gy), 0.0);
+  std::vector<long> cnt(size_t(gx * gy), 0);
   for (const auto& f : rep.residuals)
     for (size_t i = 0; i < f.corners_px.size(); ++i) {
-      const Vec2 a = f.corners_px[i], b = a + gain * f.residuals_px[i];
-      const double e = f.residuals_px[i].norm();
-      const cv::Scalar col = e < 0.5 ? cv::Scalar(180, 119, 31) : e < 1.0 ? cv::Scalar(14, 127, 255) : cv::Scalar(40, 39, 214);
-      cv::line(img, cv::Point2d(a.x(), a.y()), cv::Point2d(b.x(), b.y()), col, 1, cv::LINE_AA);
+      const int cx = std::clamp(int(f.corners_px[i].x() / cell), 0, gx - 1);
+      const int cy = std::clamp(int(f.corners_px[i].y() / cell), 0, gy - 1);
+      const size_t k = size_t(cy * gx + cx);
+      sum[k] += f.residuals_px[i];
+      ss2[k] += f.residuals_px[i].squaredNorm();
+      ++cnt[k];
     }
-  cv::line(img, {10, c.height - 12}, {10 + int(gain), c.height - 12}, cv::Scalar(0, 0, 0), 2);
-  cv::putText(img, "1 px (residuals x20; blue < 0.5 px, orange < 1 px, red above)", {36, c.height - 8},
+  const double gain = 100.0;
+  cv::Mat img(c.height + 24, c.width, CV_8UC3, cv::Scalar(255, 255, 255));
+  for (int y = 0; y < gy; ++y)
+    for (int x = 0; x < gx; ++x) {
+      const size_t k = size_t(y * gx + x);
+      if (cnt[k] == 0) continue;
+      const double rms = std::sqrt(ss2[k] / (2.0 * double(cnt[k])));
+      const double t = std::min(1.0, rms);  // 0 .. 1 px
+      cv::rectangle(img, cv::Rect(x * cell, y * cell, cell, cell),
+                    cv::Scalar(255 * (1 - t), 255 * (1 - 0.85 * t), 255), cv::FILLED);
+      if (cnt[k] < 20) continue;  // too few corners for a mean: the shade only
+      const Vec2 m = sum[k] / double(cnt[k]);
+      const cv::Point2d a((x + 0.5) * cell, (y + 0.5) * cell), b(a.x + gain * m.x(), a.y + gain * m.y());
+      cv::arrowedLine(img, a, b, cv::Scalar(90, 40, 0), 1, cv::LINE_AA, 0, 0.2);
+    }
+  cv::rectangle(img, cv::Rect(0, 0, c.width, c.height), cv::Scalar(120, 120, 120), 1);
+  cv::line(img, {8, c.height + 12}, {8 + int(0.1 * gain), c.height + 12}, cv::Scalar(90, 40, 0), 2);
+  cv::putText(img, "0.1 px: mean residual per 32 px cell (of >= 20 corners); shade: RMS, white 0 to red 1 px", {24, c.height + 16},
               cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
   if (!cv::imwrite(dir + "/residuals.png", img)) throw InputError(dir + "/residuals.png", 0, "cannot write");
 }

@@ -5,7 +5,7 @@
 ///  1. Intrinsics: the board's corners in up to CalibrateOptions::intrinsics_frames frames spread over the recording
 ///     (each with at least min_board_tags board tags) through OpenCV's planar calibration, pinhole-radtan
 ///     (k1 k2 p1 p2) and pinhole-equidistant (k1..k4); `model` picks one, or `auto` the equidistant fit only when its
-///     RMS is below 0.9 times the radtan one.
+///     RMS is below 0.95 times the radtan one.
 ///  2. Camera-IMU rotation and time offset from rotation rates: the board's PnP attitude in every such frame against
 ///     the gyro (RateLagMeter: the lag scan and the Kabsch fit of the rates). The translation starts at zero.
 ///  3. Joint refinement: the filter over the whole recording against the board as a fixed map, with the intrinsics,
