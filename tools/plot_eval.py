@@ -84,6 +84,18 @@ def main():
             ax[row].plot(t, 3 * e[sk + a] * scale, "C%d" % i, lw=0.5, ls="--")
             ax[row].plot(t, -3 * e[sk + a] * scale, "C%d" % i, lw=0.5, ls="--")
         ax[row].set_ylabel("%s [%s]" % (name, unit))
+        # the start's wide sigmas would flatten the rest: clip the axis to what follows the first 2 s (or 5 %)
+        late = t >= t[0] + max(2.0, 0.05 * (t[-1] - t[0]))
+        if late.any():
+            v = np.concatenate([np.abs(e[k + a][late]) * scale * f for k, f in ((key, 1), (sk, 3)) for a in "xyz"])
+            v = v[np.isfinite(v)]
+            whole = np.concatenate([np.abs(e[k + a]) * scale * f for k, f in ((key, 1), (sk, 3)) for a in "xyz"])
+            whole = whole[np.isfinite(whole)]
+            if v.size and whole.size and 3 * v.max() < whole.max():
+                lim = 1.5 * v.max()
+                ax[row].set_ylim(-lim, lim)
+                ax[row].text(0.01, 0.95, "axis clipped: the start reaches %.3g %s" % (whole.max(), unit),
+                             transform=ax[row].transAxes, fontsize=7, va="top")
         ax[row].grid(alpha=0.3)
         ax[row].legend(fontsize=8, loc="upper right", ncol=3, title="dashed: ±3σ", title_fontsize=7)
     ax[-1].set_xlabel("time [s]")
