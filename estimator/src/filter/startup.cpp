@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
 
 #include <Eigen/Cholesky>
@@ -322,77 +323,61 @@ std::optional<StartResult> StartUp::window(int64_t t_ns, const std::vector<TagDe
   s.P.topRows<kImuDim>().setZero();
   s.P.leftCols<kImuDim>().setZero();
   s.P.topLeftCorner<kImuDim, kImuDim>() = 0.5 * (P_end + P_end.transpose());
-  if (const int k = s.x.intrinsicsIndex(); k >= 0) {
-    // the batch took the calibrated intrinsics as exact: its solution moves with their error, e_x = J_k e_k
-    // (central differences of the batch over each intrinsic, at half its prior sigma)
-    const int nk = cam_.numIntrinsics();
-    Eigen::Matrix<double, kImuDim, Eigen::Dynamic> J_k(kImuDim, nk);
-    const Eigen::VectorXd k0 = cam_.intrinsics();
-    const double gs = gravitySigma(a_mean, spread2);
-    for (int j = 0; j < nk; ++j) {
-      const double h = 0.5 * std::sqrt(s.P(k + j, k + j));
-      StartUp plus = *this, minus = *this;
-      plus.cam_.setIntrinsics(k0 + h * Eigen::VectorXd::Unit(nk, j));
-      minus.cam_.setIntrinsics(k0 - h * Eigen::VectorXd::Unit(nk, j));
-      ImuNominal xp, xm;
-      Mat17 Pp;
-      double c;
-      if (!plus.solveWindow(fixed, best_guess, gs, &xp, &Pp, &c) || !minus.solveWindow(fixed, best_guess, gs, &xm, &Pp, &c))
-        return restart();
-      J_k.col(j) = boxminus(xp, xm) / (2.0 * h);
-    }
-    const Eigen::MatrixXd P_kk = s.P.block(k, k, nk, nk);
-    const Eigen::MatrixXd C = J_k * P_kk;
-    s.P.topLeftCorner<kImuDim, kImuDim>() += C * J_k.transpose();
-    s.P.block(0, k, kImuDim, nk) = C;
-    s.P.block(k, 0, nk, kImuDim) = C.transpose();
-  }
-  if (const int e = s.x.extrinsicsIndex(); e >= 0) {
-    // the batch took the calibrated T_imu_cam as exact: its solution moves with the extrinsics' error, e_x = J_e e_e
-    // (central differences of the batch along each of the 6 tangent directions, at half their prior sigma). Without
-    // it a lever arm 6 cm off stayed at the calibration's value with a 0.2 mm sigma.
-    Eigen::Matrix<double, kImuDim, 6> J_e;
-    const double gs = gravitySigma(a_mean, spread2);
-    for (int j = 0; j < 6; ++j) {
-      const double h = 0.5 * std::sqrt(s.P(e + j, e + j));
-      StartUp plus = *this, minus = *this;
-      plus.T_imu_cam_ = tagvio::boxplus(T_imu_cam_, Vec6(h * Vec6::Unit(j)));
-      minus.T_imu_cam_ = tagvio::boxplus(T_imu_cam_, Vec6(-h * Vec6::Unit(j)));
-      ImuNominal xp, xm;
-      Mat17 Pp;
-      double c;
-      if (!plus.solveWindow(fixed, best_guess, gs, &xp, &Pp, &c) || !minus.solveWindow(fixed, best_guess, gs, &xm, &Pp, &c))
-        return restart();
-      J_e.col(j) = boxminus(xp, xm) / (2.0 * h);
-    }
-    const Mat6 P_ee = s.P.block<6, 6>(e, e);
-    const Eigen::Matrix<double, kImuDim, 6> C = J_e * P_ee;
-    s.P.topLeftCorner<kImuDim, kImuDim>() += C * J_e.transpose();
-    s.P.block(0, e, kImuDim, 6) = C;
-    s.P.block(e, 0, 6, kImuDim) = C.transpose();
-  }
-  if (const int d = s.x.timeOffsetIndex(); d >= 0) {
-    // the batch put the frames at their stamps, i.e. took dt = 0 as exact: its solution moves with dt's error,
-    // e_x = J_dt e_dt, by central differences of the batch with every frame at its stamp +- h. (A trajectory
-    // merely shifted by dt, e_p = -v e_dt, e_θ = -w e_dt, e_v = -a e_dt, is not what the batch does: the IMU
-    // between the frames holds it back, and the shift model left dt 2 % short of a 5 ms offset after 30 s, twice
-    // its sigma, growing with the window.)
-    const double h = 0.5 * std::sqrt(s.P(d, d));
+  // The batch took the calibration as exact: its solution moves with the error of every calibration block the
+  // state estimates, e_x = J_c e_c, J_c by central differences of the batch, each parameter moved by half its prior
+  // sigma. Then P_xx += J_c P_cc J_cᵀ and P_xc = J_c P_cc (the blocks' priors are uncorrelated).
+  //  - intrinsics: each of [fx fy cx cy coeffs];
+  //  - extrinsics: each of T_imu_cam's 6 tangent directions (without them a lever arm 6 cm off stayed at the
+  //    calibration's value with a 0.2 mm sigma);
+  //  - time offset: every frame of the window at its stamp +- h. (A trajectory merely shifted by dt, e_p = -v e_dt,
+  //    e_θ = -w e_dt, e_v = -a e_dt, is not what the batch does: the IMU between the frames holds it back, and the
+  //    shift model left dt 2 % short of a 5 ms offset after 30 s, twice its sigma, growing with the window.)
+  const double gs = gravitySigma(a_mean, spread2);
+  bool solved = true;
+  // the column of one parameter: `move(copy, step)` moves a copy of this start-up by step
+  auto column = [&](const std::function<void(StartUp&, double)>& move, double h) {
     StartUp plus = *this, minus = *this;
-    plus.frame_shift_ns_ = std::llround(h * 1e9);
-    minus.frame_shift_ns_ = -plus.frame_shift_ns_;
+    move(plus, h);
+    move(minus, -h);
     ImuNominal xp, xm;
     Mat17 Pp;
     double c;
-    const double gs = gravitySigma(a_mean, spread2);
     if (!plus.solveWindow(fixed, best_guess, gs, &xp, &Pp, &c) || !minus.solveWindow(fixed, best_guess, gs, &xm, &Pp, &c))
-      return restart();
-    const Vec17 J_d = boxminus(xp, xm) / (2.0 * double(plus.frame_shift_ns_) * 1e-9);
-    const Vec17 C = J_d * s.P(d, d);
-    s.P.topLeftCorner<kImuDim, kImuDim>() += C * J_d.transpose();
-    s.P.block(0, d, kImuDim, 1) = C;
-    s.P.block(d, 0, 1, kImuDim) = C.transpose();
+      solved = false;
+    return Vec17(solved ? Vec17(boxminus(xp, xm) / (2.0 * h)) : Vec17::Zero());
+  };
+  auto correct = [&](int c0, const Eigen::Matrix<double, kImuDim, Eigen::Dynamic>& J) {
+    const Eigen::Index w = J.cols();
+    const Eigen::MatrixXd C = J * s.P.block(c0, c0, w, w);
+    s.P.topLeftCorner<kImuDim, kImuDim>() += C * J.transpose();
+    s.P.block(0, c0, kImuDim, w) = C;
+    s.P.block(c0, 0, w, kImuDim) = C.transpose();
+  };
+  auto halfSigma = [&](int i) { return 0.5 * std::sqrt(s.P(i, i)); };
+  if (const int k = s.x.intrinsicsIndex(); k >= 0) {
+    const int nk = cam_.numIntrinsics();
+    const Eigen::VectorXd k0 = cam_.intrinsics();
+    Eigen::Matrix<double, kImuDim, Eigen::Dynamic> J(kImuDim, nk);
+    for (int j = 0; j < nk; ++j)
+      J.col(j) = column([&](StartUp& u, double h) { u.cam_.setIntrinsics(k0 + h * Eigen::VectorXd::Unit(nk, j)); },
+                        halfSigma(k + j));
+    correct(k, J);
   }
+  if (const int e = s.x.extrinsicsIndex(); e >= 0) {
+    Eigen::Matrix<double, kImuDim, Eigen::Dynamic> J(kImuDim, 6);
+    for (int j = 0; j < 6; ++j)
+      J.col(j) = column([&](StartUp& u, double h) { u.T_imu_cam_ = tagvio::boxplus(T_imu_cam_, Vec6(h * Vec6::Unit(j))); },
+                        halfSigma(e + j));
+    correct(e, J);
+  }
+  if (const int d = s.x.timeOffsetIndex(); d >= 0) {
+    // the step in whole nanoseconds, the difference over that step
+    const double h = std::llround(halfSigma(d) * 1e9) * 1e-9;
+    Eigen::Matrix<double, kImuDim, Eigen::Dynamic> J(kImuDim, 1);
+    J.col(0) = column([](StartUp& u, double step) { u.frame_shift_ns_ = std::llround(step * 1e9); }, h);
+    correct(d, J);
+  }
+  if (!solved) return restart();
   res->t_ns = t_ns;
   res->from_window = true;
   res->body_rate = (imu_.empty() ? Vec3::Zero() : imu_.back().gyro) - x_end.bg;
