@@ -18,8 +18,6 @@ namespace fs = std::filesystem;
 struct CalibrateArgs {
   std::string input, board, out, config, imu_calib, model = "auto";
   std::vector<int> resolution;
-  int frames = 60, min_tags = 6;
-  double sigma_translation_m = 0.1;
   bool force = false;
   BagTopics topics;
 };
@@ -34,9 +32,6 @@ int runCalibrate(const CalibrateArgs& a) {
   o.board.tag_size = g.tag_size;
   o.board.spacing_ratio = g.spacing;
   o.model = a.model;
-  o.intrinsics_frames = a.frames;
-  o.min_board_tags = a.min_tags;
-  o.sigma_translation_m = a.sigma_translation_m;
   if (!a.config.empty()) loadRunConfig(a.config, o.run);
   o.log = [](const std::string& s) { std::cout << "tagvio calibrate: " << s << std::endl; };
   // a recording without a camera calibration: the image size (and the IMU noise) from the command line
@@ -106,12 +101,6 @@ void addCalibrateCommand(CLI::App& app, Action& action) {
   sub->add_flag("--force", a->force, "replace the files of a non-empty --out");
   sub->add_option("--model", a->model,
                   "camera model: radtan, equidistant, or auto (equidistant only when its fit is clearly better)")
-      ->capture_default_str();
-  sub->add_option("--frames", a->frames, "board frames for the intrinsics fit, spread over the recording")
-      ->capture_default_str();
-  sub->add_option("--min-tags", a->min_tags, "a board frame shows at least this many tags")->capture_default_str();
-  sub->add_option("--sigma-translation", a->sigma_translation_m,
-                  "prior sigma of the camera-IMU translation, which starts at zero [m]")
       ->capture_default_str();
   sub->add_option("--resolution", a->resolution, "W H: the image size, for a recording without cam0 sensor.yaml")
       ->expected(2);
