@@ -20,6 +20,7 @@
 #include "tagvio/frontend/pnp.hpp"
 #include "tagvio/core/errors.hpp"
 #include "tagvio/frontend/tag_family.hpp"
+#include "aprilgrid_still.hpp"
 
 using tagvio::DetectorConfig;
 using tagvio::TagDetection;
@@ -129,56 +130,15 @@ TEST(TagDetector, CornersAreShiftedByHalfPixel) {
   EXPECT_NEAR(sum.y() / n, -0.5, 0.02);
 }
 
-namespace {
-
-// cam0 of the EuRoC VI-Sensor (../shared/data/README.md)
-tagvio::CameraModel euroc_cam0() {
-  tagvio::CameraModel cam;
-  cam.model = tagvio::DistortionModel::RadTan;
-  cam.coeffs = {-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
-  return cam;
-}
-
-// the 6 x 6 Kalibr board of ../shared/data/euroc_aprilgrid_image: tag i at column i % 6, row i / 6, board frame x
-// right, y up (origin at tag 0's bottom-left corner), corner k of the tag as in tagCornerInTag
-Vec2 gridCorner(int id, int k) {
-  const double size = 0.088, pitch = size * 1.3;
-  const tagvio::Vec3 X = tagvio::Vec3((id % 6) * pitch + 0.5 * size, (id / 6) * pitch + 0.5 * size, 0.0) +
-                         tagvio::tagCornerInTag(k, size);
-  return X.head<2>();
-}
-
-// residual [px] of each detected corner against one homography of the whole board, fitted on undistorted pixels
-std::vector<double> boardHomographyResiduals(const std::vector<TagDetection>& found, const tagvio::CameraModel& cam) {
-  std::vector<cv::Point2d> board, und;
-  std::vector<Vec2> px;
-  for (const auto& d : found)
-    for (int k = 0; k < 4; ++k) {
-      const Vec2 b = gridCorner(d.id, k), xn = cam.unprojectNormalized(d.corners_px[k]);
-      board.emplace_back(b.x(), b.y());
-      und.emplace_back(cam.fx * xn.x() + cam.cx, cam.fy * xn.y() + cam.cy);
-      px.push_back(d.corners_px[k]);
-    }
-  const cv::Matx33d H(cv::findHomography(board, und, 0));
-  std::vector<double> r;
-  for (size_t i = 0; i < board.size(); ++i) {
-    const cv::Vec3d q = H * cv::Vec3d(board[i].x, board[i].y, 1.0);
-    const Vec2 xn((q[0] / q[2] - cam.cx) / cam.fx, (q[1] / q[2] - cam.cy) / cam.fy);
-    r.push_back((cam.normalizedToPixel(xn) - px[i]).norm());
-  }
-  return r;
-}
-
-}  // namespace
 
 // The grid's black squares touch the tags' corners; a single AprilTag pass finds 30 of the 36 tags on this real
 // image. With the grid passes every tag but one is found, and every corner sits on one board homography.
 TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
-  cv::Mat gray = cv::imread(kData + "/euroc_aprilgrid_image/cam0_1403709395937837056.png", cv::IMREAD_GRAYSCALE);
+  cv::Mat gray = cv::imread(tagvio::test::aprilGridStillImage(), cv::IMREAD_GRAYSCALE);
   ASSERT_FALSE(gray.empty());
   DetectorConfig c;
   c.family = "aprilgrid";
-  const auto cam0 = euroc_cam0();  // as `tagvio run` gives it: the re-fits work in undistorted pixels
+  const auto cam0 = tagvio::test::eurocPublishedCam0();  // as `tagvio run` gives it: the re-fits work in undistorted pixels
   const auto found = TagDetector(c).detect(gray, &cam0);
   std::set<int> ids;
   for (const auto& d : found) {
@@ -194,7 +154,7 @@ TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
   }
   EXPECT_EQ(ids.size(), found.size()) << "each grid id appears once";
   EXPECT_GE(found.size(), 35u);
-  const std::vector<double> r = boardHomographyResiduals(found, euroc_cam0());
+  const std::vector<double> r = tagvio::test::boardHomographyResiduals(found, cam0);
   double ss = 0, worst = 0;
   int over = 0;
   for (double e : r) ss += e * e, worst = std::max(worst, e), over += e > 0.5;
@@ -202,7 +162,7 @@ TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
   std::printf("[ detector ] aprilgrid on raw EuRoC image: %zu of 36 tags, board homography rms %.3f px, worst %.3f "
               "px, %d of %zu corners over 0.5 px\n", found.size(), rms, worst, over, r.size());
   EXPECT_LT(rms, 0.25);    // measured 0.220 (0.216 with straight edges: the lens bows these edges by <= 0.1 px)
-  EXPECT_LE(over, 1);      // measured 1 of 140 (0.505 px)
+  EXPECT_LE(over, 1);      // measured 1 of 140 (0.505 px); none with the camera tagvio calibrate finds (RealCamera.*)
   EXPECT_LT(worst, 0.6);
 
   // one pass (grid_spacing 0) finds fewer: the completion is what finds the rest

@@ -11,7 +11,11 @@
 #include <cstdio>
 #include <memory>
 
+#include <opencv2/imgcodecs.hpp>
+
+#include "aprilgrid_still.hpp"
 #include "tagvio/batch/refine.hpp"
+#include "tagvio/calibrate.hpp"
 #include "tagvio/pipeline.hpp"
 #include "tagvio/eval/real_eval.hpp"
 #include "tagvio/io/sources.hpp"
@@ -314,6 +318,54 @@ TEST(RealEval, AlignmentOfExactAndPerturbedBoard) {
   EXPECT_NEAR(a.rot_rms_deg, 1.0 / 6.0, 1e-6);
   EXPECT_NEAR(a.rot_max_deg, 1.0, 1e-6);
   EXPECT_LT(a.pos_rms_m, 1e-9);
+}
+
+// The camera's calibration. EuRoC publishes cam0 as pinhole-radtan. `tagvio calibrate` on this recording alone
+// (it chooses pinhole-equidistant) gives a camera that fits an image it never saw better: the AprilGrid still image
+// (another EuRoC day, another board). With it every corner of the still image lies within 0.5 px of one board
+// homography; with the published camera one corner does not. (A radtan calibration from this recording fits the
+// still image nearly as well, 0.197 px RMS and 0.467 px at worst: the gain is the fit more than the model.)
+TEST(RealCamera, ACalibrationFromThisRecordingFitsTheIndependentStillImageBetter) {
+  CalibrateOptions o;
+  const AprilGridSpec g = readAprilGridTarget(std::string(TAGVIO_SHARED_DATA_DIR) + "/euroc_aprilgrid_image/target.yaml");
+  o.board.rows = g.rows;
+  o.board.cols = g.cols;
+  o.board.tag_size = g.tag_size;
+  o.board.spacing_ratio = g.spacing;
+  o.run.progress = false;
+  CornerCsvSource src(kApril);
+  const CalibrationReport rep = calibrateRig(src, o);
+  EXPECT_EQ(rep.calib.camera.model, DistortionModel::Equidistant);
+  std::printf("calibrate on this recording: OpenCV fits radtan %.3f px, equidistant %.3f px RMS\n", rep.rms_radtan_px,
+              rep.rms_equidistant_px);
+
+  const cv::Mat gray = cv::imread(test::aprilGridStillImage(), cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(gray.empty());
+  DetectorConfig c;
+  c.family = "aprilgrid";
+  struct Fit {
+    size_t tags = 0;
+    double rms = 0, worst = 0;
+    int over = 0;
+  };
+  auto fit = [&](const CameraModel& cam, const char* name) {
+    const std::vector<TagDetection> found = TagDetector(c).detect(gray, &cam);
+    const std::vector<double> r = test::boardHomographyResiduals(found, cam);
+    Fit f;
+    f.tags = found.size();
+    double ss = 0;
+    for (double e : r) ss += e * e, f.worst = std::max(f.worst, e), f.over += e > 0.5;
+    f.rms = std::sqrt(ss / double(r.size()));
+    std::printf("still image with the %s camera: %zu of 36 tags, board homography RMS %.3f px, worst %.3f px, %d of "
+                "%zu corners over 0.5 px\n", name, f.tags, f.rms, f.worst, f.over, r.size());
+    return f;
+  };
+  const Fit published = fit(test::eurocPublishedCam0(), "published radtan");
+  const Fit calibrated = fit(rep.calib.camera, "calibrated");
+  EXPECT_GE(calibrated.tags, 35u);
+  EXPECT_EQ(calibrated.over, 0);    // measured 0 (worst 0.443 px)
+  EXPECT_LT(calibrated.worst, 0.5);
+  EXPECT_LT(calibrated.rms, 0.9 * published.rms);  // measured 0.192 against 0.220 px
 }
 
 }  // namespace
