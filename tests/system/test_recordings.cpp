@@ -146,22 +146,29 @@ TEST(Detect, CornerFilesReplayLikeTheImages) {
   EXPECT_LT(worst, 1e-9) << "position differs by " << worst << " m";
 }
 
-// the real AprilGrid photo: 35 of its 36 tags, each image counted, an overlay of the photo's size
+// the real AprilGrid photo: 35 of its 36 tags, each image counted, an overlay of the photo's size. With no
+// configuration: the target.yaml beside the image is the board, so the family is aprilgrid and every corner carries
+// its board position (as Kalibr keeps a board's images)
 TEST(Detect, RealAprilGridImageWithOverlay) {
   const fs::path& d = dataset();
-  std::ofstream(d / "grid.yaml") << "detector:\n  family: aprilgrid\n";
-  const Result r = runCli("detect " + std::string(TAGVIO_SHARED_DATA_DIR) + "/euroc_aprilgrid_image --config " +
-                          (d / "grid.yaml").string() + " --overlay --out " + (d / "G").string());
+  const Result r = runCli("detect " + std::string(TAGVIO_SHARED_DATA_DIR) + "/euroc_aprilgrid_image --overlay --out " +
+                          (d / "G").string());
   ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_NE(r.output.find("family aprilgrid, for the board of"), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("cam0_1403709395937837056.png: 35 tags"), std::string::npos) << r.output;
   const cv::Mat overlay = cv::imread((d / "G" / "overlay" / "1403709395937837056.png").string(), cv::IMREAD_COLOR);
   ASSERT_FALSE(overlay.empty());
   EXPECT_EQ(overlay.cols, 752);
   EXPECT_EQ(overlay.rows, 480);
   std::ifstream csv(d / "G" / "cam0" / "1403709395937837056.csv");
-  long corners = 0;
-  for (std::string line; std::getline(csv, line);) corners += (!line.empty() && line[0] != '#');
+  long corners = 0, on_board = 0;
+  for (std::string line; std::getline(csv, line);) {
+    if (line.empty() || line[0] == '#') continue;
+    ++corners;
+    on_board += line.find(",6,6,0.08") != std::string::npos;  // ts,tag_rows,tag_cols,tag_size,...
+  }
   EXPECT_EQ(corners, 35 * 4);
+  EXPECT_EQ(on_board, corners);
   const Result empty = runCli("detect " + (d / "G" / "cam0").string() + " --out " + (d / "H").string());
   EXPECT_EQ(empty.code, 2) << empty.output;
   EXPECT_NE(empty.output.find("no images"), std::string::npos) << empty.output;

@@ -103,9 +103,25 @@ int runDetect(const DetectArgs& a) {
   double detect_s = 0;
   std::unique_ptr<TagDetector> detector;
   std::optional<AprilGridSpec> board;
-  if (!a.board.empty()) {
-    board = readAprilGridTarget(a.board);
+  // the board: --board, or a Kalibr AprilGrid target.yaml beside a folder of images (as Kalibr keeps them)
+  std::string board_path = a.board;
+  const std::string beside = (fs::path(a.input) / "target.yaml").string();
+  if (board_path.empty() && fs::is_directory(a.input) && fs::is_regular_file(beside)) {
+    try {
+      board = readAprilGridTarget(beside);
+      board_path = beside;
+    } catch (const InputError& e) {
+      std::cout << "detect: " << beside << " is not an AprilGrid target, not used (" << e.what() << ")\n";
+    }
+  }
+  if (!board_path.empty()) {
+    if (!board) board = readAprilGridTarget(board_path);
     opts.filter.tags.default_size = board->tag_size;
+    // an AprilGrid's tags have a two-cell black border: only the aprilgrid family reads them
+    if (opts.detector.family != "aprilgrid")
+      std::cout << "detect: family aprilgrid, for the board of " << board_path << " (not " << opts.detector.family
+                << ")\n";
+    opts.detector.family = "aprilgrid";
   }
   // one image: detect, write its corner CSV, its table row and its overlay
   // (`model`: the image's camera, whose distortion the corner re-fits undo; nullptr for a folder of images)
@@ -198,7 +214,8 @@ void addDetectCommand(CLI::App& app, Action& action) {
   sub->add_flag("--quiet", args->quiet, "no progress bar and no per-image lines");
   sub->add_option("--calib", args->calib, "Kalibr camchain-imucam.yaml (as for tagvio run)");
   sub->add_option("--board", args->board,
-                  "Kalibr AprilGrid target.yaml: the corner CSVs carry every corner's position on the board (as a "
+                  "Kalibr AprilGrid target.yaml (default: INPUT/target.yaml when a folder of images has one): the "
+                  "detector family aprilgrid, and the corner CSVs carry every corner's position on the board (as a "
                   "Kalibr/yac recording does; `tagvio validate` then checks the map and the trajectory against it); "
                   "tags not on the board are left out")
       ->check(CLI::ExistingFile);
