@@ -1,19 +1,23 @@
 #!/bin/sh
 # The twin of the real recording: the real VI-Sensor's AprilGrid recording (shared/data/euroc_imu_april) and a
 # simulation of it, side by side, through the same estimator with the same configuration.
-#  1. tagvio validate on the real recording (its estimated trajectory, map, NIS, board PnP);
-#  2. tools/analysis/twin_trajectory.py: that trajectory in a gravity-aligned world, with the real IMU's motion above
-#     2 Hz, as TUM waypoints, and the board's pose; tools/make_scenes.py --aprilgrid-twin: the board there, each
-#     tag where the real run maps it (TWIN_BOARD=map: the real board is not flat) or on the nominal grid;
-#  3. tagvio simulate along it with the real calibration (EuRoC cam0 with radtan, the ADIS16448 densities), the real
-#     run's final biases, the `vi_sensor` camera profile and a Kalibr-typical calibration error (TWIN_CALIB_ERROR);
+#  1. tagvio validate on the real recording (its estimated trajectory, map, NIS, board PnP): the real column;
+#  2. tagvio calibrate on the real recording: the camera as this recording measures it (its lens model, intrinsics,
+#     camera-IMU pose and time offset), and tagvio validate once more with it, the best estimate of the real motion
+#     and board; tools/analysis/twin_trajectory.py: that trajectory in a gravity-aligned world, with the real IMU's
+#     motion above 2 Hz, as TUM waypoints, and the board's pose; tools/make_scenes.py --aprilgrid-twin: the board
+#     there, each tag where that run maps it (TWIN_BOARD=map: the real board is not flat) or on the nominal grid;
+#  3. tagvio simulate renders along the motion with the calibrated camera and writes the
+#     recording's own calibration (EuRoC cam0 with radtan, the ADIS16448 densities), so the twin's calibration is
+#     wrong the way the real one is (--true-camera); with the real run's final biases, the `vi_sensor` camera
+#     profile and, if asked, a Kalibr-typical calibration error on top (TWIN_CALIB_ERROR, default 0);
 #  4. tagvio detect --board on the renders (corner CSVs with board positions, like the real ones), tagvio validate;
 #  5. the table (TWIN_TABLE) and the plot (TWIN_PLOT): board-PnP residual per frame, tags per frame, the
 #     estimator's figures.
 #
 # usage: tools/twin_study.sh [BUILD_DIR]   (from the repository root)
 #   TWIN_OUT (default out/twin), TWIN_TABLE (default $TWIN_OUT/twin_table.md), TWIN_PLOT ($TWIN_OUT/twin.png),
-#   TWIN_CONFIG (a YAML config for both runs; default: none, the recommended defaults), TWIN_CALIB_ERROR (1),
+#   TWIN_CONFIG (a YAML config for both runs; default: none, the recommended defaults), TWIN_CALIB_ERROR (0),
 #   TWIN_BOARD (map: the tags where the real run maps them, i.e. the real board's shape; nominal: the flat grid),
 #   TWIN_SEED (1), TWIN_SIM_ARGS (more `tagvio simulate` options, e.g. "--camera-profile ideal"),
 #   TWIN_REUSE=1 (keep $OUT/real and $OUT/sim from an earlier run: detect, validate and the table only),
@@ -28,7 +32,7 @@ export TWIN_REAL_IMAGE=${TWIN_REAL_IMAGE:-../shared/data/euroc_aprilgrid_image/c
 OUT=${TWIN_OUT:-out/twin}
 TABLE=${TWIN_TABLE:-$OUT/twin_table.md}
 PLOT=${TWIN_PLOT:-$OUT/twin.png}
-CALIB_ERROR=${TWIN_CALIB_ERROR:-1}
+CALIB_ERROR=${TWIN_CALIB_ERROR:-0}
 SEED=${TWIN_SEED:-1}
 BOARD=${TWIN_BOARD:-map}
 case $BOARD in map|nominal) ;; *) echo "twin_study.sh: TWIN_BOARD must be map or nominal" >&2; exit 2 ;; esac
@@ -46,23 +50,30 @@ mkdir -p "$OUT" "$(dirname "$TABLE")" "$(dirname "$PLOT")"
 start=$(date +%s)
 REUSED=0
 rm -rf "$OUT/twin_corners" "$OUT/twin" "$OUT/twin_eval"
-if [ "${TWIN_REUSE:-0}" = 1 ] && [ -d "$OUT/sim/mav0" ] && [ -f "$OUT/real/states.csv" ]; then
+if [ "${TWIN_REUSE:-0}" = 1 ] && [ -d "$OUT/sim/mav0" ] && [ -f "$OUT/real/states.csv" ] && [ -f "$OUT/real_calibrated.txt" ]; then
   echo "== reusing $OUT/real and $OUT/sim (TWIN_REUSE=1)"
   REUSED=1
 else
-rm -rf "$OUT/real" "$OUT/traj" "$OUT/sim"
+rm -rf "$OUT/real" "$OUT/real_calibrated" "$OUT/traj" "$OUT/sim" "$OUT/calib"
 echo "== real recording: tagvio validate ($(date +%T))"
 # shellcheck disable=SC2086
 "$TAGVIO" validate "$REAL" $CONFIG_ARGS --out "$OUT/real" > "$OUT/real.txt" 2> "$OUT/real.log" || true
+echo "== real recording: tagvio calibrate, the camera the twin renders with ($(date +%T))"
+"$TAGVIO" calibrate "$REAL" --board "$TARGET" --out "$OUT/calib" > "$OUT/calib.log"
+tail -4 "$OUT/calib.log"
+echo "== real recording with that camera: tagvio validate --calib, the twin's motion and board ($(date +%T))"
+# shellcheck disable=SC2086
+"$TAGVIO" validate "$REAL" $CONFIG_ARGS --calib "$OUT/calib/camchain-imucam.yaml" --no-refine --out "$OUT/real_calibrated" \
+  > "$OUT/real_calibrated.txt" 2> "$OUT/real_calibrated.log" || true
 echo "== twin trajectory and scene ($(date +%T))"
-"$PY" tools/analysis/twin_trajectory.py "$OUT/real" --recording "$REAL" --out "$OUT/traj" > "$OUT/traj.log"
+"$PY" tools/analysis/twin_trajectory.py "$OUT/real_calibrated" --recording "$REAL" --out "$OUT/traj" > "$OUT/traj.log"
 POSE=$("$PY" -c "import sys,yaml; d=yaml.safe_load(open(sys.argv[1])); print(d['make_scenes_args'])" "$OUT/traj/board_pose.yaml")
 T0=$("$PY" -c "import sys,yaml; print(yaml.safe_load(open(sys.argv[1]))['t0_ns'])" "$OUT/traj/board_pose.yaml")
 SHAPE=""
 if [ "$BOARD" = map ]; then SHAPE="--tag-poses $OUT/traj/tags_board.yaml"; fi
 # shellcheck disable=SC2086
 "$PY" tools/make_scenes.py --aprilgrid-twin "$OUT/twin.xml" $POSE $SHAPE
-BIAS=$("$PY" - "$OUT/real/states.csv" <<'PY'
+BIAS=$("$PY" - "$OUT/real_calibrated/states.csv" <<'PY'
 import sys
 last = [l for l in open(sys.argv[1]) if not l.startswith("#")][-1].split(",")
 print("--gyro-bias %s %s %s --accel-bias %s %s %s" % tuple(last[14:20]))
@@ -71,7 +82,7 @@ PY
 echo "== twin: tagvio simulate ($(date +%T)): $BIAS"
 # shellcheck disable=SC2086
 "$TAGVIO" simulate --scene "$OUT/twin.xml" --tum "$OUT/traj/twin.tum" --duration 0 --distortion radtan --start-ns "$T0" \
-  --camera-profile vi_sensor --calib-error "$CALIB_ERROR" --seed "$SEED" $BIAS ${TWIN_SIM_ARGS:-} \
+  --true-camera "$OUT/calib/camchain-imucam.yaml" --camera-profile vi_sensor --calib-error "$CALIB_ERROR" --seed "$SEED" $BIAS ${TWIN_SIM_ARGS:-} \
   --out "$OUT/sim" --force --quiet
 fi
 echo "== twin: tagvio detect --board ($(date +%T))"
@@ -121,9 +132,10 @@ def pnp_csv(name):
     a = np.loadtxt(os.path.join(out, name, "board_pnp.csv"), delimiter=",", comments="#", ndmin=2)
     return a[:, 0], a[:, 2]
 
-R, T = report("real"), report("twin")
+R, C, T = report("real"), report("real_calibrated"), report("twin")
 fr, ft = frames_csv("real"), frames_csv("twin")
 R["tags"], T["tags"] = fr[:, 1].mean(), ft[:, 1].mean()
+C["tags"] = frames_csv("real_calibrated")[:, 1].mean()
 meta = open(os.path.join(out, "sim", "mav0", "sim_metadata.yaml")).read()
 
 rows = [  # label, key, format, check: ("ratio", bound) within a factor, ("rel", bound) within a fraction
@@ -162,16 +174,21 @@ with open(table, "w") as f:
     f.write("Command (from the repository root): `%s%ssh tools/twin_study.sh BUILD` (%s). "
             "Real: `shared/data/euroc_imu_april` (yac's AprilGrid corners of the real VI-Sensor). Twin: its estimated "
             "motion (with the real IMU above 2 Hz) rendered in an AprilGrid scene with the board where the estimate "
-            "puts it (%s), EuRoC cam0 with radtan, the ADIS16448 densities and the real run's final biases, camera profile "
-            "`vi_sensor`, a Kalibr-typical calibration error x %s (seed %s), corners by `tagvio detect --board`. Both "
+            "puts it (%s), rendered with the camera `tagvio calibrate` measures on the real recording and written "
+            "with the recording's own calibration (EuRoC cam0 with radtan), the ADIS16448 densities and the real run's "
+            "final biases, camera profile `vi_sensor`, a Kalibr-typical calibration error x %s on top (seed %s), "
+            "corners by `tagvio detect --board`. Both "
             "through `tagvio validate` with %s.\n\n"
             % (("TWIN_CONFIG=%s " % config) if config else "", "" if board == "map" else "TWIN_BOARD=nominal ", took,
                "TWIN_BOARD=map: each tag where the real run maps it" if board == "map" else
                "TWIN_BOARD=nominal: the flat, nominal grid", calib_error,
                seed, ("`%s`" % config) if config else "the recommended defaults"))
-    f.write("| | real | twin | |\n|---|---|---|---|\n")
+    f.write("The twin is judged against the real column. The middle column is the real recording once more with the "
+            "camera `tagvio calibrate` measures on it (`tagvio validate --calib`): what the recording's own "
+            "calibration costs on real data.\n\n")
+    f.write("| | real | real, calibrated camera | twin | twin vs real |\n|---|---|---|---|---|\n")
     for label, k, fmt, chk in rows:
-        f.write("| %s | %s | %s | %s |\n" % (label, fmt % R[k], fmt % T[k], verdict(R[k], T[k], chk)))
+        f.write("| %s | %s | %s | %s | %s |\n" % (label, fmt % R[k], fmt % C[k], fmt % T[k], verdict(R[k], T[k], chk)))
     ev = os.path.join(out, "twin_eval", "metrics.json")
     if os.path.exists(ev):
         e = json.load(open(ev))
@@ -184,9 +201,13 @@ with open(table, "w") as f:
                     1e3 * e["velocity_rmse_mps"], nees.get("pose", float("nan")), nees.get("position", float("nan")),
                     nees.get("orientation", float("nan")), nees.get("velocity", float("nan")),
                     1e3 * tg.get("distance_rmse_m", float("nan")), tg.get("rotation_rmse_deg", float("nan"))))
+    cam = re.search(r"\ncamera:.*?\n((?:  .*\n)+)", meta)
+    if cam:
+        f.write("\nThe camera the twin renders with (`sim_metadata.yaml`, camera: from `tagvio calibrate`):\n\n```\n%s```\n"
+                % cam.group(1))
     m = re.search(r"calibration_error:.*?\n((?:  .*\n)+)", meta)
     if m:
-        f.write("\nThe twin's calibration error (written minus true, `sim_metadata.yaml`):\n\n```\n%s```\n" % m.group(1))
+        f.write("\nThe calibration error on top of the written camera (`sim_metadata.yaml`):\n\n```\n%s```\n" % m.group(1))
 
 # the plot: residual per frame and tags per frame over time, real and twin
 tr, rr = pnp_csv("real")

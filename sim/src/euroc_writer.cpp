@@ -136,7 +136,22 @@ std::string metadataYaml(const Simulator& sim, const EurocWriteSummary& sum, con
   y += "  initial_gyro_bias_sigma: " + num(c.initial_gyro_bias_sigma) + "  # [rad/s]\n";
   y += "  initial_accel_bias_sigma: " + num(c.initial_accel_bias_sigma) + "  # [m/s^2]\n";
   y += "  gravity: " + num(c.gravity) + "  # [m/s^2], world z up\n";
-  y += "calibration_error:  # the written calibration (sensor.yaml) minus the truth the simulator used\n";
+  if (c.written_cam0) {
+    // cam0 as sensor.yaml has it before the calibration error: another camera than the one rendered (camera:)
+    const CameraModel& w = c.written_cam0->camera;
+    const Eigen::Matrix4d Tw = c.written_cam0->T_imu_cam.matrix();
+    std::vector<double> Twd;
+    for (int r = 0; r < 4; ++r)
+      for (int k = 0; k < 4; ++k) Twd.push_back(Tw(r, k));
+    y += "written_camera:  # cam0 as written, before the calibration error (the images are rendered with camera:)\n";
+    y += "  intrinsics: " + yamlList({w.fx, w.fy, w.cx, w.cy}) + "  # fu fv cu cv [px]\n";
+    y += "  distortion_model: " + yamlStr(toString(w.model)) + "\n";
+    y += "  distortion_coefficients: " + yamlList(w.coeffs) + "\n";
+    y += "  timeshift_cam_imu: " + num(c.written_cam0->timeshift_cam_imu) + "  # [s]\n";
+    y += "  T_imu_cam: " + yamlList(Twd) + "  # row-major 4x4\n";
+  }
+  y += std::string("calibration_error:  # the written calibration (sensor.yaml) minus ") +
+       (c.written_cam0 ? "written_camera" : "the truth the simulator used") + "\n";
   y += "  drawn_scale: " + num(c.calib_error_scale) + "  # x Kalibr-typical sigmas, seed stream calibration (id " +
        std::to_string(static_cast<uint64_t>(SeedStream::Calibration)) + ", seed " +
        hex64(streamSeed(c.seed, SeedStream::Calibration)) + ")\n";

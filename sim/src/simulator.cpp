@@ -169,6 +169,17 @@ void SimConfig::validate() const {
   if (!finite(timeshift_cam_imu_s) || std::abs(timeshift_cam_imu_s) > 1.0)
     fail("timeshift_cam_imu must be within +-1 s");
   calib_error.validate();
+  if (written_cam0) {
+    const CameraModel& w = written_cam0->camera;
+    if (w.width != camera.width || w.height != camera.height)
+      fail("the written cam0 calibration must have the rendered camera's resolution");
+    if (!(w.fx > 0 && w.fy > 0 && finite(w.cx) && finite(w.cy)))
+      fail("written cam0: focal lengths must be > 0 and the principal point finite");
+    if (w.model != DistortionModel::None && w.coeffs.size() < 4)
+      fail("written cam0: distortion model " + toString(w.model) + " needs 4 coefficients");
+    if (!finite(written_cam0->timeshift_cam_imu) || std::abs(written_cam0->timeshift_cam_imu) > 1.0)
+      fail("written cam0: timeshift_cam_imu must be within +-1 s");
+  }
   if (!(calib_error_scale >= 0 && calib_error_scale <= 100)) fail("calibration error scale must be in [0, 100]");
   for (double x : {imu.gyro_noise, imu.gyro_walk, imu.accel_noise, imu.accel_walk, initial_gyro_bias_sigma,
                    initial_accel_bias_sigma})
@@ -441,17 +452,18 @@ Simulator::Simulator(SimConfig cfg) : impl_(std::make_unique<Impl>()) {
 
   // calibration the estimator may know
   const CalibrationError& e = m.calib_error;
-  m.calib.camera = c.camera;
+  const CameraCalibration written = c.written_cam0.value_or(CameraCalibration{c.camera, c.T_imu_cam, c.timeshift_cam_imu_s});
+  m.calib.camera = written.camera;
   m.calib.camera.fx *= 1.0 + e.focal;
   m.calib.camera.fy *= 1.0 + e.focal;
   m.calib.camera.cx += e.principal_point_px.x();
   m.calib.camera.cy += e.principal_point_px.y();
-  if (c.camera.model != DistortionModel::None)
+  if (written.camera.model != DistortionModel::None)
     for (size_t i = 0; i < 4; ++i) m.calib.camera.coeffs[i] += e.distortion[i];
-  m.calib.T_imu_cam = Pose(c.T_imu_cam.q * expQuat(e.extrinsic_rotation), c.T_imu_cam.p + e.extrinsic_translation);
+  m.calib.T_imu_cam = Pose(written.T_imu_cam.q * expQuat(e.extrinsic_rotation), written.T_imu_cam.p + e.extrinsic_translation);
   m.M_gyro = CalibrationError::imuMatrix(e.gyro_scale, e.gyro_misalignment);
   m.M_accel = CalibrationError::imuMatrix(e.accel_scale, e.accel_misalignment);
-  m.calib.timeshift_cam_imu = c.timeshift_cam_imu_s;
+  m.calib.timeshift_cam_imu = written.timeshift_cam_imu;
   m.calib.camera_rate_hz = c.camera_rate_hz;
   m.calib.extra_cameras = c.extra_cameras;
   m.cams.push_back(CameraCalibration{c.camera, c.T_imu_cam, c.timeshift_cam_imu_s});

@@ -166,3 +166,46 @@ TEST(ImageStress, VignettingDarkensTowardsTheCorners) {
   EXPECT_NEAR(v.at<uint8_t>(r, c), 200 * (1 - 0.3 * 0.25 - 0.1 * 0.0625), 1.0);
   EXPECT_THROW(applyVignetting(flat, -1.5, 0, centre), ConfigError);
 }
+
+// A written camera that is another lens: the images (here the measurement-level corners) come from the true camera,
+// the calibration the estimator gets is the written one, and the stamps follow the true time shift
+TEST(CalibrationError, AWrittenCameraOfAnotherModelIsWrittenWhileTheTrueOneProjects) {
+  SimConfig c = measurementConfig(7);
+  c.calib_error_scale = 0.0;
+  c.detection_noise_px = 0.0;
+  c.camera.model = DistortionModel::Equidistant;
+  c.camera.coeffs = {-0.0089, 0.0372, -0.0434, 0.0208};
+  c.timeshift_cam_imu_s = 0.002;
+  c.written_cam0 = CameraCalibration{SimConfig::eurocCam0Camera(true), SimConfig::eurocCam0Extrinsics(), 0.0};
+  c.T_imu_cam.p += Vec3(0.005, -0.004, 0.007);
+  Simulator sim(c);
+  const Calibration& w = sim.calibration();
+  EXPECT_EQ(w.camera.model, DistortionModel::RadTan);
+  EXPECT_EQ(w.camera.coeffs, SimConfig::eurocCam0Camera(true).coeffs);
+  EXPECT_LT((w.T_imu_cam.p - SimConfig::eurocCam0Extrinsics().p).norm(), 1e-15);
+  EXPECT_EQ(w.timeshift_cam_imu, 0.0);
+  int corners = 0;
+  double worst_true = 0, mean_written = 0;
+  while (auto ev = sim.next()) {
+    const auto* f = std::get_if<SimFrame>(&*ev);
+    if (!f || !f->detections) continue;
+    EXPECT_EQ(f->t_imu_ns - f->t_cam_ns, 2000000);  // stamped on the true camera clock
+    const Pose T_cam_world = f->T_world_cam.inverse();
+    EXPECT_LT((f->T_world_cam.p - (f->T_world_imu * c.T_imu_cam).p).norm(), 1e-12);
+    for (const TagDetection& d : *f->detections)
+      for (int k = 0; k < 4; ++k) {
+        const TagInfo* tag = nullptr;
+        for (const TagInfo& t : sim.tags()) tag = t.id == d.id ? &t : tag;
+        ASSERT_NE(tag, nullptr);
+        const Vec3 p_cam = T_cam_world * tag->corner(k);
+        worst_true = std::max(worst_true, (c.camera.project(p_cam) - d.corners_px[k]).norm());
+        mean_written += (w.camera.project(p_cam) - d.corners_px[k]).norm();
+        ++corners;
+      }
+  }
+  ASSERT_GT(corners, 40);
+  EXPECT_LT(worst_true, 1e-6);                     // the true lens made the corners
+  EXPECT_GT(mean_written / corners, 0.2);  // and the written one is another lens (measured 0.44 px mean)
+  c.written_cam0->camera.width = 640;
+  EXPECT_THROW(c.validate(), ConfigError);
+}

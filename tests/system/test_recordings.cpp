@@ -16,6 +16,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "cli_helpers.hpp"
+#include "tagvio/io/calibration_io.hpp"
 
 #include <sys/wait.h>
 #include <unistd.h>
@@ -144,6 +145,21 @@ TEST(Detect, CornerFilesReplayLikeTheImages) {
   for (size_t i = 0; i < a.size(); ++i)
     for (size_t j = 1; j < 4; ++j) worst = std::max(worst, std::abs(a[i][j] - b[i][j]));
   EXPECT_LT(worst, 1e-9) << "position differs by " << worst << " m";
+  // the same calibration as a Kalibr camchain (--calib): the same estimates, with the IMU noise of the corner
+  // recording's own imu0_sensor.yaml (not the defaults)
+  const tagvio::Calibration own =
+      tagvio::readEurocCalibration((d / "C" / "cam0_sensor.yaml").string(), (d / "C" / "imu0_sensor.yaml").string());
+  tagvio::writeKalibrCamchain((d / "camchain.yaml").string(), own);
+  const Result kalibr =
+      runCli("run " + (d / "C").string() + " --calib " + (d / "camchain.yaml").string() + " --out " + (d / "CK").string());
+  ASSERT_EQ(kalibr.code, 0) << kalibr.output;
+  EXPECT_EQ(kalibr.output.find("IMU noise and rate: the defaults"), std::string::npos) << kalibr.output;
+  const auto k = rows(d / "CK" / "states.csv");
+  ASSERT_EQ(k.size(), b.size());
+  worst = 0;
+  for (size_t i = 0; i < k.size(); ++i)
+    for (size_t j = 1; j < 4; ++j) worst = std::max(worst, std::abs(k[i][j] - b[i][j]));
+  EXPECT_LT(worst, 1e-6) << "position differs by " << worst << " m";
 }
 
 // the real AprilGrid photo: 35 of its 36 tags, each image counted, an overlay of the photo's size. With no

@@ -10,6 +10,7 @@
 #include "run_common.hpp"
 #include "tagvio/core/errors.hpp"
 #include "tagvio/core/progress.hpp"
+#include "tagvio/io/calibration_io.hpp"
 #include "tagvio/sim/bag_writer.hpp"
 #include "tagvio/sim/camera_profile.hpp"
 #include "tagvio/sim/euroc_writer.hpp"
@@ -38,6 +39,7 @@ struct SimulateArgs {
   std::string camera_profile = "ideal";
   std::vector<double> vignetting;     // a2 a4
   std::vector<double> gyro_bias, accel_bias;  // x y z
+  std::string true_camera;            // Kalibr camchain: cam0 rendered with it, the camera options written
 };
 
 int runSimulate(SimulateArgs& a) {
@@ -83,6 +85,19 @@ int runSimulate(SimulateArgs& a) {
   c.imu_noise = !a.no_imu_noise;
   if (!a.gyro_bias.empty()) c.initial_gyro_bias = Vec3(a.gyro_bias[0], a.gyro_bias[1], a.gyro_bias[2]);
   if (!a.accel_bias.empty()) c.initial_accel_bias = Vec3(a.accel_bias[0], a.accel_bias[1], a.accel_bias[2]);
+  if (!a.true_camera.empty()) {
+    // the camera options are what the calibration says; the images come from this camera
+    if (a.stereo) throw ConfigError("--true-camera is for cam0 alone, not with --stereo");
+    const Calibration t = readKalibrCamchain(a.true_camera);
+    if (t.camera.width != c.camera.width || t.camera.height != c.camera.height)
+      throw InputError(a.true_camera, 0, "cam0 is " + std::to_string(t.camera.width) + "x" +
+                                             std::to_string(t.camera.height) + ", the written camera " +
+                                             std::to_string(c.camera.width) + "x" + std::to_string(c.camera.height));
+    c.written_cam0 = CameraCalibration{c.camera, c.T_imu_cam, c.timeshift_cam_imu_s};
+    c.camera = t.camera;
+    c.T_imu_cam = t.T_imu_cam;
+    c.timeshift_cam_imu_s = t.timeshift_cam_imu;
+  }
   if (a.stereo) {
     if (c.camera.width != 752 || c.camera.height != 480 || a.fovy_deg > 0 || !a.intrinsics.empty())
       throw ConfigError("--stereo adds EuRoC's cam1 (752x480): give it with EuRoC's cam0 (no --fovy, --intrinsics, "
@@ -179,6 +194,12 @@ void addSimulateCommand(CLI::App& app, Action& action) {
                                                     "(default: EuRoC cam0 T_BS)")->expected(16);
   g_cam->add_option("--timeshift", c.timeshift_cam_imu_s, "timeshift_cam_imu [s]: t_imu = t_cam + shift")
       ->capture_default_str();
+  g_cam->add_option("--true-camera", args->true_camera,
+                    "render with cam0 of this Kalibr camchain-imucam.yaml (intrinsics, distortion, T_cam_imu, "
+                    "timeshift) and write the calibration the other camera options give: a calibration that is "
+                    "another lens model, e.g. a recording's own against the one `tagvio calibrate` measures of it "
+                    "(recorded in sim_metadata.yaml, written_camera)")
+      ->check(CLI::ExistingFile);
   g_cam->add_option("--supersample", c.render.supersample, "render supersampling factor: S times larger, pixel footprint and optics blur applied there [1]")
       ->check(CLI::Range(1, 8))->capture_default_str();
   g_cam->add_option("--msaa", c.render.msaa_samples, "MSAA samples of the offscreen buffer")

@@ -26,13 +26,16 @@ struct ValidateArgs {
   std::string source;
   std::string config;
   std::string out;
+  std::string calib, imu_calib;
   bool strict = false;
   bool no_refine = false;
   double skip_s = 0.0;
 };
 
 int validateCorners(const ValidateArgs& a, RunOptions& opts) {
-  CornerCsvSource src(a.source);
+  SourceOptions so;
+  so.calibration = commandLineCalibration(a.calib, a.imu_calib, a.source);
+  CornerCsvSource src(a.source, so);
   if (a.config.empty()) {
     // no config: the board's tag size is known from the files, the rest stays at the defaults
     opts.filter.tags.default_size = src.grid().tag_size;
@@ -45,7 +48,7 @@ int validateCorners(const ValidateArgs& a, RunOptions& opts) {
   std::cout << formatRealValidation(v);
   if (!v.diverged() && !a.no_refine) {
     // the yardstick: the best map the data give (batch refinement from this run), and the filter against it
-    CornerCsvSource again(a.source);
+    CornerCsvSource again(a.source, so);
     batch::RefineInput in = batch::readRecording(again, opts.detector);
     in.initial = run.states;
     in.initial_map = run.map;
@@ -122,7 +125,10 @@ int validateMain(const ValidateArgs& a) {
   RunOptions opts;
   if (!a.config.empty()) loadRunConfig(a.config, opts);
   opts.out_dir = a.out;
-  if (a.source.rfind("sim:", 0) == 0) return validateSim(a, opts);
+  if (a.source.rfind("sim:", 0) == 0) {
+    if (!a.calib.empty()) throw ConfigError("--calib is for a recording; a simulation brings its own calibration");
+    return validateSim(a, opts);
+  }
   namespace fs = std::filesystem;
   if (fs::exists(a.source + "/imu0.csv") && fs::is_directory(a.source + "/cam0")) return validateCorners(a, opts);
   throw InputError(a.source, 0, "validate needs a corner-CSV recording (imu0.csv + cam0/) or a 'sim:...' source");
@@ -142,6 +148,12 @@ void addValidateCommand(CLI::App& app, Action& action) {
       ->required();
   sub->add_option("--config", args->config, "YAML config (config/euroc_aprilgrid.yaml for the EuRoC AprilGrid)");
   sub->add_option("--out", args->out, "also write the run's outputs (trajectory.tum, states.csv, tags.yaml, ...)");
+  sub->add_option("--calib", args->calib,
+                  "recording: Kalibr camchain-imucam.yaml instead of the recording's cam0_sensor.yaml (e.g. the one "
+                  "`tagvio calibrate` writes)")
+      ->check(CLI::ExistingFile);
+  sub->add_option("--imu", args->imu_calib, "Kalibr imu.yaml, with --calib (default: the recording's IMU noise)")
+      ->check(CLI::ExistingFile);
   sub->add_flag("--strict", args->strict, "exit 1 if a real-data target (map, NIS, trajectory vs board PnP) is missed");
   sub->add_flag("--no-refine", args->no_refine,
                 "board recording: skip the batch refinement the filter's map is compared with (tagvio refine)");

@@ -48,7 +48,11 @@ std::optional<Calibration> commandLineCalibration(const std::string& camchain, c
     // the IMU noise of the recording's own files, if it has them
     const std::string dir = isRosbag(source) ? bagDataset(source) : source;
     const fs::path cam = fs::path(dir) / "mav0" / "cam0" / "sensor.yaml", imu0 = fs::path(dir) / "mav0" / "imu0" / "sensor.yaml";
+    // (a corner-CSV recording keeps them as cam0_sensor.yaml and imu0_sensor.yaml)
+    const fs::path cam_csv = fs::path(dir) / "cam0_sensor.yaml", imu_csv = fs::path(dir) / "imu0_sensor.yaml";
     if (!dir.empty() && fs::exists(cam) && fs::exists(imu0)) imu = readEurocCalibration(cam.string(), imu0.string()).imu;
+    else if (!dir.empty() && fs::exists(cam_csv) && fs::exists(imu_csv))
+      imu = readEurocCalibration(cam_csv.string(), imu_csv.string()).imu;
     else
       std::cerr << "tagvio: IMU noise and rate: the defaults (ADIS16448 at " << imu.rate_hz
                 << " Hz); give the Kalibr imu.yaml with --imu\n";

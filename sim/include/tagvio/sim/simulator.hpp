@@ -129,6 +129,11 @@ struct SimConfig {
   /// sum is Simulator::calibrationError() and sim_metadata.yaml's `calibration_error`). Ground truth is the truth.
   CalibrationError calib_error;
   double calib_error_scale = 0.0;               ///< multiple of the Kalibr-typical error drawn [-]; 0 = none
+  /// cam0's calibration as written, when it is another camera than the one rendered (`camera`, `T_imu_cam` and
+  /// `timeshift_cam_imu_s` are then the truth): a calibration error that is a whole other lens model, as when a
+  /// recording's twin renders with the best calibration measured of it and writes the recording's own. The
+  /// calibration error above, if any, is added to it. Same resolution as `camera`.
+  std::optional<CameraCalibration> written_cam0;
   FaultConfig faults;                           ///< sensor faults (reliability tests); none by default
 
   ImuNoise imu;                                 ///< densities and rate (default ADIS16448 at 200 Hz)
