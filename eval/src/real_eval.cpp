@@ -155,6 +155,40 @@ std::vector<BoardPnpFrame> boardPnp(const std::vector<RecordedFrame>& frames,
   return out;
 }
 
+BoardPitch measureBoardPitch(const std::vector<RecordedFrame>& frames,
+                             const std::map<int, std::array<Vec3, 4>>& board_corners, const CameraModel& cam,
+                             const BoardPnpOptions& opts, int stride) {
+  std::vector<RecordedFrame> some;
+  for (size_t i = 0; i < frames.size(); i += static_cast<size_t>(std::max(1, stride))) some.push_back(frames[i]);
+  BoardPitch r;
+  auto sigmaAt = [&](double k, int* n) {
+    std::map<int, std::array<Vec3, 4>> scaled = board_corners;
+    for (auto& [id, c] : scaled) {
+      const Vec3 centre = 0.25 * (c[0] + c[1] + c[2] + c[3]);
+      for (Vec3& x : c) x += (k - 1.0) * centre;
+    }
+    const auto pnp = boardPnp(some, scaled, cam, opts);
+    if (n) *n = static_cast<int>(pnp.size());
+    return pnpResidualStats(pnp).sigma_px;
+  };
+  r.sigma_nominal_px = sigmaAt(1.0, &r.frames);
+  if (r.frames == 0) return r;
+  // golden-section search: the pooled residual is smooth and single-valleyed in the scale near 1
+  const double g = 0.5 * (std::sqrt(5.0) - 1.0);
+  double a = 0.95, b = 1.05, c = b - g * (b - a), d = a + g * (b - a);
+  double fc = sigmaAt(c, nullptr), fd = sigmaAt(d, nullptr);
+  while (b - a > 2e-4) {
+    if (fc < fd) {
+      b = d, d = c, fd = fc, c = b - g * (b - a), fc = sigmaAt(c, nullptr);
+    } else {
+      a = c, c = d, fc = fd, d = a + g * (b - a), fd = sigmaAt(d, nullptr);
+    }
+  }
+  r.pitch_scale = 0.5 * (a + b);
+  r.sigma_fitted_px = sigmaAt(r.pitch_scale, nullptr);
+  return r;
+}
+
 PnpResidualStats pnpResidualStats(const std::vector<BoardPnpFrame>& pnp, const std::vector<EstState>& states) {
   PnpResidualStats s;
   double ss = 0, dof = 0, rms = 0;
@@ -274,6 +308,7 @@ RealValidation validateAgainstBoard(const RunResult& run, const std::vector<Reco
   const auto pnp = boardPnp(frames, board_corners, calib.camera, pnp_opts);
   v.residuals = pnpResidualStats(pnp, run.states);
   v.pnp_frames = pnp;
+  v.pitch = measureBoardPitch(frames, board_corners, calib.camera, pnp_opts);
   v.reinitialisations = run.counters.reinitialisations;
   if (run.map.tags.size() >= 3) {
     v.map = alignMapToBoard(run.map, board_tags);
@@ -334,6 +369,10 @@ std::string formatRealValidation(const RealValidation& v, const RealTargets& t) 
        "%.3f px, median %.3f, p90 %.3f, max %.3f",
        v.residuals.sigma_px, v.residuals.frames, v.residuals.points, v.residuals.mean_rms_px, v.residuals.median_rms_px,
        v.residuals.p90_rms_px, v.residuals.max_rms_px);
+  if (v.pitch.frames > 0)
+    line("  board pitch from the images (board PnP alone, %d frames): x%.4f the target's, pooled corner sigma %.3f -> "
+         "%.3f px (a print of another spacing, or corners off along the tags' diagonals; diagnostic)",
+         v.pitch.frames, v.pitch.pitch_scale, v.pitch.sigma_nominal_px, v.pitch.sigma_fitted_px);
   line("  tag re-initialisations: %ld", v.reinitialisations);
   if (v.residuals.rate_frames > 0)
     line("  board-PnP corner noise vs body rate |w| (motion blur), %d frames: sigma^2 = %.3f^2 + (%.3f |w|)^2 px^2 "

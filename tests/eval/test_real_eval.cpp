@@ -131,3 +131,54 @@ TEST(RealEval, PerFrameRmsQuantiles) {
 }
 
 }  // namespace tagvio
+
+namespace tagvio {
+namespace {
+// The board's pitch from its images: corners of a board whose tag centres lie 1 % farther apart than the target
+// file says (the tags' own size as given) give a pitch scale of 1.01, the board as given 1.00, each to 1e-3, and the
+// fitted residual falls to the corner noise
+TEST(RealEval, BoardPitchFromTheImagesFindsAPrintOfAnotherSpacing) {
+  CameraModel cam;
+  std::map<int, std::array<Vec3, 4>> board, printed;
+  for (int id = 0; id < 36; ++id)
+    for (int i = 0; i < 4; ++i) {
+      const Vec3 centre(0.1144 * (id % 6) + 0.044, 0.1144 * (id / 6) + 0.044, 0);
+      const Vec3 offset(0.088 * ((i == 1 || i == 2) - 0.5), 0.088 * ((i >= 2) - 0.5), 0);
+      board[id][size_t(i)] = centre + offset;
+      printed[id][size_t(i)] = 1.01 * centre + offset;
+    }
+  std::mt19937 rng(12);
+  std::normal_distribution<double> noise(0.0, 0.2);
+  auto frames = [&](const std::map<int, std::array<Vec3, 4>>& truth) {
+    std::vector<RecordedFrame> out;
+    for (int k = 0; k < 80; ++k) {
+      // the camera 0.7-1.3 m in front of the board's centre, tilted
+      const Pose T_board_cam(expQuat(Vec3(3.0 + 0.1 * std::sin(k), 0.2 * std::cos(0.7 * k), 0.1)),
+                             Vec3(0.3 + 0.1 * std::sin(0.3 * k), 0.3, 1.0 + 0.3 * std::cos(0.5 * k)));
+      RecordedFrame f;
+      f.t_ns = 1000000000LL + 50000000LL * k;
+      for (int id = 0; id < 36; ++id) {
+        TagDetection d;
+        d.id = id;
+        for (int i = 0; i < 4; ++i)
+          d.corners_px[size_t(i)] =
+              cam.project(T_board_cam.inverse() * truth.at(id)[size_t(i)]) + Vec2(noise(rng), noise(rng));
+        f.detections.push_back(d);
+      }
+      out.push_back(f);
+    }
+    return out;
+  };
+  const BoardPitch asGiven = measureBoardPitch(frames(board), board, cam, BoardPnpOptions{}, 1);
+  const BoardPitch other = measureBoardPitch(frames(printed), board, cam, BoardPnpOptions{}, 1);
+  std::printf("pitch as given %.4f (sigma %.3f -> %.3f px), printed 1 %% wider %.4f (sigma %.3f -> %.3f px)\n",
+              asGiven.pitch_scale, asGiven.sigma_nominal_px, asGiven.sigma_fitted_px, other.pitch_scale,
+              other.sigma_nominal_px, other.sigma_fitted_px);
+  EXPECT_EQ(asGiven.frames, 80);
+  EXPECT_NEAR(asGiven.pitch_scale, 1.0, 1e-3);
+  EXPECT_NEAR(other.pitch_scale, 1.01, 1e-3);
+  EXPECT_GT(other.sigma_nominal_px, 0.25);  // the misfit shows in the residual (measured 0.296 px)
+  EXPECT_NEAR(other.sigma_fitted_px, 0.2, 0.02);  // and is gone at the fitted pitch
+}
+}  // namespace
+}  // namespace tagvio

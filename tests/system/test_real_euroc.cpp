@@ -242,6 +242,15 @@ TEST_F(RealEurocDefaults, TrajectoryWithin30mmWhereTheBoardPnpIsSure) {
 }
 
 // the refinement with the defaults runs through, every tag refined with a covariance, the cost lower
+// The board's pitch as the real corners measure it (board PnP alone, no IMU): 1.1 % longer than target.yaml says,
+// the pooled residual falling from 0.383 to 0.322 px (docs/accuracy.md, "What limits it")
+TEST_F(RealEurocDefaults, BoardPitchFromTheImagesIsLongerThanTheTargetFile) {
+  const BoardPitch& p = validation_->pitch;
+  EXPECT_GT(p.frames, 300);
+  EXPECT_NEAR(p.pitch_scale, 1.0114, 0.002);
+  EXPECT_LT(p.sigma_fitted_px, 0.9 * p.sigma_nominal_px);
+}
+
 TEST_F(RealEurocDefaults, RefinementRunsThrough) {
   const auto& r = refined();
   EXPECT_EQ(r.map.n_tags, 36);

@@ -106,6 +106,22 @@ struct PnpResidualStats {
 /// The pooled statistics; with `states` (frame-time estimates) also the fit against their body rate.
 PnpResidualStats pnpResidualStats(const std::vector<BoardPnpFrame>& pnp, const std::vector<EstState>& states = {});
 
+/// The board's pitch as its images measure it, from the board PnP alone (no IMU, no filter): every tag's centre moved
+/// to `pitch_scale` times its place on the board (about the board origin), its own size unchanged, and the scale
+/// that minimises the pooled PnP residual found by golden-section search in [0.95, 1.05]. Two things give a scale
+/// other than 1 and look alike here: a print whose spacing differs from the target file's, and corners that sit
+/// off along each tag's diagonals (a detector's inward or outward bias), since both change the tags' size against
+/// their spacing in the image.
+struct BoardPitch {
+  int frames = 0;               ///< frames used (every `stride`-th board PnP frame) [-]
+  double pitch_scale = 1.0;     ///< the best scale of the tag centres' positions [-]
+  double sigma_nominal_px = 0;  ///< pooled per-coordinate PnP residual with the board as given [px]
+  double sigma_fitted_px = 0;   ///< the same at pitch_scale [px]
+};
+BoardPitch measureBoardPitch(const std::vector<RecordedFrame>& frames,
+                             const std::map<int, std::array<Vec3, 4>>& board_corners, const CameraModel& cam,
+                             const BoardPnpOptions& opts, int stride = 4);
+
 /// (c) estimated camera trajectory against the board PnP.
 struct TrajectoryAgreement {
   int n = 0;                    ///< frames compared [-]
@@ -144,6 +160,7 @@ struct RealValidation {
   NisSummary nis;
   PnpResidualStats residuals;   ///< corner noise from the board PnP
   std::vector<BoardPnpFrame> pnp_frames;  ///< the board PnP of every frame it was made for
+  BoardPitch pitch;             ///< the board's pitch as the images measure it (diagnostic)
   long reinitialisations = 0;   ///< tag re-initialisations of the run (FilterCounters) [-]
   TrajectoryAgreement trajectory;
   Vec3 final_gyro_bias = Vec3::Zero();   ///< [rad/s]
