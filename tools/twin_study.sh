@@ -66,7 +66,8 @@ echo "== real recording with that camera: tagvio validate --calib, the twin's mo
 "$TAGVIO" validate "$REAL" $CONFIG_ARGS --calib "$OUT/calib/camchain-imucam.yaml" --no-refine --out "$OUT/real_calibrated" \
   > "$OUT/real_calibrated.txt" 2> "$OUT/real_calibrated.log" || true
 echo "== twin trajectory and scene ($(date +%T))"
-"$PY" tools/analysis/twin_trajectory.py "$OUT/real_calibrated" --recording "$REAL" --out "$OUT/traj" > "$OUT/traj.log"
+"$PY" tools/analysis/twin_trajectory.py "$OUT/real_calibrated" --recording "$REAL" --camera "$OUT/calib/cam0_sensor.yaml" \
+  --out "$OUT/traj" > "$OUT/traj.log"
 POSE=$("$PY" -c "import sys,yaml; d=yaml.safe_load(open(sys.argv[1])); print(d['make_scenes_args'])" "$OUT/traj/board_pose.yaml")
 T0=$("$PY" -c "import sys,yaml; print(yaml.safe_load(open(sys.argv[1]))['t0_ns'])" "$OUT/traj/board_pose.yaml")
 SHAPE=""

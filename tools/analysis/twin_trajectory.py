@@ -16,8 +16,8 @@ Inputs (RUN = the --out folder of `tagvio run` on the recording):
   RUN/frames.csv     detections and accepted updates per frame (stretches without updates);
   RUN/tags.yaml      the estimated map T_ref_tag;    RUN/summary.json  the reference tag and the source folder;
   RECORDING/imu0.csv the real IMU (`#ts,wx,wy,wz,ax,ay,az`: ns, rad/s, m/s^2); RECORDING/cam0/<ts>.csv the real
-                     corners and RECORDING/cam0_sensor.yaml cam0 (for the reprojection check). RECORDING defaults to
-                     the source named in summary.json (--recording overrides).
+                     corners and RECORDING/cam0_sensor.yaml cam0 (for the reprojection check; --camera another
+                     one). RECORDING defaults to the source named in summary.json (--recording overrides).
 
 Conventions (docs/architecture.md): T_a_b maps b into a; Hamilton quaternions; files `w x y z`, TUM `x y z w`.
   - ref: the reference tag's frame; a tag frame: centre of its black square, x right, y up, z out of the face.
@@ -193,6 +193,19 @@ def project_radtan(X, fx, fy, cx, cy, k1, k2, p1, p2):
     return np.column_stack([fx * xd + cx, fy * yd + cy])
 
 
+def project_equidistant(X, fx, fy, cx, cy, k1, k2, k3, k4):
+    x, y = X[:, 0] / X[:, 2], X[:, 1] / X[:, 2]
+    r = np.maximum(np.hypot(x, y), 1e-12)
+    th = np.arctan(r)
+    t2 = th * th
+    s = th * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) / r
+    return np.column_stack([fx * s * x + cx, fy * s * y + cy])
+
+
+def project(X, model, K):
+    return project_equidistant(X, *K) if model == "equidistant" else project_radtan(X, *K)
+
+
 # ---------------------------------------------------------------------------------------------------- gaps
 def spread_gap_jumps(t, p, rot, v, bg, ba, g, imu_t, imu_w, imu_a, upd, min_gap):
     """Spread the correction at the end of each stretch of >= min_gap states without an update over the stretch.
@@ -305,7 +318,7 @@ def fmt_cmp(c):
 
 def reprojection_check(frames, t0_ns, tw, pw, qw, R_wb, p_wb, cam, centres, size, g):
     """Real corners through the twin's camera; visible tags in the twin vs real detections per frame."""
-    T_ic, K, (W, H) = cam
+    T_ic, model, K, (W, H) = cam
     ft = np.array([(ts - t0_ns) * 1e-9 for ts, _ in frames])
     keep = (ft >= tw[0]) & (ft <= tw[-1])
     idx = np.where(keep)[0]
@@ -319,13 +332,13 @@ def reprojection_check(frames, t0_ns, tw, pw, qw, R_wb, p_wb, cam, centres, size
         def to_cam(Xb):
             Xi = (Xb @ R_wb.T + p_wb - P[m]) @ Rm[m]
             return (Xi - T_ic[:3, 3]) @ T_ic[:3, :3]
-        uv = project_radtan(to_cam(a[:, 2:5]), *K)
+        uv = project(to_cam(a[:, 2:5]), model, K)
         e = np.hypot(uv[:, 0] - a[:, 0], uv[:, 1] - a[:, 1])
         err.append(e)
         per_med.append(np.median(e))
         n_real.append(len(np.unique(a[:, 5])))
         Xc = to_cam(all_tags)
-        uv = project_radtan(Xc, *K)
+        uv = project(Xc, model, K)
         inside = (Xc[:, 2] > 0.05) & (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
         n_vis.append(int(inside.reshape(-1, 4).all(1).sum()))
     e = np.concatenate(err)
@@ -345,6 +358,8 @@ def main():
     ap.add_argument("run", help="output folder of `tagvio run` on the real recording")
     ap.add_argument("--recording", help="recording folder with imu0.csv (default: the source in RUN/summary.json)")
     ap.add_argument("--out", help="output folder (default: RUN/twin)")
+    ap.add_argument("--camera", help="cam0 sensor.yaml of the run (EuRoC format, radtan or equidistant) for the "
+                    "reprojection check (default: RECORDING/cam0_sensor.yaml)")
     ap.add_argument("--imu-aided", type=float, default=2.0, metavar="HZ",
                     help="add the real IMU's motion above HZ, waypoints at the IMU rate (0: the filter's estimates "
                     "alone, one waypoint each) [2]")
@@ -524,14 +539,16 @@ def main():
                                                rms_deg=rms(drot), max_deg=float(drot.max()))
 
     # ---- camera geometry: against the real corners and the real camera-board distances
-    cal_path = os.path.join(rec, "cam0_sensor.yaml")
+    cal_path = a.camera or os.path.join(rec, "cam0_sensor.yaml")
     if os.path.isfile(cal_path) and os.path.isdir(os.path.join(rec, "cam0")):
         cal = yaml.safe_load(open(cal_path))
         T_ic = np.array(cal["T_BS"]["data"], float).reshape(4, 4)
-        if cal.get("distortion_model", "radial-tangential") in ("radial-tangential", "radtan"):
+        model = {"radial-tangential": "radtan", "radtan": "radtan", "equidistant": "equidistant"}.get(
+            cal.get("distortion_model", "radial-tangential"))
+        if model:
             K = list(cal["intrinsics"]) + list(cal["distortion_coefficients"])[:4]
             chk = reprojection_check(read_corner_frames(os.path.join(rec, "cam0")), t0_ns, tw, pw, qw, R_wb, p_wb,
-                                     (T_ic, K, cal.get("resolution", [752, 480])), centres, size, a.gravity)
+                                     (T_ic, model, K, cal.get("resolution", [752, 480])), centres, size, a.gravity)
             report["reprojection"] = chk
             print("real corners through the twin's camera: %d frames, %d corners, error median %.2f px, RMS %.2f, "
                   "95 %% %.2f, max %.1f px" % (chk["frames"], chk["corners"], chk["median_px"], chk["rms_px"],
