@@ -348,6 +348,31 @@ CalibrationReport calibrateRig(SensorSource& source, const CalibrateOptions& o) 
   return rep;
 }
 
+CalibrationDifference compareCalibrations(const Calibration& a, const Calibration& b) {
+  CalibrationDifference d;
+  const CameraModel& ca = a.camera;
+  // a pixel's ray in the IMU frame through a, seen by b: intrinsics and camera-IMU rotation together (a principal
+  // point and a small rotation of the camera move the image alike)
+  const Mat3 R_b_a = b.T_imu_cam.q.conjugate().toRotationMatrix() * a.T_imu_cam.q.toRotationMatrix();
+  double ss = 0;
+  long n = 0;
+  for (int v = 0; v < ca.height; v += 16)
+    for (int u = 0; u < ca.width; u += 16) {
+      const Vec2 px(u, v);
+      const Vec3 ray = R_b_a * ca.unprojectNormalized(px).homogeneous();
+      if (!(ray.z() > 0)) continue;
+      const double e = (b.camera.normalizedToPixel(ray.hnormalized()) - px).norm();
+      if (!std::isfinite(e)) continue;
+      ss += e * e, ++n;
+      d.ray_max_px = std::max(d.ray_max_px, e);
+    }
+  d.ray_rms_px = n ? std::sqrt(ss / double(n)) : 0.0;
+  d.lever_arm_m = (a.T_imu_cam.p - b.T_imu_cam.p).norm();
+  d.rotation_deg = kRadToDeg * Eigen::AngleAxisd(a.T_imu_cam.q.conjugate() * b.T_imu_cam.q).angle();
+  d.timeshift_s = a.timeshift_cam_imu - b.timeshift_cam_imu;
+  return d;
+}
+
 void writeCalibrationReport(const CalibrationReport& rep, const std::string& dir) {
   namespace fs = std::filesystem;
   fs::create_directories(dir);
@@ -384,7 +409,13 @@ void writeCalibrationReport(const CalibrationReport& rep, const std::string& dir
   long n = 0;
   for (const auto& f : rep.residuals)
     for (const Vec2& r : f.residuals_px) ss += r.squaredNorm(), n += 2;
-  js << "  \"residual_rms_px\": " << jsonNum(n ? std::sqrt(ss / double(n)) : NAN) << "\n}\n";
+  js << "  \"residual_rms_px\": " << jsonNum(n ? std::sqrt(ss / double(n)) : NAN);
+  if (const auto& d = rep.against_recording)
+    js << ",\n  \"against_recording\": {\"ray_rms_px\": " << jsonNum(d->ray_rms_px)
+       << ", \"ray_max_px\": " << jsonNum(d->ray_max_px) << ", \"lever_arm_m\": " << jsonNum(d->lever_arm_m)
+       << ", \"rotation_deg\": " << jsonNum(d->rotation_deg) << ", \"timeshift_s\": " << jsonNum(d->timeshift_s)
+       << "}";
+  js << "\n}\n";
   {
     std::ofstream f(dir + "/calibration.json");
     f << js.str();

@@ -12,6 +12,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include "cli_helpers.hpp"
+#include "tagvio/calibrate.hpp"
 #include "tagvio/core/geometry.hpp"
 
 using namespace tagvio;
@@ -83,4 +84,40 @@ TEST(Calibrate, ANewCameraFromARenderedBoardRecording) {
   EXPECT_EQ(bad.code, 2) << bad.output;
   EXPECT_NE(bad.output.find("--board"), std::string::npos) << bad.output;
   fs::remove_all(d);
+}
+
+// Two calibrations of one camera compared: the same one gives 0; a 1 % focal length moves a ray by 1 % of its
+// distance from the principal point; a 0.1 deg turn of the camera about its y axis by fx x 0.1 deg; the lever arm
+// and time shift are their differences
+TEST(Calibrate, TwoCalibrationsOfOneCameraComparedByWhereARayLands) {
+  Calibration a;
+  a.camera.model = DistortionModel::RadTan;
+  a.camera.coeffs = {-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05};
+  a.T_imu_cam = Pose(expQuat(Vec3(0.1, -0.2, 1.5)), Vec3(-0.02, -0.065, 0.01));
+  const CalibrationDifference same = compareCalibrations(a, a);
+  EXPECT_LT(same.ray_max_px, 1e-6);
+  EXPECT_EQ(same.lever_arm_m, 0.0);
+  EXPECT_LT(same.rotation_deg, 1e-6);
+
+  Calibration f = a;
+  f.camera.fx *= 1.01;
+  f.camera.fy *= 1.01;
+  const CalibrationDifference focal = compareCalibrations(a, f);
+  // the distortion changes the factor a little: the RMS distance of the grid from the principal point is ~250 px
+  EXPECT_GT(focal.ray_rms_px, 1.5);
+  EXPECT_LT(focal.ray_rms_px, 3.5);
+
+  Calibration r = a;
+  r.T_imu_cam.q = a.T_imu_cam.q * expQuat(Vec3(0, 0.1 * M_PI / 180, 0));
+  r.T_imu_cam.p += Vec3(0.003, 0.004, 0.0);
+  r.timeshift_cam_imu = 0.002;
+  const CalibrationDifference turn = compareCalibrations(a, r);
+  std::printf("1 %% focal: %.3f px RMS (%.3f worst); 0.1 deg turn: %.3f px RMS (%.3f worst)\n", focal.ray_rms_px,
+              focal.ray_max_px, turn.ray_rms_px, turn.ray_max_px);
+  EXPECT_NEAR(turn.rotation_deg, 0.1, 1e-6);
+  EXPECT_NEAR(turn.lever_arm_m, 0.005, 1e-12);
+  EXPECT_NEAR(turn.timeshift_s, -0.002, 1e-12);
+  // at the principal point fx x 0.1 deg = 0.80 px; the distortion stretches it towards the edges
+  EXPECT_GT(turn.ray_rms_px, 0.7);
+  EXPECT_LT(turn.ray_rms_px, 1.2);
 }

@@ -347,6 +347,12 @@ TEST(RealCamera, ACalibrationFromThisRecordingFitsTheIndependentStillImageBetter
   EXPECT_EQ(rep.calib.camera.model, DistortionModel::Equidistant);
   std::printf("calibrate on this recording: OpenCV fits radtan %.3f px, equidistant %.3f px RMS\n", rep.rms_radtan_px,
               rep.rms_equidistant_px);
+  // against the published calibration: measured 2.22 px RMS where a ray lands, 10.5 mm of lever arm, 0.65 deg
+  const CalibrationDifference d = compareCalibrations(rep.calib, src.calibration());
+  std::printf("against the published calibration: a ray lands %.2f px apart RMS (%.2f worst), lever arm %.1f mm, "
+              "rotation %.3f deg\n", d.ray_rms_px, d.ray_max_px, d.lever_arm_m * 1e3, d.rotation_deg);
+  EXPECT_GT(d.ray_rms_px, 1.0);
+  EXPECT_GT(d.lever_arm_m, 0.005);
 
   const cv::Mat gray = cv::imread(test::aprilGridStillImage(), cv::IMREAD_GRAYSCALE);
   ASSERT_FALSE(gray.empty());

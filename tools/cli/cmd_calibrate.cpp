@@ -56,6 +56,16 @@ int runCalibrate(const CalibrateArgs& a) {
     std::cerr << "tagvio calibrate: the recording cannot determine the calibration: " << e.what() << "\n";
     return 2;
   }
+  if (a.resolution.empty()) {
+    // the recording came with a calibration: how far the new one is from it
+    const Calibration& own = src.source->calibration();
+    rep.against_recording = compareCalibrations(rep.calib, own);
+    const CalibrationDifference& d = *rep.against_recording;
+    std::printf("against the recording's own calibration (%s): one ray lands %.2f px apart RMS (%.2f px at worst) over "
+                "the image; camera-IMU lever arm %.1f mm and rotation %.3f deg apart; time shift %+.2f ms\n",
+                toString(own.camera.model).c_str(), d.ray_rms_px, d.ray_max_px, d.lever_arm_m * 1e3, d.rotation_deg,
+                d.timeshift_s * 1e3);
+  }
   writeCalibrationReport(rep, a.out);
   const CameraModel& c = rep.calib.camera;
   const auto& s = rep.intrinsics_sigma;

@@ -14,6 +14,7 @@
 /// Throws CalibrationUndetermined when the data cannot determine something (too few board frames, too little
 /// rotation, rotation about fewer than two axes), InputError / ConfigError for bad input.
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -49,6 +50,17 @@ struct BoardFrameResidual {
   std::vector<Vec2> corners_px, residuals_px;  ///< detected corners and detected - reprojected [px]
 };
 
+/// How far two calibrations of one camera are apart: where one direction in the IMU frame lands in the two
+/// cameras' images (the ray of each pixel of a 16 px grid through `a`'s intrinsics and camera-IMU rotation, projected
+/// through `b`'s), and the differences of their camera-IMU poses and time shifts.
+struct CalibrationDifference {
+  double ray_rms_px = 0, ray_max_px = 0;  ///< over the grid [px]
+  double lever_arm_m = 0;                 ///< |p_imu_cam of a - of b| [m]
+  double rotation_deg = 0;                ///< angle between their R_imu_cam [deg]
+  double timeshift_s = 0;                 ///< a - b [s]
+};
+CalibrationDifference compareCalibrations(const Calibration& a, const Calibration& b);
+
 struct CalibrationReport {
   Calibration calib;                 ///< the result (IMU noise as given)
   Eigen::VectorXd intrinsics_sigma;  ///< of calib.camera.intrinsics() [fx fy cx cy coeffs]
@@ -65,6 +77,9 @@ struct CalibrationReport {
   long frames = 0, board_frames = 0;
   double mean_nis = 0.0;
   std::vector<BoardFrameResidual> residuals;
+  /// The result against the recording's own calibration, when it has one (set by the caller; calibration.json
+  /// `against_recording`).
+  std::optional<CalibrationDifference> against_recording;
 };
 
 /// Calibrate from a recording read to its end (`source`'s calibration gives the IMU noise, the image size and, for
