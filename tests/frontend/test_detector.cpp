@@ -20,6 +20,7 @@
 #include "tagvio/frontend/pnp.hpp"
 #include "tagvio/core/errors.hpp"
 #include "tagvio/frontend/tag_family.hpp"
+#include "tagvio/frontend/tag_sheet.hpp"
 #include "aprilgrid_still.hpp"
 
 using tagvio::DetectorConfig;
@@ -132,7 +133,8 @@ TEST(TagDetector, CornersAreShiftedByHalfPixel) {
 
 
 // The grid's black squares touch the tags' corners; a single AprilTag pass finds 30 of the 36 tags on this real
-// image. With the grid passes every tag but one is found, and every corner sits on one board homography.
+// image. With the grid passes and the look with the squares apart every tag is found, and every corner sits on one
+// board homography.
 TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
   cv::Mat gray = cv::imread(tagvio::test::aprilGridStillImage(), cv::IMREAD_GRAYSCALE);
   ASSERT_FALSE(gray.empty());
@@ -153,7 +155,7 @@ TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
     }
   }
   EXPECT_EQ(ids.size(), found.size()) << "each grid id appears once";
-  EXPECT_GE(found.size(), 35u);
+  EXPECT_EQ(found.size(), 36u);
   const std::vector<double> r = tagvio::test::boardHomographyResiduals(found, cam0);
   double ss = 0, worst = 0;
   int over = 0;
@@ -161,8 +163,8 @@ TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
   const double rms = std::sqrt(ss / double(r.size()));
   std::printf("[ detector ] aprilgrid on raw EuRoC image: %zu of 36 tags, board homography rms %.3f px, worst %.3f "
               "px, %d of %zu corners over 0.5 px\n", found.size(), rms, worst, over, r.size());
-  EXPECT_LT(rms, 0.25);    // measured 0.220 (0.216 with straight edges: the lens bows these edges by <= 0.1 px)
-  EXPECT_LE(over, 1);      // measured 1 of 140 (0.505 px); none with the camera tagvio calibrate finds (RealCamera.*)
+  EXPECT_LT(rms, 0.25);    // measured 0.224 (the lens bows these edges by <= 0.1 px)
+  EXPECT_LE(over, 1);      // measured 1 of 144 (0.519 px); none with the camera tagvio calibrate finds (RealCamera.*)
   EXPECT_LT(worst, 0.6);
 
   // one pass (grid_spacing 0) finds fewer: the completion is what finds the rest
@@ -480,5 +482,44 @@ TEST(TagDetector, CornerCheckJudgesSmallAprilGridTagsByTheirTwoCellBorder) {
     const auto bad = tagvio::borderEdgeOutliers(t.gray, moved, grid.widthAtBorder(), tol, grid.blackBorderCells());
     ASSERT_TRUE(bad.has_value()) << k;
     EXPECT_GE(*bad, 2) << "corner " << k;
+  }
+}
+
+// A board turned in the image. The grid's squares touch the tags' corners; turned, the touch joins a square to a
+// tag's border on the pixel grid and AprilTag finds no quad. A rendered 6 x 6 board (tags of 35 px, an optics blur
+// of 0.6 px) turned by 0, 10, 20, 30 and 45 deg: 35, 35, 35, 36, 36 of its 36 tags (the grid passes alone: 35, 35,
+// 30, 10, 32; on a twin render turned alike 36, 21, 5, 13, 3), every corner within 0.4 px of one board homography
+// (measured 0.26-0.37 px, the same with or without the look with the squares apart).
+TEST(TagDetector, AprilGridTurnedInTheImageIsFound) {
+  tagvio::AprilGridOptions o;
+  o.size_m = 0.006;
+  o.dpi = 600.0;  // 142 px tags, 35 px once the board is averaged down 4 x 4 (edges exact to 1/8 px)
+  const tagvio::AprilGridSheet g = tagvio::renderAprilGrid(o);
+  cv::Rect board = g.tag_rects[0];
+  for (const cv::Rect& r : g.tag_rects) board |= r;
+  const int gap = static_cast<int>(std::lround(g.gap_mm * g.px_per_mm)), pad = 240;
+  cv::Mat fine(board.height + 2 * pad, board.width + 2 * pad, CV_8UC1, cv::Scalar(110));
+  const cv::Rect withGap(board.x - gap, board.y - gap, board.width + 2 * gap, board.height + 2 * gap);
+  g.image(withGap).copyTo(fine(cv::Rect(pad - gap, pad - gap, withGap.width, withGap.height)));
+  cv::Mat base;
+  cv::resize(fine, base, cv::Size(fine.cols / 4, fine.rows / 4), 0, 0, cv::INTER_AREA);
+  DetectorConfig c;
+  c.family = "aprilgrid";
+  tagvio::CameraModel pinhole;
+  pinhole.model = tagvio::DistortionModel::None;
+  for (double deg : {0.0, 10.0, 20.0, 30.0, 45.0}) {
+    const cv::Point2f centre(0.5f * float(base.cols), 0.5f * float(base.rows));
+    const cv::Mat R = cv::getRotationMatrix2D(centre, deg, 1.0);
+    cv::Mat img;
+    cv::warpAffine(base, img, R, base.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(110));
+    cv::GaussianBlur(img, img, cv::Size(0, 0), 0.6);
+    const std::vector<TagDetection> found = TagDetector(c).detect(img);
+    const std::vector<double> r = tagvio::test::boardHomographyResiduals(found, pinhole);
+    double worst = 0;
+    for (double e : r) worst = std::max(worst, e);
+    std::printf("[ detector ] aprilgrid turned by %2.0f deg: %zu of 36 tags, worst corner %.3f px off the board "
+                "homography\n", deg, found.size(), worst);
+    EXPECT_GE(found.size(), 35u) << deg << " deg";
+    EXPECT_LT(worst, 0.4) << deg << " deg";
   }
 }

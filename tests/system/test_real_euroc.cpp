@@ -333,7 +333,7 @@ TEST(RealEval, AlignmentOfExactAndPerturbedBoard) {
 // (it chooses pinhole-equidistant) gives a camera that fits an image it never saw better: the AprilGrid still image
 // (another EuRoC day, another board). With it every corner of the still image lies within 0.5 px of one board
 // homography; with the published camera one corner does not. (A radtan calibration from this recording fits the
-// still image nearly as well, 0.197 px RMS and 0.467 px at worst: the gain is the fit more than the model.)
+// still image nearly as well, 0.197 px RMS and 0.471 px at worst: the gain is the fit more than the model.)
 TEST(RealCamera, ACalibrationFromThisRecordingFitsTheIndependentStillImageBetter) {
   CalibrateOptions o;
   const AprilGridSpec g = readAprilGridTarget(std::string(TAGVIO_SHARED_DATA_DIR) + "/euroc_aprilgrid_image/target.yaml");
@@ -377,10 +377,10 @@ TEST(RealCamera, ACalibrationFromThisRecordingFitsTheIndependentStillImageBetter
   };
   const Fit published = fit(test::eurocPublishedCam0(), "published radtan");
   const Fit calibrated = fit(rep.calib.camera, "calibrated");
-  EXPECT_GE(calibrated.tags, 35u);
-  EXPECT_EQ(calibrated.over, 0);    // measured 0 (worst 0.443 px)
+  EXPECT_EQ(calibrated.tags, 36u);
+  EXPECT_EQ(calibrated.over, 0);    // measured 0 of 144 (worst 0.437 px)
   EXPECT_LT(calibrated.worst, 0.5);
-  EXPECT_LT(calibrated.rms, 0.9 * published.rms);  // measured 0.192 against 0.220 px
+  EXPECT_LT(calibrated.rms, 0.9 * published.rms);  // measured 0.192 against 0.224 px
 }
 
 }  // namespace

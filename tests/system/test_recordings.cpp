@@ -162,7 +162,7 @@ TEST(Detect, CornerFilesReplayLikeTheImages) {
   EXPECT_LT(worst, 1e-6) << "position differs by " << worst << " m";
 }
 
-// the real AprilGrid photo: 35 of its 36 tags, each image counted, an overlay of the photo's size. With no
+// the real AprilGrid photo: all 36 tags, each image counted, an overlay of the photo's size. With no
 // configuration: the target.yaml beside the image is the board, so the family is aprilgrid and every corner carries
 // its board position (as Kalibr keeps a board's images)
 TEST(Detect, RealAprilGridImageWithOverlay) {
@@ -171,7 +171,7 @@ TEST(Detect, RealAprilGridImageWithOverlay) {
                           (d / "G").string());
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_NE(r.output.find("family aprilgrid, for the board of"), std::string::npos) << r.output;
-  EXPECT_NE(r.output.find("cam0_1403709395937837056.png: 35 tags"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("cam0_1403709395937837056.png: 36 tags"), std::string::npos) << r.output;
   const cv::Mat overlay = cv::imread((d / "G" / "overlay" / "1403709395937837056.png").string(), cv::IMREAD_COLOR);
   ASSERT_FALSE(overlay.empty());
   EXPECT_EQ(overlay.cols, 752);
@@ -183,7 +183,7 @@ TEST(Detect, RealAprilGridImageWithOverlay) {
     ++corners;
     on_board += line.find(",6,6,0.08") != std::string::npos;  // ts,tag_rows,tag_cols,tag_size,...
   }
-  EXPECT_EQ(corners, 35 * 4);
+  EXPECT_EQ(corners, 36 * 4);
   EXPECT_EQ(on_board, corners);
   const Result empty = runCli("detect " + (d / "G" / "cam0").string() + " --out " + (d / "H").string());
   EXPECT_EQ(empty.code, 2) << empty.output;

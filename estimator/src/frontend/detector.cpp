@@ -157,6 +157,17 @@ void eraseGridTag(cv::Mat& work, const cv::Mat& gray, const std::array<Vec2, 4>&
     for (const double sy : {-1.0, 1.0}) fill({Vec2(sx, sy), Vec2(sx * s, sy), Vec2(sx * s, sy * s), Vec2(sx, sy * s)});
 }
 
+// An AprilGrid's squares touch its tags' corners. Seen turned in the image, a touch joins a square to a tag's border
+// on the pixel grid and AprilTag's segmentation finds no quad there (a rendered board turned by 20 deg: 5 of its 36
+// tags found, 45 deg: 3). At twice the size with every dark area thinned by one pixel (half a pixel of the original),
+// the squares come apart from the tags while the data cells stay readable (the same boards: 34 and 36).
+cv::Mat junctionsApart(const cv::Mat& gray) {
+  cv::Mat big;
+  cv::resize(gray, big, cv::Size(), 2.0, 2.0, cv::INTER_CUBIC);
+  cv::dilate(big, big, cv::Mat::ones(3, 3, CV_8U));
+  return big;
+}
+
 // the most passes over one AprilGrid image (each finds the tags next to the ones found before)
 constexpr int kMaxGridPasses = 4;
 // AprilGrid: a detection is dropped when a corner lies further than this from where the lines through its edges'
@@ -212,8 +223,10 @@ struct TagDetector::Impl {
     if (td) apriltag_detector_clear_families(td.get());
   }
 
-  // one AprilTag pass: detections that pass the hamming and margin limits, in tagvio's pixel convention
-  std::vector<TagDetection> pass(const cv::Mat& gray) const {
+  // one AprilTag pass at quad_decimate `decimate`: detections that pass the hamming and margin limits, in tagvio's
+  // pixel convention
+  std::vector<TagDetection> pass(const cv::Mat& gray, double decimate) const {
+    td->quad_decimate = static_cast<float>(decimate);
     // wrap the cv::Mat without copying (AprilTag reads buf with the given stride and never writes)
     image_u8_t im{gray.cols, gray.rows, static_cast<int32_t>(gray.step[0]), const_cast<uint8_t*>(gray.ptr<uint8_t>(0))};
     DetectionsPtr dets(apriltag_detector_detect(td.get(), &im));
@@ -267,7 +280,7 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray, const CameraM
   auto borderOf = [&](const TagDetection& t) { return familyOf(t).widthAtBorder(); };
   const int border = fams.front().widthAtBorder();
 
-  std::vector<TagDetection> out = impl_->pass(gray);
+  std::vector<TagDetection> out = impl_->pass(gray, cfg.quad_decimate);
   if (cfg.subpixel_edges)
     for (auto& t : out) refineTagCorners(gray, t.corners_px, borderOf(t), 1.5, und);
 
@@ -289,7 +302,7 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray, const CameraM
         break;
       for (const auto& t : fresh) eraseGridTag(work, gray, t.corners_px, cfg.grid_spacing);
       fresh.clear();
-      for (auto& t : impl_->pass(work)) {
+      for (auto& t : impl_->pass(work, cfg.quad_decimate)) {
         if (found.count(t.id)) continue;
         if (!refineTagCorners(gray, t.corners_px, border, 3.0, und)) {
           const EdgeCorners e = cornersFromEdges(gray, t.corners_px, border, und, fams.front().blackBorderCells());
@@ -299,6 +312,33 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray, const CameraM
         fresh.push_back(t);
       }
       out.insert(out.end(), fresh.begin(), fresh.end());
+    }
+  }
+
+  // AprilGrid with a tag still missing beside a found one, or none found: look once more with the grid's squares
+  // apart from the tags (junctionsApart), at twice the size and twice the decimation. The thinning moves a tag's
+  // border inward, so such a tag takes its corners from its edges in the original, or is not kept.
+  if (grid) {
+    std::vector<Vec2> centres;
+    for (const auto& t : out)
+      centres.push_back(0.25 * (t.corners_px[0] + t.corners_px[1] + t.corners_px[2] + t.corners_px[3]));
+    if (out.empty() || std::any_of(out.begin(), out.end(), [&](const TagDetection& t) {
+          return missingNeighbour(gray, t.corners_px, cfg.grid_spacing, centres);
+        })) {
+      std::set<int> found;
+      for (const auto& t : out) found.insert(t.id);
+      for (auto& t : impl_->pass(junctionsApart(gray), 2.0 * cfg.quad_decimate)) {
+        if (found.count(t.id)) continue;
+        // pixel centres of the twice-sized image at 2 x + 0.5
+        for (Vec2& c : t.corners_px) c = 0.5 * (c + Vec2(0.5, 0.5)) - Vec2(0.5, 0.5);
+        if (!refineTagCorners(gray, t.corners_px, border, 3.0, und)) {
+          const EdgeCorners e = cornersFromEdges(gray, t.corners_px, border, und, fams.front().blackBorderCells());
+          if (!e.found) continue;
+          t.corners_px = e.corners;
+        }
+        found.insert(t.id);
+        out.push_back(t);
+      }
     }
   }
 
