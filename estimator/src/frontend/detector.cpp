@@ -287,19 +287,22 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray, const CameraM
   // AprilGrid: erase what was found and look again; a tag found on the painted image takes its corners from its
   // edges in the original (the paint touches its corners, not the middle of its edges): the blurred-step fit, or
   // where that fails the edge steps (checked below like every other)
+  // whether a found tag has a neighbour place with no tag found and a dark border ring there
+  auto neighbourMissing = [&]() {
+    std::vector<Vec2> centres;
+    for (const auto& t : out)
+      centres.push_back(0.25 * (t.corners_px[0] + t.corners_px[1] + t.corners_px[2] + t.corners_px[3]));
+    return std::any_of(out.begin(), out.end(), [&](const TagDetection& t) {
+      return missingNeighbour(gray, t.corners_px, cfg.grid_spacing, centres);
+    });
+  };
   if (grid && !out.empty()) {
     std::set<int> found;
     for (const auto& t : out) found.insert(t.id);
     cv::Mat work = gray.clone();
     std::vector<TagDetection> fresh = out;
     for (int p = 1; p < kMaxGridPasses && !fresh.empty(); ++p) {
-      std::vector<Vec2> centres;
-      for (const auto& t : out)
-        centres.push_back(0.25 * (t.corners_px[0] + t.corners_px[1] + t.corners_px[2] + t.corners_px[3]));
-      if (std::none_of(out.begin(), out.end(), [&](const TagDetection& t) {
-            return missingNeighbour(gray, t.corners_px, cfg.grid_spacing, centres);
-          }))
-        break;
+      if (!neighbourMissing()) break;
       for (const auto& t : fresh) eraseGridTag(work, gray, t.corners_px, cfg.grid_spacing);
       fresh.clear();
       for (auto& t : impl_->pass(work, cfg.quad_decimate)) {
@@ -318,27 +321,20 @@ std::vector<TagDetection> TagDetector::detect(const cv::Mat& gray, const CameraM
   // AprilGrid with a tag still missing beside a found one, or none found: look once more with the grid's squares
   // apart from the tags (junctionsApart), at twice the size and twice the decimation. The thinning moves a tag's
   // border inward, so such a tag takes its corners from its edges in the original, or is not kept.
-  if (grid) {
-    std::vector<Vec2> centres;
-    for (const auto& t : out)
-      centres.push_back(0.25 * (t.corners_px[0] + t.corners_px[1] + t.corners_px[2] + t.corners_px[3]));
-    if (out.empty() || std::any_of(out.begin(), out.end(), [&](const TagDetection& t) {
-          return missingNeighbour(gray, t.corners_px, cfg.grid_spacing, centres);
-        })) {
-      std::set<int> found;
-      for (const auto& t : out) found.insert(t.id);
-      for (auto& t : impl_->pass(junctionsApart(gray), 2.0 * cfg.quad_decimate)) {
-        if (found.count(t.id)) continue;
-        // pixel centres of the twice-sized image at 2 x + 0.5
-        for (Vec2& c : t.corners_px) c = 0.5 * (c + Vec2(0.5, 0.5)) - Vec2(0.5, 0.5);
-        if (!refineTagCorners(gray, t.corners_px, border, 3.0, und)) {
-          const EdgeCorners e = cornersFromEdges(gray, t.corners_px, border, und, fams.front().blackBorderCells());
-          if (!e.found) continue;
-          t.corners_px = e.corners;
-        }
-        found.insert(t.id);
-        out.push_back(t);
+  if (grid && (out.empty() || neighbourMissing())) {
+    std::set<int> found;
+    for (const auto& t : out) found.insert(t.id);
+    for (auto& t : impl_->pass(junctionsApart(gray), 2.0 * cfg.quad_decimate)) {
+      if (found.count(t.id)) continue;
+      // pixel centres of the twice-sized image at 2 x + 0.5
+      for (Vec2& c : t.corners_px) c = 0.5 * (c + Vec2(0.5, 0.5)) - Vec2(0.5, 0.5);
+      if (!refineTagCorners(gray, t.corners_px, border, 3.0, und)) {
+        const EdgeCorners e = cornersFromEdges(gray, t.corners_px, border, und, fams.front().blackBorderCells());
+        if (!e.found) continue;
+        t.corners_px = e.corners;
       }
+      found.insert(t.id);
+      out.push_back(t);
     }
   }
 
