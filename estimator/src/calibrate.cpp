@@ -89,41 +89,28 @@ int boardTags(const Frame& f, const BoardCorners& b) {
   return n;
 }
 
-// the board's pose in the camera from every board corner of a frame (undistorted by `cam`), and the residuals
+// the board's pose in the camera from every board corner of a frame (solvePointsPnp with `cam`), and the residuals
 bool boardPose(const Frame& f, const BoardCorners& b, const CameraModel& cam, Pose* T_cam_board,
                BoardFrameResidual* res = nullptr) {
-  std::vector<cv::Point3d> obj;
-  std::vector<cv::Point2d> img;
+  std::vector<Vec3> obj;
   std::vector<Vec2> px;
   for (const TagDetection& d : f.detections) {
     if (!b.count(d.id)) continue;
     for (int k = 0; k < 4; ++k) {
-      const Vec3& X = b.at(d.id)[size_t(k)];
-      const Vec2 xn = cam.unprojectNormalized(d.corners_px[size_t(k)]);
-      obj.emplace_back(X.x(), X.y(), X.z());
-      img.emplace_back(xn.x(), xn.y());
+      obj.push_back(b.at(d.id)[size_t(k)]);
       px.push_back(d.corners_px[size_t(k)]);
     }
   }
   if (obj.size() < 8) return false;
-  cv::Mat rvec, tvec;
-  if (!cv::solvePnP(obj, img, cv::Mat::eye(3, 3, CV_64F), cv::noArray(), rvec, tvec, false, cv::SOLVEPNP_ITERATIVE))
-    return false;
-  cv::Mat R;
-  cv::Rodrigues(rvec, R);
-  Mat3 Re;
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) Re(i, j) = R.at<double>(i, j);
-  T_cam_board->q = Quat(Re).normalized();
-  T_cam_board->p = Vec3(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
+  const auto sol = solvePointsPnp(obj, px, cam, 1.0);
+  if (!sol) return false;
+  *T_cam_board = sol->T_cam_tag;
   if (res) {
     res->t_ns = f.t_ns;
     res->tags = static_cast<int>(obj.size() / 4);
     double ss = 0;
     for (size_t i = 0; i < obj.size(); ++i) {
-      const Vec3 pc = *T_cam_board * Vec3(obj[i].x, obj[i].y, obj[i].z);
-      if (!(pc.z() > 0)) return false;
-      const Vec2 r = px[i] - cam.project(pc);
+      const Vec2 r = px[i] - cam.project(*T_cam_board * obj[i]);
       res->corners_px.push_back(px[i]);
       res->residuals_px.push_back(r);
       ss += r.squaredNorm();

@@ -2,6 +2,8 @@
 // The real AprilGrid still image of ../shared/data/euroc_aprilgrid_image (a raw EuRoC VI-Sensor cam0 frame of a
 // 6 x 6 Kalibr board, 88 mm tags, spacing 0.3) and the figure its detections are judged by: each corner's distance
 // from one homography of the whole board, fitted on undistorted pixels.
+#include <algorithm>
+#include <cmath>
 #include <string>
 #include <vector>
 
@@ -53,6 +55,24 @@ inline std::vector<double> boardHomographyResiduals(const std::vector<TagDetecti
     r.push_back((cam.normalizedToPixel(xn) - px[i]).norm());
   }
   return r;
+}
+
+/// How a detection of the board fits one board homography: tags found, and over their corners the RMS and worst
+/// residual and the corners more than 0.5 px off
+struct BoardFit {
+  size_t tags = 0, corners = 0;
+  double rms_px = 0, worst_px = 0;
+  int over_half_px = 0;
+};
+inline BoardFit boardFit(const std::vector<TagDetection>& found, const CameraModel& cam) {
+  const std::vector<double> r = boardHomographyResiduals(found, cam);
+  BoardFit f;
+  f.tags = found.size();
+  f.corners = r.size();
+  double ss = 0;
+  for (double e : r) ss += e * e, f.worst_px = std::max(f.worst_px, e), f.over_half_px += e > 0.5;
+  f.rms_px = r.empty() ? 0.0 : std::sqrt(ss / double(r.size()));
+  return f;
 }
 
 }  // namespace tagvio::test

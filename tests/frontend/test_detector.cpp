@@ -156,16 +156,12 @@ TEST(TagDetector, AprilGridFamilyFindsTheKalibrBoardOnARealImage) {
   }
   EXPECT_EQ(ids.size(), found.size()) << "each grid id appears once";
   EXPECT_EQ(found.size(), 36u);
-  const std::vector<double> r = tagvio::test::boardHomographyResiduals(found, cam0);
-  double ss = 0, worst = 0;
-  int over = 0;
-  for (double e : r) ss += e * e, worst = std::max(worst, e), over += e > 0.5;
-  const double rms = std::sqrt(ss / double(r.size()));
+  const tagvio::test::BoardFit fit = tagvio::test::boardFit(found, cam0);
   std::printf("[ detector ] aprilgrid on raw EuRoC image: %zu of 36 tags, board homography rms %.3f px, worst %.3f "
-              "px, %d of %zu corners over 0.5 px\n", found.size(), rms, worst, over, r.size());
-  EXPECT_LT(rms, 0.25);    // measured 0.224 (the lens bows these edges by <= 0.1 px)
-  EXPECT_LE(over, 1);      // measured 1 of 144 (0.519 px); none with the camera tagvio calibrate finds (RealCamera.*)
-  EXPECT_LT(worst, 0.6);
+              "px, %d of %zu corners over 0.5 px\n", fit.tags, fit.rms_px, fit.worst_px, fit.over_half_px, fit.corners);
+  EXPECT_LT(fit.rms_px, 0.25);    // measured 0.224 (the lens bows these edges by <= 0.1 px)
+  EXPECT_LE(fit.over_half_px, 1); // measured 1 of 144 (0.519 px); none with the camera tagvio calibrate finds (RealCamera.*)
+  EXPECT_LT(fit.worst_px, 0.6);
 
   // one pass (grid_spacing 0) finds fewer: the completion is what finds the rest
   DetectorConfig one = c;
@@ -514,12 +510,10 @@ TEST(TagDetector, AprilGridTurnedInTheImageIsFound) {
     cv::warpAffine(base, img, R, base.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(110));
     cv::GaussianBlur(img, img, cv::Size(0, 0), 0.6);
     const std::vector<TagDetection> found = TagDetector(c).detect(img);
-    const std::vector<double> r = tagvio::test::boardHomographyResiduals(found, pinhole);
-    double worst = 0;
-    for (double e : r) worst = std::max(worst, e);
+    const tagvio::test::BoardFit fit = tagvio::test::boardFit(found, pinhole);
     std::printf("[ detector ] aprilgrid turned by %2.0f deg: %zu of 36 tags, worst corner %.3f px off the board "
-                "homography\n", deg, found.size(), worst);
-    EXPECT_GE(found.size(), 35u) << deg << " deg";
-    EXPECT_LT(worst, 0.4) << deg << " deg";
+                "homography\n", deg, fit.tags, fit.worst_px);
+    EXPECT_GE(fit.tags, 35u) << deg << " deg";
+    EXPECT_LT(fit.worst_px, 0.4) << deg << " deg";
   }
 }

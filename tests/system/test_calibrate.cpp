@@ -51,12 +51,12 @@ TEST(Calibrate, ANewCameraFromARenderedBoardRecording) {
     EXPECT_TRUE(fs::exists(d / "C" / f)) << f;
   const YAML::Node c = YAML::LoadFile((d / "C" / "calibration.json").string());
   EXPECT_EQ(c["model"].as<std::string>(), "radtan");
-  // intrinsics within 0.2 % (measured -0.088 %, -0.091 %, -0.003 %, -0.017 %: the focal length comes out short by
+  // intrinsics within 0.2 % (measured -0.086 %, -0.090 %, -0.004 %, -0.016 %: the focal length comes out short by
   // the detector's inward corner bias, about 10 of the filter's own sigmas, which do not count it)
   const double truth[4] = {380, 382, 322, 198};
   for (int i = 0; i < 4; ++i)
     EXPECT_NEAR(c["intrinsics"][i].as<double>() / truth[i] - 1.0, 0.0, 0.002) << "intrinsic " << i;
-  // camera-IMU rotation within 0.2 deg (0.019), lever arm within 5 mm (1.8, 1.5, 2.8 mm), time offset within
+  // camera-IMU rotation within 0.2 deg (0.018), lever arm within 5 mm (1.8, 1.6, 2.4 mm), time offset within
   // 0.5 ms (0.19 ms), from a start at the identity's fit, zero and zero
   Mat3 R_true;
   Vec3 p_true;

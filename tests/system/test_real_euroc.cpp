@@ -336,11 +336,7 @@ TEST(RealEval, AlignmentOfExactAndPerturbedBoard) {
 // still image nearly as well, 0.197 px RMS and 0.471 px at worst: the gain is the fit more than the model.)
 TEST(RealCamera, ACalibrationFromThisRecordingFitsTheIndependentStillImageBetter) {
   CalibrateOptions o;
-  const AprilGridSpec g = readAprilGridTarget(std::string(TAGVIO_SHARED_DATA_DIR) + "/euroc_aprilgrid_image/target.yaml");
-  o.board.rows = g.rows;
-  o.board.cols = g.cols;
-  o.board.tag_size = g.tag_size;
-  o.board.spacing_ratio = g.spacing;
+  o.board = readAprilGridTarget(std::string(TAGVIO_SHARED_DATA_DIR) + "/euroc_aprilgrid_image/target.yaml").board();
   o.run.progress = false;
   CornerCsvSource src(kApril);
   const CalibrationReport rep = calibrateRig(src, o);
@@ -358,29 +354,18 @@ TEST(RealCamera, ACalibrationFromThisRecordingFitsTheIndependentStillImageBetter
   ASSERT_FALSE(gray.empty());
   DetectorConfig c;
   c.family = "aprilgrid";
-  struct Fit {
-    size_t tags = 0;
-    double rms = 0, worst = 0;
-    int over = 0;
-  };
   auto fit = [&](const CameraModel& cam, const char* name) {
-    const std::vector<TagDetection> found = TagDetector(c).detect(gray, &cam);
-    const std::vector<double> r = test::boardHomographyResiduals(found, cam);
-    Fit f;
-    f.tags = found.size();
-    double ss = 0;
-    for (double e : r) ss += e * e, f.worst = std::max(f.worst, e), f.over += e > 0.5;
-    f.rms = std::sqrt(ss / double(r.size()));
+    const test::BoardFit f = test::boardFit(TagDetector(c).detect(gray, &cam), cam);
     std::printf("still image with the %s camera: %zu of 36 tags, board homography RMS %.3f px, worst %.3f px, %d of "
-                "%zu corners over 0.5 px\n", name, f.tags, f.rms, f.worst, f.over, r.size());
+                "%zu corners over 0.5 px\n", name, f.tags, f.rms_px, f.worst_px, f.over_half_px, f.corners);
     return f;
   };
-  const Fit published = fit(test::eurocPublishedCam0(), "published radtan");
-  const Fit calibrated = fit(rep.calib.camera, "calibrated");
+  const test::BoardFit published = fit(test::eurocPublishedCam0(), "published radtan");
+  const test::BoardFit calibrated = fit(rep.calib.camera, "calibrated");
   EXPECT_EQ(calibrated.tags, 36u);
-  EXPECT_EQ(calibrated.over, 0);    // measured 0 of 144 (worst 0.437 px)
-  EXPECT_LT(calibrated.worst, 0.5);
-  EXPECT_LT(calibrated.rms, 0.9 * published.rms);  // measured 0.192 against 0.224 px
+  EXPECT_EQ(calibrated.over_half_px, 0);  // measured 0 of 144 (worst 0.437 px)
+  EXPECT_LT(calibrated.worst_px, 0.5);
+  EXPECT_LT(calibrated.rms_px, 0.9 * published.rms_px);  // measured 0.192 against 0.224 px
 }
 
 }  // namespace

@@ -26,11 +26,7 @@ int runCalibrate(const CalibrateArgs& a) {
   if (fs::exists(a.out) && !fs::is_empty(a.out) && !a.force)
     throw ConfigError("--out " + a.out + " is not empty (use --force to replace its files)");
   CalibrateOptions o;
-  const AprilGridSpec g = readAprilGridTarget(a.board);
-  o.board.rows = g.rows;
-  o.board.cols = g.cols;
-  o.board.tag_size = g.tag_size;
-  o.board.spacing_ratio = g.spacing;
+  o.board = readAprilGridTarget(a.board).board();
   o.model = a.model;
   if (!a.config.empty()) loadRunConfig(a.config, o.run);
   o.log = [](const std::string& s) { std::cout << "tagvio calibrate: " << s << std::endl; };

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "tagvio/core/sensor.hpp"
+#include "tagvio/core/tag_map.hpp"
 
 namespace tagvio {
 
@@ -96,6 +97,15 @@ struct AprilGridSpec {
   int cols = 0;            ///< tag columns
   double tag_size = 0.0;   ///< outer edge of the black border [m]
   double spacing = 0.0;    ///< gap between tags / tag size [-]
+  /// The same board as the map's AprilGridBoard (first id 0).
+  AprilGridBoard board() const {
+    AprilGridBoard b;
+    b.rows = rows;
+    b.cols = cols;
+    b.tag_size = tag_size;
+    b.spacing_ratio = spacing;
+    return b;
+  }
 };
 
 /// Per-frame AprilGrid corner CSVs (the layout of `shared/data/euroc_imu_april`):
